@@ -1,0 +1,28 @@
+"""Axis-based, feature-based shape transformation (Lazarus & Verroust, INRIA RR-2264)."""
+
+from . import device  # noqa: F401  (configures Warp before any kernel module loads)
+from . import metrics, shapes
+from .api import Morph
+from .axis import Axis
+from .errors import InputError, MorphError, SamplingError
+from .frames import rotation_minimizing_frames
+from .grid import Grid
+from .interpolation import interpolate_axis, interpolate_vertices
+from .sampling import Sampling, default_axis, sample
+
+__all__ = [
+    "Axis",
+    "Grid",
+    "InputError",
+    "Morph",
+    "MorphError",
+    "Sampling",
+    "SamplingError",
+    "default_axis",
+    "interpolate_axis",
+    "interpolate_vertices",
+    "metrics",
+    "rotation_minimizing_frames",
+    "sample",
+    "shapes",
+]

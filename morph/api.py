@@ -1,0 +1,109 @@
+"""The public entry point: :class:`Morph`, the shape transformation between two objects."""
+
+import numpy as np
+import trimesh
+
+from .axis import as_axis
+from .bvh import SurfaceBVH
+from .device import resolve
+from .errors import InputError
+from .grid import Grid
+from .interpolation import TURNS, anchor_section, interpolate_axis, interpolate_vertices
+from .io import load_mesh
+from .sampling import default_axis, sample
+
+
+def check_times(times):
+    """``(T,) float64`` times from a scalar or a sequence; raises InputError outside [0, 1] or non-finite."""
+    try:
+        arr = np.asarray(times, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"times must be numbers in [0, 1], got {times!r}") from None
+    flat = arr.reshape(-1)
+    if flat.size == 0:
+        raise InputError("no times given: pass a number or a non-empty sequence in [0, 1]")
+    if not np.all(np.isfinite(flat)) or flat.min() < 0.0 or flat.max() > 1.0:
+        bad = flat[~(np.isfinite(flat) & (flat >= 0.0) & (flat <= 1.0))][0]
+        raise InputError(f"time {bad} is outside [0, 1]: t = 0 is the source, t = 1 the target")
+    return flat
+
+
+class Morph:
+    """The shape transformation between two objects star-shaped around their axes.
+
+    Both objects are sampled on one grid at construction; in-betweens are then cheap.
+
+    Parameters
+    ----------
+    source_mesh, target_mesh : trimesh.Trimesh, (vertices, faces) or a mesh file path
+    source_axis, target_axis : Axis, (m, 3) array, axis-file path, or None for
+        :func:`morph.default_axis` (a straight axis along the principal direction)
+    grid : Grid, default ``Grid(7, 16, 3)`` (the paper's 7 sections and 16 angles)
+    anchor : "start" (default), "middle" or "end", the section whose point and frame are
+        interpolated directly; the rest of the axis is rebuilt from it
+    turn : "short" (default) or "long", the arc the anchor frame turns along
+    device : Warp device name; None picks CUDA when available, else the CPU
+
+    Raises
+    ------
+    InputError for bad meshes, axes, grid or options; SamplingError when an object is not
+    star-shaped around its axis.
+    """
+
+    def __init__(self, source_mesh, target_mesh, source_axis=None, target_axis=None, grid=None,
+                 anchor="start", turn="short", device=None):
+        self.grid = Grid() if grid is None else grid
+        if turn not in TURNS:
+            raise InputError(f"turn must be 'short' or 'long', got {turn!r}")
+        anchor_section(anchor, self.grid.sections)
+        self.anchor, self.turn = anchor, turn
+        self.device = resolve(device)
+        self.source = self._sample(source_mesh, source_axis, "source")
+        self.target = self._sample(target_mesh, target_axis, "target")
+
+    def _sample(self, mesh, axis, role):
+        mesh = load_mesh(mesh)
+        bvh = SurfaceBVH(mesh.vertices, mesh.faces, self.device)
+        axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
+        try:
+            return sample(mesh, axis, self.grid, self.device, bvh=bvh)
+        except InputError as exc:
+            raise InputError(f"{role}: {exc}") from None
+
+    @property
+    def faces(self):
+        """``(F, 3) int64`` triangles shared by every in-between."""
+        return self.source.faces
+
+    def axis_at(self, t):
+        """The in-between axis at time t: ``(points (n, 3), frames (n, 3, 3))``; for a sequence
+        of T times, ``(T, n, 3)`` and ``(T, n, 3, 3)``."""
+        times = check_times(t)
+        points, frames = interpolate_axis(
+            self.source.axis_points, self.source.axis_frames, self.target.axis_points, self.target.axis_frames,
+            times, self.anchor, self.turn,
+        )
+        return (points[0], frames[0]) if np.ndim(t) == 0 else (points, frames)
+
+    def vertices(self, t):
+        """In-between vertices: ``(V, 3) float64`` for a scalar t, ``(T, V, 3)`` for T times.
+
+        A batch of times is one kernel launch. Raises InputError for times outside [0, 1].
+        """
+        times = check_times(t)
+        points, frames = self.axis_at(times)
+        out = interpolate_vertices(
+            points, frames, self.source.attachment, self.source.local, self.target.local, times, self.device
+        )
+        return out[0] if np.ndim(t) == 0 else out
+
+    def at(self, t):
+        """The in-between at a scalar time t as a ``trimesh.Trimesh``."""
+        if np.ndim(t) != 0:
+            raise InputError("Morph.at takes one time; use Morph.vertices for a batch")
+        return trimesh.Trimesh(self.vertices(t), np.array(self.faces), process=False)
+
+    def __repr__(self):
+        g = self.grid
+        return (f"Morph(grid=Grid({g.sections}, {g.angles}, {g.cap_rings}), V={g.vertex_count}, "
+                f"anchor={self.anchor!r}, turn={self.turn!r}, device={str(self.device)!r})")

@@ -1,0 +1,171 @@
+"""A Warp BVH over one input mesh, and the float64 work around its float32 queries.
+
+Warp meshes hold float32 points. The BVH is built on the mesh moved to its bounding-box
+centre (float32 is most precise near the origin); it only finds *which* triangle a ray or
+a point meets. Positions, distances and barycentric coordinates are then recomputed in
+float64 on that triangle, so results agree with an exact computation to float64 rounding
+and move exactly with the input under rigid motions.
+"""
+
+import numpy as np
+import warp as wp
+
+from kernels import proximity, raycast
+
+from . import constants
+from .device import resolve
+
+
+class SurfaceBVH:
+    """Warp BVH of a triangle mesh.
+
+    Parameters
+    ----------
+    vertices : (N, 3) float64
+    faces : (F, 3) int
+    device : Warp device or name, optional (None: CUDA when available, else CPU)
+    """
+
+    def __init__(self, vertices, faces, device=None):
+        self.device = resolve(device)
+        self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+        self.faces = np.ascontiguousarray(faces, dtype=np.int64)
+        lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
+        self.center = 0.5 * (lo + hi)
+        self.diagonal = float(np.linalg.norm(hi - lo))
+        self.offset = constants.RAY_OFFSET * self.diagonal
+        points = wp.array((self.vertices - self.center).astype(np.float32), dtype=wp.vec3, device=self.device)
+        indices = wp.array(self.faces.astype(np.int32).reshape(-1), dtype=wp.int32, device=self.device)
+        self.mesh = wp.Mesh(points=points, indices=indices)
+
+    def to_device(self, values, dtype):
+        """Host float64 positions, moved to the BVH's frame, as a float32 Warp array."""
+        return wp.array(np.ascontiguousarray(values, dtype=np.float32), dtype=dtype, device=self.device)
+
+    def cast_grid(self, points, frames, grid):
+        """Cast every half-line of ``grid`` in one launch; return ``face (V,) int64``, -1 for a miss.
+
+        ``points (n, 3)`` and ``frames (n, 3, 3)`` are the axis sections in world coordinates;
+        the directions are rebuilt from the frames inside the kernel.
+        """
+        face = wp.empty(grid.vertex_count, dtype=wp.int32, device=self.device)
+        dist = wp.empty(grid.vertex_count, dtype=float, device=self.device)
+        wp.launch(
+            raycast.cast_half_lines,
+            dim=grid.vertex_count,
+            inputs=[
+                self.mesh.id,
+                self.to_device(points - self.center, wp.vec3),
+                self.to_device(frames, wp.mat33),
+                grid.sections,
+                grid.angles,
+                grid.cap_rings,
+                self.offset,
+            ],
+            outputs=[face, dist],
+            device=self.device,
+        )
+        return face.numpy().astype(np.int64)
+
+    def cast(self, origins, directions):
+        """First hits of rays ``origins (K, 3)``, unit ``directions (K, 3)``: ``face (K,) int64``, -1 = miss."""
+        count = len(origins)
+        face = wp.empty(count, dtype=wp.int32, device=self.device)
+        dist = wp.empty(count, dtype=float, device=self.device)
+        wp.launch(
+            raycast.cast_rays,
+            dim=count,
+            inputs=[
+                self.mesh.id,
+                self.to_device(origins - self.center, wp.vec3),
+                self.to_device(directions, wp.vec3),
+                self.offset,
+            ],
+            outputs=[face, dist],
+            device=self.device,
+        )
+        return face.numpy().astype(np.int64)
+
+    def closest_faces(self, points):
+        """Index ``(K,) int64`` of the triangle nearest to each of ``points (K, 3)``."""
+        count = len(points)
+        face = wp.empty(count, dtype=wp.int32, device=self.device)
+        wp.launch(
+            proximity.closest_faces,
+            dim=count,
+            inputs=[self.mesh.id, self.to_device(points - self.center, wp.vec3), 1.0e30],
+            outputs=[face],
+            device=self.device,
+        )
+        return face.numpy().astype(np.int64)
+
+    def distances(self, points):
+        """Float64 distance ``(K,)`` from each point to the surface."""
+        points = np.asarray(points, dtype=np.float64)
+        face = self.closest_faces(points)
+        return point_triangle_distance(points, self.vertices[self.faces[face]])
+
+
+def intersect_faces(origins, directions, triangles):
+    """Float64 ray–plane hits on given triangles.
+
+    Parameters
+    ----------
+    origins, directions : (K, 3) float64
+    triangles : (K, 3, 3) float64, corners of the triangle each ray hit
+
+    Returns
+    -------
+    t : (K,) float64, distance along each (unit) direction
+    barycentric : (K, 3) float64, weights of the three corners, clipped to the triangle
+    """
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    normal = np.cross(b - a, c - a)
+    t = np.einsum("ij,ij->i", normal, a - origins) / np.einsum("ij,ij->i", normal, directions)
+    hit = origins + t[:, None] * directions
+    return t, barycentric_of(hit, a, b, c)
+
+
+def barycentric_of(points, a, b, c):
+    """Barycentric weights ``(K, 3)`` of points in triangles ``a, b, c (K, 3)``, clipped and renormalised."""
+    v0, v1, v2 = b - a, c - a, points - a
+    d00 = np.einsum("ij,ij->i", v0, v0)
+    d01 = np.einsum("ij,ij->i", v0, v1)
+    d11 = np.einsum("ij,ij->i", v1, v1)
+    d20 = np.einsum("ij,ij->i", v2, v0)
+    d21 = np.einsum("ij,ij->i", v2, v1)
+    denom = d00 * d11 - d01 * d01
+    denom = np.where(denom == 0.0, 1.0, denom)
+    v = (d11 * d20 - d01 * d21) / denom
+    w = (d00 * d21 - d01 * d20) / denom
+    bary = np.clip(np.stack([1.0 - v - w, v, w], axis=1), 0.0, 1.0)
+    return bary / bary.sum(axis=1, keepdims=True)
+
+
+def point_triangle_distance(points, triangles):
+    """Exact float64 distance ``(K,)`` from ``points (K, 3)`` to ``triangles (K, 3, 3)``.
+
+    The closest point is on the face, on one of its three edges, or at a corner: take the
+    face's projection when it falls inside, else the best of the three edge segments.
+    """
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    normal = np.cross(b - a, c - a)
+    area2 = np.einsum("ij,ij->i", normal, normal)
+    safe = np.where(area2 == 0.0, 1.0, area2)
+    plane = np.einsum("ij,ij->i", points - a, normal) / safe
+    proj = points - plane[:, None] * normal
+    inside = area2 > 0.0
+    for p, q in ((a, b), (b, c), (c, a)):
+        inside &= np.einsum("ij,ij->i", np.cross(q - p, proj - p), normal) >= 0.0
+    best = np.where(inside, np.linalg.norm(points - proj, axis=1), np.inf)
+    for p, q in ((a, b), (b, c), (c, a)):
+        best = np.minimum(best, _segment_distance(points, p, q))
+    return best
+
+
+def _segment_distance(points, p, q):
+    seg = q - p
+    length2 = np.einsum("ij,ij->i", seg, seg)
+    s = np.einsum("ij,ij->i", points - p, seg) / np.where(length2 == 0.0, 1.0, length2)
+    closest = p + np.clip(s, 0.0, 1.0)[:, None] * seg
+    return np.linalg.norm(points - closest, axis=1)

@@ -1,0 +1,22 @@
+"""All tolerances in one place, relative to the size of the object unless said otherwise."""
+
+#: A half-line starts this far (times the mesh's bounding-box diagonal) past its origin on
+#: the axis, so that an axis lying on a face does not hit that face at t = 0.
+RAY_OFFSET = 1e-7
+
+#: Points closer than this (times the axis's bounding-box diagonal) are duplicates.
+AXIS_DUPLICATE = 1e-12
+
+#: Two consecutive axis segments whose directions' cosine is below ``-1 + AXIS_REVERSAL``
+#: fold back on themselves: the axis reverses and has no normal plane there.
+AXIS_REVERSAL = 1e-12
+
+#: Quaternions whose cosine exceeds this are interpolated linearly, then renormalised.
+SLERP_LINEAR = 1.0 - 1e-12
+
+#: The default axis runs between these fractions of the way from the centroid to the
+#: surface along the principal direction, so both extremities stay inside the mesh.
+DEFAULT_AXIS_REACH = 0.6
+
+#: Largest grid ``sections * angles`` accepted before memory is estimated (half-lines).
+MAX_HALF_LINES = 64 * 1024 * 1024

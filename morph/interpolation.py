@@ -1,0 +1,116 @@
+"""Axis and vertex interpolation with moving frames (paper, section 4; DESIGN.md)."""
+
+import numpy as np
+import warp as wp
+
+from kernels import interpolate
+
+from . import quaternions
+from .device import resolve
+from .errors import InputError
+
+ANCHORS = ("start", "middle", "end")
+TURNS = ("short", "long")
+
+
+def anchor_section(anchor, sections):
+    """Section index of ``anchor`` ("start", "middle" or "end") on an axis of ``sections`` points."""
+    if anchor not in ANCHORS:
+        raise InputError(f"anchor must be one of {', '.join(ANCHORS)}, got {anchor!r}")
+    return {"start": 0, "middle": (sections - 1) // 2, "end": sections - 1}[anchor]
+
+
+def axis_offsets(points, frames):
+    """Local offsets ``X_i = R_{i-1}^T (γ_i - γ_{i-1})`` ``(n-1, 3)`` and relative rotations
+    ``r_i = R_{i-1}^T R_i`` as unit quaternions ``(n-1, 4)``, for i = 1..n-1."""
+    offsets = np.einsum("nji,nj->ni", frames[:-1], np.diff(points, axis=0))
+    relative = np.einsum("nji,njk->nik", frames[:-1], frames[1:])
+    return offsets, quaternions.from_matrix(relative)
+
+
+def interpolate_axis(source_points, source_frames, target_points, target_frames, times, anchor="start", turn="short"):
+    """The in-between axes at ``times``, as moving frames.
+
+    Offsets are lerped and relative rotations slerped on their shorter arc; the anchor
+    section's point is lerped and its frame slerped on the shorter arc (``turn="short"``)
+    or the longer one (``turn="long"``); the polyline is then rebuilt outward from the
+    anchor with ``γ_i = γ_{i-1} + R_{i-1} X_i`` and ``R_i = R_{i-1} r_i``.
+
+    Parameters
+    ----------
+    source_points, target_points : (n, 3) float64
+    source_frames, target_frames : (n, 3, 3) float64, tangent in column 0
+    times : (T,) float
+    anchor : "start", "middle" or "end"
+    turn : "short" or "long"
+
+    Returns
+    -------
+    points : (T, n, 3) float64
+    frames : (T, n, 3, 3) float64
+    """
+    if turn not in TURNS:
+        raise InputError(f"turn must be 'short' or 'long', got {turn!r}")
+    n = len(source_points)
+    if len(target_points) != n:
+        raise InputError(f"both axes must have the same number of sections, got {n} and {len(target_points)}")
+    times = np.asarray(times, dtype=np.float64).reshape(-1)
+    a = anchor_section(anchor, n)
+    x_a, q_a = axis_offsets(source_points, source_frames)
+    x_b, q_b = axis_offsets(target_points, target_frames)
+    w = times[:, None, None]
+    offsets = (1.0 - w) * x_a + w * x_b  # (T, n-1, 3)
+    relative = quaternions.to_matrix(quaternions.slerp(q_a, quaternions.shorter_arc(q_a, q_b), times))
+
+    anchor_a = quaternions.from_matrix(source_frames[a])
+    anchor_b = quaternions.shorter_arc(anchor_a, quaternions.from_matrix(target_frames[a]))
+    if turn == "long":
+        anchor_b = -anchor_b
+    points = np.empty((len(times), n, 3))
+    frames = np.empty((len(times), n, 3, 3))
+    points[:, a] = (1.0 - times[:, None]) * source_points[a] + times[:, None] * target_points[a]
+    frames[:, a] = quaternions.to_matrix(quaternions.slerp(anchor_a, anchor_b, times))
+    for i in range(a + 1, n):
+        points[:, i] = points[:, i - 1] + np.einsum("tij,tj->ti", frames[:, i - 1], offsets[:, i - 1])
+        frames[:, i] = frames[:, i - 1] @ relative[:, i - 1]
+    for i in range(a - 1, -1, -1):
+        frames[:, i] = frames[:, i + 1] @ np.swapaxes(relative[:, i], 1, 2)
+        points[:, i] = points[:, i + 1] - np.einsum("tij,tj->ti", frames[:, i], offsets[:, i])
+    return points, frames
+
+
+def interpolate_vertices(axis_points, axis_frames, attachment, local_source, local_target, times, device=None):
+    """Every vertex at every time, ``p(t) = γ_f(t) + R_f(t) ((1 - t) l_A + t l_B)``.
+
+    One Warp launch over (time, vertex).
+
+    Parameters
+    ----------
+    axis_points : (T, n, 3) float64 and axis_frames : (T, n, 3, 3) float64, from :func:`interpolate_axis`
+    attachment : (V,) int, section of each vertex
+    local_source, local_target : (V, 3) float64, local coordinates in each object
+    times : (T,) float64
+
+    Returns
+    -------
+    (T, V, 3) float64
+    """
+    device = resolve(device)
+    times = np.ascontiguousarray(times, dtype=np.float64).reshape(-1)
+    count = len(attachment)
+    out = wp.empty((len(times), count), dtype=wp.vec3d, device=device)
+    wp.launch(
+        interpolate.interpolate_vertices,
+        dim=(len(times), count),
+        inputs=[
+            wp.array(times, dtype=wp.float64, device=device),
+            wp.array(np.ascontiguousarray(axis_points), dtype=wp.vec3d, device=device),
+            wp.array(np.ascontiguousarray(axis_frames), dtype=wp.mat33d, device=device),
+            wp.array(np.asarray(attachment, dtype=np.int32), dtype=wp.int32, device=device),
+            wp.array(np.ascontiguousarray(local_source, dtype=np.float64), dtype=wp.vec3d, device=device),
+            wp.array(np.ascontiguousarray(local_target, dtype=np.float64), dtype=wp.vec3d, device=device),
+        ],
+        outputs=[out],
+        device=device,
+    )
+    return out.numpy().reshape(len(times), count, 3)

@@ -1,0 +1,83 @@
+"""Unit quaternions ``(w, x, y, z)`` for rotation matrices, vectorised over leading axes."""
+
+import numpy as np
+
+from . import constants
+
+
+def from_matrix(matrix):
+    """Unit quaternions ``(..., 4)`` of rotation matrices ``(..., 3, 3)`` (Shepperd's method)."""
+    m = np.asarray(matrix, dtype=np.float64)
+    shape = m.shape[:-2]
+    m = m.reshape(-1, 3, 3)
+    trace = np.trace(m, axis1=1, axis2=2)
+    diag = np.diagonal(m, axis1=1, axis2=2)
+    # Pick the largest of 4w², 4x², 4y², 4z² to divide by: that is the stable branch.
+    choice = np.argmax(np.concatenate([trace[:, None], diag], axis=1), axis=1)
+    q = np.empty((len(m), 4))
+    for c in range(4):
+        sel = choice == c
+        if not np.any(sel):
+            continue
+        r = m[sel]
+        if c == 0:
+            s = 2.0 * np.sqrt(1.0 + trace[sel])
+            q[sel] = np.stack([0.25 * s, (r[:, 2, 1] - r[:, 1, 2]) / s, (r[:, 0, 2] - r[:, 2, 0]) / s,
+                               (r[:, 1, 0] - r[:, 0, 1]) / s], axis=1)
+        else:
+            i = c - 1
+            j, k = (i + 1) % 3, (i + 2) % 3
+            s = 2.0 * np.sqrt(1.0 + r[:, i, i] - r[:, j, j] - r[:, k, k])
+            out = np.empty((len(r), 4))
+            out[:, 0] = (r[:, k, j] - r[:, j, k]) / s
+            out[:, 1 + i] = 0.25 * s
+            out[:, 1 + j] = (r[:, j, i] + r[:, i, j]) / s
+            out[:, 1 + k] = (r[:, k, i] + r[:, i, k]) / s
+            q[sel] = out
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    return q.reshape(*shape, 4)
+
+
+def to_matrix(quat):
+    """Rotation matrices ``(..., 3, 3)`` of quaternions ``(..., 4)`` (normalised first)."""
+    q = np.asarray(quat, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    out = np.empty(q.shape[:-1] + (3, 3))
+    out[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    out[..., 0, 1] = 2 * (x * y - w * z)
+    out[..., 0, 2] = 2 * (x * z + w * y)
+    out[..., 1, 0] = 2 * (x * y + w * z)
+    out[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    out[..., 1, 2] = 2 * (y * z - w * x)
+    out[..., 2, 0] = 2 * (x * z - w * y)
+    out[..., 2, 1] = 2 * (y * z + w * x)
+    out[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return out
+
+
+def slerp(q0, q1, t):
+    """Spherical interpolation ``q0 (q0⁻¹ q1)^t`` along the arc from q0 to q1 as given.
+
+    ``q0, q1 : (..., 4)``, ``t : (T,)``; returns ``(T, ..., 4)``. No sign is flipped here:
+    the caller picks the arc by the sign of ``q1``. Nearly equal quaternions are
+    interpolated linearly and renormalised.
+    """
+    q0 = np.asarray(q0, dtype=np.float64)
+    q1 = np.asarray(q1, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64).reshape((-1,) + (1,) * q0.ndim)
+    cos = np.clip(np.sum(q0 * q1, axis=-1, keepdims=True), -1.0, 1.0)
+    omega = np.arccos(cos)
+    sin = np.sin(omega)
+    near = cos > constants.SLERP_LINEAR
+    safe = np.where(near, 1.0, sin)
+    w0 = np.where(near, 1.0 - t, np.sin((1.0 - t) * omega) / safe)
+    w1 = np.where(near, t, np.sin(t * omega) / safe)
+    out = w0 * q0 + w1 * q1
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def shorter_arc(q0, q1):
+    """``q1`` with its sign chosen so that ``q0 · q1 >= 0`` (the shorter rotation)."""
+    sign = np.where(np.sum(q0 * q1, axis=-1, keepdims=True) < 0.0, -1.0, 1.0)
+    return q1 * sign

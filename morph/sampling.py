@@ -1,0 +1,212 @@
+"""Half-line sampling of a mesh around its axis (paper, section 3.1)."""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+
+from . import constants
+from .axis import Axis, as_axis
+from .bvh import SurfaceBVH, intersect_faces
+from .errors import InputError, SamplingError
+from .frames import rotation_minimizing_frames
+from .grid import SHEET_NAMES, Grid
+from .io import load_mesh
+
+
+def half_lines(points, frames, grid):
+    """Origins and unit directions ``(V, 3) float64`` of every half-line, in grid vertex order.
+
+    The same construction the sampling kernel runs in float32: cylinder ring i starts at
+    ``γ_i`` with direction ``cos θ_j e2 + sin θ_j e3``; cap rings start at an extremity with
+    ``cos α o + sin α (cos θ_j e2 + sin θ_j e3)``, ``o = -e1`` at the start, ``+e1`` at the end.
+    """
+    n, m, k = grid.sections, grid.angles, grid.cap_rings
+    theta = 2.0 * np.pi * np.arange(m) / m
+    cos, sin = np.cos(theta)[:, None], np.sin(theta)[:, None]
+
+    def radial(frame):
+        return cos * frame[:, 1] + sin * frame[:, 2]  # (m, 3)
+
+    alpha = grid.cap_polar_angles()
+    start, end = frames[0], frames[-1]
+    o_start, o_end = -start[:, 0], end[:, 0]
+    start_rings = [np.cos(a) * o_start + np.sin(a) * radial(start) for a in alpha[::-1]]
+    end_rings = [np.cos(a) * o_end + np.sin(a) * radial(end) for a in alpha]
+    cylinder = np.einsum("jc,ndc->njd", np.stack([cos[:, 0], sin[:, 0]], axis=1), frames[:, :, 1:])
+    directions = np.concatenate(
+        [o_start[None], *start_rings, cylinder.reshape(-1, 3), *end_rings, o_end[None]]
+    ).reshape(-1, 3)
+    origins = points[grid.attachment]
+    return origins, directions
+
+
+@dataclass
+class Sampling:
+    """One object sampled on a grid: the sampled mesh and how each vertex hangs on the axis.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64, the sampling vertices (first hit of each half-line)
+    faces : (F, 3) int64, triangles, counter-clockwise seen from outside
+    local : (V, 3) float64, ``R_f^T (p - γ_f)``, coordinates in the attached frame
+    attachment : (V,) int64, the section f each vertex is attached to
+    face_index : (V,) int64, the input triangle each half-line hit
+    barycentric : (V, 3) float64, the hit's weights on that triangle's corners
+    distance : (V,) float64, distance from the half-line's origin to its vertex
+    axis_points : (n, 3) float64, the sections γ_i
+    axis_frames : (n, 3, 3) float64, the frames R_i, tangent in column 0
+    grid : Grid
+    axis : Axis, the axis before resampling
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    local: np.ndarray
+    attachment: np.ndarray
+    face_index: np.ndarray
+    barycentric: np.ndarray
+    distance: np.ndarray
+    axis_points: np.ndarray
+    axis_frames: np.ndarray
+    grid: Grid
+    axis: Axis = field(repr=False)
+
+    def to_trimesh(self):
+        """The sampled mesh as a ``trimesh.Trimesh`` (vertices kept in grid order)."""
+        return trimesh.Trimesh(self.vertices.copy(), np.array(self.faces), process=False)
+
+
+def local_coordinates(vertices, attachment, points, frames):
+    """``l = R_f^T (p - γ_f)`` for every vertex: ``(V, 3) float64``."""
+    return np.einsum("vji,vj->vi", frames[attachment], vertices - points[attachment])
+
+
+def sample(mesh, axis=None, grid=None, device=None, bvh=None):
+    """Sample ``mesh`` with the half-lines of ``grid`` around ``axis``.
+
+    All half-lines of the three sheets are cast in one Warp launch, one thread per
+    half-line, against a BVH of the mesh; each hit is then recomputed in float64 on the
+    triangle it found.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh, (vertices, faces) or a mesh file path
+    axis : Axis, (m, 3) array, axis file path, or None for :func:`morph.default_axis`
+    grid : Grid, default ``Grid(7, 16, 3)``
+    device : Warp device name, default CUDA when available, else CPU
+    bvh : SurfaceBVH of this mesh, to reuse one already built
+
+    Raises
+    ------
+    InputError
+        for a malformed mesh or axis.
+    SamplingError
+        when half-lines miss the surface, or start outside a closed mesh: the message says
+        how many and where (sheet, ring, angle).
+    """
+    mesh = load_mesh(mesh)
+    grid = Grid() if grid is None else grid
+    if not isinstance(grid, Grid):
+        raise InputError(f"grid must be a morph.Grid, got {type(grid).__name__}")
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, device) if bvh is None else bvh
+    axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
+    points = axis.resample(grid.sections)
+    frames = rotation_minimizing_frames(points, axis.up)
+    face = bvh.cast_grid(points, frames, grid)
+    _raise_on_misses(face < 0, grid)
+    origins, directions = half_lines(points, frames, grid)
+    distance, barycentric = intersect_faces(origins, directions, bvh.vertices[bvh.faces[face]])
+    _raise_on_outside(mesh, face, directions, grid)
+    vertices = origins + distance[:, None] * directions
+    attachment = grid.attachment
+    return Sampling(
+        vertices=vertices,
+        faces=np.array(grid.faces),
+        local=local_coordinates(vertices, attachment, points, frames),
+        attachment=np.array(attachment),
+        face_index=face,
+        barycentric=barycentric,
+        distance=distance,
+        axis_points=points,
+        axis_frames=frames,
+        grid=grid,
+        axis=axis,
+    )
+
+
+def _describe(vertices, grid, limit=5):
+    rows = grid.locate(vertices)
+    parts = []
+    for sheet, ring, angle in rows[:limit]:
+        if sheet != 1 and ring == grid.cap_rings + 1:
+            parts.append(f"{SHEET_NAMES[sheet]} pole")
+        else:
+            parts.append(f"{SHEET_NAMES[sheet]} ring {ring} angle {angle}")
+    more = f", and {len(rows) - limit} more" if len(rows) > limit else ""
+    return ", ".join(parts) + more, rows
+
+
+def _raise_on_misses(missed, grid):
+    if not np.any(missed):
+        return
+    where, rows = _describe(np.flatnonzero(missed), grid)
+    raise SamplingError(
+        f"{int(missed.sum())} of {grid.vertex_count} half-lines missed the surface ({where}): "
+        "usually the axis leaves the object there or the mesh has holes; move the axis inside "
+        "the object or close the holes",
+        misses=rows,
+    )
+
+
+def _raise_on_outside(mesh, face, directions, grid):
+    """On a closed, consistently wound mesh a first hit that enters it means the origin is outside."""
+    if not (mesh.is_watertight and mesh.is_winding_consistent):
+        return
+    outward = np.sign(mesh.volume) or 1.0
+    facing = np.einsum("ij,ij->i", mesh.face_normals[face], directions) * outward
+    entering = facing < 0.0
+    if np.any(entering):
+        where, rows = _describe(np.flatnonzero(entering), grid)
+        raise SamplingError(
+            f"{int(entering.sum())} of {grid.vertex_count} half-lines start outside the object ({where}): "
+            "the axis leaves the object; move the axis inside it",
+            misses=rows,
+        )
+
+
+def default_axis(mesh, bvh=None):
+    """A straight axis along the mesh's principal direction through its centroid.
+
+    The centroid is the volume centroid of a closed mesh, else the area-weighted centroid
+    of the surface; the direction is the principal eigenvector of the area-weighted
+    covariance of the triangles' centroids (sign: largest component positive). From the
+    centroid, rays along both directions meet the surface at distances d- and d+; the axis
+    runs from ``c - 0.6 d- u`` to ``c + 0.6 d+ u`` so both extremities stay inside.
+
+    Raises InputError when the centroid is not inside the mesh (a ray misses or enters the
+    surface): such objects need an axis drawn by hand.
+    """
+    mesh = load_mesh(mesh)
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces) if bvh is None else bvh
+    area = mesh.area_faces
+    if mesh.is_volume:
+        center = np.asarray(mesh.center_mass, dtype=np.float64)
+    else:
+        center = (mesh.triangles_center * area[:, None]).sum(axis=0) / area.sum()
+    spread = mesh.triangles_center - center
+    cov = (spread * area[:, None]).T @ spread
+    u = np.linalg.eigh(cov)[1][:, -1]
+    u = u * np.sign(u[np.argmax(np.abs(u))])
+    origins = np.stack([center, center])
+    directions = np.stack([u, -u])
+    face = bvh.cast(origins, directions)
+    if np.any(face < 0):
+        raise InputError("cannot place a default axis: the centroid is not inside the mesh; give an axis")
+    dist, _ = intersect_faces(origins, directions, bvh.vertices[bvh.faces[face]])
+    if mesh.is_watertight and mesh.is_winding_consistent:
+        facing = np.einsum("ij,ij->i", mesh.face_normals[face], directions) * (np.sign(mesh.volume) or 1.0)
+        if np.any(facing < 0.0):
+            raise InputError("cannot place a default axis: the centroid is outside the mesh; give an axis")
+    reach = constants.DEFAULT_AXIS_REACH
+    return Axis([center - reach * dist[1] * u, center + reach * dist[0] * u])
