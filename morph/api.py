@@ -6,7 +6,7 @@ import trimesh
 from .axis import as_axis
 from .bvh import SurfaceBVH
 from .device import resolve
-from .errors import InputError
+from .errors import InputError, SamplingError
 from .grid import Grid
 from .interpolation import TURNS, anchor_section, interpolate_axis, interpolate_vertices
 from .io import load_mesh
@@ -62,11 +62,14 @@ class Morph:
         self.target = self._sample(target_mesh, target_axis, "target")
 
     def _sample(self, mesh, axis, role):
-        mesh = load_mesh(mesh)
-        bvh = SurfaceBVH(mesh.vertices, mesh.faces, self.device)
-        axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
+        """Sample one object; errors are prefixed with its role ("source" or "target")."""
         try:
+            mesh = load_mesh(mesh)
+            bvh = SurfaceBVH(mesh.vertices, mesh.faces, self.device)
+            axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
             return sample(mesh, axis, self.grid, self.device, bvh=bvh)
+        except SamplingError as exc:
+            raise SamplingError(f"{role}: {exc}", misses=exc.misses) from None
         except InputError as exc:
             raise InputError(f"{role}: {exc}") from None
 

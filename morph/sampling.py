@@ -114,10 +114,10 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None):
     points = axis.resample(grid.sections)
     frames = rotation_minimizing_frames(points, axis.up)
     face = bvh.cast_grid(points, frames, grid)
-    _raise_on_misses(face < 0, grid)
     origins, directions = half_lines(points, frames, grid)
-    distance, barycentric = intersect_faces(origins, directions, bvh.vertices[bvh.faces[face]])
     _raise_on_outside(mesh, face, directions, grid)
+    _raise_on_misses(face < 0, grid)
+    distance, barycentric = intersect_faces(origins, directions, bvh.vertices[bvh.faces[face]])
     vertices = origins + distance[:, None] * directions
     attachment = grid.attachment
     return Sampling(
@@ -135,16 +135,27 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None):
     )
 
 
-def _describe(vertices, grid, limit=5):
+def _ranges(values):
+    """``[0, 1, 2, 5]`` -> ``"0-2, 5"``."""
+    values = np.sort(values)
+    breaks = np.flatnonzero(np.diff(values) != 1)
+    starts = np.concatenate([[0], breaks + 1])
+    ends = np.concatenate([breaks, [len(values) - 1]])
+    return ", ".join(str(values[a]) if a == b else f"{values[a]}-{values[b]}" for a, b in zip(starts, ends))
+
+
+def _describe(vertices, grid, limit=6):
+    """Where half-lines are, grouped by sheet and ring: ``"end cap pole; end cap ring 3 angles 0-15"``."""
     rows = grid.locate(vertices)
-    parts = []
-    for sheet, ring, angle in rows[:limit]:
+    groups = []
+    for sheet, ring in dict.fromkeys(map(tuple, rows[:, :2])):
+        angles = rows[(rows[:, 0] == sheet) & (rows[:, 1] == ring), 2]
         if sheet != 1 and ring == grid.cap_rings + 1:
-            parts.append(f"{SHEET_NAMES[sheet]} pole")
+            groups.append(f"{SHEET_NAMES[sheet]} pole")
         else:
-            parts.append(f"{SHEET_NAMES[sheet]} ring {ring} angle {angle}")
-    more = f", and {len(rows) - limit} more" if len(rows) > limit else ""
-    return ", ".join(parts) + more, rows
+            groups.append(f"{SHEET_NAMES[sheet]} ring {ring} angle{'s' if len(angles) > 1 else ''} {_ranges(angles)}")
+    more = f"; and {len(groups) - limit} more rings" if len(groups) > limit else ""
+    return "; ".join(groups[:limit]) + more, rows
 
 
 def _raise_on_misses(missed, grid):
@@ -160,19 +171,24 @@ def _raise_on_misses(missed, grid):
 
 
 def _raise_on_outside(mesh, face, directions, grid):
-    """On a closed, consistently wound mesh a first hit that enters it means the origin is outside."""
+    """On a closed, consistently wound mesh every half-line from inside meets the surface
+    leaving it: a miss, or a first hit entering it, means its origin is outside."""
     if not (mesh.is_watertight and mesh.is_winding_consistent):
         return
     outward = np.sign(mesh.volume) or 1.0
-    facing = np.einsum("ij,ij->i", mesh.face_normals[face], directions) * outward
-    entering = facing < 0.0
-    if np.any(entering):
-        where, rows = _describe(np.flatnonzero(entering), grid)
-        raise SamplingError(
-            f"{int(entering.sum())} of {grid.vertex_count} half-lines start outside the object ({where}): "
-            "the axis leaves the object; move the axis inside it",
-            misses=rows,
-        )
+    hit = face >= 0
+    facing = np.einsum("ij,ij->i", mesh.face_normals[np.where(hit, face, 0)], directions) * outward
+    outside = ~hit | (facing < 0.0)
+    if not np.any(outside):
+        return
+    sections = np.unique(grid.attachment[outside])
+    where, rows = _describe(np.flatnonzero(outside), grid)
+    raise SamplingError(
+        f"the axis leaves the object: sections {_ranges(sections)} of 0-{grid.sections - 1} lie outside it "
+        f"({int(outside.sum())} of {grid.vertex_count} half-lines miss the surface or start outside: {where}); "
+        "move the axis inside the object",
+        misses=rows,
+    )
 
 
 def default_axis(mesh, bvh=None):

@@ -1,0 +1,64 @@
+import pathlib
+
+import numpy as np
+import pytest
+import trimesh
+import warp as wp
+
+import morph
+
+SHARED_MESHES = pathlib.Path(__file__).resolve().parents[2] / "shared" / "meshes"
+
+
+def devices():
+    """Every Warp device present: the CPU always, CUDA where a GPU is visible."""
+    morph.device.resolve()
+    return ["cpu"] + (["cuda:0"] if wp.is_cuda_available() else [])
+
+
+@pytest.fixture(params=devices())
+def device(request):
+    return request.param
+
+
+@pytest.fixture
+def shared_mesh():
+    """Path to a mesh in ../shared/meshes, skipping with the reason where it is absent."""
+
+    def get(name):
+        path = SHARED_MESHES / name
+        if not path.exists():
+            pytest.skip(f"{path} is absent: the shared test meshes are not beside this checkout")
+        return path
+
+    return get
+
+
+def random_rotation(rng):
+    q = rng.normal(size=4)
+    return morph.quaternions.to_matrix(q / np.linalg.norm(q))
+
+
+def rigid_motion(seed):
+    """A seeded ``(4, 4)`` rigid transform with a sizeable translation."""
+    rng = np.random.default_rng(seed)
+    matrix = np.eye(4)
+    matrix[:3, :3] = random_rotation(rng)
+    matrix[:3, 3] = rng.uniform(-5.0, 5.0, size=3)
+    return matrix
+
+
+def moved(mesh, matrix):
+    out = mesh.copy()
+    out.apply_transform(matrix)
+    return out
+
+
+@pytest.fixture
+def cube():
+    return trimesh.creation.box((2.0, 2.0, 2.0))
+
+
+@pytest.fixture
+def ball():
+    return trimesh.creation.icosphere(subdivisions=3, radius=1.0)

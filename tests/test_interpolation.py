@@ -1,0 +1,151 @@
+import numpy as np
+import pytest
+import trimesh
+
+import morph
+from morph import Grid, InputError, Morph, quaternions
+from morph.interpolation import axis_offsets, interpolate_axis, interpolate_vertices
+
+from conftest import moved, random_rotation, rigid_motion
+
+TIMES = np.linspace(0.0, 1.0, 11)
+
+
+@pytest.fixture(scope="module")
+def pair():
+    """A box and a cone on different, bent and oblique axes: nothing special lines up."""
+    box = trimesh.creation.box((2.0, 1.6, 2.4))
+    cone = trimesh.creation.cone(radius=1.0, height=2.0, sections=24)
+    box_axis = morph.Axis([[0.1, 0.0, -0.6], [0.0, 0.1, 0.0], [-0.1, 0.0, 0.6]], up=[1, 0, 0])
+    cone_axis = morph.Axis([[0.0, 0.05, 0.3], [0.1, 0.0, 1.0]], up=[0, 1, 0])
+    return box, cone, box_axis, cone_axis
+
+
+@pytest.fixture(scope="module")
+def box_to_cone(pair):
+    box, cone, box_axis, cone_axis = pair
+    return Morph(box, cone, box_axis, cone_axis, grid=Grid(9, 16, 3))
+
+
+def test_quaternion_round_trip():
+    rng = np.random.default_rng(0)
+    mats = np.stack([random_rotation(rng) for _ in range(200)])
+    mats[0] = np.diag([1.0, -1.0, -1.0])  # a half-turn, where w = 0
+    mats[1] = np.eye(3)
+    np.testing.assert_allclose(quaternions.to_matrix(quaternions.from_matrix(mats)), mats, atol=1e-12)
+
+
+def test_slerp_ends_and_midpoint():
+    a = quaternions.from_matrix(np.eye(3))
+    b = np.array([np.cos(0.4), np.sin(0.4), 0.0, 0.0])  # 0.8 rad about x
+    out = quaternions.slerp(a, b, [0.0, 0.5, 1.0])
+    np.testing.assert_allclose(out[0], a, atol=1e-15)
+    np.testing.assert_allclose(out[2], b, atol=1e-15)
+    np.testing.assert_allclose(out[1], [np.cos(0.2), np.sin(0.2), 0, 0], atol=1e-15)
+
+
+def test_vertices_kernel_matches_numpy(box_to_cone):
+    m = box_to_cone
+    points, frames = m.axis_at(TIMES)
+    out = interpolate_vertices(points, frames, m.source.attachment, m.source.local, m.target.local, TIMES)
+    f = m.source.attachment
+    local = (1 - TIMES)[:, None, None] * m.source.local + TIMES[:, None, None] * m.target.local
+    expected = points[:, f] + np.einsum("tvij,tvj->tvi", frames[:, f], local)
+    np.testing.assert_allclose(out, expected, rtol=0, atol=1e-13)
+
+
+def test_ends_give_back_the_two_samplings(box_to_cone):
+    m = box_to_cone
+    np.testing.assert_allclose(m.vertices(0.0), m.source.vertices, atol=1e-12)
+    np.testing.assert_allclose(m.vertices(1.0), m.target.vertices, atol=1e-12)
+    points, frames = m.axis_at([0.0, 1.0])
+    np.testing.assert_allclose(points[0], m.source.axis_points, atol=1e-12)
+    np.testing.assert_allclose(frames[1], m.target.axis_frames, atol=1e-12)
+
+
+@pytest.mark.parametrize("anchor", ["start", "middle", "end"])
+@pytest.mark.parametrize("turn", ["short", "long"])
+def test_swapping_source_and_target_maps_t_to_1_minus_t(pair, anchor, turn):
+    box, cone, box_axis, cone_axis = pair
+    grid = Grid(9, 16, 3)
+    ab = Morph(box, cone, box_axis, cone_axis, grid=grid, anchor=anchor, turn=turn)
+    ba = Morph(cone, box, cone_axis, box_axis, grid=grid, anchor=anchor, turn=turn)
+    np.testing.assert_array_equal(ab.faces, ba.faces)
+    np.testing.assert_allclose(ba.vertices(1.0 - TIMES), ab.vertices(TIMES), atol=1e-12)
+
+
+@pytest.mark.parametrize("anchor", ["start", "middle", "end"])
+def test_one_rigid_motion_moves_every_in_between(pair, anchor):
+    box, cone, box_axis, cone_axis = pair
+    grid = Grid(9, 16, 3)
+    matrix = rigid_motion(11)
+    before = Morph(box, cone, box_axis, cone_axis, grid=grid, anchor=anchor).vertices(TIMES)
+    after = Morph(moved(box, matrix), moved(cone, matrix), box_axis.transformed(matrix),
+                  cone_axis.transformed(matrix), grid=grid, anchor=anchor).vertices(TIMES)
+    np.testing.assert_allclose(after, before @ matrix[:3, :3].T + matrix[:3, 3], atol=1e-9)
+
+
+def test_opposite_parallel_axes_keep_their_length():
+    n = 9
+    z = np.linspace(-1.0, 1.0, n)
+    up = np.stack([z * 0, z * 0, z], axis=1)
+    a_points = up + [1.0, 0.0, 0.0]
+    b_points = up[::-1] - [1.0, 0.0, 0.0]
+    a_frames = morph.rotation_minimizing_frames(a_points, up=[1, 0, 0])
+    b_frames = morph.rotation_minimizing_frames(b_points, up=[1, 0, 0])
+    points, _ = interpolate_axis(a_points, a_frames, b_points, b_frames, [0.5])
+    length = np.linalg.norm(np.diff(points[0], axis=0), axis=1).sum()
+    assert length == pytest.approx(2.0, rel=1e-12)
+    # A plain lerp of the points collapses to one point.
+    assert np.ptp(0.5 * (a_points + b_points), axis=0).max() == pytest.approx(0.0)
+
+
+def test_long_turn_differs_and_still_ends_on_the_target(pair):
+    box, cone, box_axis, cone_axis = pair
+    grid = Grid(9, 16, 3)
+    short = Morph(box, cone, box_axis, cone_axis, grid=grid, turn="short")
+    long = Morph(box, cone, box_axis, cone_axis, grid=grid, turn="long")
+    mid = np.abs(long.vertices(0.5) - short.vertices(0.5)).max()
+    assert mid > 0.1
+    np.testing.assert_allclose(long.vertices(1.0), long.target.vertices, atol=1e-12)
+    np.testing.assert_allclose(long.vertices(0.0), short.vertices(0.0), atol=1e-12)
+    # The anchor frame turns through 2π minus the short angle.
+    _, fs = short.axis_at(TIMES)
+    _, fl = long.axis_at(TIMES)
+    angle = lambda f: np.arccos(np.clip((np.trace(f[0, 0].T @ f[-1, 0]) - 1) / 2, -1, 1))  # noqa: E731
+    step = lambda f: sum(np.arccos(np.clip((np.trace(f[i, 0].T @ f[i + 1, 0]) - 1) / 2, -1, 1))  # noqa: E731
+                         for i in range(len(f) - 1))
+    assert step(fs) == pytest.approx(angle(fs), abs=1e-9)
+    assert step(fl) == pytest.approx(2 * np.pi - angle(fs), abs=1e-9)
+
+
+def test_offsets_are_local():
+    rng = np.random.default_rng(5)
+    points = np.cumsum(rng.normal(size=(12, 3)), axis=0)
+    frames = morph.rotation_minimizing_frames(points)
+    x, q = axis_offsets(points, frames)
+    matrix = rigid_motion(2)
+    x2, q2 = axis_offsets(points @ matrix[:3, :3].T + matrix[:3, 3], matrix[:3, :3] @ frames)
+    np.testing.assert_allclose(x2, x, atol=1e-12)
+    np.testing.assert_allclose(np.abs(np.sum(q * q2, axis=1)), 1.0, atol=1e-12)
+
+
+def test_interpolated_frames_stay_rotations(box_to_cone):
+    _, frames = box_to_cone.axis_at(np.linspace(0, 1, 7))
+    eye = np.broadcast_to(np.eye(3), frames.shape)
+    np.testing.assert_allclose(np.swapaxes(frames, -1, -2) @ frames, eye, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(frames), 1.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("bad", [-0.1, 1.5, np.nan, [0.2, 2.0], [], "x"])
+def test_times_outside_0_1_are_refused(box_to_cone, bad):
+    with pytest.raises(InputError):
+        box_to_cone.vertices(bad)
+
+
+def test_bad_options_are_refused(pair):
+    box, cone, box_axis, cone_axis = pair
+    with pytest.raises(InputError, match="anchor"):
+        Morph(box, cone, box_axis, cone_axis, anchor="centre")
+    with pytest.raises(InputError, match="turn"):
+        Morph(box, cone, box_axis, cone_axis, turn="left")

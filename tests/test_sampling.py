@@ -1,0 +1,144 @@
+import numpy as np
+import pytest
+import trimesh
+
+import morph
+from morph import Grid, SamplingError
+from morph.metrics import surface_distance
+from morph.sampling import half_lines
+
+from conftest import moved, rigid_motion
+
+
+def brute_force_first_hits(origins, directions, triangles, offset):
+    """Float64 Möller–Trumbore of every ray against every triangle; nearest hit past ``offset``."""
+    a, b, c = (triangles[:, i][None] for i in range(3))
+    d = directions[:, None]
+    e1, e2 = b - a, c - a
+    p = np.cross(d, e2)
+    det = np.einsum("rfk,rfk->rf", np.broadcast_to(e1, p.shape), p)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / det
+        s = origins[:, None] - a
+        u = np.einsum("rfk,rfk->rf", s, p) * inv
+        q = np.cross(s, np.broadcast_to(e1, s.shape))
+        v = np.einsum("rfk,rfk->rf", np.broadcast_to(d, q.shape), q) * inv
+        t = np.einsum("rfk,rfk->rf", np.broadcast_to(e2, q.shape), q) * inv
+    ok = (np.abs(det) > 1e-300) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > offset)
+    t = np.where(ok, t, np.inf)
+    face = np.argmin(t, axis=1)
+    dist = t[np.arange(len(t)), face]
+    # How far the hit is from the triangle's border: a hit on an edge may pick either face.
+    margin = np.minimum(np.minimum(u, v), 1 - u - v)[np.arange(len(t)), face]
+    return face, dist, margin
+
+
+def small_meshes():
+    box = trimesh.creation.box((2.0, 1.6, 3.0))
+    ball = trimesh.creation.icosphere(2, radius=1.3)
+    bumpy = trimesh.creation.icosphere(2)
+    bumpy.vertices *= (1.0 + 0.15 * np.sin(3 * bumpy.vertices[:, [0]]) * np.cos(2 * bumpy.vertices[:, [1]]))
+    return {"box": box, "ball": ball, "bumpy": bumpy}
+
+
+AXES = {
+    "straight": [[0.05, -0.03, -0.4], [0.02, 0.04, 0.45]],
+    "oblique": [[-0.2, -0.1, -0.3], [0.15, 0.2, 0.35]],
+    "bent": [[0.0, 0.0, -0.35], [0.1, 0.05, 0.0], [0.0, 0.15, 0.3]],
+}
+
+
+@pytest.mark.parametrize("name", ["box", "ball", "bumpy"])
+@pytest.mark.parametrize("axis", list(AXES))
+def test_kernel_hits_equal_brute_force(name, axis, device):
+    mesh = small_meshes()[name]
+    grid = Grid(6, 13, 3)
+    s = morph.sample(mesh, AXES[axis], grid, device=device)
+    origins, directions = half_lines(s.axis_points, s.axis_frames, grid)
+    offset = morph.constants.RAY_OFFSET * np.linalg.norm(np.ptp(mesh.vertices, axis=0))
+    face, dist, margin = brute_force_first_hits(origins, directions, mesh.triangles, offset)
+    clear = margin > 1e-6
+    assert clear.mean() > 0.9
+    np.testing.assert_array_equal(s.face_index[clear], face[clear])
+    np.testing.assert_allclose(s.distance, dist, rtol=1e-9)
+    np.testing.assert_allclose(s.vertices, origins + dist[:, None] * directions, rtol=0, atol=1e-9 * dist.max())
+
+
+@pytest.mark.parametrize("name", ["box", "ball", "bumpy"])
+def test_sampling_vertices_lie_on_the_input_surface(name):
+    mesh = small_meshes()[name]
+    s = morph.sample(mesh, AXES["oblique"], Grid(9, 20, 4))
+    diag = np.linalg.norm(np.ptp(mesh.vertices, axis=0))
+    assert surface_distance(s.vertices, mesh).max() < 1e-9 * diag
+    # The barycentric weights rebuild each vertex on the triangle it hit.
+    on_face = np.einsum("vc,vcd->vd", s.barycentric, mesh.triangles[s.face_index])
+    np.testing.assert_allclose(on_face, s.vertices, atol=1e-9 * diag)
+
+
+def test_sampling_layout_and_local_coordinates(cube):
+    grid = Grid(7, 16, 3)
+    s = morph.sample(cube, [[0, 0, -0.5], [0, 0, 0.5]], grid)
+    V = grid.vertex_count
+    assert s.vertices.shape == (V, 3) and s.vertices.dtype == np.float64
+    assert s.local.shape == (V, 3) and s.attachment.shape == (V,)
+    assert s.face_index.shape == (V,) and s.barycentric.shape == (V, 3)
+    assert s.axis_points.shape == (7, 3) and s.axis_frames.shape == (7, 3, 3)
+    assert s.faces.shape == (grid.triangle_count, 3) and s.faces.dtype == np.int64
+    rebuilt = s.axis_points[s.attachment] + np.einsum("vij,vj->vi", s.axis_frames[s.attachment], s.local)
+    np.testing.assert_allclose(rebuilt, s.vertices, atol=1e-12)
+    # Cylinder vertices lie in their section's normal plane: no tangential local coordinate.
+    cyl = grid.sheet == morph.grid.CYLINDER
+    np.testing.assert_allclose(s.local[cyl, 0], 0.0, atol=1e-12)
+    tm = s.to_trimesh()
+    assert tm.is_watertight and tm.volume > 0  # faces wind outward
+    assert len(tm.vertices) == V
+
+
+def test_sampling_follows_a_rigid_motion(ball):
+    axis = morph.Axis(AXES["bent"], up=[1, 0, 0])
+    grid = Grid(8, 16, 3)
+    matrix = rigid_motion(3)
+    a = morph.sample(ball, axis, grid)
+    b = morph.sample(moved(ball, matrix), axis.transformed(matrix), grid)
+    np.testing.assert_allclose(b.vertices, a.vertices @ matrix[:3, :3].T + matrix[:3, 3], atol=1e-9)
+    np.testing.assert_allclose(b.local, a.local, atol=1e-9)
+
+
+def test_a_mesh_with_a_hole_reports_where_the_half_lines_miss(ball):
+    holed = ball.copy()
+    top = holed.triangles_center[:, 2] > 0.9
+    holed.update_faces(~top)
+    with pytest.raises(SamplingError) as info:
+        morph.sample(holed, [[0, 0, -0.3], [0, 0, 0.3]], Grid(5, 16, 3))
+    message = str(info.value)
+    assert "missed the surface" in message and "end cap pole" in message and "holes" in message
+    misses = info.value.misses
+    assert misses.shape[1] == 3 and len(misses) == int(message.split()[0])
+    assert set(misses[:, 0]) == {morph.grid.END_CAP}
+
+
+def test_an_axis_outside_the_mesh_is_reported(ball):
+    with pytest.raises(SamplingError, match="the axis leaves the object: sections 0-4 of 0-4 lie outside"):
+        morph.sample(ball, [[3, 0, 0], [3, 0, 1]], Grid(5, 8, 2))
+    # Partly outside: sections 0..2 at z <= 0.75 are inside the unit ball, 3 and 4 are not.
+    with pytest.raises(SamplingError, match="sections 3-4 of 0-4 lie outside"):
+        morph.sample(ball, [[0, 0, 0], [0, 0, 1.5]], Grid(5, 8, 2))
+
+
+def test_default_axis_is_inside_along_the_principal_direction():
+    long_box = trimesh.creation.box((1.0, 1.5, 4.0))
+    long_box.apply_transform(rigid_motion(7))
+    axis = morph.default_axis(long_box)
+    direction = np.diff(axis.points, axis=0)[0]
+    direction /= np.linalg.norm(direction)
+    long_side = rigid_motion(7)[:3, 2]
+    assert abs(abs(direction @ long_side) - 1.0) < 1e-9
+    np.testing.assert_allclose(axis.points.mean(axis=0), long_box.center_mass, atol=1e-9)
+    assert axis.length == pytest.approx(0.6 * 4.0, rel=1e-9)
+    morph.sample(long_box, axis, Grid(6, 12, 2))
+
+
+def test_default_axis_refuses_a_centroid_outside():
+    ring = trimesh.creation.torus(major_radius=2.0, minor_radius=0.5)
+    with pytest.raises(morph.InputError, match="centroid"):
+        morph.default_axis(ring)
