@@ -1,17 +1,19 @@
-"""Half-line casting against a Warp BVH mesh: one thread per half-line."""
+"""Half-line casting against a Warp BVH mesh: one thread per half-line.
+
+The BVH holds float32 points, so it only finds *which* triangle a half-line meets; the
+hit is then recomputed in float64 on that triangle, in the same thread.
+"""
 
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})
 
-START_CAP = wp.constant(0)
-CYLINDER = wp.constant(1)
-END_CAP = wp.constant(2)
+PI = wp.constant(wp.float64(3.141592653589793))
 
 
 @wp.func
-def frame_column(frame: wp.mat33, c: int):
-    return wp.vec3(frame[0, c], frame[1, c], frame[2, c])
+def frame_column(frame: wp.mat33d, c: int):
+    return wp.vec3d(frame[0, c], frame[1, c], frame[2, c])
 
 
 @wp.func
@@ -19,70 +21,106 @@ def half_line_section(vertex: int, sections: int, angles: int, cap_rings: int):
     """The section whose frame the grid vertex is attached to (DESIGN.md, attachment)."""
     if vertex == 0:
         return 0
-    rings = sections + 2 * cap_rings
-    if vertex == rings * angles + 1:
+    if vertex == (sections + 2 * cap_rings) * angles + 1:
         return sections - 1
-    ring = (vertex - 1) / angles - cap_rings
-    return wp.clamp(ring, 0, sections - 1)
+    return wp.clamp((vertex - 1) / angles - cap_rings, 0, sections - 1)
 
 
 @wp.func
-def half_line_direction(vertex: int, frames: wp.array(dtype=wp.mat33), sections: int, angles: int, cap_rings: int):
+def half_line_direction(vertex: int, frames: wp.array(dtype=wp.mat33d), sections: int, angles: int, cap_rings: int):
     """Unit direction of the grid vertex's half-line, from the frames (DESIGN.md, Conventions)."""
     rings = sections + 2 * cap_rings
-    ring = rings  # end pole
+    ring = rings  # the end pole
     j = 0
     if vertex == 0:
         ring = -1
     elif vertex <= rings * angles:
         ring = (vertex - 1) / angles
         j = (vertex - 1) - ring * angles
-    theta = 2.0 * wp.pi * float(j) / float(angles)
+    theta = wp.float64(2.0) * PI * wp.float64(j) / wp.float64(angles)
     if ring >= cap_rings and ring < cap_rings + sections:
         frame = frames[ring - cap_rings]
         return wp.cos(theta) * frame_column(frame, 1) + wp.sin(theta) * frame_column(frame, 2)
-    # A cap: polar angle alpha from the outward direction o; the pole has alpha = 0.
-    level = 0
+    # A cap ring l = 1..k has polar angle (π/2)(1 - l/(k+1)) from the outward direction; the pole l = k+1.
+    level = cap_rings + 1
     frame = frames[0]
     outward = -frame_column(frame, 0)
-    if ring < cap_rings:
-        level = cap_rings - ring  # pole side first: ring 0 is l = k
-        if ring < 0:
-            level = cap_rings + 1
-    else:
-        level = ring - cap_rings - sections + 1
-        if ring == rings:
-            level = cap_rings + 1
+    if ring >= 0 and ring < cap_rings:
+        level = cap_rings - ring  # the start cap lists its rings from the pole side
+    if ring >= cap_rings + sections:
         frame = frames[sections - 1]
         outward = frame_column(frame, 0)
-    alpha = 0.5 * wp.pi * (1.0 - float(level) / float(cap_rings + 1))
+        if ring < rings:
+            level = ring - cap_rings - sections + 1
+    alpha = wp.float64(0.5) * PI * (wp.float64(1.0) - wp.float64(level) / wp.float64(cap_rings + 1))
     radial = wp.cos(theta) * frame_column(frame, 1) + wp.sin(theta) * frame_column(frame, 2)
     return wp.cos(alpha) * outward + wp.sin(alpha) * radial
 
 
+@wp.func
+def clip_barycentric(b: wp.vec3d):
+    """Weights clipped to the triangle and renormalised (hits on an edge may fall a hair outside)."""
+    zero = wp.float64(0.0)
+    c = wp.vec3d(wp.max(b[0], zero), wp.max(b[1], zero), wp.max(b[2], zero))
+    return c / (c[0] + c[1] + c[2])
+
+
 @wp.kernel
-def cast_half_lines(
+def sample_half_lines(
     mesh: wp.uint64,
-    points: wp.array(dtype=wp.vec3),
-    frames: wp.array(dtype=wp.mat33),
+    center: wp.vec3d,
+    points: wp.array(dtype=wp.vec3d),
+    frames: wp.array(dtype=wp.mat33d),
+    vertices: wp.array(dtype=wp.vec3d),
+    triangles: wp.array(dtype=wp.vec3i),
     sections: int,
     angles: int,
     cap_rings: int,
     offset: float,
     out_face: wp.array(dtype=wp.int32),
-    out_t: wp.array(dtype=float),
+    out_distance: wp.array(dtype=wp.float64),
+    out_barycentric: wp.array(dtype=wp.vec3d),
+    out_position: wp.array(dtype=wp.vec3d),
+    out_local: wp.array(dtype=wp.vec3d),
+    out_facing: wp.array(dtype=wp.float64),
 ):
-    """First hit of every grid half-line past ``offset``; ``out_face = -1`` for a miss."""
+    """Sample every grid half-line: its first hit past ``offset``, recomputed in float64.
+
+    ``out_face = -1`` marks a miss. ``out_facing`` is the dot product of the hit triangle's
+    (unnormalised) normal with the direction: positive where the half-line leaves the surface.
+    """
     vertex = wp.tid()
-    origin = points[half_line_section(vertex, sections, angles, cap_rings)]
+    section = half_line_section(vertex, sections, angles, cap_rings)
+    origin = points[section]
     direction = half_line_direction(vertex, frames, sections, angles, cap_rings)
-    hit = wp.mesh_query_ray(mesh, origin + offset * direction, direction, 1.0e30)
-    if hit.result:
-        out_face[vertex] = hit.face
-        out_t[vertex] = hit.t + offset
-    else:
+    start = wp.vec3(origin - center)
+    dir32 = wp.normalize(wp.vec3(direction))
+    hit = wp.mesh_query_ray(mesh, start + offset * dir32, dir32, 1.0e30)
+    if not hit.result:
         out_face[vertex] = -1
-        out_t[vertex] = 0.0
+        out_distance[vertex] = wp.float64(0.0)
+        out_barycentric[vertex] = wp.vec3d()
+        out_position[vertex] = origin
+        out_local[vertex] = wp.vec3d()
+        out_facing[vertex] = wp.float64(0.0)
+        return
+    tri = triangles[hit.face]
+    a = vertices[tri[0]]
+    b = vertices[tri[1]]
+    c = vertices[tri[2]]
+    normal = wp.cross(b - a, c - a)
+    dist = wp.dot(normal, a - origin) / wp.dot(normal, direction)
+    p = origin + dist * direction
+    # Barycentric weights of p from the sub-triangle areas, signed by the normal.
+    area = wp.dot(normal, normal)
+    wb = wp.dot(wp.cross(p - a, c - a), normal) / area
+    wc = wp.dot(wp.cross(b - a, p - a), normal) / area
+    out_face[vertex] = hit.face
+    out_distance[vertex] = dist
+    out_barycentric[vertex] = clip_barycentric(wp.vec3d(wp.float64(1.0) - wb - wc, wb, wc))
+    out_position[vertex] = p
+    out_local[vertex] = wp.transpose(frames[section]) * (p - origin)
+    out_facing[vertex] = wp.dot(normal, direction)
 
 
 @wp.kernel
@@ -92,15 +130,12 @@ def cast_rays(
     directions: wp.array(dtype=wp.vec3),
     offset: float,
     out_face: wp.array(dtype=wp.int32),
-    out_t: wp.array(dtype=float),
 ):
-    """First hit of arbitrary rays (unit directions) past ``offset``; ``out_face = -1`` for a miss."""
+    """Triangle first hit by each ray (unit directions) past ``offset``; -1 for a miss."""
     i = wp.tid()
     direction = directions[i]
     hit = wp.mesh_query_ray(mesh, origins[i] + offset * direction, direction, 1.0e30)
     if hit.result:
         out_face[i] = hit.face
-        out_t[i] = hit.t + offset
     else:
         out_face[i] = -1
-        out_t[i] = 0.0

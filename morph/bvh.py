@@ -37,41 +37,60 @@ class SurfaceBVH:
         points = wp.array((self.vertices - self.center).astype(np.float32), dtype=wp.vec3, device=self.device)
         indices = wp.array(self.faces.astype(np.int32).reshape(-1), dtype=wp.int32, device=self.device)
         self.mesh = wp.Mesh(points=points, indices=indices)
+        # Float64 copies for the exact recomputation of hits on the device.
+        self.vertices_f64 = wp.array(self.vertices, dtype=wp.vec3d, device=self.device)
+        self.triangles = wp.array(self.faces.astype(np.int32), dtype=wp.vec3i, device=self.device)
 
     def to_device(self, values, dtype):
         """Host float64 positions, moved to the BVH's frame, as a float32 Warp array."""
         return wp.array(np.ascontiguousarray(values, dtype=np.float32), dtype=dtype, device=self.device)
 
-    def cast_grid(self, points, frames, grid):
-        """Cast every half-line of ``grid`` in one launch; return ``face (V,) int64``, -1 for a miss.
+    def sample_grid(self, points, frames, grid):
+        """Sample every half-line of ``grid`` in one launch, one thread per half-line.
 
-        ``points (n, 3)`` and ``frames (n, 3, 3)`` are the axis sections in world coordinates;
-        the directions are rebuilt from the frames inside the kernel.
+        ``points (n, 3)`` and ``frames (n, 3, 3)`` are the axis sections in world
+        coordinates; the directions are built from the frames inside the kernel.
+
+        Returns a dict of numpy arrays over the V grid vertices: ``face (V,) int64`` (-1 for a
+        miss), ``distance (V,)``, ``barycentric (V, 3)``, ``vertices (V, 3)``, ``local (V, 3)``
+        and ``facing (V,)`` (positive where the half-line leaves the surface), all float64.
         """
-        face = wp.empty(grid.vertex_count, dtype=wp.int32, device=self.device)
-        dist = wp.empty(grid.vertex_count, dtype=float, device=self.device)
+        count = grid.vertex_count
+        dev = self.device
+        out = {
+            "face": wp.empty(count, dtype=wp.int32, device=dev),
+            "distance": wp.empty(count, dtype=wp.float64, device=dev),
+            "barycentric": wp.empty(count, dtype=wp.vec3d, device=dev),
+            "vertices": wp.empty(count, dtype=wp.vec3d, device=dev),
+            "local": wp.empty(count, dtype=wp.vec3d, device=dev),
+            "facing": wp.empty(count, dtype=wp.float64, device=dev),
+        }
         wp.launch(
-            raycast.cast_half_lines,
-            dim=grid.vertex_count,
+            raycast.sample_half_lines,
+            dim=count,
             inputs=[
                 self.mesh.id,
-                self.to_device(points - self.center, wp.vec3),
-                self.to_device(frames, wp.mat33),
+                wp.vec3d(*self.center),
+                wp.array(np.ascontiguousarray(points, dtype=np.float64), dtype=wp.vec3d, device=dev),
+                wp.array(np.ascontiguousarray(frames, dtype=np.float64), dtype=wp.mat33d, device=dev),
+                self.vertices_f64,
+                self.triangles,
                 grid.sections,
                 grid.angles,
                 grid.cap_rings,
                 self.offset,
             ],
-            outputs=[face, dist],
-            device=self.device,
+            outputs=list(out.values()),
+            device=dev,
         )
-        return face.numpy().astype(np.int64)
+        result = {name: array.numpy() for name, array in out.items()}
+        result["face"] = result["face"].astype(np.int64)
+        return result
 
     def cast(self, origins, directions):
         """First hits of rays ``origins (K, 3)``, unit ``directions (K, 3)``: ``face (K,) int64``, -1 = miss."""
         count = len(origins)
         face = wp.empty(count, dtype=wp.int32, device=self.device)
-        dist = wp.empty(count, dtype=float, device=self.device)
         wp.launch(
             raycast.cast_rays,
             dim=count,
@@ -81,7 +100,7 @@ class SurfaceBVH:
                 self.to_device(directions, wp.vec3),
                 self.offset,
             ],
-            outputs=[face, dist],
+            outputs=[face],
             device=self.device,
         )
         return face.numpy().astype(np.int64)
@@ -106,40 +125,12 @@ class SurfaceBVH:
         return point_triangle_distance(points, self.vertices[self.faces[face]])
 
 
-def intersect_faces(origins, directions, triangles):
-    """Float64 ray–plane hits on given triangles.
-
-    Parameters
-    ----------
-    origins, directions : (K, 3) float64
-    triangles : (K, 3, 3) float64, corners of the triangle each ray hit
-
-    Returns
-    -------
-    t : (K,) float64, distance along each (unit) direction
-    barycentric : (K, 3) float64, weights of the three corners, clipped to the triangle
-    """
+def ray_plane_distance(origins, directions, triangles):
+    """Float64 distance ``(K,)`` along unit ``directions (K, 3)`` from ``origins (K, 3)`` to the
+    planes of ``triangles (K, 3, 3)``."""
     a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
     normal = np.cross(b - a, c - a)
-    t = np.einsum("ij,ij->i", normal, a - origins) / np.einsum("ij,ij->i", normal, directions)
-    hit = origins + t[:, None] * directions
-    return t, barycentric_of(hit, a, b, c)
-
-
-def barycentric_of(points, a, b, c):
-    """Barycentric weights ``(K, 3)`` of points in triangles ``a, b, c (K, 3)``, clipped and renormalised."""
-    v0, v1, v2 = b - a, c - a, points - a
-    d00 = np.einsum("ij,ij->i", v0, v0)
-    d01 = np.einsum("ij,ij->i", v0, v1)
-    d11 = np.einsum("ij,ij->i", v1, v1)
-    d20 = np.einsum("ij,ij->i", v2, v0)
-    d21 = np.einsum("ij,ij->i", v2, v1)
-    denom = d00 * d11 - d01 * d01
-    denom = np.where(denom == 0.0, 1.0, denom)
-    v = (d11 * d20 - d01 * d21) / denom
-    w = (d00 * d21 - d01 * d20) / denom
-    bary = np.clip(np.stack([1.0 - v - w, v, w], axis=1), 0.0, 1.0)
-    return bary / bary.sum(axis=1, keepdims=True)
+    return np.einsum("ij,ij->i", normal, a - origins) / np.einsum("ij,ij->i", normal, directions)
 
 
 def point_triangle_distance(points, triangles):

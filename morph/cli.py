@@ -208,7 +208,10 @@ COMMANDS = {"demo": cmd_demo, "run": cmd_run, "info": cmd_info}
 def main(argv=None):
     """Entry point of the ``morph`` console script; returns the exit status."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, or a bad invocation already reported in one line
+        return exc.code
     try:
         _init_warp(getattr(args, "device", None), args.verbose)
         return COMMANDS[args.command](args)

@@ -7,7 +7,7 @@ import trimesh
 
 from . import constants
 from .axis import Axis, as_axis
-from .bvh import SurfaceBVH, intersect_faces
+from .bvh import SurfaceBVH, ray_plane_distance
 from .errors import InputError, SamplingError
 from .frames import rotation_minimizing_frames
 from .grid import SHEET_NAMES, Grid
@@ -86,8 +86,8 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None):
     """Sample ``mesh`` with the half-lines of ``grid`` around ``axis``.
 
     All half-lines of the three sheets are cast in one Warp launch, one thread per
-    half-line, against a BVH of the mesh; each hit is then recomputed in float64 on the
-    triangle it found.
+    half-line, against a BVH of the mesh; the same thread recomputes its hit in float64
+    on the triangle it found, with its local coordinates.
 
     Parameters
     ----------
@@ -113,21 +113,17 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None):
     axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
     points = axis.resample(grid.sections)
     frames = rotation_minimizing_frames(points, axis.up)
-    face = bvh.cast_grid(points, frames, grid)
-    origins, directions = half_lines(points, frames, grid)
-    _raise_on_outside(mesh, face, directions, grid)
-    _raise_on_misses(face < 0, grid)
-    distance, barycentric = intersect_faces(origins, directions, bvh.vertices[bvh.faces[face]])
-    vertices = origins + distance[:, None] * directions
-    attachment = grid.attachment
+    hits = bvh.sample_grid(points, frames, grid)
+    _raise_on_outside(mesh, hits, grid)
+    _raise_on_misses(hits["face"] < 0, grid)
     return Sampling(
-        vertices=vertices,
+        vertices=hits["vertices"],
         faces=np.array(grid.faces),
-        local=local_coordinates(vertices, attachment, points, frames),
-        attachment=np.array(attachment),
-        face_index=face,
-        barycentric=barycentric,
-        distance=distance,
+        local=hits["local"],
+        attachment=np.array(grid.attachment),
+        face_index=hits["face"],
+        barycentric=hits["barycentric"],
+        distance=hits["distance"],
         axis_points=points,
         axis_frames=frames,
         grid=grid,
@@ -170,15 +166,13 @@ def _raise_on_misses(missed, grid):
     )
 
 
-def _raise_on_outside(mesh, face, directions, grid):
+def _raise_on_outside(mesh, hits, grid):
     """On a closed, consistently wound mesh every half-line from inside meets the surface
     leaving it: a miss, or a first hit entering it, means its origin is outside."""
     if not (mesh.is_watertight and mesh.is_winding_consistent):
         return
     outward = np.sign(mesh.volume) or 1.0
-    hit = face >= 0
-    facing = np.einsum("ij,ij->i", mesh.face_normals[np.where(hit, face, 0)], directions) * outward
-    outside = ~hit | (facing < 0.0)
+    outside = (hits["face"] < 0) | (hits["facing"] * outward < 0.0)
     if not np.any(outside):
         return
     sections = np.unique(grid.attachment[outside])
@@ -219,7 +213,7 @@ def default_axis(mesh, bvh=None):
     face = bvh.cast(origins, directions)
     if np.any(face < 0):
         raise InputError("cannot place a default axis: the centroid is not inside the mesh; give an axis")
-    dist, _ = intersect_faces(origins, directions, bvh.vertices[bvh.faces[face]])
+    dist = ray_plane_distance(origins, directions, bvh.vertices[bvh.faces[face]])
     if mesh.is_watertight and mesh.is_winding_consistent:
         facing = np.einsum("ij,ij->i", mesh.face_normals[face], directions) * (np.sign(mesh.volume) or 1.0)
         if np.any(facing < 0.0):

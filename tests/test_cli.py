@@ -1,0 +1,108 @@
+import json
+import os
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+from morph.cli import main
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def assert_one_line_error(code, err, *words):
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("morph: error: "), err
+    assert "Traceback" not in err
+    for word in words:
+        assert word in lines[0]
+
+
+def test_demo_writes_the_in_betweens(tmp_path, capsys):
+    out = tmp_path / "demo"
+    code, stdout, _ = run(capsys, "demo", "--out", str(out), "--frames", "3", "--quiet")
+    assert code == 0
+    files = sorted(p.name for p in out.iterdir())
+    assert files == ["frame_0000.ply", "frame_0001.ply", "frame_0002.ply", "manifest.json"]
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert [f["t"] for f in manifest["frames"]] == [0.0, 0.5, 1.0]
+    assert manifest["grid"] == {"sections": 7, "angles": 16, "cap_rings": 3}
+    first, last = (trimesh.load(out / f, process=False) for f in ("frame_0000.ply", "frame_0002.ply"))
+    assert len(first.vertices) == 16 * (7 + 6) + 2
+    np.testing.assert_array_equal(first.faces, last.faces)
+    assert first.is_watertight and first.volume > 0
+    # The source is the cube (extent 2 on every side), the target the cone (2 tall, 2 wide).
+    np.testing.assert_allclose(np.ptp(first.vertices, axis=0), [2, 2, 2], atol=0.05)
+    assert not np.allclose(first.vertices, last.vertices)
+
+
+def test_run_with_axis_files_and_formats(tmp_path, capsys):
+    box = trimesh.creation.box((2, 2, 2))
+    ball = trimesh.creation.icosphere(3)
+    box.export(tmp_path / "box.stl")
+    ball.export(tmp_path / "ball.off")
+    (tmp_path / "axis.json").write_text(json.dumps({"points": [[0, 0, -0.4], [0, 0, 0.4]]}))
+    code, stdout, _ = run(capsys, "run", str(tmp_path / "box.stl"), str(tmp_path / "ball.off"),
+                          "--source-axis", str(tmp_path / "axis.json"), "--target-axis", str(tmp_path / "axis.json"),
+                          "--sections", "5", "--angles", "12", "--cap-rings", "2", "--frames", "4",
+                          "--format", "obj", "--out", str(tmp_path / "out"))
+    assert code == 0
+    assert "wrote 4 in-betweens (110 vertices" in stdout
+    assert len(list((tmp_path / "out").glob("frame_*.obj"))) == 4
+
+
+def test_info_reports_vertices_misses_and_fidelity(tmp_path, capsys):
+    trimesh.creation.icosphere(3).export(tmp_path / "ball.ply")
+    code, stdout, _ = run(capsys, "info", str(tmp_path / "ball.ply"), "--sections", "8", "--angles", "16",
+                          "--cap-rings", "3")
+    assert code == 0
+    table = dict(re.split(r"\s{2,}", line.strip(), maxsplit=1) for line in stdout.strip().splitlines())
+    assert table["sampling vertices"] == "226"
+    assert table["misses"] == "0"
+    hausdorff = float(re.search(r"Hausdorff ([0-9.e-]+)", table["fidelity (/ diagonal)"]).group(1))
+    assert 0 < hausdorff < 0.05
+
+
+def test_missing_file_is_one_line_and_status_2(tmp_path, capsys):
+    code, _, err = run(capsys, "run", str(tmp_path / "nope.obj"), str(tmp_path / "nope2.obj"), "--out", str(tmp_path))
+    assert_one_line_error(code, err, "mesh file not found", "nope.obj")
+
+
+def test_malformed_axis_json_is_one_line_and_status_2(tmp_path, capsys):
+    trimesh.creation.icosphere(2).export(tmp_path / "ball.ply")
+    (tmp_path / "axis.json").write_text('{"points": [[0, 0, 0], [0, 0]]}')
+    code, _, err = run(capsys, "run", str(tmp_path / "ball.ply"), str(tmp_path / "ball.ply"),
+                       "--source-axis", str(tmp_path / "axis.json"), "--out", str(tmp_path / "o"))
+    assert_one_line_error(code, err, "axis file", "axis.json")
+
+
+def test_axis_outside_the_mesh_is_one_line_and_status_2(tmp_path, capsys):
+    trimesh.creation.icosphere(2).export(tmp_path / "ball.ply")
+    (tmp_path / "axis.json").write_text('{"points": [[3, 0, 0], [3, 0, 1]]}')
+    code, _, err = run(capsys, "run", str(tmp_path / "ball.ply"), str(tmp_path / "ball.ply"),
+                       "--target-axis", str(tmp_path / "axis.json"), "--out", str(tmp_path / "o"))
+    assert_one_line_error(code, err, "target:", "the axis leaves the object")
+    assert not (tmp_path / "o").exists()
+
+
+def test_bad_arguments_are_one_line(capsys):
+    code, _, err = run(capsys, "demo", "--sections", "many")
+    assert_one_line_error(code, err, "--sections")
+    code, _, err = run(capsys, "demo", "--sections", "1")
+    assert_one_line_error(code, err, "sections must be at least 2")
+
+
+def test_the_console_script_runs_as_a_module(tmp_path):
+    env = dict(os.environ)
+    result = subprocess.run([sys.executable, "-m", "morph", "info", str(tmp_path / "missing.ply")],
+                            capture_output=True, text=True, env=env, timeout=120)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [f"morph: error: mesh file not found: {tmp_path / 'missing.ply'}"]
