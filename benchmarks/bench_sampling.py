@@ -1,0 +1,177 @@
+"""Half-lines per second of ``morph.sample`` against trimesh + embreex on the same half-lines.
+
+    python benchmarks/bench_sampling.py [--quick] [--json PATH] [--repeat K]
+
+Test meshes are deformed icospheres (1280 to 1310720 faces, ``common.deformed_icosphere``)
+around a straight axis along z. For every mesh and grid, both sides start from the same
+axis and grid:
+
+- Warp: ``morph.sample(mesh, axis, grid, bvh=bvh)`` with the BVH built beforehand, i.e.
+  resampling, frames, the casting kernel and the float64 work on the hit triangles.
+- embree: the same resampling and frames, ``morph.sampling.half_lines`` to build the
+  half-lines, then ``RayMeshIntersector.intersects_location(..., multiple_hits=False)``
+  with the intersector's scene built beforehand.
+
+Both BVH builds are timed separately (``SurfaceBVH(vertices, faces)`` against creating the
+intersector and committing its scene with one ray). Two more columns time the bare
+traversal on the prebuilt half-lines, triangle indices only: ``warp cast``
+(``SurfaceBVH.cast``) and ``embree first`` (``intersects_first``); set against the full
+times they show how much of each side is host work. Hit counts and the largest distance
+between the two sides' hit points are printed as a sanity check; they are not timed.
+"""
+
+import argparse
+import sys
+
+import numpy as np
+
+import common
+import morph
+from morph.bvh import SurfaceBVH
+from morph.device import resolve
+from morph.sampling import half_lines
+
+#: Icosphere subdivisions of the test meshes: 1280, 5120, 20480, 81920, 327680, 1310720 faces.
+SUBDIVISIONS = (3, 4, 5, 6, 7, 8)
+#: ``(sections, angles)`` of the grids; cap rings are ``angles // 8``.
+GRIDS = ((64, 128), (128, 256), (256, 512), (512, 1024))
+
+COLUMNS = [
+    ("faces", "faces", "d"),
+    ("grid", "grid n x m + k", "s"),
+    ("half_lines", "half-lines", "d"),
+    ("warp_bvh_s", "warp BVH s", ".4f"),
+    ("embree_bvh_s", "embree BVH s", ".4f"),
+    ("warp_s", "warp s", ".4f"),
+    ("warp_cast_s", "warp cast s", ".4f"),
+    ("embree_s", "embree s", ".4f"),
+    ("embree_first_s", "embree first s", ".4f"),
+    ("warp_rate", "warp half-lines/s", ".3g"),
+    ("embree_rate", "embree half-lines/s", ".3g"),
+    ("ratio", "embree/warp", ".2f"),
+    ("hits_warp", "hits warp", "d"),
+    ("hits_embree", "hits embree", "d"),
+    ("max_distance", "max hit distance", ".1e"),
+]
+
+
+def grid_for(sections, angles):
+    return morph.Grid(sections, angles, angles // 8)
+
+
+def embree_intersector(mesh):
+    """A trimesh + embreex intersector with its scene built and committed."""
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+    intersector = RayMeshIntersector(mesh)
+    # The scene is built lazily and committed on its first query.
+    intersector.intersects_first(np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]]))
+    return intersector
+
+
+def embree_first_hits(intersector, axis, grid):
+    """First hits of the grid's half-lines by embree: ``(locations (H, 3), index_ray (H,), index_tri (H,))``."""
+    points = axis.resample(grid.sections)
+    frames = morph.rotation_minimizing_frames(points, axis.up)
+    origins, directions = half_lines(points, frames, grid)
+    return intersector.intersects_location(origins, directions, multiple_hits=False)
+
+
+def compare(sampling, locations, index_ray, index_tri):
+    """Hit counts of both sides and how far apart their hit points are (float64 units)."""
+    same = sampling.face_index[index_ray] == index_tri
+    gap = np.linalg.norm(sampling.vertices[index_ray] - locations, axis=1)
+    return {
+        "hits_warp": int(np.count_nonzero(sampling.face_index >= 0)),
+        "hits_embree": int(len(index_ray)),
+        "same_face_fraction": float(same.mean()) if len(same) else 1.0,
+        "max_distance": float(gap.max()) if len(gap) else 0.0,
+    }
+
+
+def run_mesh(subdivisions, grids, repeat, device):
+    """Records for one test mesh over every grid."""
+    mesh = common.deformed_icosphere(subdivisions)
+    axis = common.straight_axis()
+    warp_bvh = common.measure(lambda: SurfaceBVH(mesh.vertices, mesh.faces, device), repeat, device=device)
+    embree_bvh = common.measure(lambda: embree_intersector(mesh), repeat)
+    bvh, intersector = warp_bvh["result"], embree_bvh["result"]
+    records = []
+    for sections, angles in grids:
+        grid = grid_for(sections, angles)
+        warp = common.measure(
+            lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh), repeat, device=device
+        )
+        sampling = warp["result"]
+        embree = common.measure(lambda: embree_first_hits(intersector, axis, grid), repeat)
+        origins, directions = half_lines(sampling.axis_points, sampling.axis_frames, grid)
+        cast = common.measure(lambda: bvh.cast(origins, directions), repeat, device=device)
+        first = common.measure(lambda: intersector.intersects_first(origins, directions), repeat)
+        count = grid.vertex_count
+        record = {
+            "faces": int(len(mesh.faces)),
+            "subdivisions": subdivisions,
+            "grid": common.grid_label(grid),
+            "sections": grid.sections,
+            "angles": grid.angles,
+            "cap_rings": grid.cap_rings,
+            "half_lines": count,
+            "warp_bvh_s": warp_bvh["best"],
+            "warp_bvh_median_s": warp_bvh["median"],
+            "embree_bvh_s": embree_bvh["best"],
+            "embree_bvh_median_s": embree_bvh["median"],
+            "warp_s": warp["best"],
+            "warp_median_s": warp["median"],
+            "warp_cast_s": cast["best"],
+            "warp_cast_median_s": cast["median"],
+            "embree_s": embree["best"],
+            "embree_median_s": embree["median"],
+            "embree_first_s": first["best"],
+            "embree_first_median_s": first["median"],
+            "warp_rate": count / warp["best"],
+            "embree_rate": count / embree["best"],
+            "ratio": embree["best"] / warp["best"],
+            **compare(sampling, *embree["result"]),
+            "cast_agrees": bool(np.array_equal(cast["result"] >= 0, first["result"] >= 0)),
+        }
+        records.append(record)
+        print(
+            f"  {record['faces']} faces, grid {record['grid']}: warp {record['warp_s']:.4f} s, "
+            f"embree {record['embree_s']:.4f} s",
+            file=sys.stderr,
+            flush=True,
+        )
+    return records
+
+
+def parse_args(argv):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="only the smallest mesh and grid (a few seconds)")
+    parser.add_argument("--json", metavar="PATH", help="write the machine and the raw records to PATH")
+    parser.add_argument("--repeat", type=int, default=5, help="timed runs per measurement, after one warm-up")
+    parser.add_argument("--subdivisions", type=int, nargs="+", choices=range(1, 10), metavar="S",
+                        help=f"icosphere subdivisions to run (default {' '.join(map(str, SUBDIVISIONS))})")
+    parser.add_argument("--device", default=None, help="Warp device (default: CUDA when available, else CPU)")
+    return parser.parse_args(argv)
+
+
+def main(argv=None):
+    """Run the benchmark, print the machine line and a Markdown table; return the records."""
+    args = parse_args(argv)
+    device = resolve(args.device)
+    subdivisions = SUBDIVISIONS[:1] if args.quick else tuple(args.subdivisions or SUBDIVISIONS)
+    grids = GRIDS[:1] if args.quick else GRIDS
+    info = common.machine(device)
+    print(common.machine_line(info))
+    records = []
+    for s in subdivisions:
+        records.extend(run_mesh(s, grids, args.repeat, device))
+    print()
+    print(common.markdown_table(records, COLUMNS))
+    if args.json:
+        common.write_json(args.json, info, records)
+    return records
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,130 @@
+"""Shared helpers of the benchmark scripts: machine line, timing, tables, test meshes.
+
+The scripts import this module as ``common``: run them as ``python benchmarks/bench_X.py``,
+which puts this folder first on the module search path.
+"""
+
+import json
+import os
+import platform
+import statistics
+import time
+from importlib import metadata
+
+import numpy as np
+import trimesh
+import warp as wp
+
+import morph
+from morph.device import resolve
+
+
+def cpu_model():
+    """The CPU's model name from /proc/cpuinfo, else what ``platform`` reports."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _version(package):
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return "absent"
+
+
+def machine(device=None):
+    """What the numbers were measured on, as a dict of strings and ints."""
+    dev = resolve(device)
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except AttributeError:
+        usable = os.cpu_count()
+    return {
+        "cpu": cpu_model(),
+        "cores": usable,
+        "warp_device": f"{dev.alias} ({dev.name})",
+        "python": platform.python_version(),
+        "warp": wp.config.version,
+        "numpy": np.__version__,
+        "trimesh": trimesh.__version__,
+        "embreex": _version("embreex"),
+    }
+
+
+def machine_line(info):
+    return (
+        f"machine: {info['cpu']}, {info['cores']} cores; Warp device {info['warp_device']}; "
+        f"python {info['python']}, warp {info['warp']}, numpy {info['numpy']}, "
+        f"trimesh {info['trimesh']}, embreex {info['embreex']}"
+    )
+
+
+def measure(fn, repeat=3, warmup=1, device=None):
+    """Time ``fn()`` with ``time.perf_counter``.
+
+    ``warmup`` calls run first and are not timed, so Warp's kernel compilation and
+    trimesh's cached properties are out of the numbers. When ``device`` is given, the
+    device is synchronised before the clock starts and before it stops, so queued
+    launches are counted where they run.
+
+    Returns
+    -------
+    dict with ``best`` and ``median`` seconds, ``runs`` (every timed run), and ``result``,
+    the return value of the last call.
+    """
+    result = None
+    for _ in range(warmup):
+        result = None
+        result = fn()
+    runs = []
+    for _ in range(max(1, repeat)):
+        result = None  # free the last result first, so runs do not hold two outputs at once
+        if device is not None:
+            wp.synchronize_device(device)
+        start = time.perf_counter()
+        result = fn()
+        if device is not None:
+            wp.synchronize_device(device)
+        runs.append(time.perf_counter() - start)
+    return {"best": min(runs), "median": statistics.median(runs), "runs": runs, "result": result}
+
+
+def markdown_table(records, columns):
+    """A Markdown table of ``records`` (dicts); ``columns`` is a list of ``(key, header, format)``."""
+    head = "| " + " | ".join(h for _, h, _ in columns) + " |"
+    rule = "| " + " | ".join("---:" for _ in columns) + " |"
+    rows = ["| " + " | ".join(format(r[key], fmt) for key, _, fmt in columns) + " |" for r in records]
+    return "\n".join([head, rule, *rows])
+
+
+def write_json(path, machine_info, records):
+    """Write ``{"machine": ..., "records": [...]}`` to ``path``."""
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump({"machine": machine_info, "records": records}, fh, indent=1)
+
+
+def deformed_icosphere(subdivisions):
+    """A deformed icosphere of ``20 * 4**subdivisions`` faces, about 2 units across.
+
+    The unit icosphere is scaled radially by ``1 + 0.2 sin(3x) cos(2y)``, so it is not a
+    sphere (no half-line is a symmetry line) yet stays star-shaped around :func:`straight_axis`.
+    """
+    mesh = trimesh.creation.icosphere(subdivisions=subdivisions)
+    v = mesh.vertices
+    scale = 1.0 + 0.2 * np.sin(3.0 * v[:, 0]) * np.cos(2.0 * v[:, 1])
+    return trimesh.Trimesh(v * scale[:, None], mesh.faces, process=False)
+
+
+def straight_axis(half_length=0.4):
+    """A straight axis along z, from ``z = -half_length`` to ``+half_length``."""
+    return morph.Axis([[0.0, 0.0, -half_length], [0.0, 0.0, half_length]])
+
+
+def grid_label(grid):
+    return f"{grid.sections}x{grid.angles}+{grid.cap_rings}"

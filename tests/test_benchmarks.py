@@ -1,0 +1,73 @@
+"""Smoke tests of the benchmark scripts at their smallest size: they run, write their records,
+and the Warp and reference sides agree. Nothing here asserts on time beyond it being positive."""
+
+import importlib.util
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+BENCHMARKS = ROOT / "benchmarks"
+
+
+def run_quick(script, tmp_path):
+    """Run ``benchmarks/<script> --quick --json`` in a fresh interpreter; return (stdout, json data)."""
+    out = tmp_path / "records.json"
+    # The child finds ``morph`` whether or not the project is installed.
+    path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
+    proc = subprocess.run(
+        [sys.executable, str(BENCHMARKS / script), "--quick", "--repeat", "1", "--json", str(out)],
+        capture_output=True, text=True, timeout=120, cwd=tmp_path, env={**os.environ, "PYTHONPATH": path},
+    )
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout, json.loads(out.read_text(encoding="utf-8"))
+
+
+def check_common(stdout, data, keys):
+    assert stdout.startswith("machine: ")
+    assert "| ---: |" in stdout
+    for key in ("cpu", "cores", "warp_device", "warp", "numpy", "trimesh", "embreex"):
+        assert key in data["machine"]
+    records = data["records"]
+    assert len(records) == 1
+    record = records[0]
+    assert keys <= set(record)
+    for key in keys:
+        if key.endswith("_s"):
+            assert record[key] > 0.0, key
+    return record
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("embreex") is None, reason="embreex is not installed (pip install embreex)"
+)
+def test_bench_sampling_quick(tmp_path):
+    stdout, data = run_quick("bench_sampling.py", tmp_path)
+    keys = {
+        "faces", "grid", "half_lines", "warp_bvh_s", "embree_bvh_s", "warp_s", "warp_cast_s", "embree_s",
+        "embree_first_s", "warp_rate", "embree_rate", "ratio", "hits_warp", "hits_embree", "max_distance",
+    }
+    record = check_common(stdout, data, keys)
+    assert record["faces"] == 1280
+    assert record["half_lines"] == 128 * (64 + 2 * 16) + 2  # V = m (n + 2k) + 2
+    assert record["hits_warp"] == record["hits_embree"] == record["half_lines"]
+    assert record["max_distance"] < 1e-9
+    assert record["ratio"] > 0.0
+    assert record["cast_agrees"] is True
+
+
+def test_bench_interpolation_quick(tmp_path):
+    stdout, data = run_quick("bench_interpolation.py", tmp_path)
+    keys = {
+        "vertices", "times", "axis_s", "warp_kernel_s", "warp_s", "numpy_kernel_s", "numpy_s",
+        "warp_rate", "numpy_rate", "ratio", "kernel_ratio", "max_difference", "agree",
+    }
+    record = check_common(stdout, data, keys)
+    assert record["vertices"] == 1002
+    assert record["times"] == 120
+    assert record["max_difference"] <= 1e-9
+    assert record["agree"] is True
