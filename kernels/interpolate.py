@@ -13,10 +13,15 @@ def interpolate_vertices(
     attachment: wp.array(dtype=wp.int32),
     local_source: wp.array(dtype=wp.vec3d),
     local_target: wp.array(dtype=wp.vec3d),
+    first_vertex: int,
     out_vertices: wp.array2d(dtype=wp.vec3d),
 ):
-    """``p(t) = γ_f(t) + R_f(t) ((1 - t) l_A + t l_B)`` for every time and vertex."""
-    i, v = wp.tid()
+    """``p(t) = γ_f(t) + R_f(t) ((1 - t) l_A + t l_B)`` for time i and vertex ``first_vertex + j``.
+
+    The time-indexed arrays may be slices of a larger batch; ``out_vertices`` holds every vertex.
+    """
+    i, j = wp.tid()
+    v = first_vertex + j
     t = times[i]
     f = attachment[v]
     local = (wp.float64(1.0) - t) * local_source[v] + t * local_target[v]

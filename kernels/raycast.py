@@ -77,6 +77,7 @@ def sample_half_lines(
     angles: int,
     cap_rings: int,
     offset: float,
+    first: int,
     out_face: wp.array(dtype=wp.int32),
     out_distance: wp.array(dtype=wp.float64),
     out_barycentric: wp.array(dtype=wp.vec3d),
@@ -84,12 +85,12 @@ def sample_half_lines(
     out_local: wp.array(dtype=wp.vec3d),
     out_facing: wp.array(dtype=wp.float64),
 ):
-    """Sample every grid half-line: its first hit past ``offset``, recomputed in float64.
+    """Sample grid half-lines ``first + tid``: the first hit past ``offset``, recomputed in float64.
 
     ``out_face = -1`` marks a miss. ``out_facing`` is the dot product of the hit triangle's
     (unnormalised) normal with the direction: positive where the half-line leaves the surface.
     """
-    vertex = wp.tid()
+    vertex = first + wp.tid()
     section = half_line_section(vertex, sections, angles, cap_rings)
     origin = points[section]
     direction = half_line_direction(vertex, frames, sections, angles, cap_rings)

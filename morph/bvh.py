@@ -13,7 +13,7 @@ import warp as wp
 from kernels import proximity, raycast
 
 from . import constants
-from .device import resolve
+from .device import launch_split, resolve
 
 
 class SurfaceBVH:
@@ -65,24 +65,24 @@ class SurfaceBVH:
             "local": wp.empty(count, dtype=wp.vec3d, device=dev),
             "facing": wp.empty(count, dtype=wp.float64, device=dev),
         }
-        wp.launch(
-            raycast.sample_half_lines,
-            dim=count,
-            inputs=[
-                self.mesh.id,
-                wp.vec3d(*self.center),
-                wp.array(np.ascontiguousarray(points, dtype=np.float64), dtype=wp.vec3d, device=dev),
-                wp.array(np.ascontiguousarray(frames, dtype=np.float64), dtype=wp.mat33d, device=dev),
-                self.vertices_f64,
-                self.triangles,
-                grid.sections,
-                grid.angles,
-                grid.cap_rings,
-                self.offset,
-            ],
-            outputs=list(out.values()),
-            device=dev,
-        )
+        inputs = [
+            self.mesh.id,
+            wp.vec3d(*self.center),
+            wp.array(np.ascontiguousarray(points, dtype=np.float64), dtype=wp.vec3d, device=dev),
+            wp.array(np.ascontiguousarray(frames, dtype=np.float64), dtype=wp.mat33d, device=dev),
+            self.vertices_f64,
+            self.triangles,
+            grid.sections,
+            grid.angles,
+            grid.cap_rings,
+            self.offset,
+        ]
+
+        def launch_range(start, stop):
+            wp.launch(raycast.sample_half_lines, dim=stop - start, inputs=[*inputs, start],
+                      outputs=list(out.values()), device=dev)
+
+        launch_split(raycast.sample_half_lines, count, launch_range, dev)
         result = {name: array.numpy() for name, array in out.items()}
         result["face"] = result["face"].astype(np.int64)
         return result

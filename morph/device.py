@@ -1,14 +1,22 @@
-"""Warp start-up and device choice, in one place."""
+"""Warp start-up, device choice and launching over every CPU core, in one place."""
 
 import functools
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import warp as wp
 
 from .errors import InputError
 
-
 # Warp's start-up banner and per-module compile lines are noise to users of a library.
 wp.config.log_level = wp.LOG_ERROR
+
+#: Below this many items a CPU launch is not split: thread start-up would cost more.
+MIN_ITEMS_PER_THREAD = 8192
+
+_threads = {"count": None, "pool": None}
+_lock = threading.Lock()
 
 
 @functools.lru_cache(maxsize=None)
@@ -29,3 +37,48 @@ def resolve(device=None):
         return wp.get_device(device)
     except (RuntimeError, ValueError) as exc:
         raise InputError(f"unknown or unavailable device {device!r}: {exc}; use 'cpu' or None") from None
+
+
+def cpu_threads():
+    """How many CPU threads a CPU launch is split over (default: the cores this process may use)."""
+    if _threads["count"] is None:
+        _threads["count"] = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return _threads["count"]
+
+
+def set_cpu_threads(count):
+    """Split CPU launches over ``count`` threads (1 runs each launch on one thread, as Warp does)."""
+    if int(count) < 1:
+        raise InputError(f"CPU threads must be at least 1, got {count}")
+    with _lock:
+        _threads["count"] = int(count)
+        if _threads["pool"] is not None:
+            _threads["pool"].shutdown()
+            _threads["pool"] = None
+
+
+def _pool():
+    with _lock:
+        if _threads["pool"] is None:
+            _threads["pool"] = ThreadPoolExecutor(cpu_threads(), thread_name_prefix="morph-cpu")
+        return _threads["pool"]
+
+
+def launch_split(kernel, count, launch_range, device, items_per_unit=1):
+    """Run ``launch_range(start, stop)`` over ``[0, count)``: once on a GPU, or in contiguous
+    ranges on every CPU thread. ``items_per_unit`` is how many threads of the kernel one unit
+    of ``count`` stands for (e.g. the vertices of one time), to judge whether splitting pays.
+
+    Warp runs a CPU launch on one thread; its native call releases the GIL, so ranges
+    launched from a thread pool run on all cores. Each output item is written by exactly
+    one range, so the result does not depend on the split.
+    """
+    threads = min(cpu_threads(), count, max(1, count * items_per_unit // MIN_ITEMS_PER_THREAD))
+    if device.is_cuda or threads == 1:
+        launch_range(0, count)
+        return
+    wp.load_module(kernel.module, device=device)  # compile once, before the threads race to
+    bounds = [count * k // threads for k in range(threads + 1)]
+    futures = [_pool().submit(launch_range, a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+    for future in futures:
+        future.result()

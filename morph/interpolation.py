@@ -6,7 +6,7 @@ import warp as wp
 from kernels import interpolate
 
 from . import quaternions
-from .device import resolve
+from .device import cpu_threads, launch_split, resolve
 from .errors import InputError
 
 ANCHORS = ("start", "middle", "end")
@@ -82,7 +82,8 @@ def interpolate_axis(source_points, source_frames, target_points, target_frames,
 def interpolate_vertices(axis_points, axis_frames, attachment, local_source, local_target, times, device=None):
     """Every vertex at every time, ``p(t) = γ_f(t) + R_f(t) ((1 - t) l_A + t l_B)``.
 
-    One Warp launch over (time, vertex).
+    One Warp launch over (time, vertex), one thread each; on the CPU the batch is split
+    into one launch per core (see :func:`morph.device.launch_split`).
 
     Parameters
     ----------
@@ -97,20 +98,30 @@ def interpolate_vertices(axis_points, axis_frames, attachment, local_source, loc
     """
     device = resolve(device)
     times = np.ascontiguousarray(times, dtype=np.float64).reshape(-1)
-    count = len(attachment)
-    out = wp.empty((len(times), count), dtype=wp.vec3d, device=device)
-    wp.launch(
-        interpolate.interpolate_vertices,
-        dim=(len(times), count),
-        inputs=[
-            wp.array(times, dtype=wp.float64, device=device),
-            wp.array(np.ascontiguousarray(axis_points), dtype=wp.vec3d, device=device),
-            wp.array(np.ascontiguousarray(axis_frames), dtype=wp.mat33d, device=device),
-            wp.array(np.asarray(attachment, dtype=np.int32), dtype=wp.int32, device=device),
-            wp.array(np.ascontiguousarray(local_source, dtype=np.float64), dtype=wp.vec3d, device=device),
-            wp.array(np.ascontiguousarray(local_target, dtype=np.float64), dtype=wp.vec3d, device=device),
-        ],
-        outputs=[out],
-        device=device,
-    )
-    return out.numpy().reshape(len(times), count, 3)
+    count, frames = len(attachment), len(times)
+    out = wp.empty((frames, count), dtype=wp.vec3d, device=device)
+    by_time = [
+        wp.array(times, dtype=wp.float64, device=device),
+        wp.array(np.ascontiguousarray(axis_points, dtype=np.float64), dtype=wp.vec3d, device=device),
+        wp.array(np.ascontiguousarray(axis_frames, dtype=np.float64), dtype=wp.mat33d, device=device),
+    ]
+    by_vertex = [
+        wp.array(np.asarray(attachment, dtype=np.int32), dtype=wp.int32, device=device),
+        wp.array(np.ascontiguousarray(local_source, dtype=np.float64), dtype=wp.vec3d, device=device),
+        wp.array(np.ascontiguousarray(local_target, dtype=np.float64), dtype=wp.vec3d, device=device),
+    ]
+    kernel = interpolate.interpolate_vertices
+
+    def times_range(a, b):
+        wp.launch(kernel, dim=(b - a, count), inputs=[*(x[a:b] for x in by_time), *by_vertex, 0],
+                  outputs=[out[a:b]], device=device)
+
+    def vertices_range(a, b):
+        wp.launch(kernel, dim=(frames, b - a), inputs=[*by_time, *by_vertex, a], outputs=[out], device=device)
+
+    # Split the batch by times where there are enough of them, else by vertices.
+    if frames >= cpu_threads():
+        launch_split(kernel, frames, times_range, device, items_per_unit=count)
+    else:
+        launch_split(kernel, count, vertices_range, device, items_per_unit=frames)
+    return out.numpy().reshape(frames, count, 3)

@@ -1,0 +1,46 @@
+import numpy as np
+import pytest
+import trimesh
+
+import morph
+from morph import Grid, InputError
+from morph.device import cpu_threads, set_cpu_threads
+
+
+@pytest.fixture
+def restore_threads():
+    before = cpu_threads()
+    yield
+    set_cpu_threads(before)
+
+
+@pytest.mark.parametrize("threads", [2, 3, 5])
+def test_splitting_cpu_launches_does_not_change_a_bit(restore_threads, monkeypatch, threads):
+    # Split even small launches, so sampling and both interpolation splits are exercised.
+    monkeypatch.setattr(morph.device, "MIN_ITEMS_PER_THREAD", 64)
+    ball = trimesh.creation.icosphere(3)
+    box = trimesh.creation.box((1.8, 1.8, 1.8))
+    axis = [[0, 0, -0.3], [0.05, 0, 0.3]]
+    grid = Grid(12, 40, 4)
+    times = np.linspace(0, 1, 7)
+
+    def run():
+        m = morph.Morph(ball, box, axis, axis, grid=grid, device="cpu")
+        return m.source.vertices, m.source.local, m.vertices(times), m.vertices(0.3)
+
+    set_cpu_threads(1)
+    single = run()
+    set_cpu_threads(threads)
+    split = run()
+    for a, b in zip(single, split):
+        assert a.tobytes() == b.tobytes()
+
+
+def test_thread_count_is_checked(restore_threads):
+    with pytest.raises(InputError, match="at least 1"):
+        set_cpu_threads(0)
+
+
+def test_unknown_device_is_an_input_error():
+    with pytest.raises(InputError, match="device"):
+        morph.device.resolve("tpu:7")
