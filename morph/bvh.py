@@ -154,6 +154,48 @@ def point_triangle_distance(points, triangles):
     return best
 
 
+def closest_point_barycentric(points, triangles):
+    """Closest points on ``triangles (K, 3, 3)`` to ``points (K, 3)`` and their barycentric
+    weights ``(K, 3)`` (Ericson, Real-Time Collision Detection, 5.1.5), float64."""
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    ab, ac, ap = b - a, c - a, points - a
+    dot = lambda x, y: np.einsum("ij,ij->i", x, y)  # noqa: E731
+    d1, d2 = dot(ab, ap), dot(ac, ap)
+    bp, cp = points - b, points - c
+    d3, d4 = dot(ab, bp), dot(ac, bp)
+    d5, d6 = dot(ab, cp), dot(ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = va + vb + vc
+        v = np.where(denom != 0.0, vb / denom, 0.0)
+        w = np.where(denom != 0.0, vc / denom, 0.0)
+        weights = np.stack([1.0 - v - w, v, w], axis=1)  # inside the face
+        t_ab = np.clip(d1 / (d1 - d3), 0.0, 1.0)
+        t_ac = np.clip(d2 / (d2 - d6), 0.0, 1.0)
+        t_bc = np.clip((d4 - d3) / ((d4 - d3) + (d5 - d6)), 0.0, 1.0)
+    edge_ab = np.stack([1.0 - t_ab, t_ab, 0.0 * t_ab], axis=1)
+    edge_ac = np.stack([1.0 - t_ac, 0.0 * t_ac, t_ac], axis=1)
+    edge_bc = np.stack([0.0 * t_bc, 1.0 - t_bc, t_bc], axis=1)
+    cases = [
+        ((d1 <= 0) & (d2 <= 0), np.array([1.0, 0.0, 0.0])),
+        ((d3 >= 0) & (d4 <= d3), np.array([0.0, 1.0, 0.0])),
+        ((d6 >= 0) & (d5 <= d6), np.array([0.0, 0.0, 1.0])),
+        ((vc <= 0) & (d1 >= 0) & (d3 <= 0), edge_ab),
+        ((vb <= 0) & (d2 >= 0) & (d6 <= 0), edge_ac),
+        ((va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0), edge_bc),
+    ]
+    done = np.zeros(len(points), dtype=bool)
+    for mask, value in cases:
+        pick = mask & ~done
+        weights[pick] = value if value.ndim == 1 else value[pick]
+        done |= pick
+    weights = np.nan_to_num(weights)
+    closest = np.einsum("kc,kcd->kd", weights, triangles)
+    return closest, weights
+
+
 def _segment_distance(points, p, q):
     seg = q - p
     length2 = np.einsum("ij,ij->i", seg, seg)

@@ -20,3 +20,9 @@ DEFAULT_AXIS_REACH = 0.6
 
 #: Largest grid ``sections * angles`` accepted before memory is estimated (half-lines).
 MAX_HALF_LINES = 64 * 1024 * 1024
+
+#: Default dihedral threshold, degrees between the two face normals, for a sharp edge.
+SHARP_ANGLE = 30.0
+
+#: Default angle defect, radians, above which a vertex on no sharp edge is a conic apex.
+CONIC_DEFECT = 0.5

@@ -1,0 +1,140 @@
+"""Sharp edges and conic points of a polyhedral object (paper, section 3.2.1)."""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import constants
+from .errors import InputError
+from .io import load_mesh
+
+
+@dataclass
+class Features:
+    """The salient features of one mesh, in priority order (later items win a contested vertex).
+
+    Attributes
+    ----------
+    points : (N, 3) float64, positions the indices below refer to (the mesh's vertices)
+    sharp_edges : (E, 2) int64, vertex index pairs
+    chains : list of (L_c,) int64 arrays, sharp edges joined into polylines of vertex
+        indices; a closed chain repeats its first vertex at the end
+    conic_points : (C,) int64, vertex indices of corners and apices
+    """
+
+    points: np.ndarray
+    sharp_edges: np.ndarray
+    chains: list = field(default_factory=list)
+    conic_points: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    @property
+    def chain_lengths(self):
+        """``(len(chains),) float64`` length of each chain, in the mesh's units."""
+        return np.array([np.linalg.norm(np.diff(self.points[c], axis=0), axis=1).sum() for c in self.chains])
+
+    @classmethod
+    def from_lists(cls, mesh, sharp_edges=(), conic_points=()):
+        """Features given by hand: sharp edges ``(E, 2)`` and conic points ``(C,)`` as vertex
+        indices of ``mesh``, in priority order. Raises InputError for out-of-range indices."""
+        mesh = load_mesh(mesh)
+        edges = np.asarray(sharp_edges, dtype=np.int64).reshape(-1, 2)
+        conic = np.asarray(conic_points, dtype=np.int64).reshape(-1)
+        for name, idx in (("sharp edge", edges), ("conic point", conic)):
+            if idx.size and (idx.min() < 0 or idx.max() >= len(mesh.vertices)):
+                raise InputError(f"{name} indices must lie in [0, {len(mesh.vertices) - 1}], "
+                                 f"found {idx.min()}..{idx.max()}")
+        if len(edges) and np.any(edges[:, 0] == edges[:, 1]):
+            raise InputError("a sharp edge joins a vertex to itself; give pairs of distinct vertices")
+        points = np.asarray(mesh.vertices, dtype=np.float64)
+        return cls(points, edges, join_chains(edges), conic)
+
+
+def join_chains(edges):
+    """Join edges ``(E, 2)`` into polylines, split where the edges do not meet in pairs.
+
+    Chains run between vertices of degree other than 2; loops of degree-2 vertices become
+    closed chains starting at their lowest vertex index. The order is deterministic: by
+    first edge in ``edges``.
+    """
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    if len(edges) == 0:
+        return []
+    degree = np.bincount(edges.ravel())
+    incident = {}
+    for e, (a, b) in enumerate(edges.tolist()):
+        incident.setdefault(a, []).append(e)
+        incident.setdefault(b, []).append(e)
+    used = np.zeros(len(edges), dtype=bool)
+    chains = []
+
+    def walk(start, e):
+        chain = [start]
+        vertex = start
+        while True:
+            used[e] = True
+            a, b = edges[e]
+            vertex = b if a == vertex else a
+            chain.append(vertex)
+            if degree[vertex] != 2 or vertex == start:
+                return chain
+            e = next((f for f in incident[vertex] if not used[f]), None)
+            if e is None:
+                return chain
+
+    # Open chains from their ends (and from junctions), in the order of the edges given.
+    for e in range(len(edges)):
+        if used[e]:
+            continue
+        a, b = edges[e]
+        if degree[a] != 2 or degree[b] != 2:
+            start = a if degree[a] != 2 else b
+            chains.append(np.array(walk(start, e), dtype=np.int64))
+    for e in range(len(edges)):
+        if not used[e]:
+            start = int(min(edges[e]))
+            first = min(f for f in incident[start] if not used[f])
+            chains.append(np.array(walk(start, first), dtype=np.int64))
+    return chains
+
+
+def detect_features(mesh, angle=constants.SHARP_ANGLE, defect=constants.CONIC_DEFECT):
+    """Detect sharp edges, their chains, and conic points.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh, (vertices, faces) or a mesh file
+    angle : float, degrees: an edge is sharp where its two faces' normals differ by more
+        (boundary edges are never sharp)
+    defect : float, radians: a vertex on no sharp edge is a (smooth) apex where its angle
+        defect, 2π minus the sum of its corner angles, exceeds this
+
+    Returns
+    -------
+    Features
+        Conic points are the vertices where sharp edges do not meet in pairs (one, three or
+        more) and the smooth apices, in vertex order. Chains are ordered by increasing
+        length, so that where two claim one sampling vertex the longer one wins.
+    """
+    mesh = load_mesh(mesh)
+    if not 0.0 < angle < 180.0:
+        raise InputError(f"the sharp-edge angle must lie in (0, 180) degrees, got {angle}")
+    sharp = mesh.face_adjacency_angles > np.radians(angle)
+    edges = np.sort(mesh.face_adjacency_edges[sharp], axis=1).astype(np.int64)
+    edges = edges[np.lexsort((edges[:, 1], edges[:, 0]))]
+    degree = np.bincount(edges.ravel(), minlength=len(mesh.vertices))
+    corners = (degree > 0) & (degree != 2)
+    apices = (degree == 0) & (mesh.vertex_defects > defect) & _interior_vertices(mesh)
+    points = np.asarray(mesh.vertices, dtype=np.float64)
+    chains = join_chains(edges)
+    lengths = [np.linalg.norm(np.diff(points[c], axis=0), axis=1).sum() for c in chains]
+    chains = [chains[i] for i in np.argsort(lengths, kind="stable")]
+    return Features(points, edges, chains, np.flatnonzero(corners | apices).astype(np.int64))
+
+
+def _interior_vertices(mesh):
+    """``(N,) bool``: vertices on no boundary edge (their angle defect is meaningful)."""
+    edges = np.sort(mesh.edges, axis=1)
+    unique, counts = np.unique(edges, axis=0, return_counts=True)
+    boundary = np.zeros(len(mesh.vertices), dtype=bool)
+    boundary[unique[counts == 1].ravel()] = True
+    return ~boundary

@@ -1,0 +1,114 @@
+"""Locating points in the sampling's parameter space (paper, section 3.1: features are
+"localized w.r.t. the parametrization induced by the axis").
+
+The three sheets share one lattice: a *ring coordinate* ρ and the angle θ. Ring r of the
+grid (DESIGN.md vertex order) sits at ρ = r, the start pole at ρ = -1 and the end pole at
+ρ = rings; on the cylinder ρ = k + s with s the section index, on the caps the polar
+angle α maps linearly onto ρ between the rings α_l. A grid vertex's *deformation zone* is
+the cell ``|ρ - r| <= 1/2``, ``|θ - θ_j| <= π/m`` (the poles: ``ρ < -1/2`` and
+``ρ > rings - 1/2``).
+
+A point is located through the plain sampled mesh, which realises this parametrization: the
+point's nearest point on the sampled mesh lies in one grid triangle, and its barycentric
+weights there interpolate the corners' lattice coordinates. So sampling vertices map
+exactly to their own (r, θ_j), the map is continuous across the θ seam, the cap/cylinder
+rings and the poles, and it stays well defined where the normal planes of a curved,
+discretised axis cross inside the object (where a closest-point-on-the-axis rule is not).
+"""
+
+import numpy as np
+
+from .bvh import SurfaceBVH, closest_point_barycentric
+
+#: Points within this many cells of a zone boundary go to the upper zone, so that a
+#: feature lying exactly on a boundary (common on CAD models) is assigned consistently.
+BOUNDARY_BIAS = 1e-9
+
+
+class ParameterMap:
+    """Maps 3D points to lattice coordinates (ρ, θ) and to the grid vertex whose zone holds them.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64, the plain (unadjusted) sampling vertices
+    grid : Grid
+    device : Warp device for the sampled mesh's BVH
+    """
+
+    def __init__(self, vertices, grid, device=None):
+        self.grid = grid
+        self.faces = np.array(grid.faces)
+        self.bvh = SurfaceBVH(vertices, self.faces, device)
+        self.corners = self._corner_lattice()
+
+    def _corner_lattice(self):
+        """``(F, 3, 2)`` (ρ, θ in angle cells) of each triangle's corners, θ unwrapped per triangle."""
+        g = self.grid
+        ring = g.vertex_ring[self.faces].astype(np.float64)
+        cell = g.vertex_angle[self.faces].astype(np.float64)
+        on_ring = (ring >= 0) & (ring < g.rings)
+        # Across the θ seam a triangle has corners at m-1 and 0: lift the 0s to m.
+        top = np.where(on_ring, cell, -np.inf).max(axis=1, keepdims=True)
+        cell = np.where(on_ring & (top - cell > g.angles / 2), cell + g.angles, cell)
+        # A pole has no angle: give it the mean of its triangle's other corners.
+        ring_mean = np.where(on_ring, cell, 0.0).sum(axis=1, keepdims=True) / np.maximum(on_ring.sum(1, keepdims=True), 1)
+        cell = np.where(on_ring, cell, ring_mean)
+        return np.stack([ring, cell], axis=2)
+
+    def locate(self, p):
+        """``(rho (K,), theta (K,))`` of points ``p (K, 3)``; θ in radians, in [0, 2π)."""
+        p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
+        face = self.bvh.closest_faces(p)
+        _, weights = closest_point_barycentric(p, self.bvh.vertices[self.faces[face]])
+        lattice = np.einsum("kc,kcl->kl", weights, self.corners[face])
+        theta = np.mod(lattice[:, 1], self.grid.angles) * (2.0 * np.pi / self.grid.angles)
+        return lattice[:, 0], theta
+
+    def cells(self, rho, theta):
+        """Integer lattice cells ``(ring (K,), angle (K,))``: ring -1 / ``rings`` are the poles
+        (their angle is 0)."""
+        g = self.grid
+        ring = np.floor(np.asarray(rho) + 0.5 + BOUNDARY_BIAS).astype(np.int64)
+        ring = np.clip(ring, -1, g.rings)
+        angle = np.mod(np.floor(np.asarray(theta) * g.angles / (2.0 * np.pi) + 0.5 + BOUNDARY_BIAS), g.angles)
+        angle = np.where((ring < 0) | (ring >= g.rings), 0, angle).astype(np.int64)
+        return ring, angle
+
+    def zone(self, p):
+        """Grid vertex ``(K,) int64`` whose deformation zone holds each point of ``p (K, 3)``."""
+        return self.vertex_of(*self.cells(*self.locate(p)))
+
+    def vertex_of(self, ring, angle):
+        """Grid vertex index of lattice cells (poles included)."""
+        g = self.grid
+        return np.where(ring < 0, 0, np.where(ring >= g.rings, g.vertex_count - 1, 1 + ring * g.angles + angle))
+
+
+def neighbours(grid, a, b):
+    """``(kind (K,) int8)`` of vertex pairs: 0 same, 1 grid edge, 2 quad diagonal, 3 neither."""
+    ra, rb = grid.vertex_ring[a], grid.vertex_ring[b]
+    ja, jb = grid.vertex_angle[a], grid.vertex_angle[b]
+    dj = np.abs(ja - jb)
+    dj = np.minimum(dj, grid.angles - dj)
+    dr = np.abs(ra - rb)
+    pole = (ra < 0) | (ra >= grid.rings) | (rb < 0) | (rb >= grid.rings)
+    kind = np.full(len(ra), 3, dtype=np.int8)
+    kind[(dr == 1) & pole] = 1
+    kind[~pole & (((dr == 1) & (dj == 0)) | ((dr == 0) & (dj == 1)))] = 1
+    kind[~pole & (dr == 1) & (dj == 1)] = 2
+    kind[a == b] = 0
+    return kind
+
+
+def diagonal_of(grid, a, b):
+    """For diagonal-neighbour vertex pairs: the quad index ``(K,)`` and which diagonal
+    ``(K,) int8``: 1 is ``(r,j)–(r+1,j+1)``, 2 is ``(r,j+1)–(r+1,j)``."""
+    ra, rb = grid.vertex_ring[a], grid.vertex_ring[b]
+    ja, jb = grid.vertex_angle[a], grid.vertex_angle[b]
+    swap = ra > rb
+    ra, rb = np.where(swap, rb, ra), np.where(swap, ra, rb)
+    ja, jb = np.where(swap, jb, ja), np.where(swap, ja, jb)
+    m = grid.angles
+    rising = np.mod(jb - ja, m) == 1  # the upper vertex is one angle further: (r,j)–(r+1,j+1)
+    low_j = np.where(rising, ja, jb)
+    return ra * m + low_j, np.where(rising, 1, 2).astype(np.int8)
