@@ -5,6 +5,7 @@ from . import metrics, shapes
 from .api import Morph
 from .axis import Axis
 from .errors import InputError, MorphError, SamplingError
+from .features import Features, detect_features
 from .frames import rotation_minimizing_frames
 from .grid import Grid
 from .interpolation import interpolate_axis, interpolate_vertices
@@ -12,6 +13,7 @@ from .sampling import Sampling, default_axis, sample
 
 __all__ = [
     "Axis",
+    "Features",
     "Grid",
     "InputError",
     "Morph",
@@ -19,6 +21,7 @@ __all__ = [
     "Sampling",
     "SamplingError",
     "default_axis",
+    "detect_features",
     "interpolate_axis",
     "interpolate_vertices",
     "metrics",

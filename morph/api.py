@@ -11,6 +11,7 @@ from .grid import Grid
 from .interpolation import TURNS, anchor_section, interpolate_axis, interpolate_vertices
 from .io import load_mesh
 from .sampling import default_axis, sample
+from .topology import common_topology
 
 
 def check_times(times):
@@ -28,6 +29,16 @@ def check_times(times):
     return flat
 
 
+def _feature_pair(features):
+    if features is True or features is False or features is None:
+        return (features or None), (features or None)
+    try:
+        source, target = features
+    except (TypeError, ValueError):
+        raise InputError("features must be True, False or a pair (source Features, target Features)") from None
+    return source, target
+
+
 class Morph:
     """The shape transformation between two objects star-shaped around their axes.
 
@@ -43,6 +54,10 @@ class Morph:
         interpolated directly; the rest of the axis is rebuilt from it
     turn : "short" (default) or "long", the arc the anchor frame turns along
     device : Warp device name; None picks CUDA when available, else the CPU
+    features : True (default) adjusts both samplings to their detected sharp edges and
+        conic points, False samples plainly, or a pair ``(Features, Features)`` for the
+        source and the target; the two are then put in one common topology
+        (:mod:`morph.topology`)
 
     Raises
     ------
@@ -51,23 +66,25 @@ class Morph:
     """
 
     def __init__(self, source_mesh, target_mesh, source_axis=None, target_axis=None, grid=None,
-                 anchor="start", turn="short", device=None):
+                 anchor="start", turn="short", device=None, features=True):
         self.grid = Grid() if grid is None else grid
         if turn not in TURNS:
             raise InputError(f"turn must be 'short' or 'long', got {turn!r}")
         anchor_section(anchor, self.grid.sections)
         self.anchor, self.turn = anchor, turn
         self.device = resolve(device)
-        self.source = self._sample(source_mesh, source_axis, "source")
-        self.target = self._sample(target_mesh, target_axis, "target")
+        source_features, target_features = _feature_pair(features)
+        source = self._sample(source_mesh, source_axis, "source", source_features)
+        target = self._sample(target_mesh, target_axis, "target", target_features)
+        self.source, self.target = common_topology(source, target)
 
-    def _sample(self, mesh, axis, role):
+    def _sample(self, mesh, axis, role, features):
         """Sample one object; errors are prefixed with its role ("source" or "target")."""
         try:
             mesh = load_mesh(mesh)
             bvh = SurfaceBVH(mesh.vertices, mesh.faces, self.device)
             axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
-            return sample(mesh, axis, self.grid, self.device, bvh=bvh)
+            return sample(mesh, axis, self.grid, self.device, bvh=bvh, features=features)
         except SamplingError as exc:
             raise SamplingError(f"{role}: {exc}", misses=exc.misses) from None
         except InputError as exc:

@@ -133,6 +133,23 @@ def ray_plane_distance(origins, directions, triangles):
     return np.einsum("ij,ij->i", normal, a - origins) / np.einsum("ij,ij->i", normal, directions)
 
 
+def barycentric_of(points, a, b, c):
+    """Barycentric weights ``(K, 3)`` of points in triangles ``a, b, c (K, 3)``, clipped to the
+    triangle and renormalised (a float32 hit near an edge may land a hair outside)."""
+    v0, v1, v2 = b - a, c - a, points - a
+    d00 = np.einsum("ij,ij->i", v0, v0)
+    d01 = np.einsum("ij,ij->i", v0, v1)
+    d11 = np.einsum("ij,ij->i", v1, v1)
+    d20 = np.einsum("ij,ij->i", v2, v0)
+    d21 = np.einsum("ij,ij->i", v2, v1)
+    denom = d00 * d11 - d01 * d01
+    denom = np.where(denom == 0.0, 1.0, denom)
+    v = (d11 * d20 - d01 * d21) / denom
+    w = (d00 * d21 - d01 * d20) / denom
+    bary = np.clip(np.stack([1.0 - v - w, v, w], axis=1), 0.0, 1.0)
+    return bary / np.maximum(bary.sum(axis=1, keepdims=True), 1e-300)
+
+
 def point_triangle_distance(points, triangles):
     """Exact float64 distance ``(K,)`` from ``points (K, 3)`` to ``triangles (K, 3, 3)``.
 

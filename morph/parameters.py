@@ -9,16 +9,18 @@ the cell ``|ρ - r| <= 1/2``, ``|θ - θ_j| <= π/m`` (the poles: ``ρ < -1/2`` 
 ``ρ > rings - 1/2``).
 
 A point is located through the plain sampled mesh, which realises this parametrization: the
-point's nearest point on the sampled mesh lies in one grid triangle, and its barycentric
-weights there interpolate the corners' lattice coordinates. So sampling vertices map
-exactly to their own (r, θ_j), the map is continuous across the θ seam, the cap/cylinder
-rings and the poles, and it stays well defined where the normal planes of a curved,
-discretised axis cross inside the object (where a closest-point-on-the-axis rule is not).
+ray from the point's closest point on the axis through the point meets the sampled mesh in
+one grid triangle, and the barycentric weights of that hit interpolate the corners'
+lattice coordinates. So sampling vertices map exactly to their own (r, θ_j) (the ray
+through a vertex meets the mesh there), θ is exact for a straight axis (the ray stays in
+the normal plane), the map is continuous across the θ seam, the cap/cylinder rings and the
+poles, and it stays well defined where the normal planes of a curved, discretised axis
+cross inside the object, where a purely axis-based rule is ambiguous.
 """
 
 import numpy as np
 
-from .bvh import SurfaceBVH, closest_point_barycentric
+from .bvh import SurfaceBVH, barycentric_of, closest_point_barycentric, ray_plane_distance
 
 #: Points within this many cells of a zone boundary go to the upper zone, so that a
 #: feature lying exactly on a boundary (common on CAD models) is assigned consistently.
@@ -31,12 +33,14 @@ class ParameterMap:
     Parameters
     ----------
     vertices : (V, 3) float64, the plain (unadjusted) sampling vertices
+    axis_points : (n, 3) float64, the sections the rays start from
     grid : Grid
     device : Warp device for the sampled mesh's BVH
     """
 
-    def __init__(self, vertices, grid, device=None):
+    def __init__(self, vertices, axis_points, grid, device=None):
         self.grid = grid
+        self.axis_points = np.asarray(axis_points, dtype=np.float64)
         self.faces = np.array(grid.faces)
         self.bvh = SurfaceBVH(vertices, self.faces, device)
         self.corners = self._corner_lattice()
@@ -58,8 +62,23 @@ class ParameterMap:
     def locate(self, p):
         """``(rho (K,), theta (K,))`` of points ``p (K, 3)``; θ in radians, in [0, 2π)."""
         p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
-        face = self.bvh.closest_faces(p)
-        _, weights = closest_point_barycentric(p, self.bvh.vertices[self.faces[face]])
+        foot = closest_on_polyline(p, self.axis_points)
+        ray = p - foot
+        length = np.linalg.norm(ray, axis=1)
+        ok = length > 1e-12 * self.bvh.diagonal
+        direction = ray / np.where(ok, length, 1.0)[:, None]
+        face = np.where(ok, self.bvh.cast(foot, direction), -1)
+        weights = np.empty((len(p), 3))
+        hit = face >= 0
+        if np.any(hit):
+            tri = self.bvh.vertices[self.faces[face[hit]]]
+            dist = ray_plane_distance(foot[hit], direction[hit], tri)
+            at = foot[hit] + dist[:, None] * direction[hit]
+            weights[hit] = barycentric_of(at, tri[:, 0], tri[:, 1], tri[:, 2])
+        if not np.all(hit):  # on the axis, or a sampled mesh that does not enclose it
+            near = self.bvh.closest_faces(p[~hit])
+            face[~hit] = near
+            weights[~hit] = closest_point_barycentric(p[~hit], self.bvh.vertices[self.faces[near]])[1]
         lattice = np.einsum("kc,kcl->kl", weights, self.corners[face])
         theta = np.mod(lattice[:, 1], self.grid.angles) * (2.0 * np.pi / self.grid.angles)
         return lattice[:, 0], theta
@@ -82,6 +101,21 @@ class ParameterMap:
         """Grid vertex index of lattice cells (poles included)."""
         g = self.grid
         return np.where(ring < 0, 0, np.where(ring >= g.rings, g.vertex_count - 1, 1 + ring * g.angles + angle))
+
+
+def closest_on_polyline(p, points, chunk=8192):
+    """Closest points ``(K, 3)`` on the polyline ``points (n, 3)`` to ``p (K, 3)``."""
+    a, b = points[:-1], points[1:]
+    ab = b - a
+    length2 = np.einsum("sd,sd->s", ab, ab)
+    out = np.empty_like(p)
+    for start in range(0, len(p), chunk):
+        q = p[start:start + chunk]
+        t = np.clip(np.einsum("ksd,sd->ks", q[:, None] - a[None], ab) / length2, 0.0, 1.0)
+        foot = a[None] + t[..., None] * ab[None]
+        best = np.argmin(np.einsum("ksd,ksd->ks", q[:, None] - foot, q[:, None] - foot), axis=1)
+        out[start:start + chunk] = foot[np.arange(len(q)), best]
+    return out
 
 
 def neighbours(grid, a, b):

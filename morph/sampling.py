@@ -1,6 +1,6 @@
 """Half-line sampling of a mesh around its axis (paper, section 3.1)."""
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import trimesh
@@ -58,6 +58,10 @@ class Sampling:
     axis_frames : (n, 3, 3) float64, the frames R_i, tangent in column 0
     grid : Grid
     axis : Axis, the axis before resampling
+    diagonals : (Q,) int8 per grid quad: 0 none, 1 ``(r,j)–(r+1,j+1)``, 2 ``(r,j+1)–(r+1,j)``
+    moved : (V,) bool, vertices moved onto a feature by adjustment
+    features : Features or None, what the sampling was adjusted to
+    adjustment : Adjustment or None, what adjustment did and could not do (conflicts)
     """
 
     vertices: np.ndarray
@@ -71,6 +75,16 @@ class Sampling:
     axis_frames: np.ndarray
     grid: Grid
     axis: Axis = field(repr=False)
+    diagonals: np.ndarray = None
+    moved: np.ndarray = None
+    features: object = field(default=None, repr=False)
+    adjustment: object = field(default=None, repr=False)
+
+    def __post_init__(self):
+        if self.diagonals is None:
+            self.diagonals = np.zeros(self.grid.quad_count, dtype=np.int8)
+        if self.moved is None:
+            self.moved = np.zeros(len(self.vertices), dtype=bool)
 
     def to_trimesh(self):
         """The sampled mesh as a ``trimesh.Trimesh`` (vertices kept in grid order)."""
@@ -82,7 +96,7 @@ def local_coordinates(vertices, attachment, points, frames):
     return np.einsum("vji,vj->vi", frames[attachment], vertices - points[attachment])
 
 
-def sample(mesh, axis=None, grid=None, device=None, bvh=None):
+def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None):
     """Sample ``mesh`` with the half-lines of ``grid`` around ``axis``.
 
     All half-lines of the three sheets are cast in one Warp launch, one thread per
@@ -96,6 +110,10 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None):
     grid : Grid, default ``Grid(7, 16, 3)``
     device : Warp device name, default CUDA when available, else CPU
     bvh : SurfaceBVH of this mesh, to reuse one already built
+    features : None (plain sampling), True (adjust to :func:`morph.detect_features`), or a
+        :class:`morph.Features` of this mesh: vertices whose zones a sharp edge crosses move
+        onto it, vertices whose zones hold a conic point onto that, and diagonals are added
+        (paper, section 3.2; :mod:`morph.adjustment`)
 
     Raises
     ------
@@ -116,7 +134,7 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None):
     hits = bvh.sample_grid(points, frames, grid)
     _raise_on_outside(mesh, hits, grid)
     _raise_on_misses(hits["face"] < 0, grid)
-    return Sampling(
+    plain = Sampling(
         vertices=hits["vertices"],
         faces=np.array(grid.faces),
         local=hits["local"],
@@ -128,6 +146,36 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None):
         axis_frames=frames,
         grid=grid,
         axis=axis,
+    )
+    if features is None or features is False:
+        return plain
+    return adjusted(plain, mesh, features, bvh)
+
+
+def adjusted(plain, mesh, features, bvh):
+    """``plain`` with its vertices moved onto ``features`` (True: detected) and diagonals added."""
+    from .adjustment import adjust
+    from .features import Features, detect_features
+
+    if features is True:
+        features = detect_features(mesh)
+    if not isinstance(features, Features):
+        raise InputError(f"features must be None, True or a morph.Features, got {type(features).__name__}")
+    if len(features.points) != len(mesh.vertices):
+        raise InputError(f"features index {len(features.points)} points but the mesh has {len(mesh.vertices)} vertices: "
+                         "detect them on the same mesh")
+    vertices, face_index, barycentric, report = adjust(plain, features, bvh, bvh.device)
+    return replace(
+        plain,
+        vertices=vertices,
+        faces=plain.grid.triangulate(report.diagonals),
+        local=local_coordinates(vertices, plain.attachment, plain.axis_points, plain.axis_frames),
+        face_index=face_index,
+        barycentric=barycentric,
+        diagonals=report.diagonals,
+        moved=report.moved,
+        features=features,
+        adjustment=report,
     )
 
 

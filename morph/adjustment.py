@@ -1,0 +1,309 @@
+"""Adjusting a sampling to the object's sharp edges and conic points (paper, section 3.2.2).
+
+Each sharp chain is followed through the deformation zones it crosses (located in the
+lattice of :mod:`morph.parameters`); the grid vertex of every zone crossed moves onto the
+chain — onto the chain vertex (an edge end) inside the zone if there is one, else onto the
+point of the edge nearest the vertex's half-line (cylinder: in distance; caps: in angle,
+i.e. in spherical projection), kept inside the zone. A diagonal is added wherever two
+consecutive zones of a chain are diagonal neighbours. Conic points move the vertex whose
+zone holds them, last. Where two features claim one vertex or one quad, the later in
+priority order wins and the loss is recorded in :class:`Adjustment`.
+
+Everything is vectorised over all chains at once: chains are sampled densely (refined
+until consecutive samples fall in neighbouring zones), zone crossings are found by
+bisection and nearest points by golden-section search, all on arrays.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .bvh import closest_point_barycentric
+from .grid import CYLINDER
+from .parameters import ParameterMap, diagonal_of, neighbours
+
+#: Initial samples per zone width along a sharp edge, before refinement.
+SAMPLES_PER_CELL = 4
+#: Refinement rounds: each halves the gaps between samples in non-neighbouring zones.
+REFINE_ROUNDS = 24
+#: A diagonal step is refined until its gap is this small (segment parameter), to tell a
+#: true corner crossing from a short visit to a third zone.
+CORNER_GAP = 1e-7
+#: Bisection and golden-section iterations.
+SEARCH_STEPS = 48
+
+
+@dataclass
+class Adjustment:
+    """What adjustment did to one sampling, and what it could not do.
+
+    Attributes
+    ----------
+    moved : (V,) bool, vertices moved onto a feature
+    diagonals : (Q,) int8 per grid quad, 0 none, 1 ``(r,j)–(r+1,j+1)``, 2 ``(r,j+1)–(r+1,j)``
+    owner : (V,) int64, the feature item each moved vertex lies on (-1 for none); items
+        are numbered chains first (0..C-1), then conic points (C..C+P-1)
+    conflicts : (K, 3) int64 rows ``(vertex, winning item, losing item)``: two features
+        claimed one vertex at different places and the grid is too coarse for both
+    diagonal_conflicts : (K, 3) int64 rows ``(quad, winning item, losing item)``
+    gaps : (K, 3) int64 rows ``(item, vertex, vertex)``: consecutive zones of a chain that are
+        not grid neighbours (the chain jumps across the parameter space there)
+    """
+
+    moved: np.ndarray
+    diagonals: np.ndarray
+    owner: np.ndarray
+    conflicts: np.ndarray
+    diagonal_conflicts: np.ndarray
+    gaps: np.ndarray
+
+    @classmethod
+    def none(cls, grid):
+        empty = np.zeros((0, 3), dtype=np.int64)
+        return cls(np.zeros(grid.vertex_count, bool), np.zeros(grid.quad_count, np.int8),
+                   np.full(grid.vertex_count, -1, np.int64), empty, empty.copy(), empty.copy())
+
+
+def _half_line_metric(p, vertex, origins, directions, sheet):
+    """How far points ``p (K, 3)`` are from the half-lines of ``vertex (K,)``: distance on the
+    cylinder, angle on the caps (spherical projection)."""
+    w = p - origins[vertex]
+    d = directions[vertex]
+    along = np.einsum("kd,kd->k", w, d)
+    across = np.linalg.norm(w - along[:, None] * d, axis=1)
+    distance = np.where(along > 0.0, across, np.linalg.norm(w, axis=1))
+    angle = np.arctan2(across, along)
+    return np.where(sheet[vertex] == CYLINDER, distance, angle)
+
+
+def _chain_segments(features):
+    """Segments of all chains in order: ``a, b (S, 3)``, ``chain (S,)``."""
+    pts = features.points
+    starts = [c[:-1] for c in features.chains]
+    ends = [c[1:] for c in features.chains]
+    if not starts:
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64)
+    chain = np.concatenate([np.full(len(s), i) for i, s in enumerate(starts)]).astype(np.int64)
+    return pts[np.concatenate(starts)], pts[np.concatenate(ends)], chain
+
+
+def _initial_samples(pmap, a, b):
+    """Segment index and parameter of initial samples, by each segment's extent in cells."""
+    g = pmap.grid
+    rho_a, th_a = pmap.locate(a)
+    rho_b, th_b = pmap.locate(b)
+    dth = np.abs(np.angle(np.exp(1j * (th_b - th_a)))) * g.angles / (2 * np.pi)
+    cells = np.abs(rho_b - rho_a) + dth
+    count = np.clip(np.ceil(cells * SAMPLES_PER_CELL).astype(np.int64) + 1, 2, 4096)
+    seg = np.repeat(np.arange(len(a)), count)
+    first = np.cumsum(count) - count
+    t = (np.arange(len(seg)) - first[seg]) / (count[seg] - 1)
+    return seg, t
+
+
+def _refine(pmap, a, b, seg, t):
+    """Insert samples until consecutive samples of a segment lie in the same or neighbouring
+    zones, and diagonal steps are short enough to be corner crossings."""
+    g = pmap.grid
+    zone = pmap.zone(a[seg] + t[:, None] * (b[seg] - a[seg]))
+    for _ in range(REFINE_ROUNDS):
+        same_seg = seg[1:] == seg[:-1]
+        kind = neighbours(g, zone[:-1], zone[1:])
+        gap = t[1:] - t[:-1]
+        bad = same_seg & ((kind == 3) | ((kind == 2) & (gap > CORNER_GAP)))
+        if not np.any(bad):
+            break
+        where = np.flatnonzero(bad)
+        mid_t = 0.5 * (t[where] + t[where + 1])
+        mid_seg = seg[where]
+        mid_zone = pmap.zone(a[mid_seg] + mid_t[:, None] * (b[mid_seg] - a[mid_seg]))
+        seg = np.insert(seg, where + 1, mid_seg)
+        t = np.insert(t, where + 1, mid_t)
+        zone = np.insert(zone, where + 1, mid_zone)
+    return seg, t, zone
+
+
+def _crossings(pmap, a, b, seg, t_out, t_in, zone_in):
+    """Bisect ``[t_out, t_in]`` on segments ``seg`` for where the zone becomes ``zone_in``;
+    returns the parameter just inside it."""
+    lo, hi = t_out.copy(), t_in.copy()
+    for _ in range(SEARCH_STEPS):
+        mid = 0.5 * (lo + hi)
+        inside = pmap.zone(a[seg] + mid[:, None] * (b[seg] - a[seg])) == zone_in
+        hi = np.where(inside, mid, hi)
+        lo = np.where(inside, lo, mid)
+    return hi
+
+
+def _nearest_on_segment(a, b, seg, lo, hi, vertex, origins, directions, sheet):
+    """Golden-section search of the half-line metric over ``[lo, hi]`` on each segment."""
+    ratio = 0.5 * (np.sqrt(5.0) - 1.0)
+    lo, hi = lo.copy(), hi.copy()
+
+    def metric(t):
+        return _half_line_metric(a[seg] + t[:, None] * (b[seg] - a[seg]), vertex, origins, directions, sheet)
+
+    x1 = hi - ratio * (hi - lo)
+    x2 = lo + ratio * (hi - lo)
+    f1, f2 = metric(x1), metric(x2)
+    for _ in range(SEARCH_STEPS):
+        left = f1 < f2
+        hi = np.where(left, x2, hi)
+        lo = np.where(left, lo, x1)
+        x2n = np.where(left, x1, lo + ratio * (hi - lo))
+        x1n = np.where(left, hi - ratio * (hi - lo), x2)
+        x1, x2 = x1n, x2n
+        f1, f2 = metric(x1), metric(x2)
+    return 0.5 * (lo + hi)
+
+
+def chain_claims(pmap, features, origins, directions):
+    """Where each chain wants grid vertices to move.
+
+    Returns one row per run of a chain through a zone, in chain order: ``vertex (K,)``
+    (the zone's grid vertex), ``position (K, 3)`` and ``item (K,)`` (the chain).
+    """
+    g = pmap.grid
+    sheet = g.sheet
+    a, b, chain = _chain_segments(features)
+    empty = np.zeros(0, np.int64)
+    if len(a) == 0:
+        return empty, np.zeros((0, 3)), empty
+    seg, t = _initial_samples(pmap, a, b)
+    seg, t, zone = _refine(pmap, a, b, seg, t)
+    item = chain[seg]
+    # Runs of consecutive samples of one chain in one zone.
+    new_run = np.ones(len(seg), dtype=bool)
+    new_run[1:] = (zone[1:] != zone[:-1]) | (item[1:] != item[:-1])
+    run = np.cumsum(new_run) - 1
+    first = np.flatnonzero(new_run)
+    last = np.append(first[1:] - 1, len(seg) - 1)
+    run_zone, run_item = zone[first], item[first]
+    position = np.empty((len(first), 3))
+
+    # Runs holding a chain vertex (an edge end) move onto it: the one nearest the half-line.
+    end_sample = (t == 0.0) | (t == 1.0)
+    ends = np.flatnonzero(end_sample)
+    has_end = np.zeros(len(first), dtype=bool)
+    if len(ends):
+        p_end = a[seg[ends]] + t[ends, None] * (b[seg[ends]] - a[seg[ends]])
+        score = _half_line_metric(p_end, zone[ends], origins, directions, sheet)
+        order = np.lexsort((score, run[ends]))
+        best = ends[order][np.unique(run[ends][order], return_index=True)[1]]
+        has_end[run[best]] = True
+        position[run[best]] = a[seg[best]] + t[best, None] * (b[seg[best]] - a[seg[best]])
+
+    # Other runs lie inside one segment: bracket the zone by bisection, then search it.
+    inner = np.flatnonzero(~has_end)
+    if len(inner):
+        f, l = first[inner], last[inner]
+        s = seg[f]
+        enter = _crossings(pmap, a, b, s, t[f - 1], t[f], run_zone[inner])
+        leave = _crossings(pmap, a, b, s, t[l + 1], t[l], run_zone[inner])
+        best_t = _nearest_on_segment(a, b, s, enter, leave, run_zone[inner], origins, directions, sheet)
+        candidate = a[s] + best_t[:, None] * (b[s] - a[s])
+        # Keep the point inside the zone: where the search ends a hair outside (at a
+        # boundary), fall back to the run's first sample, which is inside.
+        outside = pmap.zone(candidate) != run_zone[inner]
+        best_t = np.where(outside, t[f], best_t)
+        position[inner] = a[s] + best_t[:, None] * (b[s] - a[s])
+
+    return run_zone, position, run_item
+
+
+def _last_wins(keys):
+    """Index of the last occurrence of each distinct key, and for every entry its key's winner."""
+    keys = np.asarray(keys)
+    uniq, rev_first, inverse = np.unique(keys[::-1], return_index=True, return_inverse=True)
+    winners = len(keys) - 1 - rev_first
+    return winners, winners[inverse[::-1]]
+
+
+def _resolve(vertex, position, item, diag):
+    """Last claim wins per vertex (claims come in priority order). Returns the winners'
+    indices into the claims and the ``(vertex, winner, loser)`` conflicts: claims by another
+    feature at a different place."""
+    if len(vertex) == 0:
+        return np.zeros(0, np.int64), np.zeros((0, 3), np.int64)
+    winners, winner_of = _last_wins(vertex)
+    lost = (item != item[winner_of]) & (np.linalg.norm(position - position[winner_of], axis=1) > 1e-9 * diag)
+    conflicts = np.stack([vertex[lost], item[winner_of][lost], item[lost]], axis=1)
+    return np.sort(winners), np.unique(conflicts, axis=0).astype(np.int64).reshape(-1, 3)
+
+
+def adjust(sampling, features, bvh, device=None):
+    """Move ``sampling``'s vertices onto ``features`` and add diagonals.
+
+    Parameters
+    ----------
+    sampling : Sampling, plain (as :func:`morph.sample` makes it without features)
+    features : Features of the sampled mesh
+    bvh : SurfaceBVH of the input mesh (to find the triangle under each moved vertex)
+
+    Returns
+    -------
+    (vertices (V, 3), face_index (V,), barycentric (V, 3), Adjustment)
+    """
+    from .sampling import half_lines
+
+    grid = sampling.grid
+    pmap = ParameterMap(sampling.vertices, sampling.axis_points, grid, device)
+    origins, directions = half_lines(sampling.axis_points, sampling.axis_frames, grid)
+    vertex, position, item = chain_claims(pmap, features, origins, directions)
+    runs = vertex, position, item
+    chains = len(features.chains)
+    conic = features.points[features.conic_points]
+    if len(conic):
+        vertex = np.concatenate([vertex, pmap.zone(conic)])
+        position = np.concatenate([position, conic])
+        item = np.concatenate([item, chains + np.arange(len(conic))])
+    diag = bvh.diagonal
+    keep, conflicts = _resolve(vertex, position, item, diag)
+    vertex, position, item = vertex[keep], position[keep], item[keep]
+
+    vertices = sampling.vertices.copy()
+    vertices[vertex] = position
+    face_index = sampling.face_index.copy()
+    barycentric = sampling.barycentric.copy()
+    if len(vertex):
+        face = bvh.closest_faces(position)
+        face_index[vertex] = face
+        barycentric[vertex] = closest_point_barycentric(position, bvh.vertices[bvh.faces[face]])[1]
+    moved = np.zeros(grid.vertex_count, dtype=bool)
+    moved[vertex] = True
+    owner = np.full(grid.vertex_count, -1, dtype=np.int64)
+    owner[vertex] = item
+    steps = _chain_steps(*runs, vertices, 1e-9 * diag)
+    diagonals, diagonal_conflicts, gaps = _diagonals(grid, steps)
+    report = Adjustment(moved, diagonals, owner, conflicts, diagonal_conflicts, gaps)
+    return vertices, face_index, barycentric, report
+
+
+def _chain_steps(run_zone, run_position, run_item, vertices, tol):
+    """``(item, a, b)`` steps between consecutive zones of each chain's path, skipping the
+    zones whose vertex ended up elsewhere (another feature won it). Where the skipped
+    vertex's two path neighbours are diagonal neighbours, as often beside a corner, the
+    chain is still covered, by that diagonal."""
+    kept = np.linalg.norm(vertices[run_zone] - run_position, axis=1) <= tol
+    zone, item = run_zone[kept], run_item[kept]
+    same = (item[1:] == item[:-1]) & (zone[1:] != zone[:-1])
+    return np.stack([item[:-1], zone[:-1], zone[1:]], axis=1)[same]
+
+
+def _diagonals(grid, steps):
+    """Diagonals from chains' consecutive zones; later items win a quad."""
+    diagonals = np.zeros(grid.quad_count, dtype=np.int8)
+    empty = np.zeros((0, 3), dtype=np.int64)
+    if len(steps) == 0:
+        return diagonals, empty, empty
+    kind = neighbours(grid, steps[:, 1], steps[:, 2])
+    gaps = steps[kind == 3]
+    diag = steps[kind == 2]
+    if len(diag) == 0:
+        return diagonals, empty, gaps
+    quad, which = diagonal_of(grid, diag[:, 1], diag[:, 2])
+    winners, winner_of = _last_wins(quad)
+    diagonals[quad[winners]] = which[winners]
+    lost = (which != which[winner_of]) & (diag[:, 0] != diag[winner_of, 0])
+    conflicts = np.stack([quad[lost], diag[winner_of, 0][lost], diag[lost, 0]], axis=1)
+    return diagonals, np.unique(conflicts, axis=0).astype(np.int64).reshape(-1, 3), gaps
