@@ -62,3 +62,97 @@ def surface_distance(points, mesh, device=None):
     """Distance ``(K,)`` from each point to the surface of ``mesh``, in the mesh's units."""
     mesh = load_mesh(mesh) if not isinstance(mesh, trimesh.Trimesh) else mesh
     return SurfaceBVH(mesh.vertices, mesh.faces, device).distances(points)
+
+
+@dataclass(frozen=True)
+class FeatureCoverage:
+    """How much of each sharp chain a sampling follows, in the mesh's units.
+
+    ``length (C,)`` is each chain's length, ``reached (C,)`` the part the sampling reaches
+    (seen first from the axis, so a star-shaped sampling can represent it), ``covered (C,)``
+    the reached part along which the sampled mesh has a path of edges on the chain.
+    """
+
+    length: np.ndarray
+    reached: np.ndarray
+    covered: np.ndarray
+
+    @property
+    def fraction(self):
+        """Covered share of the reached sharp-edge length (1.0 when nothing is reached)."""
+        reached = float(self.reached.sum())
+        return float(self.covered.sum()) / reached if reached > 0 else 1.0
+
+
+def _arc_positions(points, chain_points):
+    """Arc length along a polyline ``chain_points (L, 3)`` of the nearest point to each of ``points (K, 3)``."""
+    a, b = chain_points[:-1], chain_points[1:]
+    ab = b - a
+    seg = np.linalg.norm(ab, axis=1)
+    start = np.concatenate([[0.0], np.cumsum(seg)[:-1]])
+    t = np.clip(np.einsum("ksd,sd->ks", points[:, None] - a[None], ab) / np.maximum(seg**2, 1e-300), 0.0, 1.0)
+    foot = a[None] + t[..., None] * ab[None]
+    gap = np.linalg.norm(points[:, None] - foot, axis=2)
+    best = np.argmin(gap, axis=1)
+    rows = np.arange(len(points))
+    return start[best] + t[rows, best] * seg[best], gap[rows, best]
+
+
+def feature_coverage(sampling, features, mesh, tol=1e-6, spacing=None, device=None):
+    """Covered, reached and total length of every chain of ``features`` in ``sampling``.
+
+    A sampled-mesh edge covers the stretch of a chain between its two endpoints when both
+    lie on the chain (within ``tol`` times the mesh's bounding-box diagonal) and the edge is
+    as long as that stretch (it follows the chain instead of cutting across). A chain point
+    is reached when the ray from its closest point on the axis meets the surface first
+    there. Chains are measured at points ``spacing`` apart (default diagonal / 4000).
+    """
+    from .bvh import ray_plane_distance
+    from .parameters import closest_on_polyline
+
+    mesh = load_mesh(mesh)
+    diag = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
+    spacing = diag / 4000.0 if spacing is None else spacing
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, device)
+    faces = sampling.faces
+    edges = np.unique(np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1), axis=0)
+    lengths, reached, covered = [], [], []
+    for chain in features.chains:
+        pts = features.points[chain]
+        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        total = float(seg.sum())
+        closed = chain[0] == chain[-1]
+        # Measuring points: midpoints of equal steps along the chain, each standing for one step.
+        steps = max(int(np.ceil(total / spacing)), 1)
+        arc = (np.arange(steps) + 0.5) * total / steps
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        k = np.clip(np.searchsorted(cum, arc, side="right") - 1, 0, len(seg) - 1)
+        probe = pts[k] + ((arc - cum[k]) / np.maximum(seg[k], 1e-300))[:, None] * (pts[k + 1] - pts[k])
+        foot = closest_on_polyline(probe, sampling.axis_points)
+        ray = probe - foot
+        dist = np.linalg.norm(ray, axis=1)
+        direction = ray / np.maximum(dist, 1e-300)[:, None]
+        hit = bvh.cast(foot, direction)
+        first = np.full(len(probe), np.inf)
+        ok = hit >= 0
+        first[ok] = ray_plane_distance(foot[ok], direction[ok], bvh.vertices[bvh.faces[hit[ok]]])
+        seen = first >= dist - tol * diag
+        on = _arc_positions(sampling.vertices, pts)[1] < tol * diag
+        e = edges[on[edges[:, 0]] & on[edges[:, 1]]]
+        inside = np.zeros(len(probe), dtype=bool)
+        if len(e):
+            s0 = _arc_positions(sampling.vertices[e[:, 0]], pts)[0]
+            s1 = _arc_positions(sampling.vertices[e[:, 1]], pts)[0]
+            lo, hi = np.minimum(s0, s1), np.maximum(s0, s1)
+            span = hi - lo
+            wrap = closed & (span > 0.5 * total)
+            span = np.where(wrap, total - span, span)
+            edge_len = np.linalg.norm(sampling.vertices[e[:, 0]] - sampling.vertices[e[:, 1]], axis=1)
+            follows = (span > 0) & (edge_len >= 0.95 * span)
+            for a, b, w in zip(lo[follows], hi[follows], wrap[follows]):
+                inside |= ((arc <= a) | (arc >= b)) if w else ((arc >= a) & (arc <= b))
+        step = total / steps
+        lengths.append(total)
+        reached.append(step * seen.sum())
+        covered.append(step * (seen & inside).sum())
+    return FeatureCoverage(np.array(lengths), np.array(reached), np.array(covered))

@@ -1,0 +1,129 @@
+import numpy as np
+import pytest
+import trimesh
+
+import morph
+from morph import Features, Grid, detect_features, shapes
+from morph.metrics import fidelity, surface_distance
+
+from feature_checks import chain_coverage, conic_distances, point_segment_distance
+
+GRIDS = [Grid(7, 16, 3), Grid(16, 32, 6), Grid(24, 64, 8), Grid(33, 47, 5)]
+
+
+def arc(radius, lo, hi, count=21):
+    """A gently bent axis in the xz plane from z = lo to z = hi, bulging by radius - sqrt(radius² - z²)."""
+    z = np.linspace(lo, hi, count)
+    return np.stack([radius - np.sqrt(radius**2 - z**2), 0.09 * (z - lo) / (hi - lo), z], axis=1)
+
+
+def square_sweep():
+    t = np.linspace(0.0, 1.0, 100)
+    curve = np.stack([2 - 2 * np.cos(0.8 * t), 0.3 * t, 2 * np.sin(0.8 * t)], axis=1)
+    profile = 0.3 * np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]])
+    return shapes.generalized_cylinder(curve, profile, caps="flat")
+
+
+def hex_prism():
+    return trimesh.creation.cylinder(radius=1.0, height=2.0, sections=6)
+
+
+CASES = {
+    "box straight": (lambda: trimesh.creation.box((2, 2, 2)), [[0, 0, -0.5], [0, 0, 0.5]], GRIDS),
+    "box oblique": (lambda: trimesh.creation.box((2, 2, 2)), [[-0.2, -0.1, -0.5], [0.2, 0.15, 0.5]], GRIDS),
+    "box curved": (lambda: trimesh.creation.box((2, 2, 2)), arc(3.0, -0.5, 0.5), GRIDS),
+    "subdivided box": (lambda: trimesh.creation.box((2, 1.5, 2.5)).subdivide(), [[0, 0, -0.6], [0, 0, 0.6]], GRIDS),
+    "cone straight": (lambda: trimesh.creation.cone(1.0, 2.0, sections=32), [[0, 0, 0.3], [0, 0, 1.1]], GRIDS),
+    "cone oblique": (lambda: trimesh.creation.cone(1.0, 2.0, sections=32), [[0.1, 0, 0.3], [-0.1, 0.05, 1.0]], GRIDS),
+    "cone curved": (lambda: trimesh.creation.cone(1.0, 2.0, sections=32), arc(1.5, 0.3, 1.0), GRIDS),
+    "prism straight": (hex_prism, [[0, 0, -0.5], [0, 0, 0.5]], GRIDS),
+    "prism curved": (hex_prism, arc(3.0, -0.5, 0.5), GRIDS[1:]),
+    "square sweep": (lambda: square_sweep().mesh, None, GRIDS),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_features_are_covered_by_grid_edges_and_diagonals(case):
+    make, axis, grids = CASES[case]
+    mesh = make()
+    axis = square_sweep().axis if axis is None else axis
+    features = detect_features(mesh)
+    diag = np.linalg.norm(np.ptp(mesh.vertices, axis=0))
+    for grid in grids:
+        s = morph.sample(mesh, axis, grid, features=features)
+        assert np.all(conic_distances(s, features) < 1e-6 * diag), grid
+        coverage = chain_coverage(s, features, 1e-6 * diag)
+        assert np.all(coverage >= 0.99), (grid, coverage.round(3))
+        # Every moved vertex lies on the input surface, on a sharp edge or a conic point.
+        moved = s.vertices[s.moved]
+        assert surface_distance(moved, mesh).max() < 1e-9 * diag
+        edges = features.points[features.sharp_edges]
+        on_edge = point_segment_distance(moved, edges[:, 0], edges[:, 1]).min(axis=1) < 1e-9 * diag
+        conic = features.points[features.conic_points]
+        on_conic = np.zeros(len(moved), dtype=bool)
+        if len(conic):
+            on_conic = np.linalg.norm(moved[:, None] - conic[None], axis=2).min(axis=1) < 1e-9 * diag
+        assert np.all(on_edge | on_conic)
+        # Local coordinates are those of the moved positions.
+        f = s.attachment
+        rebuilt = s.axis_points[f] + np.einsum("vij,vj->vi", s.axis_frames[f], s.local)
+        np.testing.assert_allclose(rebuilt, s.vertices, atol=1e-12)
+        np.testing.assert_array_equal(s.faces, grid.triangulate(s.diagonals))
+
+
+def test_a_grid_too_coarse_for_two_features_says_so():
+    mesh = hex_prism()
+    features = detect_features(mesh)
+    s = morph.sample(mesh, arc(3.0, -0.5, 0.5), Grid(7, 16, 3), features=features)
+    report = s.adjustment
+    coverage = chain_coverage(s, features, 1e-6 * np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
+    assert len(report.conflicts) > 0
+    losers = set(report.conflicts[:, 2]) | set(report.gaps[:, 0])
+    short = set(np.flatnonzero(coverage < 0.99))
+    assert short, "this grid is expected to be too coarse"
+    assert short <= losers  # every chain left uncovered is named in the report
+    vertex, winner, loser = report.conflicts[0]
+    assert report.owner[vertex] == winner != loser
+
+
+@pytest.mark.parametrize("grid", [Grid(7, 16, 3), Grid(14, 32, 6), Grid(21, 48, 9), Grid(28, 64, 12)])
+def test_the_cube_comes_back(grid):
+    cube = shapes.box()
+    plain = morph.sample(cube.mesh, cube.axis, grid)
+    adjusted = morph.sample(cube.mesh, cube.axis, grid, features=True)
+    before = fidelity(plain, cube.mesh).hausdorff
+    after = fidelity(adjusted, cube.mesh).hausdorff
+    assert after < 1e-5
+    assert after * 100 < before
+    tm = adjusted.to_trimesh()
+    assert tm.is_watertight and tm.volume == pytest.approx(8.0, rel=1e-9)
+
+
+def test_later_features_win_a_contested_vertex(cube):
+    # Two box edges given by hand, on a grid so coarse that they claim the same vertices.
+    f = detect_features(cube)
+    grid = Grid(3, 4, 1)
+    axis = [[0.1, 0.05, -0.4], [-0.05, 0.1, 0.4]]
+    for order in ([f.chains[0], f.chains[8]], [f.chains[8], f.chains[0]]):
+        edges = np.concatenate([np.stack([c[:-1], c[1:]], axis=1) for c in order])
+        s = morph.sample(cube, axis, grid, features=Features.from_lists(cube, edges))
+        conflicts = s.adjustment.conflicts
+        assert len(conflicts) > 0
+        assert np.all(conflicts[:, 1] == 1) and np.all(conflicts[:, 2] == 0)  # the later edge won
+        later = f.points[order[1]]
+        on_later = point_segment_distance(s.vertices[conflicts[:, 0]], later[:-1], later[1:]).min(axis=1)
+        assert np.all(on_later < 1e-12)
+
+
+def test_no_features_leaves_the_plain_sampling(ball):
+    axis = [[0, 0, -0.3], [0, 0, 0.3]]
+    plain = morph.sample(ball, axis, Grid(8, 16, 3))
+    adjusted = morph.sample(ball, axis, Grid(8, 16, 3), features=True)
+    np.testing.assert_array_equal(adjusted.vertices, plain.vertices)
+    assert not adjusted.moved.any() and not adjusted.diagonals.any()
+    assert plain.adjustment is None and adjusted.adjustment is not None
+
+
+def test_features_of_another_mesh_are_refused(cube, ball):
+    with pytest.raises(morph.InputError, match="same mesh"):
+        morph.sample(ball, [[0, 0, -0.3], [0, 0, 0.3]], Grid(5, 8, 2), features=detect_features(cube))
