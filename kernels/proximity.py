@@ -19,3 +19,26 @@ def closest_faces(
         out_face[i] = query.face
     else:
         out_face[i] = -1
+
+
+@wp.kernel
+def closest_on_polyline(
+    points: wp.array(dtype=wp.vec3d),
+    polyline: wp.array(dtype=wp.vec3d),
+    out_foot: wp.array(dtype=wp.vec3d),
+):
+    """Closest point on the polyline to each point (the first segment wins ties)."""
+    i = wp.tid()
+    p = points[i]
+    best = wp.float64(1.0e300)
+    foot = polyline[0]
+    for s in range(polyline.shape[0] - 1):
+        a = polyline[s]
+        ab = polyline[s + 1] - a
+        t = wp.clamp(wp.dot(p - a, ab) / wp.dot(ab, ab), wp.float64(0.0), wp.float64(1.0))
+        q = a + t * ab
+        d = wp.dot(p - q, p - q)
+        if d < best:
+            best = d
+            foot = q
+    out_foot[i] = foot

@@ -20,7 +20,7 @@ import numpy as np
 
 from .bvh import closest_point_barycentric
 from .grid import CYLINDER
-from .parameters import ParameterMap, diagonal_of, neighbours
+from .parameters import ParameterMap, closest_on_polyline, diagonal_of, neighbours
 
 #: Initial samples per zone width along a sharp edge, before refinement.
 SAMPLES_PER_CELL = 4
@@ -29,8 +29,10 @@ REFINE_ROUNDS = 24
 #: A diagonal step is refined until its gap is this small (segment parameter), to tell a
 #: true corner crossing from a short visit to a third zone.
 CORNER_GAP = 1e-7
-#: Bisection and golden-section iterations.
-SEARCH_STEPS = 48
+#: Bisection iterations (each halves a bracket of at most a quarter cell) and
+#: golden-section iterations (each shrinks the interval by 0.618).
+BISECTION_STEPS = 20
+SEARCH_STEPS = 40
 
 
 @dataclass
@@ -127,9 +129,13 @@ def _crossings(pmap, a, b, seg, t_out, t_in, zone_in):
     """Bisect ``[t_out, t_in]`` on segments ``seg`` for where the zone becomes ``zone_in``;
     returns the parameter just inside it."""
     lo, hi = t_out.copy(), t_in.copy()
-    for _ in range(SEARCH_STEPS):
+    # The rays start from the bracket's axis point throughout: the bracket is a fraction of a
+    # cell, and the search only has to end inside it.
+    foot = closest_on_polyline(a[seg] + (0.5 * (lo + hi))[:, None] * (b[seg] - a[seg]), pmap.axis_points,
+                               pmap.bvh.device)
+    for _ in range(BISECTION_STEPS):
         mid = 0.5 * (lo + hi)
-        inside = pmap.zone(a[seg] + mid[:, None] * (b[seg] - a[seg])) == zone_in
+        inside = pmap.zone(a[seg] + mid[:, None] * (b[seg] - a[seg]), foot) == zone_in
         hi = np.where(inside, mid, hi)
         lo = np.where(inside, lo, mid)
     return hi
@@ -198,8 +204,10 @@ def chain_claims(pmap, features, origins, directions):
     if len(inner):
         f, l = first[inner], last[inner]
         s = seg[f]
-        enter = _crossings(pmap, a, b, s, t[f - 1], t[f], run_zone[inner])
-        leave = _crossings(pmap, a, b, s, t[l + 1], t[l], run_zone[inner])
+        # Both ends of every run bisected in one batch.
+        both = _crossings(pmap, a, b, np.concatenate([s, s]), np.concatenate([t[f - 1], t[l + 1]]),
+                          np.concatenate([t[f], t[l]]), np.concatenate([run_zone[inner], run_zone[inner]]))
+        enter, leave = both[:len(inner)], both[len(inner):]
         best_t = _nearest_on_segment(a, b, s, enter, leave, run_zone[inner], origins, directions, sheet)
         candidate = a[s] + best_t[:, None] * (b[s] - a[s])
         # Keep the point inside the zone: where the search ends a hair outside (at a

@@ -91,31 +91,27 @@ class SurfaceBVH:
         """First hits of rays ``origins (K, 3)``, unit ``directions (K, 3)``: ``face (K,) int64``, -1 = miss."""
         count = len(origins)
         face = wp.empty(count, dtype=wp.int32, device=self.device)
-        wp.launch(
-            raycast.cast_rays,
-            dim=count,
-            inputs=[
-                self.mesh.id,
-                self.to_device(origins - self.center, wp.vec3),
-                self.to_device(directions, wp.vec3),
-                self.offset,
-            ],
-            outputs=[face],
-            device=self.device,
-        )
+        starts = self.to_device(origins - self.center, wp.vec3)
+        dirs = self.to_device(directions, wp.vec3)
+
+        def launch_range(a, b):
+            wp.launch(raycast.cast_rays, dim=b - a, inputs=[self.mesh.id, starts[a:b], dirs[a:b], self.offset],
+                      outputs=[face[a:b]], device=self.device)
+
+        launch_split(raycast.cast_rays, count, launch_range, self.device)
         return face.numpy().astype(np.int64)
 
     def closest_faces(self, points):
         """Index ``(K,) int64`` of the triangle nearest to each of ``points (K, 3)``."""
         count = len(points)
         face = wp.empty(count, dtype=wp.int32, device=self.device)
-        wp.launch(
-            proximity.closest_faces,
-            dim=count,
-            inputs=[self.mesh.id, self.to_device(points - self.center, wp.vec3), 1.0e30],
-            outputs=[face],
-            device=self.device,
-        )
+        queries = self.to_device(points - self.center, wp.vec3)
+
+        def launch_range(a, b):
+            wp.launch(proximity.closest_faces, dim=b - a, inputs=[self.mesh.id, queries[a:b], 1.0e30],
+                      outputs=[face[a:b]], device=self.device)
+
+        launch_split(proximity.closest_faces, count, launch_range, self.device)
         return face.numpy().astype(np.int64)
 
     def distances(self, points):

@@ -19,8 +19,12 @@ cross inside the object, where a purely axis-based rule is ambiguous.
 """
 
 import numpy as np
+import warp as wp
+
+from kernels import proximity
 
 from .bvh import SurfaceBVH, barycentric_of, closest_point_barycentric, ray_plane_distance
+from .device import launch_split, resolve
 
 #: Points within this many cells of a zone boundary go to the upper zone, so that a
 #: feature lying exactly on a boundary (common on CAD models) is assigned consistently.
@@ -59,10 +63,14 @@ class ParameterMap:
         cell = np.where(on_ring, cell, ring_mean)
         return np.stack([ring, cell], axis=2)
 
-    def locate(self, p):
-        """``(rho (K,), theta (K,))`` of points ``p (K, 3)``; θ in radians, in [0, 2π)."""
+    def locate(self, p, foot=None):
+        """``(rho (K,), theta (K,))`` of points ``p (K, 3)``; θ in radians, in [0, 2π).
+
+        ``foot (K, 3)``, the rays' origins on the axis, defaults to the points' closest
+        points on it; a search that locates many nearby points can pass one it computed once.
+        """
         p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
-        foot = closest_on_polyline(p, self.axis_points)
+        foot = closest_on_polyline(p, self.axis_points, self.bvh.device) if foot is None else foot
         ray = p - foot
         length = np.linalg.norm(ray, axis=1)
         ok = length > 1e-12 * self.bvh.diagonal
@@ -93,9 +101,9 @@ class ParameterMap:
         angle = np.where((ring < 0) | (ring >= g.rings), 0, angle).astype(np.int64)
         return ring, angle
 
-    def zone(self, p):
+    def zone(self, p, foot=None):
         """Grid vertex ``(K,) int64`` whose deformation zone holds each point of ``p (K, 3)``."""
-        return self.vertex_of(*self.cells(*self.locate(p)))
+        return self.vertex_of(*self.cells(*self.locate(p, foot)))
 
     def vertex_of(self, ring, angle):
         """Grid vertex index of lattice cells (poles included)."""
@@ -103,19 +111,21 @@ class ParameterMap:
         return np.where(ring < 0, 0, np.where(ring >= g.rings, g.vertex_count - 1, 1 + ring * g.angles + angle))
 
 
-def closest_on_polyline(p, points, chunk=8192):
-    """Closest points ``(K, 3)`` on the polyline ``points (n, 3)`` to ``p (K, 3)``."""
-    a, b = points[:-1], points[1:]
-    ab = b - a
-    length2 = np.einsum("sd,sd->s", ab, ab)
-    out = np.empty_like(p)
-    for start in range(0, len(p), chunk):
-        q = p[start:start + chunk]
-        t = np.clip(np.einsum("ksd,sd->ks", q[:, None] - a[None], ab) / length2, 0.0, 1.0)
-        foot = a[None] + t[..., None] * ab[None]
-        best = np.argmin(np.einsum("ksd,ksd->ks", q[:, None] - foot, q[:, None] - foot), axis=1)
-        out[start:start + chunk] = foot[np.arange(len(q)), best]
-    return out
+def closest_on_polyline(p, points, device=None):
+    """Closest points ``(K, 3)`` on the polyline ``points (n, 3)`` to ``p (K, 3)`` (one Warp
+    thread per point, float64)."""
+    device = resolve(device)
+    p = np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 3)
+    out = wp.empty(len(p), dtype=wp.vec3d, device=device)
+    queries = wp.array(p, dtype=wp.vec3d, device=device)
+    line = wp.array(np.ascontiguousarray(points, dtype=np.float64), dtype=wp.vec3d, device=device)
+
+    def launch_range(a, b):
+        wp.launch(proximity.closest_on_polyline, dim=b - a, inputs=[queries[a:b], line], outputs=[out[a:b]],
+                  device=device)
+
+    launch_split(proximity.closest_on_polyline, len(p), launch_range, device, items_per_unit=len(points))
+    return out.numpy().reshape(-1, 3)
 
 
 def neighbours(grid, a, b):
