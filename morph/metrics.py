@@ -98,6 +98,31 @@ def _arc_positions(points, chain_points):
     return start[best] + t[rows, best] * seg[best], gap[rows, best]
 
 
+def _in_intervals(x, lo, hi, wrap):
+    """``(K,) bool``: sorted ``x`` inside any ``[lo, hi]``, or outside ``(lo, hi)`` where ``wrap``."""
+    count = np.zeros(len(x) + 1, dtype=np.int64)
+    first = np.searchsorted(x, lo, side="left")
+    last = np.searchsorted(x, hi, side="right")
+    plain = ~wrap
+    np.add.at(count, first[plain], 1)
+    np.add.at(count, last[plain], -1)
+    np.add.at(count, np.zeros(int(wrap.sum()), dtype=np.int64), 1)  # [start, lo] of a wrapping stretch
+    np.add.at(count, np.searchsorted(x, lo[wrap], side="right"), -1)
+    np.add.at(count, np.searchsorted(x, hi[wrap], side="left"), 1)  # [hi, end]
+    return np.cumsum(count)[:-1] > 0
+
+
+def _on_chain(vertices, chain_points, tol, chunk=2048):
+    """``(V,) bool``: vertices within ``tol`` of the polyline (only those in its box are tested)."""
+    lo, hi = chain_points.min(axis=0) - tol, chain_points.max(axis=0) + tol
+    near = np.flatnonzero(np.all((vertices >= lo) & (vertices <= hi), axis=1))
+    out = np.zeros(len(vertices), dtype=bool)
+    for start in range(0, len(near), chunk):
+        idx = near[start:start + chunk]
+        out[idx] = _arc_positions(vertices[idx], chain_points)[1] < tol
+    return out
+
+
 def feature_coverage(sampling, features, mesh, tol=1e-6, spacing=None, device=None):
     """Covered, reached and total length of every chain of ``features`` in ``sampling``.
 
@@ -137,7 +162,7 @@ def feature_coverage(sampling, features, mesh, tol=1e-6, spacing=None, device=No
         ok = hit >= 0
         first[ok] = ray_plane_distance(foot[ok], direction[ok], bvh.vertices[bvh.faces[hit[ok]]])
         seen = first >= dist - tol * diag
-        on = _arc_positions(sampling.vertices, pts)[1] < tol * diag
+        on = _on_chain(sampling.vertices, pts, tol * diag)
         e = edges[on[edges[:, 0]] & on[edges[:, 1]]]
         inside = np.zeros(len(probe), dtype=bool)
         if len(e):
@@ -149,8 +174,7 @@ def feature_coverage(sampling, features, mesh, tol=1e-6, spacing=None, device=No
             span = np.where(wrap, total - span, span)
             edge_len = np.linalg.norm(sampling.vertices[e[:, 0]] - sampling.vertices[e[:, 1]], axis=1)
             follows = (span > 0) & (edge_len >= 0.95 * span)
-            for a, b, w in zip(lo[follows], hi[follows], wrap[follows]):
-                inside |= ((arc <= a) | (arc >= b)) if w else ((arc >= a) & (arc <= b))
+            inside = _in_intervals(arc, lo[follows], hi[follows], wrap[follows])
         step = total / steps
         lengths.append(total)
         reached.append(step * seen.sum())

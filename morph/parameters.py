@@ -111,20 +111,32 @@ class ParameterMap:
         return np.where(ring < 0, 0, np.where(ring >= g.rings, g.vertex_count - 1, 1 + ring * g.angles + angle))
 
 
+#: Axis segments per bounding sphere in the closest-point search.
+AXIS_BLOCK = 16
+
+
 def closest_on_polyline(p, points, device=None):
     """Closest points ``(K, 3)`` on the polyline ``points (n, 3)`` to ``p (K, 3)`` (one Warp
-    thread per point, float64)."""
+    thread per point, float64; segments pruned by blocks of AXIS_BLOCK with bounding spheres)."""
     device = resolve(device)
     p = np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 3)
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    segments = len(points) - 1
+    blocks = -(-segments // AXIS_BLOCK)
+    first = np.arange(blocks) * AXIS_BLOCK
+    last = np.minimum(first + AXIS_BLOCK, segments)  # index of each block's last point
+    center = 0.5 * (points[first] + points[last])
+    radius = np.array([np.linalg.norm(points[a:b + 1] - c, axis=1).max() for a, b, c in zip(first, last, center)])
     out = wp.empty(len(p), dtype=wp.vec3d, device=device)
     queries = wp.array(p, dtype=wp.vec3d, device=device)
-    line = wp.array(np.ascontiguousarray(points, dtype=np.float64), dtype=wp.vec3d, device=device)
+    inputs = [wp.array(points, dtype=wp.vec3d, device=device), AXIS_BLOCK,
+              wp.array(center, dtype=wp.vec3d, device=device), wp.array(radius, dtype=wp.float64, device=device)]
 
     def launch_range(a, b):
-        wp.launch(proximity.closest_on_polyline, dim=b - a, inputs=[queries[a:b], line], outputs=[out[a:b]],
+        wp.launch(proximity.closest_on_polyline, dim=b - a, inputs=[queries[a:b], *inputs], outputs=[out[a:b]],
                   device=device)
 
-    launch_split(proximity.closest_on_polyline, len(p), launch_range, device, items_per_unit=len(points))
+    launch_split(proximity.closest_on_polyline, len(p), launch_range, device, items_per_unit=AXIS_BLOCK)
     return out.numpy().reshape(-1, 3)
 
 

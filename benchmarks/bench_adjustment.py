@@ -1,0 +1,125 @@
+"""Feature adjustment time beside plain sampling time on CAD meshes.
+
+    python benchmarks/bench_adjustment.py [--quick] [--json PATH] [--repeat K] [--device D]
+
+For each mesh and grid, with the mesh's BVH and its features (``morph.detect_features``)
+computed beforehand:
+
+- ``sampling``: ``morph.sample(mesh, axis, grid, bvh=bvh)``, the plain sampling;
+- ``adjusted``: ``morph.sample(..., features=features)``, the same sampling adjusted;
+- ``adjustment`` is their difference, the time the adjustment adds; ``ratio`` is
+  adjustment / sampling.
+
+Meshes: ``../shared/meshes/fandisk.obj`` (12946 faces, where that folder exists) around
+its default axis, and a gear-like prism of about 100k faces (48 teeth swept straight,
+flat caps) around its own axis. The coverage of the sharp-edge length each adjusted
+sampling reaches is printed beside the times (``morph.metrics.feature_coverage``).
+"""
+
+import argparse
+import pathlib
+import sys
+
+import numpy as np
+import trimesh
+
+import common
+import morph
+from morph.bvh import SurfaceBVH
+from morph.device import resolve
+
+SHARED = pathlib.Path(__file__).resolve().parents[2] / "shared" / "meshes"
+GRIDS = ((64, 128, 16), (256, 512, 64))
+
+COLUMNS = [
+    ("mesh", "mesh", "s"),
+    ("faces", "faces", "d"),
+    ("grid", "grid n x m + k", "s"),
+    ("sampling_s", "sampling s", ".4f"),
+    ("adjusted_s", "adjusted s", ".4f"),
+    ("adjustment_s", "adjustment s", ".4f"),
+    ("ratio", "adjustment/sampling", ".1f"),
+    ("moved", "moved vertices", "d"),
+    ("conflicts", "conflicts", "d"),
+    ("coverage", "covered", ".3f"),
+]
+
+
+def gear(teeth=48, samples=520, radius=1.0, depth=0.12, height=3.0):
+    """A prism with a toothed profile: a CAD-like part with many sharp edges, ~4·teeth·samples faces."""
+    angle = np.linspace(0.0, 2.0 * np.pi, 2 * teeth, endpoint=False)
+    r = np.where(np.arange(2 * teeth) % 2 == 0, radius, radius - depth)
+    profile = np.stack([r * np.cos(angle), r * np.sin(angle)], axis=1)
+    curve = np.stack([np.zeros(2), np.zeros(2), np.array([-0.5, 0.5]) * height], axis=1)
+    shape = morph.shapes.generalized_cylinder(curve, profile, samples=samples, caps="flat")
+    return shape.mesh, shape.axis
+
+
+def meshes(quick):
+    out = []
+    if (SHARED / "fandisk.obj").exists():
+        fandisk = trimesh.load(SHARED / "fandisk.obj", process=True)
+        out.append(("fandisk", fandisk, morph.default_axis(fandisk)))
+    else:
+        print(f"  {SHARED / 'fandisk.obj'} is absent: fandisk skipped", file=sys.stderr)
+    mesh, axis = gear(samples=60 if quick else 520)
+    out.append(("gear", mesh, axis))
+    return out[:1] if quick else out
+
+
+def run_case(name, mesh, axis, grid, repeat, device):
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, device)
+    features = morph.detect_features(mesh)
+    plain = common.measure(lambda: morph.sample(mesh, axis, grid, bvh=bvh), repeat=repeat, device=device)
+    adjusted = common.measure(lambda: morph.sample(mesh, axis, grid, bvh=bvh, features=features),
+                              repeat=repeat, device=device)
+    sampling = adjusted["result"]
+    coverage = morph.metrics.feature_coverage(sampling, features, mesh, device=device)
+    extra = max(adjusted["best"] - plain["best"], 0.0)
+    return {
+        "mesh": name,
+        "faces": len(mesh.faces),
+        "grid": common.grid_label(grid),
+        "sampling_s": plain["best"],
+        "sampling_median_s": plain["median"],
+        "adjusted_s": adjusted["best"],
+        "adjusted_median_s": adjusted["median"],
+        "adjustment_s": extra,
+        "ratio": extra / plain["best"],
+        "moved": int(sampling.moved.sum()),
+        "conflicts": int(len(sampling.adjustment.conflicts)),
+        "coverage": coverage.fraction,
+    }
+
+
+def parse_args(argv):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="only the smallest mesh and grid (a few seconds)")
+    parser.add_argument("--json", metavar="PATH", help="write the machine and the raw records to PATH")
+    parser.add_argument("--repeat", type=int, default=3, help="timed runs per measurement, after one warm-up")
+    parser.add_argument("--device", default=None, help="Warp device (default: CUDA when available, else CPU)")
+    return parser.parse_args(argv)
+
+
+def main(argv=None):
+    """Run the benchmark, print the machine line and a Markdown table; return the records."""
+    args = parse_args(argv)
+    device = resolve(args.device)
+    info = common.machine(device)
+    print(common.machine_line(info))
+    records = []
+    for name, mesh, axis in meshes(args.quick):
+        for sections, angles, cap_rings in GRIDS[:1] if args.quick else GRIDS:
+            record = run_case(name, mesh, axis, morph.Grid(sections, angles, cap_rings), args.repeat, device)
+            records.append(record)
+            print(f"  {name} {record['grid']}: sampling {record['sampling_s']:.4f} s, "
+                  f"adjustment {record['adjustment_s']:.4f} s", file=sys.stderr, flush=True)
+    print()
+    print(common.markdown_table(records, COLUMNS))
+    if args.json:
+        common.write_json(args.json, info, records)
+    return records
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,278 @@
+"""What the renderer draws for one object: a triangle mesh and its overlays, as index arrays.
+
+A :class:`Model` is made from a ``trimesh.Trimesh``, a ``(vertices, faces)`` pair, a
+:class:`morph.Sampling` or a :class:`morph.Morph` (its common topology); overlays the style
+does not ask for are left out (None), so nothing is computed for them.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+import morph
+
+from . import constants
+from .style import Style
+
+
+@dataclass
+class Model:
+    """A mesh and its overlays. Index arrays refer to rows of ``vertices``.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+    edges : (E, 2) int64 or None, the wireframe (a grid's quad edges, or triangle edges)
+    diagonals : (D, 2) int64 or None, a sampling's diagonals, drawn in their own colour
+    feature_edges : (K, 2) int64 or None, drawn bold
+    points : (P,) int64 or None, highlighted vertices (a sampling's moved vertices)
+    axis_points : (n, 3) float64 or None, the axis sections
+    axis_frames : (n, 3, 3) float64 or None, the frames, tangent in column 0
+    closed : bool, the faces bound a volume and wind counter-clockwise seen from outside
+        (so back faces may be culled)
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    edges: np.ndarray = None
+    diagonals: np.ndarray = None
+    feature_edges: np.ndarray = None
+    points: np.ndarray = None
+    axis_points: np.ndarray = None
+    axis_frames: np.ndarray = None
+    closed: bool = False
+
+    def __post_init__(self):
+        self.vertices, self.faces = _mesh_arrays(self.vertices, self.faces)
+        count = len(self.vertices)
+        for name in ("edges", "diagonals", "feature_edges"):
+            value = getattr(self, name)
+            if value is not None:
+                setattr(self, name, _indices(name, np.asarray(value).reshape(-1, 2), count))
+        if self.points is not None:
+            self.points = _indices("points", np.asarray(self.points).reshape(-1), count)
+        if (self.axis_points is None) != (self.axis_frames is None):
+            raise ValueError("give both axis_points and axis_frames, or neither")
+        if self.axis_points is not None:
+            self.axis_points = np.asarray(self.axis_points, dtype=np.float64)
+            self.axis_frames = np.asarray(self.axis_frames, dtype=np.float64)
+            n = len(self.axis_points)
+            if self.axis_points.shape != (n, 3) or self.axis_frames.shape != (n, 3, 3):
+                raise ValueError(f"axis points must be (n, 3) and frames (n, 3, 3), got "
+                                 f"{self.axis_points.shape} and {self.axis_frames.shape}")
+
+    def bounds(self, axis=True):
+        """``(2, 3) float64`` bounds of the vertices (and, with ``axis``, of the axis points)."""
+        pts = self.vertices
+        if axis and self.axis_points is not None:
+            pts = np.concatenate([pts, self.axis_points])
+        return np.stack([pts.min(axis=0), pts.max(axis=0)])
+
+
+def _mesh_arrays(vertices, faces):
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces)
+    if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
+        raise ValueError(f"vertices must be a non-empty (V, 3) array, got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError("vertices must be finite")
+    if f.ndim != 2 or f.shape[1] != 3 or (f.size and not np.issubdtype(f.dtype, np.integer)):
+        raise ValueError(f"faces must be a (F, 3) integer array, got shape {f.shape} of {f.dtype}")
+    return v, _indices("faces", f.astype(np.int64), len(v))
+
+
+def _indices(name, idx, count):
+    idx = np.asarray(idx)
+    if idx.size and not np.issubdtype(idx.dtype, np.integer):
+        raise ValueError(f"{name} must be integer vertex indices, got {idx.dtype}")
+    idx = idx.astype(np.int64)
+    if idx.size and (idx.min() < 0 or idx.max() >= count):
+        raise ValueError(f"{name} index vertices {idx.min()}..{idx.max()}, outside 0..{count - 1}")
+    return idx
+
+
+def triangle_edges(faces):
+    """``(E, 2) int64`` the unique edges of triangles ``faces (F, 3)``, lower index first."""
+    e = np.sort(np.asarray(faces)[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    return np.unique(e, axis=0)
+
+
+def grid_edges(grid):
+    """``(E, 2) int64`` the edges of the grid's quads and pole fans (no diagonal)."""
+    m, rings = grid.angles, grid.rings
+    r, j = np.divmod(np.arange(rings * m), m)
+    v = grid.ring_vertex
+    around = np.stack([v(r, j), v(r, j + 1)], axis=1)
+    along = np.stack([v(r[:-m], j[:-m]), v(r[:-m] + 1, j[:-m])], axis=1)
+    jj = np.arange(m)
+    poles = np.concatenate([np.stack([np.zeros(m, np.int64), v(0, jj)], axis=1),
+                            np.stack([v(rings - 1, jj), np.full(m, grid.vertex_count - 1)], axis=1)])
+    return np.concatenate([around, along, poles]).astype(np.int64)
+
+
+def diagonal_edges(grid, codes):
+    """``(D, 2) int64`` the diagonals of quads with code 1 ``(r,j)–(r+1,j+1)`` or 2 ``(r,j+1)–(r+1,j)``."""
+    codes = np.asarray(codes)
+    q = grid.quads
+    return np.concatenate([q[codes == 1][:, [0, 2]], q[codes == 2][:, [1, 3]]]).astype(np.int64)
+
+
+def centre_spokes(faces, grid_vertex_count):
+    """``(S, 2) int64`` edges from the centre vertices (index >= the grid's vertex count) of
+    quads split into four to the quads' corners."""
+    faces = np.asarray(faces)
+    rows = faces[(faces >= grid_vertex_count).any(axis=1)]
+    if len(rows) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    order = np.argsort(rows, axis=1)
+    rows = np.take_along_axis(rows, order, axis=1)  # the centre, the largest index, last
+    spokes = np.concatenate([rows[:, [0, 2]], rows[:, [1, 2]]])
+    return np.unique(spokes, axis=0).astype(np.int64)
+
+
+def own_diagonals(sampling):
+    """``(Q,) int8`` a sampling's own diagonals: those adjustment added (``adjustment.diagonals``),
+    else ``sampling.diagonals``. After :func:`morph.topology.common_topology`, ``diagonals``
+    also holds the fixed split of every other quad, which is not drawn as a diagonal."""
+    adjustment = getattr(sampling, "adjustment", None)
+    return np.asarray(adjustment.diagonals if adjustment is not None else sampling.diagonals)
+
+
+def _segment_distance(points, a, b):
+    """``(K, S)`` distances from ``points (K, 3)`` to segments ``a, b (S, 3)``, and the segment parameters."""
+    ab = b - a
+    ll = np.einsum("ij,ij->i", ab, ab)
+    ap = points[:, None, :] - a[None]
+    t = np.clip(np.einsum("ksj,sj->ks", ap, ab) / np.where(ll > 0.0, ll, 1.0), 0.0, 1.0)
+    d = np.linalg.norm(ap - t[..., None] * ab[None], axis=-1)
+    return d, t
+
+
+def sampled_feature_paths(vertices, candidates, features, mesh_edges, tol):
+    """``(K, 2) int64`` mesh edges along the sampled path of each sharp chain.
+
+    The ``candidates`` (vertex indices, moved vertices) lying on a chain within ``tol`` are
+    ordered by arc length along it; consecutive ones joined by an edge of ``mesh_edges``
+    (E, 2) make the path (a chord between non-consecutive ones is not drawn).
+    """
+    if features is None or len(candidates) == 0 or not features.chains:
+        return np.zeros((0, 2), dtype=np.int64)
+    count = len(vertices)
+    known = np.unique(np.sort(mesh_edges, axis=1) @ np.array([count, 1]))
+    pts = vertices[candidates]
+    out = []
+    for chain in features.chains:
+        seg_a, seg_b = features.points[chain[:-1]], features.points[chain[1:]]
+        dist, t = _segment_distance(pts, seg_a, seg_b)
+        best = np.argmin(dist, axis=1)
+        near = dist[np.arange(len(pts)), best] <= tol
+        if near.sum() < 2:
+            continue
+        lengths = np.linalg.norm(seg_b - seg_a, axis=1)
+        start = np.concatenate([[0.0], np.cumsum(lengths)])[:-1]
+        s = start[best[near]] + t[near, best[near]] * lengths[best[near]]
+        on = candidates[near][np.argsort(s, kind="stable")]
+        pairs = np.stack([on[:-1], on[1:]], axis=1)
+        if chain[0] == chain[-1] and len(on) > 2:
+            pairs = np.concatenate([pairs, [[on[-1], on[0]]]])
+        pairs = np.sort(pairs, axis=1)
+        pairs = pairs[np.isin(pairs @ np.array([count, 1]), known) & (pairs[:, 0] != pairs[:, 1])]
+        out.append(pairs)
+    return np.unique(np.concatenate(out), axis=0) if out else np.zeros((0, 2), dtype=np.int64)
+
+
+def _diagonal(vertices):
+    return float(np.linalg.norm(np.ptp(vertices, axis=0))) or 1.0
+
+
+def mesh_model(mesh, style=None):
+    """A :class:`Model` of a ``trimesh.Trimesh`` or a ``(vertices, faces)`` pair: triangle
+    edges for the wireframe, sharp edges (:func:`morph.detect_features`) as features."""
+    style = style or Style()
+    if isinstance(mesh, trimesh.Trimesh):
+        vertices, faces = mesh.vertices, mesh.faces
+    else:
+        try:
+            vertices, faces = mesh
+        except (TypeError, ValueError):
+            raise TypeError(f"a mesh must be a trimesh.Trimesh or a (vertices, faces) pair, got "
+                            f"{type(mesh).__name__}") from None
+    model = Model(vertices, faces)
+    if style.wireframe:
+        model.edges = triangle_edges(model.faces)
+    tm = None
+    if style.features and len(model.faces):
+        tm = trimesh.Trimesh(model.vertices, model.faces, process=False)
+        model.feature_edges = morph.detect_features(tm).sharp_edges
+    if style.cull_back_faces is None and style.shading != "none" and len(model.faces):
+        tm = tm or trimesh.Trimesh(model.vertices, model.faces, process=False)
+        model.closed = bool(tm.is_watertight and tm.is_winding_consistent and tm.volume > 0.0)
+    return model
+
+
+def sampling_model(sampling, style=None):
+    """A :class:`Model` of a :class:`morph.Sampling`: the grid's quads, its own diagonals (and
+    the spokes of quads split into four), the sampled paths of its sharp chains, its moved
+    vertices, and its axis sections and frames."""
+    style = style or Style()
+    grid = sampling.grid
+    model = Model(sampling.vertices, sampling.faces, axis_points=sampling.axis_points,
+                  axis_frames=sampling.axis_frames, closed=True)
+    wire = grid_edges(grid)
+    diagonals = np.concatenate([diagonal_edges(grid, own_diagonals(sampling)),
+                                centre_spokes(model.faces, grid.vertex_count)])
+    if style.wireframe:
+        model.edges = wire
+        model.diagonals = diagonals if style.diagonals else None
+    if style.features:
+        model.feature_edges = _sampling_features(sampling, model.vertices, np.concatenate([wire, diagonals]))
+    if style.points:
+        model.points = np.flatnonzero(np.asarray(sampling.moved))
+    return model
+
+
+def _sampling_features(sampling, vertices, mesh_edges):
+    moved = np.flatnonzero(np.asarray(sampling.moved))
+    tol = constants.ON_FEATURE_TOLERANCE * _diagonal(vertices)
+    return sampled_feature_paths(vertices, moved, sampling.features, mesh_edges, tol)
+
+
+def morph_model(m, style=None):
+    """A :class:`Model` of a :class:`morph.Morph` at t = 0: its common topology, the union of
+    the two objects' diagonals (spokes where they differ), the feature paths of either
+    object, the vertices moved in either, and the source axis. In-betweens change only
+    ``vertices`` and the axis."""
+    style = style or Style()
+    source, target = m.source, m.target
+    grid = source.grid
+    model = Model(source.vertices, m.faces, axis_points=source.axis_points, axis_frames=source.axis_frames,
+                  closed=True)
+    a, b = own_diagonals(source), own_diagonals(target)
+    union = np.where(a > 0, a, b)
+    union[(a > 0) & (b > 0) & (a != b)] = 0
+    wire = grid_edges(grid)
+    diagonals = np.concatenate([diagonal_edges(grid, union), centre_spokes(model.faces, grid.vertex_count)])
+    if style.wireframe:
+        model.edges = wire
+        model.diagonals = diagonals if style.diagonals else None
+    if style.features:
+        edges = np.concatenate([wire, diagonals])
+        paths = [_sampling_features(s, s.vertices, edges) for s in (source, target)]
+        model.feature_edges = np.unique(np.concatenate(paths), axis=0)
+    if style.points:
+        model.points = np.flatnonzero(np.asarray(source.moved) | np.asarray(target.moved))
+    return model
+
+
+def as_model(obj, style=None):
+    """The :class:`Model` of ``obj``: a Model (returned as is), a :class:`morph.Sampling`, a
+    :class:`morph.Morph` (at t = 0), a ``trimesh.Trimesh`` or a ``(vertices, faces)`` pair."""
+    if isinstance(obj, Model):
+        return obj
+    if isinstance(obj, morph.Sampling):
+        return sampling_model(obj, style)
+    if isinstance(obj, morph.Morph):
+        return morph_model(obj, style)
+    return mesh_model(obj, style)

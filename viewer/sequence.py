@@ -1,0 +1,146 @@
+"""Rendering a morph's in-betweens to numbered PNG frames with one fixed camera."""
+
+import collections
+import os
+import pathlib
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+from tqdm import tqdm
+
+from morph.api import check_times
+
+from . import constants
+from .camera import Camera
+from .model import morph_model
+from .png import encode_png, write_atomic
+from .renderer import Renderer
+from .style import Style
+
+#: In-betweens computed per ``Morph.vertices`` call (one kernel launch).
+CHUNK = 8
+
+
+def _size(size):
+    try:
+        w, h = (int(x) for x in size)
+    except (TypeError, ValueError):
+        raise ValueError(f"size must be (width, height) in pixels, got {size!r}") from None
+    if w < 1 or h < 1:
+        raise ValueError(f"size must be positive, got {size!r}")
+    return w, h
+
+
+def sequence_bounds(m, times, axis=False, chunk=32):
+    """``(2, 3)`` bounds of the in-betweens of morph ``m`` at ``times`` (and of their axes)."""
+    times = check_times(times)
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for start in range(0, len(times), chunk):
+        t = times[start:start + chunk]
+        pts = m.vertices(t).reshape(-1, 3)
+        if axis:
+            pts = np.concatenate([pts, m.axis_at(t)[0].reshape(-1, 3)])
+        lo, hi = np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
+    return np.stack([lo, hi])
+
+
+def sequence_camera(m, times, size, direction=constants.DEFAULT_VIEW, fov_y=constants.DEFAULT_FOV_Y,
+                    up=(0.0, 0.0, 1.0), style=None):
+    """The one camera :func:`render_sequence` uses: :meth:`Camera.fit` to the bounds of every
+    in-between at ``times`` (with their axes when ``style.axis``), for images of ``size``."""
+    w, h = _size(size)
+    axis = bool(style is not None and style.axis)
+    return Camera.fit(sequence_bounds(m, times, axis=axis), direction, fov_y=fov_y, up=up, aspect=w / h)
+
+
+def _frame_data(m, times, normals_of, axis):
+    """Positions (float32), normals (or None) and axes (or None) of the in-betweens at ``times``."""
+    vertices = m.vertices(times).astype(np.float32)
+    normals = None if normals_of is None else [normals_of(v) for v in vertices]
+    axes = m.axis_at(times) if axis else None
+    return vertices, normals, axes
+
+
+def _write_frame(buffer, width, height, path):
+    pixels = np.frombuffer(buffer, dtype=np.uint8).reshape(height, width, 3)[::-1]  # GL rows are bottom-up
+    write_atomic(path, encode_png(pixels))
+    return path
+
+
+def frame_names(count, prefix="frame_"):
+    """``["frame_0000.png", ...]``: four digits, more when ``count`` needs them."""
+    digits = max(4, len(str(max(count - 1, 0))))
+    return [f"{prefix}{i:0{digits}d}.png" for i in range(count)]
+
+
+def render_sequence(m, times, out_dir, size=(3840, 2160), samples=4, style=None, progress=True, camera=None,
+                    direction=constants.DEFAULT_VIEW, backend="egl", encoders=None, chunk=CHUNK):
+    """Render morph ``m`` at ``times`` into ``out_dir/frame_0000.png``, ... and return their paths.
+
+    Parameters
+    ----------
+    m : morph.Morph
+    times : (T,) float in [0, 1]
+    out_dir : folder, created if missing; existing frames of the same names are replaced
+    size : (width, height) pixels; samples : MSAA samples (0 or 1: none)
+    style : Style (default :data:`viewer.SHADED`); wireframe, features, points and axis
+        follow the morph's common topology (:func:`viewer.morph_model`)
+    progress : show a tqdm progress bar (on stderr)
+    camera : Camera, default :func:`sequence_camera` looking along ``direction``: one camera
+        that frames every in-between, so the view never jumps
+    encoders : PNG encoding threads (default: one per core but one, from 2 to 4)
+    chunk : in-betweens computed per ``Morph.vertices`` call
+
+    The topology is uploaded once and only positions (and normals) per frame. Computing the
+    next in-betweens (a worker thread), drawing (this thread) and PNG encoding (a pool)
+    overlap; each file is written under a temporary name and renamed.
+
+    Raises morph.InputError for times outside [0, 1]; viewer.ViewerError when no GL
+    context can be made.
+    """
+    times = check_times(times)
+    width, height = _size(size)
+    style = Style() if style is None else style
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = [out_dir / name for name in frame_names(len(times))]
+    if camera is None:
+        camera = sequence_camera(m, times, (width, height), direction, style=style)
+    if encoders is None:
+        encoders = min(4, max(2, (os.cpu_count() or 2) - 1))
+    model = morph_model(m, style)
+    chunks = [np.arange(i, min(i + chunk, len(times))) for i in range(0, len(times), chunk)]
+    with Renderer(width, height, samples, backend) as renderer, \
+            ThreadPoolExecutor(1, thread_name_prefix="viewer-morph") as compute, \
+            ThreadPoolExecutor(encoders, thread_name_prefix="viewer-png") as encode, \
+            tqdm(total=len(times), disable=not progress, unit="frame", desc="rendering") as bar:
+        scene = renderer.upload(model, style)
+        normals_of = scene._items[0].normals_of
+        buffers = [bytearray(width * height * 3) for _ in range(encoders + 1)]
+        pending = collections.deque()
+        try:
+            upcoming = compute.submit(_frame_data, m, times[chunks[0]], normals_of, style.axis)
+            for c, frames in enumerate(chunks):
+                vertices, normals, axes = upcoming.result()
+                if c + 1 < len(chunks):
+                    upcoming = compute.submit(_frame_data, m, times[chunks[c + 1]], normals_of, style.axis)
+                for k, i in enumerate(frames):
+                    if len(pending) == len(buffers):
+                        pending.popleft().result()
+                        bar.update(1)
+                    scene.set_vertices(vertices[k], normals=None if normals is None else normals[k])
+                    if axes is not None:
+                        scene.set_axis(axes[0][k], axes[1][k])
+                    buffer = buffers[i % len(buffers)]
+                    with renderer._current():
+                        renderer._draw(scene, camera)
+                        renderer._read_rgb_into(buffer)
+                    pending.append(encode.submit(_write_frame, buffer, width, height, paths[i]))
+            while pending:
+                pending.popleft().result()
+                bar.update(1)
+        except BaseException:
+            for future in pending:
+                future.cancel()
+            raise
+    return paths
