@@ -10,6 +10,9 @@ wp.set_module_options({"enable_backward": False})
 
 PI = wp.constant(wp.float64(3.141592653589793))
 
+#: Crossings a half-line is followed through, at most, when its last hit is asked for.
+MAX_CROSSINGS = wp.constant(1024)
+
 
 @wp.func
 def frame_column(frame: wp.mat33d, c: int):
@@ -77,6 +80,7 @@ def sample_half_lines(
     angles: int,
     cap_rings: int,
     offset: float,
+    last: int,
     first: int,
     out_face: wp.array(dtype=wp.int32),
     out_distance: wp.array(dtype=wp.float64),
@@ -85,7 +89,8 @@ def sample_half_lines(
     out_local: wp.array(dtype=wp.vec3d),
     out_facing: wp.array(dtype=wp.float64),
 ):
-    """Sample grid half-lines ``first + tid``: the first hit past ``offset``, recomputed in float64.
+    """Sample grid half-lines ``first + tid``: the first hit past ``offset`` (with ``last`` = 1,
+    the last one: the half-line is followed through every crossing), recomputed in float64.
 
     ``out_face = -1`` marks a miss. ``out_facing`` is the dot product of the hit triangle's
     (unnormalised) normal with the direction: positive where the half-line leaves the surface.
@@ -105,7 +110,16 @@ def sample_half_lines(
         out_local[vertex] = wp.vec3d()
         out_facing[vertex] = wp.float64(0.0)
         return
-    tri = triangles[hit.face]
+    face = hit.face
+    if last != 0:
+        reach = hit.t + offset
+        for _ in range(MAX_CROSSINGS):
+            more = wp.mesh_query_ray(mesh, start + (reach + offset) * dir32, dir32, 1.0e30)
+            if not more.result:
+                break
+            reach = reach + offset + more.t
+            face = more.face
+    tri = triangles[face]
     a = vertices[tri[0]]
     b = vertices[tri[1]]
     c = vertices[tri[2]]
@@ -116,12 +130,32 @@ def sample_half_lines(
     area = wp.dot(normal, normal)
     wb = wp.dot(wp.cross(p - a, c - a), normal) / area
     wc = wp.dot(wp.cross(b - a, p - a), normal) / area
-    out_face[vertex] = hit.face
+    out_face[vertex] = face
     out_distance[vertex] = dist
     out_barycentric[vertex] = clip_barycentric(wp.vec3d(wp.float64(1.0) - wb - wc, wb, wc))
     out_position[vertex] = p
     out_local[vertex] = wp.transpose(frames[section]) * (p - origin)
     out_facing[vertex] = wp.dot(normal, direction)
+
+
+@wp.kernel
+def count_crossings(
+    mesh: wp.uint64,
+    center: wp.vec3d,
+    points: wp.array(dtype=wp.vec3d),
+    frames: wp.array(dtype=wp.mat33d),
+    sections: int,
+    angles: int,
+    cap_rings: int,
+    offset: float,
+    out_count: wp.array(dtype=wp.int32),
+):
+    """How many times each grid half-line crosses the surface past ``offset``."""
+    vertex = wp.tid()
+    origin = points[half_line_section(vertex, sections, angles, cap_rings)]
+    direction = wp.normalize(wp.vec3(half_line_direction(vertex, frames, sections, angles, cap_rings)))
+    start = wp.vec3(origin - center) + offset * direction
+    out_count[vertex] = wp.mesh_query_ray_count_intersections(mesh, start, direction, -1)
 
 
 @wp.kernel

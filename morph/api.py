@@ -14,8 +14,9 @@ from .sampling import default_axis, sample
 from .topology import common_topology
 
 
-def check_times(times):
-    """``(T,) float64`` times from a scalar or a sequence; raises InputError outside [0, 1] or non-finite."""
+def check_times(times, extrapolate=False):
+    """``(T,) float64`` times from a scalar or a sequence; raises InputError for non-finite
+    times, and outside [0, 1] unless ``extrapolate``."""
     try:
         arr = np.asarray(times, dtype=np.float64)
     except (TypeError, ValueError):
@@ -23,9 +24,12 @@ def check_times(times):
     flat = arr.reshape(-1)
     if flat.size == 0:
         raise InputError("no times given: pass a number or a non-empty sequence in [0, 1]")
-    if not np.all(np.isfinite(flat)) or flat.min() < 0.0 or flat.max() > 1.0:
-        bad = flat[~(np.isfinite(flat) & (flat >= 0.0) & (flat <= 1.0))][0]
-        raise InputError(f"time {bad} is outside [0, 1]: t = 0 is the source, t = 1 the target")
+    if not np.all(np.isfinite(flat)):
+        raise InputError(f"time {flat[~np.isfinite(flat)][0]} is not a number in [0, 1]")
+    if not extrapolate and (flat.min() < 0.0 or flat.max() > 1.0):
+        bad = flat[(flat < 0.0) | (flat > 1.0)][0]
+        raise InputError(f"time {bad} is outside [0, 1]: t = 0 is the source, t = 1 the target "
+                         "(pass extrapolate=True to go beyond)")
     return flat
 
 
@@ -58,6 +62,9 @@ class Morph:
         conic points, False samples plainly, or a pair ``(Features, Features)`` for the
         source and the target; the two are then put in one common topology
         (:mod:`morph.topology`)
+    on_miss, hit : how half-lines that miss, or cross the surface several times, are
+        treated (see :func:`morph.sample`)
+    extrapolate : accept times outside [0, 1] (the equations extend beyond the two objects)
 
     Raises
     ------
@@ -66,12 +73,14 @@ class Morph:
     """
 
     def __init__(self, source_mesh, target_mesh, source_axis=None, target_axis=None, grid=None,
-                 anchor="start", turn="short", device=None, features=True):
+                 anchor="start", turn="short", device=None, features=True, on_miss="raise", hit="first",
+                 extrapolate=False):
         self.grid = Grid() if grid is None else grid
         if turn not in TURNS:
             raise InputError(f"turn must be 'short' or 'long', got {turn!r}")
         anchor_section(anchor, self.grid.sections)
         self.anchor, self.turn = anchor, turn
+        self.on_miss, self.hit, self.extrapolate = on_miss, hit, extrapolate
         self.device = resolve(device)
         source_features, target_features = _feature_pair(features)
         source = self._sample(source_mesh, source_axis, "source", source_features)
@@ -84,7 +93,8 @@ class Morph:
             mesh = load_mesh(mesh)
             bvh = SurfaceBVH(mesh.vertices, mesh.faces, self.device)
             axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
-            return sample(mesh, axis, self.grid, self.device, bvh=bvh, features=features)
+            return sample(mesh, axis, self.grid, self.device, bvh=bvh, features=features, on_miss=self.on_miss,
+                          hit=self.hit)
         except SamplingError as exc:
             raise SamplingError(f"{role}: {exc}", misses=exc.misses) from None
         except InputError as exc:
@@ -98,7 +108,7 @@ class Morph:
     def axis_at(self, t):
         """The in-between axis at time t: ``(points (n, 3), frames (n, 3, 3))``; for a sequence
         of T times, ``(T, n, 3)`` and ``(T, n, 3, 3)``."""
-        times = check_times(t)
+        times = check_times(t, self.extrapolate)
         points, frames = interpolate_axis(
             self.source.axis_points, self.source.axis_frames, self.target.axis_points, self.target.axis_frames,
             times, self.anchor, self.turn,
@@ -110,7 +120,7 @@ class Morph:
 
         A batch of times is one kernel launch. Raises InputError for times outside [0, 1].
         """
-        times = check_times(t)
+        times = check_times(t, self.extrapolate)
         points, frames = self.axis_at(times)
         out = interpolate_vertices(
             points, frames, self.source.attachment, self.source.local, self.target.local, times, self.device

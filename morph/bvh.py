@@ -45,11 +45,12 @@ class SurfaceBVH:
         """Host float64 positions, moved to the BVH's frame, as a float32 Warp array."""
         return wp.array(np.ascontiguousarray(values, dtype=np.float32), dtype=dtype, device=self.device)
 
-    def sample_grid(self, points, frames, grid):
+    def sample_grid(self, points, frames, grid, last=False):
         """Sample every half-line of ``grid`` in one launch, one thread per half-line.
 
         ``points (n, 3)`` and ``frames (n, 3, 3)`` are the axis sections in world
-        coordinates; the directions are built from the frames inside the kernel.
+        coordinates; the directions are built from the frames inside the kernel. With
+        ``last`` each half-line keeps its last crossing of the surface instead of its first.
 
         Returns a dict of numpy arrays over the V grid vertices: ``face (V,) int64`` (-1 for a
         miss), ``distance (V,)``, ``barycentric (V, 3)``, ``vertices (V, 3)``, ``local (V, 3)``
@@ -76,6 +77,7 @@ class SurfaceBVH:
             grid.angles,
             grid.cap_rings,
             self.offset,
+            int(bool(last)),
         ]
 
         def launch_range(start, stop):
@@ -86,6 +88,22 @@ class SurfaceBVH:
         result = {name: array.numpy() for name, array in out.items()}
         result["face"] = result["face"].astype(np.int64)
         return result
+
+    def crossings(self, points, frames, grid):
+        """How many times each half-line of ``grid`` crosses the surface: ``(V,) int64``."""
+        count = wp.empty(grid.vertex_count, dtype=wp.int32, device=self.device)
+        inputs = [
+            self.mesh.id,
+            wp.vec3d(*self.center),
+            wp.array(np.ascontiguousarray(points, dtype=np.float64), dtype=wp.vec3d, device=self.device),
+            wp.array(np.ascontiguousarray(frames, dtype=np.float64), dtype=wp.mat33d, device=self.device),
+            grid.sections,
+            grid.angles,
+            grid.cap_rings,
+            self.offset,
+        ]
+        wp.launch(raycast.count_crossings, dim=grid.vertex_count, inputs=inputs, outputs=[count], device=self.device)
+        return count.numpy().astype(np.int64)
 
     def cast(self, origins, directions):
         """First hits of rays ``origins (K, 3)``, unit ``directions (K, 3)``: ``face (K,) int64``, -1 = miss."""

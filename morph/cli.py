@@ -15,10 +15,6 @@ from .errors import MorphError
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
-#: Frames computed per kernel launch when writing a sequence, bounding memory.
-FRAME_CHUNK = 32
-
-
 class _Parser(argparse.ArgumentParser):
     def error(self, message):
         # argparse prints its usage block too; a bad invocation deserves one line.
@@ -36,10 +32,22 @@ def _output_options(parser, frames, out):
     parser.add_argument("--frames", type=int, default=frames, help=f"in-betweens written, t from 0 to 1 (default {frames})")
     parser.add_argument("--format", default="ply", choices=("ply", "obj", "glb", "stl", "off"), help="mesh file format")
     parser.add_argument("--out", default=out, required=out is None, help="output folder" + (f" (default {out})" if out else ""))
+    parser.add_argument("--overwrite", action="store_true", help="replace what the output folder holds")
+    parser.add_argument("--resume", action="store_true", help="keep the frames an interrupted run wrote, write the rest")
+    parser.add_argument("--no-check", action="store_true", help="skip the validity check of the written in-betweens")
     parser.add_argument("--quiet", action="store_true", help="no progress bar or summary")
 
 
+def _sampling_options(parser, on_miss):
+    parser.add_argument("--on-miss", default=on_miss, choices=("raise", "fill"),
+                        help=f"half-lines that miss the surface: fail, or fill them from their neighbours (default {on_miss})")
+    parser.add_argument("--hit", default="first", choices=("first", "last"),
+                        help="which crossing of the surface each half-line keeps (default first)")
+    parser.add_argument("--no-features", action="store_true", help="sample plainly, without sharp-edge adjustment")
+
+
 def _morph_options(parser):
+    _sampling_options(parser, "raise")
     parser.add_argument("--anchor", default="start", choices=("start", "middle", "end"), help="axis section interpolated directly")
     parser.add_argument("--turn", default="short", choices=("short", "long"), help="arc the anchor frame turns along")
     parser.add_argument("--device", default=None, help="Warp device, e.g. cpu or cuda:0 (default: CUDA if present)")
@@ -68,6 +76,7 @@ def build_parser():
     info.add_argument("mesh", help="mesh file")
     info.add_argument("--axis", help="axis file (default: the principal direction through the centroid)")
     _grid_options(info, 32, 64, 8)
+    _sampling_options(info, "fill")
     info.add_argument("--device", default=None, help="Warp device (default: CUDA if present)")
     return parser
 
@@ -103,95 +112,62 @@ def _frame_times(count):
     return np.linspace(0.0, 1.0, count) if count > 1 else np.zeros(1)
 
 
-def write_sequence(morph, times, out, fmt, quiet=False):
-    """Write the in-betweens at ``times`` into folder ``out`` as ``frame_0000.<fmt>``, ...
-
-    Frames are computed in chunks of FRAME_CHUNK per launch and each file is written to a
-    temporary name and renamed, so an interrupted run leaves only complete files. A
-    ``manifest.json`` lists the files and their times. Returns the list of paths.
-    """
-    import trimesh
-    from tqdm import tqdm
-
-    from .io import write_mesh
-
-    os.makedirs(out, exist_ok=True)
-    digits = max(4, len(str(len(times) - 1)))
-    paths = []
-    faces = np.array(morph.faces)
-    with tqdm(total=len(times), desc="writing", unit="frame", disable=True if quiet else None, leave=False) as bar:
-        for start in range(0, len(times), FRAME_CHUNK):
-            batch = morph.vertices(times[start:start + FRAME_CHUNK])
-            for offset, vertices in enumerate(batch):
-                path = os.path.join(out, f"frame_{start + offset:0{digits}d}.{fmt}")
-                write_mesh(trimesh.Trimesh(vertices, faces, process=False), path)
-                paths.append(path)
-                bar.update(1)
-    manifest = {
-        "frames": [{"file": os.path.basename(p), "t": float(t)} for p, t in zip(paths, times)],
-        "grid": {"sections": morph.grid.sections, "angles": morph.grid.angles, "cap_rings": morph.grid.cap_rings},
-        "anchor": morph.anchor,
-        "turn": morph.turn,
-    }
-    tmp = os.path.join(out, "manifest.json.part")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(manifest, fh, indent=1)
-    os.replace(tmp, os.path.join(out, "manifest.json"))
-    return paths
-
-
 def _summary(morph, paths, out):
     g = morph.grid
     return (f"wrote {len(paths)} in-betweens ({g.vertex_count} vertices, {len(morph.faces)} triangles each) "
             f"to {out}")
 
 
-def cmd_demo(args):
-    from . import shapes
-    from .api import Morph
+def _write(morph, args):
+    from .output import write_sequence
 
-    cube, cone = shapes.box(), shapes.cone()
-    morph = Morph(cube.mesh, cone.mesh, cube.axis, cone.axis, grid=_grid(args),
-                  anchor=args.anchor, turn=args.turn, device=args.device)
-    paths = write_sequence(morph, _frame_times(args.frames), args.out, args.format, args.quiet)
+    times = _frame_times(args.frames)
+    paths = write_sequence(morph, times, args.out, args.format, args.quiet, args.overwrite, args.resume)
     if not args.quiet:
         print(_summary(morph, paths, args.out))
+    if not args.no_check:
+        from .check import check
+
+        report = check(morph, times)
+        if not args.quiet or not report.ok:
+            print(("" if report.ok else "warning: ") + report.summary(), file=sys.stdout if report.ok else sys.stderr)
     return EXIT_OK
+
+
+def _morph(source, target, source_axis, target_axis, args):
+    from .api import Morph
+
+    return Morph(source, target, source_axis, target_axis, grid=_grid(args), anchor=args.anchor, turn=args.turn,
+                 device=args.device, features=not args.no_features, on_miss=args.on_miss, hit=args.hit)
+
+
+def cmd_demo(args):
+    from . import shapes
+
+    cube, cone = shapes.box(), shapes.cone()
+    return _write(_morph(cube.mesh, cone.mesh, cube.axis, cone.axis, args), args)
 
 
 def cmd_run(args):
-    from .api import Morph
-
-    morph = Morph(args.source, args.target, args.source_axis, args.target_axis, grid=_grid(args),
-                  anchor=args.anchor, turn=args.turn, device=args.device)
-    paths = write_sequence(morph, _frame_times(args.frames), args.out, args.format, args.quiet)
-    if not args.quiet:
-        print(_summary(morph, paths, args.out))
-    return EXIT_OK
+    return _write(_morph(args.source, args.target, args.source_axis, args.target_axis, args), args)
 
 
 def cmd_info(args):
-    from .errors import SamplingError
     from .io import load_mesh
-    from .metrics import fidelity
     from .sampling import sample
 
     mesh = load_mesh(args.mesh)
     grid = _grid(args)
+    sampling = sample(mesh, args.axis, grid, args.device, features=not args.no_features, on_miss=args.on_miss,
+                      hit=args.hit)
+    report = sampling.report
     rows = [("mesh", f"{args.mesh}: {len(mesh.vertices)} vertices, {len(mesh.faces)} triangles"),
             ("grid", f"{grid.sections} sections x {grid.angles} angles, {grid.cap_rings} cap rings"),
-            ("sampling vertices", str(grid.vertex_count)),
-            ("sampling triangles", str(grid.triangle_count))]
-    try:
-        sampling = sample(mesh, args.axis, grid, args.device)
-    except SamplingError as exc:
-        rows.append(("misses", str(len(exc.misses))))
-        _print_table(rows)
-        raise
-    fid = fidelity(sampling, mesh)
-    rows += [("misses", "0"),
-             ("axis", f"{len(sampling.axis.points)} points, length {sampling.axis.length:.6g}"),
-             ("fidelity (/ diagonal)", f"Hausdorff {fid.hausdorff:.3g}, mean {fid.mean:.3g}, RMS {fid.rms:.3g}")]
+            ("sampling vertices", str(len(sampling.vertices))),
+            ("sampling triangles", str(len(sampling.faces))),
+            ("axis", f"{len(sampling.axis.points)} points, length {sampling.axis.length:.6g}"),
+            *report.rows(),
+            ("verdict", "; ".join(report.problems) if report.problems else "clean")]
     _print_table(rows)
     return EXIT_OK
 
@@ -220,8 +196,8 @@ def main(argv=None):
             raise
         print(f"morph: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_INPUT
-    except KeyboardInterrupt:
-        print("morph: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        print(f"morph: {exc or 'interrupted'}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as exc:  # a bug: say so in one line, keep the traceback for --verbose
         if args.verbose:

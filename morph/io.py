@@ -15,20 +15,63 @@ def load_mesh(source):
     """A ``trimesh.Trimesh`` from a mesh object, ``(vertices, faces)`` or a file path.
 
     Files are read by trimesh (OBJ, PLY, STL, GLB/GLTF, OFF, ...); a scene is merged into
-    one mesh. Raises InputError for a missing, unreadable or unknown-format file, an empty
-    mesh, non-finite vertices or face indices out of range.
+    one mesh. Quads and polygons are split into triangles (fans). Degenerate triangles
+    (a repeated corner or zero area) are dropped from a copy (the caller's mesh is never
+    modified), whose ``metadata["morph_dropped_faces"]`` counts them.
+
+    Raises InputError for a missing, unreadable or unknown-format file, an empty mesh,
+    non-finite vertices, face indices out of range, or a mesh with no triangle left.
     """
     if isinstance(source, trimesh.Trimesh):
         mesh = source
     elif isinstance(source, (str, os.PathLike)):
         mesh = _read(os.fspath(source))
     elif isinstance(source, (tuple, list)) and len(source) == 2:
-        vertices, faces = (np.asarray(a) for a in source)
+        vertices, faces = np.asarray(source[0]), _triangulated(source[1])
         _check_arrays(vertices, faces, "mesh")
         mesh = trimesh.Trimesh(vertices, faces, process=False)
     else:
         raise InputError(f"a mesh must be a trimesh.Trimesh, (vertices, faces) or a file path, got {type(source).__name__}")
-    _check_arrays(mesh.vertices, mesh.faces, getattr(mesh, "metadata", {}).get("file_name", "mesh"))
+    name = getattr(mesh, "metadata", {}).get("file_name", "mesh")
+    _check_arrays(mesh.vertices, mesh.faces, name)
+    return _cleaned(mesh, name)
+
+
+def _triangulated(faces):
+    """``(F, 3) int64`` from triangles, ``(F, k)`` polygons or a list of index lists (fans)."""
+    try:
+        arr = np.asarray(faces, dtype=np.int64)
+    except (TypeError, ValueError):
+        arr = None  # ragged: a list of polygons of different sizes
+    if arr is not None and arr.ndim == 2 and arr.shape[1] >= 3:
+        polygons = arr
+        fans = [np.stack([polygons[:, 0], polygons[:, i], polygons[:, i + 1]], axis=1) for i in range(1, arr.shape[1] - 1)]
+        return np.stack(fans, axis=1).reshape(-1, 3) if fans else np.zeros((0, 3), np.int64)
+    if arr is not None and arr.size == 0:
+        return np.zeros((0, 3), np.int64)
+    tris = []
+    for polygon in faces:
+        polygon = list(polygon)
+        if len(polygon) < 3:
+            raise InputError(f"a face needs at least 3 corners, got {polygon}")
+        tris += [[polygon[0], polygon[i], polygon[i + 1]] for i in range(1, len(polygon) - 1)]
+    return np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+
+
+def _cleaned(mesh, name):
+    """Drop degenerate triangles, on a copy that records how many."""
+    faces = mesh.faces
+    repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
+    tri = mesh.vertices[faces]
+    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    scale = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0))) or 1.0
+    bad = repeated | (area2 <= 1e-14 * scale**2)
+    if bad.all():
+        raise InputError(f"{name}: every triangle is degenerate (zero area); nothing to sample")
+    if bad.any():
+        mesh = mesh.copy()
+        mesh.update_faces(~bad)
+        mesh.metadata["morph_dropped_faces"] = int(bad.sum())
     return mesh
 
 

@@ -62,6 +62,10 @@ class Sampling:
     moved : (V,) bool, vertices moved onto a feature by adjustment
     features : Features or None, what the sampling was adjusted to
     adjustment : Adjustment or None, what adjustment did and could not do (conflicts)
+    filled : (V,) bool, missed half-lines whose vertices were interpolated (``on_miss="fill"``)
+    mesh : trimesh.Trimesh, the input that was sampled
+    hit : "first" or "last", which crossing each half-line kept
+    report : SamplingReport, see :func:`morph.report.sampling_report`
     """
 
     vertices: np.ndarray
@@ -79,12 +83,28 @@ class Sampling:
     moved: np.ndarray = None
     features: object = field(default=None, repr=False)
     adjustment: object = field(default=None, repr=False)
+    filled: np.ndarray = None
+    mesh: object = field(default=None, repr=False)
+    hit: str = "first"
 
     def __post_init__(self):
         if self.diagonals is None:
             self.diagonals = np.zeros(self.grid.quad_count, dtype=np.int8)
         if self.moved is None:
             self.moved = np.zeros(len(self.vertices), dtype=bool)
+        if self.filled is None:
+            self.filled = np.zeros(len(self.vertices), dtype=bool)
+
+    @property
+    def report(self):
+        """A :class:`morph.SamplingReport` of this sampling: misses, multi-hit half-lines,
+        degenerate and flipped faces, fidelity, reached area (computed on first use)."""
+        cached = self.__dict__.get("_report")
+        if cached is None:
+            from .report import sampling_report
+
+            cached = self.__dict__["_report"] = sampling_report(self)
+        return cached
 
     def to_trimesh(self):
         """The sampled mesh as a ``trimesh.Trimesh`` (vertices kept in grid order)."""
@@ -96,7 +116,11 @@ def local_coordinates(vertices, attachment, points, frames):
     return np.einsum("vji,vj->vi", frames[attachment], vertices - points[attachment])
 
 
-def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None):
+ON_MISS = ("raise", "fill")
+HITS = ("first", "last")
+
+
+def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None, on_miss="raise", hit="first"):
     """Sample ``mesh`` with the half-lines of ``grid`` around ``axis``.
 
     All half-lines of the three sheets are cast in one Warp launch, one thread per
@@ -114,6 +138,13 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None):
         :class:`morph.Features` of this mesh: vertices whose zones a sharp edge crosses move
         onto it, vertices whose zones hold a conic point onto that, and diagonals are added
         (paper, section 3.2; :mod:`morph.adjustment`)
+    on_miss : "raise" (default) raises SamplingError when half-lines miss the surface;
+        "fill" places each missed vertex on its own half-line at a distance interpolated
+        (harmonically) from its grid neighbours that hit, marks it in ``filled`` and counts
+        it in the report
+    hit : "first" (default) keeps each half-line's first crossing of the surface, "last"
+        its last (where the object is not star-shaped around the axis, "last" reaches the
+        outer surface)
 
     Raises
     ------
@@ -123,6 +154,10 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None):
         when half-lines miss the surface, or start outside a closed mesh: the message says
         how many and where (sheet, ring, angle).
     """
+    if on_miss not in ON_MISS:
+        raise InputError(f"on_miss must be 'raise' or 'fill', got {on_miss!r}")
+    if hit not in HITS:
+        raise InputError(f"hit must be 'first' or 'last', got {hit!r}")
     mesh = load_mesh(mesh)
     grid = Grid() if grid is None else grid
     if not isinstance(grid, Grid):
@@ -131,9 +166,13 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None):
     axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
     points = axis.resample(grid.sections)
     frames = rotation_minimizing_frames(points, axis.up)
-    hits = bvh.sample_grid(points, frames, grid)
+    hits = bvh.sample_grid(points, frames, grid, last=hit == "last")
     _raise_on_outside(mesh, hits, grid)
-    _raise_on_misses(hits["face"] < 0, grid)
+    missed = hits["face"] < 0
+    if on_miss == "raise":
+        _raise_on_misses(missed, grid)
+    elif np.any(missed):
+        _fill_misses(hits, missed, points, frames, grid)
     plain = Sampling(
         vertices=hits["vertices"],
         faces=np.array(grid.faces),
@@ -146,6 +185,9 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None):
         axis_frames=frames,
         grid=grid,
         axis=axis,
+        filled=missed,
+        mesh=mesh,
+        hit=hit,
     )
     if features is None or features is False:
         return plain
@@ -200,6 +242,49 @@ def _describe(vertices, grid, limit=6):
             groups.append(f"{SHEET_NAMES[sheet]} ring {ring} angle{'s' if len(angles) > 1 else ''} {_ranges(angles)}")
     more = f"; and {len(groups) - limit} more rings" if len(groups) > limit else ""
     return "; ".join(groups[:limit]) + more, rows
+
+
+def _fill_misses(hits, missed, points, frames, grid):
+    """Missed vertices on their own half-lines, at distances that are harmonic in the grid
+    (each the mean of its neighbours'), solved in one sparse system; in place.
+
+    Raises SamplingError when a group of missed half-lines touches no hit at all.
+    """
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    edges = np.concatenate([grid.faces[:, [0, 1]], grid.faces[:, [1, 2]], grid.faces[:, [2, 0]]])
+    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    count = grid.vertex_count
+    adjacency = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(count, count))
+    adjacency = (adjacency + adjacency.T).tocsr()
+    laplacian = sp.diags(np.asarray(adjacency.sum(axis=1)).ravel()) - adjacency
+    m, k = np.flatnonzero(missed), np.flatnonzero(~missed)
+    if len(k) == 0:
+        raise SamplingError(f"all {count} half-lines missed the surface: the axis is not inside the object", misses=grid.locate(m))
+    block = laplacian[m][:, m].tocsc()
+    rhs = -laplacian[m][:, k] @ hits["distance"][k]
+    isolated = np.asarray(np.abs(laplacian[m][:, k]).sum(axis=1)).ravel() == 0
+    distance = spla.spsolve(block, rhs) if block.shape[0] > 1 else rhs / block.diagonal()
+    distance = np.atleast_1d(distance)
+    if np.any(~np.isfinite(distance)) or _unreachable(block, isolated):
+        raise SamplingError(f"{len(m)} half-lines missed and some groups of them have no neighbour that hit: "
+                            "nothing to interpolate from; move the axis inside the object", misses=grid.locate(m))
+    origins, directions = half_lines(points, frames, grid)
+    hits["distance"][m] = distance
+    hits["vertices"][m] = origins[m] + distance[:, None] * directions[m]
+    hits["local"][m] = local_coordinates(hits["vertices"][m], grid.attachment[m], points, frames)
+    hits["barycentric"][m] = 0.0
+
+
+def _unreachable(block, isolated):
+    """Whether some connected group of missed vertices has no vertex next to a hit."""
+    import scipy.sparse.csgraph as csgraph
+
+    _, labels = csgraph.connected_components(block != 0, directed=False)
+    touching = np.zeros(labels.max() + 1, dtype=bool)
+    touching[labels[~isolated]] = True
+    return not np.all(touching)
 
 
 def _raise_on_misses(missed, grid):

@@ -1,0 +1,130 @@
+"""What a sampling could and could not represent: the report behind ``Sampling.report`` and
+``morph info``."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .bvh import SurfaceBVH, ray_plane_distance
+from .metrics import Fidelity, fidelity, surface_samples
+
+#: Area samples used to estimate the share of the surface the sampling reaches.
+AREA_SAMPLES = 20000
+
+
+@dataclass(frozen=True)
+class SamplingReport:
+    """Counts over one sampling's V half-lines and F faces.
+
+    Attributes
+    ----------
+    half_lines : V
+    misses : half-lines that met no surface (filled, with ``on_miss="fill"``)
+    multi_hits : half-lines that cross the surface more than once: there the object is not
+        star-shaped around the axis, and part of it is hidden from the sampling
+    degenerate_faces : sampled triangles of (nearly) zero area
+    flipped_faces : sampled triangles facing the axis (wound inside out)
+    fidelity : Fidelity to the input (Hausdorff, mean, RMS over its diagonal)
+    reached_area : share of the input's surface area seen first from the axis
+    conflicts : vertices two features claimed (adjusted samplings)
+    input_faces_dropped : degenerate input triangles dropped when the mesh was read
+    input_parts : connected parts of the input
+    input_boundary_edges : edges of the input with one face (an open surface has some)
+    """
+
+    half_lines: int
+    misses: int
+    multi_hits: int
+    degenerate_faces: int
+    flipped_faces: int
+    fidelity: Fidelity
+    reached_area: float
+    conflicts: int
+    input_faces_dropped: int
+    input_parts: int
+    input_boundary_edges: int
+
+    @property
+    def problems(self):
+        """One short phrase per kind of problem found (empty when the sampling is clean)."""
+        found = []
+        for count, what in ((self.misses, "missed half-lines"), (self.multi_hits, "multi-hit half-lines"),
+                            (self.degenerate_faces, "degenerate faces"), (self.flipped_faces, "flipped faces"),
+                            (self.conflicts, "feature conflicts")):
+            if count:
+                found.append(f"{count} {what}")
+        if self.reached_area < 0.999:
+            found.append(f"{1 - self.reached_area:.1%} of the surface not reached")
+        return found
+
+    def rows(self):
+        """``(label, value)`` rows for a table."""
+        fid = self.fidelity
+        return [
+            ("half-lines", str(self.half_lines)),
+            ("misses", str(self.misses)),
+            ("multi-hit half-lines", str(self.multi_hits)),
+            ("degenerate faces", str(self.degenerate_faces)),
+            ("flipped faces", str(self.flipped_faces)),
+            ("feature conflicts", str(self.conflicts)),
+            ("surface reached", f"{self.reached_area:.1%}"),
+            ("fidelity (/ diagonal)", f"Hausdorff {fid.hausdorff:.3g}, mean {fid.mean:.3g}, RMS {fid.rms:.3g}"),
+            ("input", f"{self.input_parts} part(s), {self.input_boundary_edges} boundary edges, "
+                      f"{self.input_faces_dropped} degenerate faces dropped"),
+        ]
+
+
+def face_problems(vertices, faces, axis_points, attachment, tol=1e-12):
+    """``(degenerate (F,) bool, flipped (F,) bool)`` of a sampled mesh: triangles of area below
+    ``tol`` times the squared diagonal, and triangles whose normal points towards the axis
+    point their first vertex hangs on."""
+    tri = vertices[faces]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    diag = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    area = 0.5 * np.linalg.norm(normal, axis=1)
+    degenerate = area <= tol * diag**2
+    outward = tri.mean(axis=1) - axis_points[attachment[faces[:, 0]]]
+    flipped = ~degenerate & (np.einsum("fd,fd->f", normal, outward) < 0.0)
+    return degenerate, flipped
+
+
+def reached_share(mesh, axis_points, count=AREA_SAMPLES, seed=0, device=None):
+    """Share of ``mesh``'s area seen first from the axis: seeded area samples whose ray from
+    their closest axis point meets the surface first at them."""
+    from .parameters import closest_on_polyline
+
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, device)
+    points = surface_samples(mesh, count, seed)
+    foot = closest_on_polyline(points, axis_points, bvh.device)
+    ray = points - foot
+    dist = np.linalg.norm(ray, axis=1)
+    direction = ray / np.maximum(dist, 1e-300)[:, None]
+    face = bvh.cast(foot, direction)
+    first = np.full(count, np.inf)
+    ok = face >= 0
+    first[ok] = ray_plane_distance(foot[ok], direction[ok], bvh.vertices[bvh.faces[face[ok]]])
+    return float(np.mean(first >= dist - 1e-7 * bvh.diagonal))
+
+
+def sampling_report(sampling):
+    """The :class:`SamplingReport` of a sampling made by :func:`morph.sample`."""
+    mesh = sampling.mesh
+    grid = sampling.grid
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces)
+    crossings = bvh.crossings(sampling.axis_points, sampling.axis_frames, grid)
+    degenerate, flipped = face_problems(sampling.vertices, sampling.faces, sampling.axis_points, sampling.attachment)
+    edges = np.sort(mesh.edges, axis=1)
+    _, edge_uses = np.unique(edges, axis=0, return_counts=True)
+    return SamplingReport(
+        half_lines=grid.vertex_count,
+        misses=int(sampling.filled.sum()),
+        multi_hits=int((crossings > 1).sum()),
+        degenerate_faces=int(degenerate.sum()),
+        flipped_faces=int(flipped.sum()),
+        fidelity=fidelity(sampling, mesh),
+        reached_area=reached_share(mesh, sampling.axis_points),
+        conflicts=0 if sampling.adjustment is None else int(len(sampling.adjustment.conflicts)),
+        input_faces_dropped=int(mesh.metadata.get("morph_dropped_faces", 0)),
+        input_parts=int(mesh.body_count),
+        input_boundary_edges=int((edge_uses == 1).sum()),
+    )

@@ -1,0 +1,408 @@
+"""The viewer: camera and model data, then the renderer's data before its pixels, goldens,
+the golden harness itself, frame sequences, the gallery and the demo renders.
+
+GL tests skip, with the reason, only where no EGL context can be created. Goldens are
+written only by ``pytest --update-golden`` (tests/goldens, MSAA off, fixed cameras)."""
+
+import pathlib
+
+import numpy as np
+import pytest
+import trimesh
+
+import morph
+import viewer
+from morph import shapes
+from viewer import testing
+from viewer.figures import COLUMNS
+from viewer.model import diagonal_edges, grid_edges, sampling_model, triangle_edges
+
+GOLDENS = pathlib.Path(__file__).resolve().parent / "goldens"
+GRID = morph.Grid(7, 16, 3)
+
+
+# -- fixtures ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def egl():
+    """Skip the module's GL tests, with the reason, where no EGL context can be created (tried once)."""
+    ok, reason = viewer.context_available("egl")
+    if not ok:
+        pytest.skip(f"no EGL context: {reason}")
+
+
+@pytest.fixture
+def make_renderer(egl):
+    """Renderers that fail the test when OpenGL has recorded an error by its end."""
+    made = []
+
+    def make(width, height, samples=0):
+        r = viewer.Renderer(width, height, samples=samples)
+        made.append(r)
+        return r
+
+    yield make
+    errors = []
+    for r in made:
+        if r.ctx is not None:
+            with r._current():
+                error = r.ctx.error
+            if error != "GL_NO_ERROR":
+                errors.append(error)
+            r.release()
+    if errors:
+        pytest.fail(f"OpenGL errors after the test: {errors}")
+
+
+@pytest.fixture(scope="module")
+def tilted_cube_sampling():
+    """A cube turned 35 degrees about (1, 1, 0), sampled and adjusted: its sharp edges cross
+    the grid obliquely, so adjustment adds diagonals."""
+    cube = shapes.box()
+    mesh = cube.mesh.copy()
+    mesh.apply_transform(trimesh.transformations.rotation_matrix(np.radians(35.0), [1.0, 1.0, 0.0]))
+    return morph.sample(mesh, cube.axis, GRID, features=True)
+
+
+@pytest.fixture(scope="module")
+def cube_cone():
+    return viewer.demo_morph()
+
+
+# -- camera -------------------------------------------------------------------------------
+
+
+def test_look_at_puts_the_eye_at_the_origin_looking_down_minus_z():
+    cam = viewer.Camera.look_at((1.0, 2.0, 3.0), (1.0, 2.0, -1.0), up=(0, 1, 0))
+    view = cam.view_matrix()
+    np.testing.assert_allclose(view @ [1.0, 2.0, 3.0, 1.0], [0, 0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(view @ [1.0, 2.0, -1.0, 1.0], [0, 0, -4, 1], atol=1e-12)
+    np.testing.assert_allclose(view[:3, :3] @ view[:3, :3].T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(view @ [1.0, 3.0, 3.0, 1.0], [0, 1, 0, 1], atol=1e-12)  # up stays up
+
+
+@pytest.mark.parametrize("bad", [
+    dict(eye=(0, 0, 0), target=(0, 0, 0)),
+    dict(eye=(0, 0, 5), target=(0, 0, 0), up=(0, 0, 1)),
+    dict(eye=(0, 0, 5), target=(0, 0, 0), fov_y=180.0),
+    dict(eye=(0, 0, 5), target=(0, 0, 0), near=2.0, far=1.0),
+    dict(eye=(0, 0), target=(0, 0, 0)),
+])
+def test_look_at_rejects_bad_input(bad):
+    with pytest.raises(ValueError):
+        viewer.Camera.look_at(**{"up": (0, 1, 0), **bad})
+
+
+@pytest.mark.parametrize("direction, aspect", [((-0.55, 1.0, -0.45), 16 / 9), ((0, 0, -1), 0.5), ((1, 0, 0), 1.0)])
+def test_fit_frames_every_corner_of_the_box(direction, aspect):
+    bounds = np.array([[-1.0, -0.5, 0.0], [2.0, 0.5, 3.0]])
+    cam = viewer.Camera.fit(bounds, direction, fov_y=30.0, aspect=aspect)
+    corners = np.array([[x, y, z] for x in bounds[:, 0] for y in bounds[:, 1] for z in bounds[:, 2]])
+    eye = cam.view_matrix() @ np.c_[corners, np.ones(8)].T
+    clip = cam.projection_matrix(aspect, cam.near, cam.far) @ eye
+    ndc = clip[:3] / clip[3]
+    assert np.all(np.abs(ndc) <= 1.0)  # inside the image and between near and far
+    assert np.isclose(np.abs(ndc[:2]).max(), 1.0 / viewer.constants.FIT_MARGIN, rtol=1e-3)  # and tight
+    depth = -eye[2]
+    assert cam.near < depth.min() and depth.max() < cam.far
+
+
+def test_fit_rejects_a_point_and_bad_bounds():
+    with pytest.raises(ValueError, match="single point"):
+        viewer.Camera.fit([[1, 1, 1], [1, 1, 1]], (0, 0, -1))
+    with pytest.raises(ValueError, match=r"\(2, 3\)"):
+        viewer.Camera.fit(np.zeros((3, 3)), (0, 0, -1))
+    with pytest.raises(ValueError, match="zero vector"):
+        viewer.Camera.fit([[0, 0, 0], [1, 1, 1]], (0, 0, 0))
+
+
+def test_style_validates():
+    with pytest.raises(ValueError, match="shading"):
+        viewer.Style(shading="phong")
+    with pytest.raises(ValueError, match="color"):
+        viewer.Style(color=(1.0, 2.0, 0.0))
+    with pytest.raises(ValueError, match="wire_width"):
+        viewer.Style(wire_width=0)
+    assert viewer.Style(background=(0.2, 0.4, 0.6)).background_u8.tolist() == [51, 102, 153]
+
+
+# -- models -------------------------------------------------------------------------------
+
+
+def test_grid_edges_with_the_fixed_split_are_the_triangle_edges():
+    edges = np.concatenate([grid_edges(GRID), diagonal_edges(GRID, np.ones(GRID.quad_count, np.int8))])
+    assert len(np.unique(np.sort(grid_edges(GRID), axis=1), axis=0)) == len(grid_edges(GRID))
+    np.testing.assert_array_equal(np.unique(np.sort(edges, axis=1), axis=0), triangle_edges(GRID.faces))
+
+
+def test_feature_paths_of_an_adjusted_cube_cover_its_twelve_edges():
+    cube = shapes.box()
+    sampling = morph.sample(cube.mesh, cube.axis, GRID, features=True)
+    model = sampling_model(sampling, viewer.WIREFRAME)
+    a, b = model.vertices[model.feature_edges[:, 0]], model.vertices[model.feature_edges[:, 1]]
+    # every bold edge lies on a cube edge (two coordinates at +-1) ...
+    for p in (a, b, 0.5 * (a + b)):
+        assert np.all((np.isclose(np.abs(p), 1.0, atol=1e-9)).sum(axis=1) >= 2)
+    # ... and together they are the twelve edges of length 2
+    assert np.isclose(np.linalg.norm(a - b, axis=1).sum(), 24.0, rtol=1e-9)
+    assert model.edges is not None and len(model.diagonals) == 0  # this grid meets the edges square on
+    assert set(model.points.tolist()) == set(np.flatnonzero(sampling.moved).tolist())
+
+
+def test_sampling_diagonals_are_its_own_not_the_common_split(tilted_cube_sampling, cube_cone):
+    model = sampling_model(tilted_cube_sampling, viewer.WIREFRAME)
+    assert len(model.diagonals) == np.count_nonzero(tilted_cube_sampling.adjustment.diagonals) > 0
+    # after the common topology every quad has a split, but only adjustment's are drawn
+    assert np.all(cube_cone.source.diagonals > 0)
+    drawn = viewer.morph_model(cube_cone, viewer.WIREFRAME).diagonals
+    own = np.count_nonzero(cube_cone.source.adjustment.diagonals | cube_cone.target.adjustment.diagonals)
+    assert len(drawn) <= own + 4 * GRID.quad_count and len(drawn) < GRID.quad_count
+
+
+# -- PNG --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("shape", [(7, 5), (7, 5, 3), (7, 5, 4), (1, 1, 3)])
+def test_png_round_trip(tmp_path, shape):
+    image = np.random.default_rng(1).integers(0, 256, size=shape, dtype=np.uint8)
+    path = viewer.write_png(tmp_path / "a.png", image)
+    from PIL import Image
+
+    np.testing.assert_array_equal(np.asarray(Image.open(path)), image)
+    assert [p.name for p in tmp_path.iterdir()] == ["a.png"]  # no temporary file left
+
+
+# -- the renderer's data ---------------------------------------------------------------------
+
+
+def _cube_view(make_renderer, samples):
+    r = make_renderer(256, 192, samples)
+    cube = trimesh.creation.box((2.0, 2.0, 2.0))
+    camera = viewer.Camera.look_at((0, 0, 5), (0, 0, 0), up=(0, 1, 0), fov_y=30.0)
+    style = viewer.Style(background=(0.2, 0.4, 0.6))
+    color, depth = r.render(cube, camera, style)
+    return r, color, depth, style
+
+
+def test_cube_depth_coverage_and_background(make_renderer):
+    r, color, depth, style = _cube_view(make_renderer, samples=0)
+    assert color.shape == (192, 256, 3) and color.dtype == np.uint8
+    assert depth.shape == (192, 256) and depth.dtype == np.float32
+    assert abs(depth[96, 128] - 4.0) < 1e-3  # the front face is 4 from the eye
+    drawn = np.isfinite(depth)
+    assert np.all(np.abs(depth[drawn] - 4.0) < 1e-3)  # only the front face shows, all of it at 4
+    # its projection: half-side 1 at distance 4 over tan(15 degrees), in pixels of the height
+    side = 192 * (1.0 / 4.0) / np.tan(np.radians(15.0))
+    predicted = side * side / (256 * 192)
+    assert abs(drawn.mean() / predicted - 1.0) < 0.01
+    background = ~drawn
+    assert np.all(color[background] == style.background_u8)  # exactly the background colour
+    assert not np.any(np.all(color[drawn] == style.background_u8, axis=1))
+    assert np.all(np.isinf(depth[background]))
+
+
+def test_cube_with_msaa_keeps_depth_and_background(make_renderer):
+    r, color, depth, style = _cube_view(make_renderer, samples=4)
+    assert abs(depth[96, 128] - 4.0) < 1e-3
+    corner = (slice(0, 10), slice(0, 10))
+    assert np.all(color[corner] == style.background_u8) and np.all(np.isinf(depth[corner]))
+    side = 192 * 0.25 / np.tan(np.radians(15.0))
+    assert abs(np.isfinite(depth).mean() / (side * side / (256 * 192)) - 1.0) < 0.01
+
+
+def test_gl_errors_raise(make_renderer):
+    r = make_renderer(8, 8)
+    with r._current():
+        r.ctx.enable_direct(0x1234)  # not a capability: GL_INVALID_ENUM
+    with pytest.raises(viewer.GLError, match="GL_INVALID_ENUM"):
+        r.check("enabling a bad capability")
+
+
+def test_renderer_life_cycle(egl):
+    with pytest.raises(ValueError, match="samples"):
+        viewer.Renderer(8, 8, samples=64)
+    with pytest.raises(ValueError, match="backend"):
+        viewer.Renderer(8, 8, backend="x11-please")
+    with viewer.Renderer(8, 8, samples=0) as r:
+        pass
+    r.release()  # twice is fine
+    with pytest.raises(RuntimeError, match="released"):
+        r.render((np.eye(3), [[0, 1, 2]]), viewer.Camera.look_at((0, 0, 5), (0, 0, 0), up=(0, 1, 0)))
+
+
+def test_scene_updates_positions_only(make_renderer, cube_cone):
+    r = make_renderer(64, 48)
+    camera = viewer.sequence_camera(cube_cone, [0.0, 1.0], (64, 48))
+    scene = r.upload(cube_cone)
+    first = r.render_color(scene, camera)
+    scene.set_vertices(cube_cone.vertices(1.0))
+    last = r.render_color(scene, camera)
+    np.testing.assert_array_equal(last, r.render_color((cube_cone.vertices(1.0), cube_cone.faces), camera))
+    assert np.any(first != last)
+    with pytest.raises(ValueError, match="vertices must be"):
+        scene.set_vertices(np.zeros((3, 3)))
+
+
+# -- goldens ------------------------------------------------------------------------------------
+
+GOLDEN_SIZE = (192, 144)
+GOLDEN_CAMERA = viewer.Camera.look_at((1.6, -6.4, 1.4), (0.0, 0.0, 0.0), fov_y=30.0)
+
+
+def test_golden_shaded(make_renderer):
+    r = make_renderer(*GOLDEN_SIZE)
+    cube = trimesh.creation.box((1.6, 1.6, 1.6))
+    cube.apply_translation((-1.0, 0.0, 0.0))
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.9)
+    ball.apply_translation((1.1, 0.0, 0.0))
+    styles = [viewer.Style(), viewer.Style(shading="smooth", color=(0.9, 0.6, 0.3))]
+    color, _ = r.render([cube, ball], GOLDEN_CAMERA, styles)
+    testing.assert_matches_golden(color, GOLDENS / "shaded.png")
+
+
+def test_golden_wireframe_with_diagonals(make_renderer, tilted_cube_sampling):
+    r = make_renderer(*GOLDEN_SIZE)
+    color, _ = r.render(tilted_cube_sampling, GOLDEN_CAMERA, viewer.Style(wireframe=True))
+    testing.assert_matches_golden(color, GOLDENS / "wireframe.png")
+
+
+def test_golden_features(make_renderer, tilted_cube_sampling):
+    r = make_renderer(*GOLDEN_SIZE)
+    color, _ = r.render(tilted_cube_sampling, GOLDEN_CAMERA, viewer.WIREFRAME)
+    testing.assert_matches_golden(color, GOLDENS / "features.png")
+
+
+def test_golden_axis_with_frames(make_renderer):
+    r = make_renderer(*GOLDEN_SIZE)
+    fish = shapes.fish()
+    sampling = morph.sample(fish.mesh, fish.axis, morph.Grid(9, 16, 2))
+    camera = viewer.Camera.fit(sampling.to_trimesh().bounds, (0.2, 1.0, -0.4), aspect=GOLDEN_SIZE[0] / GOLDEN_SIZE[1])
+    style = viewer.Style(axis=True, frame_size=0.06, color=(0.86, 0.88, 0.92))
+    color, _ = r.render(sampling, camera, style)
+    testing.assert_matches_golden(color, GOLDENS / "axis.png")
+
+
+def _sheet():
+    cells = []
+    for k, c in enumerate([(230, 80, 60), (60, 160, 90), (60, 100, 220), (240, 200, 40)]):
+        cell = np.full((40, 56, 3), 250, np.uint8)
+        cell[6 + 2 * k:34, 8:48] = c
+        cells.append(cell)
+    return viewer.contact_sheet(cells, 3, labels=[f"t = {t:.2f}" for t in (0, 1 / 3, 2 / 3, 1)], title="sheet")
+
+
+def test_golden_contact_sheet():
+    sheet = _sheet()
+    assert sheet.shape == (2 * 40 + 3 * 8 + 2 * (11 + 4) + 11 + 8, 3 * 56 + 4 * 8, 3)
+    testing.assert_matches_golden(sheet, GOLDENS / "contact_sheet.png")
+
+
+# -- the harness ------------------------------------------------------------------------------
+
+
+def test_compare_in_plain_units():
+    a = np.zeros((10, 10, 3), np.uint8)
+    b = a.copy()
+    b[0, 0] = (10, 0, 0)
+    b[1, 1] = (0, 2, 0)
+    d = testing.compare(b, a, atol=3)
+    assert (d.max_channel, d.fraction_over, d.atol) == (10, 0.01, 3)
+    assert np.isclose(d.mean, 12 / 300)
+    assert d.within(0.01) and not d.within(0.005)
+    with pytest.raises(ValueError, match="golden is"):
+        testing.compare(a, a[:5])
+
+
+def test_a_changed_image_fails_and_leaves_actual_and_diff(tmp_path, monkeypatch):
+    monkeypatch.setattr(testing, "_update_goldens", False)  # the harness itself, even under --update-golden
+    golden = GOLDENS / "contact_sheet.png"
+    if not golden.exists():
+        pytest.fail(f"{golden} is missing: run pytest --update-golden")
+    changed = _sheet()
+    changed[20:30, 20:30] = (255, 0, 255)
+    out = tmp_path / "out"
+    with pytest.raises(AssertionError, match="differs from golden") as info:
+        testing.assert_matches_golden(changed, golden, out_dir=out)
+    message = str(info.value)
+    for name in ("contact_sheet.actual.png", "contact_sheet.diff.png"):
+        assert str(out / name) in message and (out / name).exists()
+    np.testing.assert_array_equal(viewer.read_png(out / "contact_sheet.actual.png"), changed)
+    testing.assert_matches_golden(_sheet(), golden, out_dir=out)  # the unchanged one passes
+
+
+def test_a_missing_golden_fails_and_writes_nothing_beside_it(tmp_path, monkeypatch):
+    monkeypatch.setattr(testing, "_update_goldens", False)
+    goldens = tmp_path / "goldens"
+    goldens.mkdir()
+    with pytest.raises(AssertionError, match="missing.*--update-golden") as info:
+        testing.assert_matches_golden(_sheet(), goldens / "new.png")
+    assert list(goldens.iterdir()) == []
+    actual = pathlib.Path(str(info.value).split("the actual image is ")[1].split(". ")[0])
+    assert actual.exists() and actual.parent != goldens
+
+
+# -- sequences, gallery, demo -----------------------------------------------------------------
+
+
+def test_render_sequence_writes_frames_with_one_camera(egl, tmp_path, cube_cone, capsys):
+    times = [0.0, 0.3, 0.6, 1.0]
+    size = (64, 48)
+    paths = viewer.render_sequence(cube_cone, times, tmp_path, size=size, samples=0, progress=False, chunk=3)
+    assert [p.name for p in paths] == [f"frame_{i:04d}.png" for i in range(4)]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [p.name for p in paths]  # no temporary files
+    assert capsys.readouterr().err == ""
+    camera = viewer.sequence_camera(cube_cone, times, size)
+    frames = [viewer.read_png(p) for p in paths]
+    with viewer.Renderer(*size, samples=0) as r:
+        for t, frame in zip(times, frames):
+            np.testing.assert_array_equal(frame, r.render_color((cube_cone.vertices(t), cube_cone.faces), camera))
+    assert np.any(frames[0] != frames[-1])
+
+
+def test_render_sequence_progress_bar_and_bad_times(egl, tmp_path, cube_cone, capsys):
+    viewer.render_sequence(cube_cone, [0.0, 1.0], tmp_path, size=(32, 24), samples=0, progress=True)
+    assert "2/2" in capsys.readouterr().err
+    with pytest.raises(morph.InputError):
+        viewer.render_sequence(cube_cone, [0.5, 2.0], tmp_path, size=(32, 24), progress=False)
+
+
+def test_render_sequence_with_overlays_and_msaa(egl, tmp_path, cube_cone):
+    style = viewer.WIREFRAME.replace(axis=True, shading="smooth")
+    paths = viewer.render_sequence(cube_cone, [0.0, 0.5], tmp_path, size=(48, 32), samples=4, style=style,
+                                   progress=False)
+    assert all(viewer.read_png(p).shape == (32, 48, 3) for p in paths)
+
+
+def test_gallery_writes_every_figure(egl, tmp_path):
+    paths = viewer.gallery(tmp_path, size=(48, 36), samples=0)
+    assert [p.name for p in paths] == [f"figure_{n:02d}.png" for n in sorted(viewer.FIGURES)]
+    for path in paths:
+        number = int(path.stem.split("_")[1])
+        columns = COLUMNS[number]
+        assert viewer.read_png(path).shape[1] == columns * 48 + (columns + 1) * 8
+    with pytest.raises(ValueError, match="no figure"):
+        viewer.gallery(tmp_path, figures=[4])
+
+
+def test_demo_render_writes_frames_sheet_and_video(egl, tmp_path, cube_cone):
+    out = viewer.demo_render(cube_cone, tmp_path, size=(48, 32), frames=3, samples=0, progress=False)
+    assert [p.name for p in out.frames] == ["frame_0000.png", "frame_0001.png", "frame_0002.png"]
+    assert out.contact_sheet.exists() and out.video.exists() and out.video.stat().st_size > 0
+    import importlib.util
+
+    assert out.video.suffix == (".mp4" if importlib.util.find_spec("imageio_ffmpeg") else ".gif")
+
+
+def test_write_video_falls_back_to_gif(tmp_path, monkeypatch):
+    frames = [np.full((20, 30, 3), 40 * k, np.uint8) for k in range(3)]
+    monkeypatch.setattr(viewer.video, "_ffmpeg", lambda: None)
+    with pytest.warns(RuntimeWarning, match="GIF"):
+        path = viewer.write_video(frames, tmp_path / "clip.mp4", fps=5)
+    assert path == tmp_path / "clip.gif" and path.exists()
+    from PIL import Image
+
+    with Image.open(path) as im:
+        assert im.n_frames == 3
+    with pytest.raises(ValueError, match="same size"):
+        viewer.write_video([frames[0], np.zeros((10, 10, 3), np.uint8)], tmp_path / "bad.gif")
