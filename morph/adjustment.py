@@ -31,7 +31,7 @@ REFINE_ROUNDS = 24
 CORNER_GAP = 1e-7
 #: Bisection iterations (each halves a bracket of at most a quarter cell) and
 #: golden-section iterations (each shrinks the interval by 0.618).
-BISECTION_STEPS = 20
+BISECTION_STEPS = 30
 SEARCH_STEPS = 40
 
 

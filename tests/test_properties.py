@@ -1,0 +1,109 @@
+"""Property tests: random rigid motions, scales, axes inside convex shapes and grids.
+
+Hypothesis runs derandomised with a bounded number of examples, so the suite is short and
+gives the same cases every run."""
+
+import numpy as np
+import trimesh
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+
+import morph
+from morph import Grid, Morph
+
+from conftest import moved, random_rotation
+
+PROPERTY = settings(max_examples=12, deadline=None, derandomize=True, phases=[Phase.generate],
+                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+grids = st.builds(Grid, sections=st.integers(2, 10), angles=st.integers(3, 20), cap_rings=st.integers(0, 4))
+unit = st.floats(-1.0, 1.0, allow_nan=False)
+
+
+def inside_box(coords, half):
+    """A point of the box [-half, half]^3 shrunk to 40%, from coordinates in [-1, 1]."""
+    return 0.4 * np.asarray(half) * np.asarray(coords)
+
+
+@st.composite
+def scenes(draw):
+    """A box and a convex prism, each with a random straight or bent axis inside."""
+    half_a = np.array([draw(st.floats(0.6, 1.5)) for _ in range(3)])
+    sides = draw(st.integers(3, 9))
+    box = trimesh.creation.box(2 * half_a)
+    prism = trimesh.creation.cylinder(radius=1.0, height=2.0, sections=sides)
+    points_a = [inside_box([draw(unit) for _ in range(3)], half_a) for _ in range(draw(st.integers(2, 3)))]
+    points_b = [inside_box([draw(unit) for _ in range(3)], [0.5, 0.5, 1.0]) for _ in range(2)]
+    for pts in (points_a, points_b):
+        if np.linalg.norm(pts[-1] - pts[0]) < 0.1:
+            pts[-1] = pts[0] + np.array([0.0, 0.0, 0.2])
+    # An explicit up, across the first segment, so that the frames move with the scene.
+    ups = []
+    for pts in (points_a, points_b):
+        across = np.cross(pts[1] - pts[0], [draw(unit), draw(unit), draw(unit) + 2.0])
+        ups.append(across if np.linalg.norm(across) > 1e-6 else np.cross(pts[1] - pts[0], [1.0, 0.0, 0.0]))
+    return box, prism, (np.array(points_a), ups[0]), (np.array(points_b), ups[1])
+
+
+def make_axis(points_up, matrix=None):
+    points, up = points_up
+    if matrix is not None:
+        points, up = points @ matrix[:3, :3].T + matrix[:3, 3], matrix[:3, :3] @ up
+    return morph.Axis(points, up=up)
+
+
+def safe_morph(box, prism, axis_a, axis_b, grid, **kwargs):
+    try:
+        return Morph(box, prism, make_axis(axis_a), make_axis(axis_b), grid=grid, **kwargs)
+    except morph.InputError as exc:
+        # A drawn bent axis may fold back on itself, or its up lie along it; that is refused.
+        assert "reverses" in str(exc) or "zero length" in str(exc) or "parallel" in str(exc)
+        return None
+
+
+TIMES = np.linspace(0.0, 1.0, 6)
+
+
+@PROPERTY
+@given(scene=scenes(), grid=grids)
+def test_no_nan_ends_reproduced_and_swap_symmetry(scene, grid):
+    box, prism, axis_a, axis_b = scene
+    ab = safe_morph(box, prism, axis_a, axis_b, grid)
+    if ab is None:
+        return
+    v = ab.vertices(TIMES)
+    assert np.all(np.isfinite(v))
+    np.testing.assert_allclose(v[0], ab.source.vertices, atol=1e-9)
+    np.testing.assert_allclose(v[-1], ab.target.vertices, atol=1e-9)
+    ba = Morph(prism, box, make_axis(axis_b), make_axis(axis_a), grid=grid)
+    np.testing.assert_array_equal(ba.faces, ab.faces)
+    np.testing.assert_allclose(ba.vertices(1.0 - TIMES), v, atol=1e-9)
+    _, frames = ab.axis_at(TIMES)
+    eye = np.broadcast_to(np.eye(3), frames.shape)
+    np.testing.assert_allclose(np.swapaxes(frames, -1, -2) @ frames, eye, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.det(frames), 1.0, atol=1e-9)
+
+
+@PROPERTY
+@given(scene=scenes(), grid=grids, seed=st.integers(0, 2**31 - 1), scale=st.floats(0.2, 5.0))
+def test_similarity_covariance(scene, grid, seed, scale):
+    box, prism, axis_a, axis_b = scene
+    before = safe_morph(box, prism, axis_a, axis_b, grid)
+    if before is None:
+        return
+    # Where a chain jumps across the parameter space (a reported gap: the axis bends so
+    # much that the sampling folds), which zones it visits is decided at a discontinuity
+    # and need not follow the motion; such scenes are held to covariance without features.
+    features = not any(len(s.adjustment.gaps) for s in (before.source, before.target))
+    if not features:
+        before = safe_morph(box, prism, axis_a, axis_b, grid, features=False)
+    rng = np.random.default_rng(seed)
+    matrix = np.eye(4)
+    matrix[:3, :3] = scale * random_rotation(rng)
+    matrix[:3, 3] = rng.uniform(-10.0, 10.0, 3)
+    after = Morph(moved(box, matrix), moved(prism, matrix), make_axis(axis_a, matrix), make_axis(axis_b, matrix),
+                  grid=grid, features=features)
+    np.testing.assert_array_equal(after.faces, before.faces)
+    expected = before.vertices(TIMES) @ matrix[:3, :3].T + matrix[:3, 3]
+    # Vertices clamped to a zone boundary are placed by bisection, to about 1e-9 of a cell.
+    np.testing.assert_allclose(after.vertices(TIMES), expected, atol=1e-6 * scale)
