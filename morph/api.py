@@ -5,7 +5,7 @@ import trimesh
 
 from .axis import as_axis
 from .bvh import SurfaceBVH
-from .device import resolve
+from .device import ensure_fits, resolve
 from .errors import InputError, SamplingError
 from .grid import Grid
 from .interpolation import TURNS, anchor_section, interpolate_axis, interpolate_vertices
@@ -121,6 +121,9 @@ class Morph:
         A batch of times is one kernel launch. Raises InputError for times outside [0, 1].
         """
         times = check_times(t, self.extrapolate)
+        # The (T, V, 3) float64 result, twice while it comes back from the device.
+        ensure_fits(2 * len(times) * len(self.source.vertices) * 24, f"{len(times)} in-betweens",
+                    "ask for fewer times per call (the command line writes long sequences in chunks)")
         points, frames = self.axis_at(times)
         out = interpolate_vertices(
             points, frames, self.source.attachment, self.source.local, self.target.local, times, self.device

@@ -39,6 +39,21 @@ def resolve(device=None):
         raise InputError(f"unknown or unavailable device {device!r}: {exc}; use 'cpu' or None") from None
 
 
+def available_memory():
+    """Bytes of physical memory free now (None where the system does not say)."""
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def ensure_fits(nbytes, what, advice):
+    """Raise InputError, with the estimate, when ``nbytes`` will not fit in free memory."""
+    free = available_memory()
+    if free is not None and nbytes > free:
+        raise InputError(f"{what} needs about {nbytes / 2**30:.1f} GiB but {free / 2**30:.1f} GiB is free; {advice}")
+
+
 def cpu_threads():
     """How many CPU threads a CPU launch is split over (default: the cores this process may use)."""
     if _threads["count"] is None:

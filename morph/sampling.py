@@ -8,6 +8,7 @@ import trimesh
 from . import constants
 from .axis import Axis, as_axis
 from .bvh import SurfaceBVH, ray_plane_distance
+from .device import ensure_fits
 from .errors import InputError, SamplingError
 from .frames import rotation_minimizing_frames
 from .grid import SHEET_NAMES, Grid
@@ -162,6 +163,9 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None, on_
     grid = Grid() if grid is None else grid
     if not isinstance(grid, Grid):
         raise InputError(f"grid must be a morph.Grid, got {type(grid).__name__}")
+    # Host and device arrays of a sampling hold about 40 float64 values per half-line.
+    ensure_fits(grid.vertex_count * 40 * 8, f"sampling on a grid of {grid.vertex_count} half-lines",
+                "use a coarser grid")
     bvh = SurfaceBVH(mesh.vertices, mesh.faces, device) if bvh is None else bvh
     axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
     points = axis.resample(grid.sections)

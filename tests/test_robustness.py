@@ -254,3 +254,13 @@ def test_the_same_morph_in_two_processes_gives_identical_files(tmp_path):
         assert proc.returncode == 0, proc.stderr
         outputs.append(digests(out))
     assert outputs[0] == outputs[1]
+
+
+def test_batches_that_will_not_fit_are_refused_with_the_estimate(cube, monkeypatch):
+    cone = trimesh.creation.cone(1.0, 2.0)
+    m = Morph(cube, cone, [[0, 0, -0.5], [0, 0, 0.5]], [[0, 0, 0.3], [0, 0, 1.1]], grid=Grid(7, 16, 3))
+    monkeypatch.setattr(morph.device, "available_memory", lambda: 10_000)
+    with pytest.raises(InputError, match=r"11 in-betweens needs about .* GiB but .* GiB is free"):
+        m.vertices(np.linspace(0, 1, 11))
+    with pytest.raises(InputError, match="use a coarser grid"):
+        morph.sample(cube, [[0, 0, -0.5], [0, 0, 0.5]], Grid(7, 16, 3))
