@@ -16,7 +16,6 @@ flat caps) around its own axis. The coverage of the sharp-edge length each adjus
 sampling reaches is printed beside the times (``morph.metrics.feature_coverage``).
 """
 
-import argparse
 import pathlib
 import sys
 
@@ -93,11 +92,7 @@ def run_case(name, mesh, axis, grid, repeat, device):
 
 
 def parse_args(argv):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="only the smallest mesh and grid (a few seconds)")
-    parser.add_argument("--json", metavar="PATH", help="write the machine and the raw records to PATH")
-    parser.add_argument("--repeat", type=int, default=3, help="timed runs per measurement, after one warm-up")
-    parser.add_argument("--device", default=None, help="Warp device (default: CUDA when available, else CPU)")
+    parser = common.base_parser(__doc__, "only the smallest mesh and grid (a few seconds)", repeat=3)
     return parser.parse_args(argv)
 
 
@@ -114,11 +109,7 @@ def main(argv=None):
             records.append(record)
             print(f"  {name} {record['grid']}: sampling {record['sampling_s']:.4f} s, "
                   f"adjustment {record['adjustment_s']:.4f} s", file=sys.stderr, flush=True)
-    print()
-    print(common.markdown_table(records, COLUMNS))
-    if args.json:
-        common.write_json(args.json, info, records)
-    return records
+    return common.finish(info, records, COLUMNS, args.json)
 
 
 if __name__ == "__main__":

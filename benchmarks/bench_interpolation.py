@@ -18,7 +18,6 @@ Both sides must agree to 1e-9 (``max diff``, the largest absolute coordinate dif
 the ratios are numpy time / Warp time.
 """
 
-import argparse
 import sys
 
 import numpy as np
@@ -125,12 +124,8 @@ def run_grid(grid, count, repeat, device):
 
 
 def parse_args(argv):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="only the smallest grid (a few seconds)")
-    parser.add_argument("--json", metavar="PATH", help="write the machine and the raw records to PATH")
-    parser.add_argument("--repeat", type=int, default=5, help="timed runs per measurement, after one warm-up")
+    parser = common.base_parser(__doc__, "only the smallest grid (a few seconds)", repeat=5)
     parser.add_argument("--times", type=int, default=120, help="times in the batch (default 120)")
-    parser.add_argument("--device", default=None, help="Warp device (default: CUDA when available, else CPU)")
     return parser.parse_args(argv)
 
 
@@ -146,11 +141,7 @@ def main(argv=None):
         records.append(record)
         print(f"  {record['vertices']} vertices x {record['times']} times: warp {record['warp_s']:.4f} s, "
               f"numpy {record['numpy_s']:.4f} s", file=sys.stderr, flush=True)
-    print()
-    print(common.markdown_table(records, COLUMNS))
-    if args.json:
-        common.write_json(args.json, info, records)
-    return records
+    return common.finish(info, records, COLUMNS, args.json)
 
 
 if __name__ == "__main__":

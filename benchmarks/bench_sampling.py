@@ -20,7 +20,6 @@ times they show how much of each side is host work. Hit counts and the largest d
 between the two sides' hit points are printed as a sanity check; they are not timed.
 """
 
-import argparse
 import sys
 
 import numpy as np
@@ -145,13 +144,9 @@ def run_mesh(subdivisions, grids, repeat, device):
 
 
 def parse_args(argv):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="only the smallest mesh and grid (a few seconds)")
-    parser.add_argument("--json", metavar="PATH", help="write the machine and the raw records to PATH")
-    parser.add_argument("--repeat", type=int, default=5, help="timed runs per measurement, after one warm-up")
+    parser = common.base_parser(__doc__, "only the smallest mesh and grid (a few seconds)", repeat=5)
     parser.add_argument("--subdivisions", type=int, nargs="+", choices=range(1, 10), metavar="S",
                         help=f"icosphere subdivisions to run (default {' '.join(map(str, SUBDIVISIONS))})")
-    parser.add_argument("--device", default=None, help="Warp device (default: CUDA when available, else CPU)")
     return parser.parse_args(argv)
 
 
@@ -166,11 +161,7 @@ def main(argv=None):
     records = []
     for s in subdivisions:
         records.extend(run_mesh(s, grids, args.repeat, device))
-    print()
-    print(common.markdown_table(records, COLUMNS))
-    if args.json:
-        common.write_json(args.json, info, records)
-    return records
+    return common.finish(info, records, COLUMNS, args.json)
 
 
 if __name__ == "__main__":

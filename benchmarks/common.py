@@ -4,6 +4,7 @@ The scripts import this module as ``common``: run them as ``python benchmarks/be
 which puts this folder first on the module search path.
 """
 
+import argparse
 import json
 import os
 import platform
@@ -128,3 +129,22 @@ def straight_axis(half_length=0.4):
 
 def grid_label(grid):
     return f"{grid.sections}x{grid.angles}+{grid.cap_rings}"
+
+
+def base_parser(doc, quick_help, repeat=5):
+    """The options every benchmark takes: --quick, --json, --repeat, --device."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help=quick_help)
+    parser.add_argument("--json", metavar="PATH", help="write the machine and the raw records to PATH")
+    parser.add_argument("--repeat", type=int, default=repeat, help="timed runs per measurement, after one warm-up")
+    parser.add_argument("--device", default=None, help="Warp device (default: CUDA when available, else CPU)")
+    return parser
+
+
+def finish(info, records, columns, json_path):
+    """Print the Markdown table of ``records``, write the JSON record if asked; return the records."""
+    print()
+    print(markdown_table(records, columns))
+    if json_path:
+        write_json(json_path, info, records)
+    return records

@@ -71,3 +71,12 @@ def test_bench_interpolation_quick(tmp_path):
     assert record["times"] == 120
     assert record["max_difference"] <= 1e-9
     assert record["agree"] is True
+
+
+def test_bench_adjustment_quick(tmp_path):
+    stdout, data = run_quick("bench_adjustment.py", tmp_path)
+    keys = {"mesh", "faces", "grid", "sampling_s", "adjusted_s", "adjustment_s", "ratio", "moved", "conflicts",
+            "coverage"}
+    record = check_common(stdout, data, keys)
+    assert record["moved"] > 0
+    assert 0.9 <= record["coverage"] <= 1.0
