@@ -150,12 +150,24 @@ def count_crossings(
     offset: float,
     out_count: wp.array(dtype=wp.int32),
 ):
-    """How many times each grid half-line crosses the surface past ``offset``."""
+    """How many times each grid half-line crosses the surface past ``offset``.
+
+    The half-line is followed from hit to hit, so a crossing through a shared edge or
+    vertex of two triangles counts once.
+    """
     vertex = wp.tid()
     origin = points[half_line_section(vertex, sections, angles, cap_rings)]
     direction = wp.normalize(wp.vec3(half_line_direction(vertex, frames, sections, angles, cap_rings)))
-    start = wp.vec3(origin - center) + offset * direction
-    out_count[vertex] = wp.mesh_query_ray_count_intersections(mesh, start, direction, -1)
+    start = wp.vec3(origin - center)
+    reach = offset
+    count = int(0)
+    for _ in range(MAX_CROSSINGS):
+        hit = wp.mesh_query_ray(mesh, start + reach * direction, direction, 1.0e30)
+        if not hit.result:
+            break
+        count += 1
+        reach = reach + hit.t + offset
+    out_count[vertex] = count
 
 
 @wp.kernel

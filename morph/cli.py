@@ -35,6 +35,8 @@ def _output_options(parser, frames, out):
     parser.add_argument("--overwrite", action="store_true", help="replace what the output folder holds")
     parser.add_argument("--resume", action="store_true", help="keep the frames an interrupted run wrote, write the rest")
     parser.add_argument("--no-check", action="store_true", help="skip the validity check of the written in-betweens")
+    parser.add_argument("--size", type=_size, default=(960, 540), metavar="WxH",
+                        help="rendered frame size (default 960x540)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar or summary")
 
 
@@ -53,15 +55,26 @@ def _morph_options(parser):
     parser.add_argument("--device", default=None, help="Warp device, e.g. cpu or cuda:0 (default: CUDA if present)")
 
 
+def _size(text):
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a size like 1920x1080, got {text!r}") from None
+    if not (0 < width <= 16384 and 0 < height <= 16384):
+        raise argparse.ArgumentTypeError(f"a size must lie between 1x1 and 16384x16384, got {text}")
+    return width, height
+
+
 def build_parser():
     parser = _Parser(prog="morph", description="Morph one triangle mesh into another around two axes (Lazarus & Verroust).")
     parser.add_argument("--verbose", action="store_true", help="show tracebacks and Warp's messages")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    demo = sub.add_parser("demo", help="morph the paper's cube into its cone")
+    demo = sub.add_parser("demo", help="morph the paper's cube into its cone: meshes, frames, contact sheet, video")
     _grid_options(demo, 7, 16, 3)
     _output_options(demo, 11, "morph-demo")
     _morph_options(demo)
+    demo.add_argument("--no-render", action="store_true", help="write the meshes only, no images or video")
 
     run = sub.add_parser("run", help="morph SOURCE into TARGET and write the in-between meshes")
     run.add_argument("source", help="source mesh file (OBJ, PLY, STL, GLB, OFF)")
@@ -71,13 +84,19 @@ def build_parser():
     _grid_options(run, 32, 64, 8)
     _output_options(run, 11, None)
     _morph_options(run)
+    run.add_argument("--render", action="store_true", help="also render frames, a contact sheet and a video")
 
     info = sub.add_parser("info", help="sample a mesh and report vertex count, misses and fidelity")
     info.add_argument("mesh", help="mesh file")
     info.add_argument("--axis", help="axis file (default: the principal direction through the centroid)")
     _grid_options(info, 32, 64, 8)
     _sampling_options(info, "fill")
+    info.add_argument("--image", help="also write a PNG of the sampled mesh, problems marked")
     info.add_argument("--device", default=None, help="Warp device (default: CUDA if present)")
+
+    gallery = sub.add_parser("gallery", help="reproduce the paper's figures as contact sheets")
+    gallery.add_argument("--out", required=True, help="output folder")
+    gallery.add_argument("--size", type=_size, default=(320, 240), metavar="WxH", help="size of each cell (default 320x240)")
     return parser
 
 
@@ -118,13 +137,15 @@ def _summary(morph, paths, out):
             f"to {out}")
 
 
-def _write(morph, args):
+def _write(morph, args, render):
     from .output import write_sequence
 
     times = _frame_times(args.frames)
     paths = write_sequence(morph, times, args.out, args.format, args.quiet, args.overwrite, args.resume)
     if not args.quiet:
         print(_summary(morph, paths, args.out))
+    if render:
+        _render(morph, args)
     if not args.no_check:
         from .check import check
 
@@ -141,15 +162,39 @@ def _morph(source, target, source_axis, target_axis, args):
                  device=args.device, features=not args.no_features, on_miss=args.on_miss, hit=args.hit)
 
 
+def _viewer():
+    """The viewer package, or a MorphError saying why images cannot be made here."""
+    import viewer
+
+    if not viewer.context_available():
+        raise MorphError("cannot render: no headless EGL context could be created (install Mesa's EGL, e.g. "
+                         "'apt-get install libegl1 libgl1-mesa-dri'), or pass --no-render")
+    return viewer
+
+
+def _render(morph, args):
+    done = _viewer().demo_render(morph, os.path.join(args.out, "render"), size=args.size, frames=args.frames,
+                                 progress=not args.quiet)
+    if not args.quiet:
+        print(f"rendered {len(done.frames)} frames at {args.size[0]}x{args.size[1]}, {done.contact_sheet} "
+              f"and {done.video}")
+
+
 def cmd_demo(args):
     from . import shapes
 
     cube, cone = shapes.box(), shapes.cone()
-    return _write(_morph(cube.mesh, cone.mesh, cube.axis, cone.axis, args), args)
+    return _write(_morph(cube.mesh, cone.mesh, cube.axis, cone.axis, args), args, render=not args.no_render)
 
 
 def cmd_run(args):
-    return _write(_morph(args.source, args.target, args.source_axis, args.target_axis, args), args)
+    return _write(_morph(args.source, args.target, args.source_axis, args.target_axis, args), args, args.render)
+
+
+def cmd_gallery(args):
+    paths = _viewer().gallery(args.out, size=args.size)
+    print(f"wrote {len(paths)} figures to {args.out}")
+    return EXIT_OK
 
 
 def cmd_info(args):
@@ -168,8 +213,36 @@ def cmd_info(args):
             ("axis", f"{len(sampling.axis.points)} points, length {sampling.axis.length:.6g}"),
             *report.rows(),
             ("verdict", "; ".join(report.problems) if report.problems else "clean")]
+    if args.image:
+        rows.append(("image", _problem_image(sampling, args.image)))
     _print_table(rows)
     return EXIT_OK
+
+
+def _problem_image(sampling, path):
+    """A PNG of the sampled mesh: filled and multi-hit vertices as dots, flipped and
+    degenerate faces outlined in bold."""
+    from .report import face_problems
+
+    viewer = _viewer()
+    model = viewer.sampling_model(sampling, viewer.WIREFRAME)
+    model.points = np.flatnonzero(sampling.filled | (_crossings(sampling) > 1))
+    degenerate, flipped = face_problems(sampling.vertices, sampling.faces, sampling.axis_points, sampling.attachment)
+    bad = sampling.faces[degenerate | flipped]
+    model.feature_edges = np.concatenate([bad[:, [0, 1]], bad[:, [1, 2]], bad[:, [2, 0]]]) if len(bad) else None
+    bounds = np.stack([sampling.vertices.min(axis=0), sampling.vertices.max(axis=0)])
+    with viewer.Renderer(960, 720, samples=4) as renderer:
+        camera = viewer.Camera.fit(bounds, viewer.constants.DEFAULT_VIEW, aspect=960 / 720)
+        color, _ = renderer.render(model, camera, viewer.WIREFRAME)
+    viewer.save_image(color, path)
+    return f"{path} (dots: missed or multi-hit half-lines; bold: flipped or degenerate faces)"
+
+
+def _crossings(sampling):
+    from .bvh import SurfaceBVH
+
+    bvh = SurfaceBVH(sampling.mesh.vertices, sampling.mesh.faces)
+    return bvh.crossings(sampling.axis_points, sampling.axis_frames, sampling.grid)
 
 
 def _print_table(rows):
@@ -178,7 +251,7 @@ def _print_table(rows):
         print(f"{key:<{width}}  {value}")
 
 
-COMMANDS = {"demo": cmd_demo, "run": cmd_run, "info": cmd_info}
+COMMANDS = {"demo": cmd_demo, "run": cmd_run, "info": cmd_info, "gallery": cmd_gallery}
 
 
 def main(argv=None):

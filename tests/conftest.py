@@ -1,3 +1,5 @@
+pytest_plugins = ["viewer.pytest_plugin"]
+
 import pathlib
 
 import numpy as np

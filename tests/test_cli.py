@@ -28,7 +28,7 @@ def assert_one_line_error(code, err, *words):
 
 def test_demo_writes_the_in_betweens(tmp_path, capsys):
     out = tmp_path / "demo"
-    code, stdout, _ = run(capsys, "demo", "--out", str(out), "--frames", "3", "--quiet")
+    code, stdout, _ = run(capsys, "demo", "--out", str(out), "--frames", "3", "--quiet", "--no-render")
     assert code == 0
     files = sorted(p.name for p in out.iterdir())
     assert files == ["frame_0000.ply", "frame_0001.ply", "frame_0002.ply", "manifest.json"]
@@ -106,3 +106,35 @@ def test_the_console_script_runs_as_a_module(tmp_path):
                             capture_output=True, text=True, env=env, timeout=120)
     assert result.returncode == 2
     assert result.stderr.strip().splitlines() == [f"morph: error: mesh file not found: {tmp_path / 'missing.ply'}"]
+
+
+needs_egl = pytest.mark.skipif(not __import__("viewer").context_available(),
+                               reason="no headless EGL context can be created here (Mesa's EGL is missing)")
+
+
+@needs_egl
+def test_demo_renders_frames_a_contact_sheet_and_a_video(tmp_path, capsys):
+    out = tmp_path / "demo"
+    code, stdout, _ = run(capsys, "demo", "--out", str(out), "--frames", "3", "--size", "160x90")
+    assert code == 0
+    render = sorted(p.name for p in (out / "render").iterdir())
+    assert render[:4] == ["contact_sheet.png", "frame_0000.png", "frame_0001.png", "frame_0002.png"]
+    assert render[-1] in ("morph.mp4", "morph.gif")
+    assert "rendered 3 frames at 160x90" in stdout and "checked 3 in-betweens: no problems" in stdout
+
+
+@needs_egl
+def test_gallery_and_info_image(tmp_path, capsys):
+    code, stdout, _ = run(capsys, "gallery", "--out", str(tmp_path / "g"), "--size", "96x72")
+    assert code == 0 and "wrote 7 figures" in stdout
+    assert len(list((tmp_path / "g").glob("figure_*.png"))) == 7
+    trimesh.creation.icosphere(3).export(tmp_path / "ball.ply")
+    code, stdout, _ = run(capsys, "info", str(tmp_path / "ball.ply"), "--sections", "6", "--angles", "12",
+                          "--cap-rings", "2", "--image", str(tmp_path / "ball.png"))
+    assert code == 0 and (tmp_path / "ball.png").stat().st_size > 1000
+    assert "verdict" in stdout and "clean" in stdout
+
+
+def test_bad_size_is_one_line(capsys):
+    code, _, err = run(capsys, "demo", "--size", "big")
+    assert_one_line_error(code, err, "expected a size like 1920x1080")

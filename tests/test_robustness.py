@@ -173,7 +173,7 @@ def run(capsys, *argv):
 
 
 def demo_args(out, *extra):
-    return ("demo", "--out", out, "--frames", "6", "--quiet", "--no-check", *extra)
+    return ("demo", "--out", out, "--frames", "6", "--quiet", "--no-render", "--no-check", *extra)
 
 
 def digests(folder):

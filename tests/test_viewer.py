@@ -153,11 +153,12 @@ def test_feature_paths_of_an_adjusted_cube_cover_its_twelve_edges():
 def test_sampling_diagonals_are_its_own_not_the_common_split(tilted_cube_sampling, cube_cone):
     model = sampling_model(tilted_cube_sampling, viewer.WIREFRAME)
     assert len(model.diagonals) == np.count_nonzero(tilted_cube_sampling.adjustment.diagonals) > 0
-    # after the common topology every quad has a split, but only adjustment's are drawn
+    # after the common topology every quad has a split, but only adjustment's diagonals are drawn
     assert np.all(cube_cone.source.diagonals > 0)
+    a, b = cube_cone.source.adjustment.diagonals, cube_cone.target.adjustment.diagonals
+    centred = np.count_nonzero((a > 0) & (b > 0) & (a != b))
     drawn = viewer.morph_model(cube_cone, viewer.WIREFRAME).diagonals
-    own = np.count_nonzero(cube_cone.source.adjustment.diagonals | cube_cone.target.adjustment.diagonals)
-    assert len(drawn) <= own + 4 * GRID.quad_count and len(drawn) < GRID.quad_count
+    assert len(drawn) == np.count_nonzero((a > 0) | (b > 0)) - centred + 4 * centred  # spokes where they differ
 
 
 # -- PNG --------------------------------------------------------------------------------------

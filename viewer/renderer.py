@@ -9,7 +9,7 @@ import scipy.sparse
 
 from . import constants
 from .context import check_gl, create_context
-from .model import Model, as_model
+from .model import as_model
 from .style import AMBIENT, LIGHTS, SPECULAR, Style
 
 
@@ -69,12 +69,14 @@ class _Item:
                 content.append((self.normals, "3f", "normal"))
             self.surface = self._array(programs["surface"], content, model.faces)
         self.lines = []
-        for indices, color, width, offset in (
-            (model.edges, style.wire_color, style.wire_width, constants.WIRE_DEPTH_OFFSET),
-            (model.diagonals, style.diagonal_color, style.wire_width, constants.WIRE_DEPTH_OFFSET),
-            (model.feature_edges, style.feature_color, style.feature_width, constants.FEATURE_DEPTH_OFFSET),
+        for wanted, indices, color, width, offset in (
+            (style.wireframe, model.edges, style.wire_color, style.wire_width, constants.WIRE_DEPTH_OFFSET),
+            (style.wireframe and style.diagonals, model.diagonals, style.diagonal_color, style.wire_width,
+             constants.WIRE_DEPTH_OFFSET),
+            (style.features, model.feature_edges, style.feature_color, style.feature_width,
+             constants.FEATURE_DEPTH_OFFSET),
         ):
-            if indices is not None and len(indices):
+            if wanted and indices is not None and len(indices):
                 vao = self._array(programs["lines"], [(self.positions, "3f", "position")], indices)
                 self.lines.append((vao, color, width, offset))
         self.points = None
@@ -213,7 +215,10 @@ class Renderer:
 
     ``render`` returns ``(color (h, w, 3) uint8, depth (h, w) float32)``: depth is the
     eye-space distance along the view direction (the camera's z), ``inf`` where nothing
-    was drawn. With MSAA, depth is one sample's, colour the average of the samples.
+    was drawn. With MSAA, depth is one sample's, colour the average of the samples. Where
+    lines or points are drawn over an object, its faces are pushed back in depth by about
+    their depth change across the widest overlay (so overlays are not cut by the faces
+    they lie on), and the overlay's pixels hold the overlay's depth.
     """
 
     def __init__(self, width, height, samples=4, backend="egl"):
@@ -446,4 +451,4 @@ class Renderer:
         return np.ascontiguousarray(raw.reshape(self.height, self.width, 3)[::-1])
 
 
-__all__ = ["Model", "Renderer", "Scene", "VertexNormals", "shader_source"]
+__all__ = ["Renderer", "Scene", "VertexNormals", "shader_source"]

@@ -109,7 +109,9 @@ def render_sequence(m, times, out_dir, size=(3840, 2160), samples=4, style=None,
     if encoders is None:
         encoders = min(4, max(2, (os.cpu_count() or 2) - 1))
     model = morph_model(m, style)
-    chunks = [np.arange(i, min(i + chunk, len(times))) for i in range(0, len(times), chunk)]
+    # The first chunk is one in-between, so that drawing starts as soon as it is computed.
+    starts = [0] + list(range(1, len(times), chunk))
+    chunks = [np.arange(a, b) for a, b in zip(starts, starts[1:] + [len(times)]) if b > a]
     with Renderer(width, height, samples, backend) as renderer, \
             ThreadPoolExecutor(1, thread_name_prefix="viewer-morph") as compute, \
             ThreadPoolExecutor(encoders, thread_name_prefix="viewer-png") as encode, \
@@ -120,22 +122,22 @@ def render_sequence(m, times, out_dir, size=(3840, 2160), samples=4, style=None,
         pending = collections.deque()
         try:
             upcoming = compute.submit(_frame_data, m, times[chunks[0]], normals_of, style.axis)
-            for c, frames in enumerate(chunks):
-                vertices, normals, axes = upcoming.result()
-                if c + 1 < len(chunks):
-                    upcoming = compute.submit(_frame_data, m, times[chunks[c + 1]], normals_of, style.axis)
-                for k, i in enumerate(frames):
-                    if len(pending) == len(buffers):
-                        pending.popleft().result()
-                        bar.update(1)
-                    scene.set_vertices(vertices[k], normals=None if normals is None else normals[k])
-                    if axes is not None:
-                        scene.set_axis(axes[0][k], axes[1][k])
-                    buffer = buffers[i % len(buffers)]
-                    with renderer._current():
+            with renderer._current():  # held for the whole loop: no context switch per frame
+                for c, frames in enumerate(chunks):
+                    vertices, normals, axes = upcoming.result()
+                    if c + 1 < len(chunks):
+                        upcoming = compute.submit(_frame_data, m, times[chunks[c + 1]], normals_of, style.axis)
+                    for k, i in enumerate(frames):
+                        if len(pending) == len(buffers):  # the oldest buffer is free once its frame is written
+                            pending.popleft().result()
+                            bar.update(1)
+                        scene.set_vertices(vertices[k], normals=None if normals is None else normals[k])
+                        if axes is not None:
+                            scene.set_axis(axes[0][k], axes[1][k])
+                        buffer = buffers[i % len(buffers)]
                         renderer._draw(scene, camera)
                         renderer._read_rgb_into(buffer)
-                    pending.append(encode.submit(_write_frame, buffer, width, height, paths[i]))
+                        pending.append(encode.submit(_write_frame, buffer, width, height, paths[i]))
             while pending:
                 pending.popleft().result()
                 bar.update(1)

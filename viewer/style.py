@@ -11,12 +11,12 @@ SHADINGS = ("flat", "smooth", "none")
 #: The fixed light rig, in eye space (x right, y up, z towards the viewer): (direction
 #: towards the light, intensity). A key light above left, a fill from the right, a top light.
 LIGHTS = (
-    ((-0.45, 0.55, 0.70), 0.62),
-    ((0.70, 0.05, 0.55), 0.26),
-    ((0.00, 0.95, 0.15), 0.16),
+    ((-0.45, 0.55, 0.70), 0.60),
+    ((0.70, 0.05, 0.55), 0.28),
+    ((0.00, 0.95, 0.15), 0.15),
 )
 #: Light reaching every surface, whatever its orientation.
-AMBIENT = 0.22
+AMBIENT = 0.30
 #: Strength and exponent of the key light's highlight.
 SPECULAR = (0.12, 40.0)
 
@@ -63,7 +63,7 @@ class Style:
     """
 
     shading: str = "flat"
-    color: tuple = (0.70, 0.74, 0.82)
+    color: tuple = (0.72, 0.77, 0.86)
     background: tuple = (1.0, 1.0, 1.0)
     wireframe: bool = False
     wire_color: tuple = (0.10, 0.11, 0.14)
