@@ -166,9 +166,10 @@ def _viewer():
     """The viewer package, or a MorphError saying why images cannot be made here."""
     import viewer
 
-    if not viewer.context_available():
-        raise MorphError("cannot render: no headless EGL context could be created (install Mesa's EGL, e.g. "
-                         "'apt-get install libegl1 libgl1-mesa-dri'), or pass --no-render")
+    available, reason = viewer.context_available()
+    if not available:
+        raise MorphError(f"cannot render: no headless EGL context ({reason}); install Mesa's EGL "
+                         "('apt-get install libegl1 libgl1-mesa-dri') or pass --no-render")
     return viewer
 
 

@@ -62,10 +62,9 @@ def _cleaned(mesh, name):
     """Drop degenerate triangles, on a copy that records how many."""
     faces = mesh.faces
     repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
-    tri = mesh.vertices[faces]
-    area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    scale = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0))) or 1.0
-    bad = repeated | (area2 <= 1e-14 * scale**2)
+    # trimesh caches face areas with the mesh, so sampling one mesh again costs nothing here.
+    scale = float(np.linalg.norm(mesh.extents)) or 1.0
+    bad = repeated | (mesh.area_faces <= 0.5e-14 * scale**2)
     if bad.all():
         raise InputError(f"{name}: every triangle is degenerate (zero area); nothing to sample")
     if bad.any():

@@ -108,8 +108,8 @@ def test_the_console_script_runs_as_a_module(tmp_path):
     assert result.stderr.strip().splitlines() == [f"morph: error: mesh file not found: {tmp_path / 'missing.ply'}"]
 
 
-needs_egl = pytest.mark.skipif(not __import__("viewer").context_available(),
-                               reason="no headless EGL context can be created here (Mesa's EGL is missing)")
+EGL, EGL_REASON = __import__("viewer").context_available()
+needs_egl = pytest.mark.skipif(not EGL, reason=f"no headless EGL context can be created here: {EGL_REASON}")
 
 
 @needs_egl
