@@ -3,7 +3,7 @@
     python benchmarks/bench_end_to_end.py [--quick] [--json PATH] [--frames N] [--size WxH] [--device D]
 
 Source: a bent tube (``morph.shapes.generalized_cylinder``, 100k faces); target: the 100k-face
-gear prism of ``bench_adjustment``. Grid 128 x 256 with 32 cap rings (33k vertices, 66k
+gear prism of ``bench_adjustment``. Grid 128 x 256 with 32 cap rings (49k vertices, 98k
 triangles). Stages, each timed once after a warm-up of the kernels:
 
 - ``bvh``: both meshes' Warp BVHs;

@@ -80,3 +80,29 @@ def test_bench_adjustment_quick(tmp_path):
     record = check_common(stdout, data, keys)
     assert record["moved"] > 0
     assert 0.9 <= record["coverage"] <= 1.0
+
+
+def test_bench_scaling_and_end_to_end_quick(tmp_path):
+    stdout, data = run_quick("bench_scaling.py", tmp_path)
+    assert {r["curve"] for r in data["records"]} >= {"sampling vs half-lines", "interpolation vs times x vertices"}
+    for r in data["records"]:
+        assert r["points"] == len(r["x"]) == len(r["y"]) >= 2 and all(y > 0 for y in r["y"])
+    viewer = pytest.importorskip("viewer")
+    if not viewer.context_available()[0]:
+        pytest.skip("no headless EGL context for the end-to-end benchmark")
+    stdout, data = run_quick("bench_end_to_end.py", tmp_path)
+    record = data["records"][0]
+    assert record["frames"] == 4 and 0.0 < record["compute_share"] < 1.0
+    assert record["total_s"] > record["render_png_s"] > 0.0
+
+
+def test_suite_runner_quick(tmp_path):
+    path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
+    proc = subprocess.run([sys.executable, str(BENCHMARKS / "run.py"), "--quick", "--out", str(tmp_path),
+                           "--only", "bench_interpolation.py", "bench_adjustment.py"],
+                          capture_output=True, text=True, timeout=300, env={**os.environ, "PYTHONPATH": path})
+    assert proc.returncode == 0, proc.stderr
+    report = (tmp_path / "report.md").read_text()
+    assert "## bench_interpolation.py" in report and "## bench_adjustment.py" in report and "| ---: |" in report
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert set(results) == {"bench_interpolation.py", "bench_adjustment.py"}
