@@ -1,11 +1,10 @@
-"""The ``morph`` command line: ``morph demo``, ``morph run``, ``morph info``.
+"""The ``morph`` command line: ``morph demo``, ``morph run``, ``morph info``, ``morph gallery``.
 
 Errors the library raises on purpose become one line on stderr and exit status 2; any
 other failure is exit status 1 (with the traceback under ``--verbose``); Ctrl-C is 130.
 """
 
 import argparse
-import json
 import os
 import sys
 
@@ -14,6 +13,7 @@ import numpy as np
 from .errors import MorphError
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):

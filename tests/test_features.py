@@ -2,7 +2,6 @@ import numpy as np
 import pytest
 import trimesh
 
-import morph
 from morph import Features, InputError, detect_features
 from morph.features import join_chains
 
