@@ -22,7 +22,7 @@ def half_lines(points, frames, grid):
     ``γ_i`` with direction ``cos θ_j e2 + sin θ_j e3``; cap rings start at an extremity with
     ``cos α o + sin α (cos θ_j e2 + sin θ_j e3)``, ``o = -e1`` at the start, ``+e1`` at the end.
     """
-    _n, m, _k = grid.sections, grid.angles, grid.cap_rings
+    m = grid.angles
     theta = 2.0 * np.pi * np.arange(m) / m
     cos, sin = np.cos(theta)[:, None], np.sin(theta)[:, None]
 
