@@ -11,7 +11,7 @@ priority order wins and the loss is recorded in :class:`Adjustment`.
 
 Everything is vectorised over all chains at once: chains are sampled densely (refined
 until consecutive samples fall in neighbouring zones), zone crossings are found by
-bisection and nearest points by golden-section search, all on arrays.
+regula falsi and nearest points by golden-section search, all on arrays.
 """
 
 from dataclasses import dataclass
@@ -29,9 +29,10 @@ REFINE_ROUNDS = 24
 #: A diagonal step is refined until its gap is this small (segment parameter), to tell a
 #: true corner crossing from a short visit to a third zone.
 CORNER_GAP = 1e-7
-#: Bisection iterations (each halves a bracket of at most a quarter cell) and
-#: golden-section iterations (each shrinks the interval by 0.618).
-BISECTION_STEPS = 30
+#: Regula falsi iterations for a zone crossing (the zone excess is nearly linear across a
+#: bracket of at most a quarter cell) and golden-section iterations (each shrinks the
+#: interval by 0.618).
+CROSSING_STEPS = 6
 SEARCH_STEPS = 40
 
 
@@ -125,19 +126,47 @@ def _refine(pmap, a, b, seg, t):
     return seg, t, zone
 
 
+def _outside(pmap, rho, theta, zone):
+    """How far, in lattice cells, each located point lies outside the zone of grid vertex
+    ``zone`` (negative inside): the larger of its ring and angle excesses."""
+    g = pmap.grid
+    ring, angle = g.vertex_ring[zone], g.vertex_angle[zone]
+    cells = theta * g.angles / (2.0 * np.pi)
+    gap = np.abs(cells - angle)
+    gap = np.minimum(gap, g.angles - gap) - 0.5
+    excess = np.maximum(np.abs(rho - ring) - 0.5, gap)
+    excess = np.where(ring < 0, rho + 0.5, excess)  # the start pole's zone: rho < -1/2
+    return np.where(ring >= g.rings, (g.rings - 0.5) - rho, excess)
+
+
 def _crossings(pmap, a, b, seg, t_out, t_in, zone_in):
-    """Bisect ``[t_out, t_in]`` on segments ``seg`` for where the zone becomes ``zone_in``;
-    returns the parameter just inside it."""
+    """Where each segment enters the zone of ``zone_in`` between ``t_out`` (outside) and
+    ``t_in`` (inside): regula falsi, Illinois variant, on the zone excess; returns the
+    bracket's inside end."""
     lo, hi = t_out.copy(), t_in.copy()
     # The rays start from the bracket's axis point throughout: the bracket is a fraction of a
     # cell, and the search only has to end inside it.
     foot = closest_on_polyline(a[seg] + (0.5 * (lo + hi))[:, None] * (b[seg] - a[seg]), pmap.axis_points,
                                pmap.bvh.device)
-    for _ in range(BISECTION_STEPS):
-        mid = 0.5 * (lo + hi)
-        inside = pmap.zone(a[seg] + mid[:, None] * (b[seg] - a[seg]), foot) == zone_in
-        hi = np.where(inside, mid, hi)
-        lo = np.where(inside, lo, mid)
+
+    def excess(t):
+        return _outside(pmap, *pmap.locate(a[seg] + t[:, None] * (b[seg] - a[seg]), foot), zone_in)
+
+    f_lo, f_hi = excess(lo), excess(hi)
+    f_lo = np.where(f_lo > 0.0, f_lo, 1e-12)  # the outside end must count as outside
+    f_hi = np.minimum(f_hi, 0.0)
+    side = np.zeros(len(lo), dtype=np.int8)
+    for _ in range(CROSSING_STEPS):
+        t = np.clip((lo * f_hi - hi * f_lo) / np.where(f_hi != f_lo, f_hi - f_lo, -1.0), np.minimum(lo, hi),
+                    np.maximum(lo, hi))
+        f = excess(t)
+        inside = f <= 0.0
+        # Illinois: halve the kept end's value when the same end is kept twice running.
+        f_lo = np.where(inside & (side == 1), 0.5 * f_lo, f_lo)
+        f_hi = np.where(~inside & (side == -1), 0.5 * f_hi, f_hi)
+        hi, f_hi = np.where(inside, t, hi), np.where(inside, f, f_hi)
+        lo, f_lo = np.where(inside, lo, t), np.where(inside, f_lo, f)
+        side = np.where(inside, 1, -1).astype(np.int8)
     return hi
 
 

@@ -5,6 +5,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import constants
+from .edges import boundary_vertices
 from .errors import InputError
 from .io import load_mesh
 
@@ -133,8 +134,4 @@ def detect_features(mesh, angle=constants.SHARP_ANGLE, defect=constants.CONIC_DE
 
 def _interior_vertices(mesh):
     """``(N,) bool``: vertices on no boundary edge (their angle defect is meaningful)."""
-    edges = np.sort(mesh.edges, axis=1)
-    unique, counts = np.unique(edges, axis=0, return_counts=True)
-    boundary = np.zeros(len(mesh.vertices), dtype=bool)
-    boundary[unique[counts == 1].ravel()] = True
-    return ~boundary
+    return ~boundary_vertices(mesh.faces, len(mesh.vertices))

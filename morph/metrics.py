@@ -6,6 +6,7 @@ import numpy as np
 import trimesh
 
 from .bvh import SurfaceBVH
+from .edges import unique_edges
 from .io import load_mesh
 
 
@@ -140,7 +141,7 @@ def feature_coverage(sampling, features, mesh, tol=1e-6, spacing=None, device=No
     spacing = diag / 4000.0 if spacing is None else spacing
     bvh = SurfaceBVH(mesh.vertices, mesh.faces, device)
     faces = sampling.faces
-    edges = np.unique(np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1), axis=0)
+    edges = unique_edges(faces)[0]
     lengths, reached, covered = [], [], []
     for chain in features.chains:
         pts = features.points[chain]

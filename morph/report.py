@@ -6,6 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bvh import SurfaceBVH, ray_plane_distance
+from .edges import unique_edges
 from .metrics import Fidelity, fidelity, surface_samples
 
 #: Area samples used to estimate the share of the surface the sampling reaches.
@@ -113,8 +114,7 @@ def sampling_report(sampling):
     bvh = SurfaceBVH(mesh.vertices, mesh.faces)
     crossings = bvh.crossings(sampling.axis_points, sampling.axis_frames, grid)
     degenerate, flipped = face_problems(sampling.vertices, sampling.faces, sampling.axis_points, sampling.attachment)
-    edges = np.sort(mesh.edges, axis=1)
-    _, edge_uses = np.unique(edges, axis=0, return_counts=True)
+    _, edge_uses = unique_edges(mesh.faces)
     return SamplingReport(
         half_lines=grid.vertex_count,
         misses=int(sampling.filled.sum()),

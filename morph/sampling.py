@@ -9,6 +9,7 @@ from . import constants
 from .axis import Axis, as_axis
 from .bvh import SurfaceBVH, ray_plane_distance
 from .device import ensure_fits
+from .edges import unique_edges
 from .errors import InputError, SamplingError
 from .frames import rotation_minimizing_frames
 from .grid import SHEET_NAMES, Grid
@@ -257,8 +258,7 @@ def _fill_misses(hits, missed, points, frames, grid):
     import scipy.sparse as sp
     import scipy.sparse.linalg as spla
 
-    edges = np.concatenate([grid.faces[:, [0, 1]], grid.faces[:, [1, 2]], grid.faces[:, [2, 0]]])
-    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    edges = unique_edges(grid.faces)[0]
     count = grid.vertex_count
     adjacency = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(count, count))
     adjacency = (adjacency + adjacency.T).tocsr()
