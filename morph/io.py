@@ -1,6 +1,7 @@
 """Reading meshes from files or objects, writing in-between meshes."""
 
 import os
+import weakref
 
 import numpy as np
 import trimesh
@@ -23,6 +24,10 @@ def load_mesh(source):
     non-finite vertices, face indices out of range, or a mesh with no triangle left.
     """
     if isinstance(source, trimesh.Trimesh):
+        known = _checked.get(id(source))
+        # trimesh hashes its arrays (xxhash): a mesh unchanged since it was checked is reused.
+        if known is not None and known[0]() is source and known[1] == hash(source):
+            return known[2]
         mesh = source
     elif isinstance(source, (str, os.PathLike)):
         mesh = _read(os.fspath(source))
@@ -34,7 +39,17 @@ def load_mesh(source):
         raise InputError(f"a mesh must be a trimesh.Trimesh, (vertices, faces) or a file path, got {type(source).__name__}")
     name = getattr(mesh, "metadata", {}).get("file_name", "mesh")
     _check_arrays(mesh.vertices, mesh.faces, name)
-    return _cleaned(mesh, name)
+    cleaned = _cleaned(mesh, name)
+    if isinstance(source, trimesh.Trimesh):
+        if id(source) not in _checked:
+            weakref.finalize(source, _checked.pop, id(source), None)
+        _checked[id(source)] = (weakref.ref(source), hash(source), cleaned)
+    return cleaned
+
+
+#: Meshes already checked, by id: (a weak reference, the hash of their data then, the
+#: cleaned mesh). An entry goes when its mesh does.
+_checked = {}
 
 
 def _triangulated(faces):
