@@ -27,7 +27,7 @@ def load_mesh(source):
         known = _checked.get(id(source))
         # trimesh hashes its arrays (xxhash): a mesh unchanged since it was checked is reused.
         if known is not None and known[0]() is source and known[1] == hash(source):
-            return known[2]
+            return source if known[2] is None else known[2]
         mesh = source
     elif isinstance(source, (str, os.PathLike)):
         mesh = _read(os.fspath(source))
@@ -43,7 +43,8 @@ def load_mesh(source):
     if isinstance(source, trimesh.Trimesh):
         if id(source) not in _checked:
             weakref.finalize(source, _checked.pop, id(source), None)
-        _checked[id(source)] = (weakref.ref(source), hash(source), cleaned)
+        # Holding the source itself here would keep it alive for ever: None stands for it.
+        _checked[id(source)] = (weakref.ref(source), hash(source), None if cleaned is source else cleaned)
     return cleaned
 
 

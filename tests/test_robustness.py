@@ -272,3 +272,15 @@ def test_a_checked_mesh_is_checked_again_after_it_changes(ball):
     mesh.vertices[0] = [np.nan, 0.0, 0.0]
     with pytest.raises(InputError, match="not finite"):
         morph.io.load_mesh(mesh)
+
+
+def test_checked_meshes_are_not_kept_alive(ball):
+    import gc
+    import weakref
+
+    mesh = ball.copy()
+    morph.io.load_mesh(mesh)
+    ref = weakref.ref(mesh)
+    del mesh
+    gc.collect()
+    assert ref() is None
