@@ -25,7 +25,6 @@ import trimesh
 import common
 import morph
 from morph.bvh import SurfaceBVH
-from morph.device import resolve
 
 SHARED = pathlib.Path(__file__).resolve().parents[2] / "shared" / "meshes"
 GRIDS = ((64, 128, 16), (256, 512, 64))
@@ -99,9 +98,7 @@ def parse_args(argv):
 def main(argv=None):
     """Run the benchmark, print the machine line and a Markdown table; return the records."""
     args = parse_args(argv)
-    device = resolve(args.device)
-    info = common.machine(device)
-    print(common.machine_line(info))
+    device, info = common.begin(args.device)
     records = []
     for name, mesh, axis in meshes(args.quick):
         for sections, angles, cap_rings in GRIDS[:1] if args.quick else GRIDS:

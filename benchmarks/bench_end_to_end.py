@@ -27,7 +27,6 @@ import numpy as np
 import common
 import morph
 from morph.bvh import SurfaceBVH
-from morph.device import resolve
 
 from bench_adjustment import gear
 
@@ -99,9 +98,7 @@ def parse_args(argv):
 def main(argv=None):
     """Run the benchmark, print the machine line and a Markdown table; return the records."""
     args = parse_args(argv)
-    device = resolve(args.device)
-    info = common.machine(device)
-    print(common.machine_line(info))
+    device, info = common.begin(args.device)
     size = tuple(int(v) for v in (args.size or ("320x180" if args.quick else "1920x1080")).split("x"))
     record = run(args.frames or (4 if args.quick else 120), size, device, args.quick)
     print(f"  total {record['total_s']:.2f} s, in-betweens {record['compute_share']:.1%}", file=sys.stderr)

@@ -25,7 +25,6 @@ import trimesh
 
 import common
 import morph
-from morph.device import resolve
 from morph.interpolation import interpolate_axis, interpolate_vertices
 
 #: ``(sections, angles, cap_rings)``: 1002, 9986 and 100002 vertices.
@@ -132,9 +131,7 @@ def parse_args(argv):
 def main(argv=None):
     """Run the benchmark, print the machine line and a Markdown table; return the records."""
     args = parse_args(argv)
-    device = resolve(args.device)
-    info = common.machine(device)
-    print(common.machine_line(info))
+    device, info = common.begin(args.device)
     records = []
     for sections, angles, cap_rings in GRIDS[:1] if args.quick else GRIDS:
         record = run_grid(morph.Grid(sections, angles, cap_rings), args.times, args.repeat, device)

@@ -21,7 +21,6 @@ import numpy as np
 import common
 import morph
 from morph.bvh import SurfaceBVH
-from morph.device import resolve
 
 
 def fit_slope(x, y):
@@ -128,9 +127,7 @@ def parse_args(argv):
 def main(argv=None):
     """Run the benchmark, print the machine line and a Markdown table; return the records."""
     args = parse_args(argv)
-    device = resolve(args.device)
-    info = common.machine(device)
-    print(common.machine_line(info))
+    device, info = common.begin(args.device)
     records = []
     for name, unit, expected, fn in CURVES:
         x, y = rendering_by_pixels(args.repeat, args.quick) if fn is None else fn(args.repeat, device, args.quick)

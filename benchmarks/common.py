@@ -141,6 +141,16 @@ def base_parser(doc, quick_help, repeat=5):
     return parser
 
 
+def begin(device_name):
+    """The Warp device and the machine description, whose line is printed first."""
+    from morph.device import resolve
+
+    device = resolve(device_name)
+    info = machine(device)
+    print(machine_line(info))
+    return device, info
+
+
 def finish(info, records, columns, json_path):
     """Print the Markdown table of ``records``, write the JSON record if asked; return the records."""
     print()

@@ -112,6 +112,10 @@ EGL, EGL_REASON = __import__("viewer").context_available()
 needs_egl = pytest.mark.skipif(not EGL, reason=f"no headless EGL context can be created here: {EGL_REASON}")
 
 
+#: MP4 where imageio-ffmpeg is installed, else a GIF.
+VIDEOS = {"morph.mp4", "morph.gif"}
+
+
 @needs_egl
 def test_demo_renders_frames_a_contact_sheet_and_a_video(tmp_path, capsys):
     out = tmp_path / "demo"
@@ -119,7 +123,7 @@ def test_demo_renders_frames_a_contact_sheet_and_a_video(tmp_path, capsys):
     assert code == 0
     render = sorted(p.name for p in (out / "render").iterdir())
     assert render[:4] == ["contact_sheet.png", "frame_0000.png", "frame_0001.png", "frame_0002.png"]
-    assert render[-1] in ("morph.mp4", "morph.gif")
+    assert render[-1] in VIDEOS
     assert "rendered 3 frames at 160x90" in stdout and "checked 3 in-betweens: no problems" in stdout
 
 

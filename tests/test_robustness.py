@@ -57,7 +57,8 @@ def test_times_outside_0_1_need_extrapolate(cube):
     with pytest.raises(InputError, match="extrapolate"):
         Morph(cube, cone, [[0, 0, -0.5], [0, 0, 0.5]], [[0, 0, 0.3], [0, 0, 1.1]]).vertices(1.2)
     m = Morph(cube, cone, [[0, 0, -0.5], [0, 0, 0.5]], [[0, 0, 0.3], [0, 0, 1.1]], extrapolate=True)
-    assert np.all(np.isfinite(m.vertices([-0.2, 1.2])))
+    beyond = np.array([-0.2, 1.2])
+    assert np.all(np.isfinite(m.vertices(beyond)))
 
 
 def holed_ball(ball):
@@ -186,7 +187,8 @@ def test_an_existing_output_folder_is_not_overwritten(tmp_path, capsys):
     code, _, err = run(capsys, *demo_args(out))
     assert code == 2 and "already holds 7 files" in err and "--overwrite" in err
     assert digests(out) == before
-    assert run(capsys, *demo_args(out, "--overwrite"))[0] == 0
+    code = run(capsys, *demo_args(out, "--overwrite"))[0]
+    assert code == 0
 
 
 def test_an_interrupted_batch_keeps_complete_files_and_resumes(tmp_path, capsys, monkeypatch):
@@ -211,7 +213,8 @@ def test_an_interrupted_batch_keeps_complete_files_and_resumes(tmp_path, capsys,
     assert sorted(p.name for p in out.iterdir()) == ["frame_0000.ply", "frame_0001.ply", "frame_0002.ply", "manifest.json"]
     assert json.loads((out / "manifest.json").read_text())["complete"] is False
     monkeypatch.setattr(output, "write_mesh", real)
-    assert run(capsys, *demo_args(out, "--resume"))[0] == 0
+    code = run(capsys, *demo_args(out, "--resume"))[0]
+    assert code == 0
     assert digests(out) == digests(clean)
     # Resuming into a folder of another sequence is refused.
     code, _, err = run(capsys, "demo", "--out", out, "--frames", "4", "--quiet", "--resume")

@@ -114,7 +114,8 @@ def test_a_mesh_with_a_hole_reports_where_the_half_lines_miss(ball):
     assert "missed the surface" in message and "end cap pole" in message and "holes" in message
     misses = info.value.misses
     assert misses.shape[1] == 3 and len(misses) == int(message.split()[0])
-    assert set(misses[:, 0]) == {morph.grid.END_CAP}
+    sheets = set(misses.T[0].tolist())
+    assert sheets == {morph.grid.END_CAP}
 
 
 def test_an_axis_outside_the_mesh_is_reported(ball):

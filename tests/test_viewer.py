@@ -103,7 +103,8 @@ def test_fit_frames_every_corner_of_the_box(direction, aspect):
     clip = cam.projection_matrix(aspect, cam.near, cam.far) @ eye
     ndc = clip[:3] / clip[3]
     assert np.all(np.abs(ndc) <= 1.0)  # inside the image and between near and far
-    assert np.isclose(np.abs(ndc[:2]).max(), 1.0 / viewer.constants.FIT_MARGIN, rtol=1e-3)  # and tight
+    tight = 1.0 / viewer.constants.FIT_MARGIN
+    assert abs(np.abs(ndc[:2]).max() - tight) <= 1e-3 * tight  # and tight
     depth = -eye[2]
     assert cam.near < depth.min() and depth.max() < cam.far
 
@@ -143,7 +144,8 @@ def test_feature_paths_of_an_adjusted_cube_cover_its_twelve_edges():
     a, b = model.vertices[model.feature_edges[:, 0]], model.vertices[model.feature_edges[:, 1]]
     # every bold edge lies on a cube edge (two coordinates at +-1) ...
     for p in (a, b, 0.5 * (a + b)):
-        assert np.all((np.isclose(np.abs(p), 1.0, atol=1e-9)).sum(axis=1) >= 2)
+        on_two_faces = np.isclose(np.abs(p), 1.0, atol=1e-9).sum(axis=1)
+        assert np.all(on_two_faces >= 2)
     # ... and together they are the twelve edges of length 2
     assert np.isclose(np.linalg.norm(a - b, axis=1).sum(), 24.0, rtol=1e-9)
     assert model.edges is not None and len(model.diagonals) == 0  # this grid meets the edges square on
