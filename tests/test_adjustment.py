@@ -80,7 +80,7 @@ def test_a_grid_too_coarse_for_two_features_says_so():
     assert len(report.conflicts) > 0
     losers = set(report.conflicts[:, 2]) | set(report.gaps[:, 0])
     short = set(np.flatnonzero(coverage < 0.99))
-    assert short, "this grid is expected to be too coarse"
+    assert len(short) > 0  # this grid is too coarse for every chain
     assert short <= losers  # every chain left uncovered is named in the report
     vertex, winner, loser = report.conflicts[0]
     assert report.owner[vertex] == winner != loser

@@ -78,9 +78,8 @@ def test_open_edges_are_not_sharp_and_open_chains_end_in_conic_points():
 def test_join_chains_splits_at_junctions_and_closes_loops():
     edges = np.array([[0, 1], [1, 2], [2, 3], [2, 4], [5, 6], [6, 7], [7, 5]])
     chains = [c.tolist() for c in join_chains(edges)]
-    assert [0, 1, 2] in chains
-    assert [2, 3] in chains and [2, 4] in chains
-    assert [5, 6, 7, 5] in chains
+    for expected in ([0, 1, 2], [2, 3], [2, 4], [5, 6, 7, 5]):
+        assert expected in chains
 
 
 def test_features_given_by_hand_keep_their_order_and_are_checked(cube):

@@ -20,6 +20,9 @@ from viewer.model import diagonal_edges, grid_edges, sampling_model, triangle_ed
 GOLDENS = pathlib.Path(__file__).resolve().parent / "goldens"
 GRID = morph.Grid(7, 16, 3)
 
+#: The centre pixel (row, column) of the 256 x 192 depth tests.
+CENTRE_PIXEL = (96, 128)
+
 
 # -- fixtures ---------------------------------------------------------------------------
 
@@ -192,7 +195,8 @@ def test_cube_depth_coverage_and_background(make_renderer):
     r, color, depth, style = _cube_view(make_renderer, samples=0)
     assert color.shape == (192, 256, 3) and color.dtype == np.uint8
     assert depth.shape == (192, 256) and depth.dtype == np.float32
-    assert abs(depth[96, 128] - 4.0) < 1e-3  # the front face is 4 from the eye
+    centre = depth[CENTRE_PIXEL]
+    assert abs(centre - 4.0) < 1e-3  # the front face is 4 from the eye
     drawn = np.isfinite(depth)
     assert np.all(np.abs(depth[drawn] - 4.0) < 1e-3)  # only the front face shows, all of it at 4
     # its projection: half-side 1 at distance 4 over tan(15 degrees), in pixels of the height
@@ -207,7 +211,8 @@ def test_cube_depth_coverage_and_background(make_renderer):
 
 def test_cube_with_msaa_keeps_depth_and_background(make_renderer):
     r, color, depth, style = _cube_view(make_renderer, samples=4)
-    assert abs(depth[96, 128] - 4.0) < 1e-3
+    centre = depth[CENTRE_PIXEL]
+    assert abs(centre - 4.0) < 1e-3
     corner = (slice(0, 10), slice(0, 10))
     assert np.all(color[corner] == style.background_u8) and np.all(np.isinf(depth[corner]))
     side = 192 * 0.25 / np.tan(np.radians(15.0))
@@ -311,7 +316,8 @@ def test_compare_in_plain_units():
     b[1, 1] = (0, 2, 0)
     d = testing.compare(b, a, atol=3)
     assert (d.max_channel, d.fraction_over, d.atol) == (10, 0.01, 3)
-    assert np.isclose(d.mean, 12 / 300)
+    expected_mean = 12 / 300
+    assert np.isclose(d.mean, expected_mean)
     assert d.within(0.01) and not d.within(0.005)
     with pytest.raises(ValueError, match="golden is"):
         testing.compare(a, a[:5])
