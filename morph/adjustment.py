@@ -228,12 +228,12 @@ def chain_claims(pmap, features, origins, directions):
         has_end[run[best]] = True
         position[run[best]] = a[seg[best]] + t[best, None] * (b[seg[best]] - a[seg[best]])
 
-    # Other runs lie inside one segment: bracket the zone by bisection, then search it.
+    # Other runs lie inside one segment: find where it enters and leaves the zone, then search it.
     inner = np.flatnonzero(~has_end)
     if len(inner):
         f, l = first[inner], last[inner]
         s = seg[f]
-        # Both ends of every run bisected in one batch.
+        # Both ends of every run found in one batch.
         both = _crossings(pmap, a, b, np.concatenate([s, s]), np.concatenate([t[f - 1], t[l + 1]]),
                           np.concatenate([t[f], t[l]]), np.concatenate([run_zone[inner], run_zone[inner]]))
         enter, leave = both[:len(inner)], both[len(inner):]

@@ -105,5 +105,5 @@ def test_similarity_covariance(scene, grid, seed, scale):
                   grid=grid, features=features)
     np.testing.assert_array_equal(after.faces, before.faces)
     expected = before.vertices(TIMES) @ matrix[:3, :3].T + matrix[:3, 3]
-    # Vertices clamped to a zone boundary are placed by bisection, to about 1e-9 of a cell.
+    # Vertices clamped to a zone boundary are placed by an iterative search, to about 1e-9 of a cell.
     np.testing.assert_allclose(after.vertices(TIMES), expected, atol=1e-6 * scale)
