@@ -15,7 +15,9 @@ by default) it times:
   vectorised over vertices; ``numpy total`` adds the axis time.
 
 Both sides must agree to 1e-9 (``max diff``, the largest absolute coordinate difference);
-the ratios are numpy time / Warp time.
+the ratios are numpy time / Warp time. ``bandwidth bound`` is the time the bytes the
+kernel must move take at the copy bandwidth of one core measured in the same run (a numpy
+copy); ``kernel/bound`` is how far the kernel is from it (the kernel runs on every core).
 """
 
 import sys
@@ -44,7 +46,27 @@ COLUMNS = [
     ("ratio", "numpy/warp total", ".2f"),
     ("kernel_ratio", "numpy/warp kernel", ".2f"),
     ("max_difference", "max diff", ".1e"),
+    ("bound_s", "bandwidth bound s", ".4f"),
+    ("bound_ratio", "kernel/bound", ".2f"),
 ]
+
+#: Bytes moved by the copy that measures the machine's memory bandwidth.
+COPY_BYTES = 256 * 2**20
+
+
+def copy_bandwidth(repeat):
+    """Bytes per second of a plain numpy copy (read + write counted) of COPY_BYTES: the
+    memory bandwidth one core sees, the bound a memory-bound kernel cannot beat per core."""
+    src = np.ones(COPY_BYTES // 8)
+    dst = np.empty_like(src)
+    best = common.measure(lambda: np.copyto(dst, src), repeat)["best"]
+    return 2 * COPY_BYTES / best
+
+
+def bytes_moved(times, vertices, sections):
+    """What the kernel must read and write at least: the (T, V, 3) float64 output, both local
+    coordinate arrays, the attachments and the interpolated axes."""
+    return times * vertices * 24 + 2 * vertices * 24 + vertices * 4 + times * sections * (72 + 24)
 
 
 def numpy_vertices(axis_points, axis_frames, attachment, local_source, local_target, times):
@@ -81,7 +103,7 @@ def build_morph(grid, device):
     return morph.Morph(source, target, axis, axis, grid=grid, device=device)
 
 
-def run_grid(grid, count, repeat, device):
+def run_grid(grid, count, repeat, device, bandwidth):
     m = build_morph(grid, device)
     times = np.linspace(0.0, 1.0, count)
     src, tgt = m.source, m.target
@@ -119,6 +141,9 @@ def run_grid(grid, count, repeat, device):
         "kernel_ratio": reference["best"] / kernel["best"],
         "max_difference": max(difference, kernel_difference),
         "agree": max(difference, kernel_difference) <= TOLERANCE,
+        "bandwidth_bytes_per_s": bandwidth,
+        "bound_s": bytes_moved(count, grid.vertex_count, grid.sections) / bandwidth,
+        "bound_ratio": kernel["best"] / (bytes_moved(count, grid.vertex_count, grid.sections) / bandwidth),
     }
 
 
@@ -133,8 +158,10 @@ def main(argv=None):
     args = parse_args(argv)
     device, info = common.begin(args.device)
     records = []
+    bandwidth = copy_bandwidth(args.repeat)
+    print(f"  copy bandwidth {bandwidth / 1e9:.2f} GB/s (one core, read + write)", file=sys.stderr)
     for sections, angles, cap_rings in GRIDS[:1] if args.quick else GRIDS:
-        record = run_grid(morph.Grid(sections, angles, cap_rings), args.times, args.repeat, device)
+        record = run_grid(morph.Grid(sections, angles, cap_rings), args.times, args.repeat, device, bandwidth)
         records.append(record)
         print(f"  {record['vertices']} vertices x {record['times']} times: warp {record['warp_s']:.4f} s, "
               f"numpy {record['numpy_s']:.4f} s", file=sys.stderr, flush=True)
