@@ -220,23 +220,38 @@ def cmd_info(args):
     return EXIT_OK
 
 
+#: Colours of the problems in ``morph info --image``.
+PROBLEM_COLOURS = {"flipped or degenerate faces": (0.90, 0.15, 0.10), "missed half-lines (filled)": (0.10, 0.35, 0.95),
+                   "multi-hit half-lines": (1.00, 0.55, 0.00)}
+
+
 def _problem_image(sampling, path):
-    """A PNG of the sampled mesh: filled and multi-hit vertices as dots, flipped and
-    degenerate faces outlined in bold."""
+    """A PNG of the sampled mesh (grey, with its grid), each kind of problem in its colour:
+    flipped and degenerate faces red, filled (missed) vertices blue, vertices whose
+    half-lines cross the surface more than once orange."""
     from .report import face_problems
 
     viewer = _viewer()
-    model = viewer.sampling_model(sampling, viewer.WIREFRAME)
-    model.points = np.flatnonzero(sampling.filled | (_crossings(sampling) > 1))
+    colours = list(PROBLEM_COLOURS.values())
     degenerate, flipped = face_problems(sampling.vertices, sampling.faces, sampling.axis_points, sampling.attachment)
     bad = sampling.faces[degenerate | flipped]
-    model.feature_edges = np.concatenate([bad[:, [0, 1]], bad[:, [1, 2]], bad[:, [2, 0]]]) if len(bad) else None
+    base_style = viewer.WIREFRAME.replace(points=False, features=False, diagonals=False, color=(0.80, 0.80, 0.80))
+    models = [viewer.sampling_model(sampling, base_style)]
+    styles = [base_style]
+    if len(bad):
+        models.append(viewer.Model(sampling.vertices, bad))
+        styles.append(viewer.Style(color=colours[0], cull_back_faces=False))
+    for mask, colour in ((sampling.filled, colours[1]), (_crossings(sampling) > 1, colours[2])):
+        if np.any(mask):
+            models.append(viewer.Model(sampling.vertices, sampling.faces, points=np.flatnonzero(mask)))
+            styles.append(viewer.Style(shading="none", points=True, point_color=colour, point_size=6.0))
     bounds = np.stack([sampling.vertices.min(axis=0), sampling.vertices.max(axis=0)])
     with viewer.Renderer(960, 720, samples=4) as renderer:
         camera = viewer.Camera.fit(bounds, viewer.constants.DEFAULT_VIEW, aspect=960 / 720)
-        color, _ = renderer.render(model, camera, viewer.WIREFRAME)
+        color, _ = renderer.render(models, camera, styles)
     viewer.save_image(color, path)
-    return f"{path} (dots: missed or multi-hit half-lines; bold: flipped or degenerate faces)"
+    legend = ", ".join(f"{name} {'red blue orange'.split()[i]}" for i, name in enumerate(PROBLEM_COLOURS))
+    return f"{path} ({legend})"
 
 
 def _crossings(sampling):
