@@ -142,3 +142,28 @@ def test_gallery_and_info_image(tmp_path, capsys):
 def test_bad_size_is_one_line(capsys):
     code, _, err = run(capsys, "demo", "--size", "big")
     assert_one_line_error(code, err, "expected a size like 1920x1080")
+
+
+@needs_egl
+def test_info_image_shows_the_problems_in_their_colours(tmp_path, capsys):
+    import viewer
+
+    ball = trimesh.creation.icosphere(3)
+    holed = ball.copy()
+    holed.update_faces(holed.triangles_center[:, 2] < 0.9)
+    blue = np.array([round(255 * c) for c in (0.10, 0.35, 0.95)])
+    counts = {}
+    for name, mesh in (("ball", ball), ("holed", holed)):
+        mesh.export(tmp_path / f"{name}.ply")
+        code, _, _ = run(capsys, "info", str(tmp_path / f"{name}.ply"), "--axis", str(_axis_file(tmp_path)),
+                         "--sections", "6", "--angles", "16", "--cap-rings", "3", "--image", str(tmp_path / f"{name}.png"))
+        assert code == 0
+        image = viewer.read_png(tmp_path / f"{name}.png")
+        counts[name] = int((np.abs(image.astype(int) - blue).max(axis=2) <= 12).sum())
+    assert counts["ball"] == 0 and counts["holed"] > 20  # filled (missed) vertices are drawn blue
+
+
+def _axis_file(folder):
+    path = folder / "axis.json"
+    path.write_text('{"points": [[0, 0, -0.3], [0, 0, 0.3]]}')
+    return path
