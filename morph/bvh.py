@@ -45,6 +45,17 @@ class SurfaceBVH:
         """Host float64 positions, moved to the BVH's frame, as a float32 Warp array."""
         return wp.array(np.ascontiguousarray(values, dtype=np.float32), dtype=dtype, device=self.device)
 
+    def _grid_inputs(self, points, frames, grid):
+        """The arguments every grid kernel starts with: the BVH and the axis on the device
+        ``(mesh, center, points, frames)``, then the lattice ``(sections, angles, cap_rings, offset)``."""
+        axis = [
+            self.mesh.id,
+            wp.vec3d(*self.center),
+            wp.array(np.ascontiguousarray(points, dtype=np.float64), dtype=wp.vec3d, device=self.device),
+            wp.array(np.ascontiguousarray(frames, dtype=np.float64), dtype=wp.mat33d, device=self.device),
+        ]
+        return axis, [grid.sections, grid.angles, grid.cap_rings, self.offset]
+
     def sample_grid(self, points, frames, grid, last=False):
         """Sample every half-line of ``grid`` in one launch, one thread per half-line.
 
@@ -66,19 +77,8 @@ class SurfaceBVH:
             "local": wp.empty(count, dtype=wp.vec3d, device=dev),
             "facing": wp.empty(count, dtype=wp.float64, device=dev),
         }
-        inputs = [
-            self.mesh.id,
-            wp.vec3d(*self.center),
-            wp.array(np.ascontiguousarray(points, dtype=np.float64), dtype=wp.vec3d, device=dev),
-            wp.array(np.ascontiguousarray(frames, dtype=np.float64), dtype=wp.mat33d, device=dev),
-            self.vertices_f64,
-            self.triangles,
-            grid.sections,
-            grid.angles,
-            grid.cap_rings,
-            self.offset,
-            int(bool(last)),
-        ]
+        axis, lattice = self._grid_inputs(points, frames, grid)
+        inputs = [*axis, self.vertices_f64, self.triangles, *lattice, int(bool(last))]
 
         def launch_range(start, stop):
             wp.launch(raycast.sample_half_lines, dim=stop - start, inputs=[*inputs, start],
@@ -92,17 +92,9 @@ class SurfaceBVH:
     def crossings(self, points, frames, grid):
         """How many times each half-line of ``grid`` crosses the surface: ``(V,) int64``."""
         count = wp.empty(grid.vertex_count, dtype=wp.int32, device=self.device)
-        inputs = [
-            self.mesh.id,
-            wp.vec3d(*self.center),
-            wp.array(np.ascontiguousarray(points, dtype=np.float64), dtype=wp.vec3d, device=self.device),
-            wp.array(np.ascontiguousarray(frames, dtype=np.float64), dtype=wp.mat33d, device=self.device),
-            grid.sections,
-            grid.angles,
-            grid.cap_rings,
-            self.offset,
-        ]
-        wp.launch(raycast.count_crossings, dim=grid.vertex_count, inputs=inputs, outputs=[count], device=self.device)
+        axis, lattice = self._grid_inputs(points, frames, grid)
+        wp.launch(raycast.count_crossings, dim=grid.vertex_count, inputs=[*axis, *lattice], outputs=[count],
+                  device=self.device)
         return count.numpy().astype(np.int64)
 
     def cast(self, origins, directions):
