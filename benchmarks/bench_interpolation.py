@@ -8,25 +8,29 @@ A :class:`morph.Morph` between an icosphere (``trimesh.creation.icosphere(4)``) 
 by default) it times:
 
 - ``axis``: :func:`morph.interpolate_axis` (numpy, shared by both sides);
-- ``warp kernel``: :func:`morph.interpolation.interpolate_vertices`, one launch over
-  (time, vertex), given the interpolated axes;
-- ``warp total``: ``m.vertices(times)``, axis plus kernel;
+- ``warp kernel``: :func:`morph.interpolation.interpolate_vertices`, one launch over the
+  batch given the interpolated axes, writing into a buffer allocated once (``out=``), as
+  the copy that measures the bandwidth does;
+- ``warp total``: ``m.vertices(times)``, axis plus kernel into a new array each call (the
+  first writes into fresh memory take page faults, which numpy's side pays too);
 - ``numpy vertices``: :func:`numpy_vertices`, the same ``p = γ_f(t) + R_f(t) ((1 - t) l_A + t l_B)``
   vectorised over vertices; ``numpy total`` adds the axis time.
 
 Both sides must agree to 1e-9 (``max diff``, the largest absolute coordinate difference);
 the ratios are numpy time / Warp time. ``bandwidth bound`` is the time the bytes the
-kernel must move take at the copy bandwidth of one core measured in the same run (a numpy
-copy); ``kernel/bound`` is how far the kernel is from it (the kernel runs on every core).
+kernel must move take at the copy bandwidth measured in the same run (a numpy copy, the
+best of one thread and one per core); ``kernel/bound`` is how far the kernel is from it.
 """
 
 import sys
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import trimesh
 
 import common
 import morph
+from morph.device import cpu_threads
 from morph.interpolation import interpolate_axis, interpolate_vertices
 
 #: ``(sections, angles, cap_rings)``: 1002, 9986 and 100002 vertices.
@@ -55,11 +59,20 @@ COPY_BYTES = 256 * 2**20
 
 
 def copy_bandwidth(repeat):
-    """Bytes per second of a plain numpy copy (read + write counted) of COPY_BYTES: the
-    memory bandwidth one core sees, the bound a memory-bound kernel cannot beat per core."""
+    """Bytes per second (read + write counted) of a plain numpy copy of COPY_BYTES, the best
+    of one thread and of one thread per core: the memory bandwidth this machine gives, the
+    bound a memory-bound kernel cannot beat."""
     src = np.ones(COPY_BYTES // 8)
     dst = np.empty_like(src)
-    best = common.measure(lambda: np.copyto(dst, src), repeat)["best"]
+    threads = cpu_threads()
+    bounds = [len(src) * k // threads for k in range(threads + 1)]
+    pieces = list(zip(bounds[:-1], bounds[1:]))
+
+    def parallel():
+        with ThreadPoolExecutor(threads) as pool:  # np.copyto releases the GIL
+            list(pool.map(lambda ab: np.copyto(dst[ab[0]:ab[1]], src[ab[0]:ab[1]]), pieces))
+
+    best = min(common.measure(lambda: np.copyto(dst, src), repeat)["best"], common.measure(parallel, repeat)["best"])
     return 2 * COPY_BYTES / best
 
 
@@ -115,7 +128,8 @@ def run_grid(grid, count, repeat, device, bandwidth):
     points, frames = axis()
     args = (points, frames, src.attachment, src.local, tgt.local, times)
     timed_axis = common.measure(axis, repeat)
-    kernel = common.measure(lambda: interpolate_vertices(*args, device=device), repeat, device=device)
+    buffer = np.empty((count, grid.vertex_count, 3))
+    kernel = common.measure(lambda: interpolate_vertices(*args, device=device, out=buffer), repeat, device=device)
     total = common.measure(lambda: m.vertices(times), repeat, device=device)
     reference = common.measure(lambda: numpy_vertices(*args), repeat)
     numpy_total = timed_axis["best"] + reference["best"]
@@ -159,7 +173,7 @@ def main(argv=None):
     device, info = common.begin(args.device)
     records = []
     bandwidth = copy_bandwidth(args.repeat)
-    print(f"  copy bandwidth {bandwidth / 1e9:.2f} GB/s (one core, read + write)", file=sys.stderr)
+    print(f"  copy bandwidth {bandwidth / 1e9:.2f} GB/s (read + write)", file=sys.stderr)
     for sections, angles, cap_rings in GRIDS[:1] if args.quick else GRIDS:
         record = run_grid(morph.Grid(sections, angles, cap_rings), args.times, args.repeat, device, bandwidth)
         records.append(record)

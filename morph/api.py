@@ -115,20 +115,26 @@ class Morph:
         )
         return (points[0], frames[0]) if np.ndim(t) == 0 else (points, frames)
 
-    def vertices(self, t):
+    def vertices(self, t, out=None):
         """In-between vertices: ``(V, 3) float64`` for a scalar t, ``(T, V, 3)`` for T times.
 
-        A batch of times is one kernel launch. Raises InputError for times outside [0, 1].
+        A batch of times is one kernel launch. ``out``, a float64 C-contiguous array of the
+        result's shape, is written in place and returned (to reuse one buffer over many
+        batches). Raises InputError for times outside [0, 1] or an ``out`` that does not fit.
         """
         times = check_times(t, self.extrapolate)
-        # The (T, V, 3) float64 result, twice while it comes back from the device.
-        ensure_fits(2 * len(times) * len(self.source.vertices) * 24, f"{len(times)} in-betweens",
-                    "ask for fewer times per call (the command line writes long sequences in chunks)")
+        count = len(self.source.vertices)
+        if out is None:
+            # The (T, V, 3) float64 result, twice while it comes back from the device.
+            ensure_fits(2 * len(times) * count * 24, f"{len(times)} in-betweens",
+                        "ask for fewer times per call (the command line writes long sequences in chunks)")
+        elif np.ndim(t) == 0 and isinstance(out, np.ndarray):
+            out = out[None]  # always a view, so the caller's array is the one written
         points, frames = self.axis_at(times)
-        out = interpolate_vertices(
-            points, frames, self.source.attachment, self.source.local, self.target.local, times, self.device
+        result = interpolate_vertices(
+            points, frames, self.source.attachment, self.source.local, self.target.local, times, self.device, out=out
         )
-        return out[0] if np.ndim(t) == 0 else out
+        return result[0] if np.ndim(t) == 0 else result
 
     def at(self, t):
         """The in-between at a scalar time t as a ``trimesh.Trimesh``."""

@@ -79,11 +79,14 @@ def interpolate_axis(source_points, source_frames, target_points, target_frames,
     return points, frames
 
 
-def interpolate_vertices(axis_points, axis_frames, attachment, local_source, local_target, times, device=None):
+def interpolate_vertices(axis_points, axis_frames, attachment, local_source, local_target, times, device=None,
+                         out=None):
     """Every vertex at every time, ``p(t) = γ_f(t) + R_f(t) ((1 - t) l_A + t l_B)``.
 
-    One Warp launch over (time, vertex), one thread each; on the CPU the batch is split
-    into one launch per core (see :func:`morph.device.launch_split`).
+    One Warp launch over the whole batch: on CUDA one thread per (time, vertex); on the CPU
+    one thread per (pair of times, block of vertices), split into one launch per core (see
+    :mod:`kernels.interpolate` and :func:`morph.device.launch_split`). Both give the same
+    float64 values.
 
     Parameters
     ----------
@@ -91,15 +94,27 @@ def interpolate_vertices(axis_points, axis_frames, attachment, local_source, loc
     attachment : (V,) int, section of each vertex
     local_source, local_target : (V, 3) float64, local coordinates in each object
     times : (T,) float64
+    out : (T, V, 3) float64 C-contiguous numpy array, optional
+        Written in place and returned, so a caller that streams batches reuses one buffer
+        (on the CPU the kernel writes straight into it).
 
     Returns
     -------
     (T, V, 3) float64
+
+    Raises
+    ------
+    InputError
+        If ``out`` has the wrong shape, type or layout.
     """
     device = resolve(device)
     times = np.ascontiguousarray(times, dtype=np.float64).reshape(-1)
     count, frames = len(attachment), len(times)
-    out = wp.empty((frames, count), dtype=wp.vec3d, device=device)
+    result = _output(out, (frames, count, 3))
+    if device.is_cpu:
+        target = wp.array(result.reshape(frames, count, 3), dtype=wp.vec3d, device=device, copy=False)
+    else:
+        target = wp.empty((frames, count), dtype=wp.vec3d, device=device)
     by_time = [
         wp.array(times, dtype=wp.float64, device=device),
         wp.array(np.ascontiguousarray(axis_points, dtype=np.float64), dtype=wp.vec3d, device=device),
@@ -110,18 +125,44 @@ def interpolate_vertices(axis_points, axis_frames, attachment, local_source, loc
         wp.array(np.ascontiguousarray(local_source, dtype=np.float64), dtype=wp.vec3d, device=device),
         wp.array(np.ascontiguousarray(local_target, dtype=np.float64), dtype=wp.vec3d, device=device),
     ]
-    kernel = interpolate.interpolate_vertices
+    if device.is_cuda:
+        wp.launch(interpolate.interpolate_vertices, dim=(frames, count), inputs=[*by_time, *by_vertex, 0],
+                  outputs=[target], device=device)
+        wp.copy(wp.array(result, dtype=wp.vec3d, device="cpu", copy=False), target)
+        return result
+    _launch_blocks(by_time, by_vertex, target, device)
+    return result
 
-    def times_range(a, b):
-        wp.launch(kernel, dim=(b - a, count), inputs=[*(x[a:b] for x in by_time), *by_vertex, 0],
-                  outputs=[out[a:b]], device=device)
 
-    def vertices_range(a, b):
-        wp.launch(kernel, dim=(frames, b - a), inputs=[*by_time, *by_vertex, a], outputs=[out], device=device)
+def _output(out, shape):
+    """``out`` checked against ``shape``, or a new float64 array of that shape."""
+    if out is None:
+        return np.empty(shape, dtype=np.float64)
+    if not isinstance(out, np.ndarray) or out.dtype != np.float64 or out.shape != shape:
+        got = f"{getattr(out, 'dtype', type(out).__name__)} {getattr(out, 'shape', '')}"
+        raise InputError(f"out must be a float64 array of shape {shape}, got {got}")
+    if not out.flags.c_contiguous or not out.flags.writeable:
+        raise InputError("out must be a writeable C-contiguous array; pass np.empty(shape) or leave it out")
+    return out
 
-    # Split the batch by times where there are enough of them, else by vertices.
-    if frames >= cpu_threads():
-        launch_split(kernel, frames, times_range, device, items_per_unit=count)
+
+def _launch_blocks(by_time, by_vertex, target, device):
+    """The CPU launch: one thread per (pair of times, block of vertices), split over the
+    cores by pairs of times where there are enough of them, else by blocks."""
+    kernel = interpolate.interpolate_vertex_blocks
+    frames, count = target.shape
+    block = interpolate.VERTEX_BLOCK
+    blocks, pairs = -(-count // block), -(-frames // 2)
+
+    def pairs_range(a, b):
+        times = slice(2 * a, min(2 * b, frames))
+        wp.launch(kernel, dim=(b - a, blocks), inputs=[*(x[times] for x in by_time), *by_vertex, 0],
+                  outputs=[target[times]], device=device)
+
+    def blocks_range(a, b):
+        wp.launch(kernel, dim=(pairs, b - a), inputs=[*by_time, *by_vertex, a], outputs=[target], device=device)
+
+    if pairs >= cpu_threads():
+        launch_split(kernel, pairs, pairs_range, device, items_per_unit=2 * count)
     else:
-        launch_split(kernel, count, vertices_range, device, items_per_unit=frames)
-    return out.numpy().reshape(frames, count, 3)
+        launch_split(kernel, blocks, blocks_range, device, items_per_unit=frames * block)

@@ -1,8 +1,10 @@
 import numpy as np
 import pytest
 import trimesh
+import warp as wp
 
 import morph
+from kernels import interpolate as kernels_interpolate
 from morph import Grid, InputError, Morph, quaternions
 from morph.interpolation import axis_offsets, interpolate_axis, interpolate_vertices
 
@@ -52,6 +54,63 @@ def test_vertices_kernel_matches_numpy(box_to_cone):
     local = (1 - TIMES)[:, None, None] * m.source.local + TIMES[:, None, None] * m.target.local
     expected = points[:, f] + np.einsum("tvij,tvj->tvi", frames[:, f], local)
     np.testing.assert_allclose(out, expected, rtol=0, atol=1e-13)
+
+
+def _random_batch(rng, times, vertices, sections):
+    """Interpolation inputs with attachments in no particular order: ``(points, frames,
+    attachment, local_source, local_target, times)``."""
+    q = np.linalg.qr(rng.normal(size=(times * sections, 3, 3)))[0]
+    return (
+        rng.normal(size=(times, sections, 3)),
+        q.reshape(times, sections, 3, 3),
+        rng.integers(0, sections, vertices),
+        rng.normal(size=(vertices, 3)),
+        rng.normal(size=(vertices, 3)),
+        np.linspace(0.0, 1.0, times),
+    )
+
+
+@pytest.mark.parametrize("times, vertices", [(3, 1000), (1, 40_000), (2, 30_000), (5, 257), (8, 300)])
+def test_cpu_vertex_blocks_equal_one_thread_per_vertex(times, vertices):
+    """The CPU launch (blocks of vertices, split over cores by times or by blocks) writes the
+    same float64 values as one thread per (time, vertex), block edges and all."""
+    rng = np.random.default_rng(7)
+    points, frames, attachment, source, target, t = _random_batch(rng, times, vertices, 11)
+    blocks = interpolate_vertices(points, frames, attachment, source, target, t, device="cpu")
+    per_vertex = wp.empty((times, vertices), dtype=wp.vec3d, device="cpu")
+    wp.launch(
+        kernels_interpolate.interpolate_vertices, dim=(times, vertices),
+        inputs=[wp.array(t, dtype=wp.float64), wp.array(points, dtype=wp.vec3d), wp.array(frames, dtype=wp.mat33d),
+                wp.array(attachment.astype(np.int32), dtype=wp.int32), wp.array(source, dtype=wp.vec3d),
+                wp.array(target, dtype=wp.vec3d), 0],
+        outputs=[per_vertex], device="cpu",
+    )
+    np.testing.assert_array_equal(blocks, per_vertex.numpy())
+    local = (1 - t)[:, None, None] * source + t[:, None, None] * target
+    expected = points[:, attachment] + np.einsum("tvij,tvj->tvi", frames[:, attachment], local)
+    np.testing.assert_allclose(blocks, expected, rtol=0, atol=1e-12)
+
+
+def test_vertices_written_into_a_given_buffer(box_to_cone):
+    m = box_to_cone
+    buffer = np.full((len(TIMES), len(m.source.vertices), 3), np.nan)
+    assert m.vertices(TIMES, out=buffer) is buffer
+    np.testing.assert_array_equal(buffer, m.vertices(TIMES))
+    one = np.full((len(m.source.vertices), 3), np.nan)
+    m.vertices(0.25, out=one)
+    np.testing.assert_array_equal(one, m.vertices(0.25))
+
+
+@pytest.mark.parametrize("make", [
+    lambda shape: np.empty(shape[:-1] + (4,)),
+    lambda shape: np.empty(shape, dtype=np.float32),
+    lambda shape: np.empty(shape[::-1]).T,
+    lambda shape: [[0.0]],
+])
+def test_a_buffer_that_does_not_fit_is_refused(box_to_cone, make):
+    m = box_to_cone
+    with pytest.raises(InputError, match="out must be"):
+        m.vertices(TIMES, out=make((len(TIMES), len(m.source.vertices), 3)))
 
 
 def test_ends_give_back_the_two_samplings(box_to_cone):
