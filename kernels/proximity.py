@@ -22,10 +22,18 @@ def closest_faces(
 
 
 @wp.func
-def closest_on_segment(p: wp.vec3d, a: wp.vec3d, b: wp.vec3d):
+def segment_parameter(p: wp.vec3d, a: wp.vec3d, b: wp.vec3d):
     ab = b - a
-    t = wp.clamp(wp.dot(p - a, ab) / wp.dot(ab, ab), wp.float64(0.0), wp.float64(1.0))
-    return a + t * ab
+    return wp.clamp(wp.dot(p - a, ab) / wp.dot(ab, ab), wp.float64(0.0), wp.float64(1.0))
+
+
+@wp.func
+def box_distance_squared(p: wp.vec3d, lower: wp.vec3d, upper: wp.vec3d):
+    zero = wp.float64(0.0)
+    d = wp.vec3d(wp.max(wp.max(lower[0] - p[0], p[0] - upper[0]), zero),
+                 wp.max(wp.max(lower[1] - p[1], p[1] - upper[1]), zero),
+                 wp.max(wp.max(lower[2] - p[2], p[2] - upper[2]), zero))
+    return wp.dot(d, d)
 
 
 @wp.kernel
@@ -33,42 +41,47 @@ def closest_on_polyline(
     points: wp.array(dtype=wp.vec3d),
     polyline: wp.array(dtype=wp.vec3d),
     block_size: int,
-    block_center: wp.array(dtype=wp.vec3d),
-    block_radius: wp.array(dtype=wp.float64),
+    block_lower: wp.array(dtype=wp.vec3d),
+    block_upper: wp.array(dtype=wp.vec3d),
     out_foot: wp.array(dtype=wp.vec3d),
+    out_coordinate: wp.array(dtype=wp.float64),
 ):
-    """Closest point on the polyline to each point (the first segment wins ties).
+    """Closest point on the polyline to each point (the first segment wins ties), and its
+    coordinate along the polyline: ``s + u`` on segment s at parameter u in [0, 1].
 
-    Segments come in blocks of ``block_size`` with bounding spheres: a block is scanned only
-    when its sphere could hold a closer point than the best found so far, starting from the
-    block whose sphere's far side is nearest.
+    Segments come in blocks of ``block_size`` with bounding boxes: the block whose box is
+    nearest is scanned first, then a block only when its box could hold a closer point
+    than the best found so far.
     """
     i = wp.tid()
     p = points[i]
     segments = polyline.shape[0] - 1
-    blocks = block_center.shape[0]
+    blocks = block_lower.shape[0]
     start_block = int(0)
-    bound = wp.float64(1.0e300)
+    nearest = wp.float64(1.0e300)
     for k in range(blocks):
-        far = wp.length(p - block_center[k]) + block_radius[k]
-        if far < bound:
-            bound = far
+        d = box_distance_squared(p, block_lower[k], block_upper[k])
+        if d < nearest:
+            nearest = d
             start_block = k
     best = wp.float64(1.0e300)
     best_segment = int(0)
+    best_u = wp.float64(0.0)
     foot = polyline[0]
     for pass_ in range(2):
         for k in range(blocks):
             if (pass_ == 0 and k != start_block) or (pass_ == 1 and k == start_block):
                 continue
-            near = wp.max(wp.length(p - block_center[k]) - block_radius[k], wp.float64(0.0))
-            if near * near > best:
+            if box_distance_squared(p, block_lower[k], block_upper[k]) > best:
                 continue
             for s in range(k * block_size, wp.min((k + 1) * block_size, segments)):
-                q = closest_on_segment(p, polyline[s], polyline[s + 1])
+                u = segment_parameter(p, polyline[s], polyline[s + 1])
+                q = polyline[s] + u * (polyline[s + 1] - polyline[s])
                 d = wp.dot(p - q, p - q)
                 if d < best or (d == best and s < best_segment):
                     best = d
                     best_segment = s
+                    best_u = u
                     foot = q
     out_foot[i] = foot
+    out_coordinate[i] = wp.float64(best_segment) + best_u

@@ -20,7 +20,7 @@ import numpy as np
 
 from .bvh import closest_point_barycentric
 from .grid import CYLINDER
-from .parameters import ParameterMap, closest_on_polyline, diagonal_of, neighbours
+from .parameters import ParameterMap, diagonal_of, neighbours
 
 #: Initial samples per zone width along a sharp edge, before refinement.
 SAMPLES_PER_CELL = 4
@@ -146,8 +146,7 @@ def _crossings(pmap, a, b, seg, t_out, t_in, zone_in):
     lo, hi = t_out.copy(), t_in.copy()
     # The rays start from the bracket's axis point throughout: the bracket is a fraction of a
     # cell, and the search only has to end inside it.
-    foot = closest_on_polyline(a[seg] + (0.5 * (lo + hi))[:, None] * (b[seg] - a[seg]), pmap.axis_points,
-                               pmap.bvh.device)
+    foot = pmap.feet(a[seg] + (0.5 * (lo + hi))[:, None] * (b[seg] - a[seg]))
 
     def excess(t):
         return _outside(pmap, *pmap.locate(a[seg] + t[:, None] * (b[seg] - a[seg]), foot), zone_in)
@@ -284,7 +283,7 @@ def adjust(sampling, features, bvh, device=None):
     from .sampling import half_lines
 
     grid = sampling.grid
-    pmap = ParameterMap(sampling.vertices, sampling.axis_points, grid, device)
+    pmap = ParameterMap(sampling.vertices, sampling.axis_points, sampling.axis_frames, grid, device)
     origins, directions = half_lines(sampling.axis_points, sampling.axis_frames, grid)
     vertex, position, item = chain_claims(pmap, features, origins, directions)
     runs = vertex, position, item

@@ -16,19 +16,51 @@ through a vertex meets the mesh there), θ is exact for a straight axis (the ray
 the normal plane), the map is continuous across the θ seam, the cap/cylinder rings and the
 poles, and it stays well defined where the normal planes of a curved, discretised axis
 cross inside the object, where a purely axis-based rule is ambiguous.
+
+The ray is not cast against a BVH of the sampled mesh: the axis parametrization says near
+which ring and angle it must meet the net, and a Warp kernel tests the quads of a small
+window around that cell (:mod:`kernels.lattice`). Only rays the window does not settle
+fall back to a BVH, built the first time one is needed.
 """
+
+import functools
 
 import numpy as np
 import warp as wp
 
-from kernels import proximity
+from kernels import lattice, proximity
 
+from . import constants
 from .bvh import SurfaceBVH, barycentric_of, closest_point_barycentric, ray_plane_distance
 from .device import launch_split, resolve
 
 #: Points within this many cells of a zone boundary go to the upper zone, so that a
 #: feature lying exactly on a boundary (common on CAD models) is assigned consistently.
 BOUNDARY_BIAS = 1e-9
+#: Half-widths, in rings and angles, of the windows of quads searched around a ray's
+#: guessed cell, tried in turn on the rays the previous one did not settle: the guess from
+#: the axis is within a cell of the sampled mesh's own realisation except near the poles
+#: and where the axis bends.
+LATTICE_WINDOWS = (1, 4)
+
+
+@functools.lru_cache(maxsize=8)
+def corner_lattice(grid):
+    """``(F, 3, 2)`` (ρ, θ in angle cells) of the corners of each triangle of ``grid.faces``,
+    θ unwrapped per triangle (read-only, shared by every map on the grid)."""
+    faces = grid.faces
+    ring = grid.vertex_ring[faces].astype(np.float64)
+    cell = grid.vertex_angle[faces].astype(np.float64)
+    on_ring = (ring >= 0) & (ring < grid.rings)
+    # Across the θ seam a triangle has corners at m-1 and 0: lift the 0s to m.
+    top = np.where(on_ring, cell, -np.inf).max(axis=1, keepdims=True)
+    cell = np.where(on_ring & (top - cell > grid.angles / 2), cell + grid.angles, cell)
+    # A pole has no angle: give it the mean of its triangle's other corners.
+    ring_mean = np.where(on_ring, cell, 0.0).sum(axis=1, keepdims=True) / np.maximum(on_ring.sum(1, keepdims=True), 1)
+    cell = np.where(on_ring, cell, ring_mean)
+    out = np.stack([ring, cell], axis=2)
+    out.flags.writeable = False
+    return out
 
 
 class ParameterMap:
@@ -37,59 +69,111 @@ class ParameterMap:
     Parameters
     ----------
     vertices : (V, 3) float64, the plain (unadjusted) sampling vertices
-    axis_points : (n, 3) float64, the sections the rays start from
+    axis_points : (n, 3) float64 and axis_frames : (n, 3, 3) float64, the sections the rays
+        start from and their frames
     grid : Grid
-    device : Warp device for the sampled mesh's BVH
+    device : Warp device of the searches
     """
 
-    def __init__(self, vertices, axis_points, grid, device=None):
+    def __init__(self, vertices, axis_points, axis_frames, grid, device=None):
         self.grid = grid
+        self.device = resolve(device)
+        self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
         self.axis_points = np.asarray(axis_points, dtype=np.float64)
-        self.faces = np.array(grid.faces)
-        self.bvh = SurfaceBVH(vertices, self.faces, device)
-        self.corners = self._corner_lattice()
+        self.faces = grid.faces
+        self.corners = corner_lattice(grid)
+        lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
+        self.diagonal = float(np.linalg.norm(hi - lo))
+        dev = self.device
+        self._lattice = [
+            wp.array(np.ascontiguousarray(axis_frames, dtype=np.float64), dtype=wp.mat33d, device=dev),
+            wp.array(self.vertices, dtype=wp.vec3d, device=dev),
+            wp.array(self.faces.astype(np.int32), dtype=wp.vec3i, device=dev),
+            wp.array(np.ascontiguousarray(self.corners[:, :, 0]), dtype=wp.vec3d, device=dev),
+            wp.array(np.ascontiguousarray(self.corners[:, :, 1]), dtype=wp.vec3d, device=dev),
+            grid.sections, grid.angles, grid.cap_rings,
+        ]
+        self._offset = constants.RAY_OFFSET * self.diagonal
+        self._bvh = None
 
-    def _corner_lattice(self):
-        """``(F, 3, 2)`` (ρ, θ in angle cells) of each triangle's corners, θ unwrapped per triangle."""
-        g = self.grid
-        ring = g.vertex_ring[self.faces].astype(np.float64)
-        cell = g.vertex_angle[self.faces].astype(np.float64)
-        on_ring = (ring >= 0) & (ring < g.rings)
-        # Across the θ seam a triangle has corners at m-1 and 0: lift the 0s to m.
-        top = np.where(on_ring, cell, -np.inf).max(axis=1, keepdims=True)
-        cell = np.where(on_ring & (top - cell > g.angles / 2), cell + g.angles, cell)
-        # A pole has no angle: give it the mean of its triangle's other corners.
-        ring_mean = np.where(on_ring, cell, 0.0).sum(axis=1, keepdims=True) / np.maximum(on_ring.sum(1, keepdims=True), 1)
-        cell = np.where(on_ring, cell, ring_mean)
-        return np.stack([ring, cell], axis=2)
+    @property
+    def bvh(self):
+        """A BVH of the sampled mesh, built on first use: the global search for rays the
+        lattice window does not settle."""
+        if self._bvh is None:
+            self._bvh = SurfaceBVH(self.vertices, self.faces, self.device)
+        return self._bvh
+
+    def feet(self, p):
+        """The rays' origins for points ``p (K, 3)``: their closest points on the axis and
+        those points' coordinates along it, ``(foot (K, 3), coordinate (K,))``."""
+        return closest_on_polyline(p, self.axis_points, self.device, coordinate=True)
+
+    def cast(self, p, foot, coordinate):
+        """Where the ray from each foot through each point meets the sampled mesh, past the
+        ray offset: ``face (K,) int64`` (-1 for none, or a point on the axis) and the hit's
+        lattice coordinates ``(K, 2)`` (ρ, θ in angle cells, not wrapped)."""
+        face = np.full(len(p), -1, dtype=np.int64)
+        at = np.zeros((len(p), 2))
+        unsettled = np.arange(len(p))
+        for window in LATTICE_WINDOWS:
+            face[unsettled], at[unsettled] = self._cast_in_window(p[unsettled], foot[unsettled],
+                                                                  coordinate[unsettled], window)
+            unsettled = unsettled[face[unsettled] < 0]
+            if not len(unsettled):
+                return face, at
+        # Rays no window settled (a strongly curved axis, a folded sampling): search globally.
+        face[unsettled], at[unsettled] = self._cast_globally(p[unsettled], foot[unsettled])
+        return face, at
+
+    def _cast_in_window(self, p, foot, coordinate, window):
+        """:meth:`cast` through the quads within ``window`` rings and angles of each guess."""
+        dev = self.device
+        face = wp.empty(len(p), dtype=wp.int32, device=dev)
+        at = wp.empty(len(p), dtype=wp.vec2d, device=dev)
+        inputs = [wp.array(np.ascontiguousarray(x, dtype=np.float64), dtype=dtype, device=dev)
+                  for x, dtype in ((p, wp.vec3d), (foot, wp.vec3d), (coordinate, wp.float64))]
+
+        def launch_range(a, b):
+            wp.launch(lattice.lattice_ray_hits, dim=b - a,
+                      inputs=[*(x[a:b] for x in inputs), *self._lattice, window, self._offset],
+                      outputs=[face[a:b], at[a:b]], device=dev)
+
+        launch_split(lattice.lattice_ray_hits, len(p), launch_range, dev, items_per_unit=8 * window**2)
+        return face.numpy().astype(np.int64), at.numpy()
+
+    def _cast_globally(self, p, foot):
+        """:meth:`cast` through the BVH of the whole sampled mesh."""
+        ray = p - foot
+        length = np.linalg.norm(ray, axis=1)
+        ok = length > 1e-12 * self.diagonal
+        direction = ray / np.where(ok, length, 1.0)[:, None]
+        face = np.where(ok, self.bvh.cast(foot, direction), -1)
+        at = np.zeros((len(p), 2))
+        hit = face >= 0
+        if np.any(hit):
+            tri = self.vertices[self.faces[face[hit]]]
+            dist = ray_plane_distance(foot[hit], direction[hit], tri)
+            weights = barycentric_of(foot[hit] + dist[:, None] * direction[hit], tri[:, 0], tri[:, 1], tri[:, 2])
+            at[hit] = np.einsum("kc,kcl->kl", weights, self.corners[face[hit]])
+        return face, at
 
     def locate(self, p, foot=None):
         """``(rho (K,), theta (K,))`` of points ``p (K, 3)``; θ in radians, in [0, 2π).
 
-        ``foot (K, 3)``, the rays' origins on the axis, defaults to the points' closest
-        points on it; a search that locates many nearby points can pass one it computed once.
+        ``foot``, the rays' origins as :meth:`feet` gives them, defaults to the points' own; a
+        search that locates many nearby points can pass one it computed once.
         """
         p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
-        foot = closest_on_polyline(p, self.axis_points, self.bvh.device) if foot is None else foot
-        ray = p - foot
-        length = np.linalg.norm(ray, axis=1)
-        ok = length > 1e-12 * self.bvh.diagonal
-        direction = ray / np.where(ok, length, 1.0)[:, None]
-        face = np.where(ok, self.bvh.cast(foot, direction), -1)
-        weights = np.empty((len(p), 3))
-        hit = face >= 0
-        if np.any(hit):
-            tri = self.bvh.vertices[self.faces[face[hit]]]
-            dist = ray_plane_distance(foot[hit], direction[hit], tri)
-            at = foot[hit] + dist[:, None] * direction[hit]
-            weights[hit] = barycentric_of(at, tri[:, 0], tri[:, 1], tri[:, 2])
-        if not np.all(hit):  # on the axis, or a sampled mesh that does not enclose it
-            near = self.bvh.closest_faces(p[~hit])
-            face[~hit] = near
-            weights[~hit] = closest_point_barycentric(p[~hit], self.bvh.vertices[self.faces[near]])[1]
-        lattice = np.einsum("kc,kcl->kl", weights, self.corners[face])
-        theta = np.mod(lattice[:, 1], self.grid.angles) * (2.0 * np.pi / self.grid.angles)
-        return lattice[:, 0], theta
+        foot, coordinate = self.feet(p) if foot is None else foot
+        face, at = self.cast(p, foot, coordinate)
+        missed = face < 0
+        if np.any(missed):  # on the axis, or a sampled mesh that does not enclose it
+            near = self.bvh.closest_faces(p[missed])
+            weights = closest_point_barycentric(p[missed], self.vertices[self.faces[near]])[1]
+            at[missed] = np.einsum("kc,kcl->kl", weights, self.corners[near])
+        theta = np.mod(at[:, 1], self.grid.angles) * (2.0 * np.pi / self.grid.angles)
+        return at[:, 0], theta
 
     def cells(self, rho, theta):
         """Integer lattice cells ``(ring (K,), angle (K,))``: ring -1 / ``rings`` are the poles
@@ -111,13 +195,17 @@ class ParameterMap:
         return np.where(ring < 0, 0, np.where(ring >= g.rings, g.vertex_count - 1, 1 + ring * g.angles + angle))
 
 
-#: Axis segments per bounding sphere in the closest-point search.
+#: Axis segments per bounding box in the closest-point search.
 AXIS_BLOCK = 16
 
 
-def closest_on_polyline(p, points, device=None):
+def closest_on_polyline(p, points, device=None, coordinate=False):
     """Closest points ``(K, 3)`` on the polyline ``points (n, 3)`` to ``p (K, 3)`` (one Warp
-    thread per point, float64; segments pruned by blocks of AXIS_BLOCK with bounding spheres)."""
+    thread per point, float64; segments pruned by blocks of AXIS_BLOCK with bounding boxes).
+
+    With ``coordinate``, also their coordinates ``(K,)`` along the polyline, in [0, n - 1]:
+    ``s + u`` for the point at parameter u of segment s.
+    """
     device = resolve(device)
     p = np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 3)
     points = np.ascontiguousarray(points, dtype=np.float64)
@@ -125,19 +213,21 @@ def closest_on_polyline(p, points, device=None):
     blocks = -(-segments // AXIS_BLOCK)
     first = np.arange(blocks) * AXIS_BLOCK
     last = np.minimum(first + AXIS_BLOCK, segments)  # index of each block's last point
-    center = 0.5 * (points[first] + points[last])
-    radius = np.array([np.linalg.norm(points[a:b + 1] - c, axis=1).max() for a, b, c in zip(first, last, center)])
+    lower = np.array([points[a:b + 1].min(axis=0) for a, b in zip(first, last)])
+    upper = np.array([points[a:b + 1].max(axis=0) for a, b in zip(first, last)])
     out = wp.empty(len(p), dtype=wp.vec3d, device=device)
+    along = wp.empty(len(p), dtype=wp.float64, device=device)
     queries = wp.array(p, dtype=wp.vec3d, device=device)
     inputs = [wp.array(points, dtype=wp.vec3d, device=device), AXIS_BLOCK,
-              wp.array(center, dtype=wp.vec3d, device=device), wp.array(radius, dtype=wp.float64, device=device)]
+              wp.array(lower, dtype=wp.vec3d, device=device), wp.array(upper, dtype=wp.vec3d, device=device)]
 
     def launch_range(a, b):
-        wp.launch(proximity.closest_on_polyline, dim=b - a, inputs=[queries[a:b], *inputs], outputs=[out[a:b]],
+        wp.launch(proximity.closest_on_polyline, dim=b - a, inputs=[queries[a:b], *inputs], outputs=[out[a:b], along[a:b]],
                   device=device)
 
     launch_split(proximity.closest_on_polyline, len(p), launch_range, device, items_per_unit=AXIS_BLOCK)
-    return out.numpy().reshape(-1, 3)
+    foot = out.numpy().reshape(-1, 3)
+    return (foot, along.numpy()) if coordinate else foot
 
 
 def neighbours(grid, a, b):

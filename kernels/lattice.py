@@ -1,0 +1,154 @@
+"""Rays against the plain sampled mesh, searched in the lattice near a first guess: one
+thread per point.
+
+The sampled mesh is a latitude-longitude net (DESIGN.md vertex order), so the triangles a
+ray from the axis can meet are known in advance from the ray's direction: near the ring
+and angle the axis parametrization gives. Each thread tests the triangles of a window of
+quads around that guess in float64 and keeps the nearest hit; no BVH of the sampled mesh
+is needed. A point whose ray meets none of them is reported (-1) for a global search.
+"""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+PI = wp.constant(wp.float64(3.141592653589793))
+#: Barycentric slack of the ray-triangle test, so a ray through a shared edge meets a triangle.
+EDGE_SLACK = wp.constant(wp.float64(1.0e-9))
+
+
+@wp.func
+def ray_triangle(origin: wp.vec3d, direction: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d):
+    """``(t, u, v)``: distance along the ray to triangle abc and the barycentric weights of
+    b and c at the hit (Möller–Trumbore, float64); t = -1 for none."""
+    e1 = b - a
+    e2 = c - a
+    pv = wp.cross(direction, e2)
+    det = wp.dot(e1, pv)
+    miss = wp.vec3d(wp.float64(-1.0), wp.float64(0.0), wp.float64(0.0))
+    if det == wp.float64(0.0):
+        return miss
+    inv = wp.float64(1.0) / det
+    tv = origin - a
+    u = wp.dot(tv, pv) * inv
+    if u < -EDGE_SLACK or u > wp.float64(1.0) + EDGE_SLACK:
+        return miss
+    qv = wp.cross(tv, e1)
+    v = wp.dot(direction, qv) * inv
+    if v < -EDGE_SLACK or u + v > wp.float64(1.0) + EDGE_SLACK:
+        return miss
+    return wp.vec3d(wp.dot(e2, qv) * inv, u, v)
+
+
+@wp.func
+def test_triangle(f: int, triangles: wp.array(dtype=wp.vec3i), vertices: wp.array(dtype=wp.vec3d),
+                  origin: wp.vec3d, direction: wp.vec3d, offset: wp.float64, best: wp.vec3d):
+    """``best`` (t, u, v) replaced by triangle f's hit where that is nearer and past ``offset``."""
+    tri = triangles[f]
+    hit = ray_triangle(origin, direction, vertices[tri[0]], vertices[tri[1]], vertices[tri[2]])
+    if hit[0] > offset and hit[0] < best[0]:
+        return hit
+    return best
+
+
+@wp.func
+def clipped_weights(u: wp.float64, v: wp.float64):
+    """Barycentric weights ``(1 - u - v, u, v)`` clipped to the triangle and renormalised."""
+    zero = wp.float64(0.0)
+    c = wp.vec3d(wp.max(wp.float64(1.0) - u - v, zero), wp.max(u, zero), wp.max(v, zero))
+    return c / (c[0] + c[1] + c[2])
+
+
+@wp.func
+def guess_ring(p: wp.vec3d, foot: wp.vec3d, coordinate: wp.float64, frame: wp.mat33d, sections: int,
+               cap_rings: int):
+    """Continuous ring of the half-line through p from its foot: ``k + s`` on the cylinder,
+    and on the caps the level of its polar angle (DESIGN.md; the inverse of the kernel's
+    ``half_line_direction``)."""
+    w = p - foot
+    tangent = wp.vec3d(frame[0, 0], frame[1, 0], frame[2, 0])
+    along = wp.dot(w, tangent)
+    across = wp.length(w - along * tangent)
+    ring = wp.float64(cap_rings) + coordinate
+    levels = wp.float64(cap_rings + 1)
+    if coordinate < wp.float64(0.5) and along < wp.float64(0.0):
+        level = levels * (wp.float64(1.0) - wp.float64(2.0) * wp.atan2(across, -along) / PI)
+        ring = wp.float64(cap_rings) - level
+    if coordinate > wp.float64(sections) - wp.float64(1.5) and along > wp.float64(0.0):
+        level = levels * (wp.float64(1.0) - wp.float64(2.0) * wp.atan2(across, along) / PI)
+        ring = wp.float64(cap_rings + sections - 1) + level
+    return ring
+
+
+@wp.kernel
+def lattice_ray_hits(
+    points: wp.array(dtype=wp.vec3d),
+    feet: wp.array(dtype=wp.vec3d),
+    coordinates: wp.array(dtype=wp.float64),
+    frames: wp.array(dtype=wp.mat33d),
+    vertices: wp.array(dtype=wp.vec3d),
+    triangles: wp.array(dtype=wp.vec3i),
+    corner_rings: wp.array(dtype=wp.vec3d),
+    corner_cells: wp.array(dtype=wp.vec3d),
+    sections: int,
+    angles: int,
+    cap_rings: int,
+    window: int,
+    offset: wp.float64,
+    out_face: wp.array(dtype=wp.int32),
+    out_lattice: wp.array(dtype=wp.vec2d),
+):
+    """Nearest triangle of the sampled mesh met past ``offset`` by the ray from ``feet[i]``
+    through ``points[i]``, among the quads within ``window`` rings and angles of the guess
+    (a pole's whole fan where the window reaches it), -1 for none; and the hit's lattice
+    coordinates (ρ, θ in angle cells, not wrapped), its corners' interpolated by its
+    barycentric weights.
+
+    ``triangles`` is the grid's face net (``Grid.faces``): quad ``q = r m + j`` owns
+    triangles 2q and 2q + 1, then come the start pole's fan and the end pole's.
+    ``corner_rings`` and ``corner_cells`` are each triangle's corners' (ρ, θ cell).
+    """
+    i = wp.tid()
+    p = points[i]
+    foot = feet[i]
+    w = p - foot
+    out_face[i] = -1
+    out_lattice[i] = wp.vec2d()
+    if wp.dot(w, w) == wp.float64(0.0):
+        return
+    direction = wp.normalize(w)
+    section = wp.clamp(int(wp.round(coordinates[i])), 0, sections - 1)
+    frame = frames[section]
+    rings = sections + 2 * cap_rings
+    ring = int(wp.round(guess_ring(p, foot, coordinates[i], frame, sections, cap_rings)))
+    x = wp.dot(w, wp.vec3d(frame[0, 1], frame[1, 1], frame[2, 1]))
+    y = wp.dot(w, wp.vec3d(frame[0, 2], frame[1, 2], frame[2, 2]))
+    angle = int(wp.round(wp.atan2(y, x) * wp.float64(angles) / (wp.float64(2.0) * PI)))
+    quads = (rings - 1) * angles
+    best = wp.vec3d(wp.float64(1.0e300), wp.float64(0.0), wp.float64(0.0))
+    face = int(-1)
+    for r in range(wp.max(ring - window, 0), wp.min(ring + window, rings - 1)):
+        for dj in range(-window, window):
+            j = ((angle + dj) % angles + angles) % angles
+            for half in range(2):
+                f = 2 * (r * angles + j) + half
+                hit = test_triangle(f, triangles, vertices, foot, direction, offset, best)
+                if hit[0] < best[0]:
+                    best = hit
+                    face = f
+    for pole in range(2):
+        near = ring - window <= 0
+        if pole == 1:
+            near = ring + window >= rings - 1
+        if near:
+            for j in range(angles):
+                f = 2 * quads + pole * angles + j
+                hit = test_triangle(f, triangles, vertices, foot, direction, offset, best)
+                if hit[0] < best[0]:
+                    best = hit
+                    face = f
+    if face < 0:
+        return
+    weights = clipped_weights(best[1], best[2])
+    out_face[i] = face
+    out_lattice[i] = wp.vec2d(wp.dot(weights, corner_rings[face]), wp.dot(weights, corner_cells[face]))
