@@ -21,6 +21,7 @@ import numpy as np
 from .bvh import closest_point_barycentric
 from .grid import CYLINDER
 from .parameters import ParameterMap, diagonal_of, neighbours
+from .sampling import half_lines
 
 #: Initial samples per zone width along a sharp edge, before refinement.
 SAMPLES_PER_CELL = 4
@@ -67,48 +68,68 @@ class Adjustment:
                    np.full(grid.vertex_count, -1, np.int64), empty, empty.copy(), empty.copy())
 
 
-def _half_line_metric(p, vertex, origins, directions, sheet):
-    """How far points ``p (K, 3)`` are from the half-lines of ``vertex (K,)``: distance on the
-    cylinder, angle on the caps (spherical projection)."""
-    w = p - origins[vertex]
-    d = directions[vertex]
+def _half_line_metric(p, half_line):
+    """How far points ``p (K, 3)`` are from half-lines ``(origins (K, 3), directions (K, 3),
+    cylinder (K,) bool)``: distance on the cylinder, angle on the caps (spherical projection)."""
+    origin, d, cylinder = half_line
+    w = p - origin
     along = np.einsum("kd,kd->k", w, d)
     across = np.linalg.norm(w - along[:, None] * d, axis=1)
     distance = np.where(along > 0.0, across, np.linalg.norm(w, axis=1))
     angle = np.arctan2(across, along)
-    return np.where(sheet[vertex] == CYLINDER, distance, angle)
+    return np.where(cylinder, distance, angle)
+
+
+def _half_lines_of(axis, grid, vertex):
+    """The half-lines of grid vertices ``vertex (K,)``, as :func:`_half_line_metric` takes them."""
+    origins, directions = half_lines(*axis, grid, vertex)
+    return origins, directions, grid.sheet[vertex] == CYLINDER
 
 
 def _chain_segments(features):
-    """Segments of all chains in order: ``a, b (S, 3)``, ``chain (S,)``."""
-    pts = features.points
+    """Segments of all chains in order: ``a, b (S, 3)``, ``chain (S,)``, and the indices of
+    their ends into ``features.points``, ``ia, ib (S,)``."""
     starts = [c[:-1] for c in features.chains]
     ends = [c[1:] for c in features.chains]
     if not starts:
-        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64)
+        empty = np.zeros(0, np.int64)
+        return np.zeros((0, 3)), np.zeros((0, 3)), empty, empty, empty
     chain = np.concatenate([np.full(len(s), i) for i, s in enumerate(starts)]).astype(np.int64)
-    return pts[np.concatenate(starts)], pts[np.concatenate(ends)], chain
+    ia, ib = np.concatenate(starts).astype(np.int64), np.concatenate(ends).astype(np.int64)
+    return features.points[ia], features.points[ib], chain, ia, ib
 
 
-def _initial_samples(pmap, a, b):
-    """Segment index and parameter of initial samples, by each segment's extent in cells."""
-    g = pmap.grid
-    rho_a, th_a = pmap.locate(a)
-    rho_b, th_b = pmap.locate(b)
-    dth = np.abs(np.angle(np.exp(1j * (th_b - th_a)))) * g.angles / (2 * np.pi)
+def _locate_chain_points(pmap, points, ia, ib):
+    """``(rho, theta, zone)``, each ``(len(points),)``, of the chain vertices among
+    ``points`` (indices ``ia``, ``ib``), each located once though it ends two segments."""
+    used = np.unique(np.concatenate([ia, ib]))
+    rho, theta = np.zeros(len(points)), np.zeros(len(points))
+    rho[used], theta[used] = pmap.locate(points[used])
+    zone = np.zeros(len(points), dtype=np.int64)
+    zone[used] = pmap.vertex_of(*pmap.cells(rho[used], theta[used]))
+    return rho, theta, zone
+
+
+def _initial_samples(grid, rho_a, th_a, rho_b, th_b):
+    """Segment index and parameter of initial samples, by each segment's extent in cells
+    (from its ends' lattice coordinates); the first and last samples are at t = 0 and 1."""
+    dth = np.abs(np.angle(np.exp(1j * (th_b - th_a)))) * grid.angles / (2 * np.pi)
     cells = np.abs(rho_b - rho_a) + dth
     count = np.clip(np.ceil(cells * SAMPLES_PER_CELL).astype(np.int64) + 1, 2, 4096)
-    seg = np.repeat(np.arange(len(a)), count)
+    seg = np.repeat(np.arange(len(rho_a)), count)
     first = np.cumsum(count) - count
     t = (np.arange(len(seg)) - first[seg]) / (count[seg] - 1)
     return seg, t
 
 
-def _refine(pmap, a, b, seg, t):
+def _refine(pmap, a, b, seg, t, zone_a, zone_b):
     """Insert samples until consecutive samples of a segment lie in the same or neighbouring
-    zones, and diagonal steps are short enough to be corner crossings."""
+    zones, and diagonal steps are short enough to be corner crossings. ``zone_a``, ``zone_b``
+    ``(S,)`` are the zones of the segments' ends, where the samples at t = 0 and 1 lie."""
     g = pmap.grid
-    zone = pmap.zone(a[seg] + t[:, None] * (b[seg] - a[seg]))
+    zone = np.where(t == 0.0, zone_a[seg], zone_b[seg])
+    inner = np.flatnonzero((t > 0.0) & (t < 1.0))
+    zone[inner] = pmap.zone(a[seg[inner]] + t[inner, None] * (b[seg[inner]] - a[seg[inner]]))
     for _ in range(REFINE_ROUNDS):
         same_seg = seg[1:] == seg[:-1]
         kind = neighbours(g, zone[:-1], zone[1:])
@@ -169,13 +190,14 @@ def _crossings(pmap, a, b, seg, t_out, t_in, zone_in):
     return hi
 
 
-def _nearest_on_segment(a, b, seg, lo, hi, vertex, origins, directions, sheet):
-    """Golden-section search of the half-line metric over ``[lo, hi]`` on each segment."""
+def _nearest_on_segment(a, b, seg, lo, hi, half_line):
+    """Golden-section search of the half-line metric over ``[lo, hi]`` on each segment, one
+    half-line each."""
     ratio = 0.5 * (np.sqrt(5.0) - 1.0)
     lo, hi = lo.copy(), hi.copy()
 
     def metric(t):
-        return _half_line_metric(a[seg] + t[:, None] * (b[seg] - a[seg]), vertex, origins, directions, sheet)
+        return _half_line_metric(a[seg] + t[:, None] * (b[seg] - a[seg]), half_line)
 
     x1 = hi - ratio * (hi - lo)
     x2 = lo + ratio * (hi - lo)
@@ -191,20 +213,20 @@ def _nearest_on_segment(a, b, seg, lo, hi, vertex, origins, directions, sheet):
     return 0.5 * (lo + hi)
 
 
-def chain_claims(pmap, features, origins, directions):
+def chain_claims(pmap, features, axis):
     """Where each chain wants grid vertices to move.
 
     Returns one row per run of a chain through a zone, in chain order: ``vertex (K,)``
     (the zone's grid vertex), ``position (K, 3)`` and ``item (K,)`` (the chain).
     """
     g = pmap.grid
-    sheet = g.sheet
-    a, b, chain = _chain_segments(features)
+    a, b, chain, ia, ib = _chain_segments(features)
     empty = np.zeros(0, np.int64)
     if len(a) == 0:
         return empty, np.zeros((0, 3)), empty
-    seg, t = _initial_samples(pmap, a, b)
-    seg, t, zone = _refine(pmap, a, b, seg, t)
+    rho, theta, end_zone = _locate_chain_points(pmap, features.points, ia, ib)
+    seg, t = _initial_samples(g, rho[ia], theta[ia], rho[ib], theta[ib])
+    seg, t, zone = _refine(pmap, a, b, seg, t, end_zone[ia], end_zone[ib])
     item = chain[seg]
     # Runs of consecutive samples of one chain in one zone.
     new_run = np.ones(len(seg), dtype=bool)
@@ -216,16 +238,20 @@ def chain_claims(pmap, features, origins, directions):
     position = np.empty((len(first), 3))
 
     # Runs holding a chain vertex (an edge end) move onto it: the one nearest the half-line.
-    end_sample = (t == 0.0) | (t == 1.0)
-    ends = np.flatnonzero(end_sample)
+    # A chain vertex between two segments is sampled twice in a row (t = 1, then t = 0 of
+    # the next segment); the second sample stands for both.
+    ends = np.flatnonzero((t == 0.0) | (t == 1.0))
+    twice = np.zeros(len(ends), dtype=bool)
+    twice[:-1] = (t[ends[:-1]] == 1.0) & (ends[1:] == ends[:-1] + 1) & (item[ends[1:]] == item[ends[:-1]])
+    ends = ends[~twice]
     has_end = np.zeros(len(first), dtype=bool)
     if len(ends):
-        p_end = a[seg[ends]] + t[ends, None] * (b[seg[ends]] - a[seg[ends]])
-        score = _half_line_metric(p_end, zone[ends], origins, directions, sheet)
+        p_end = np.where((t[ends] == 0.0)[:, None], a[seg[ends]], b[seg[ends]])
+        score = _half_line_metric(p_end, _half_lines_of(axis, g, zone[ends]))
         order = np.lexsort((score, run[ends]))
-        best = ends[order][np.unique(run[ends][order], return_index=True)[1]]
-        has_end[run[best]] = True
-        position[run[best]] = a[seg[best]] + t[best, None] * (b[seg[best]] - a[seg[best]])
+        pick = order[np.unique(run[ends][order], return_index=True)[1]]
+        has_end[run[ends[pick]]] = True
+        position[run[ends[pick]]] = p_end[pick]
 
     # Other runs lie inside one segment: find where it enters and leaves the zone, then search it.
     inner = np.flatnonzero(~has_end)
@@ -236,7 +262,7 @@ def chain_claims(pmap, features, origins, directions):
         both = _crossings(pmap, a, b, np.concatenate([s, s]), np.concatenate([t[f - 1], t[l + 1]]),
                           np.concatenate([t[f], t[l]]), np.concatenate([run_zone[inner], run_zone[inner]]))
         enter, leave = both[:len(inner)], both[len(inner):]
-        best_t = _nearest_on_segment(a, b, s, enter, leave, run_zone[inner], origins, directions, sheet)
+        best_t = _nearest_on_segment(a, b, s, enter, leave, _half_lines_of(axis, g, run_zone[inner]))
         candidate = a[s] + best_t[:, None] * (b[s] - a[s])
         # Keep the point inside the zone: where the search ends a hair outside (at a
         # boundary), fall back to the run's first sample, which is inside.
@@ -280,12 +306,9 @@ def adjust(sampling, features, bvh, device=None):
     -------
     (vertices (V, 3), face_index (V,), barycentric (V, 3), Adjustment)
     """
-    from .sampling import half_lines
-
     grid = sampling.grid
     pmap = ParameterMap(sampling.vertices, sampling.axis_points, sampling.axis_frames, grid, device)
-    origins, directions = half_lines(sampling.axis_points, sampling.axis_frames, grid)
-    vertex, position, item = chain_claims(pmap, features, origins, directions)
+    vertex, position, item = chain_claims(pmap, features, (sampling.axis_points, sampling.axis_frames))
     runs = vertex, position, item
     chains = len(features.chains)
     conic = features.points[features.conic_points]

@@ -88,6 +88,8 @@ def launch_split(kernel, count, launch_range, device, items_per_unit=1):
     launched from a thread pool run on all cores. Each output item is written by exactly
     one range, so the result does not depend on the split.
     """
+    if count <= 0:
+        return
     threads = min(cpu_threads(), count, max(1, count * items_per_unit // MIN_ITEMS_PER_THREAD))
     if device.is_cuda or threads == 1:
         launch_range(0, count)

@@ -102,12 +102,17 @@ class Grid:
         """``(F, 3) int64`` triangles with quad q split along ``diagonals[q]``: 0 or 1 the
         ``(r,j)–(r+1,j+1)`` diagonal, 2 the ``(r,j+1)–(r+1,j)`` one; then the pole fans.
         Winding stays counter-clockwise seen from outside."""
-        q = self.quads
-        other = np.asarray(diagonals) == 2
-        first = np.where(other[:, None], q[:, [0, 1, 3]], q[:, [0, 1, 2]])
-        second = np.where(other[:, None], q[:, [1, 2, 3]], q[:, [0, 2, 3]])
-        tri = np.stack([first, second], axis=1).reshape(-1, 3)
-        return np.concatenate([tri, self.pole_triangles])
+        other = np.flatnonzero(np.asarray(diagonals) == 2)
+        if "faces" in self.__dict__:  # the default net, with the other diagonal's quads rewritten
+            out = self.faces.copy()
+        else:
+            q = self.quads
+            tri = np.stack([q[:, [0, 1, 2]], q[:, [0, 2, 3]]], axis=1).reshape(-1, 3)
+            out = np.concatenate([tri, self.pole_triangles])
+        q = self.quads[other]
+        out[2 * other] = q[:, [0, 1, 3]]
+        out[2 * other + 1] = q[:, [1, 2, 3]]
+        return out
 
     @cached_property
     def sheet(self):

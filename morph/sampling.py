@@ -16,31 +16,28 @@ from .grid import SHEET_NAMES, Grid
 from .io import load_mesh
 
 
-def half_lines(points, frames, grid):
-    """Origins and unit directions ``(V, 3) float64`` of every half-line, in grid vertex order.
+def half_lines(points, frames, grid, vertex=None):
+    """Origins and unit directions ``(K, 3) float64`` of the half-lines of grid vertices
+    ``vertex (K,)`` (default: every vertex, in grid order).
 
-    The same construction the sampling kernel runs in float32: cylinder ring i starts at
-    ``γ_i`` with direction ``cos θ_j e2 + sin θ_j e3``; cap rings start at an extremity with
-    ``cos α o + sin α (cos θ_j e2 + sin θ_j e3)``, ``o = -e1`` at the start, ``+e1`` at the end.
+    The same construction the sampling kernel runs: cylinder ring i starts at ``γ_i`` with
+    direction ``cos θ_j e2 + sin θ_j e3``; cap rings start at an extremity with
+    ``cos α o + sin α (cos θ_j e2 + sin θ_j e3)``, ``o = -e1`` at the start, ``+e1`` at the
+    end, and α the ring's polar angle (0 at the pole).
     """
-    m = grid.angles
-    theta = 2.0 * np.pi * np.arange(m) / m
-    cos, sin = np.cos(theta)[:, None], np.sin(theta)[:, None]
-
-    def radial(frame):
-        return cos * frame[:, 1] + sin * frame[:, 2]  # (m, 3)
-
-    alpha = grid.cap_polar_angles()
-    start, end = frames[0], frames[-1]
-    o_start, o_end = -start[:, 0], end[:, 0]
-    start_rings = [np.cos(a) * o_start + np.sin(a) * radial(start) for a in alpha[::-1]]
-    end_rings = [np.cos(a) * o_end + np.sin(a) * radial(end) for a in alpha]
-    cylinder = np.einsum("jc,ndc->njd", np.stack([cos[:, 0], sin[:, 0]], axis=1), frames[:, :, 1:])
-    directions = np.concatenate(
-        [o_start[None], *start_rings, cylinder.reshape(-1, 3), *end_rings, o_end[None]]
-    ).reshape(-1, 3)
-    origins = points[grid.attachment]
-    return origins, directions
+    vertex = np.arange(grid.vertex_count) if vertex is None else np.asarray(vertex, dtype=np.int64)
+    ring, section = grid.vertex_ring[vertex], grid.attachment[vertex]
+    theta = 2.0 * np.pi * grid.vertex_angle[vertex] / grid.angles
+    frame = frames[section]
+    radial = np.cos(theta)[:, None] * frame[:, :, 1] + np.sin(theta)[:, None] * frame[:, :, 2]
+    k = grid.cap_rings
+    start, end = ring < k, ring >= k + grid.sections
+    level = np.where(start, k - ring, ring - k - grid.sections + 1)  # 1..k from the cylinder, k+1 at a pole
+    alpha = np.where(start | end, 0.5 * np.pi * (1.0 - level / (k + 1)), 0.5 * np.pi)
+    outward = np.where(start[:, None], -frame[:, :, 0], frame[:, :, 0])
+    cap = np.cos(alpha)[:, None] * outward + np.sin(alpha)[:, None] * radial
+    directions = np.where((start | end)[:, None], cap, radial)
+    return points[section], directions
 
 
 @dataclass
@@ -212,11 +209,14 @@ def adjusted(plain, mesh, features, bvh):
         raise InputError(f"features index {len(features.points)} points but the mesh has {len(mesh.vertices)} vertices: "
                          "detect them on the same mesh")
     vertices, face_index, barycentric, report = adjust(plain, features, bvh, bvh.device)
+    local = plain.local.copy()  # only the moved vertices have new local coordinates
+    moved = report.moved
+    local[moved] = local_coordinates(vertices[moved], plain.attachment[moved], plain.axis_points, plain.axis_frames)
     return replace(
         plain,
         vertices=vertices,
         faces=plain.grid.triangulate(report.diagonals),
-        local=local_coordinates(vertices, plain.attachment, plain.axis_points, plain.axis_frames),
+        local=local,
         face_index=face_index,
         barycentric=barycentric,
         diagonals=report.diagonals,

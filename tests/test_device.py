@@ -44,3 +44,9 @@ def test_thread_count_is_checked(restore_threads):
 def test_unknown_device_is_an_input_error():
     with pytest.raises(InputError, match="device"):
         morph.device.resolve("tpu:7")
+
+
+def test_an_empty_launch_runs_nothing():
+    calls = []
+    morph.device.launch_split(None, 0, lambda a, b: calls.append((a, b)), morph.device.resolve("cpu"))
+    assert calls == []

@@ -54,3 +54,18 @@ def test_attachment_and_locate():
 def test_bad_grids_are_refused(args, message):
     with pytest.raises(InputError, match=message):
         Grid(*args)
+
+
+def test_triangulate_splits_each_quad_along_its_diagonal():
+    grid = Grid(6, 10, 2)
+    diagonals = np.random.default_rng(1).integers(0, 3, grid.quad_count).astype(np.int8)
+    for fresh in (True, False):  # before and after the default net is cached
+        g = Grid(6, 10, 2) if fresh else grid
+        if not fresh:
+            g.faces
+        faces = g.triangulate(diagonals)
+        for q, (a, b, c, d) in enumerate(g.quads):
+            expected = [[a, b, d], [b, c, d]] if diagonals[q] == 2 else [[a, b, c], [a, c, d]]
+            np.testing.assert_array_equal(faces[2 * q:2 * q + 2], expected)
+        np.testing.assert_array_equal(faces[2 * g.quad_count:], g.pole_triangles)
+    assert grid.faces.flags.writeable is False

@@ -91,3 +91,10 @@ def test_rays_no_window_settles_are_cast_globally(parameter_map, monkeypatch):
     away_from_poles = (rho > -0.999) & (rho < pmap.grid.rings - 0.001)
     gap = np.angle(np.exp(1j * (theta_global - theta)))
     assert np.abs(gap[away_from_poles]).max() < 1e-6
+
+
+def test_no_points_locate_to_nothing(parameter_map):
+    pmap, _, _ = parameter_map
+    rho, theta = pmap.locate(np.zeros((0, 3)))
+    assert rho.shape == theta.shape == (0,)
+    assert pmap.zone(np.zeros((0, 3))).shape == (0,)

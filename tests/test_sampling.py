@@ -143,3 +143,19 @@ def test_default_axis_refuses_a_centroid_outside():
     ring = trimesh.creation.torus(major_radius=2.0, minor_radius=0.5)
     with pytest.raises(morph.InputError, match="centroid"):
         morph.default_axis(ring)
+
+
+def test_half_lines_of_some_vertices_are_those_rows_of_all():
+    from morph.sampling import half_lines
+
+    shape = morph.shapes.fish()
+    grid = morph.Grid(9, 12, 3)
+    s = morph.sample(shape.mesh, shape.axis, grid)
+    origins, directions = half_lines(s.axis_points, s.axis_frames, grid)
+    some = np.random.default_rng(4).permutation(grid.vertex_count)[:40]
+    some = np.concatenate([some, [0, grid.vertex_count - 1]])
+    o, d = half_lines(s.axis_points, s.axis_frames, grid, some)
+    np.testing.assert_array_equal(o, origins[some])
+    np.testing.assert_array_equal(d, directions[some])
+    # Each sampling vertex lies on its own half-line, at its distance from the origin.
+    np.testing.assert_allclose(origins + s.distance[:, None] * directions, s.vertices, atol=1e-12)
