@@ -56,12 +56,12 @@ def interpolate_vertex_blocks(
     first_block: int,
     out_vertices: wp.array2d(dtype=wp.vec3d),
 ):
-    """Times ``2 i`` and ``2 i + 1`` (the second only where it exists), vertices
-    ``[VERTEX_BLOCK (first_block + j), VERTEX_BLOCK (first_block + j + 1))`` (the last block
-    stops at the vertex count). A pair of times shares each vertex's loads."""
+    """Times ``2 i`` and ``2 i + 1``, vertices ``[VERTEX_BLOCK (first_block + j),
+    VERTEX_BLOCK (first_block + j + 1))`` (the last block stops at the vertex count). A pair
+    of times shares each vertex's loads. With an odd number of times the last pair is the
+    last time twice: the same value written twice, so the loop has no branch."""
     pair, j = wp.tid()
     i = 2 * pair
-    second = i + 1 < times.shape[0]
     k = wp.min(i + 1, times.shape[0] - 1)
     t0 = times[i]
     t1 = times[k]
@@ -83,5 +83,4 @@ def interpolate_vertex_blocks(
         source = local_source[v]
         target = local_target[v]
         out_vertices[i, v] = frame_composed(point0, frame0, t0, source, target)
-        if second:
-            out_vertices[k, v] = frame_composed(point1, frame1, t1, source, target)
+        out_vertices[k, v] = frame_composed(point1, frame1, t1, source, target)
