@@ -10,6 +10,8 @@ is needed. A point whose ray meets none of them is reported (-1) for a global se
 
 import warp as wp
 
+from kernels.proximity import polyline_foot
+
 wp.set_module_options({"enable_backward": False})
 
 PI = wp.constant(wp.float64(3.141592653589793))
@@ -80,11 +82,35 @@ def guess_ring(p: wp.vec3d, foot: wp.vec3d, coordinate: wp.float64, frame: wp.ma
     return ring
 
 
+@wp.func
+def zone_of(rho: wp.float64, cell: wp.float64, rings: int, angles: int, bias: wp.float64):
+    """Grid vertex whose deformation zone holds lattice point (ρ, θ in angle cells): the
+    rounding of ``ParameterMap.cells`` and ``vertex_of``, points within ``bias`` of a
+    boundary going to the upper zone."""
+    ring = wp.clamp(int(wp.floor(rho + wp.float64(0.5) + bias)), -1, rings)
+    if ring < 0:
+        return 0
+    if ring >= rings:
+        return rings * angles + 1
+    m = wp.float64(angles)
+    wrapped = wp.mod(cell, m)
+    if wrapped < wp.float64(0.0):
+        wrapped = wrapped + m
+    theta = wrapped * (wp.float64(2.0) * PI / m)
+    angle = int(wp.floor(theta * m / (wp.float64(2.0) * PI) + wp.float64(0.5) + bias))
+    return 1 + ring * angles + ((angle % angles) + angles) % angles
+
+
 @wp.kernel
 def lattice_ray_hits(
     points: wp.array(dtype=wp.vec3d),
     feet: wp.array(dtype=wp.vec3d),
     coordinates: wp.array(dtype=wp.float64),
+    given_feet: int,
+    polyline: wp.array(dtype=wp.vec3d),
+    block_size: int,
+    block_lower: wp.array(dtype=wp.vec3d),
+    block_upper: wp.array(dtype=wp.vec3d),
     frames: wp.array(dtype=wp.mat33d),
     vertices: wp.array(dtype=wp.vec3d),
     triangles: wp.array(dtype=wp.vec3i),
@@ -95,32 +121,49 @@ def lattice_ray_hits(
     cap_rings: int,
     window: int,
     offset: wp.float64,
+    bias: wp.float64,
     out_face: wp.array(dtype=wp.int32),
     out_lattice: wp.array(dtype=wp.vec2d),
+    out_zone: wp.array(dtype=wp.int32),
+    out_foot: wp.array(dtype=wp.vec3d),
+    out_coordinate: wp.array(dtype=wp.float64),
 ):
-    """Nearest triangle of the sampled mesh met past ``offset`` by the ray from ``feet[i]``
-    through ``points[i]``, among the quads within ``window`` rings and angles of the guess
-    (a pole's whole fan where the window reaches it), -1 for none; and the hit's lattice
+    """Nearest triangle of the sampled mesh met past ``offset`` by the ray from point i's foot
+    on the axis through it, among the quads within ``window`` rings and angles of the guess
+    (a pole's whole fan where the window reaches it), -1 for none; the hit's lattice
     coordinates (ρ, θ in angle cells, not wrapped), its corners' interpolated by its
-    barycentric weights.
+    barycentric weights; and the grid vertex whose zone holds it.
 
-    ``triangles`` is the grid's face net (``Grid.faces``): quad ``q = r m + j`` owns
-    triangles 2q and 2q + 1, then come the start pole's fan and the end pole's.
-    ``corner_rings`` and ``corner_cells`` are each triangle's corners' (ρ, θ cell).
+    The foot and its coordinate along the axis are ``feet[i]``, ``coordinates[i]`` where
+    ``given_feet`` is 1, else found on ``polyline`` (:func:`kernels.proximity.polyline_foot`);
+    either way they are written out. ``triangles`` is the grid's face net (``Grid.faces``):
+    quad ``q = r m + j`` owns triangles 2q and 2q + 1, then come the start pole's fan and the
+    end pole's. ``corner_rings`` and ``corner_cells`` are each triangle's corners' (ρ, θ cell).
     """
     i = wp.tid()
     p = points[i]
-    foot = feet[i]
-    w = p - foot
+    foot = wp.vec3d()
+    coordinate = wp.float64(0.0)
+    if given_feet != 0:
+        foot = feet[i]
+        coordinate = coordinates[i]
+    else:
+        found = polyline_foot(p, polyline, block_size, block_lower, block_upper)
+        foot = wp.vec3d(found[0], found[1], found[2])
+        coordinate = found[3]
+    out_foot[i] = foot
+    out_coordinate[i] = coordinate
     out_face[i] = -1
     out_lattice[i] = wp.vec2d()
+    out_zone[i] = -1
+    w = p - foot
     if wp.dot(w, w) == wp.float64(0.0):
         return
     direction = wp.normalize(w)
-    section = wp.clamp(int(wp.round(coordinates[i])), 0, sections - 1)
+    section = wp.clamp(int(wp.round(coordinate)), 0, sections - 1)
     frame = frames[section]
     rings = sections + 2 * cap_rings
-    ring = int(wp.round(guess_ring(p, foot, coordinates[i], frame, sections, cap_rings)))
+    ring = int(wp.round(guess_ring(p, foot, coordinate, frame, sections, cap_rings)))
     x = wp.dot(w, wp.vec3d(frame[0, 1], frame[1, 1], frame[2, 1]))
     y = wp.dot(w, wp.vec3d(frame[0, 2], frame[1, 2], frame[2, 2]))
     angle = int(wp.round(wp.atan2(y, x) * wp.float64(angles) / (wp.float64(2.0) * PI)))
@@ -150,5 +193,8 @@ def lattice_ray_hits(
     if face < 0:
         return
     weights = clipped_weights(best[1], best[2])
+    rho = wp.dot(weights, corner_rings[face])
+    cell = wp.dot(weights, corner_cells[face])
     out_face[i] = face
-    out_lattice[i] = wp.vec2d(wp.dot(weights, corner_rings[face]), wp.dot(weights, corner_cells[face]))
+    out_lattice[i] = wp.vec2d(rho, cell)
+    out_zone[i] = zone_of(rho, cell, rings, angles, bias)

@@ -36,25 +36,21 @@ def box_distance_squared(p: wp.vec3d, lower: wp.vec3d, upper: wp.vec3d):
     return wp.dot(d, d)
 
 
-@wp.kernel
-def closest_on_polyline(
-    points: wp.array(dtype=wp.vec3d),
+@wp.func
+def polyline_foot(
+    p: wp.vec3d,
     polyline: wp.array(dtype=wp.vec3d),
     block_size: int,
     block_lower: wp.array(dtype=wp.vec3d),
     block_upper: wp.array(dtype=wp.vec3d),
-    out_foot: wp.array(dtype=wp.vec3d),
-    out_coordinate: wp.array(dtype=wp.float64),
 ):
-    """Closest point on the polyline to each point (the first segment wins ties), and its
-    coordinate along the polyline: ``s + u`` on segment s at parameter u in [0, 1].
+    """``(x, y, z, coordinate)``: the closest point on the polyline to p (the first segment
+    wins ties) and its coordinate along the polyline, ``s + u`` on segment s at parameter u.
 
     Segments come in blocks of ``block_size`` with bounding boxes: the block whose box is
     nearest is scanned first, then a block only when its box could hold a closer point
     than the best found so far.
     """
-    i = wp.tid()
-    p = points[i]
     segments = polyline.shape[0] - 1
     blocks = block_lower.shape[0]
     start_block = int(0)
@@ -83,5 +79,22 @@ def closest_on_polyline(
                     best_segment = s
                     best_u = u
                     foot = q
-    out_foot[i] = foot
-    out_coordinate[i] = wp.float64(best_segment) + best_u
+    return wp.vec4d(foot[0], foot[1], foot[2], wp.float64(best_segment) + best_u)
+
+
+@wp.kernel
+def closest_on_polyline(
+    points: wp.array(dtype=wp.vec3d),
+    polyline: wp.array(dtype=wp.vec3d),
+    block_size: int,
+    block_lower: wp.array(dtype=wp.vec3d),
+    block_upper: wp.array(dtype=wp.vec3d),
+    out_foot: wp.array(dtype=wp.vec3d),
+    out_coordinate: wp.array(dtype=wp.float64),
+):
+    """Closest point on the polyline to each point and its coordinate along it (see
+    :func:`polyline_foot`)."""
+    i = wp.tid()
+    foot = polyline_foot(points[i], polyline, block_size, block_lower, block_upper)
+    out_foot[i] = wp.vec3d(foot[0], foot[1], foot[2])
+    out_coordinate[i] = foot[3]

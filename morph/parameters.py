@@ -98,6 +98,7 @@ class ParameterMap:
         lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
         self.diagonal = float(np.linalg.norm(hi - lo))
         dev = self.device
+        self._axis = polyline_blocks(self.axis_points, dev)
         self._lattice = [
             wp.array(np.ascontiguousarray(axis_frames, dtype=np.float64), dtype=wp.mat33d, device=dev),
             wp.array(self.vertices, dtype=wp.vec3d, device=dev),
@@ -110,7 +111,7 @@ class ParameterMap:
     @property
     def bvh(self):
         """A BVH of the sampled mesh, built on first use: the global search for rays the
-        lattice window does not settle."""
+        lattice windows do not settle."""
         if self._bvh is None:
             self._bvh = SurfaceBVH(self.vertices, self.faces, self.device)
         return self._bvh
@@ -120,41 +121,55 @@ class ParameterMap:
         those points' coordinates along it, ``(foot (K, 3), coordinate (K,))``."""
         return closest_on_polyline(p, self.axis_points, self.device, coordinate=True)
 
-    def cast(self, p, foot, coordinate):
-        """Where the ray from each foot through each point meets the sampled mesh, past the
-        ray offset: ``face (K,) int64`` (-1 for none, or a point on the axis) and the hit's
-        lattice coordinates ``(K, 2)`` (ρ, θ in angle cells, not wrapped)."""
-        face = np.full(len(p), -1, dtype=np.int64)
-        at = np.zeros((len(p), 2))
-        unsettled = np.arange(len(p))
-        for window in LATTICE_WINDOWS:
-            face[unsettled], at[unsettled] = self._cast_in_window(p[unsettled], foot[unsettled],
-                                                                  coordinate[unsettled], window)
-            unsettled = unsettled[face[unsettled] < 0]
-            if not len(unsettled):
-                return face, at
-        # Rays no window settled (a strongly curved axis, a folded sampling): search globally.
-        face[unsettled], at[unsettled] = self._cast_globally(p[unsettled], foot[unsettled])
-        return face, at
+    def search(self, p, foot=None):
+        """Where the ray from each point's foot through it meets the sampled mesh.
 
-    def _cast_in_window(self, p, foot, coordinate, window):
-        """:meth:`cast` through the quads within ``window`` rings and angles of each guess."""
-        dev = self.device
-        face = wp.empty(len(p), dtype=wp.int32, device=dev)
-        at = wp.empty(len(p), dtype=wp.vec2d, device=dev)
-        inputs = [wp.array(np.ascontiguousarray(x, dtype=np.float64), dtype=dtype, device=dev)
-                  for x, dtype in ((p, wp.vec3d), (foot, wp.vec3d), (coordinate, wp.float64))]
+        Returns ``face (K,) int64`` (-1 where none does: a point on the axis, or a sampled
+        mesh that does not enclose it), the hit's lattice coordinates ``(K, 2)`` (ρ, θ in
+        angle cells, not wrapped) and its zone ``(K,) int64``. ``foot``, as :meth:`feet`
+        gives it, defaults to the points' own.
+        """
+        p = np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 3)
+        face, at, zone, foot, coordinate = self._search_in_window(p, foot, LATTICE_WINDOWS[0])
+        unsettled = np.flatnonzero(face < 0)
+        for window in LATTICE_WINDOWS[1:]:
+            if not len(unsettled):
+                return face, at, zone
+            found = self._search_in_window(p[unsettled], (foot[unsettled], coordinate[unsettled]), window)
+            face[unsettled], at[unsettled], zone[unsettled] = found[:3]
+            unsettled = unsettled[face[unsettled] < 0]
+        if len(unsettled):
+            # Rays no window settled (a strongly curved axis, a folded sampling): search globally.
+            face[unsettled], at[unsettled] = self._cast_globally(p[unsettled], foot[unsettled])
+            zone[unsettled] = self._zone_of(at[unsettled])
+        return face, at, zone
+
+    def _search_in_window(self, p, foot, window):
+        """:meth:`search` through the quads within ``window`` rings and angles of each guess,
+        in one Warp launch that also finds the feet when ``foot`` is None; returns ``(face,
+        at, zone, foot, coordinate)``."""
+        dev, count = self.device, len(p)
+        given = foot is not None
+        foot, coordinate = foot if given else (np.zeros((0, 3)), np.zeros(0))
+        inputs = [wp.array(p, dtype=wp.vec3d, device=dev),
+                  wp.array(np.ascontiguousarray(foot, dtype=np.float64), dtype=wp.vec3d, device=dev),
+                  wp.array(np.ascontiguousarray(coordinate, dtype=np.float64), dtype=wp.float64, device=dev)]
+        out = [wp.empty(count, dtype=dtype, device=dev)
+               for dtype in (wp.int32, wp.vec2d, wp.int32, wp.vec3d, wp.float64)]
+        fixed = [*self._axis, *self._lattice, window, self._offset, BOUNDARY_BIAS]
 
         def launch_range(a, b):
-            wp.launch(lattice.lattice_ray_hits, dim=b - a,
-                      inputs=[*(x[a:b] for x in inputs), *self._lattice, window, self._offset],
-                      outputs=[face[a:b], at[a:b]], device=dev)
+            sliced = [x[a:b] if given or k == 0 else x for k, x in enumerate(inputs)]
+            wp.launch(lattice.lattice_ray_hits, dim=b - a, inputs=[*sliced, int(given), *fixed],
+                      outputs=[x[a:b] for x in out], device=dev)
 
-        launch_split(lattice.lattice_ray_hits, len(p), launch_range, dev, items_per_unit=8 * window**2)
-        return face.numpy().astype(np.int64), at.numpy()
+        launch_split(lattice.lattice_ray_hits, count, launch_range, dev, items_per_unit=8 * window**2)
+        face, at, zone, foot, coordinate = (x.numpy() for x in out)
+        return face.astype(np.int64), at, zone.astype(np.int64), foot, coordinate
 
     def _cast_globally(self, p, foot):
-        """:meth:`cast` through the BVH of the whole sampled mesh."""
+        """The ray search through a BVH of the whole sampled mesh: ``(face, at)`` as in
+        :meth:`search`."""
         ray = p - foot
         length = np.linalg.norm(ray, axis=1)
         ok = length > 1e-12 * self.diagonal
@@ -169,22 +184,34 @@ class ParameterMap:
             at[hit] = np.einsum("kc,kcl->kl", weights, self.corners[face[hit]])
         return face, at
 
+    def _lattice_of(self, p, foot=None):
+        """``(K, 2)`` lattice coordinates and ``(K,)`` zones of points: :meth:`search`, with
+        the points it finds no ray hit for located at their closest point on the sampled mesh."""
+        p = np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 3)
+        face, at, zone = self.search(p, foot)
+        missed = np.flatnonzero(face < 0)
+        if len(missed):  # on the axis, or a sampled mesh that does not enclose it
+            near = self.bvh.closest_faces(p[missed])
+            weights = closest_point_barycentric(p[missed], self.vertices[self.faces[near]])[1]
+            at[missed] = np.einsum("kc,kcl->kl", weights, self.corners[near])
+            zone[missed] = self._zone_of(at[missed])
+        return at, zone
+
+    def _zone_of(self, at):
+        """Zones ``(K,)`` of lattice coordinates ``(K, 2)``, as the kernel rounds them."""
+        return self.vertex_of(*self.cells(at[:, 0], self._theta(at)))
+
+    def _theta(self, at):
+        return np.mod(at[:, 1], self.grid.angles) * (2.0 * np.pi / self.grid.angles)
+
     def locate(self, p, foot=None):
         """``(rho (K,), theta (K,))`` of points ``p (K, 3)``; θ in radians, in [0, 2π).
 
         ``foot``, the rays' origins as :meth:`feet` gives them, defaults to the points' own; a
         search that locates many nearby points can pass one it computed once.
         """
-        p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
-        foot, coordinate = self.feet(p) if foot is None else foot
-        face, at = self.cast(p, foot, coordinate)
-        missed = face < 0
-        if np.any(missed):  # on the axis, or a sampled mesh that does not enclose it
-            near = self.bvh.closest_faces(p[missed])
-            weights = closest_point_barycentric(p[missed], self.vertices[self.faces[near]])[1]
-            at[missed] = np.einsum("kc,kcl->kl", weights, self.corners[near])
-        theta = np.mod(at[:, 1], self.grid.angles) * (2.0 * np.pi / self.grid.angles)
-        return at[:, 0], theta
+        at, _ = self._lattice_of(p, foot)
+        return at[:, 0], self._theta(at)
 
     def cells(self, rho, theta):
         """Integer lattice cells ``(ring (K,), angle (K,))``: ring -1 / ``rings`` are the poles
@@ -198,7 +225,7 @@ class ParameterMap:
 
     def zone(self, p, foot=None):
         """Grid vertex ``(K,) int64`` whose deformation zone holds each point of ``p (K, 3)``."""
-        return self.vertex_of(*self.cells(*self.locate(p, foot)))
+        return self._lattice_of(p, foot)[1]
 
     def vertex_of(self, ring, angle):
         """Grid vertex index of lattice cells (poles included)."""
@@ -210,6 +237,20 @@ class ParameterMap:
 AXIS_BLOCK = 16
 
 
+def polyline_blocks(points, device):
+    """A polyline ``(n, 3)`` on the device for :func:`kernels.proximity.polyline_foot`:
+    ``(points, block size, block lower corners, block upper corners)``."""
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    segments = len(points) - 1
+    blocks = -(-segments // AXIS_BLOCK)
+    first = np.arange(blocks) * AXIS_BLOCK
+    last = np.minimum(first + AXIS_BLOCK, segments)  # index of each block's last point
+    lower = np.array([points[a:b + 1].min(axis=0) for a, b in zip(first, last)])
+    upper = np.array([points[a:b + 1].max(axis=0) for a, b in zip(first, last)])
+    return [wp.array(points, dtype=wp.vec3d, device=device), AXIS_BLOCK,
+            wp.array(lower, dtype=wp.vec3d, device=device), wp.array(upper, dtype=wp.vec3d, device=device)]
+
+
 def closest_on_polyline(p, points, device=None, coordinate=False):
     """Closest points ``(K, 3)`` on the polyline ``points (n, 3)`` to ``p (K, 3)`` (one Warp
     thread per point, float64; segments pruned by blocks of AXIS_BLOCK with bounding boxes).
@@ -219,18 +260,10 @@ def closest_on_polyline(p, points, device=None, coordinate=False):
     """
     device = resolve(device)
     p = np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 3)
-    points = np.ascontiguousarray(points, dtype=np.float64)
-    segments = len(points) - 1
-    blocks = -(-segments // AXIS_BLOCK)
-    first = np.arange(blocks) * AXIS_BLOCK
-    last = np.minimum(first + AXIS_BLOCK, segments)  # index of each block's last point
-    lower = np.array([points[a:b + 1].min(axis=0) for a, b in zip(first, last)])
-    upper = np.array([points[a:b + 1].max(axis=0) for a, b in zip(first, last)])
     out = wp.empty(len(p), dtype=wp.vec3d, device=device)
     along = wp.empty(len(p), dtype=wp.float64, device=device)
     queries = wp.array(p, dtype=wp.vec3d, device=device)
-    inputs = [wp.array(points, dtype=wp.vec3d, device=device), AXIS_BLOCK,
-              wp.array(lower, dtype=wp.vec3d, device=device), wp.array(upper, dtype=wp.vec3d, device=device)]
+    inputs = polyline_blocks(points, device)
 
     def launch_range(a, b):
         wp.launch(proximity.closest_on_polyline, dim=b - a, inputs=[queries[a:b], *inputs], outputs=[out[a:b], along[a:b]],

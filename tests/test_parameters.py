@@ -58,8 +58,9 @@ def test_window_search_finds_what_a_global_search_finds(parameter_map):
     float32 test lets a ray through a shared vertex, such as a pole, slip between triangles)."""
     pmap, _, points = parameter_map
     foot, coordinate = pmap.feet(points)
-    face, at = pmap._cast_in_window(points, foot, coordinate, parameters.LATTICE_WINDOWS[-1])
+    face, at, zone, _, _ = pmap._search_in_window(points, (foot, coordinate), parameters.LATTICE_WINDOWS[-1])
     assert np.all(face >= 0)
+    np.testing.assert_array_equal(zone, pmap._zone_of(at))  # the kernel rounds as the host does
     face_global, at_global = pmap._cast_globally(points, foot)
     both = face_global >= 0
     assert both.mean() > 0.99
@@ -98,3 +99,11 @@ def test_no_points_locate_to_nothing(parameter_map):
     rho, theta = pmap.locate(np.zeros((0, 3)))
     assert rho.shape == theta.shape == (0,)
     assert pmap.zone(np.zeros((0, 3))).shape == (0,)
+
+
+def test_feet_found_in_the_search_kernel_are_the_closest_points(parameter_map):
+    pmap, _, points = parameter_map
+    _, _, _, foot, coordinate = pmap._search_in_window(points, None, parameters.LATTICE_WINDOWS[0])
+    expected_foot, expected_coordinate = pmap.feet(points)
+    np.testing.assert_array_equal(foot, expected_foot)
+    np.testing.assert_array_equal(coordinate, expected_coordinate)
