@@ -217,13 +217,15 @@ def chain_claims(pmap, features, axis):
     """Where each chain wants grid vertices to move.
 
     Returns one row per run of a chain through a zone, in chain order: ``vertex (K,)``
-    (the zone's grid vertex), ``position (K, 3)`` and ``item (K,)`` (the chain).
+    (the zone's grid vertex), ``position (K, 3)``, ``item (K,)`` (the chain), and where on
+    the chain the position lies: segment ``seg (K,)`` (into :func:`_chain_segments`) and
+    parameter ``t (K,)``.
     """
     g = pmap.grid
     a, b, chain, ia, ib = _chain_segments(features)
     empty = np.zeros(0, np.int64)
     if len(a) == 0:
-        return empty, np.zeros((0, 3)), empty
+        return empty, np.zeros((0, 3)), empty, empty, np.zeros(0)
     rho, theta, end_zone = _locate_chain_points(pmap, features.points, ia, ib)
     seg, t = _initial_samples(g, rho[ia], theta[ia], rho[ib], theta[ib])
     seg, t, zone = _refine(pmap, a, b, seg, t, end_zone[ia], end_zone[ib])
@@ -236,6 +238,8 @@ def chain_claims(pmap, features, axis):
     last = np.append(first[1:] - 1, len(seg) - 1)
     run_zone, run_item = zone[first], item[first]
     position = np.empty((len(first), 3))
+    # Where on the chain each run's position lies: segment and parameter.
+    run_seg, run_t = np.empty(len(first), dtype=np.int64), np.empty(len(first))
 
     # Runs holding a chain vertex (an edge end) move onto it: the one nearest the half-line.
     # A chain vertex between two segments is sampled twice in a row (t = 1, then t = 0 of
@@ -252,6 +256,7 @@ def chain_claims(pmap, features, axis):
         pick = order[np.unique(run[ends][order], return_index=True)[1]]
         has_end[run[ends[pick]]] = True
         position[run[ends[pick]]] = p_end[pick]
+        run_seg[run[ends[pick]]], run_t[run[ends[pick]]] = seg[ends[pick]], t[ends[pick]]
 
     # Other runs lie inside one segment: find where it enters and leaves the zone, then search it.
     inner = np.flatnonzero(~has_end)
@@ -269,8 +274,9 @@ def chain_claims(pmap, features, axis):
         outside = pmap.zone(candidate) != run_zone[inner]
         best_t = np.where(outside, t[f], best_t)
         position[inner] = a[s] + best_t[:, None] * (b[s] - a[s])
+        run_seg[inner], run_t[inner] = s, best_t
 
-    return run_zone, position, run_item
+    return run_zone, position, run_item, run_seg, run_t
 
 
 def _last_wins(keys):
@@ -308,7 +314,7 @@ def adjust(sampling, features, bvh, device=None):
     """
     grid = sampling.grid
     pmap = ParameterMap(sampling.vertices, sampling.axis_points, sampling.axis_frames, grid, device)
-    vertex, position, item = chain_claims(pmap, features, (sampling.axis_points, sampling.axis_frames))
+    vertex, position, item, seg, t = chain_claims(pmap, features, (sampling.axis_points, sampling.axis_frames))
     runs = vertex, position, item
     chains = len(features.chains)
     conic = features.points[features.conic_points]
@@ -316,18 +322,18 @@ def adjust(sampling, features, bvh, device=None):
         vertex = np.concatenate([vertex, pmap.zone(conic)])
         position = np.concatenate([position, conic])
         item = np.concatenate([item, chains + np.arange(len(conic))])
+        seg = np.concatenate([seg, np.full(len(conic), -1)])  # a conic point lies on no segment
+        t = np.concatenate([t, np.zeros(len(conic))])
     diag = bvh.diagonal
     keep, conflicts = _resolve(vertex, position, item, diag)
-    vertex, position, item = vertex[keep], position[keep], item[keep]
+    vertex, position, item, seg, t = vertex[keep], position[keep], item[keep], seg[keep], t[keep]
 
     vertices = sampling.vertices.copy()
     vertices[vertex] = position
     face_index = sampling.face_index.copy()
     barycentric = sampling.barycentric.copy()
     if len(vertex):
-        face = bvh.closest_faces(position)
-        face_index[vertex] = face
-        barycentric[vertex] = closest_point_barycentric(position, bvh.vertices[bvh.faces[face]])[1]
+        face_index[vertex], barycentric[vertex] = _input_triangles(features, bvh, seg, t, position)
     moved = np.zeros(grid.vertex_count, dtype=bool)
     moved[vertex] = True
     owner = np.full(grid.vertex_count, -1, dtype=np.int64)
@@ -336,6 +342,40 @@ def adjust(sampling, features, bvh, device=None):
     diagonals, diagonal_conflicts, gaps = _diagonals(grid, steps)
     report = Adjustment(moved, diagonals, owner, conflicts, diagonal_conflicts, gaps)
     return vertices, face_index, barycentric, report
+
+
+def _input_triangles(features, bvh, seg, t, position):
+    """The input triangle under each moved vertex and its barycentric weights there:
+    ``(face (K,), weights (K, 3))``.
+
+    A vertex moved to parameter t of chain segment ``seg`` (-1: a conic point) lies on that
+    sharp edge, so where the features know the faces beside their edges, one of those is
+    the triangle and the weights are ``1 - t`` and ``t`` at the edge's ends; elsewhere the
+    triangle is the nearest one in the input's BVH.
+    """
+    face = np.full(len(seg), -1, dtype=np.int64)
+    weights = np.zeros((len(seg), 3))
+    edges = features.sharp_edges
+    on_edge = np.flatnonzero(seg >= 0)
+    if features.edge_faces is not None and len(edges) and len(on_edge):
+        _, _, _, ia, ib = _chain_segments(features)
+        a, b, u = ia[seg[on_edge]], ib[seg[on_edge]], t[on_edge]
+        n = len(features.points)
+        keys = np.minimum(edges[:, 0], edges[:, 1]) * n + np.maximum(edges[:, 0], edges[:, 1])
+        order = np.argsort(keys, kind="stable")
+        wanted = np.minimum(a, b) * n + np.maximum(a, b)
+        row = order[np.minimum(np.searchsorted(keys[order], wanted), len(keys) - 1)]
+        candidate = features.edge_faces[row, 0]
+        corners = bvh.faces[candidate]
+        w = (corners == a[:, None]) * (1.0 - u)[:, None] + (corners == b[:, None]) * u[:, None]
+        # Only where the edge is a sharp edge of this very mesh and the face holds both ends.
+        ok = (keys[row] == wanted) & np.any(corners == a[:, None], axis=1) & np.any(corners == b[:, None], axis=1)
+        face[on_edge[ok]], weights[on_edge[ok]] = candidate[ok], w[ok]
+    rest = np.flatnonzero(face < 0)
+    if len(rest):
+        face[rest] = bvh.closest_faces(position[rest])
+        weights[rest] = closest_point_barycentric(position[rest], bvh.vertices[bvh.faces[face[rest]]])[1]
+    return face, weights
 
 
 def _chain_steps(run_zone, run_position, run_item, vertices, tol):

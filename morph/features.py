@@ -21,12 +21,16 @@ class Features:
     chains : list of (L_c,) int64 arrays, sharp edges joined into polylines of vertex
         indices; a closed chain repeats its first vertex at the end
     conic_points : (C,) int64, vertex indices of corners and apices
+    edge_faces : (E, 2) int64 or None, the two faces beside each sharp edge where known
+        (detected features): where adjustment moves a vertex onto an edge, the input
+        triangle under it is then one of these, found without a search
     """
 
     points: np.ndarray
     sharp_edges: np.ndarray
     chains: list = field(default_factory=list)
     conic_points: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    edge_faces: np.ndarray = None
 
     @property
     def chain_lengths(self):
@@ -121,7 +125,8 @@ def detect_features(mesh, angle=constants.SHARP_ANGLE, defect=constants.CONIC_DE
         raise InputError(f"the sharp-edge angle must lie in (0, 180) degrees, got {angle}")
     sharp = mesh.face_adjacency_angles > np.radians(angle)
     edges = np.sort(mesh.face_adjacency_edges[sharp], axis=1).astype(np.int64)
-    edges = edges[np.lexsort((edges[:, 1], edges[:, 0]))]
+    order = np.lexsort((edges[:, 1], edges[:, 0]))
+    edges, edge_faces = edges[order], mesh.face_adjacency[sharp][order].astype(np.int64)
     degree = np.bincount(edges.ravel(), minlength=len(mesh.vertices))
     corners = (degree > 0) & (degree != 2)
     apices = (degree == 0) & (mesh.vertex_defects > defect) & _interior_vertices(mesh)
@@ -129,7 +134,7 @@ def detect_features(mesh, angle=constants.SHARP_ANGLE, defect=constants.CONIC_DE
     chains = join_chains(edges)
     lengths = [np.linalg.norm(np.diff(points[c], axis=0), axis=1).sum() for c in chains]
     chains = [chains[i] for i in np.argsort(lengths, kind="stable")]
-    return Features(points, edges, chains, np.flatnonzero(corners | apices).astype(np.int64))
+    return Features(points, edges, chains, np.flatnonzero(corners | apices).astype(np.int64), edge_faces)
 
 
 def _interior_vertices(mesh):

@@ -127,3 +127,29 @@ def test_no_features_leaves_the_plain_sampling(ball):
 def test_features_of_another_mesh_are_refused(cube, ball):
     with pytest.raises(morph.InputError, match="same mesh"):
         morph.sample(ball, [[0, 0, -0.3], [0, 0, 0.3]], Grid(5, 8, 2), features=detect_features(cube))
+
+
+def test_vertices_moved_onto_edges_take_a_triangle_beside_the_edge(monkeypatch):
+    """With detected features the input triangle under a vertex moved onto a sharp edge is
+    one of the edge's two faces, found without a search; given as lists, the features make
+    the same sampling through the input's BVH."""
+    from morph.bvh import SurfaceBVH
+
+    shape = morph.shapes.cylinder()
+    mesh, grid = shape.mesh, morph.Grid(10, 24, 3)
+    detected = morph.detect_features(mesh)
+    assert len(detected.conic_points) == 0 and len(detected.chains) == 2  # the two rims
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces)
+    monkeypatch.setattr(bvh, "closest_faces", lambda p: pytest.fail("searched the BVH for a moved vertex"))
+    s = morph.sample(mesh, shape.axis, grid, bvh=bvh, features=detected)
+    moved = np.flatnonzero(s.moved)
+    assert len(moved) >= 2 * grid.angles
+    corners = mesh.faces[s.face_index[moved]]
+    # On an edge of its face: the weight of the corner off the edge is exactly zero.
+    assert np.all(np.count_nonzero(s.barycentric[moved] > 0, axis=1) <= 2)
+    on_input = np.einsum("kc,kcd->kd", s.barycentric[moved], mesh.vertices[corners])
+    np.testing.assert_allclose(on_input, s.vertices[moved], atol=1e-12)
+    listed = morph.sample(mesh, shape.axis, grid, features=morph.Features.from_lists(mesh, detected.sharp_edges))
+    np.testing.assert_array_equal(listed.vertices, s.vertices)
+    on_input = np.einsum("kc,kcd->kd", listed.barycentric[moved], mesh.vertices[mesh.faces[listed.face_index[moved]]])
+    np.testing.assert_allclose(on_input, listed.vertices[moved], atol=1e-12)
