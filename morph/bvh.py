@@ -30,7 +30,7 @@ class SurfaceBVH:
         self.device = resolve(device)
         self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
         self.faces = np.ascontiguousarray(faces, dtype=np.int64)
-        lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
+        lo, hi = bounding_box(self.vertices)
         self.center = 0.5 * (lo + hi)
         self.diagonal = float(np.linalg.norm(hi - lo))
         self.offset = constants.RAY_OFFSET * self.diagonal
@@ -129,6 +129,16 @@ class SurfaceBVH:
         points = np.asarray(points, dtype=np.float64)
         face = self.closest_faces(points)
         return point_triangle_distance(points, self.vertices[self.faces[face]])
+
+
+def bounding_box(points):
+    """Lower and upper corners ``(3,), (3,)`` of ``points (K, 3)``, K >= 1.
+
+    Reducing the transposed copy: numpy reduces a (K, 3) array along its first axis several
+    times slower than three contiguous rows.
+    """
+    rows = np.ascontiguousarray(np.asarray(points).reshape(-1, 3).T)
+    return rows.min(axis=1), rows.max(axis=1)
 
 
 def ray_plane_distance(origins, directions, triangles):

@@ -31,7 +31,7 @@ import warp as wp
 from kernels import lattice, proximity
 
 from . import constants
-from .bvh import SurfaceBVH, barycentric_of, closest_point_barycentric, ray_plane_distance
+from .bvh import SurfaceBVH, barycentric_of, bounding_box, closest_point_barycentric, ray_plane_distance
 from .device import launch_split, resolve
 
 #: Points within this many cells of a zone boundary go to the upper zone, so that a
@@ -95,7 +95,7 @@ class ParameterMap:
         self.axis_points = np.asarray(axis_points, dtype=np.float64)
         self.faces = grid.faces
         self.corners = corner_lattice(grid)
-        lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
+        lo, hi = bounding_box(self.vertices)
         self.diagonal = float(np.linalg.norm(hi - lo))
         dev = self.device
         self._axis = polyline_blocks(self.axis_points, dev)

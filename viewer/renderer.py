@@ -7,6 +7,8 @@ import moderngl
 import numpy as np
 import scipy.sparse
 
+from morph.bvh import bounding_box
+
 from . import constants
 from .context import check_gl, create_context
 from .model import as_model
@@ -129,7 +131,7 @@ class _Item:
         if self.smooth:
             normals = self.normals_of(v) if normals is None else normals
             self.normals.write(np.ascontiguousarray(normals, dtype=np.float32).tobytes())
-        self._vertex_bounds = np.stack([v.min(axis=0), v.max(axis=0)])
+        self._vertex_bounds = np.stack(bounding_box(v))
 
     def set_axis(self, points, frames):
         if self.axis is None:
