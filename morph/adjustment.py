@@ -11,7 +11,7 @@ priority order wins and the loss is recorded in :class:`Adjustment`.
 
 Everything is vectorised over all chains at once: chains are sampled densely (refined
 until consecutive samples fall in neighbouring zones), zone crossings are found by
-regula falsi and nearest points by golden-section search, all on arrays.
+regula falsi and nearest points in closed form, all on arrays.
 """
 
 from dataclasses import dataclass
@@ -31,10 +31,8 @@ REFINE_ROUNDS = 24
 #: true corner crossing from a short visit to a third zone.
 CORNER_GAP = 1e-7
 #: Regula falsi iterations for a zone crossing (the zone excess is nearly linear across a
-#: bracket of at most a quarter cell) and golden-section iterations (each shrinks the
-#: interval by 0.618).
+#: bracket of at most a quarter cell).
 CROSSING_STEPS = 6
-SEARCH_STEPS = 40
 
 
 @dataclass
@@ -191,26 +189,30 @@ def _crossings(pmap, a, b, seg, t_out, t_in, zone_in):
 
 
 def _nearest_on_segment(a, b, seg, lo, hi, half_line):
-    """Golden-section search of the half-line metric over ``[lo, hi]`` on each segment, one
-    half-line each."""
-    ratio = 0.5 * (np.sqrt(5.0) - 1.0)
-    lo, hi = lo.copy(), hi.copy()
+    """Where on each segment ``seg``, within ``[lo, hi]``, the half-line metric is least.
 
-    def metric(t):
-        return _half_line_metric(a[seg] + t[:, None] * (b[seg] - a[seg]), half_line)
-
-    x1 = hi - ratio * (hi - lo)
-    x2 = lo + ratio * (hi - lo)
-    f1, f2 = metric(x1), metric(x2)
-    for _ in range(SEARCH_STEPS):
-        left = f1 < f2
-        hi = np.where(left, x2, hi)
-        lo = np.where(left, lo, x1)
-        x2n = np.where(left, x1, lo + ratio * (hi - lo))
-        x1n = np.where(left, hi - ratio * (hi - lo), x2)
-        x1, x2 = x1n, x2n
-        f1, f2 = metric(x1), metric(x2)
-    return 0.5 * (lo + hi)
+    Along a line the metric is unimodal (the distance to a half-line is convex, the angle to
+    a direction quasi-convex), so its least value over an interval is at the line's
+    stationary point, clamped to the interval, or at an end: the best of those three.
+    Stationary points: on the cylinder the line's closest point to the half-line (to its
+    origin where that falls behind it); on the caps the root of d/dt cos∠(w(t), d), linear
+    in t for ``w(t) = w0 + t e``.
+    """
+    origin, d, cylinder = half_line
+    lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
+    e = b[seg] - a[seg]
+    w0 = a[seg] - origin
+    dot = lambda x, y: np.einsum("kd,kd->k", x, y)  # noqa: E731
+    ed, wd, we, ee, ww = dot(e, d), dot(w0, d), dot(w0, e), dot(e, e), dot(w0, w0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        line = -(we - wd * ed) / (ee - ed * ed)
+        line = np.where(np.isfinite(line) & (wd + line * ed >= 0.0), line, -we / ee)
+        cap = (wd * we - ed * ww) / (ed * we - wd * ee)
+    stationary = np.where(cylinder, line, cap)
+    stationary = np.clip(np.where(np.isfinite(stationary), stationary, lo), lo, hi)
+    candidates = np.stack([stationary, lo, hi])
+    score = np.stack([_half_line_metric(a[seg] + c[:, None] * e, half_line) for c in candidates])
+    return candidates[np.argmin(score, axis=0), np.arange(len(seg))]
 
 
 def chain_claims(pmap, features, axis):

@@ -153,3 +153,25 @@ def test_vertices_moved_onto_edges_take_a_triangle_beside_the_edge(monkeypatch):
     np.testing.assert_array_equal(listed.vertices, s.vertices)
     on_input = np.einsum("kc,kcd->kd", listed.barycentric[moved], mesh.vertices[mesh.faces[listed.face_index[moved]]])
     np.testing.assert_allclose(on_input, listed.vertices[moved], atol=1e-12)
+
+
+@pytest.mark.parametrize("cylinder", [True, False])
+def test_nearest_point_on_a_segment_beats_a_dense_scan(cylinder):
+    """The closed-form search of the half-line metric finds, on every segment, a point at
+    least as near as the best of 2001 evenly spaced ones (within rounding)."""
+    from morph.adjustment import _half_line_metric, _nearest_on_segment
+
+    rng = np.random.default_rng(11)
+    k = 400
+    a, b = rng.normal(size=(k, 3)), rng.normal(size=(k, 3))
+    d = rng.normal(size=(k, 3))
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    half_line = (rng.normal(size=(k, 3)) * 0.3, d, np.full(k, cylinder))
+    lo, hi = rng.uniform(0.0, 0.5, k), rng.uniform(0.5, 1.0, k)
+    seg = np.arange(k)
+    best = _nearest_on_segment(a, b, seg, lo, hi, half_line)
+    assert np.all((best >= lo) & (best <= hi))
+    found = _half_line_metric(a + best[:, None] * (b - a), half_line)
+    scan = np.linspace(0.0, 1.0, 2001)
+    dense = np.stack([_half_line_metric(a + (lo + s * (hi - lo))[:, None] * (b - a), half_line) for s in scan])
+    assert np.all(found <= dense.min(axis=0) + 1e-12)
