@@ -75,7 +75,7 @@ def sample_half_lines(
     points: wp.array(dtype=wp.vec3d),
     frames: wp.array(dtype=wp.mat33d),
     vertices: wp.array(dtype=wp.vec3d),
-    triangles: wp.array(dtype=wp.vec3i),
+    indices: wp.array(dtype=wp.int32),
     sections: int,
     angles: int,
     cap_rings: int,
@@ -119,10 +119,10 @@ def sample_half_lines(
                 break
             reach = reach + offset + more.t
             face = more.face
-    tri = triangles[face]
-    a = vertices[tri[0]]
-    b = vertices[tri[1]]
-    c = vertices[tri[2]]
+    # The BVH mesh's own index buffer: its entry for the hit triangle was just read.
+    a = vertices[indices[3 * face]]
+    b = vertices[indices[3 * face + 1]]
+    c = vertices[indices[3 * face + 2]]
     normal = wp.cross(b - a, c - a)
     dist = wp.dot(normal, a - origin) / wp.dot(normal, direction)
     p = origin + dist * direction

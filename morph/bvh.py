@@ -37,9 +37,9 @@ class SurfaceBVH:
         points = wp.array((self.vertices - self.center).astype(np.float32), dtype=wp.vec3, device=self.device)
         indices = wp.array(self.faces.astype(np.int32).reshape(-1), dtype=wp.int32, device=self.device)
         self.mesh = wp.Mesh(points=points, indices=indices)
-        # Float64 copies for the exact recomputation of hits on the device.
+        # Float64 positions for the exact recomputation of hits on the device (the
+        # triangles' corners come from the BVH mesh's own index buffer).
         self.vertices_f64 = wp.array(self.vertices, dtype=wp.vec3d, device=self.device)
-        self.triangles = wp.array(self.faces.astype(np.int32), dtype=wp.vec3i, device=self.device)
 
     def to_device(self, values, dtype):
         """Host float64 positions, moved to the BVH's frame, as a float32 Warp array."""
@@ -78,7 +78,7 @@ class SurfaceBVH:
             "facing": wp.empty(count, dtype=wp.float64, device=dev),
         }
         axis, lattice = self._grid_inputs(points, frames, grid)
-        inputs = [*axis, self.vertices_f64, self.triangles, *lattice, int(bool(last))]
+        inputs = [*axis, self.vertices_f64, self.mesh.indices, *lattice, int(bool(last))]
 
         def launch_range(start, stop):
             wp.launch(raycast.sample_half_lines, dim=stop - start, inputs=[*inputs, start],
