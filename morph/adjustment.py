@@ -215,16 +215,17 @@ def _nearest_on_segment(a, b, seg, lo, hi, half_line):
     return candidates[np.argmin(score, axis=0), np.arange(len(seg))]
 
 
-def chain_claims(pmap, features, axis):
+def chain_claims(pmap, features, axis, segments=None):
     """Where each chain wants grid vertices to move.
 
     Returns one row per run of a chain through a zone, in chain order: ``vertex (K,)``
     (the zone's grid vertex), ``position (K, 3)``, ``item (K,)`` (the chain), and where on
-    the chain the position lies: segment ``seg (K,)`` (into :func:`_chain_segments`) and
+    the chain the position lies: segment ``seg (K,)`` (into ``segments``, the chains'
+    segments as :func:`_chain_segments` gives them, found here when not given) and
     parameter ``t (K,)``.
     """
     g = pmap.grid
-    a, b, chain, ia, ib = _chain_segments(features)
+    a, b, chain, ia, ib = _chain_segments(features) if segments is None else segments
     empty = np.zeros(0, np.int64)
     if len(a) == 0:
         return empty, np.zeros((0, 3)), empty, empty, np.zeros(0)
@@ -316,7 +317,8 @@ def adjust(sampling, features, bvh, device=None):
     """
     grid = sampling.grid
     pmap = ParameterMap(sampling.vertices, sampling.axis_points, sampling.axis_frames, grid, device)
-    vertex, position, item, seg, t = chain_claims(pmap, features, (sampling.axis_points, sampling.axis_frames))
+    segments = _chain_segments(features)
+    vertex, position, item, seg, t = chain_claims(pmap, features, (sampling.axis_points, sampling.axis_frames), segments)
     runs = vertex, position, item
     chains = len(features.chains)
     conic = features.points[features.conic_points]
@@ -335,7 +337,7 @@ def adjust(sampling, features, bvh, device=None):
     face_index = sampling.face_index.copy()
     barycentric = sampling.barycentric.copy()
     if len(vertex):
-        face_index[vertex], barycentric[vertex] = _input_triangles(features, bvh, seg, t, position)
+        face_index[vertex], barycentric[vertex] = _input_triangles(features, bvh, segments, seg, t, position)
     moved = np.zeros(grid.vertex_count, dtype=bool)
     moved[vertex] = True
     owner = np.full(grid.vertex_count, -1, dtype=np.int64)
@@ -346,11 +348,12 @@ def adjust(sampling, features, bvh, device=None):
     return vertices, face_index, barycentric, report
 
 
-def _input_triangles(features, bvh, seg, t, position):
+def _input_triangles(features, bvh, segments, seg, t, position):
     """The input triangle under each moved vertex and its barycentric weights there:
     ``(face (K,), weights (K, 3))``.
 
-    A vertex moved to parameter t of chain segment ``seg`` (-1: a conic point) lies on that
+    A vertex moved to parameter t of chain segment ``seg`` of ``segments`` (as
+    :func:`_chain_segments` gives them; -1: a conic point) lies on that
     sharp edge, so where the features know the faces beside their edges, one of those is
     the triangle and the weights are ``1 - t`` and ``t`` at the edge's ends; elsewhere the
     triangle is the nearest one in the input's BVH.
@@ -360,7 +363,7 @@ def _input_triangles(features, bvh, seg, t, position):
     edges = features.sharp_edges
     on_edge = np.flatnonzero(seg >= 0)
     if features.edge_faces is not None and len(edges) and len(on_edge):
-        _, _, _, ia, ib = _chain_segments(features)
+        _, _, _, ia, ib = segments
         a, b, u = ia[seg[on_edge]], ib[seg[on_edge]], t[on_edge]
         n = len(features.points)
         keys = np.minimum(edges[:, 0], edges[:, 1]) * n + np.maximum(edges[:, 0], edges[:, 1])
