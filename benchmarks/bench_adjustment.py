@@ -10,6 +10,10 @@ computed beforehand:
 - ``adjustment`` is their difference, the time the adjustment adds; ``ratio`` is
   adjustment / sampling.
 
+The two are timed in turn (plain, adjusted, plain, ...) and the best of each is kept, so a
+slow spell of the machine falls on both; the plain sampling is also timed alone, back to
+back, and the faster of its two timings is the one used.
+
 Meshes: ``../shared/meshes/fandisk.obj`` (12946 faces, where that folder exists) around
 its default axis, and a gear-like prism of about 100k faces (48 teeth swept straight,
 flat caps) around its own axis. The coverage of the sharp-edge length each adjusted
@@ -68,9 +72,16 @@ def meshes(quick):
 def run_case(name, mesh, axis, grid, repeat, device):
     bvh = SurfaceBVH(mesh.vertices, mesh.faces, device)
     features = morph.detect_features(mesh)
-    plain = common.measure(lambda: morph.sample(mesh, axis, grid, bvh=bvh), repeat=repeat, device=device)
-    adjusted = common.measure(lambda: morph.sample(mesh, axis, grid, bvh=bvh, features=features),
-                              repeat=repeat, device=device)
+    def plain_sampling():
+        return morph.sample(mesh, axis, grid, bvh=bvh)
+
+    alone = common.measure(plain_sampling, repeat=repeat, device=device)
+    plain, adjusted = common.measure_interleaved(
+        [plain_sampling, lambda: morph.sample(mesh, axis, grid, bvh=bvh, features=features)],
+        repeat=repeat, device=device)
+    # After an adjustment the plain sampling runs on colder caches; the faster of the two
+    # plain timings is the one the ratio is taken against (the larger ratio).
+    plain = min(alone, plain, key=lambda m: m["best"])
     sampling = adjusted["result"]
     coverage = morph.metrics.feature_coverage(sampling, features, mesh, device=device)
     extra = max(adjusted["best"] - plain["best"], 0.0)

@@ -12,7 +12,8 @@ axis and grid:
   half-lines, then ``RayMeshIntersector.intersects_location(..., multiple_hits=False)``
   with the intersector's scene built beforehand.
 
-Both BVH builds are timed separately (``SurfaceBVH(vertices, faces)`` against creating the
+Each pair of compared calls is timed in turn (Warp, embree, Warp, ...) and the best of
+each kept, so a slow spell of the machine falls on both. Both BVH builds are timed separately (``SurfaceBVH(vertices, faces)`` against creating the
 intersector and committing its scene with one ray). Two more columns time the bare
 traversal on the prebuilt half-lines, triangle indices only: ``warp cast``
 (``SurfaceBVH.cast``) and ``embree first`` (``intersects_first``); set against the full
@@ -98,14 +99,14 @@ def run_mesh(subdivisions, grids, repeat, device):
     records = []
     for sections, angles in grids:
         grid = grid_for(sections, angles)
-        warp = common.measure(
-            lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh), repeat, device=device
-        )
+        warp, embree = common.measure_interleaved(
+            [lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh),
+             lambda: embree_first_hits(intersector, axis, grid)], repeat, device=device)
         sampling = warp["result"]
-        embree = common.measure(lambda: embree_first_hits(intersector, axis, grid), repeat)
         origins, directions = half_lines(sampling.axis_points, sampling.axis_frames, grid)
-        cast = common.measure(lambda: bvh.cast(origins, directions), repeat, device=device)
-        first = common.measure(lambda: intersector.intersects_first(origins, directions), repeat)
+        cast, first = common.measure_interleaved(
+            [lambda: bvh.cast(origins, directions), lambda: intersector.intersects_first(origins, directions)],
+            repeat, device=device)
         count = grid.vertex_count
         record = {
             "faces": int(len(mesh.faces)),

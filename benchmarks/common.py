@@ -96,6 +96,31 @@ def measure(fn, repeat=3, warmup=1, device=None):
     return {"best": min(runs), "median": statistics.median(runs), "runs": runs, "result": result}
 
 
+def measure_interleaved(fns, repeat=3, warmup=1, device=None):
+    """:func:`measure` for several functions whose times are compared, called in turn
+    (a, b, a, b, ...) so that a slow spell of a shared machine falls on all of them.
+
+    Returns one :func:`measure` dict per function, in order.
+    """
+    results = [None] * len(fns)
+    for _ in range(warmup):
+        for k, fn in enumerate(fns):
+            results[k] = None
+            results[k] = fn()
+    runs = [[] for _ in fns]
+    for _ in range(max(1, repeat)):
+        for k, fn in enumerate(fns):
+            results[k] = None
+            if device is not None:
+                wp.synchronize_device(device)
+            start = time.perf_counter()
+            results[k] = fn()
+            if device is not None:
+                wp.synchronize_device(device)
+            runs[k].append(time.perf_counter() - start)
+    return [{"best": min(r), "median": statistics.median(r), "runs": r, "result": res} for r, res in zip(runs, results)]
+
+
 def markdown_table(records, columns):
     """A Markdown table of ``records`` (dicts); ``columns`` is a list of ``(key, header, format)``."""
     head = "| " + " | ".join(h for _, h, _ in columns) + " |"
