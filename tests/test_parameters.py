@@ -96,9 +96,10 @@ def test_rays_no_window_settles_are_cast_globally(parameter_map, monkeypatch):
 
 def test_no_points_locate_to_nothing(parameter_map):
     pmap, _, _ = parameter_map
-    rho, theta = pmap.locate(np.zeros((0, 3)))
+    nothing = np.zeros((0, 3))
+    rho, theta = pmap.locate(nothing)
     assert rho.shape == theta.shape == (0,)
-    assert pmap.zone(np.zeros((0, 3))).shape == (0,)
+    assert pmap.zone(nothing).shape == (0,)
 
 
 def test_feet_found_in_the_search_kernel_are_the_closest_points(parameter_map):
