@@ -128,9 +128,9 @@ def _refine(pmap, a, b, seg, t, zone_a, zone_b):
     zone = np.where(t == 0.0, zone_a[seg], zone_b[seg])
     inner = np.flatnonzero((t > 0.0) & (t < 1.0))
     zone[inner] = pmap.zone(a[seg[inner]] + t[inner, None] * (b[seg[inner]] - a[seg[inner]]))
+    kind = neighbours(g, zone[:-1], zone[1:])  # of each pair of consecutive samples
     for _ in range(REFINE_ROUNDS):
         same_seg = seg[1:] == seg[:-1]
-        kind = neighbours(g, zone[:-1], zone[1:])
         gap = t[1:] - t[:-1]
         bad = same_seg & ((kind == 3) | ((kind == 2) & (gap > CORNER_GAP)))
         if not np.any(bad):
@@ -139,6 +139,10 @@ def _refine(pmap, a, b, seg, t, zone_a, zone_b):
         mid_t = 0.5 * (t[where] + t[where + 1])
         mid_seg = seg[where]
         mid_zone = pmap.zone(a[mid_seg] + mid_t[:, None] * (b[mid_seg] - a[mid_seg]))
+        # Pair `where` splits in two around its new sample: only those pairs' kinds are new.
+        left, right = neighbours(g, zone[where], mid_zone), neighbours(g, mid_zone, zone[where + 1])
+        kind = np.insert(kind, where + 1, right)
+        kind[where + np.arange(len(where))] = left
         seg = np.insert(seg, where + 1, mid_seg)
         t = np.insert(t, where + 1, mid_t)
         zone = np.insert(zone, where + 1, mid_zone)
@@ -255,8 +259,11 @@ def chain_claims(pmap, features, axis, segments=None):
     if len(ends):
         p_end = np.where((t[ends] == 0.0)[:, None], a[seg[ends]], b[seg[ends]])
         score = _half_line_metric(p_end, _half_lines_of(axis, g, zone[ends]))
-        order = np.lexsort((score, run[ends]))
-        pick = order[np.unique(run[ends][order], return_index=True)[1]]
+        # Ends come in sample order, so their runs do too: the first least score of each run.
+        group = np.flatnonzero(np.diff(run[ends], prepend=-1))
+        least = np.repeat(np.minimum.reduceat(score, group), np.diff(np.append(group, len(ends))))
+        at_least = np.flatnonzero(score == least)
+        pick = at_least[np.unique(run[ends][at_least], return_index=True)[1]]
         has_end[run[ends[pick]]] = True
         position[run[ends[pick]]] = p_end[pick]
         run_seg[run[ends[pick]]], run_t[run[ends[pick]]] = seg[ends[pick]], t[ends[pick]]
