@@ -100,11 +100,12 @@ def _chain_segments(features):
 def _locate_chain_points(pmap, points, ia, ib):
     """``(rho, theta, zone)``, each ``(len(points),)``, of the chain vertices among
     ``points`` (indices ``ia``, ``ib``), each located once though it ends two segments."""
-    used = np.unique(np.concatenate([ia, ib]))
+    used = np.zeros(len(points), dtype=bool)
+    used[ia] = used[ib] = True
+    used = np.flatnonzero(used)
     rho, theta = np.zeros(len(points)), np.zeros(len(points))
-    rho[used], theta[used] = pmap.locate(points[used])
     zone = np.zeros(len(points), dtype=np.int64)
-    zone[used] = pmap.vertex_of(*pmap.cells(rho[used], theta[used]))
+    rho[used], theta[used], zone[used] = pmap.locate(points[used], zone=True)
     return rho, theta, zone
 
 
@@ -263,7 +264,7 @@ def chain_claims(pmap, features, axis, segments=None):
         group = np.flatnonzero(np.diff(run[ends], prepend=-1))
         least = np.repeat(np.minimum.reduceat(score, group), np.diff(np.append(group, len(ends))))
         at_least = np.flatnonzero(score == least)
-        pick = at_least[np.unique(run[ends][at_least], return_index=True)[1]]
+        pick = at_least[np.flatnonzero(np.diff(run[ends][at_least], prepend=-1))]
         has_end[run[ends[pick]]] = True
         position[run[ends[pick]]] = p_end[pick]
         run_seg[run[ends[pick]]], run_t[run[ends[pick]]] = seg[ends[pick]], t[ends[pick]]

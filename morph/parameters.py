@@ -204,14 +204,16 @@ class ParameterMap:
     def _theta(self, at):
         return np.mod(at[:, 1], self.grid.angles) * (2.0 * np.pi / self.grid.angles)
 
-    def locate(self, p, foot=None):
-        """``(rho (K,), theta (K,))`` of points ``p (K, 3)``; θ in radians, in [0, 2π).
+    def locate(self, p, foot=None, zone=False):
+        """``(rho (K,), theta (K,))`` of points ``p (K, 3)``; θ in radians, in [0, 2π); with
+        ``zone``, also the grid vertex ``(K,) int64`` whose zone holds each.
 
         ``foot``, the rays' origins as :meth:`feet` gives them, defaults to the points' own; a
         search that locates many nearby points can pass one it computed once.
         """
-        at, _ = self._lattice_of(p, foot)
-        return at[:, 0], self._theta(at)
+        at, zones = self._lattice_of(p, foot)
+        located = at[:, 0], self._theta(at)
+        return (*located, zones) if zone else located
 
     def cells(self, rho, theta):
         """Integer lattice cells ``(ring (K,), angle (K,))``: ring -1 / ``rings`` are the poles
