@@ -8,8 +8,6 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False})
 
-PI = wp.constant(wp.float64(3.141592653589793))
-
 #: Crossings a half-line is followed through, at most, when its last hit is asked for.
 MAX_CROSSINGS = wp.constant(1024)
 
@@ -30,8 +28,21 @@ def half_line_section(vertex: int, sections: int, angles: int, cap_rings: int):
 
 
 @wp.func
-def half_line_direction(vertex: int, frames: wp.array(dtype=wp.mat33d), sections: int, angles: int, cap_rings: int):
-    """Unit direction of the grid vertex's half-line, from the frames (DESIGN.md, Conventions)."""
+def half_line_direction(
+    vertex: int,
+    frames: wp.array(dtype=wp.mat33d),
+    angle_cos_sin: wp.array(dtype=wp.vec2d),
+    level_cos_sin: wp.array(dtype=wp.vec2d),
+    sections: int,
+    angles: int,
+    cap_rings: int,
+):
+    """Unit direction of the grid vertex's half-line, from the frames (DESIGN.md, Conventions).
+
+    ``angle_cos_sin[j]`` is (cos θ_j, sin θ_j); ``level_cos_sin[l]`` is (cos α_l, sin α_l) for
+    the cap levels l = 0..k+1 (the host's own values, so host and kernel directions agree
+    to the bit, and no thread evaluates a trigonometric function).
+    """
     rings = sections + 2 * cap_rings
     ring = rings  # the end pole
     j = 0
@@ -40,10 +51,10 @@ def half_line_direction(vertex: int, frames: wp.array(dtype=wp.mat33d), sections
     elif vertex <= rings * angles:
         ring = (vertex - 1) / angles
         j = (vertex - 1) - ring * angles
-    theta = wp.float64(2.0) * PI * wp.float64(j) / wp.float64(angles)
+    theta = angle_cos_sin[j]
     if ring >= cap_rings and ring < cap_rings + sections:
         frame = frames[ring - cap_rings]
-        return wp.cos(theta) * frame_column(frame, 1) + wp.sin(theta) * frame_column(frame, 2)
+        return theta[0] * frame_column(frame, 1) + theta[1] * frame_column(frame, 2)
     # A cap ring l = 1..k has polar angle (π/2)(1 - l/(k+1)) from the outward direction; the pole l = k+1.
     level = cap_rings + 1
     frame = frames[0]
@@ -55,9 +66,9 @@ def half_line_direction(vertex: int, frames: wp.array(dtype=wp.mat33d), sections
         outward = frame_column(frame, 0)
         if ring < rings:
             level = ring - cap_rings - sections + 1
-    alpha = wp.float64(0.5) * PI * (wp.float64(1.0) - wp.float64(level) / wp.float64(cap_rings + 1))
-    radial = wp.cos(theta) * frame_column(frame, 1) + wp.sin(theta) * frame_column(frame, 2)
-    return wp.cos(alpha) * outward + wp.sin(alpha) * radial
+    alpha = level_cos_sin[level]
+    radial = theta[0] * frame_column(frame, 1) + theta[1] * frame_column(frame, 2)
+    return alpha[0] * outward + alpha[1] * radial
 
 
 @wp.func
@@ -74,6 +85,8 @@ def sample_half_lines(
     center: wp.vec3d,
     points: wp.array(dtype=wp.vec3d),
     frames: wp.array(dtype=wp.mat33d),
+    angle_cos_sin: wp.array(dtype=wp.vec2d),
+    level_cos_sin: wp.array(dtype=wp.vec2d),
     vertices: wp.array(dtype=wp.vec3d),
     indices: wp.array(dtype=wp.int32),
     sections: int,
@@ -98,7 +111,7 @@ def sample_half_lines(
     vertex = first + wp.tid()
     section = half_line_section(vertex, sections, angles, cap_rings)
     origin = points[section]
-    direction = half_line_direction(vertex, frames, sections, angles, cap_rings)
+    direction = half_line_direction(vertex, frames, angle_cos_sin, level_cos_sin, sections, angles, cap_rings)
     start = wp.vec3(origin - center)
     dir32 = wp.normalize(wp.vec3(direction))
     hit = wp.mesh_query_ray(mesh, start + offset * dir32, dir32, 1.0e30)
@@ -144,6 +157,8 @@ def count_crossings(
     center: wp.vec3d,
     points: wp.array(dtype=wp.vec3d),
     frames: wp.array(dtype=wp.mat33d),
+    angle_cos_sin: wp.array(dtype=wp.vec2d),
+    level_cos_sin: wp.array(dtype=wp.vec2d),
     sections: int,
     angles: int,
     cap_rings: int,
@@ -157,7 +172,8 @@ def count_crossings(
     """
     vertex = wp.tid()
     origin = points[half_line_section(vertex, sections, angles, cap_rings)]
-    direction = wp.normalize(wp.vec3(half_line_direction(vertex, frames, sections, angles, cap_rings)))
+    direction = wp.normalize(wp.vec3(half_line_direction(vertex, frames, angle_cos_sin, level_cos_sin, sections,
+                                                         angles, cap_rings)))
     start = wp.vec3(origin - center)
     reach = offset
     count = int(0)

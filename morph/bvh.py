@@ -47,12 +47,17 @@ class SurfaceBVH:
 
     def _grid_inputs(self, points, frames, grid):
         """The arguments every grid kernel starts with: the BVH and the axis on the device
-        ``(mesh, center, points, frames)``, then the lattice ``(sections, angles, cap_rings, offset)``."""
+        ``(mesh, center, points, frames, angle cos/sin, level cos/sin)``, then the lattice
+        ``(sections, angles, cap_rings, offset)``."""
+        dev = self.device
+        theta, alpha = grid.half_line_angles
         axis = [
             self.mesh.id,
             wp.vec3d(*self.center),
-            wp.array(np.ascontiguousarray(points, dtype=np.float64), dtype=wp.vec3d, device=self.device),
-            wp.array(np.ascontiguousarray(frames, dtype=np.float64), dtype=wp.mat33d, device=self.device),
+            wp.array(np.ascontiguousarray(points, dtype=np.float64), dtype=wp.vec3d, device=dev),
+            wp.array(np.ascontiguousarray(frames, dtype=np.float64), dtype=wp.mat33d, device=dev),
+            wp.array(np.stack([np.cos(theta), np.sin(theta)], axis=1), dtype=wp.vec2d, device=dev),
+            wp.array(np.stack([np.cos(alpha), np.sin(alpha)], axis=1), dtype=wp.vec2d, device=dev),
         ]
         return axis, [grid.sections, grid.angles, grid.cap_rings, self.offset]
 

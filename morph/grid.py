@@ -157,6 +157,14 @@ class Grid:
         local = np.select([sheet == START_CAP, sheet == END_CAP], [k - ring, ring - k - n + 1], ring - k)
         return np.stack([sheet, local, self.vertex_angle[vertex]], axis=1)
 
+    @cached_property
+    def half_line_angles(self):
+        """``(theta (m,), alpha (k + 2,))``: the angles θ_j = 2πj/m around the axis and the
+        polar angles α_l = (π/2)(1 - l/(k+1)) of the cap levels l = 0..k+1 (l = k+1 the pole)."""
+        theta = 2.0 * np.pi * np.arange(self.angles) / self.angles
+        alpha = 0.5 * np.pi * (1.0 - np.arange(self.cap_rings + 2) / (self.cap_rings + 1))
+        return theta, alpha
+
     def cap_polar_angles(self):
         """``(k,) float64`` polar angles ``α_l = (π/2)(1 - l/(k+1))``, l = 1..k, from the outward direction."""
         l = np.arange(1, self.cap_rings + 1)

@@ -27,15 +27,15 @@ def half_lines(points, frames, grid, vertex=None):
     """
     vertex = np.arange(grid.vertex_count) if vertex is None else np.asarray(vertex, dtype=np.int64)
     ring, section = grid.vertex_ring[vertex], grid.attachment[vertex]
-    theta = 2.0 * np.pi * grid.vertex_angle[vertex] / grid.angles
+    theta, alpha = grid.half_line_angles
+    j = grid.vertex_angle[vertex]
     frame = frames[section]
-    radial = np.cos(theta)[:, None] * frame[:, :, 1] + np.sin(theta)[:, None] * frame[:, :, 2]
+    radial = np.cos(theta)[j, None] * frame[:, :, 1] + np.sin(theta)[j, None] * frame[:, :, 2]
     k = grid.cap_rings
     start, end = ring < k, ring >= k + grid.sections
-    level = np.where(start, k - ring, ring - k - grid.sections + 1)  # 1..k from the cylinder, k+1 at a pole
-    alpha = np.where(start | end, 0.5 * np.pi * (1.0 - level / (k + 1)), 0.5 * np.pi)
+    level = np.where(start, k - ring, np.clip(ring - k - grid.sections + 1, 0, k + 1))  # 1..k, k+1 at a pole
     outward = np.where(start[:, None], -frame[:, :, 0], frame[:, :, 0])
-    cap = np.cos(alpha)[:, None] * outward + np.sin(alpha)[:, None] * radial
+    cap = np.cos(alpha)[level, None] * outward + np.sin(alpha)[level, None] * radial
     directions = np.where((start | end)[:, None], cap, radial)
     return points[section], directions
 
