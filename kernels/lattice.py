@@ -111,6 +111,7 @@ def lattice_ray_hits(
     block_size: int,
     block_lower: wp.array(dtype=wp.vec3d),
     block_upper: wp.array(dtype=wp.vec3d),
+    inverse_square_lengths: wp.array(dtype=wp.float64),
     frames: wp.array(dtype=wp.mat33d),
     vertices: wp.array(dtype=wp.vec3d),
     triangles: wp.array(dtype=wp.vec3i),
@@ -148,7 +149,7 @@ def lattice_ray_hits(
         foot = feet[i]
         coordinate = coordinates[i]
     else:
-        found = polyline_foot(p, polyline, block_size, block_lower, block_upper)
+        found = polyline_foot(p, polyline, block_size, block_lower, block_upper, inverse_square_lengths)
         foot = wp.vec3d(found[0], found[1], found[2])
         coordinate = found[3]
     out_foot[i] = foot

@@ -22,12 +22,6 @@ def closest_faces(
 
 
 @wp.func
-def segment_parameter(p: wp.vec3d, a: wp.vec3d, b: wp.vec3d):
-    ab = b - a
-    return wp.clamp(wp.dot(p - a, ab) / wp.dot(ab, ab), wp.float64(0.0), wp.float64(1.0))
-
-
-@wp.func
 def box_distance_squared(p: wp.vec3d, lower: wp.vec3d, upper: wp.vec3d):
     zero = wp.float64(0.0)
     d = wp.vec3d(wp.max(wp.max(lower[0] - p[0], p[0] - upper[0]), zero),
@@ -43,42 +37,41 @@ def polyline_foot(
     block_size: int,
     block_lower: wp.array(dtype=wp.vec3d),
     block_upper: wp.array(dtype=wp.vec3d),
+    inverse_square_lengths: wp.array(dtype=wp.float64),
 ):
     """``(x, y, z, coordinate)``: the closest point on the polyline to p (the first segment
     wins ties) and its coordinate along the polyline, ``s + u`` on segment s at parameter u.
 
-    Segments come in blocks of ``block_size`` with bounding boxes: the block whose box is
-    nearest is scanned first, then a block only when its box could hold a closer point
-    than the best found so far.
+    Segments come in blocks of ``block_size`` with bounding boxes. The block under p's
+    projection on the chord from the first point to the last is scanned first (the right
+    one on a straight axis), then a block only when its box could hold a closer point than
+    the best found so far; the result does not depend on that order.
+    ``inverse_square_lengths[s]`` is ``1 / |segment s|²``.
     """
     segments = polyline.shape[0] - 1
     blocks = block_lower.shape[0]
-    start_block = int(0)
-    nearest = wp.float64(1.0e300)
-    for k in range(blocks):
-        d = box_distance_squared(p, block_lower[k], block_upper[k])
-        if d < nearest:
-            nearest = d
-            start_block = k
+    chord = polyline[segments] - polyline[0]
+    along = wp.dot(p - polyline[0], chord) / wp.max(wp.dot(chord, chord), wp.float64(1.0e-300))
+    start_block = wp.clamp(int(along * wp.float64(segments)) / block_size, 0, blocks - 1)
     best = wp.float64(1.0e300)
     best_segment = int(0)
     best_u = wp.float64(0.0)
     foot = polyline[0]
-    for pass_ in range(2):
-        for k in range(blocks):
-            if (pass_ == 0 and k != start_block) or (pass_ == 1 and k == start_block):
-                continue
-            if box_distance_squared(p, block_lower[k], block_upper[k]) > best:
-                continue
-            for s in range(k * block_size, wp.min((k + 1) * block_size, segments)):
-                u = segment_parameter(p, polyline[s], polyline[s + 1])
-                q = polyline[s] + u * (polyline[s + 1] - polyline[s])
-                d = wp.dot(p - q, p - q)
-                if d < best or (d == best and s < best_segment):
-                    best = d
-                    best_segment = s
-                    best_u = u
-                    foot = q
+    for step in range(blocks):
+        k = (start_block + step) % blocks
+        if step > 0 and box_distance_squared(p, block_lower[k], block_upper[k]) > best:
+            continue
+        for s in range(k * block_size, wp.min((k + 1) * block_size, segments)):
+            a = polyline[s]
+            ab = polyline[s + 1] - a
+            u = wp.clamp(wp.dot(p - a, ab) * inverse_square_lengths[s], wp.float64(0.0), wp.float64(1.0))
+            q = a + u * ab
+            d = wp.dot(p - q, p - q)
+            if d < best or (d == best and s < best_segment):
+                best = d
+                best_segment = s
+                best_u = u
+                foot = q
     return wp.vec4d(foot[0], foot[1], foot[2], wp.float64(best_segment) + best_u)
 
 
@@ -89,12 +82,13 @@ def closest_on_polyline(
     block_size: int,
     block_lower: wp.array(dtype=wp.vec3d),
     block_upper: wp.array(dtype=wp.vec3d),
+    inverse_square_lengths: wp.array(dtype=wp.float64),
     out_foot: wp.array(dtype=wp.vec3d),
     out_coordinate: wp.array(dtype=wp.float64),
 ):
     """Closest point on the polyline to each point and its coordinate along it (see
     :func:`polyline_foot`)."""
     i = wp.tid()
-    foot = polyline_foot(points[i], polyline, block_size, block_lower, block_upper)
+    foot = polyline_foot(points[i], polyline, block_size, block_lower, block_upper, inverse_square_lengths)
     out_foot[i] = wp.vec3d(foot[0], foot[1], foot[2])
     out_coordinate[i] = foot[3]

@@ -241,7 +241,7 @@ AXIS_BLOCK = 16
 
 def polyline_blocks(points, device):
     """A polyline ``(n, 3)`` on the device for :func:`kernels.proximity.polyline_foot`:
-    ``(points, block size, block lower corners, block upper corners)``."""
+    ``(points, block size, block lower corners, block upper corners, 1 / |segment|²)``."""
     points = np.ascontiguousarray(points, dtype=np.float64)
     segments = len(points) - 1
     blocks = -(-segments // AXIS_BLOCK)
@@ -249,8 +249,11 @@ def polyline_blocks(points, device):
     last = np.minimum(first + AXIS_BLOCK, segments)  # index of each block's last point
     lower = np.array([points[a:b + 1].min(axis=0) for a, b in zip(first, last)])
     upper = np.array([points[a:b + 1].max(axis=0) for a, b in zip(first, last)])
+    step = np.diff(points, axis=0)
+    inverse = 1.0 / np.einsum("sd,sd->s", step, step)  # an Axis has no zero-length segment
     return [wp.array(points, dtype=wp.vec3d, device=device), AXIS_BLOCK,
-            wp.array(lower, dtype=wp.vec3d, device=device), wp.array(upper, dtype=wp.vec3d, device=device)]
+            wp.array(lower, dtype=wp.vec3d, device=device), wp.array(upper, dtype=wp.vec3d, device=device),
+            wp.array(inverse, dtype=wp.float64, device=device)]
 
 
 def closest_on_polyline(p, points, device=None, coordinate=False):
