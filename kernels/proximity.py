@@ -52,7 +52,8 @@ def polyline_foot(
     blocks = block_lower.shape[0]
     chord = polyline[segments] - polyline[0]
     along = wp.dot(p - polyline[0], chord) / wp.max(wp.dot(chord, chord), wp.float64(1.0e-300))
-    start_block = wp.clamp(int(along * wp.float64(segments)) / block_size, 0, blocks - 1)
+    along = wp.clamp(along, wp.float64(0.0), wp.float64(1.0))  # before it becomes an int
+    start_block = wp.min(int(along * wp.float64(segments)) / block_size, blocks - 1)
     best = wp.float64(1.0e300)
     best_segment = int(0)
     best_u = wp.float64(0.0)
