@@ -43,7 +43,7 @@ def ray_triangle(origin: wp.vec3d, direction: wp.vec3d, a: wp.vec3d, b: wp.vec3d
 
 
 @wp.func
-def test_triangle(f: int, triangles: wp.array(dtype=wp.vec3i), vertices: wp.array(dtype=wp.vec3d),
+def nearer_hit(f: int, triangles: wp.array(dtype=wp.vec3i), vertices: wp.array(dtype=wp.vec3d),
                   origin: wp.vec3d, direction: wp.vec3d, offset: wp.float64, best: wp.vec3d):
     """``best`` (t, u, v) replaced by triangle f's hit where that is nearer and past ``offset``."""
     tri = triangles[f]
@@ -176,7 +176,7 @@ def lattice_ray_hits(
             j = ((angle + dj) % angles + angles) % angles
             for half in range(2):
                 f = 2 * (r * angles + j) + half
-                hit = test_triangle(f, triangles, vertices, foot, direction, offset, best)
+                hit = nearer_hit(f, triangles, vertices, foot, direction, offset, best)
                 if hit[0] < best[0]:
                     best = hit
                     face = f
@@ -187,7 +187,7 @@ def lattice_ray_hits(
         if near:
             for j in range(angles):
                 f = 2 * quads + pole * angles + j
-                hit = test_triangle(f, triangles, vertices, foot, direction, offset, best)
+                hit = nearer_hit(f, triangles, vertices, foot, direction, offset, best)
                 if hit[0] < best[0]:
                     best = hit
                     face = f
