@@ -12,8 +12,10 @@ axis and grid:
   half-lines, then ``RayMeshIntersector.intersects_location(..., multiple_hits=False)``
   with the intersector's scene built beforehand.
 
-Each pair of compared calls is timed in turn (Warp, embree, Warp, ...) and the best of
-each kept, so a slow spell of the machine falls on both. Both BVH builds are timed separately (``SurfaceBVH(vertices, faces)`` against creating the
+Each side is timed in its own run of repeats, not in turn with the other: an embree call
+leaves the allocator and caches in a state that slows the Warp call after it (measured:
+up to 1.8x on the 1280-face mesh at 256 x 512), which would charge one library for the
+other. Both BVH builds are timed separately (``SurfaceBVH(vertices, faces)`` against creating the
 intersector and committing its scene with one ray). Two more columns time the bare
 traversal on the prebuilt half-lines, triangle indices only: ``warp cast``
 (``SurfaceBVH.cast``) and ``embree first`` (``intersects_first``); set against the full
@@ -99,14 +101,14 @@ def run_mesh(subdivisions, grids, repeat, device):
     records = []
     for sections, angles in grids:
         grid = grid_for(sections, angles)
-        warp, embree = common.measure_interleaved(
-            [lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh),
-             lambda: embree_first_hits(intersector, axis, grid)], repeat, device=device)
+        warp = common.measure(
+            lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh), repeat, device=device
+        )
         sampling = warp["result"]
+        embree = common.measure(lambda: embree_first_hits(intersector, axis, grid), repeat)
         origins, directions = half_lines(sampling.axis_points, sampling.axis_frames, grid)
-        cast, first = common.measure_interleaved(
-            [lambda: bvh.cast(origins, directions), lambda: intersector.intersects_first(origins, directions)],
-            repeat, device=device)
+        cast = common.measure(lambda: bvh.cast(origins, directions), repeat, device=device)
+        first = common.measure(lambda: intersector.intersects_first(origins, directions), repeat)
         count = grid.vertex_count
         record = {
             "faces": int(len(mesh.faces)),
