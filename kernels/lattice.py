@@ -131,7 +131,8 @@ def lattice_ray_hits(
 ):
     """Nearest triangle of the sampled mesh met past ``offset`` by the ray from point i's foot
     on the axis through it, among the quads within ``window`` rings and angles of the guess
-    (a pole's whole fan where the window reaches it), -1 for none; the hit's lattice
+    (a pole's whole fan where the window reaches it; with ``window`` 0 only the quad the
+    guess falls in, with a negative one none), -1 for none; the hit's lattice
     coordinates (ρ, θ in angle cells, not wrapped), its corners' interpolated by its
     barycentric weights; and the grid vertex whose zone holds it.
 
@@ -164,13 +165,31 @@ def lattice_ray_hits(
     section = wp.clamp(int(wp.round(coordinate)), 0, sections - 1)
     frame = frames[section]
     rings = sections + 2 * cap_rings
-    ring = int(wp.round(guess_ring(p, foot, coordinate, frame, sections, cap_rings)))
+    ring_at = guess_ring(p, foot, coordinate, frame, sections, cap_rings)
     x = wp.dot(w, wp.vec3d(frame[0, 1], frame[1, 1], frame[2, 1]))
     y = wp.dot(w, wp.vec3d(frame[0, 2], frame[1, 2], frame[2, 2]))
-    angle = int(wp.round(wp.atan2(y, x) * wp.float64(angles) / (wp.float64(2.0) * PI)))
+    cell_at = wp.atan2(y, x) * wp.float64(angles) / (wp.float64(2.0) * PI)
+    ring = int(wp.round(ring_at))
+    angle = int(wp.round(cell_at))
     quads = (rings - 1) * angles
     best = wp.vec3d(wp.float64(1.0e300), wp.float64(0.0), wp.float64(0.0))
     face = int(-1)
+    if window == 0:  # only the quad (or pole triangle) the guess falls in
+        r = int(wp.floor(ring_at))
+        j = (int(wp.floor(cell_at)) % angles + angles) % angles
+        first = 2 * (r * angles + j)
+        count = 2
+        if r < 0:
+            first = 2 * quads + j
+            count = 1
+        if r >= rings - 1:
+            first = 2 * quads + angles + j
+            count = 1
+        for f in range(first, first + count):
+            hit = nearer_hit(f, triangles, vertices, foot, direction, offset, best)
+            if hit[0] < best[0]:
+                best = hit
+                face = f
     for r in range(wp.max(ring - window, 0), wp.min(ring + window, rings - 1)):
         for dj in range(-window, window):
             j = ((angle + dj) % angles + angles) % angles
@@ -184,7 +203,7 @@ def lattice_ray_hits(
         near = ring - window <= 0
         if pole == 1:
             near = ring + window >= rings - 1
-        if near:
+        if near and window > 0:
             for j in range(angles):
                 f = 2 * quads + pole * angles + j
                 hit = nearer_hit(f, triangles, vertices, foot, direction, offset, best)

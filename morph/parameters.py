@@ -38,10 +38,10 @@ from .device import launch_split, resolve
 #: feature lying exactly on a boundary (common on CAD models) is assigned consistently.
 BOUNDARY_BIAS = 1e-9
 #: Half-widths, in rings and angles, of the windows of quads searched around a ray's
-#: guessed cell, tried in turn on the rays the previous one did not settle: the guess from
-#: the axis is within a cell of the sampled mesh's own realisation except near the poles
-#: and where the axis bends.
-LATTICE_WINDOWS = (1, 4)
+#: guessed cell, tried in turn on the rays the previous one did not settle (0: only the
+#: quad the guess falls in): the guess from the axis is within a fraction of a cell of the
+#: sampled mesh's own realisation except near the poles and where the axis bends.
+LATTICE_WINDOWS = (0, 1, 4)
 
 
 @functools.lru_cache(maxsize=8)

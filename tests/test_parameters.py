@@ -86,7 +86,7 @@ def test_grid_vertices_map_to_their_own_cells(parameter_map):
 def test_rays_no_window_settles_are_cast_globally(parameter_map, monkeypatch):
     pmap, _, points = parameter_map
     rho, theta = pmap.locate(points)
-    monkeypatch.setattr(parameters, "LATTICE_WINDOWS", (0,))  # an empty window settles nothing
+    monkeypatch.setattr(parameters, "LATTICE_WINDOWS", (-1,))  # an empty window settles nothing
     rho_global, theta_global = pmap.locate(points)
     np.testing.assert_allclose(rho_global, rho, atol=1e-6)
     away_from_poles = (rho > -0.999) & (rho < pmap.grid.rings - 0.001)
