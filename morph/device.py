@@ -90,7 +90,7 @@ def launch_split(kernel, count, launch_range, device, items_per_unit=1):
     """
     if count <= 0:
         return
-    threads = min(cpu_threads(), count, max(1, count * items_per_unit // MIN_ITEMS_PER_THREAD))
+    threads = min(cpu_threads(), count, max(1, count * max(1, items_per_unit) // MIN_ITEMS_PER_THREAD))
     if device.is_cuda or threads == 1:
         launch_range(0, count)
         return
