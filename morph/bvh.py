@@ -13,7 +13,7 @@ import warp as wp
 from kernels import proximity, raycast
 
 from . import constants
-from .device import launch_split, resolve
+from .device import BVH_QUERY_ITEMS, launch_split, resolve
 
 
 class SurfaceBVH:
@@ -89,7 +89,7 @@ class SurfaceBVH:
             wp.launch(raycast.sample_half_lines, dim=stop - start, inputs=[*inputs, start],
                       outputs=list(out.values()), device=dev)
 
-        launch_split(raycast.sample_half_lines, count, launch_range, dev)
+        launch_split(raycast.sample_half_lines, count, launch_range, dev, items_per_unit=BVH_QUERY_ITEMS)
         result = {name: array.numpy() for name, array in out.items()}
         result["face"] = result["face"].astype(np.int64)
         return result
@@ -113,7 +113,7 @@ class SurfaceBVH:
             wp.launch(raycast.cast_rays, dim=b - a, inputs=[self.mesh.id, starts[a:b], dirs[a:b], self.offset],
                       outputs=[face[a:b]], device=self.device)
 
-        launch_split(raycast.cast_rays, count, launch_range, self.device)
+        launch_split(raycast.cast_rays, count, launch_range, self.device, items_per_unit=BVH_QUERY_ITEMS)
         return face.numpy().astype(np.int64)
 
     def closest_faces(self, points):
@@ -126,7 +126,7 @@ class SurfaceBVH:
             wp.launch(proximity.closest_faces, dim=b - a, inputs=[self.mesh.id, queries[a:b], 1.0e30],
                       outputs=[face[a:b]], device=self.device)
 
-        launch_split(proximity.closest_faces, count, launch_range, self.device)
+        launch_split(proximity.closest_faces, count, launch_range, self.device, items_per_unit=BVH_QUERY_ITEMS)
         return face.numpy().astype(np.int64)
 
     def distances(self, points):

@@ -9,7 +9,7 @@ import warp as wp
 from kernels import intersect
 
 from .api import check_times
-from .device import launch_split, resolve
+from .device import BVH_QUERY_ITEMS, launch_split, resolve
 
 
 @dataclass(frozen=True)
@@ -105,5 +105,5 @@ class SelfIntersections:
             wp.launch(kernel, dim=b - a, inputs=[self.mesh.id, self.mesh.points, self.triangles, a], outputs=[out],
                       device=self.device)
 
-        launch_split(kernel, len(self.faces), launch_range, self.device)
+        launch_split(kernel, len(self.faces), launch_range, self.device, items_per_unit=BVH_QUERY_ITEMS)
         return int(out.numpy().sum())

@@ -14,6 +14,10 @@ wp.config.log_level = wp.LOG_ERROR
 
 #: Below this many items a CPU launch is not split: thread start-up would cost more.
 MIN_ITEMS_PER_THREAD = 8192
+#: Items one BVH query (a ray cast or a closest-point search) stands for in that count: a
+#: query costs about a microsecond, as much as a few dozen element-wise items, so even a
+#: launch of a few thousand queries is worth splitting.
+BVH_QUERY_ITEMS = 32
 
 _threads = {"count": None, "pool": None}
 _lock = threading.Lock()
