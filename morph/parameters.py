@@ -32,7 +32,7 @@ from kernels import lattice, proximity
 
 from . import constants
 from .bvh import SurfaceBVH, barycentric_of, bounding_box, closest_point_barycentric, ray_plane_distance
-from .device import launch_split, resolve
+from .device import BVH_QUERY_ITEMS, launch_split, resolve
 
 #: Points within this many cells of a zone boundary go to the upper zone, so that a
 #: feature lying exactly on a boundary (common on CAD models) is assigned consistently.
@@ -163,7 +163,7 @@ class ParameterMap:
             wp.launch(lattice.lattice_ray_hits, dim=b - a, inputs=[*sliced, int(given), *fixed],
                       outputs=[x[a:b] for x in out], device=dev)
 
-        launch_split(lattice.lattice_ray_hits, count, launch_range, dev, items_per_unit=8 * max(window, 1) ** 2)
+        launch_split(lattice.lattice_ray_hits, count, launch_range, dev, items_per_unit=BVH_QUERY_ITEMS * max(window, 1) ** 2)
         face, at, zone, foot, coordinate = (x.numpy() for x in out)
         return face.astype(np.int64), at, zone.astype(np.int64), foot, coordinate
 
