@@ -163,7 +163,8 @@ class ParameterMap:
             wp.launch(lattice.lattice_ray_hits, dim=b - a, inputs=[*sliced, int(given), *fixed],
                       outputs=[x[a:b] for x in out], device=dev)
 
-        launch_split(lattice.lattice_ray_hits, count, launch_range, dev, items_per_unit=BVH_QUERY_ITEMS * max(window, 1) ** 2)
+        queries = BVH_QUERY_ITEMS * max(window, 1) ** 2  # the work of one point, in items
+        launch_split(lattice.lattice_ray_hits, count, launch_range, dev, items_per_unit=queries)
         face, at, zone, foot, coordinate = (x.numpy() for x in out)
         return face.astype(np.int64), at, zone.astype(np.int64), foot, coordinate
 
