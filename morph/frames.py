@@ -1,7 +1,7 @@
 """Rotation-minimizing frames along a resampled axis (double reflection method).
 
 Wang, Jüttler, Zheng and Liu, "Computation of rotation minimizing frames", ACM TOG 27(1),
-2008. The loop runs over sections, not vertices: it is sequential by nature and short.
+2008. The recurrence runs over sections, not vertices: it is sequential by nature and short.
 """
 
 import numpy as np
@@ -36,6 +36,34 @@ def default_up(tangent):
     return np.eye(3)[int(np.argmin(np.abs(tangent)))]
 
 
+def _reflected_normals(pts, tan, r):
+    """Unit normals ``(n - 1, 3)`` at sections 1..n-1 by double reflection from ``r`` at 0.
+
+    What does not depend on the normal (the reflection vectors and their scales) is computed
+    for every section at once; the normal's own recurrence runs on Python floats, which is
+    several times faster than numpy on 3-vectors. The normal is re-orthogonalised against
+    each tangent so that rounding does not accumulate over sections.
+    """
+    v1 = np.diff(pts, axis=0)
+    k1 = 2.0 / np.einsum("ij,ij->i", v1, v1)
+    t_l = tan[:-1] - (k1 * np.einsum("ij,ij->i", v1, tan[:-1]))[:, None] * v1
+    v2 = tan[1:] - t_l
+    c2 = np.einsum("ij,ij->i", v2, v2)
+    k2 = np.where(c2 <= 1e-30, 0.0, 2.0 / np.where(c2 <= 1e-30, 1.0, c2))  # no second reflection
+    rx, ry, rz = r.tolist()
+    out = []
+    for a, ka, b, kb, t in zip(v1.tolist(), k1.tolist(), v2.tolist(), k2.tolist(), tan[1:].tolist()):
+        s = ka * (a[0] * rx + a[1] * ry + a[2] * rz)
+        rx, ry, rz = rx - s * a[0], ry - s * a[1], rz - s * a[2]
+        s = kb * (b[0] * rx + b[1] * ry + b[2] * rz)
+        rx, ry, rz = rx - s * b[0], ry - s * b[1], rz - s * b[2]
+        s = rx * t[0] + ry * t[1] + rz * t[2]
+        rx, ry, rz = rx - s * t[0], ry - s * t[1], rz - s * t[2]
+        out.append((rx, ry, rz))
+    normals = np.array(out).reshape(-1, 3)
+    return normals / np.linalg.norm(normals, axis=1)[:, None]
+
+
 def rotation_minimizing_frames(points, up=None):
     """Frames ``(n, 3, 3) float64`` along ``points (n, 3)``, tangent in column 0.
 
@@ -58,17 +86,7 @@ def rotation_minimizing_frames(points, up=None):
     r /= np.linalg.norm(r)
     normals = np.empty_like(pts)
     normals[0] = r
-    for i in range(len(pts) - 1):
-        v1 = pts[i + 1] - pts[i]
-        c1 = np.dot(v1, v1)
-        r_l = r - (2.0 / c1) * np.dot(v1, r) * v1
-        t_l = tan[i] - (2.0 / c1) * np.dot(v1, tan[i]) * v1
-        v2 = tan[i + 1] - t_l
-        c2 = np.dot(v2, v2)
-        r = r_l if c2 <= 1e-30 else r_l - (2.0 / c2) * np.dot(v2, r_l) * v2
-        # Re-orthogonalise against the tangent so rounding does not accumulate over sections.
-        r = r - np.dot(r, tan[i + 1]) * tan[i + 1]
-        normals[i + 1] = r / np.linalg.norm(r)
+    normals[1:] = _reflected_normals(pts, tan, r)
     frames = np.empty((len(pts), 3, 3))
     frames[:, :, 0] = tan
     frames[:, :, 1] = normals
