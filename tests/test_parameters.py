@@ -52,24 +52,33 @@ def parameter_map(request):
     return ParameterMap(sampling.vertices, sampling.axis_points, sampling.axis_frames, grid), sampling, points
 
 
+def _same_lattice(pmap, at, at_global):
+    """Whether lattice coordinates agree (θ modulo the seam, and not at a pole, where θ is arbitrary)."""
+    m = pmap.grid.angles
+    cell_gap = np.abs(np.mod(at[:, 1] - at_global[:, 1] + m / 2, m) - m / 2)
+    away_from_poles = (at[:, 0] > -0.999) & (at[:, 0] < pmap.grid.rings - 0.001)
+    return np.all(np.abs(at[:, 0] - at_global[:, 0]) < 1e-6) and np.all(cell_gap[away_from_poles] < 1e-6)
+
+
 def test_window_search_finds_what_a_global_search_finds(parameter_map):
     """The lattice windows settle every ray of these scenes, and their hits' lattice
     coordinates equal those of rays cast against a BVH of the whole sampled mesh (whose
-    float32 test lets a ray through a shared vertex, such as a pole, slip between triangles)."""
+    float32 test lets a ray through a shared vertex, such as a pole, slip between triangles),
+    for the search as a whole and for each window on the rays it settles alone."""
     pmap, _, points = parameter_map
     foot, coordinate = pmap.feet(points)
-    face, at, zone, _, _ = pmap._search_in_window(points, (foot, coordinate), parameters.LATTICE_WINDOWS[-1])
+    face_global, at_global = pmap._cast_globally(points, foot)
+    reached = face_global >= 0
+    assert reached.mean() > 0.99
+    face, at, zone = pmap.search(points)  # the windows in turn, from the guessed quad alone
     assert np.all(face >= 0)
     np.testing.assert_array_equal(zone, pmap._zone_of(at))  # the kernel rounds as the host does
-    face_global, at_global = pmap._cast_globally(points, foot)
-    both = face_global >= 0
-    assert both.mean() > 0.99
-    at, at_global = at[both], at_global[both]
-    m = pmap.grid.angles
-    np.testing.assert_allclose(at[:, 0], at_global[:, 0], atol=1e-6)
-    cell_gap = np.abs(np.mod(at[:, 1] - at_global[:, 1] + m / 2, m) - m / 2)
-    away_from_poles = (at[:, 0] > -0.999) & (at[:, 0] < pmap.grid.rings - 0.001)  # θ is arbitrary at a pole
-    assert cell_gap[away_from_poles].max() < 1e-6
+    assert _same_lattice(pmap, at[reached], at_global[reached])
+    for window in parameters.LATTICE_WINDOWS:
+        face, at, _, _, _ = pmap._search_in_window(points, (foot, coordinate), window)
+        settled = reached & (face >= 0)
+        assert settled.mean() > 0.5
+        assert _same_lattice(pmap, at[settled], at_global[settled])
 
 
 def test_grid_vertices_map_to_their_own_cells(parameter_map):
