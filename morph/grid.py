@@ -142,7 +142,9 @@ class Grid:
     def attachment(self):
         """``(V,) int64`` the section whose frame each vertex is attached to."""
         ring = self.vertex_ring - self.cap_rings
-        return np.clip(ring, 0, self.sections - 1)
+        out = np.clip(ring, 0, self.sections - 1)
+        out.flags.writeable = False  # shared by every sampling on the grid
+        return out
 
     def locate(self, vertex):
         """``(K, 3) int64`` rows ``(sheet, ring, angle)`` for vertex indices, for reports.

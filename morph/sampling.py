@@ -47,9 +47,10 @@ class Sampling:
     Attributes
     ----------
     vertices : (V, 3) float64, the sampling vertices (first hit of each half-line)
-    faces : (F, 3) int64, triangles, counter-clockwise seen from outside
+    faces : (F, 3) int64, triangles, counter-clockwise seen from outside (read-only where it
+        is the grid's own net, shared by every sampling on the grid)
     local : (V, 3) float64, ``R_f^T (p - γ_f)``, coordinates in the attached frame
-    attachment : (V,) int64, the section f each vertex is attached to
+    attachment : (V,) int64, the section f each vertex is attached to (read-only, the grid's)
     face_index : (V,) int64, the input triangle each half-line hit
     barycentric : (V, 3) float64, the hit's weights on that triangle's corners
     distance : (V,) float64, distance from the half-line's origin to its vertex
@@ -177,9 +178,9 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None, on_
         _fill_misses(hits, missed, points, frames, grid)
     plain = Sampling(
         vertices=hits["vertices"],
-        faces=np.array(grid.faces),
+        faces=grid.faces,  # read-only arrays shared with the grid, not copied per sampling
         local=hits["local"],
-        attachment=np.array(grid.attachment),
+        attachment=grid.attachment,
         face_index=hits["face"],
         barycentric=hits["barycentric"],
         distance=hits["distance"],
