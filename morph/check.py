@@ -9,6 +9,7 @@ import warp as wp
 from kernels import intersect
 
 from .api import check_times
+from .bvh import bounding_box
 from .device import BVH_QUERY_ITEMS, launch_split, resolve
 
 
@@ -92,7 +93,7 @@ class SelfIntersections:
     def count(self, vertices):
         """Pairs of triangles sharing no vertex that cross, at ``vertices (V, 3)``."""
         if self.mesh is None:
-            self.centre = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+            self.centre = 0.5 * np.add(*bounding_box(vertices))
             points = wp.array((vertices - self.centre).astype(np.float32), dtype=wp.vec3, device=self.device)
             self.mesh = wp.Mesh(points=points, indices=wp.array(self.faces.ravel(), dtype=wp.int32, device=self.device))
         else:
