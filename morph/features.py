@@ -64,12 +64,20 @@ def join_chains(edges):
     edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     if len(edges) == 0:
         return []
-    degree = np.bincount(edges.ravel())
-    incident = {}
-    for e, (a, b) in enumerate(edges.tolist()):
-        incident.setdefault(a, []).append(e)
-        incident.setdefault(b, []).append(e)
-    used = np.zeros(len(edges), dtype=bool)
+    flat = edges.ravel()
+    degree = np.bincount(flat)
+    # Each vertex's incident edges, in edge order: slots offsets[v] .. offsets[v + 1] of `incident`.
+    order = np.argsort(flat, kind="stable")
+    incident = order // 2
+    offsets = np.concatenate([[0], np.cumsum(degree)])
+    # At a vertex of degree 2, the other edge through it: other[2 e + side] for edge e's end `side`.
+    slot = np.empty(len(flat), dtype=np.int64)
+    slot[order] = np.arange(len(flat))
+    through = np.where(degree[flat] == 2, 2 * offsets[flat] + 1 - slot, slot)
+    other = incident[through].tolist()
+    # The walk is sequential; on flat Python lists (no list per edge for the garbage collector
+    # to scan) it runs many times faster than on numpy scalars.
+    ends, degree, used = flat.tolist(), degree.tolist(), [False] * len(edges)
     chains = []
 
     def walk(start, e):
@@ -77,27 +85,26 @@ def join_chains(edges):
         vertex = start
         while True:
             used[e] = True
-            a, b = edges[e]
-            vertex = b if a == vertex else a
+            side = 1 if ends[2 * e] == vertex else 0
+            vertex = ends[2 * e + side]
             chain.append(vertex)
             if degree[vertex] != 2 or vertex == start:
                 return chain
-            e = next((f for f in incident[vertex] if not used[f]), None)
-            if e is None:
+            e = other[2 * e + side]
+            if used[e]:
                 return chain
 
     # Open chains from their ends (and from junctions), in the order of the edges given.
-    for e in range(len(edges)):
-        if used[e]:
-            continue
-        a, b = edges[e]
-        if degree[a] != 2 or degree[b] != 2:
-            start = a if degree[a] != 2 else b
-            chains.append(np.array(walk(start, e), dtype=np.int64))
-    for e in range(len(edges)):
+    for e in range(len(used)):
+        a, b = ends[2 * e], ends[2 * e + 1]
+        if not used[e] and (degree[a] != 2 or degree[b] != 2):
+            chains.append(np.array(walk(a if degree[a] != 2 else b, e), dtype=np.int64))
+    # What is left are loops of degree-2 vertices: each from its lowest vertex, along the
+    # first edge there.
+    for e in range(len(used)):
         if not used[e]:
-            start = int(min(edges[e]))
-            first = min(f for f in incident[start] if not used[f])
+            start = min(ends[2 * e], ends[2 * e + 1])
+            first = min(f for f in incident[offsets[start]:offsets[start + 1]].tolist() if not used[f])
             chains.append(np.array(walk(start, first), dtype=np.int64))
     return chains
 
@@ -129,7 +136,9 @@ def detect_features(mesh, angle=constants.SHARP_ANGLE, defect=constants.CONIC_DE
     edges, edge_faces = edges[order], mesh.face_adjacency[sharp][order].astype(np.int64)
     degree = np.bincount(edges.ravel(), minlength=len(mesh.vertices))
     corners = (degree > 0) & (degree != 2)
-    apices = (degree == 0) & (mesh.vertex_defects > defect) & _interior_vertices(mesh)
+    apices = (degree == 0) & (mesh.vertex_defects > defect)
+    if np.any(apices):  # only then is it worth finding the boundary, whose vertices have no defect to speak of
+        apices &= _interior_vertices(mesh)
     points = np.asarray(mesh.vertices, dtype=np.float64)
     chains = join_chains(edges)
     lengths = [np.linalg.norm(np.diff(points[c], axis=0), axis=1).sum() for c in chains]

@@ -90,3 +90,22 @@ def test_features_given_by_hand_keep_their_order_and_are_checked(cube):
         Features.from_lists(cube, sharp_edges=[[0, 99]])
     with pytest.raises(InputError, match="itself"):
         Features.from_lists(cube, sharp_edges=[[2, 2]])
+
+
+def test_join_chains_uses_every_edge_once_and_breaks_only_where_edges_do_not_pair():
+    rng = np.random.default_rng(2)
+    for _ in range(30):
+        n = int(rng.integers(4, 40))
+        edges = rng.integers(0, n, size=(int(rng.integers(1, 3 * n)), 2))
+        edges = np.unique(np.sort(edges[edges[:, 0] != edges[:, 1]], axis=1), axis=0)
+        if len(edges) == 0:
+            continue
+        rng.shuffle(edges)
+        degree = np.bincount(edges.ravel(), minlength=n)
+        chains = join_chains(edges)
+        steps = np.concatenate([np.sort(np.stack([c[:-1], c[1:]], axis=1), axis=1) for c in chains])
+        assert sorted(map(tuple, steps.tolist())) == sorted(map(tuple, edges.tolist()))  # each edge once
+        for c in chains:
+            closed = c[0] == c[-1]
+            assert np.all(degree[c[1:-1]] == 2)  # a chain passes only through vertices of degree 2
+            assert closed or (degree[c[0]] != 2 and degree[c[-1]] != 2)
