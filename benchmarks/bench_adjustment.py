@@ -102,7 +102,7 @@ def run_case(name, mesh, axis, grid, repeat, device):
 
 
 def parse_args(argv):
-    parser = common.base_parser(__doc__, "only the smallest mesh and grid (a few seconds)", repeat=3)
+    parser = common.base_parser(__doc__, "only the smallest mesh and grid (a few seconds)", repeat=7)
     return parser.parse_args(argv)
 
 
