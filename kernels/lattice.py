@@ -44,12 +44,13 @@ def ray_triangle(origin: wp.vec3d, direction: wp.vec3d, a: wp.vec3d, b: wp.vec3d
 
 @wp.func
 def nearer_hit(f: int, triangles: wp.array(dtype=wp.vec3i), vertices: wp.array(dtype=wp.vec3d),
-                  origin: wp.vec3d, direction: wp.vec3d, offset: wp.float64, best: wp.vec3d):
-    """``best`` (t, u, v) replaced by triangle f's hit where that is nearer and past ``offset``."""
+               origin: wp.vec3d, direction: wp.vec3d, offset: wp.float64, best: wp.vec4d):
+    """``best`` ``(t, u, v, face)`` replaced by triangle f's hit where that is nearer and past
+    ``offset`` (the face index is exact in a float64)."""
     tri = triangles[f]
     hit = ray_triangle(origin, direction, vertices[tri[0]], vertices[tri[1]], vertices[tri[2]])
     if hit[0] > offset and hit[0] < best[0]:
-        return hit
+        return wp.vec4d(hit[0], hit[1], hit[2], wp.float64(f))
     return best
 
 
@@ -172,8 +173,7 @@ def lattice_ray_hits(
     ring = int(wp.round(ring_at))
     angle = int(wp.round(cell_at))
     quads = (rings - 1) * angles
-    best = wp.vec3d(wp.float64(1.0e300), wp.float64(0.0), wp.float64(0.0))
-    face = int(-1)
+    best = wp.vec4d(wp.float64(1.0e300), wp.float64(0.0), wp.float64(0.0), wp.float64(-1.0))
     if window == 0:  # only the quad (or pole triangle) the guess falls in
         r = int(wp.floor(ring_at))
         j = (int(wp.floor(cell_at)) % angles + angles) % angles
@@ -186,19 +186,13 @@ def lattice_ray_hits(
             first = 2 * quads + angles + j
             count = 1
         for f in range(first, first + count):
-            hit = nearer_hit(f, triangles, vertices, foot, direction, offset, best)
-            if hit[0] < best[0]:
-                best = hit
-                face = f
+            best = nearer_hit(f, triangles, vertices, foot, direction, offset, best)
     for r in range(wp.max(ring - window, 0), wp.min(ring + window, rings - 1)):
         for dj in range(-window, window):
             j = ((angle + dj) % angles + angles) % angles
             for half in range(2):
                 f = 2 * (r * angles + j) + half
-                hit = nearer_hit(f, triangles, vertices, foot, direction, offset, best)
-                if hit[0] < best[0]:
-                    best = hit
-                    face = f
+                best = nearer_hit(f, triangles, vertices, foot, direction, offset, best)
     for pole in range(2):
         near = ring - window <= 0
         if pole == 1:
@@ -206,10 +200,8 @@ def lattice_ray_hits(
         if near and window > 0:
             for j in range(angles):
                 f = 2 * quads + pole * angles + j
-                hit = nearer_hit(f, triangles, vertices, foot, direction, offset, best)
-                if hit[0] < best[0]:
-                    best = hit
-                    face = f
+                best = nearer_hit(f, triangles, vertices, foot, direction, offset, best)
+    face = int(best[3])
     if face < 0:
         return
     weights = clipped_weights(best[1], best[2])

@@ -166,8 +166,3 @@ class Grid:
         theta = 2.0 * np.pi * np.arange(self.angles) / self.angles
         alpha = 0.5 * np.pi * (1.0 - np.arange(self.cap_rings + 2) / (self.cap_rings + 1))
         return theta, alpha
-
-    def cap_polar_angles(self):
-        """``(k,) float64`` polar angles ``α_l = (π/2)(1 - l/(k+1))``, l = 1..k, from the outward direction."""
-        l = np.arange(1, self.cap_rings + 1)
-        return 0.5 * np.pi * (1.0 - l / (self.cap_rings + 1))
