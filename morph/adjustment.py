@@ -25,6 +25,9 @@ from .sampling import half_lines
 
 #: Initial samples per zone width along a sharp edge, before refinement.
 SAMPLES_PER_CELL = 4
+#: Segments at most this many cells long whose ends' zones are one or side neighbours get
+#: no inner samples (see :func:`_initial_samples`).
+DIRECT_CELLS = 1.0
 #: Refinement rounds: each halves the gaps between samples in non-neighbouring zones.
 REFINE_ROUNDS = 24
 #: A diagonal step is refined until its gap is this small (segment parameter), to tell a
@@ -109,12 +112,21 @@ def _locate_chain_points(pmap, points, ia, ib):
     return rho, theta, zone
 
 
-def _initial_samples(grid, rho_a, th_a, rho_b, th_b):
+def _initial_samples(grid, rho_a, th_a, rho_b, th_b, kind):
     """Segment index and parameter of initial samples, by each segment's extent in cells
-    (from its ends' lattice coordinates); the first and last samples are at t = 0 and 1."""
+    (from its ends' lattice coordinates); the first and last samples are at t = 0 and 1.
+
+    ``kind (S,)`` is how the zones of each segment's ends neighbour (:func:`neighbours`).
+    A segment within one cell whose ends share a zone or lie in two side-neighbour zones
+    gets no inner samples: zones are lattice squares, one or two of them side by side make
+    a convex region, and the segment's short, nearly straight image stays in it, so inner
+    samples would only lengthen its ends' runs. Finely tessellated edges are made of such
+    segments, so this spares most of the searches on them.
+    """
     dth = np.abs(np.angle(np.exp(1j * (th_b - th_a)))) * grid.angles / (2 * np.pi)
     cells = np.abs(rho_b - rho_a) + dth
     count = np.clip(np.ceil(cells * SAMPLES_PER_CELL).astype(np.int64) + 1, 2, 4096)
+    count[(cells <= DIRECT_CELLS) & (kind <= 1)] = 2
     seg = np.repeat(np.arange(len(rho_a)), count)
     first = np.cumsum(count) - count
     t = (np.arange(len(seg)) - first[seg]) / (count[seg] - 1)
@@ -235,7 +247,8 @@ def chain_claims(pmap, features, axis, segments=None):
     if len(a) == 0:
         return empty, np.zeros((0, 3)), empty, empty, np.zeros(0)
     rho, theta, end_zone = _locate_chain_points(pmap, features.points, ia, ib)
-    seg, t = _initial_samples(g, rho[ia], theta[ia], rho[ib], theta[ib])
+    kind = neighbours(g, end_zone[ia], end_zone[ib])
+    seg, t = _initial_samples(g, rho[ia], theta[ia], rho[ib], theta[ib], kind)
     seg, t, zone = _refine(pmap, a, b, seg, t, end_zone[ia], end_zone[ib])
     item = chain[seg]
     # Runs of consecutive samples of one chain in one zone.

@@ -175,3 +175,35 @@ def test_nearest_point_on_a_segment_beats_a_dense_scan(cylinder):
     scan = np.linspace(0.0, 1.0, 2001)
     dense = np.stack([_half_line_metric(a + (lo + s * (hi - lo))[:, None] * (b - a), half_line) for s in scan])
     assert np.all(found <= dense.min(axis=0) + 1e-12)
+
+
+@pytest.mark.parametrize("name, axis, grid", [("gear", None, Grid(40, 96, 10)),
+                                              ("box curved", arc(3.0, -0.5, 0.5), Grid(12, 32, 4))])
+def test_short_segments_need_no_inner_samples(monkeypatch, name, axis, grid):
+    """Sharp edges tessellated finer than the grid: leaving out the inner samples of short
+    segments whose ends' zones are one or side neighbours changes nothing (same vertices,
+    diagonals and owners as sampling every segment densely), and does leave most out."""
+    import morph.adjustment as adjustment
+
+    if name == "gear":
+        angle = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
+        r = np.where(np.arange(24) % 2 == 0, 1.0, 0.85)
+        profile = np.stack([r * np.cos(angle), r * np.sin(angle)], axis=1)
+        curve = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]])
+        shape = shapes.generalized_cylinder(curve, profile, samples=120, caps="flat")
+        mesh, axis = shape.mesh, shape.axis
+    else:
+        mesh = trimesh.creation.box((2, 2, 2)).subdivide_to_size(0.06)
+    features = detect_features(mesh)
+    calls = []
+    real = adjustment._initial_samples
+    monkeypatch.setattr(adjustment, "_initial_samples", lambda *a: calls.append(real(*a)) or calls[-1])
+    fast = morph.sample(mesh, axis, grid, features=features)
+    monkeypatch.setattr(adjustment, "DIRECT_CELLS", -1.0)
+    dense = morph.sample(mesh, axis, grid, features=features)
+    (_, t_fast), (_, t_dense) = calls
+    inner = lambda t: np.count_nonzero((t > 0.0) & (t < 1.0))  # noqa: E731
+    assert inner(t_fast) < 0.5 * inner(t_dense)
+    np.testing.assert_array_equal(fast.vertices, dense.vertices)
+    np.testing.assert_array_equal(fast.diagonals, dense.diagonals)
+    np.testing.assert_array_equal(fast.moved, dense.moved)
