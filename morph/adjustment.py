@@ -90,13 +90,15 @@ def _half_lines_of(axis, grid, vertex):
 def _chain_segments(features):
     """Segments of all chains in order: ``a, b (S, 3)``, ``chain (S,)``, and the indices of
     their ends into ``features.points``, ``ia, ib (S,)``."""
-    starts = [c[:-1] for c in features.chains]
-    ends = [c[1:] for c in features.chains]
-    if not starts:
+    lengths = np.array([len(c) for c in features.chains], dtype=np.int64)
+    if not len(lengths):
         empty = np.zeros(0, np.int64)
         return np.zeros((0, 3)), np.zeros((0, 3)), empty, empty, empty
-    chain = np.concatenate([np.full(len(s), i) for i, s in enumerate(starts)]).astype(np.int64)
-    ia, ib = np.concatenate(starts).astype(np.int64), np.concatenate(ends).astype(np.int64)
+    joined = np.concatenate(features.chains).astype(np.int64)
+    last = (np.cumsum(lengths) - 1)[lengths > 0]  # each chain's last vertex starts no segment
+    starts = np.delete(np.arange(len(joined)), last)
+    chain = np.repeat(np.arange(len(lengths)), np.maximum(lengths - 1, 0))
+    ia, ib = joined[starts], joined[starts + 1]
     return features.points[ia], features.points[ib], chain, ia, ib
 
 
@@ -272,7 +274,10 @@ def chain_claims(pmap, features, axis, segments=None):
     has_end = np.zeros(len(first), dtype=bool)
     if len(ends):
         p_end = np.where((t[ends] == 0.0)[:, None], a[seg[ends]], b[seg[ends]])
-        score = _half_line_metric(p_end, _half_lines_of(axis, g, zone[ends]))
+        # Only runs holding several ends need their ends scored; a lone end wins at score 0.
+        several = np.bincount(run[ends], minlength=len(first))[run[ends]] > 1
+        score = np.zeros(len(ends))
+        score[several] = _half_line_metric(p_end[several], _half_lines_of(axis, g, zone[ends[several]]))
         # Ends come in sample order, so their runs do too: the first least score of each run.
         group = np.flatnonzero(np.diff(run[ends], prepend=-1))
         least = np.repeat(np.minimum.reduceat(score, group), np.diff(np.append(group, len(ends))))
