@@ -43,11 +43,75 @@ def ray_triangle(origin: wp.vec3d, direction: wp.vec3d, a: wp.vec3d, b: wp.vec3d
 
 
 @wp.func
-def nearer_hit(f: int, triangles: wp.array(dtype=wp.vec3i), vertices: wp.array(dtype=wp.vec3d),
+def net_vertex(r: int, j: int, angles: int):
+    """Grid vertex at ring r and angle j (taken modulo ``angles``)."""
+    return 1 + r * angles + j % angles
+
+
+@wp.func
+def net_triangle(f: int, rings: int, angles: int):
+    """Corners of triangle f of the grid's face net (``Grid.faces``): quad ``q = r m + j``
+    owns ``2q = ((r,j), (r,j+1), (r+1,j+1))`` and ``2q + 1 = ((r,j), (r+1,j+1), (r+1,j))``,
+    then come the start pole's fan ``(pole, (0,j+1), (0,j))`` and the end pole's
+    ``((last,j), (last,j+1), pole)``. Computed, not read: the net is the same for every grid."""
+    quads = (rings - 1) * angles
+    if f >= 2 * quads + angles:
+        j = f - 2 * quads - angles
+        return wp.vec3i(net_vertex(rings - 1, j, angles), net_vertex(rings - 1, j + 1, angles), rings * angles + 1)
+    if f >= 2 * quads:
+        j = f - 2 * quads
+        return wp.vec3i(0, net_vertex(0, j + 1, angles), net_vertex(0, j, angles))
+    q = f / 2
+    r = q / angles
+    j = q - r * angles
+    if f % 2 == 0:
+        return wp.vec3i(net_vertex(r, j, angles), net_vertex(r, j + 1, angles), net_vertex(r + 1, j + 1, angles))
+    return wp.vec3i(net_vertex(r, j, angles), net_vertex(r + 1, j + 1, angles), net_vertex(r + 1, j, angles))
+
+
+@wp.func
+def net_lattice(f: int, weights: wp.vec3d, rings: int, angles: int):
+    """Lattice coordinates ``(ρ, θ in angle cells)`` of the point with barycentric
+    ``weights`` on triangle f of the net: its corners' rings and angles interpolated, θ
+    unwrapped across the seam (angle m, not 0) and a pole at the mean angle of its
+    triangle's other corners (:func:`morph.parameters.corner_lattice`)."""
+    quads = (rings - 1) * angles
+    ring = wp.vec3d()
+    cell = wp.vec3d()
+    if f >= 2 * quads:
+        pole = 0
+        if f >= 2 * quads + angles:
+            pole = 1
+        j = wp.float64(f - 2 * quads - pole * angles)
+        mid = j + wp.float64(0.5)
+        if pole == 0:
+            ring = wp.vec3d(wp.float64(-1.0), wp.float64(0.0), wp.float64(0.0))
+            cell = wp.vec3d(mid, j + wp.float64(1.0), j)
+        else:
+            last = wp.float64(rings - 1)
+            ring = wp.vec3d(last, last, wp.float64(rings))
+            cell = wp.vec3d(j, j + wp.float64(1.0), mid)
+    else:
+        q = f / 2
+        r = wp.float64(q / angles)
+        j = wp.float64(q - (q / angles) * angles)
+        up = r + wp.float64(1.0)
+        next = j + wp.float64(1.0)
+        if f % 2 == 0:
+            ring = wp.vec3d(r, r, up)
+            cell = wp.vec3d(j, next, next)
+        else:
+            ring = wp.vec3d(r, up, up)
+            cell = wp.vec3d(j, next, j)
+    return wp.vec2d(wp.dot(weights, ring), wp.dot(weights, cell))
+
+
+@wp.func
+def nearer_hit(f: int, rings: int, angles: int, vertices: wp.array(dtype=wp.vec3d),
                origin: wp.vec3d, direction: wp.vec3d, offset: wp.float64, best: wp.vec4d):
     """``best`` ``(t, u, v, face)`` replaced by triangle f's hit where that is nearer and past
     ``offset`` (the face index is exact in a float64)."""
-    tri = triangles[f]
+    tri = net_triangle(f, rings, angles)
     hit = ray_triangle(origin, direction, vertices[tri[0]], vertices[tri[1]], vertices[tri[2]])
     if hit[0] > offset and hit[0] < best[0]:
         return wp.vec4d(hit[0], hit[1], hit[2], wp.float64(f))
@@ -115,9 +179,6 @@ def lattice_ray_hits(
     inverse_square_lengths: wp.array(dtype=wp.float64),
     frames: wp.array(dtype=wp.mat33d),
     vertices: wp.array(dtype=wp.vec3d),
-    triangles: wp.array(dtype=wp.vec3i),
-    corner_rings: wp.array(dtype=wp.vec3d),
-    corner_cells: wp.array(dtype=wp.vec3d),
     sections: int,
     angles: int,
     cap_rings: int,
@@ -139,9 +200,8 @@ def lattice_ray_hits(
 
     The foot and its coordinate along the axis are ``feet[i]``, ``coordinates[i]`` where
     ``given_feet`` is 1, else found on ``polyline`` (:func:`kernels.proximity.polyline_foot`);
-    either way they are written out. ``triangles`` is the grid's face net (``Grid.faces``):
-    quad ``q = r m + j`` owns triangles 2q and 2q + 1, then come the start pole's fan and the
-    end pole's. ``corner_rings`` and ``corner_cells`` are each triangle's corners' (ρ, θ cell).
+    either way they are written out. ``vertices`` are those of the grid's face net
+    (:func:`net_triangle`), whose triangles and corner coordinates the kernel computes.
     """
     i = wp.tid()
     p = points[i]
@@ -186,13 +246,13 @@ def lattice_ray_hits(
             first = 2 * quads + angles + j
             count = 1
         for f in range(first, first + count):
-            best = nearer_hit(f, triangles, vertices, foot, direction, offset, best)
+            best = nearer_hit(f, rings, angles, vertices, foot, direction, offset, best)
     for r in range(wp.max(ring - window, 0), wp.min(ring + window, rings - 1)):
         for dj in range(-window, window):
             j = ((angle + dj) % angles + angles) % angles
             for half in range(2):
                 f = 2 * (r * angles + j) + half
-                best = nearer_hit(f, triangles, vertices, foot, direction, offset, best)
+                best = nearer_hit(f, rings, angles, vertices, foot, direction, offset, best)
     for pole in range(2):
         near = ring - window <= 0
         if pole == 1:
@@ -200,13 +260,11 @@ def lattice_ray_hits(
         if near and window > 0:
             for j in range(angles):
                 f = 2 * quads + pole * angles + j
-                best = nearer_hit(f, triangles, vertices, foot, direction, offset, best)
+                best = nearer_hit(f, rings, angles, vertices, foot, direction, offset, best)
     face = int(best[3])
     if face < 0:
         return
-    weights = clipped_weights(best[1], best[2])
-    rho = wp.dot(weights, corner_rings[face])
-    cell = wp.dot(weights, corner_cells[face])
+    at = net_lattice(face, clipped_weights(best[1], best[2]), rings, angles)
     out_face[i] = face
-    out_lattice[i] = wp.vec2d(rho, cell)
-    out_zone[i] = zone_of(rho, cell, rings, angles, bias)
+    out_lattice[i] = at
+    out_zone[i] = zone_of(at[0], at[1], rings, angles, bias)

@@ -63,19 +63,6 @@ def corner_lattice(grid):
     return out
 
 
-@functools.lru_cache(maxsize=8)
-def _net_on_device(grid, device):
-    """The grid's triangles and their corners' ring and angle coordinates as Warp arrays on
-    ``device`` (a name) ``(triangles, corner_rings, corner_cells)``, shared by every map on
-    the grid."""
-    corners = corner_lattice(grid)
-    return (
-        wp.array(grid.faces.astype(np.int32), dtype=wp.vec3i, device=device),
-        wp.array(np.ascontiguousarray(corners[:, :, 0]), dtype=wp.vec3d, device=device),
-        wp.array(np.ascontiguousarray(corners[:, :, 1]), dtype=wp.vec3d, device=device),
-    )
-
-
 class ParameterMap:
     """Maps 3D points to lattice coordinates (ρ, θ) and to the grid vertex whose zone holds them.
 
@@ -102,7 +89,6 @@ class ParameterMap:
         self._lattice = [
             wp.array(np.ascontiguousarray(axis_frames, dtype=np.float64), dtype=wp.mat33d, device=dev),
             wp.array(self.vertices, dtype=wp.vec3d, device=dev),
-            *_net_on_device(grid, dev.alias),
             grid.sections, grid.angles, grid.cap_rings,
         ]
         self._offset = constants.RAY_OFFSET * self.diagonal

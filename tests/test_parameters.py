@@ -2,8 +2,10 @@
 
 import numpy as np
 import pytest
+import warp as wp
 
 import morph
+from kernels import lattice as lattice_kernels
 from morph import Grid, parameters, shapes
 from morph.parameters import ParameterMap, closest_on_polyline
 
@@ -117,3 +119,26 @@ def test_feet_found_in_the_search_kernel_are_the_closest_points(parameter_map):
     expected_foot, expected_coordinate = pmap.feet(points)
     np.testing.assert_array_equal(foot, expected_foot)
     np.testing.assert_array_equal(coordinate, expected_coordinate)
+
+
+@wp.kernel
+def _net_of_every_face(rings: int, angles: int, corners: wp.array(dtype=wp.vec3i),
+                       lattice: wp.array2d(dtype=wp.vec2d)):
+    f = wp.tid()
+    corners[f] = lattice_kernels.net_triangle(f, rings, angles)
+    for c in range(3):
+        weights = wp.vec3d()
+        weights[c] = wp.float64(1.0)
+        lattice[f, c] = lattice_kernels.net_lattice(f, weights, rings, angles)
+
+
+@pytest.mark.parametrize("grid", [Grid(2, 3, 0), Grid(5, 8, 2), Grid(7, 16, 3)])
+def test_the_kernels_net_is_the_grids(grid):
+    """The lattice kernel computes the face net and its corners' lattice coordinates from
+    the face index: they equal ``Grid.faces`` and ``corner_lattice`` on every face."""
+    count = len(grid.faces)
+    corners = wp.empty(count, dtype=wp.vec3i, device="cpu")
+    lattice = wp.empty((count, 3), dtype=wp.vec2d, device="cpu")
+    wp.launch(_net_of_every_face, dim=count, inputs=[grid.rings, grid.angles], outputs=[corners, lattice], device="cpu")
+    np.testing.assert_array_equal(corners.numpy(), grid.faces)
+    np.testing.assert_array_equal(lattice.numpy(), parameters.corner_lattice(grid))
