@@ -36,6 +36,8 @@ CORNER_GAP = 1e-7
 #: Regula falsi iterations for a zone crossing (the zone excess is nearly linear across a
 #: bracket of at most a quarter cell).
 CROSSING_STEPS = 6
+#: Bisection steps that pull a nearest point found a hair outside its zone back inside.
+PULL_STEPS = 8
 
 
 @dataclass
@@ -207,6 +209,27 @@ def _crossings(pmap, a, b, seg, t_out, t_in, zone_in):
     return hi
 
 
+def _pull_inside(pmap, a, b, seg, t, t_in, zone):
+    """``t (K,)`` on segments ``seg``, with those whose points lie outside the zone of
+    ``zone (K,)`` moved towards ``t_in`` (inside) by bisection to the last inside point.
+
+    A nearest point clamped to a crossing can land a hair outside the zone: the crossing
+    search casts its rays from one foot per bracket, the zone test from each point's own.
+    Along the segment the metric only grows away from the clamped point, so the inside
+    point nearest it is the best one left.
+    """
+    t = t.copy()
+    out = np.flatnonzero(pmap.zone(a[seg] + t[:, None] * (b[seg] - a[seg])) != zone)
+    lo, hi = t[out], t_in[out]  # outside, inside
+    s = seg[out]
+    for _ in range(PULL_STEPS if len(out) else 0):
+        mid = 0.5 * (lo + hi)
+        inside = pmap.zone(a[s] + mid[:, None] * (b[s] - a[s])) == zone[out]
+        hi, lo = np.where(inside, mid, hi), np.where(inside, lo, mid)
+    t[out] = hi
+    return t
+
+
 def _nearest_on_segment(a, b, seg, lo, hi, half_line):
     """Where on each segment ``seg``, within ``[lo, hi]``, the half-line metric is least.
 
@@ -297,11 +320,7 @@ def chain_claims(pmap, features, axis, segments=None):
                           np.concatenate([t[f], t[l]]), np.concatenate([run_zone[inner], run_zone[inner]]))
         enter, leave = both[:len(inner)], both[len(inner):]
         best_t = _nearest_on_segment(a, b, s, enter, leave, _half_lines_of(axis, g, run_zone[inner]))
-        candidate = a[s] + best_t[:, None] * (b[s] - a[s])
-        # Keep the point inside the zone: where the search ends a hair outside (at a
-        # boundary), fall back to the run's first sample, which is inside.
-        outside = pmap.zone(candidate) != run_zone[inner]
-        best_t = np.where(outside, t[f], best_t)
+        best_t = _pull_inside(pmap, a, b, s, best_t, t[f], run_zone[inner])
         position[inner] = a[s] + best_t[:, None] * (b[s] - a[s])
         run_seg[inner], run_t[inner] = s, best_t
 

@@ -207,3 +207,36 @@ def test_short_segments_need_no_inner_samples(monkeypatch, name, axis, grid):
     np.testing.assert_array_equal(fast.vertices, dense.vertices)
     np.testing.assert_array_equal(fast.diagonals, dense.diagonals)
     np.testing.assert_array_equal(fast.moved, dense.moved)
+
+
+def test_moved_vertices_stay_in_their_zones(shared_mesh, monkeypatch):
+    """Every vertex moved onto a feature lies in its own deformation zone, also where the
+    nearest point of an edge fell a hair outside it and was pulled back in; a pulled point
+    is at least as near the vertex's half-line as the run's first sample (inside), and
+    nearly always nearer."""
+    import morph.adjustment as adjustment
+    from morph.parameters import ParameterMap
+
+    mesh = trimesh.load(shared_mesh("fandisk.obj"), process=True)
+    grid = Grid(64, 128, 16)
+    pulled = []
+    real = adjustment._pull_inside
+
+    def recording(pmap, a, b, seg, t, t_in, zone):
+        out = real(pmap, a, b, seg, t, t_in, zone)
+        pulled.append((a, b, seg, t_in, out, out != t, zone))
+        return out
+
+    monkeypatch.setattr(adjustment, "_pull_inside", recording)
+    s = morph.sample(mesh, None, grid, features=True)
+    moved = np.flatnonzero(s.moved)
+    pmap = ParameterMap(morph.sample(mesh, None, grid).vertices, s.axis_points, s.axis_frames, grid)
+    np.testing.assert_array_equal(pmap.zone(s.vertices[moved]), moved)
+    (a, b, seg, t_in, t, changed, zone), = pulled
+    assert changed.sum() >= 10  # the case arises on this mesh at this grid
+    half_line = adjustment._half_lines_of((s.axis_points, s.axis_frames), grid, zone[changed])
+    at = lambda u: a[seg[changed]] + u[changed, None] * (b[seg[changed]] - a[seg[changed]])  # noqa: E731
+    pulled_metric = adjustment._half_line_metric(at(t), half_line)
+    first_metric = adjustment._half_line_metric(at(t_in), half_line)
+    assert np.all(pulled_metric <= first_metric + 1e-12)
+    assert np.mean(pulled_metric < first_metric) > 0.9
