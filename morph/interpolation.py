@@ -115,15 +115,19 @@ def interpolate_vertices(axis_points, axis_frames, attachment, local_source, loc
         target = wp.array(result.reshape(frames, count, 3), dtype=wp.vec3d, device=device, copy=False)
     else:
         target = wp.empty((frames, count), dtype=wp.vec3d, device=device)
+    # On the CPU the kernel reads the host arrays in place (copying them would cost about a
+    # tenth of the kernel's own time at 100k vertices), unless it would write over them.
+    inputs = (times, axis_points, axis_frames, local_source, local_target)
+    copy = not device.is_cpu or any(np.may_share_memory(result, x) for x in inputs)
     by_time = [
-        wp.array(times, dtype=wp.float64, device=device),
-        wp.array(np.ascontiguousarray(axis_points, dtype=np.float64), dtype=wp.vec3d, device=device),
-        wp.array(np.ascontiguousarray(axis_frames, dtype=np.float64), dtype=wp.mat33d, device=device),
+        wp.array(times, dtype=wp.float64, device=device, copy=copy),
+        wp.array(np.ascontiguousarray(axis_points, dtype=np.float64), dtype=wp.vec3d, device=device, copy=copy),
+        wp.array(np.ascontiguousarray(axis_frames, dtype=np.float64), dtype=wp.mat33d, device=device, copy=copy),
     ]
     by_vertex = [
-        wp.array(np.asarray(attachment, dtype=np.int32), dtype=wp.int32, device=device),
-        wp.array(np.ascontiguousarray(local_source, dtype=np.float64), dtype=wp.vec3d, device=device),
-        wp.array(np.ascontiguousarray(local_target, dtype=np.float64), dtype=wp.vec3d, device=device),
+        wp.array(np.ascontiguousarray(attachment, dtype=np.int32), dtype=wp.int32, device=device, copy=copy),
+        wp.array(np.ascontiguousarray(local_source, dtype=np.float64), dtype=wp.vec3d, device=device, copy=copy),
+        wp.array(np.ascontiguousarray(local_target, dtype=np.float64), dtype=wp.vec3d, device=device, copy=copy),
     ]
     if device.is_cuda:
         wp.launch(interpolate.interpolate_vertices, dim=(frames, count), inputs=[*by_time, *by_vertex, 0],

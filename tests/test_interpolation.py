@@ -208,3 +208,18 @@ def test_bad_options_are_refused(pair):
         Morph(box, cone, box_axis, cone_axis, anchor="centre")
     with pytest.raises(InputError, match="turn"):
         Morph(box, cone, box_axis, cone_axis, turn="left")
+
+
+def test_a_buffer_over_the_inputs_gets_the_same_values():
+    """The CPU kernel reads its inputs in place; an ``out`` that overlaps them (here one
+    vertex ahead of the source coordinates, so each write lands on a vertex not yet read)
+    still gets what a fresh buffer gets."""
+    rng = np.random.default_rng(3)
+    points, frames, attachment, _, target, _ = _random_batch(rng, 1, 500, 4)
+    memory = rng.normal(size=(501, 3))
+    source = memory[:500]
+    t = np.array([0.3])
+    expected = interpolate_vertices(points, frames, attachment, source.copy(), target, t, device="cpu")
+    overlap = memory[1:].reshape(1, 500, 3)
+    assert interpolate_vertices(points, frames, attachment, source, target, t, device="cpu", out=overlap) is overlap
+    np.testing.assert_array_equal(overlap, expected)
