@@ -7,6 +7,8 @@ float64 on that triangle, so results agree with an exact computation to float64 
 and move exactly with the input under rigid motions.
 """
 
+import functools
+
 import numpy as np
 import warp as wp
 
@@ -50,14 +52,12 @@ class SurfaceBVH:
         ``(mesh, center, points, frames, angle cos/sin, level cos/sin)``, then the lattice
         ``(sections, angles, cap_rings, offset)``."""
         dev = self.device
-        theta, alpha = grid.half_line_angles
         axis = [
             self.mesh.id,
             wp.vec3d(*self.center),
             wp.array(np.ascontiguousarray(points, dtype=np.float64), dtype=wp.vec3d, device=dev),
             wp.array(np.ascontiguousarray(frames, dtype=np.float64), dtype=wp.mat33d, device=dev),
-            wp.array(np.stack([np.cos(theta), np.sin(theta)], axis=1), dtype=wp.vec2d, device=dev),
-            wp.array(np.stack([np.cos(alpha), np.sin(alpha)], axis=1), dtype=wp.vec2d, device=dev),
+            *_angle_tables(grid, dev.alias),
         ]
         return axis, [grid.sections, grid.angles, grid.cap_rings, self.offset]
 
@@ -134,6 +134,15 @@ class SurfaceBVH:
         points = np.asarray(points, dtype=np.float64)
         face = self.closest_faces(points)
         return point_triangle_distance(points, self.vertices[self.faces[face]])
+
+
+@functools.lru_cache(maxsize=8)
+def _angle_tables(grid, device):
+    """``(cos, sin)`` of the grid's angles θ_j and of its cap levels' polar angles α_l, as
+    ``wp.vec2d`` arrays on ``device`` (a name), shared by every sampling on the grid."""
+    theta, alpha = grid.half_line_angles
+    return tuple(wp.array(np.stack([np.cos(a), np.sin(a)], axis=1), dtype=wp.vec2d, device=device)
+                 for a in (theta, alpha))
 
 
 def bounding_box(points):
