@@ -166,6 +166,63 @@ def zone_of(rho: wp.float64, cell: wp.float64, rings: int, angles: int, bias: wp
     return 1 + ring * angles + ((angle % angles) + angles) % angles
 
 
+@wp.func
+def window_hit(p: wp.vec3d, foot: wp.vec3d, coordinate: wp.float64, frames: wp.array(dtype=wp.mat33d),
+               vertices: wp.array(dtype=wp.vec3d), sections: int, angles: int, cap_rings: int, window: int,
+               offset: wp.float64):
+    """``(face, ρ, θ in angle cells)`` of the nearest net triangle met past ``offset`` by the
+    ray from ``foot`` (at ``coordinate`` along the axis) through p, among the quads within
+    ``window`` of the guess (see :func:`lattice_ray_hits`); face -1 for none."""
+    none = wp.vec3d(wp.float64(-1.0), wp.float64(0.0), wp.float64(0.0))
+    w = p - foot
+    if wp.dot(w, w) == wp.float64(0.0):
+        return none
+    direction = wp.normalize(w)
+    section = wp.clamp(int(wp.round(coordinate)), 0, sections - 1)
+    frame = frames[section]
+    rings = sections + 2 * cap_rings
+    ring_at = guess_ring(p, foot, coordinate, frame, sections, cap_rings)
+    x = wp.dot(w, wp.vec3d(frame[0, 1], frame[1, 1], frame[2, 1]))
+    y = wp.dot(w, wp.vec3d(frame[0, 2], frame[1, 2], frame[2, 2]))
+    cell_at = wp.atan2(y, x) * wp.float64(angles) / (wp.float64(2.0) * PI)
+    ring = int(wp.round(ring_at))
+    angle = int(wp.round(cell_at))
+    quads = (rings - 1) * angles
+    best = wp.vec4d(wp.float64(1.0e300), wp.float64(0.0), wp.float64(0.0), wp.float64(-1.0))
+    if window == 0:  # only the quad (or pole triangle) the guess falls in
+        r = int(wp.floor(ring_at))
+        j = (int(wp.floor(cell_at)) % angles + angles) % angles
+        first = 2 * (r * angles + j)
+        count = 2
+        if r < 0:
+            first = 2 * quads + j
+            count = 1
+        if r >= rings - 1:
+            first = 2 * quads + angles + j
+            count = 1
+        for f in range(first, first + count):
+            best = nearer_hit(f, rings, angles, vertices, foot, direction, offset, best)
+    for r in range(wp.max(ring - window, 0), wp.min(ring + window, rings - 1)):
+        for dj in range(-window, window):
+            j = ((angle + dj) % angles + angles) % angles
+            for half in range(2):
+                f = 2 * (r * angles + j) + half
+                best = nearer_hit(f, rings, angles, vertices, foot, direction, offset, best)
+    for pole in range(2):
+        near = ring - window <= 0
+        if pole == 1:
+            near = ring + window >= rings - 1
+        if near and window > 0:
+            for j in range(angles):
+                f = 2 * quads + pole * angles + j
+                best = nearer_hit(f, rings, angles, vertices, foot, direction, offset, best)
+    face = int(best[3])
+    if face < 0:
+        return none
+    at = net_lattice(face, clipped_weights(best[1], best[2]), rings, angles)
+    return wp.vec3d(best[3], at[0], at[1])
+
+
 @wp.kernel
 def lattice_ray_hits(
     points: wp.array(dtype=wp.vec3d),
@@ -216,55 +273,99 @@ def lattice_ray_hits(
         coordinate = found[3]
     out_foot[i] = foot
     out_coordinate[i] = coordinate
-    out_face[i] = -1
-    out_lattice[i] = wp.vec2d()
-    out_zone[i] = -1
-    w = p - foot
-    if wp.dot(w, w) == wp.float64(0.0):
-        return
-    direction = wp.normalize(w)
-    section = wp.clamp(int(wp.round(coordinate)), 0, sections - 1)
-    frame = frames[section]
-    rings = sections + 2 * cap_rings
-    ring_at = guess_ring(p, foot, coordinate, frame, sections, cap_rings)
-    x = wp.dot(w, wp.vec3d(frame[0, 1], frame[1, 1], frame[2, 1]))
-    y = wp.dot(w, wp.vec3d(frame[0, 2], frame[1, 2], frame[2, 2]))
-    cell_at = wp.atan2(y, x) * wp.float64(angles) / (wp.float64(2.0) * PI)
-    ring = int(wp.round(ring_at))
-    angle = int(wp.round(cell_at))
-    quads = (rings - 1) * angles
-    best = wp.vec4d(wp.float64(1.0e300), wp.float64(0.0), wp.float64(0.0), wp.float64(-1.0))
-    if window == 0:  # only the quad (or pole triangle) the guess falls in
-        r = int(wp.floor(ring_at))
-        j = (int(wp.floor(cell_at)) % angles + angles) % angles
-        first = 2 * (r * angles + j)
-        count = 2
-        if r < 0:
-            first = 2 * quads + j
-            count = 1
-        if r >= rings - 1:
-            first = 2 * quads + angles + j
-            count = 1
-        for f in range(first, first + count):
-            best = nearer_hit(f, rings, angles, vertices, foot, direction, offset, best)
-    for r in range(wp.max(ring - window, 0), wp.min(ring + window, rings - 1)):
-        for dj in range(-window, window):
-            j = ((angle + dj) % angles + angles) % angles
-            for half in range(2):
-                f = 2 * (r * angles + j) + half
-                best = nearer_hit(f, rings, angles, vertices, foot, direction, offset, best)
-    for pole in range(2):
-        near = ring - window <= 0
-        if pole == 1:
-            near = ring + window >= rings - 1
-        if near and window > 0:
-            for j in range(angles):
-                f = 2 * quads + pole * angles + j
-                best = nearer_hit(f, rings, angles, vertices, foot, direction, offset, best)
-    face = int(best[3])
-    if face < 0:
-        return
-    at = net_lattice(face, clipped_weights(best[1], best[2]), rings, angles)
+    hit = window_hit(p, foot, coordinate, frames, vertices, sections, angles, cap_rings, window, offset)
+    face = int(hit[0])
     out_face[i] = face
-    out_lattice[i] = at
-    out_zone[i] = zone_of(at[0], at[1], rings, angles, bias)
+    out_lattice[i] = wp.vec2d(hit[1], hit[2])
+    out_zone[i] = -1
+    if face >= 0:
+        out_zone[i] = zone_of(hit[1], hit[2], sections + 2 * cap_rings, angles, bias)
+
+
+@wp.func
+def zone_excess(rho: wp.float64, cell: wp.float64, ring: int, angle: int, rings: int, angles: int):
+    """How far, in lattice cells, the point (ρ, θ in angle cells) lies outside the zone of
+    the grid vertex at ``ring``, ``angle`` (negative inside): the larger of its ring and
+    angle excesses; a pole's zone (ring -1 or ``rings``) by ρ alone (``adjustment._outside``)."""
+    half = wp.float64(0.5)
+    if ring < 0:
+        return rho + half
+    if ring >= rings:
+        return wp.float64(rings) - half - rho
+    m = wp.float64(angles)
+    wrapped = wp.mod(cell, m)
+    if wrapped < wp.float64(0.0):
+        wrapped = wrapped + m
+    gap = wp.abs(wrapped - wp.float64(angle))
+    gap = wp.min(gap, m - gap) - half
+    return wp.max(wp.abs(rho - wp.float64(ring)) - half, gap)
+
+
+@wp.kernel
+def zone_crossings(
+    starts: wp.array(dtype=wp.vec3d),
+    steps: wp.array(dtype=wp.vec3d),
+    t_out: wp.array(dtype=wp.float64),
+    t_in: wp.array(dtype=wp.float64),
+    zone_ring: wp.array(dtype=wp.int32),
+    zone_angle: wp.array(dtype=wp.int32),
+    feet: wp.array(dtype=wp.vec3d),
+    coordinates: wp.array(dtype=wp.float64),
+    frames: wp.array(dtype=wp.mat33d),
+    vertices: wp.array(dtype=wp.vec3d),
+    sections: int,
+    angles: int,
+    cap_rings: int,
+    offset: wp.float64,
+    iterations: int,
+    out_t: wp.array(dtype=wp.float64),
+    out_settled: wp.array(dtype=wp.int32),
+):
+    """Where segment ``starts[i] + t steps[i]`` enters the zone of the grid vertex at
+    (``zone_ring[i]``, ``zone_angle[i]``) between ``t_out[i]`` (outside) and ``t_in[i]``
+    (inside): ``iterations`` steps of regula falsi, Illinois variant, on the zone excess, every
+    ray from ``feet[i]``; the bracket's inside end is written. ``out_settled`` is 0 where a
+    ray was not settled by the quad its guess falls in (the host then searches wider)."""
+    i = wp.tid()
+    a = starts[i]
+    e = steps[i]
+    foot = feet[i]
+    coordinate = coordinates[i]
+    ring = zone_ring[i]
+    angle = zone_angle[i]
+    rings = sections + 2 * cap_rings
+    settled = int(1)
+    lo = t_out[i]
+    hi = t_in[i]
+    hit = window_hit(a + lo * e, foot, coordinate, frames, vertices, sections, angles, cap_rings, 0, offset)
+    settled = wp.min(settled, int(hit[0] >= wp.float64(0.0)))
+    f_lo = zone_excess(hit[1], hit[2], ring, angle, rings, angles)
+    hit = window_hit(a + hi * e, foot, coordinate, frames, vertices, sections, angles, cap_rings, 0, offset)
+    settled = wp.min(settled, int(hit[0] >= wp.float64(0.0)))
+    f_hi = zone_excess(hit[1], hit[2], ring, angle, rings, angles)
+    if f_lo <= wp.float64(0.0):
+        f_lo = wp.float64(1.0e-12)  # the outside end must count as outside
+    f_hi = wp.min(f_hi, wp.float64(0.0))
+    side = int(0)
+    for _ in range(iterations):
+        span = f_hi - f_lo
+        if span == wp.float64(0.0):
+            span = wp.float64(-1.0)
+        t = wp.clamp((lo * f_hi - hi * f_lo) / span, wp.min(lo, hi), wp.max(lo, hi))
+        hit = window_hit(a + t * e, foot, coordinate, frames, vertices, sections, angles, cap_rings, 0, offset)
+        settled = wp.min(settled, int(hit[0] >= wp.float64(0.0)))
+        f = zone_excess(hit[1], hit[2], ring, angle, rings, angles)
+        if f <= wp.float64(0.0):
+            if side == 1:  # Illinois: the kept end's value halves when it is kept twice running
+                f_lo = wp.float64(0.5) * f_lo
+            hi = t
+            f_hi = f
+            side = 1
+        else:
+            if side == -1:
+                f_hi = wp.float64(0.5) * f_hi
+            lo = t
+            f_lo = f
+            side = -1
+    out_t[i] = hi
+    out_settled[i] = settled

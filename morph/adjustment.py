@@ -182,11 +182,23 @@ def _outside(pmap, rho, theta, zone):
 def _crossings(pmap, a, b, seg, t_out, t_in, zone_in):
     """Where each segment enters the zone of ``zone_in`` between ``t_out`` (outside) and
     ``t_in`` (inside): regula falsi, Illinois variant, on the zone excess; returns the
-    bracket's inside end."""
-    lo, hi = t_out.copy(), t_in.copy()
+    bracket's inside end. One Warp launch searches them all
+    (:meth:`ParameterMap.crossings`); the few whose rays leave the guessed quads are searched
+    again here with every window."""
     # The rays start from the bracket's axis point throughout: the bracket is a fraction of a
     # cell, and the search only has to end inside it.
-    foot = pmap.feet(a[seg] + (0.5 * (lo + hi))[:, None] * (b[seg] - a[seg]))
+    foot = pmap.feet(a[seg] + (0.5 * (t_out + t_in))[:, None] * (b[seg] - a[seg]))
+    t, settled = pmap.crossings(a[seg], b[seg] - a[seg], t_out, t_in, zone_in, foot, CROSSING_STEPS)
+    again = np.flatnonzero(~settled)
+    if len(again):
+        t[again] = _crossings_on_host(pmap, a, b, seg[again], t_out[again], t_in[again], zone_in[again],
+                                      (foot[0][again], foot[1][again]))
+    return t
+
+
+def _crossings_on_host(pmap, a, b, seg, t_out, t_in, zone_in, foot):
+    """:func:`_crossings` in numpy, each evaluation a full :meth:`ParameterMap.locate`."""
+    lo, hi = t_out.copy(), t_in.copy()
 
     def excess(t):
         return _outside(pmap, *pmap.locate(a[seg] + t[:, None] * (b[seg] - a[seg]), foot), zone_in)

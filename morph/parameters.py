@@ -154,6 +154,31 @@ class ParameterMap:
         face, at, zone, foot, coordinate = (x.numpy() for x in out)
         return face.astype(np.int64), at, zone.astype(np.int64), foot, coordinate
 
+    def crossings(self, start, step, t_out, t_in, zone, foot, iterations):
+        """Where segments ``start + t step`` (``(K, 3)`` each) enter the zone of grid vertex
+        ``zone (K,)`` between ``t_out`` (outside) and ``t_in`` (inside), ``(K,)`` each: the
+        inside end of the bracket after ``iterations`` steps of regula falsi, every ray from
+        ``foot`` (``(foot (K, 3), coordinate (K,))`` as :meth:`feet` gives it), in one Warp
+        launch. Returns ``(t (K,), settled (K,) bool)``; where a ray was not settled by the
+        quad its guess falls in, ``settled`` is False and ``t`` is to be found otherwise."""
+        dev, count = self.device, len(start)
+        g = self.grid
+        arrays = [(start, wp.vec3d), (step, wp.vec3d), (t_out, wp.float64), (t_in, wp.float64),
+                  (g.vertex_ring[zone], wp.int32), (g.vertex_angle[zone], wp.int32), (foot[0], wp.vec3d),
+                  (foot[1], wp.float64)]
+        dtypes = {wp.vec3d: np.float64, wp.float64: np.float64, wp.int32: np.int32}
+        inputs = [wp.array(np.ascontiguousarray(x, dtype=dtypes[t]), dtype=t, device=dev) for x, t in arrays]
+        out_t = wp.empty(count, dtype=wp.float64, device=dev)
+        settled = wp.empty(count, dtype=wp.int32, device=dev)
+        fixed = [*self._lattice, self._offset, int(iterations)]
+
+        def launch_range(a, b):
+            wp.launch(lattice.zone_crossings, dim=b - a, inputs=[*(x[a:b] for x in inputs), *fixed],
+                      outputs=[out_t[a:b], settled[a:b]], device=dev)
+
+        launch_split(lattice.zone_crossings, count, launch_range, dev, items_per_unit=BVH_QUERY_ITEMS * (iterations + 2))
+        return out_t.numpy(), settled.numpy() == 1
+
     def _cast_globally(self, p, foot):
         """The ray search through a BVH of the whole sampled mesh: ``(face, at)`` as in
         :meth:`search`."""

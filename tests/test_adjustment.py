@@ -240,3 +240,28 @@ def test_moved_vertices_stay_in_their_zones(shared_mesh, monkeypatch):
     first_metric = adjustment._half_line_metric(at(t_in), half_line)
     assert np.all(pulled_metric <= first_metric + 1e-12)
     assert np.mean(pulled_metric < first_metric) > 0.9
+
+
+def test_zone_crossings_in_one_launch_match_the_host_search(monkeypatch):
+    """The Warp kernel that runs every zone-crossing search at once finds the same
+    crossings as the numpy search that locates each step with every window, and settles
+    nearly all of them in the quads its guesses fall in; the unsettled ones take the host's."""
+    import morph.adjustment as adjustment
+
+    calls = []
+    real = adjustment._crossings
+    monkeypatch.setattr(adjustment, "_crossings", lambda *args: calls.append(args) or real(*args))
+    mesh = trimesh.creation.box((2, 2, 2))
+    morph.sample(mesh, arc(3.0, -0.5, 0.5), Grid(16, 32, 6), features=True)
+    (pmap, a, b, seg, t_out, t_in, zone), = calls
+    assert len(seg) >= 50
+    mid = a[seg] + (0.5 * (t_out + t_in))[:, None] * (b[seg] - a[seg])
+    foot = pmap.feet(mid)
+    t, settled = pmap.crossings(a[seg], b[seg] - a[seg], t_out, t_in, zone, foot, adjustment.CROSSING_STEPS)
+    host = adjustment._crossings_on_host(pmap, a, b, seg, t_out, t_in, zone, foot)
+    assert settled.mean() > 0.9
+    np.testing.assert_allclose(t[settled], host[settled], rtol=0, atol=1e-9)
+    lo, hi = np.minimum(t_out, t_in), np.maximum(t_out, t_in)
+    assert np.all((t >= lo) & (t <= hi))
+    monkeypatch.setattr(type(pmap), "crossings", lambda self, *args: (np.zeros(len(args[0])), np.zeros(len(args[0]), bool)))
+    np.testing.assert_array_equal(real(pmap, a, b, seg, t_out, t_in, zone), host)
