@@ -301,6 +301,20 @@ def zone_excess(rho: wp.float64, cell: wp.float64, ring: int, angle: int, rings:
     return wp.max(wp.abs(rho - wp.float64(ring)) - half, gap)
 
 
+@wp.func
+def excess_along(a: wp.vec3d, e: wp.vec3d, t: wp.float64, foot: wp.vec3d, coordinate: wp.float64, ring: int,
+                 angle: int, frames: wp.array(dtype=wp.mat33d), vertices: wp.array(dtype=wp.vec3d), sections: int,
+                 angles: int, cap_rings: int, offset: wp.float64):
+    """``(excess, settled)`` at point ``a + t e``: its :func:`zone_excess` for the zone at
+    ``ring``, ``angle``, located by the ray from ``foot`` through the guessed quad only;
+    settled is 0 where that quad does not hold the hit (the excess is then meaningless)."""
+    hit = window_hit(a + t * e, foot, coordinate, frames, vertices, sections, angles, cap_rings, 0, offset)
+    settled = wp.float64(0.0)
+    if hit[0] >= wp.float64(0.0):
+        settled = wp.float64(1.0)
+    return wp.vec2d(zone_excess(hit[1], hit[2], ring, angle, sections + 2 * cap_rings, angles), settled)
+
+
 @wp.kernel
 def zone_crossings(
     starts: wp.array(dtype=wp.vec3d),
@@ -333,16 +347,14 @@ def zone_crossings(
     coordinate = coordinates[i]
     ring = zone_ring[i]
     angle = zone_angle[i]
-    rings = sections + 2 * cap_rings
-    settled = int(1)
     lo = t_out[i]
     hi = t_in[i]
-    hit = window_hit(a + lo * e, foot, coordinate, frames, vertices, sections, angles, cap_rings, 0, offset)
-    settled = wp.min(settled, int(hit[0] >= wp.float64(0.0)))
-    f_lo = zone_excess(hit[1], hit[2], ring, angle, rings, angles)
-    hit = window_hit(a + hi * e, foot, coordinate, frames, vertices, sections, angles, cap_rings, 0, offset)
-    settled = wp.min(settled, int(hit[0] >= wp.float64(0.0)))
-    f_hi = zone_excess(hit[1], hit[2], ring, angle, rings, angles)
+    at = excess_along(a, e, lo, foot, coordinate, ring, angle, frames, vertices, sections, angles, cap_rings, offset)
+    f_lo = at[0]
+    settled = at[1]
+    at = excess_along(a, e, hi, foot, coordinate, ring, angle, frames, vertices, sections, angles, cap_rings, offset)
+    f_hi = at[0]
+    settled = wp.min(settled, at[1])
     if f_lo <= wp.float64(0.0):
         f_lo = wp.float64(1.0e-12)  # the outside end must count as outside
     f_hi = wp.min(f_hi, wp.float64(0.0))
@@ -352,9 +364,9 @@ def zone_crossings(
         if span == wp.float64(0.0):
             span = wp.float64(-1.0)
         t = wp.clamp((lo * f_hi - hi * f_lo) / span, wp.min(lo, hi), wp.max(lo, hi))
-        hit = window_hit(a + t * e, foot, coordinate, frames, vertices, sections, angles, cap_rings, 0, offset)
-        settled = wp.min(settled, int(hit[0] >= wp.float64(0.0)))
-        f = zone_excess(hit[1], hit[2], ring, angle, rings, angles)
+        at = excess_along(a, e, t, foot, coordinate, ring, angle, frames, vertices, sections, angles, cap_rings, offset)
+        f = at[0]
+        settled = wp.min(settled, at[1])
         if f <= wp.float64(0.0):
             if side == 1:  # Illinois: the kept end's value halves when it is kept twice running
                 f_lo = wp.float64(0.5) * f_lo
@@ -368,4 +380,4 @@ def zone_crossings(
             f_lo = f
             side = -1
     out_t[i] = hi
-    out_settled[i] = settled
+    out_settled[i] = int(settled)
