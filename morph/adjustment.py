@@ -11,7 +11,7 @@ priority order wins and the loss is recorded in :class:`Adjustment`.
 
 Everything is vectorised over all chains at once: chains are sampled densely (refined
 until consecutive samples fall in neighbouring zones), zone crossings are found by
-regula falsi and nearest points in closed form, all on arrays.
+regula falsi (all of them in one Warp launch) and nearest points in closed form.
 """
 
 from dataclasses import dataclass
