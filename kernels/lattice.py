@@ -306,9 +306,13 @@ def excess_along(a: wp.vec3d, e: wp.vec3d, t: wp.float64, foot: wp.vec3d, coordi
                  angle: int, frames: wp.array(dtype=wp.mat33d), vertices: wp.array(dtype=wp.vec3d), sections: int,
                  angles: int, cap_rings: int, offset: wp.float64):
     """``(excess, settled)`` at point ``a + t e``: its :func:`zone_excess` for the zone at
-    ``ring``, ``angle``, located by the ray from ``foot`` through the guessed quad only;
-    settled is 0 where that quad does not hold the hit (the excess is then meaningless)."""
-    hit = window_hit(a + t * e, foot, coordinate, frames, vertices, sections, angles, cap_rings, 0, offset)
+    ``ring``, ``angle``, located by the ray from ``foot`` through the guessed quad, then its
+    neighbours (the ray leans from its normal plane when the foot is not the point's own);
+    settled is 0 where they do not hold the hit (the excess is then meaningless)."""
+    p = a + t * e
+    hit = window_hit(p, foot, coordinate, frames, vertices, sections, angles, cap_rings, 0, offset)
+    if hit[0] < wp.float64(0.0):
+        hit = window_hit(p, foot, coordinate, frames, vertices, sections, angles, cap_rings, 1, offset)
     settled = wp.float64(0.0)
     if hit[0] >= wp.float64(0.0):
         settled = wp.float64(1.0)
@@ -339,7 +343,7 @@ def zone_crossings(
     (``zone_ring[i]``, ``zone_angle[i]``) between ``t_out[i]`` (outside) and ``t_in[i]``
     (inside): ``iterations`` steps of regula falsi, Illinois variant, on the zone excess, every
     ray from ``feet[i]``; the bracket's inside end is written. ``out_settled`` is 0 where a
-    ray was not settled by the quad its guess falls in (the host then searches wider)."""
+    ray was not settled by the quads around its guess (the host then searches wider)."""
     i = wp.tid()
     a = starts[i]
     e = steps[i]

@@ -183,8 +183,8 @@ def _crossings(pmap, a, b, seg, t_out, t_in, zone_in):
     """Where each segment enters the zone of ``zone_in`` between ``t_out`` (outside) and
     ``t_in`` (inside): regula falsi, Illinois variant, on the zone excess; returns the
     bracket's inside end. One Warp launch searches them all
-    (:meth:`ParameterMap.crossings`); the few whose rays leave the guessed quads are searched
-    again here with every window."""
+    (:meth:`ParameterMap.crossings`); the few whose rays leave the quads around their guesses
+    (or meet no triangle of the net) are searched again here with every window."""
     # The rays start from the bracket's axis point throughout: the bracket is a fraction of a
     # cell, and the search only has to end inside it.
     foot = pmap.feet(a[seg] + (0.5 * (t_out + t_in))[:, None] * (b[seg] - a[seg]))

@@ -160,7 +160,7 @@ class ParameterMap:
         inside end of the bracket after ``iterations`` steps of regula falsi, every ray from
         ``foot`` (``(foot (K, 3), coordinate (K,))`` as :meth:`feet` gives it), in one Warp
         launch. Returns ``(t (K,), settled (K,) bool)``; where a ray was not settled by the
-        quad its guess falls in, ``settled`` is False and ``t`` is to be found otherwise."""
+        quads around its guess, ``settled`` is False and ``t`` is to be found otherwise."""
         dev, count = self.device, len(start)
         g = self.grid
         arrays = [(start, wp.vec3d), (step, wp.vec3d), (t_out, wp.float64), (t_in, wp.float64),
