@@ -1,0 +1,35 @@
+"""The CUDA path compiles: every kernel module built to PTX for a Hopper GPU (H100/H200)
+with Warp's own NVRTC, which needs no GPU, so machines without one still check the code
+that ``device="cuda"`` runs."""
+
+import importlib
+import inspect
+
+import pytest
+import warp as wp
+
+from morph.device import resolve
+
+MODULES = ["kernels.interpolate", "kernels.intersect", "kernels.lattice", "kernels.proximity", "kernels.raycast"]
+#: Compute capability of the H100 and H200.
+HOPPER = 90
+
+
+def _nvrtc_archs():
+    resolve()  # initialises Warp
+    from warp._src.context import runtime
+
+    return getattr(runtime, "nvrtc_supported_archs", None) or ()
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_every_kernel_compiles_for_cuda(name, tmp_path):
+    if HOPPER not in _nvrtc_archs():
+        pytest.skip("this Warp build cannot compile CUDA code for sm_90 (no NVRTC)")
+    module = importlib.import_module(name)
+    kernels = [k for _, k in inspect.getmembers(module) if isinstance(k, wp.Kernel)]
+    assert kernels
+    (ptx,) = wp.compile_aot_module(module, arch=HOPPER, module_dir=tmp_path, use_ptx=True)
+    text = ptx.read_bytes().decode("ascii", errors="replace")
+    for kernel in kernels:
+        assert f".entry {kernel.key}_" in text, f"{kernel.key} has no CUDA entry point"
