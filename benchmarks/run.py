@@ -17,7 +17,7 @@ import sys
 
 HERE = pathlib.Path(__file__).resolve().parent
 SCRIPTS = ["bench_sampling.py", "bench_interpolation.py", "bench_adjustment.py", "bench_render.py",
-           "bench_end_to_end.py", "bench_scaling.py"]
+           "bench_end_to_end.py", "bench_scaling.py", "bench_device.py"]
 
 
 def main(argv=None):

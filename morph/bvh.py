@@ -72,6 +72,13 @@ class SurfaceBVH:
         miss), ``distance (V,)``, ``barycentric (V, 3)``, ``vertices (V, 3)``, ``local (V, 3)``
         and ``facing (V,)`` (positive where the half-line leaves the surface), all float64.
         """
+        result = {name: array.numpy() for name, array in self.sample_grid_on_device(points, frames, grid, last).items()}
+        result["face"] = result["face"].astype(np.int64)
+        return result
+
+    def sample_grid_on_device(self, points, frames, grid, last=False):
+        """:meth:`sample_grid` with its results left on the BVH's device: a dict of Warp
+        arrays (``face`` int32, the others float64 and vec3d), queued, not synchronised."""
         count = grid.vertex_count
         dev = self.device
         out = {
@@ -90,9 +97,7 @@ class SurfaceBVH:
                       outputs=list(out.values()), device=dev)
 
         launch_split(raycast.sample_half_lines, count, launch_range, dev, items_per_unit=BVH_QUERY_ITEMS)
-        result = {name: array.numpy() for name, array in out.items()}
-        result["face"] = result["face"].astype(np.int64)
-        return result
+        return out
 
     def crossings(self, points, frames, grid):
         """How many times each half-line of ``grid`` crosses the surface: ``(V,) int64``."""
@@ -104,17 +109,21 @@ class SurfaceBVH:
 
     def cast(self, origins, directions):
         """First hits of rays ``origins (K, 3)``, unit ``directions (K, 3)``: ``face (K,) int64``, -1 = miss."""
-        count = len(origins)
-        face = wp.empty(count, dtype=wp.int32, device=self.device)
         starts = self.to_device(origins - self.center, wp.vec3)
-        dirs = self.to_device(directions, wp.vec3)
+        return self.cast_on_device(starts, self.to_device(directions, wp.vec3)).numpy().astype(np.int64)
+
+    def cast_on_device(self, starts, directions):
+        """:meth:`cast` of rays already on the BVH's device, ``starts`` in the BVH's frame
+        (:meth:`to_device` of ``origins - center``): an int32 Warp array, queued."""
+        count = len(starts)
+        face = wp.empty(count, dtype=wp.int32, device=self.device)
 
         def launch_range(a, b):
-            wp.launch(raycast.cast_rays, dim=b - a, inputs=[self.mesh.id, starts[a:b], dirs[a:b], self.offset],
+            wp.launch(raycast.cast_rays, dim=b - a, inputs=[self.mesh.id, starts[a:b], directions[a:b], self.offset],
                       outputs=[face[a:b]], device=self.device)
 
         launch_split(raycast.cast_rays, count, launch_range, self.device, items_per_unit=BVH_QUERY_ITEMS)
-        return face.numpy().astype(np.int64)
+        return face
 
     def closest_faces(self, points):
         """Index ``(K,) int64`` of the triangle nearest to each of ``points (K, 3)``."""

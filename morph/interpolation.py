@@ -129,13 +129,23 @@ def interpolate_vertices(axis_points, axis_frames, attachment, local_source, loc
         wp.array(np.ascontiguousarray(local_source, dtype=np.float64), dtype=wp.vec3d, device=device, copy=copy),
         wp.array(np.ascontiguousarray(local_target, dtype=np.float64), dtype=wp.vec3d, device=device, copy=copy),
     ]
+    launch_interpolation(by_time, by_vertex, target, device)
     if device.is_cuda:
+        wp.copy(wp.array(result, dtype=wp.vec3d, device="cpu", copy=False), target)
+    return result
+
+
+def launch_interpolation(by_time, by_vertex, target, device):
+    """Queue the interpolation of arrays already on ``device``: ``by_time`` = (times (T,),
+    axis points (T, n) vec3d, axis frames (T, n) mat33d), ``by_vertex`` = (attachment (V,)
+    int32, local source (V,) vec3d, local target (V,) vec3d), into ``target (T, V)`` vec3d.
+    On CUDA one launch, one thread per (time, vertex); on the CPU one launch per core."""
+    if device.is_cuda:
+        frames, count = target.shape
         wp.launch(interpolate.interpolate_vertices, dim=(frames, count), inputs=[*by_time, *by_vertex, 0],
                   outputs=[target], device=device)
-        wp.copy(wp.array(result, dtype=wp.vec3d, device="cpu", copy=False), target)
-        return result
+        return
     _launch_blocks(by_time, by_vertex, target, device)
-    return result
 
 
 def _output(out, shape):
