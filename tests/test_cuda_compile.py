@@ -16,16 +16,21 @@ HOPPER = 90
 
 
 def _nvrtc_archs():
+    """The GPU architectures this Warp build's NVRTC compiles for (none where it has none)."""
     resolve()  # initialises Warp
-    from warp._src.context import runtime
-
-    return getattr(runtime, "nvrtc_supported_archs", None) or ()
+    for name in ("warp._src.context", "warp.context"):  # the runtime's home across Warp versions
+        try:
+            runtime = importlib.import_module(name).runtime
+        except (ImportError, AttributeError):
+            continue
+        return tuple(getattr(runtime, "nvrtc_supported_archs", None) or ())
+    return ()
 
 
 @pytest.mark.parametrize("name", MODULES)
 def test_every_kernel_compiles_for_cuda(name, tmp_path):
-    if HOPPER not in _nvrtc_archs():
-        pytest.skip("this Warp build cannot compile CUDA code for sm_90 (no NVRTC)")
+    if not hasattr(wp, "compile_aot_module") or HOPPER not in _nvrtc_archs():
+        pytest.skip("this Warp build cannot compile CUDA code for sm_90 ahead of time (no NVRTC)")
     module = importlib.import_module(name)
     kernels = [k for _, k in inspect.getmembers(module) if isinstance(k, wp.Kernel)]
     assert kernels
