@@ -189,33 +189,45 @@ def window_hit(p: wp.vec3d, foot: wp.vec3d, coordinate: wp.float64, frames: wp.a
     angle = int(wp.round(cell_at))
     quads = (rings - 1) * angles
     best = wp.vec4d(wp.float64(1.0e300), wp.float64(0.0), wp.float64(0.0), wp.float64(-1.0))
-    if window == 0:  # only the quad (or pole triangle) the guess falls in
+    # The triangles to test, in this order (the first of equally near hits wins): with
+    # window 0 the guessed quad's two (a pole triangle's one); else the quads within
+    # `window` rings and angles of the guess, then each pole's fan the window reaches. One
+    # loop with one test in it: the test is long, and every copy of it compiles.
+    first = int(0)
+    guessed = int(0)
+    if window == 0:
         r = int(wp.floor(ring_at))
         j = (int(wp.floor(cell_at)) % angles + angles) % angles
         first = 2 * (r * angles + j)
-        count = 2
+        guessed = 2
         if r < 0:
             first = 2 * quads + j
-            count = 1
+            guessed = 1
         if r >= rings - 1:
             first = 2 * quads + angles + j
-            count = 1
-        for f in range(first, first + count):
-            best = nearer_hit(f, rings, angles, vertices, foot, direction, offset, best)
-    for r in range(wp.max(ring - window, 0), wp.min(ring + window, rings - 1)):
-        for dj in range(-window, window):
-            j = ((angle + dj) % angles + angles) % angles
-            for half in range(2):
-                f = 2 * (r * angles + j) + half
-                best = nearer_hit(f, rings, angles, vertices, foot, direction, offset, best)
-    for pole in range(2):
-        near = ring - window <= 0
-        if pole == 1:
-            near = ring + window >= rings - 1
-        if near and window > 0:
-            for j in range(angles):
-                f = 2 * quads + pole * angles + j
-                best = nearer_hit(f, rings, angles, vertices, foot, direction, offset, best)
+            guessed = 1
+    low_ring = wp.max(ring - window, 0)
+    span = wp.max(2 * window, 0)
+    in_quads = 2 * span * wp.max(wp.min(ring + window, rings - 1) - low_ring, 0)
+    start_fan = int(0)
+    end_fan = int(0)
+    if window > 0 and ring - window <= 0:
+        start_fan = angles
+    if window > 0 and ring + window >= rings - 1:
+        end_fan = angles
+    for k in range(guessed + in_quads + start_fan + end_fan):
+        f = first + k
+        if k >= guessed:
+            q = k - guessed
+            if q < in_quads:
+                cell = q / 2
+                j = ((angle + cell % span - window) % angles + angles) % angles
+                f = 2 * ((low_ring + cell / span) * angles + j) + q % 2
+            elif q < in_quads + start_fan:
+                f = 2 * quads + (q - in_quads)
+            else:
+                f = 2 * quads + angles + (q - in_quads - start_fan)
+        best = nearer_hit(f, rings, angles, vertices, foot, direction, offset, best)
     face = int(best[3])
     if face < 0:
         return none
@@ -310,9 +322,10 @@ def excess_along(a: wp.vec3d, e: wp.vec3d, t: wp.float64, foot: wp.vec3d, coordi
     neighbours (the ray leans from its normal plane when the foot is not the point's own);
     settled is 0 where they do not hold the hit (the excess is then meaningless)."""
     p = a + t * e
-    hit = window_hit(p, foot, coordinate, frames, vertices, sections, angles, cap_rings, 0, offset)
-    if hit[0] < wp.float64(0.0):
-        hit = window_hit(p, foot, coordinate, frames, vertices, sections, angles, cap_rings, 1, offset)
+    hit = wp.vec3d(wp.float64(-1.0), wp.float64(0.0), wp.float64(0.0))
+    for window in range(2):  # one call site: the search is long, and every copy compiles
+        if hit[0] < wp.float64(0.0):
+            hit = window_hit(p, foot, coordinate, frames, vertices, sections, angles, cap_rings, window, offset)
     settled = wp.float64(0.0)
     if hit[0] >= wp.float64(0.0):
         settled = wp.float64(1.0)
@@ -353,25 +366,30 @@ def zone_crossings(
     angle = zone_angle[i]
     lo = t_out[i]
     hi = t_in[i]
-    at = excess_along(a, e, lo, foot, coordinate, ring, angle, frames, vertices, sections, angles, cap_rings, offset)
-    f_lo = at[0]
-    settled = at[1]
-    at = excess_along(a, e, hi, foot, coordinate, ring, angle, frames, vertices, sections, angles, cap_rings, offset)
-    f_hi = at[0]
-    settled = wp.min(settled, at[1])
-    if f_lo <= wp.float64(0.0):
-        f_lo = wp.float64(1.0e-12)  # the outside end must count as outside
-    f_hi = wp.min(f_hi, wp.float64(0.0))
+    f_lo = wp.float64(0.0)
+    f_hi = wp.float64(0.0)
+    settled = wp.float64(1.0)
     side = int(0)
-    for _ in range(iterations):
-        span = f_hi - f_lo
-        if span == wp.float64(0.0):
-            span = wp.float64(-1.0)
-        t = wp.clamp((lo * f_hi - hi * f_lo) / span, wp.min(lo, hi), wp.max(lo, hi))
+    # Steps 0 and 1 evaluate the bracket's ends, the others regula falsi: one call site.
+    for step in range(iterations + 2):
+        t = lo
+        if step == 1:
+            t = hi
+        if step >= 2:
+            span = f_hi - f_lo
+            if span == wp.float64(0.0):
+                span = wp.float64(-1.0)
+            t = wp.clamp((lo * f_hi - hi * f_lo) / span, wp.min(lo, hi), wp.max(lo, hi))
         at = excess_along(a, e, t, foot, coordinate, ring, angle, frames, vertices, sections, angles, cap_rings, offset)
         f = at[0]
         settled = wp.min(settled, at[1])
-        if f <= wp.float64(0.0):
+        if step == 0:
+            f_lo = f
+            if f_lo <= wp.float64(0.0):
+                f_lo = wp.float64(1.0e-12)  # the outside end must count as outside
+        elif step == 1:
+            f_hi = wp.min(f, wp.float64(0.0))
+        elif f <= wp.float64(0.0):
             if side == 1:  # Illinois: the kept end's value halves when it is kept twice running
                 f_lo = wp.float64(0.5) * f_lo
             hi = t
