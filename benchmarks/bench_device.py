@@ -65,7 +65,7 @@ def copy_bandwidth(nbytes, repeat, device):
     return 2 * nbytes / timed["best"], timed["best"]
 
 
-def sampling_records(subdivisions, grids, repeat, device, bandwidth):
+def sampling_records(subdivisions, grids, repeat, device):
     mesh = common.deformed_icosphere(subdivisions)
     axis = common.straight_axis()
     bvh = SurfaceBVH(mesh.vertices, mesh.faces, device)
@@ -84,11 +84,11 @@ def sampling_records(subdivisions, grids, repeat, device, bandwidth):
         count, label = grid.vertex_count, f"{len(mesh.faces)} faces, {common.grid_label(grid)}"
         records.append(_record("sampling", label, sample["best"], count, "half-lines", "Warp BVH query", cast["best"]))
         records.append(_record("sampling", label, sample["best"], count, "half-lines", "outputs at copy bandwidth",
-                               count * SAMPLE_BYTES / bandwidth))
+                               None, limit_bytes=count * SAMPLE_BYTES))
     return records
 
 
-def interpolation_record(grid_size, count, repeat, device, bandwidth):
+def interpolation_record(grid_size, count, repeat, device):
     grid = morph.Grid(*grid_size)
     m = build_morph(grid, device)
     src, tgt = m.source, m.target
@@ -106,26 +106,35 @@ def interpolation_record(grid_size, count, repeat, device, bandwidth):
         raise RuntimeError("the interpolation on the device disagrees with Morph.vertices")
     label = f"{grid.vertex_count} vertices x {count} times"
     return _record("interpolation", label, timed["best"], count * grid.vertex_count, "vertices",
-                   "bytes at copy bandwidth", bytes_moved(count, grid.vertex_count, grid.sections) / bandwidth)
+                   "bytes at copy bandwidth", None, limit_bytes=bytes_moved(count, grid.vertex_count, grid.sections))
 
 
-def _record(stage, size, seconds, items, unit, limit, limit_seconds):
-    return {"stage": stage, "size": size, "time_s": seconds, "items": items, "rate": items / seconds, "unit": unit,
-            "limit": limit, "limit_s": limit_seconds, "ratio": seconds / limit_seconds}
+def _record(stage, size, seconds, items, unit, limit, limit_seconds, limit_bytes=None):
+    """One row; a limit given in bytes gets its seconds from the copy bandwidth later."""
+    record = {"stage": stage, "size": size, "time_s": seconds, "items": items, "rate": items / seconds,
+              "unit": unit, "limit": limit, "limit_s": limit_seconds, "limit_bytes": limit_bytes}
+    record["ratio"] = seconds / limit_seconds if limit_seconds else None
+    return record
 
 
 def main(argv=None):
     """Run the benchmark, print the machine line and a Markdown table; return the records."""
     args = common.base_parser(__doc__, "a small mesh, grid and batch (a few seconds)", repeat=5).parse_args(argv)
     device, info = common.begin(args.device)
+    # The large copy runs last: after it, on this CPU, the interpolation ran up to 1.7x slower.
+    grid_size, count = QUICK_INTERPOLATION if args.quick else INTERPOLATION
+    interpolation = interpolation_record(grid_size, count, args.repeat, device)
+    subdivisions, grids = QUICK_SAMPLING if args.quick else SAMPLING
+    sampling = sampling_records(subdivisions, grids, args.repeat, device)
     nbytes = QUICK_COPY_BYTES if args.quick else COPY_BYTES
     bandwidth, copy_s = copy_bandwidth(nbytes, args.repeat, device)
     print(f"  copy bandwidth {bandwidth / 1e9:.1f} GB/s (read + write) on {device}", file=sys.stderr)
-    records = [_record("copy", f"{nbytes >> 20} MiB", copy_s, 2 * nbytes, "bytes", "itself", copy_s)]
-    subdivisions, grids = QUICK_SAMPLING if args.quick else SAMPLING
-    records += sampling_records(subdivisions, grids, args.repeat, device, bandwidth)
-    grid_size, count = QUICK_INTERPOLATION if args.quick else INTERPOLATION
-    records.append(interpolation_record(grid_size, count, args.repeat, device, bandwidth))
+    records = [_record("copy", f"{nbytes >> 20} MiB", copy_s, 2 * nbytes, "bytes", "itself", copy_s),
+               *sampling, interpolation]
+    for r in records:
+        if r["limit_bytes"] is not None:
+            r["limit_s"] = r["limit_bytes"] / bandwidth
+            r["ratio"] = r["time_s"] / r["limit_s"]
     for r in records:
         if r["stage"] == "sampling" and r["limit"] == "Warp BVH query":
             met = "meets" if r["rate"] >= TARGET_RATE else "misses"
