@@ -7,7 +7,8 @@ on any Warp device. Everything is timed on arrays already on the device, the dev
 synchronised before and after each timed call:
 
 - ``copy``: ``wp.copy`` between two device arrays of COPY_BYTES (GPU) or QUICK_COPY_BYTES;
-  bandwidth = bytes read + written / time. It is the memory-bandwidth limit below.
+  bandwidth = bytes read + written / time. It is the memory-bandwidth limit below, and is
+  measured after the kernels (on this project's CPU, kernels timed after it ran slower).
 - ``sampling``: ``SurfaceBVH.sample_grid_on_device`` on a deformed icosphere of 1.3M
   faces (``common.deformed_icosphere(8)``), half-lines per second; beside it the bare BVH
   query on the same half-lines (``SurfaceBVH.cast_on_device``: first-hit triangle only),
