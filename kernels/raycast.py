@@ -79,6 +79,52 @@ def clip_barycentric(b: wp.vec3d):
     return c / (c[0] + c[1] + c[2])
 
 
+@wp.func
+def write_hit(
+    vertex: int,
+    face: int,
+    origin: wp.vec3d,
+    direction: wp.vec3d,
+    frame: wp.mat33d,
+    vertices: wp.array(dtype=wp.vec3d),
+    indices: wp.array(dtype=wp.int32),
+    out_face: wp.array(dtype=wp.int32),
+    out_distance: wp.array(dtype=wp.float64),
+    out_barycentric: wp.array(dtype=wp.vec3d),
+    out_position: wp.array(dtype=wp.vec3d),
+    out_local: wp.array(dtype=wp.vec3d),
+    out_facing: wp.array(dtype=wp.float64),
+):
+    """Write grid vertex ``vertex``'s sample: its half-line ``origin + s direction`` met
+    triangle ``face`` (-1: a miss), recomputed in float64 on that triangle, with its local
+    coordinates in ``frame``."""
+    if face < 0:
+        out_face[vertex] = -1
+        out_distance[vertex] = wp.float64(0.0)
+        out_barycentric[vertex] = wp.vec3d()
+        out_position[vertex] = origin
+        out_local[vertex] = wp.vec3d()
+        out_facing[vertex] = wp.float64(0.0)
+        return
+    # The BVH mesh's own index buffer: its entry for the hit triangle was just read.
+    a = vertices[indices[3 * face]]
+    b = vertices[indices[3 * face + 1]]
+    c = vertices[indices[3 * face + 2]]
+    normal = wp.cross(b - a, c - a)
+    dist = wp.dot(normal, a - origin) / wp.dot(normal, direction)
+    p = origin + dist * direction
+    # Barycentric weights of p from the sub-triangle areas, signed by the normal.
+    area = wp.dot(normal, normal)
+    wb = wp.dot(wp.cross(p - a, c - a), normal) / area
+    wc = wp.dot(wp.cross(b - a, p - a), normal) / area
+    out_face[vertex] = face
+    out_distance[vertex] = dist
+    out_barycentric[vertex] = clip_barycentric(wp.vec3d(wp.float64(1.0) - wb - wc, wb, wc))
+    out_position[vertex] = p
+    out_local[vertex] = wp.transpose(frame) * (p - origin)
+    out_facing[vertex] = wp.dot(normal, direction)
+
+
 @wp.kernel
 def sample_half_lines(
     mesh: wp.uint64,
@@ -115,16 +161,10 @@ def sample_half_lines(
     start = wp.vec3(origin - center)
     dir32 = wp.normalize(wp.vec3(direction))
     hit = wp.mesh_query_ray(mesh, start + offset * dir32, dir32, 1.0e30)
-    if not hit.result:
-        out_face[vertex] = -1
-        out_distance[vertex] = wp.float64(0.0)
-        out_barycentric[vertex] = wp.vec3d()
-        out_position[vertex] = origin
-        out_local[vertex] = wp.vec3d()
-        out_facing[vertex] = wp.float64(0.0)
-        return
-    face = hit.face
-    if last != 0:
+    face = int(-1)
+    if hit.result:
+        face = hit.face
+    if hit.result and last != 0:
         reach = hit.t + offset
         for _ in range(MAX_CROSSINGS):
             more = wp.mesh_query_ray(mesh, start + (reach + offset) * dir32, dir32, 1.0e30)
@@ -132,23 +172,8 @@ def sample_half_lines(
                 break
             reach = reach + offset + more.t
             face = more.face
-    # The BVH mesh's own index buffer: its entry for the hit triangle was just read.
-    a = vertices[indices[3 * face]]
-    b = vertices[indices[3 * face + 1]]
-    c = vertices[indices[3 * face + 2]]
-    normal = wp.cross(b - a, c - a)
-    dist = wp.dot(normal, a - origin) / wp.dot(normal, direction)
-    p = origin + dist * direction
-    # Barycentric weights of p from the sub-triangle areas, signed by the normal.
-    area = wp.dot(normal, normal)
-    wb = wp.dot(wp.cross(p - a, c - a), normal) / area
-    wc = wp.dot(wp.cross(b - a, p - a), normal) / area
-    out_face[vertex] = face
-    out_distance[vertex] = dist
-    out_barycentric[vertex] = clip_barycentric(wp.vec3d(wp.float64(1.0) - wb - wc, wb, wc))
-    out_position[vertex] = p
-    out_local[vertex] = wp.transpose(frames[section]) * (p - origin)
-    out_facing[vertex] = wp.dot(normal, direction)
+    write_hit(vertex, face, origin, direction, frames[section], vertices, indices, out_face, out_distance,
+              out_barycentric, out_position, out_local, out_facing)
 
 
 @wp.kernel

@@ -12,10 +12,15 @@ import functools
 import numpy as np
 import warp as wp
 
-from kernels import proximity, raycast
+from kernels import proximity, raycast, slices
 
-from . import constants
-from .device import BVH_QUERY_ITEMS, launch_split, resolve
+from . import cells, constants
+from .device import BVH_QUERY_ITEMS, cpu_parts, launch_split, resolve, run_parts
+from .errors import InputError
+
+
+#: How :meth:`SurfaceBVH.sample_grid` may find each half-line's triangle.
+SAMPLING_METHODS = ("auto", "bvh", "cells")
 
 
 class SurfaceBVH:
@@ -61,24 +66,33 @@ class SurfaceBVH:
         ]
         return axis, [grid.sections, grid.angles, grid.cap_rings, self.offset]
 
-    def sample_grid(self, points, frames, grid, last=False):
+    def sample_grid(self, points, frames, grid, last=False, method="auto"):
         """Sample every half-line of ``grid`` in one launch, one thread per half-line.
 
         ``points (n, 3)`` and ``frames (n, 3, 3)`` are the axis sections in world
         coordinates; the directions are built from the frames inside the kernel. With
         ``last`` each half-line keeps its last crossing of the surface instead of its first.
+        ``method`` "bvh" casts every half-line against the BVH; "cells" tests each against
+        the triangles listed in its grid cell (:mod:`morph.cells`; a straight axis only);
+        "auto" (default) takes cells where the axis is straight and they are faster.
 
         Returns a dict of numpy arrays over the V grid vertices: ``face (V,) int64`` (-1 for a
         miss), ``distance (V,)``, ``barycentric (V, 3)``, ``vertices (V, 3)``, ``local (V, 3)``
         and ``facing (V,)`` (positive where the half-line leaves the surface), all float64.
         """
-        result = {name: array.numpy() for name, array in self.sample_grid_on_device(points, frames, grid, last).items()}
+        on_device = self.sample_grid_on_device(points, frames, grid, last, method)
+        result = {name: array.numpy() for name, array in on_device.items()}
         result["face"] = result["face"].astype(np.int64)
         return result
 
-    def sample_grid_on_device(self, points, frames, grid, last=False):
+    def sample_grid_on_device(self, points, frames, grid, last=False, method="auto"):
         """:meth:`sample_grid` with its results left on the BVH's device: a dict of Warp
-        arrays (``face`` int32, the others float64 and vec3d), queued, not synchronised."""
+        arrays (``face`` int32, the others float64 and vec3d), queued, not synchronised.
+
+        Raises InputError for an unknown ``method``, or "cells" on an axis that is not straight.
+        """
+        if method not in SAMPLING_METHODS:
+            raise InputError(f"sampling method must be one of {', '.join(SAMPLING_METHODS)}, got {method!r}")
         count = grid.vertex_count
         dev = self.device
         out = {
@@ -92,12 +106,39 @@ class SurfaceBVH:
         axis, lattice = self._grid_inputs(points, frames, grid)
         inputs = [*axis, self.vertices_f64, self.mesh.indices, *lattice, int(bool(last))]
 
-        def launch_range(start, stop):
+        def launch_range(index, start, stop):
             wp.launch(raycast.sample_half_lines, dim=stop - start, inputs=[*inputs, start],
                       outputs=list(out.values()), device=dev)
 
-        launch_split(raycast.sample_half_lines, count, launch_range, dev, items_per_unit=BVH_QUERY_ITEMS)
+        listing = None if method == "bvh" else self._listing(points, frames, grid, method == "cells")
+        if listing is None:
+            run_parts(raycast.sample_half_lines, cpu_parts(count, dev, BVH_QUERY_ITEMS), launch_range, dev)
+        else:
+            launch = cells.cell_launcher(axis, self.vertices_f64, self.mesh.indices, grid, listing, self.offset,
+                                         last, out, dev)
+            run_parts(slices.sample_cells, cpu_parts(count, dev, BVH_QUERY_ITEMS),
+                      lambda index, a, b: launch(a, b), dev)
         return out
+
+    def _listing(self, points, frames, grid, forced=False):
+        """The grid's cells (:func:`morph.cells.list_triangles`) where the axis is straight
+        and cells beat the BVH (or, ``forced``, wherever the axis is straight); None where the
+        BVH samples every half-line."""
+        face_count = len(self.faces)
+        if not (forced or cells.worth_binning(face_count, grid, self.device)):
+            return None
+        bins = cells.straight_bins(points, frames, grid, self.diagonal)
+        if bins is None and forced:
+            raise InputError("sampling by cells needs a straight axis with evenly spaced sections; use method='bvh'")
+        if bins is None:
+            return None
+        listing = cells.list_triangles(self.vertices_f64, self.mesh.indices, face_count, bins, grid, self.device)
+        if listing is None and forced:
+            listing = cells.list_triangles(self.vertices_f64, self.mesh.indices, face_count, bins, grid,
+                                           self.device, limit=None)
+            if listing is None:
+                raise InputError("the grid's cells would list over 2**31 triangles; use method='bvh'")
+        return listing
 
     def crossings(self, points, frames, grid):
         """How many times each half-line of ``grid`` crosses the surface: ``(V,) int64``."""

@@ -83,23 +83,45 @@ def _pool():
         return _threads["pool"]
 
 
-def launch_split(kernel, count, launch_range, device, items_per_unit=1):
-    """Run ``launch_range(start, stop)`` over ``[0, count)``: once on a GPU, or in contiguous
-    ranges on every CPU thread. ``items_per_unit`` is how many threads of the kernel one unit
-    of ``count`` stands for (e.g. the vertices of one time), to judge whether splitting pays.
-
-    Warp runs a CPU launch on one thread; its native call releases the GIL, so ranges
-    launched from a thread pool run on all cores. Each output item is written by exactly
-    one range, so the result does not depend on the split.
-    """
+def cpu_parts(count, device, items_per_unit=1):
+    """Contiguous ranges ``[(start, stop), ...]`` covering ``[0, count)``: one on a GPU or for
+    a launch too small to split, else one per CPU thread. ``items_per_unit`` is how many
+    threads of the kernel one unit of ``count`` stands for (e.g. the vertices of one time),
+    to judge whether splitting pays."""
     if count <= 0:
-        return
+        return []
     threads = min(cpu_threads(), count, max(1, count * max(1, items_per_unit) // MIN_ITEMS_PER_THREAD))
     if device.is_cuda or threads == 1:
-        launch_range(0, count)
+        return [(0, count)]
+    bounds = [count * k // threads for k in range(threads + 1)]
+    return [(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+
+
+def run_parts(kernel, parts, launch_part, device):
+    """Run ``launch_part(index, start, stop)`` for every range of :func:`cpu_parts`, the
+    ranges at once on the CPU threads.
+
+    Warp runs a CPU launch on one thread; its native call releases the GIL, so ranges
+    launched from a thread pool run on all cores.
+    """
+    if len(parts) <= 1:
+        for index, (a, b) in enumerate(parts):
+            launch_part(index, a, b)
         return
     wp.load_module(kernel.module, device=device)  # compile once, before the threads race to
-    bounds = [count * k // threads for k in range(threads + 1)]
-    futures = [_pool().submit(launch_range, a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-    for future in futures:
-        future.result()
+    # The first range runs on this thread: waking a pool thread costs tens of microseconds.
+    futures = [_pool().submit(launch_part, index, a, b) for index, (a, b) in enumerate(parts) if index > 0]
+    try:
+        launch_part(0, *parts[0])
+    finally:
+        for future in futures:
+            future.result()
+
+
+def launch_split(kernel, count, launch_range, device, items_per_unit=1):
+    """Run ``launch_range(start, stop)`` over ``[0, count)``: once on a GPU, or in contiguous
+    ranges on every CPU thread (:func:`cpu_parts`). Each output item is written by exactly
+    one range, so the result does not depend on the split.
+    """
+    parts = cpu_parts(count, device, items_per_unit)
+    run_parts(kernel, parts, lambda index, a, b: launch_range(a, b), device)

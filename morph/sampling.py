@@ -120,12 +120,16 @@ ON_MISS = ("raise", "fill")
 HITS = ("first", "last")
 
 
-def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None, on_miss="raise", hit="first"):
+def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None, on_miss="raise", hit="first",
+           method="auto"):
     """Sample ``mesh`` with the half-lines of ``grid`` around ``axis``.
 
     All half-lines of the three sheets are cast in one Warp launch, one thread per
     half-line, against a BVH of the mesh; the same thread recomputes its hit in float64
-    on the triangle it found, with its local coordinates.
+    on the triangle it found, with its local coordinates. On the CPU, around a straight
+    axis, the triangles are instead first binned by the grid cells they can reach, and
+    each half-line tests its cell's few triangles (:mod:`morph.cells`), several times
+    faster on all but coarse grids over large meshes; the hits are the same.
 
     Parameters
     ----------
@@ -145,6 +149,8 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None, on_
     hit : "first" (default) keeps each half-line's first crossing of the surface, "last"
         its last (where the object is not star-shaped around the axis, "last" reaches the
         outer surface)
+    method : "auto" (default), "bvh" or "cells": how each half-line finds its triangle (see
+        above); "cells" needs a straight axis
 
     Raises
     ------
@@ -169,7 +175,7 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None, on_
     axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
     points = axis.resample(grid.sections)
     frames = rotation_minimizing_frames(points, axis.up)
-    hits = bvh.sample_grid(points, frames, grid, last=hit == "last")
+    hits = bvh.sample_grid(points, frames, grid, last=hit == "last", method=method)
     _raise_on_outside(mesh, hits, grid)
     missed = hits["face"] < 0
     if on_miss == "raise":

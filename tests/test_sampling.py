@@ -49,11 +49,12 @@ AXES = {
 
 
 @pytest.mark.parametrize("name", ["box", "ball", "bumpy"])
-@pytest.mark.parametrize("axis", list(AXES))
-def test_kernel_hits_equal_brute_force(name, axis, device):
+@pytest.mark.parametrize("axis, method", [("straight", "bvh"), ("straight", "cells"), ("oblique", "bvh"),
+                                          ("oblique", "cells"), ("bent", "auto")])
+def test_kernel_hits_equal_brute_force(name, axis, method, device):
     mesh = small_meshes()[name]
     grid = Grid(6, 13, 3)
-    s = morph.sample(mesh, AXES[axis], grid, device=device)
+    s = morph.sample(mesh, AXES[axis], grid, device=device, method=method)
     origins, directions = half_lines(s.axis_points, s.axis_frames, grid)
     offset = morph.constants.RAY_OFFSET * np.linalg.norm(np.ptp(mesh.vertices, axis=0))
     face, dist, margin = brute_force_first_hits(origins, directions, mesh.triangles, offset)

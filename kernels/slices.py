@@ -1,0 +1,326 @@
+"""Half-lines of a straight axis, by binning triangles into the grid's cells.
+
+Around a straight axis the cylinder half-lines of section i lie in one plane across the
+axis and start on it, and the caps' half-lines start at the axis's extremities: every
+half-line is fixed by where it starts along the axis and by two angles. A triangle can
+only meet the half-lines whose cells its own span of those coordinates reaches. Each
+triangle is listed in those cells (one thread per triangle, counted, then written), and
+each half-line tests only its cell's triangles, exactly, in float64 (one thread per
+half-line).
+
+Cells, one per grid vertex: cylinder cell ``i m + j`` for section i and angle j, then
+for each cap (start, end) its rings ``l = 1..k`` from the cylinder side, cell
+``n m + cap (k m + 1) + (l - 1) m + j``, and its pole after them. The triangle passes take
+a range of triangles and a part index: counters are kept per (cell, part), so that parts
+run on several CPU threads without sharing one, and listing each cell's triangles part
+after part keeps them in index order whatever the split.
+"""
+
+import warp as wp
+
+from .raycast import half_line_direction, half_line_section, write_hit
+
+wp.set_module_options({"enable_backward": False})
+
+TWO_PI = wp.constant(wp.float64(6.283185307179586))
+HALF_PI = wp.constant(wp.float64(1.5707963267948966))
+#: Radians by which :func:`polar_angle` may miss atan2 (its error bound is 1e-5), added
+#: to the span of polar angles a triangle is listed for.
+ATAN_ERROR = wp.constant(wp.float64(2.0e-5))
+#: Angle coordinate of a point too near the axis to have an angle.
+ON_AXIS = wp.constant(wp.float64(1.0e30))
+
+
+@wp.struct
+class AxisBins:
+    """The straight axis and the cell lattice: origin γ_0, frame columns e1 e2 e3, section
+    spacing, the grid's sizes, and the margins (in lattice units, and a length near the
+    axis) by which each triangle's cells are widened."""
+
+    origin: wp.vec3d
+    e1: wp.vec3d
+    e2: wp.vec3d
+    e3: wp.vec3d
+    spacing: wp.float64
+    sections: int
+    angles: int
+    cap_rings: int
+    margin: wp.float64
+    radius_margin: wp.float64
+
+
+@wp.kernel
+def lattice_coordinates(vertices: wp.array(dtype=wp.vec3d), bins: AxisBins, first: int,
+                        out: wp.array(dtype=wp.vec4d)):
+    """Vertex ``first + tid`` in lattice units: (distance along the axis from γ_0 in section
+    spacings, angle around it in angle steps in [-m/2, m/2), and its coordinates x, y across
+    the axis); the angle is ON_AXIS within ``radius_margin`` of the axis."""
+    v = first + wp.tid()
+    p = vertices[v] - bins.origin
+    x = wp.dot(p, bins.e2)
+    y = wp.dot(p, bins.e3)
+    turn = ON_AXIS
+    if x * x + y * y > bins.radius_margin * bins.radius_margin:
+        turn = wp.atan2(y, x) * wp.float64(bins.angles) / TWO_PI
+    out[v] = wp.vec4d(wp.dot(p, bins.e1) / bins.spacing, turn, x, y)
+
+
+@wp.func
+def wrap_turn(a: wp.float64, angles: wp.float64):
+    """``a`` angle steps wrapped into [-m/2, m/2)."""
+    return a - angles * wp.floor(a / angles + wp.float64(0.5))
+
+
+@wp.func
+def angle_span(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d, bins: AxisBins):
+    """Angles ``(j0, j1)`` (j modulo m) between the corners' angles around the axis.
+
+    They bound the angle of every point of a triangle that lies within a half-plane
+    through the axis; a triangle that does not, or comes near the axis, gets every angle.
+    """
+    m = wp.float64(bins.angles)
+    if a[1] == ON_AXIS or b[1] == ON_AXIS or c[1] == ON_AXIS:
+        return 0, bins.angles - 1
+    db = wrap_turn(b[1] - a[1], m)
+    dc = wrap_turn(c[1] - a[1], m)
+    lo = wp.min(wp.min(db, dc), wp.float64(0.0))
+    hi = wp.max(wp.max(db, dc), wp.float64(0.0))
+    if hi - lo >= wp.float64(0.5) * m - bins.margin:
+        return 0, bins.angles - 1
+    j0 = int(wp.ceil(a[1] + lo - bins.margin))
+    j1 = int(wp.floor(a[1] + hi + bins.margin))
+    if j1 - j0 >= bins.angles:
+        return 0, bins.angles - 1
+    return j0, j1
+
+
+@wp.func
+def section_span(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d, bins: AxisBins):
+    """Sections ``(i0, i1)`` whose planes the triangle's span along the axis reaches (i0 > i1: none)."""
+    low = wp.min(wp.min(a[0], b[0]), c[0]) - bins.margin
+    high = wp.max(wp.max(a[0], b[0]), c[0]) + bins.margin
+    i0 = wp.max(int(wp.ceil(wp.max(low, wp.float64(-1.0)))), 0)
+    i1 = wp.min(int(wp.floor(wp.min(high, wp.float64(bins.sections)))), bins.sections - 1)
+    return i0, i1
+
+
+@wp.func
+def segment_reach(p: wp.vec2d, q: wp.vec2d):
+    """Distance from the origin to the segment pq (2D)."""
+    d = q - p
+    length2 = wp.dot(d, d)
+    s = wp.float64(0.0)
+    if length2 > wp.float64(0.0):
+        s = wp.clamp(-wp.dot(p, d) / length2, wp.float64(0.0), wp.float64(1.0))
+    return wp.length(p + s * d)
+
+
+@wp.func
+def axis_reach(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d):
+    """Least distance from the axis to the triangle: to its shadow across the axis, 0 where
+    the shadow covers the axis."""
+    pa = wp.vec2d(a[2], a[3])
+    pb = wp.vec2d(b[2], b[3])
+    pc = wp.vec2d(c[2], c[3])
+    sa = pb[0] * pc[1] - pb[1] * pc[0]
+    sb = pc[0] * pa[1] - pc[1] * pa[0]
+    sc = pa[0] * pb[1] - pa[1] * pb[0]
+    zero = wp.float64(0.0)
+    if (sa >= zero and sb >= zero and sc >= zero) or (sa <= zero and sb <= zero and sc <= zero):
+        return zero
+    return wp.min(wp.min(segment_reach(pa, pb), segment_reach(pb, pc)), segment_reach(pc, pa))
+
+
+@wp.func
+def polar_angle(r: wp.float64, h: wp.float64):
+    """atan2(r, h) for r, h >= 0 to within ATAN_ERROR radians, several times faster than
+    atan2 (Abramowitz and Stegun 4.4.49 on [0, 1], reflected about π/4 beyond)."""
+    flip = r > h
+    x = r / wp.max(h, wp.float64(1.0e-300))
+    if flip:
+        x = h / r
+    x2 = x * x
+    a = x * (wp.float64(0.9998660) + x2 * (wp.float64(-0.3302995) + x2 * (wp.float64(0.1801410)
+         + x2 * (wp.float64(-0.0851330) + x2 * wp.float64(0.0208351)))))
+    if flip:
+        a = HALF_PI - a
+    return a
+
+
+@wp.func
+def cap_levels(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d, cap: int, bins: AxisBins):
+    """Cap levels ``(l0, l1)`` of ``cap`` (0 start, 1 end) whose half-lines may meet the
+    triangle: rings l = 1..k and the pole l = k + 1 (l0 > l1: none).
+
+    A point at height h beyond the extremity (along the cap's outward direction) and
+    distance r from the axis has polar angle atan2(r, h): over the triangle it lies between
+    atan2(least r, greatest h) and atan2(greatest r, least h), r's least from
+    :func:`axis_reach`, the others at the corners.
+    """
+    sign = wp.float64(-1.0)
+    base = wp.float64(0.0)
+    if cap == 1:
+        sign = wp.float64(1.0)
+        base = wp.float64(bins.sections - 1)
+    ha = sign * (a[0] - base)
+    hb = sign * (b[0] - base)
+    hc = sign * (c[0] - base)
+    top = (wp.max(wp.max(ha, hb), hc) + bins.margin) * bins.spacing
+    if top <= wp.float64(0.0):
+        return 1, 0
+    bottom = (wp.min(wp.min(ha, hb), hc) - bins.margin) * bins.spacing
+    far = wp.max(wp.max(wp.length(wp.vec2d(a[2], a[3])), wp.length(wp.vec2d(b[2], b[3]))),
+                 wp.length(wp.vec2d(c[2], c[3])))
+    steepest = HALF_PI
+    if bottom > wp.float64(0.0):
+        steepest = polar_angle(far, bottom) + ATAN_ERROR
+    flattest = polar_angle(wp.max(axis_reach(a, b, c) - bins.radius_margin, wp.float64(0.0)), top) - ATAN_ERROR
+    # Level l has polar angle (π/2)(1 - l/(k+1)).
+    levels = wp.float64(bins.cap_rings + 1)
+    l0 = wp.max(int(wp.ceil(levels * (wp.float64(1.0) - steepest / HALF_PI) - bins.margin)), 1)
+    l1 = wp.min(int(wp.floor(levels * (wp.float64(1.0) - flattest / HALF_PI) + bins.margin)), bins.cap_rings + 1)
+    return l0, l1
+
+
+@wp.func
+def tally(cell: int, part: int, parts: int, face: int, listing: int, cursor: wp.array(dtype=wp.int32),
+          out_faces: wp.array(dtype=wp.int32)):
+    """Count ``face`` in ``cell`` (``listing`` = 0) or write it at the cell's cursor."""
+    k = cell * parts + part
+    slot = cursor[k]
+    cursor[k] = slot + 1
+    if listing != 0:
+        out_faces[slot] = face
+
+
+@wp.kernel
+def bin_triangles(
+    lattice: wp.array(dtype=wp.vec4d),
+    indices: wp.array(dtype=wp.int32),
+    bins: AxisBins,
+    first: int,
+    part: int,
+    parts: int,
+    listing: int,
+    cursor: wp.array(dtype=wp.int32),
+    out_faces: wp.array(dtype=wp.int32),
+):
+    """Triangle ``first + tid`` in every cell it may meet: with ``listing`` = 0 add one to
+    ``cursor[cell * parts + part]`` (counts, zeroed), with ``listing`` = 1 write the triangle
+    at that cursor (the counts' exclusive scan) and advance it."""
+    face = first + wp.tid()
+    a = lattice[indices[3 * face]]
+    b = lattice[indices[3 * face + 1]]
+    c = lattice[indices[3 * face + 2]]
+    m = bins.angles
+    k = bins.cap_rings
+    i0, i1 = section_span(a, b, c, bins)
+    j0 = int(0)
+    j1 = int(-1)
+    if i0 <= i1:
+        j0, j1 = angle_span(a, b, c, bins)
+    for i in range(i0, i1 + 1):
+        for j in range(j0, j1 + 1):
+            tally(i * m + ((j % m) + m) % m, part, parts, face, listing, cursor, out_faces)
+    for cap in range(2):
+        l0, l1 = cap_levels(a, b, c, cap, bins)
+        if l0 > l1:
+            continue
+        base = bins.sections * m + cap * (k * m + 1)
+        if l1 == k + 1:
+            tally(base + k * m, part, parts, face, listing, cursor, out_faces)
+        if l0 <= wp.min(l1, k):
+            if j1 < j0:
+                j0, j1 = angle_span(a, b, c, bins)
+            for level in range(l0, wp.min(l1, k) + 1):
+                for j in range(j0, j1 + 1):
+                    tally(base + (level - 1) * m + ((j % m) + m) % m, part, parts, face, listing, cursor, out_faces)
+
+
+@wp.func
+def cell_vertex(cell: int, sections: int, angles: int, cap_rings: int):
+    """The grid vertex of a cell (see the module's cell order)."""
+    m = angles
+    k = cap_rings
+    if cell < sections * m:
+        return 1 + (k + cell / m) * m + cell % m
+    q = cell - sections * m
+    cap = q / (k * m + 1)
+    u = q - cap * (k * m + 1)
+    if u == k * m:
+        if cap == 0:
+            return 0
+        return (sections + 2 * k) * m + 1
+    level = u / m + 1
+    ring = k - level
+    if cap == 1:
+        ring = k + sections - 1 + level
+    return 1 + ring * m + u % m
+
+
+@wp.kernel
+def sample_cells(
+    points: wp.array(dtype=wp.vec3d),
+    frames: wp.array(dtype=wp.mat33d),
+    angle_cos_sin: wp.array(dtype=wp.vec2d),
+    level_cos_sin: wp.array(dtype=wp.vec2d),
+    vertices: wp.array(dtype=wp.vec3d),
+    indices: wp.array(dtype=wp.int32),
+    cell_start: wp.array(dtype=wp.int32),
+    cell_faces: wp.array(dtype=wp.int32),
+    sections: int,
+    angles: int,
+    cap_rings: int,
+    parts: int,
+    offset: wp.float64,
+    tolerance: wp.float64,
+    last: int,
+    first: int,
+    out_face: wp.array(dtype=wp.int32),
+    out_distance: wp.array(dtype=wp.float64),
+    out_barycentric: wp.array(dtype=wp.vec3d),
+    out_position: wp.array(dtype=wp.vec3d),
+    out_local: wp.array(dtype=wp.vec3d),
+    out_facing: wp.array(dtype=wp.float64),
+):
+    """The half-line of cell ``first + tid``: its nearest crossing past ``offset`` among the
+    cell's triangles (with ``last`` = 1 its farthest), written as
+    :func:`kernels.raycast.sample_half_lines` writes it; ``out_face = -1`` for a miss.
+
+    ``cell_start`` is the exclusive scan of the (cell, part) counts, so cell c's triangles
+    are ``cell_faces[cell_start[c parts] : cell_start[(c + 1) parts]]`` (one entry more at
+    the end: the total). A triangle is crossed where the half-line meets its plane with all
+    three barycentric weights at least ``-tolerance``, so that a half-line through a shared
+    edge cannot slip between its two triangles. Ties keep the lower triangle index.
+    """
+    cell = first + wp.tid()
+    vertex = cell_vertex(cell, sections, angles, cap_rings)
+    section = half_line_section(vertex, sections, angles, cap_rings)
+    origin = points[section]
+    direction = half_line_direction(vertex, frames, angle_cos_sin, level_cos_sin, sections, angles, cap_rings)
+    best = int(-1)
+    reach = wp.float64(0.0)
+    for slot in range(cell_start[cell * parts], cell_start[(cell + 1) * parts]):
+        face = cell_faces[slot]
+        a = vertices[indices[3 * face]]
+        b = vertices[indices[3 * face + 1]]
+        c = vertices[indices[3 * face + 2]]
+        normal = wp.cross(b - a, c - a)
+        across = wp.dot(normal, direction)
+        if across == wp.float64(0.0):
+            continue
+        dist = wp.dot(normal, a - origin) / across
+        if dist < offset:
+            continue
+        if best >= 0 and ((last == 0 and dist >= reach) or (last != 0 and dist <= reach)):
+            continue
+        p = origin + dist * direction
+        area = wp.dot(normal, normal)
+        wb = wp.dot(wp.cross(p - a, c - a), normal) / area
+        wc = wp.dot(wp.cross(b - a, p - a), normal) / area
+        if wb < -tolerance or wc < -tolerance or wp.float64(1.0) - wb - wc < -tolerance:
+            continue
+        best = face
+        reach = dist
+    write_hit(vertex, best, origin, direction, frames[section], vertices, indices, out_face, out_distance,
+              out_barycentric, out_position, out_local, out_facing)

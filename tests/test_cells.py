@@ -1,0 +1,144 @@
+"""Sampling by grid cells around a straight axis (morph.cells, kernels.slices)."""
+
+import numpy as np
+import pytest
+import trimesh
+import warp as wp
+
+import morph
+from morph import Grid, InputError, cells
+from morph.bvh import SurfaceBVH
+from morph.device import resolve
+from morph.sampling import half_lines
+from kernels import slices
+
+STRAIGHT = [[-0.2, -0.1, -0.3], [0.15, 0.2, 0.35]]
+BENT = [[0.0, 0.0, -0.35], [0.1, 0.05, 0.0], [0.0, 0.15, 0.3]]
+
+
+def bumpy(subdivisions=3):
+    mesh = trimesh.creation.icosphere(subdivisions)
+    v = mesh.vertices
+    mesh.vertices = v * (1.0 + 0.2 * np.sin(3 * v[:, [0]]) * np.cos(2 * v[:, [1]]) + 0.1 * v[:, [2]] ** 2)
+    return mesh
+
+
+def all_crossings(origins, directions, triangles, offset, slack=1e-7):
+    """``(R, F) bool``: which triangles each ray crosses past ``offset``, slightly widened."""
+    a, b, c = (triangles[:, i][None] for i in range(3))
+    d = directions[:, None]
+    e1, e2 = b - a, c - a
+    p = np.cross(d, e2)
+    det = np.einsum("rfk,rfk->rf", np.broadcast_to(e1, p.shape), p)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = origins[:, None] - a
+        u = np.einsum("rfk,rfk->rf", s, p) / det
+        q = np.cross(s, np.broadcast_to(e1, s.shape))
+        v = np.einsum("rfk,rfk->rf", np.broadcast_to(d, q.shape), q) / det
+        t = np.einsum("rfk,rfk->rf", np.broadcast_to(e2, q.shape), q) / det
+    return (np.abs(det) > 1e-300) & (u >= -slack) & (v >= -slack) & (u + v <= 1 + slack) & (t > offset)
+
+
+def listing_of(mesh, axis, grid):
+    """Per grid vertex, the set of triangles its cell lists."""
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
+    axis = morph.Axis(axis)
+    points = axis.resample(grid.sections)
+    frames = morph.rotation_minimizing_frames(points, axis.up)
+    bins = cells.straight_bins(points, frames, grid, bvh.diagonal)
+    assert bins is not None
+    start, faces, parts = cells.list_triangles(bvh.vertices_f64, bvh.mesh.indices, len(mesh.faces), bins, grid,
+                                               bvh.device, limit=None)
+    start, faces = start.numpy()[::parts], faces.numpy()
+    sets = [None] * grid.vertex_count
+    for cell, vertex in enumerate(cells.cell_vertices(grid)):
+        sets[vertex] = set(faces[start[cell]:start[cell + 1]].tolist())
+    return sets, points, frames, bvh
+
+
+@pytest.mark.parametrize("make", [lambda: bumpy(2), lambda: trimesh.creation.box((1.6, 1.2, 2.0)),
+                                  lambda: trimesh.creation.cone(0.8, 1.6, sections=11)])
+def test_every_crossed_triangle_is_listed_in_its_half_lines_cell(make):
+    mesh = make()
+    mesh.vertices -= mesh.bounds.mean(axis=0)
+    grid = Grid(9, 17, 4)
+    sets, points, frames, bvh = listing_of(mesh, [[0.02, -0.03, -0.3], [-0.05, 0.04, 0.3]], grid)
+    origins, directions = half_lines(points, frames, grid)
+    crossed = all_crossings(origins, directions, mesh.triangles, bvh.offset)
+    assert crossed.any(axis=1).all()
+    for vertex in range(grid.vertex_count):
+        missing = set(np.flatnonzero(crossed[vertex]).tolist()) - sets[vertex]
+        assert not missing, f"vertex {vertex}: crossed triangles {sorted(missing)} not listed"
+    # The listing is selective: a cell lists few of the triangles.
+    assert np.mean([len(s) for s in sets]) < 0.5 * len(mesh.faces)
+
+
+def test_cell_order_covers_every_vertex_once():
+    grid = Grid(5, 7, 3)
+    order = cells.cell_vertices(grid)
+    assert sorted(order.tolist()) == list(range(grid.vertex_count))
+    assert order[0] == grid.ring_vertex(grid.cap_rings, 0)
+
+
+@pytest.mark.parametrize("hit", ["first", "last"])
+def test_cells_and_the_bvh_find_the_same_points(hit):
+    mesh = bumpy(4)
+    if hit == "last":  # a second, inner surface: half-lines cross three times or more
+        inner = trimesh.creation.icosphere(3, radius=0.6)
+        inner.invert()
+        mesh = trimesh.util.concatenate([mesh, inner])
+    axis = [[0.0, 0.0, -0.25], [0.0, 0.0, 0.3]] if hit == "first" else [[0.0, 0.0, 0.1], [0.0, 0.0, 0.3]]
+    grid = Grid(24, 48, 6)
+    by_bvh = morph.sample(mesh, axis, grid, method="bvh", hit=hit, on_miss="fill")
+    by_cells = morph.sample(mesh, axis, grid, method="cells", hit=hit, on_miss="fill")
+    diag = np.linalg.norm(np.ptp(mesh.vertices, axis=0))
+    np.testing.assert_allclose(by_cells.vertices, by_bvh.vertices, rtol=0, atol=1e-12 * diag)
+    same = by_cells.face_index == by_bvh.face_index
+    assert same.mean() > 0.9  # the rest met a shared edge or corner, where either triangle is right
+    np.testing.assert_allclose(by_cells.local, by_bvh.local, rtol=0, atol=1e-12 * diag)
+    assert np.all(by_cells.face_index >= 0) and not by_cells.filled.any()
+
+
+def test_the_polar_angle_approximation_is_within_its_bound():
+    r, h = np.meshgrid(np.geomspace(1e-9, 10, 300), np.geomspace(1e-9, 10, 300))
+    r = np.concatenate([r.ravel(), [0.0, 1.0, 0.0]])
+    h = np.concatenate([h.ravel(), [1.0, 0.0, 1e-320]])
+    device = resolve("cpu")
+
+    @wp.kernel
+    def evaluate(r: wp.array(dtype=wp.float64), h: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
+        i = wp.tid()
+        out[i] = slices.polar_angle(r[i], h[i])
+
+    out = wp.empty(len(r), dtype=wp.float64, device=device)
+    wp.launch(evaluate, dim=len(r), inputs=[wp.array(r, dtype=wp.float64, device=device),
+                                            wp.array(h, dtype=wp.float64, device=device)], outputs=[out], device=device)
+    error = np.abs(out.numpy() - np.arctan2(r, h))
+    # The coefficients' rounding takes the error a little past Abramowitz and Stegun's 1e-5.
+    assert error.max() < 0.7 * float(slices.ATAN_ERROR)
+
+
+def test_only_a_straight_evenly_spaced_axis_gets_cells():
+    grid = Grid(8, 12, 2)
+    for axis, straight in ((STRAIGHT, True), (BENT, False)):
+        axis = morph.Axis(axis)
+        points = axis.resample(grid.sections)
+        frames = morph.rotation_minimizing_frames(points, axis.up)
+        assert (cells.straight_bins(points, frames, grid, 1.0) is not None) == straight
+    uneven = np.array(STRAIGHT[0]) + np.array(STRAIGHT[1]) * np.linspace(0, 1, 8)[:, None] ** 2
+    frames = morph.rotation_minimizing_frames(uneven)
+    assert cells.straight_bins(uneven, frames, grid, 1.0) is None
+
+
+def test_sampling_methods_are_checked():
+    ball = trimesh.creation.icosphere(2)
+    with pytest.raises(InputError, match="straight axis"):
+        morph.sample(ball, BENT, Grid(6, 12, 2), method="cells")
+    with pytest.raises(InputError, match="method must be one of"):
+        morph.sample(ball, STRAIGHT, Grid(6, 12, 2), method="raster")
+
+
+def test_cells_are_chosen_on_the_cpu_for_fine_grids_only():
+    cpu = resolve("cpu")
+    assert cells.worth_binning(1000, Grid(64, 128, 16), cpu)
+    assert not cells.worth_binning(10_000_000, Grid(64, 128, 16), cpu)
