@@ -7,7 +7,10 @@ around a straight axis along z. For every mesh and grid, both sides start from t
 axis and grid:
 
 - Warp: ``morph.sample(mesh, axis, grid, bvh=bvh)`` with the BVH built beforehand, i.e.
-  resampling, frames, the casting kernel and the float64 work on the hit triangles.
+  resampling, frames, the casting kernel and the float64 work on the hit triangles. Around
+  this straight axis it bins the triangles by grid cell on all but coarse grids over large
+  meshes (column ``path``; ``morph.cells``); ``warp BVH path s`` times ``method="bvh"``,
+  every half-line through the BVH, beside it.
 - embree: the same resampling and frames, ``morph.sampling.half_lines`` to build the
   half-lines, then ``RayMeshIntersector.intersects_location(..., multiple_hits=False)``
   with the intersector's scene built beforehand.
@@ -29,6 +32,7 @@ import numpy as np
 
 import common
 import morph
+from morph import cells
 from morph.bvh import SurfaceBVH
 from morph.device import resolve
 from morph.sampling import half_lines
@@ -44,7 +48,9 @@ COLUMNS = [
     ("half_lines", "half-lines", "d"),
     ("warp_bvh_s", "warp BVH s", ".4f"),
     ("embree_bvh_s", "embree BVH s", ".4f"),
+    ("path", "path", "s"),
     ("warp_s", "warp s", ".4f"),
+    ("warp_bvh_path_s", "warp BVH path s", ".4f"),
     ("warp_cast_s", "warp cast s", ".4f"),
     ("embree_s", "embree s", ".4f"),
     ("embree_first_s", "embree first s", ".4f"),
@@ -105,6 +111,9 @@ def run_mesh(subdivisions, grids, repeat, device):
             lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh), repeat, device=device
         )
         sampling = warp["result"]
+        bvh_path = common.measure(
+            lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh, method="bvh"), repeat, device=device
+        )
         embree = common.measure(lambda: embree_first_hits(intersector, axis, grid), repeat)
         origins, directions = half_lines(sampling.axis_points, sampling.axis_frames, grid)
         cast = common.measure(lambda: bvh.cast(origins, directions), repeat, device=device)
@@ -122,7 +131,9 @@ def run_mesh(subdivisions, grids, repeat, device):
             "warp_bvh_median_s": warp_bvh["median"],
             "embree_bvh_s": embree_bvh["best"],
             "embree_bvh_median_s": embree_bvh["median"],
+            "path": "cells" if cells.worth_binning(len(mesh.faces), grid, device) else "bvh",
             "warp_s": warp["best"],
+            "warp_bvh_path_s": bvh_path["best"],
             "warp_median_s": warp["median"],
             "warp_cast_s": cast["best"],
             "warp_cast_median_s": cast["median"],

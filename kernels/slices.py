@@ -34,8 +34,8 @@ ON_AXIS = wp.constant(wp.float64(1.0e30))
 @wp.struct
 class AxisBins:
     """The straight axis and the cell lattice: origin γ_0, frame columns e1 e2 e3, section
-    spacing, the grid's sizes, and the margins (in lattice units, and a length near the
-    axis) by which each triangle's cells are widened."""
+    spacing, the grid's sizes, and the margins (in lattice units: sections and levels,
+    angle steps; and a length near the axis) by which each triangle's cells are widened."""
 
     origin: wp.vec3d
     e1: wp.vec3d
@@ -46,89 +46,8 @@ class AxisBins:
     angles: int
     cap_rings: int
     margin: wp.float64
+    turn_margin: wp.float64
     radius_margin: wp.float64
-
-
-@wp.kernel
-def lattice_coordinates(vertices: wp.array(dtype=wp.vec3d), bins: AxisBins, first: int,
-                        out: wp.array(dtype=wp.vec4d)):
-    """Vertex ``first + tid`` in lattice units: (distance along the axis from γ_0 in section
-    spacings, angle around it in angle steps in [-m/2, m/2), and its coordinates x, y across
-    the axis); the angle is ON_AXIS within ``radius_margin`` of the axis."""
-    v = first + wp.tid()
-    p = vertices[v] - bins.origin
-    x = wp.dot(p, bins.e2)
-    y = wp.dot(p, bins.e3)
-    turn = ON_AXIS
-    if x * x + y * y > bins.radius_margin * bins.radius_margin:
-        turn = wp.atan2(y, x) * wp.float64(bins.angles) / TWO_PI
-    out[v] = wp.vec4d(wp.dot(p, bins.e1) / bins.spacing, turn, x, y)
-
-
-@wp.func
-def wrap_turn(a: wp.float64, angles: wp.float64):
-    """``a`` angle steps wrapped into [-m/2, m/2)."""
-    return a - angles * wp.floor(a / angles + wp.float64(0.5))
-
-
-@wp.func
-def angle_span(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d, bins: AxisBins):
-    """Angles ``(j0, j1)`` (j modulo m) between the corners' angles around the axis.
-
-    They bound the angle of every point of a triangle that lies within a half-plane
-    through the axis; a triangle that does not, or comes near the axis, gets every angle.
-    """
-    m = wp.float64(bins.angles)
-    if a[1] == ON_AXIS or b[1] == ON_AXIS or c[1] == ON_AXIS:
-        return 0, bins.angles - 1
-    db = wrap_turn(b[1] - a[1], m)
-    dc = wrap_turn(c[1] - a[1], m)
-    lo = wp.min(wp.min(db, dc), wp.float64(0.0))
-    hi = wp.max(wp.max(db, dc), wp.float64(0.0))
-    if hi - lo >= wp.float64(0.5) * m - bins.margin:
-        return 0, bins.angles - 1
-    j0 = int(wp.ceil(a[1] + lo - bins.margin))
-    j1 = int(wp.floor(a[1] + hi + bins.margin))
-    if j1 - j0 >= bins.angles:
-        return 0, bins.angles - 1
-    return j0, j1
-
-
-@wp.func
-def section_span(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d, bins: AxisBins):
-    """Sections ``(i0, i1)`` whose planes the triangle's span along the axis reaches (i0 > i1: none)."""
-    low = wp.min(wp.min(a[0], b[0]), c[0]) - bins.margin
-    high = wp.max(wp.max(a[0], b[0]), c[0]) + bins.margin
-    i0 = wp.max(int(wp.ceil(wp.max(low, wp.float64(-1.0)))), 0)
-    i1 = wp.min(int(wp.floor(wp.min(high, wp.float64(bins.sections)))), bins.sections - 1)
-    return i0, i1
-
-
-@wp.func
-def segment_reach(p: wp.vec2d, q: wp.vec2d):
-    """Distance from the origin to the segment pq (2D)."""
-    d = q - p
-    length2 = wp.dot(d, d)
-    s = wp.float64(0.0)
-    if length2 > wp.float64(0.0):
-        s = wp.clamp(-wp.dot(p, d) / length2, wp.float64(0.0), wp.float64(1.0))
-    return wp.length(p + s * d)
-
-
-@wp.func
-def axis_reach(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d):
-    """Least distance from the axis to the triangle: to its shadow across the axis, 0 where
-    the shadow covers the axis."""
-    pa = wp.vec2d(a[2], a[3])
-    pb = wp.vec2d(b[2], b[3])
-    pc = wp.vec2d(c[2], c[3])
-    sa = pb[0] * pc[1] - pb[1] * pc[0]
-    sb = pc[0] * pa[1] - pc[1] * pa[0]
-    sc = pa[0] * pb[1] - pa[1] * pb[0]
-    zero = wp.float64(0.0)
-    if (sa >= zero and sb >= zero and sc >= zero) or (sa <= zero and sb <= zero and sc <= zero):
-        return zero
-    return wp.min(wp.min(segment_reach(pa, pb), segment_reach(pb, pc)), segment_reach(pc, pa))
 
 
 @wp.func
@@ -145,6 +64,110 @@ def polar_angle(r: wp.float64, h: wp.float64):
     if flip:
         a = HALF_PI - a
     return a
+
+
+@wp.func
+def azimuth(x: wp.float64, y: wp.float64):
+    """atan2(y, x) in (-π, π] to within ATAN_ERROR radians, from :func:`polar_angle`."""
+    a = polar_angle(wp.abs(y), wp.abs(x))
+    if x < wp.float64(0.0):
+        a = wp.float64(2.0) * HALF_PI - a
+    if y < wp.float64(0.0):
+        a = -a
+    return a
+
+
+@wp.kernel
+def lattice_coordinates(vertices: wp.array(dtype=wp.vec3d), bins: AxisBins, first: int,
+                        out: wp.array(dtype=wp.vec4d)):
+    """Vertex ``first + tid`` in lattice units: (distance along the axis from γ_0 in section
+    spacings, angle around it in angle steps in [-m/2, m/2), and its coordinates x, y across
+    the axis); the angle is ON_AXIS within ``radius_margin`` of the axis."""
+    v = first + wp.tid()
+    p = vertices[v] - bins.origin
+    x = wp.dot(p, bins.e2)
+    y = wp.dot(p, bins.e3)
+    turn = ON_AXIS
+    if x * x + y * y > bins.radius_margin * bins.radius_margin:
+        turn = azimuth(x, y) * wp.float64(bins.angles) / TWO_PI
+    out[v] = wp.vec4d(wp.dot(p, bins.e1) / bins.spacing, turn, x, y)
+
+
+@wp.func
+def wrap_turn(a: wp.float64, angles: wp.float64):
+    """``a`` angle steps wrapped into [-m/2, m/2)."""
+    return a - angles * wp.floor(a / angles + wp.float64(0.5))
+
+
+@wp.func
+def wrapped(j: int, angles: int):
+    """Angle index j in [-m, 2m) taken modulo m, without an integer division."""
+    if j < 0:
+        return j + angles
+    if j >= angles:
+        return j - angles
+    return j
+
+
+@wp.func
+def angle_span(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d, bins: AxisBins):
+    """Angles ``(j0, j1)`` (j modulo m) between the corners' angles around the axis.
+
+    They bound the angle of every point of a triangle that lies within a half-plane
+    through the axis; a triangle that does not, or comes near the axis, gets every angle.
+    """
+    m = wp.float64(bins.angles)
+    if a[1] == ON_AXIS or b[1] == ON_AXIS or c[1] == ON_AXIS:
+        return 0, bins.angles - 1
+    db = wrap_turn(b[1] - a[1], m)
+    dc = wrap_turn(c[1] - a[1], m)
+    lo = wp.min(wp.min(db, dc), wp.float64(0.0))
+    hi = wp.max(wp.max(db, dc), wp.float64(0.0))
+    if hi - lo >= wp.float64(0.5) * m - bins.turn_margin:
+        return 0, bins.angles - 1
+    j0 = int(wp.ceil(a[1] + lo - bins.turn_margin))
+    j1 = int(wp.floor(a[1] + hi + bins.turn_margin))
+    if j1 - j0 >= bins.angles:
+        return 0, bins.angles - 1
+    return j0, j1
+
+
+@wp.func
+def section_span(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d, bins: AxisBins):
+    """Sections ``(i0, i1)`` whose planes the triangle's span along the axis reaches (i0 > i1: none)."""
+    low = wp.min(wp.min(a[0], b[0]), c[0]) - bins.margin
+    high = wp.max(wp.max(a[0], b[0]), c[0]) + bins.margin
+    i0 = wp.max(int(wp.ceil(wp.max(low, wp.float64(-1.0)))), 0)
+    i1 = wp.min(int(wp.floor(wp.min(high, wp.float64(bins.sections)))), bins.sections - 1)
+    return i0, i1
+
+
+@wp.func
+def segment_reach2(p: wp.vec2d, q: wp.vec2d):
+    """Squared distance from the origin to the segment pq (2D)."""
+    d = q - p
+    length2 = wp.dot(d, d)
+    s = wp.float64(0.0)
+    if length2 > wp.float64(0.0):
+        s = wp.clamp(-wp.dot(p, d) / length2, wp.float64(0.0), wp.float64(1.0))
+    e = p + s * d
+    return wp.dot(e, e)
+
+
+@wp.func
+def axis_reach(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d):
+    """Least distance from the axis to the triangle: to its shadow across the axis, 0 where
+    the shadow covers the axis."""
+    pa = wp.vec2d(a[2], a[3])
+    pb = wp.vec2d(b[2], b[3])
+    pc = wp.vec2d(c[2], c[3])
+    sa = pb[0] * pc[1] - pb[1] * pc[0]
+    sb = pc[0] * pa[1] - pc[1] * pa[0]
+    sc = pa[0] * pb[1] - pa[1] * pb[0]
+    zero = wp.float64(0.0)
+    if (sa >= zero and sb >= zero and sc >= zero) or (sa <= zero and sb <= zero and sc <= zero):
+        return zero
+    return wp.sqrt(wp.min(wp.min(segment_reach2(pa, pb), segment_reach2(pb, pc)), segment_reach2(pc, pa)))
 
 
 @wp.func
@@ -169,8 +192,7 @@ def cap_levels(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d, cap: int, bins: AxisBins):
     if top <= wp.float64(0.0):
         return 1, 0
     bottom = (wp.min(wp.min(ha, hb), hc) - bins.margin) * bins.spacing
-    far = wp.max(wp.max(wp.length(wp.vec2d(a[2], a[3])), wp.length(wp.vec2d(b[2], b[3]))),
-                 wp.length(wp.vec2d(c[2], c[3])))
+    far = wp.sqrt(wp.max(wp.max(a[2] * a[2] + a[3] * a[3], b[2] * b[2] + b[3] * b[3]), c[2] * c[2] + c[3] * c[3]))
     steepest = HALF_PI
     if bottom > wp.float64(0.0):
         steepest = polar_angle(far, bottom) + ATAN_ERROR
@@ -193,48 +215,73 @@ def tally(cell: int, part: int, parts: int, face: int, listing: int, cursor: wp.
         out_faces[slot] = face
 
 
+@wp.func
+def tally_spans(face: int, spans: wp.vec4i, levels: wp.vec4i, bins: AxisBins, part: int, parts: int, listing: int,
+                cursor: wp.array(dtype=wp.int32), out_faces: wp.array(dtype=wp.int32)):
+    """Tally ``face`` in every cell of its spans: sections × angles ``spans = (i0, i1, j0, j1)``
+    and cap levels × angles ``levels = (start l0, l1, end l0, l1)``."""
+    m = bins.angles
+    k = bins.cap_rings
+    for i in range(spans[0], spans[1] + 1):
+        for j in range(spans[2], spans[3] + 1):
+            tally(i * m + wrapped(j, m), part, parts, face, listing, cursor, out_faces)
+    for cap in range(2):
+        l0 = levels[2 * cap]
+        l1 = levels[2 * cap + 1]
+        base = bins.sections * m + cap * (k * m + 1)
+        if l0 <= l1 and l1 == k + 1:
+            tally(base + k * m, part, parts, face, listing, cursor, out_faces)
+        for level in range(l0, wp.min(l1, k) + 1):
+            for j in range(spans[2], spans[3] + 1):
+                tally(base + (level - 1) * m + wrapped(j, m), part, parts, face, listing, cursor, out_faces)
+
+
 @wp.kernel
-def bin_triangles(
+def count_triangles(
     lattice: wp.array(dtype=wp.vec4d),
     indices: wp.array(dtype=wp.int32),
     bins: AxisBins,
     first: int,
     part: int,
     parts: int,
-    listing: int,
-    cursor: wp.array(dtype=wp.int32),
-    out_faces: wp.array(dtype=wp.int32),
+    counts: wp.array(dtype=wp.int32),
+    out_spans: wp.array(dtype=wp.vec4i),
 ):
-    """Triangle ``first + tid`` in every cell it may meet: with ``listing`` = 0 add one to
-    ``cursor[cell * parts + part]`` (counts, zeroed), with ``listing`` = 1 write the triangle
-    at that cursor (the counts' exclusive scan) and advance it."""
+    """Triangle ``first + tid``: add one to ``counts[cell * parts + part]`` of every cell it may
+    meet, and keep its spans (:func:`tally_spans`) in ``out_spans[2 face]``, ``[2 face + 1]``
+    for :func:`list_triangles` (an empty angle span where no cell is met)."""
     face = first + wp.tid()
     a = lattice[indices[3 * face]]
     b = lattice[indices[3 * face + 1]]
     c = lattice[indices[3 * face + 2]]
-    m = bins.angles
-    k = bins.cap_rings
     i0, i1 = section_span(a, b, c, bins)
+    s0, s1 = cap_levels(a, b, c, 0, bins)
+    e0, e1 = cap_levels(a, b, c, 1, bins)
     j0 = int(0)
     j1 = int(-1)
-    if i0 <= i1:
+    if i0 <= i1 or s0 <= s1 or e0 <= e1:
         j0, j1 = angle_span(a, b, c, bins)
-    for i in range(i0, i1 + 1):
-        for j in range(j0, j1 + 1):
-            tally(i * m + ((j % m) + m) % m, part, parts, face, listing, cursor, out_faces)
-    for cap in range(2):
-        l0, l1 = cap_levels(a, b, c, cap, bins)
-        if l0 > l1:
-            continue
-        base = bins.sections * m + cap * (k * m + 1)
-        if l1 == k + 1:
-            tally(base + k * m, part, parts, face, listing, cursor, out_faces)
-        if l0 <= wp.min(l1, k):
-            if j1 < j0:
-                j0, j1 = angle_span(a, b, c, bins)
-            for level in range(l0, wp.min(l1, k) + 1):
-                for j in range(j0, j1 + 1):
-                    tally(base + (level - 1) * m + ((j % m) + m) % m, part, parts, face, listing, cursor, out_faces)
+    spans = wp.vec4i(i0, i1, j0, j1)
+    levels = wp.vec4i(s0, s1, e0, e1)
+    out_spans[2 * face] = spans
+    out_spans[2 * face + 1] = levels
+    tally_spans(face, spans, levels, bins, part, parts, 0, counts, counts)
+
+
+@wp.kernel
+def list_triangles(
+    spans: wp.array(dtype=wp.vec4i),
+    bins: AxisBins,
+    first: int,
+    part: int,
+    parts: int,
+    cursor: wp.array(dtype=wp.int32),
+    out_faces: wp.array(dtype=wp.int32),
+):
+    """Write triangle ``first + tid`` at the cursor of every cell of its spans (from
+    :func:`count_triangles`), and advance the cursors (the counts' exclusive scan)."""
+    face = first + wp.tid()
+    tally_spans(face, spans[2 * face], spans[2 * face + 1], bins, part, parts, 1, cursor, out_faces)
 
 
 @wp.func

@@ -29,7 +29,7 @@ AXIS_MARGIN = 1e-9
 CROSSING_TOLERANCE = 1e-10
 #: Faces per half-line above which the BVH is used: listing every triangle then costs
 #: more than the half-lines' descents (measured on this project's benchmark meshes).
-MAX_FACES_PER_HALF_LINE = 2.0
+MAX_FACES_PER_HALF_LINE = 4.0
 #: Listings per cell above which the cells are given up for the BVH (e.g. many triangles
 #: near the axis, which are listed for every angle).
 MAX_LISTINGS_PER_CELL = 32
@@ -59,6 +59,8 @@ def straight_bins(points, frames, grid, diagonal):
     bins.spacing = float(spacing)
     bins.sections, bins.angles, bins.cap_rings = grid.sections, grid.angles, grid.cap_rings
     bins.margin = LATTICE_MARGIN
+    # Corner angles come from an approximation of atan2 (kernels.slices.azimuth).
+    bins.turn_margin = LATTICE_MARGIN + grid.angles / (2.0 * np.pi) * float(slices.ATAN_ERROR)
     bins.radius_margin = AXIS_MARGIN * diagonal
     return bins
 
@@ -83,24 +85,26 @@ def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_
     cells = grid.vertex_count
     parts = cpu_parts(face_count, device, BINNING_ITEMS)
     counts = wp.zeros(cells * len(parts) + 1, dtype=wp.int32, device=device)
-    cursor = wp.empty_like(counts)
-    # The same pass twice: counting into ``counts``, then writing at ``cursor``.
-    passes = [(0, counts, counts)]
+    spans = wp.empty(2 * face_count, dtype=wp.vec4i, device=device)
 
-    def bin_part(index, a, b):
-        listing, target, faces = passes[-1]
-        wp.launch(slices.bin_triangles, dim=b - a,
-                  inputs=[lattice, indices, bins, a, index, len(parts), listing, target, faces], device=device)
+    def count(index, a, b):
+        wp.launch(slices.count_triangles, dim=b - a, inputs=[lattice, indices, bins, a, index, len(parts)],
+                  outputs=[counts, spans], device=device)
 
-    run_parts(slices.bin_triangles, parts, bin_part, device)
+    run_parts(slices.count_triangles, parts, count, device)
     total = int(counts.numpy().sum(dtype=np.int64))
     if total >= 2**31 or (limit is not None and total > limit * cells):
         return None  # int32 slots would overflow, or the listing is not worth it
+    cursor = wp.empty_like(counts)
     wp.utils.array_scan(counts, cursor, inclusive=False)
     cell_start = wp.clone(cursor)
     cell_faces = wp.empty(max(total, 1), dtype=wp.int32, device=device)
-    passes.append((1, cursor, cell_faces))
-    run_parts(slices.bin_triangles, parts, bin_part, device)
+
+    def fill(index, a, b):
+        wp.launch(slices.list_triangles, dim=b - a, inputs=[spans, bins, a, index, len(parts), cursor],
+                  outputs=[cell_faces], device=device)
+
+    run_parts(slices.list_triangles, parts, fill, device)
     return cell_start, cell_faces, len(parts)
 
 
