@@ -80,6 +80,16 @@ def clip_barycentric(b: wp.vec3d):
 
 
 @wp.func
+def plane_weights(p: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, normal: wp.vec3d):
+    """Barycentric weights (of b, of c) of ``p`` in the plane of triangle abc, from the
+    sub-triangle areas signed by ``normal = (b - a) × (c - a)``."""
+    area = wp.dot(normal, normal)
+    wb = wp.dot(wp.cross(p - a, c - a), normal) / area
+    wc = wp.dot(wp.cross(b - a, p - a), normal) / area
+    return wb, wc
+
+
+@wp.func
 def write_hit(
     vertex: int,
     face: int,
@@ -113,10 +123,7 @@ def write_hit(
     normal = wp.cross(b - a, c - a)
     dist = wp.dot(normal, a - origin) / wp.dot(normal, direction)
     p = origin + dist * direction
-    # Barycentric weights of p from the sub-triangle areas, signed by the normal.
-    area = wp.dot(normal, normal)
-    wb = wp.dot(wp.cross(p - a, c - a), normal) / area
-    wc = wp.dot(wp.cross(b - a, p - a), normal) / area
+    wb, wc = plane_weights(p, a, b, c, normal)
     out_face[vertex] = face
     out_distance[vertex] = dist
     out_barycentric[vertex] = clip_barycentric(wp.vec3d(wp.float64(1.0) - wb - wc, wb, wc))

@@ -18,7 +18,7 @@ after part keeps them in index order whatever the split.
 
 import warp as wp
 
-from .raycast import half_line_direction, half_line_section, write_hit
+from .raycast import half_line_direction, half_line_section, plane_weights, write_hit
 
 wp.set_module_options({"enable_backward": False})
 
@@ -361,10 +361,7 @@ def sample_cells(
             continue
         if best >= 0 and ((last == 0 and dist >= reach) or (last != 0 and dist <= reach)):
             continue
-        p = origin + dist * direction
-        area = wp.dot(normal, normal)
-        wb = wp.dot(wp.cross(p - a, c - a), normal) / area
-        wc = wp.dot(wp.cross(b - a, p - a), normal) / area
+        wb, wc = plane_weights(origin + dist * direction, a, b, c, normal)
         if wb < -tolerance or wc < -tolerance or wp.float64(1.0) - wb - wc < -tolerance:
             continue
         best = face

@@ -30,9 +30,10 @@ CROSSING_TOLERANCE = 1e-10
 #: Faces per half-line above which the BVH is used: listing every triangle then costs
 #: more than the half-lines' descents (measured on this project's benchmark meshes).
 MAX_FACES_PER_HALF_LINE = 4.0
-#: Listings per cell above which the cells are given up for the BVH (e.g. many triangles
-#: near the axis, which are listed for every angle).
-MAX_LISTINGS_PER_CELL = 32
+#: Listings per cell, on average, above which the cells are given up for the BVH after
+#: counting them: long slivers (a flat cap triangulated rim to rim) or triangles near the
+#: axis are listed in many cells each. Smooth meshes average 2 to 3.
+MAX_LISTINGS_PER_CELL = 8
 #: Element-wise items one triangle or vertex of the binning passes stands for when
 #: judging whether splitting a pass over CPU threads pays.
 BINNING_ITEMS = 2
