@@ -64,3 +64,21 @@ def cube():
 @pytest.fixture
 def ball():
     return trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+
+
+def ray_triangle_parameters(origins, directions, triangles):
+    """Float64 Möller–Trumbore of every ray against every triangle: ``(det, u, v, t)``, each
+    ``(R, F)``; a ray crosses a triangle where det != 0, u, v >= 0, u + v <= 1, t > 0."""
+    a, b, c = (triangles[:, i][None] for i in range(3))
+    d = directions[:, None]
+    e1, e2 = b - a, c - a
+    p = np.cross(d, e2)
+    det = np.einsum("rfk,rfk->rf", np.broadcast_to(e1, p.shape), p)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / det
+        s = origins[:, None] - a
+        u = np.einsum("rfk,rfk->rf", s, p) * inv
+        q = np.cross(s, np.broadcast_to(e1, s.shape))
+        v = np.einsum("rfk,rfk->rf", np.broadcast_to(d, q.shape), q) * inv
+        t = np.einsum("rfk,rfk->rf", np.broadcast_to(e2, q.shape), q) * inv
+    return det, u, v, t

@@ -12,6 +12,8 @@ from morph.device import resolve
 from morph.sampling import half_lines
 from kernels import slices
 
+from conftest import ray_triangle_parameters
+
 STRAIGHT = [[-0.2, -0.1, -0.3], [0.15, 0.2, 0.35]]
 BENT = [[0.0, 0.0, -0.35], [0.1, 0.05, 0.0], [0.0, 0.15, 0.3]]
 
@@ -25,17 +27,7 @@ def bumpy(subdivisions=3):
 
 def all_crossings(origins, directions, triangles, offset, slack=1e-7):
     """``(R, F) bool``: which triangles each ray crosses past ``offset``, slightly widened."""
-    a, b, c = (triangles[:, i][None] for i in range(3))
-    d = directions[:, None]
-    e1, e2 = b - a, c - a
-    p = np.cross(d, e2)
-    det = np.einsum("rfk,rfk->rf", np.broadcast_to(e1, p.shape), p)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = origins[:, None] - a
-        u = np.einsum("rfk,rfk->rf", s, p) / det
-        q = np.cross(s, np.broadcast_to(e1, s.shape))
-        v = np.einsum("rfk,rfk->rf", np.broadcast_to(d, q.shape), q) / det
-        t = np.einsum("rfk,rfk->rf", np.broadcast_to(e2, q.shape), q) / det
+    det, u, v, t = ray_triangle_parameters(origins, directions, triangles)
     return (np.abs(det) > 1e-300) & (u >= -slack) & (v >= -slack) & (u + v <= 1 + slack) & (t > offset)
 
 

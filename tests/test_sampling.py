@@ -7,23 +7,12 @@ from morph import Grid, SamplingError
 from morph.metrics import surface_distance
 from morph.sampling import half_lines
 
-from conftest import moved, rigid_motion
+from conftest import moved, ray_triangle_parameters, rigid_motion
 
 
 def brute_force_first_hits(origins, directions, triangles, offset):
     """Float64 Möller–Trumbore of every ray against every triangle; nearest hit past ``offset``."""
-    a, b, c = (triangles[:, i][None] for i in range(3))
-    d = directions[:, None]
-    e1, e2 = b - a, c - a
-    p = np.cross(d, e2)
-    det = np.einsum("rfk,rfk->rf", np.broadcast_to(e1, p.shape), p)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / det
-        s = origins[:, None] - a
-        u = np.einsum("rfk,rfk->rf", s, p) * inv
-        q = np.cross(s, np.broadcast_to(e1, s.shape))
-        v = np.einsum("rfk,rfk->rf", np.broadcast_to(d, q.shape), q) * inv
-        t = np.einsum("rfk,rfk->rf", np.broadcast_to(e2, q.shape), q) * inv
+    det, u, v, t = ray_triangle_parameters(origins, directions, triangles)
     ok = (np.abs(det) > 1e-300) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > offset)
     t = np.where(ok, t, np.inf)
     face = np.argmin(t, axis=1)
