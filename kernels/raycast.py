@@ -93,11 +93,12 @@ def plane_weights(p: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, normal: wp
 def write_hit(
     vertex: int,
     face: int,
+    a: wp.vec3d,
+    b: wp.vec3d,
+    c: wp.vec3d,
     origin: wp.vec3d,
     direction: wp.vec3d,
     frame: wp.mat33d,
-    vertices: wp.array(dtype=wp.vec3d),
-    indices: wp.array(dtype=wp.int32),
     out_face: wp.array(dtype=wp.int32),
     out_distance: wp.array(dtype=wp.float64),
     out_barycentric: wp.array(dtype=wp.vec3d),
@@ -106,8 +107,8 @@ def write_hit(
     out_facing: wp.array(dtype=wp.float64),
 ):
     """Write grid vertex ``vertex``'s sample: its half-line ``origin + s direction`` met
-    triangle ``face`` (-1: a miss), recomputed in float64 on that triangle, with its local
-    coordinates in ``frame``."""
+    triangle ``face`` with corners ``a, b, c`` (float64; ``face`` -1: a miss, corners
+    unused), recomputed on that triangle, with its local coordinates in ``frame``."""
     if face < 0:
         out_face[vertex] = -1
         out_distance[vertex] = wp.float64(0.0)
@@ -116,10 +117,6 @@ def write_hit(
         out_local[vertex] = wp.vec3d()
         out_facing[vertex] = wp.float64(0.0)
         return
-    # The BVH mesh's own index buffer: its entry for the hit triangle was just read.
-    a = vertices[indices[3 * face]]
-    b = vertices[indices[3 * face + 1]]
-    c = vertices[indices[3 * face + 2]]
     normal = wp.cross(b - a, c - a)
     dist = wp.dot(normal, a - origin) / wp.dot(normal, direction)
     p = origin + dist * direction
@@ -179,8 +176,16 @@ def sample_half_lines(
                 break
             reach = reach + offset + more.t
             face = more.face
-    write_hit(vertex, face, origin, direction, frames[section], vertices, indices, out_face, out_distance,
-              out_barycentric, out_position, out_local, out_facing)
+    a = wp.vec3d()
+    b = wp.vec3d()
+    c = wp.vec3d()
+    if face >= 0:
+        # The BVH mesh's own index buffer: its entry for the hit triangle was just read.
+        a = vertices[indices[3 * face]]
+        b = vertices[indices[3 * face + 1]]
+        c = vertices[indices[3 * face + 2]]
+    write_hit(vertex, face, a, b, c, origin, direction, frames[section], out_face, out_distance, out_barycentric,
+              out_position, out_local, out_facing)
 
 
 @wp.kernel

@@ -11,9 +11,9 @@ half-line).
 Cells, one per grid vertex: cylinder cell ``i m + j`` for section i and angle j, then
 for each cap (start, end) its rings ``l = 1..k`` from the cylinder side, cell
 ``n m + cap (k m + 1) + (l - 1) m + j``, and its pole after them. The triangle passes take
-a range of triangles and a part index: counters are kept per (cell, part), so that parts
-run on several CPU threads without sharing one, and listing each cell's triangles part
-after part keeps them in index order whatever the split.
+a range of triangles and a part index: counters are kept per (part, cell), part-major so
+that parts running on several CPU threads share neither a counter nor a cache line, and
+reading each cell's triangles part after part keeps them in index order whatever the split.
 """
 
 import warp as wp
@@ -24,6 +24,7 @@ wp.set_module_options({"enable_backward": False})
 
 TWO_PI = wp.constant(wp.float64(6.283185307179586))
 HALF_PI = wp.constant(wp.float64(1.5707963267948966))
+TWO_OVER_PI = wp.constant(wp.float64(0.6366197723675814))
 #: Radians by which :func:`polar_angle` may miss atan2 (its error bound is 1e-5), added
 #: to the span of polar angles a triangle is listed for.
 ATAN_ERROR = wp.constant(wp.float64(2.0e-5))
@@ -45,6 +46,7 @@ class AxisBins:
     sections: int
     angles: int
     cap_rings: int
+    cells: int
     margin: wp.float64
     turn_margin: wp.float64
     radius_margin: wp.float64
@@ -53,11 +55,9 @@ class AxisBins:
 @wp.func
 def polar_angle(r: wp.float64, h: wp.float64):
     """atan2(r, h) for r, h >= 0 to within ATAN_ERROR radians, several times faster than
-    atan2 (Abramowitz and Stegun 4.4.49 on [0, 1], reflected about π/4 beyond)."""
+    atan2 (Abramowitz and Stegun 4.4.49 on [0, 1], reflected about π/4 beyond); one division."""
     flip = r > h
-    x = r / wp.max(h, wp.float64(1.0e-300))
-    if flip:
-        x = h / r
+    x = wp.min(r, h) / wp.max(wp.max(r, h), wp.float64(1.0e-300))
     x2 = x * x
     a = x * (wp.float64(0.9998660) + x2 * (wp.float64(-0.3302995) + x2 * (wp.float64(0.1801410)
          + x2 * (wp.float64(-0.0851330) + x2 * wp.float64(0.0208351)))))
@@ -79,10 +79,11 @@ def azimuth(x: wp.float64, y: wp.float64):
 
 @wp.kernel
 def lattice_coordinates(vertices: wp.array(dtype=wp.vec3d), bins: AxisBins, first: int,
-                        out: wp.array(dtype=wp.vec4d)):
+                        out: wp.array(dtype=wp.vec4d), out_coarse: wp.array(dtype=wp.vec2f)):
     """Vertex ``first + tid`` in lattice units: (distance along the axis from γ_0 in section
     spacings, angle around it in angle steps in [-m/2, m/2), and its coordinates x, y across
-    the axis); the angle is ON_AXIS within ``radius_margin`` of the axis."""
+    the axis); the angle is ON_AXIS within ``radius_margin`` of the axis. ``out_coarse``
+    has the first two again in float32, for :func:`out_of_reach`."""
     v = first + wp.tid()
     p = vertices[v] - bins.origin
     x = wp.dot(p, bins.e2)
@@ -90,13 +91,45 @@ def lattice_coordinates(vertices: wp.array(dtype=wp.vec3d), bins: AxisBins, firs
     turn = ON_AXIS
     if x * x + y * y > bins.radius_margin * bins.radius_margin:
         turn = azimuth(x, y) * wp.float64(bins.angles) / TWO_PI
-    out[v] = wp.vec4d(wp.dot(p, bins.e1) / bins.spacing, turn, x, y)
+    z = wp.dot(p, bins.e1) / bins.spacing
+    out[v] = wp.vec4d(z, turn, x, y)
+    out_coarse[v] = wp.vec2f(wp.float32(z), wp.float32(turn))
 
 
 @wp.func
-def wrap_turn(a: wp.float64, angles: wp.float64):
-    """``a`` angle steps wrapped into [-m/2, m/2)."""
-    return a - angles * wp.floor(a / angles + wp.float64(0.5))
+def out_of_reach(a: wp.vec2f, b: wp.vec2f, c: wp.vec2f, bins: AxisBins):
+    """Whether a triangle with corners at (section, angle) lattice coordinates ``a, b, c``
+    (float32) surely meets no half-line: its corners lie strictly between two consecutive
+    angles of the grid, away from the seam at ±m/2 (every cell needs an angle; one that
+    can meet a pole's half-line comes near the axis and gets every angle), or strictly
+    between two consecutive sections inside the cylinder (the caps' half-lines only reach
+    beyond the extremities). A cheap test on 24 bytes per triangle that most triangles of
+    a fine mesh pass; the margins cover float32 rounding."""
+    m = wp.float32(bins.angles)
+    lo = wp.min(wp.min(a[1], b[1]), c[1])
+    hi = wp.max(wp.max(a[1], b[1]), c[1])
+    # Near the seam, near the axis (ON_AXIS) or wide: the full test decides.
+    if hi - lo < wp.float32(0.25) * m and hi < wp.float32(ON_AXIS):
+        margin = wp.float32(bins.turn_margin) + m * wp.float32(1.0e-6)
+        if wp.ceil(lo - margin) > wp.floor(hi + margin):
+            return True
+    n = wp.float32(bins.sections)
+    margin = wp.float32(bins.margin) + n * wp.float32(1.0e-6)
+    low = wp.min(wp.min(a[0], b[0]), c[0]) - margin
+    high = wp.max(wp.max(a[0], b[0]), c[0]) + margin
+    return low > wp.float32(0.0) and high < n - wp.float32(1.0) and wp.ceil(low) > wp.floor(high)
+
+
+@wp.func
+def turn_difference(a: wp.float64, b: wp.float64, angles: wp.float64):
+    """``b - a`` in angle steps, wrapped into [-m/2, m/2) (both in [-m/2, m/2))."""
+    d = b - a
+    half = wp.float64(0.5) * angles
+    if d >= half:
+        d = d - angles
+    elif d < -half:
+        d = d + angles
+    return d
 
 
 @wp.func
@@ -119,8 +152,8 @@ def angle_span(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d, bins: AxisBins):
     m = wp.float64(bins.angles)
     if a[1] == ON_AXIS or b[1] == ON_AXIS or c[1] == ON_AXIS:
         return 0, bins.angles - 1
-    db = wrap_turn(b[1] - a[1], m)
-    dc = wrap_turn(c[1] - a[1], m)
+    db = turn_difference(a[1], b[1], m)
+    dc = turn_difference(a[1], c[1], m)
     lo = wp.min(wp.min(db, dc), wp.float64(0.0))
     hi = wp.max(wp.max(db, dc), wp.float64(0.0))
     if hi - lo >= wp.float64(0.5) * m - bins.turn_margin:
@@ -144,14 +177,16 @@ def section_span(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d, bins: AxisBins):
 
 @wp.func
 def segment_reach2(p: wp.vec2d, q: wp.vec2d):
-    """Squared distance from the origin to the segment pq (2D)."""
+    """Squared distance from the origin to the segment pq (2D); it divides only where the
+    nearest point lies inside the segment."""
     d = q - p
+    s = -wp.dot(p, d)
+    if s <= wp.float64(0.0):
+        return wp.dot(p, p)
     length2 = wp.dot(d, d)
-    s = wp.float64(0.0)
-    if length2 > wp.float64(0.0):
-        s = wp.clamp(-wp.dot(p, d) / length2, wp.float64(0.0), wp.float64(1.0))
-    e = p + s * d
-    return wp.dot(e, e)
+    if s >= length2:
+        return wp.dot(q, q)
+    return wp.max(wp.dot(p, p) - s * s / length2, wp.float64(0.0))
 
 
 @wp.func
@@ -199,89 +234,141 @@ def cap_levels(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d, cap: int, bins: AxisBins):
     flattest = polar_angle(wp.max(axis_reach(a, b, c) - bins.radius_margin, wp.float64(0.0)), top) - ATAN_ERROR
     # Level l has polar angle (π/2)(1 - l/(k+1)).
     levels = wp.float64(bins.cap_rings + 1)
-    l0 = wp.max(int(wp.ceil(levels * (wp.float64(1.0) - steepest / HALF_PI) - bins.margin)), 1)
-    l1 = wp.min(int(wp.floor(levels * (wp.float64(1.0) - flattest / HALF_PI) + bins.margin)), bins.cap_rings + 1)
+    l0 = wp.max(int(wp.ceil(levels * (wp.float64(1.0) - steepest * TWO_OVER_PI) - bins.margin)), 1)
+    l1 = wp.min(int(wp.floor(levels * (wp.float64(1.0) - flattest * TWO_OVER_PI) + bins.margin)), bins.cap_rings + 1)
     return l0, l1
 
 
 @wp.func
-def tally(cell: int, part: int, parts: int, face: int, listing: int, cursor: wp.array(dtype=wp.int32),
-          out_faces: wp.array(dtype=wp.int32)):
-    """Count ``face`` in ``cell`` (``listing`` = 0) or write it at the cell's cursor."""
-    k = cell * parts + part
+def tally(cell: int, part: int, face: int, listing: int, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, bins: AxisBins,
+          cursor: wp.array(dtype=wp.int32), out_faces: wp.array(dtype=wp.int32),
+          out_corners: wp.array(dtype=wp.vec3d)):
+    """Count ``face`` in ``cell`` of ``part`` (``listing`` = 0) or write it at the cell's
+    cursor (1), with its corners ``a, b, c`` (2)."""
+    k = part * bins.cells + cell
     slot = cursor[k]
     cursor[k] = slot + 1
     if listing != 0:
         out_faces[slot] = face
+    if listing == 2:
+        out_corners[3 * slot] = a
+        out_corners[3 * slot + 1] = b
+        out_corners[3 * slot + 2] = c
 
 
 @wp.func
-def tally_spans(face: int, spans: wp.vec4i, levels: wp.vec4i, bins: AxisBins, part: int, parts: int, listing: int,
-                cursor: wp.array(dtype=wp.int32), out_faces: wp.array(dtype=wp.int32)):
-    """Tally ``face`` in every cell of its spans: sections × angles ``spans = (i0, i1, j0, j1)``
-    and cap levels × angles ``levels = (start l0, l1, end l0, l1)``."""
+def tally_spans(face: int, spans: wp.vec4i, levels: wp.vec4i, bins: AxisBins, part: int, listing: int,
+                a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, cursor: wp.array(dtype=wp.int32),
+                out_faces: wp.array(dtype=wp.int32), out_corners: wp.array(dtype=wp.vec3d)):
+    """:func:`tally` ``face`` in every cell of its spans: sections × angles ``spans = (i0, i1,
+    j0, j1)`` and cap levels × angles ``levels = (start l0, l1, end l0, l1)``; return how many."""
     m = bins.angles
     k = bins.cap_rings
+    tallied = int(0)
     for i in range(spans[0], spans[1] + 1):
         for j in range(spans[2], spans[3] + 1):
-            tally(i * m + wrapped(j, m), part, parts, face, listing, cursor, out_faces)
+            tally(i * m + wrapped(j, m), part, face, listing, a, b, c, bins, cursor, out_faces, out_corners)
+            tallied += 1
     for cap in range(2):
         l0 = levels[2 * cap]
         l1 = levels[2 * cap + 1]
         base = bins.sections * m + cap * (k * m + 1)
         if l0 <= l1 and l1 == k + 1:
-            tally(base + k * m, part, parts, face, listing, cursor, out_faces)
+            tally(base + k * m, part, face, listing, a, b, c, bins, cursor, out_faces, out_corners)
+            tallied += 1
         for level in range(l0, wp.min(l1, k) + 1):
             for j in range(spans[2], spans[3] + 1):
-                tally(base + (level - 1) * m + wrapped(j, m), part, parts, face, listing, cursor, out_faces)
+                tally(base + (level - 1) * m + wrapped(j, m), part, face, listing, a, b, c, bins, cursor, out_faces,
+                      out_corners)
+                tallied += 1
+    return tallied
 
 
 @wp.kernel
 def count_triangles(
     lattice: wp.array(dtype=wp.vec4d),
+    coarse: wp.array(dtype=wp.vec2f),
     indices: wp.array(dtype=wp.int32),
     bins: AxisBins,
     first: int,
     part: int,
-    parts: int,
+    no_corners: wp.array(dtype=wp.vec3d),
     counts: wp.array(dtype=wp.int32),
+    listed: wp.array(dtype=wp.int32),
+    out_faces: wp.array(dtype=wp.int32),
     out_spans: wp.array(dtype=wp.vec4i),
 ):
-    """Triangle ``first + tid``: add one to ``counts[cell * parts + part]`` of every cell it may
-    meet, and keep its spans (:func:`tally_spans`) in ``out_spans[2 face]``, ``[2 face + 1]``
-    for :func:`list_triangles` (an empty angle span where no cell is met)."""
+    """Triangle ``first + tid``: add one to ``counts[part * cells + cell]`` of every cell it may
+    meet and, where there is any, append it to its part's list for :func:`list_triangles`:
+    the part's ``listed[part]``-th entry, at ``first + listed[part]``, is the face in
+    ``out_faces`` and its spans (:func:`tally_spans`) in ``out_spans`` at twice that and one
+    more. ``no_corners`` is an empty array: counting writes no corners.
+
+    One thread runs a part's triangles in order (the CPU backend), so each list keeps
+    index order and the counters need no atomics.
+    """
     face = first + wp.tid()
-    a = lattice[indices[3 * face]]
-    b = lattice[indices[3 * face + 1]]
-    c = lattice[indices[3 * face + 2]]
+    ia = indices[3 * face]
+    ib = indices[3 * face + 1]
+    ic = indices[3 * face + 2]
+    if out_of_reach(coarse[ia], coarse[ib], coarse[ic], bins):
+        return
+    a = lattice[ia]
+    b = lattice[ib]
+    c = lattice[ic]
+    j0, j1 = angle_span(a, b, c, bins)
+    if j0 > j1:
+        return
     i0, i1 = section_span(a, b, c, bins)
     s0, s1 = cap_levels(a, b, c, 0, bins)
     e0, e1 = cap_levels(a, b, c, 1, bins)
-    j0 = int(0)
-    j1 = int(-1)
-    if i0 <= i1 or s0 <= s1 or e0 <= e1:
-        j0, j1 = angle_span(a, b, c, bins)
     spans = wp.vec4i(i0, i1, j0, j1)
     levels = wp.vec4i(s0, s1, e0, e1)
-    out_spans[2 * face] = spans
-    out_spans[2 * face + 1] = levels
-    tally_spans(face, spans, levels, bins, part, parts, 0, counts, counts)
+    none = wp.vec3d()
+    if tally_spans(face, spans, levels, bins, part, 0, none, none, none, counts, counts, no_corners) == 0:
+        return
+    slot = first + listed[part]
+    listed[part] = listed[part] + 1
+    out_faces[slot] = face
+    out_spans[2 * slot] = spans
+    out_spans[2 * slot + 1] = levels
 
 
 @wp.kernel
 def list_triangles(
+    faces: wp.array(dtype=wp.int32),
     spans: wp.array(dtype=wp.vec4i),
+    vertices: wp.array(dtype=wp.vec3d),
+    indices: wp.array(dtype=wp.int32),
     bins: AxisBins,
     first: int,
     part: int,
-    parts: int,
+    copy_corners: int,
     cursor: wp.array(dtype=wp.int32),
     out_faces: wp.array(dtype=wp.int32),
+    out_corners: wp.array(dtype=wp.vec3d),
 ):
-    """Write triangle ``first + tid`` at the cursor of every cell of its spans (from
-    :func:`count_triangles`), and advance the cursors (the counts' exclusive scan)."""
-    face = first + wp.tid()
-    tally_spans(face, spans[2 * face], spans[2 * face + 1], bins, part, parts, 1, cursor, out_faces)
+    """Write the ``tid``-th listed triangle of the part that starts at ``first`` (from
+    :func:`count_triangles`) at the cursor of every cell of its spans, with its float64
+    corners where ``copy_corners`` is 1, and advance the cursors (the counts' exclusive scan).
+
+    Copying the corners lets each half-line read its cell's triangles from one run of
+    memory: on a mesh larger than the cache, gathering them by index in cell order misses
+    three times per triangle, while here, in index order, they are mostly near. On a small
+    mesh the copy is only more memory to write."""
+    slot = first + wp.tid()
+    face = faces[slot]
+    listing = 1
+    a = wp.vec3d()
+    b = wp.vec3d()
+    c = wp.vec3d()
+    if copy_corners != 0:
+        listing = 2
+        a = vertices[indices[3 * face]]
+        b = vertices[indices[3 * face + 1]]
+        c = vertices[indices[3 * face + 2]]
+    tally_spans(face, spans[2 * slot], spans[2 * slot + 1], bins, part, listing, a, b, c, cursor, out_faces,
+                out_corners)
 
 
 @wp.func
@@ -315,6 +402,8 @@ def sample_cells(
     indices: wp.array(dtype=wp.int32),
     cell_start: wp.array(dtype=wp.int32),
     cell_faces: wp.array(dtype=wp.int32),
+    cell_corners: wp.array(dtype=wp.vec3d),
+    copied: int,
     sections: int,
     angles: int,
     cap_rings: int,
@@ -334,37 +423,56 @@ def sample_cells(
     cell's triangles (with ``last`` = 1 its farthest), written as
     :func:`kernels.raycast.sample_half_lines` writes it; ``out_face = -1`` for a miss.
 
-    ``cell_start`` is the exclusive scan of the (cell, part) counts, so cell c's triangles
-    are ``cell_faces[cell_start[c parts] : cell_start[(c + 1) parts]]`` (one entry more at
-    the end: the total). A triangle is crossed where the half-line meets its plane with all
-    three barycentric weights at least ``-tolerance``, so that a half-line through a shared
-    edge cannot slip between its two triangles. Ties keep the lower triangle index.
+    ``cell_start`` is the exclusive scan of the (part, cell) counts, so cell c's triangles
+    from part p are at ``cell_start[p C + c] : cell_start[p C + c + 1]`` for C cells (one
+    entry more at the end: the total), taken part after part: their indices in
+    ``cell_faces`` and, where ``copied`` is 1, their corners at three times that in
+    ``cell_corners`` (else they are read from ``vertices`` and ``indices``). A triangle is
+    crossed where the half-line meets its plane with all three barycentric weights at least
+    ``-tolerance``, so that a half-line through a shared edge cannot slip between its two
+    triangles. Ties keep the lower triangle index.
     """
     cell = first + wp.tid()
     vertex = cell_vertex(cell, sections, angles, cap_rings)
     section = half_line_section(vertex, sections, angles, cap_rings)
     origin = points[section]
     direction = half_line_direction(vertex, frames, angle_cos_sin, level_cos_sin, sections, angles, cap_rings)
+    cells = (sections + 2 * cap_rings) * angles + 2
     best = int(-1)
     reach = wp.float64(0.0)
-    for slot in range(cell_start[cell * parts], cell_start[(cell + 1) * parts]):
-        face = cell_faces[slot]
-        a = vertices[indices[3 * face]]
-        b = vertices[indices[3 * face + 1]]
-        c = vertices[indices[3 * face + 2]]
-        normal = wp.cross(b - a, c - a)
-        across = wp.dot(normal, direction)
-        if across == wp.float64(0.0):
-            continue
-        dist = wp.dot(normal, a - origin) / across
-        if dist < offset:
-            continue
-        if best >= 0 and ((last == 0 and dist >= reach) or (last != 0 and dist <= reach)):
-            continue
-        wb, wc = plane_weights(origin + dist * direction, a, b, c, normal)
-        if wb < -tolerance or wc < -tolerance or wp.float64(1.0) - wb - wc < -tolerance:
-            continue
-        best = face
-        reach = dist
-    write_hit(vertex, best, origin, direction, frames[section], vertices, indices, out_face, out_distance,
+    best_a = wp.vec3d()
+    best_b = wp.vec3d()
+    best_c = wp.vec3d()
+    for part in range(parts):
+        for slot in range(cell_start[part * cells + cell], cell_start[part * cells + cell + 1]):
+            a = wp.vec3d()
+            b = wp.vec3d()
+            c = wp.vec3d()
+            if copied != 0:
+                a = cell_corners[3 * slot]
+                b = cell_corners[3 * slot + 1]
+                c = cell_corners[3 * slot + 2]
+            else:
+                face = cell_faces[slot]
+                a = vertices[indices[3 * face]]
+                b = vertices[indices[3 * face + 1]]
+                c = vertices[indices[3 * face + 2]]
+            normal = wp.cross(b - a, c - a)
+            across = wp.dot(normal, direction)
+            if across == wp.float64(0.0):
+                continue
+            dist = wp.dot(normal, a - origin) / across
+            if dist < offset:
+                continue
+            if best >= 0 and ((last == 0 and dist >= reach) or (last != 0 and dist <= reach)):
+                continue
+            wb, wc = plane_weights(origin + dist * direction, a, b, c, normal)
+            if wb < -tolerance or wc < -tolerance or wp.float64(1.0) - wb - wc < -tolerance:
+                continue
+            best = cell_faces[slot]
+            reach = dist
+            best_a = a
+            best_b = b
+            best_c = c
+    write_hit(vertex, best, best_a, best_b, best_c, origin, direction, frames[section], out_face, out_distance,
               out_barycentric, out_position, out_local, out_facing)

@@ -47,6 +47,7 @@ class SurfaceBVH:
         # Float64 positions for the exact recomputation of hits on the device (the
         # triangles' corners come from the BVH mesh's own index buffer).
         self.vertices_f64 = wp.array(self.vertices, dtype=wp.vec3d, device=self.device)
+        self.scratch = cells.Scratch(self.device)
 
     def to_device(self, values, dtype):
         """Host float64 positions, moved to the BVH's frame, as a float32 Warp array."""
@@ -110,14 +111,17 @@ class SurfaceBVH:
             wp.launch(raycast.sample_half_lines, dim=stop - start, inputs=[*inputs, start],
                       outputs=list(out.values()), device=dev)
 
-        listing = None if method == "bvh" else self._listing(points, frames, grid, method == "cells")
-        if listing is None:
-            run_parts(raycast.sample_half_lines, cpu_parts(count, dev, BVH_QUERY_ITEMS), launch_range, dev)
-        else:
-            launch = cells.cell_launcher(axis, self.vertices_f64, self.mesh.indices, grid, listing, self.offset,
-                                         last, out, dev)
-            run_parts(slices.sample_cells, cpu_parts(count, dev, BVH_QUERY_ITEMS),
-                      lambda index, a, b: launch(a, b), dev)
+        if method != "bvh":
+            # Cells run on the CPU, whose launches return when done: the scratch is free after.
+            with self.scratch.lock:
+                listing = self._listing(points, frames, grid, method == "cells")
+                if listing is not None:
+                    launch = cells.cell_launcher(axis, self.vertices_f64, self.mesh.indices, grid, listing,
+                                                 self.offset, last, out, dev)
+                    run_parts(slices.sample_cells, cpu_parts(count, dev, BVH_QUERY_ITEMS),
+                              lambda index, a, b: launch(a, b), dev)
+                    return out
+        run_parts(raycast.sample_half_lines, cpu_parts(count, dev, BVH_QUERY_ITEMS), launch_range, dev)
         return out
 
     def _listing(self, points, frames, grid, forced=False):
@@ -125,6 +129,9 @@ class SurfaceBVH:
         and cells beat the BVH (or, ``forced``, wherever the axis is straight); None where the
         BVH samples every half-line."""
         face_count = len(self.faces)
+        if forced and self.device.is_cuda:
+            # The counting passes rely on one CPU thread running its part of the triangles in order.
+            raise InputError("sampling by cells runs on the CPU only; use method='bvh' or 'auto' on a GPU")
         if not (forced or cells.worth_binning(face_count, grid, self.device)):
             return None
         bins = cells.straight_bins(points, frames, grid, self.diagonal)
@@ -132,10 +139,11 @@ class SurfaceBVH:
             raise InputError("sampling by cells needs a straight axis with evenly spaced sections; use method='bvh'")
         if bins is None:
             return None
-        listing = cells.list_triangles(self.vertices_f64, self.mesh.indices, face_count, bins, grid, self.device)
+        listing = cells.list_triangles(self.vertices_f64, self.mesh.indices, face_count, bins, grid, self.device,
+                                       scratch=self.scratch)
         if listing is None and forced:
             listing = cells.list_triangles(self.vertices_f64, self.mesh.indices, face_count, bins, grid,
-                                           self.device, limit=None)
+                                           self.device, limit=None, scratch=self.scratch)
             if listing is None:
                 raise InputError("the grid's cells would list over 2**31 triangles; use method='bvh'")
         return listing

@@ -8,6 +8,8 @@ descending a BVH. On the CPU this beats the BVH once there are more than a few
 half-lines per hundred triangles. The hits are found exactly, in float64.
 """
 
+import threading
+
 import numpy as np
 import warp as wp
 
@@ -28,15 +30,48 @@ AXIS_MARGIN = 1e-9
 #: so that a half-line through a shared edge meets one of its two triangles.
 CROSSING_TOLERANCE = 1e-10
 #: Faces per half-line above which the BVH is used: listing every triangle then costs
-#: more than the half-lines' descents (measured on this project's benchmark meshes).
-MAX_FACES_PER_HALF_LINE = 4.0
+#: more than the half-lines' descents (measured on this project's benchmark meshes, 1k to
+#: 1.3M faces: cells won at 6.7 faces per half-line, 1.1 to 1.3 times, and lost or tied at
+#: 27, 0.75 to 0.96 times).
+MAX_FACES_PER_HALF_LINE = 12.0
 #: Listings per cell, on average, above which the cells are given up for the BVH after
 #: counting them: long slivers (a flat cap triangulated rim to rim) or triangles near the
 #: axis are listed in many cells each. Smooth meshes average 2 to 3.
 MAX_LISTINGS_PER_CELL = 8
+#: Bytes of float64 vertices above which each cell's triangles are listed with their
+#: corners: past the cache, reading them by index in cell order costs a miss each.
+COPY_CORNERS_BYTES = 2 * 2**20
 #: Element-wise items one triangle or vertex of the binning passes stands for when
 #: judging whether splitting a pass over CPU threads pays.
 BINNING_ITEMS = 2
+
+
+class Scratch:
+    """Work arrays kept from one listing to the next on one mesh (the lattice, counters,
+    spans and lists), each grown as needed and handed out as a view of its first items.
+
+    Fresh pages cost a fault each on their first write, about a microsecond per 4 KiB on
+    the machines measured: a million-face listing touches some 40 MB of work arrays, and
+    reusing them saves that. ``lock`` is held by whoever uses the arrays, from listing to
+    sampling, so that two threads sampling one mesh do not share them.
+    """
+
+    def __init__(self, device):
+        self.device = device
+        self.lock = threading.Lock()
+        self._arrays = {}
+
+    def get(self, name, count, dtype):
+        """A ``(count,)`` Warp array of ``dtype``, its contents left from earlier use."""
+        array = self._arrays.get(name)
+        if array is None or array.dtype != dtype or array.shape[0] < count:
+            array = self._arrays[name] = wp.empty(max(count, 1), dtype=dtype, device=self.device)
+        return array[:count]
+
+    def zeros(self, name, count, dtype):
+        array = self.get(name, count, dtype)
+        array.zero_()
+        return array
 
 
 def straight_bins(points, frames, grid, diagonal):
@@ -59,6 +94,7 @@ def straight_bins(points, frames, grid, diagonal):
     bins.e1, bins.e2, bins.e3 = wp.vec3d(*e1), wp.vec3d(*e2), wp.vec3d(*e3)
     bins.spacing = float(spacing)
     bins.sections, bins.angles, bins.cap_rings = grid.sections, grid.angles, grid.cap_rings
+    bins.cells = grid.vertex_count
     bins.margin = LATTICE_MARGIN
     # Corner angles come from an approximation of atan2 (kernels.slices.azimuth).
     bins.turn_margin = LATTICE_MARGIN + grid.angles / (2.0 * np.pi) * float(slices.ATAN_ERROR)
@@ -72,49 +108,81 @@ def worth_binning(face_count, grid, device):
     return not device.is_cuda and face_count <= MAX_FACES_PER_HALF_LINE * grid.vertex_count
 
 
-def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_LISTINGS_PER_CELL):
-    """The triangles of every cell: ``(cell_start, cell_faces, parts)``, two int32 Warp
-    arrays and the number of parts the triangles were split in; cell c's triangles are
-    ``cell_faces[cell_start[c parts]:cell_start[(c + 1) parts]]``, in index order. None when
-    they would average more than ``limit`` per cell (None: no limit)."""
-    lattice = wp.empty(len(vertices), dtype=wp.vec4d, device=device)
+def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_LISTINGS_PER_CELL, scratch=None):
+    """The triangles of every cell: ``(cell_start, cell_faces, cell_corners, parts)``, two
+    int32 Warp arrays, their float64 corners (three vec3d per entry of ``cell_faces``; None
+    for a mesh small enough to read them from, :data:`COPY_CORNERS_BYTES`) and the number
+    of parts P the triangles were split in. Of the C cells, cell c's triangles
+    are ``cell_faces[cell_start[p C + c]:cell_start[p C + c + 1]]`` for p = 0..P-1 in turn,
+    in index order (:func:`cell_triangles` gathers them on the host). None when
+    they would average more than ``limit`` per cell (None: no limit). The arrays come from
+    ``scratch`` (a :class:`Scratch`, its lock held by the caller) when given, and stay valid
+    until its next use."""
+    scratch = Scratch(device) if scratch is None else scratch
+    lattice = scratch.get("lattice", len(vertices), wp.vec4d)
+    coarse = scratch.get("coarse", len(vertices), wp.vec2f)
 
     def locate(index, a, b):
-        wp.launch(slices.lattice_coordinates, dim=b - a, inputs=[vertices, bins, a], outputs=[lattice], device=device)
+        wp.launch(slices.lattice_coordinates, dim=b - a, inputs=[vertices, bins, a], outputs=[lattice, coarse], device=device)
 
     run_parts(slices.lattice_coordinates, cpu_parts(len(vertices), device, BINNING_ITEMS), locate, device)
     cells = grid.vertex_count
-    parts = cpu_parts(face_count, device, BINNING_ITEMS)
-    counts = wp.zeros(cells * len(parts) + 1, dtype=wp.int32, device=device)
-    spans = wp.empty(2 * face_count, dtype=wp.vec4i, device=device)
+    # A triangle is tallied in about two cells per cell it has to itself (a cell lists 2 to
+    # 3 triangles): on a fine grid over a coarse mesh that, not the triangle, is the work.
+    parts = cpu_parts(face_count, device, BINNING_ITEMS + 2 * cells // max(face_count, 1))
+    counts = scratch.zeros("counts", cells * len(parts) + 1, wp.int32)
+    listed = scratch.zeros("listed", len(parts), wp.int32)
+    listed_faces = scratch.get("listed_faces", face_count, wp.int32)
+    spans = scratch.get("spans", 2 * face_count, wp.vec4i)
+    no_corners = scratch.get("no_corners", 0, wp.vec3d)
 
     def count(index, a, b):
-        wp.launch(slices.count_triangles, dim=b - a, inputs=[lattice, indices, bins, a, index, len(parts)],
-                  outputs=[counts, spans], device=device)
+        wp.launch(slices.count_triangles, dim=b - a, inputs=[lattice, coarse, indices, bins, a, index, no_corners],
+                  outputs=[counts, listed, listed_faces, spans], device=device)
 
     run_parts(slices.count_triangles, parts, count, device)
     total = int(counts.numpy().sum(dtype=np.int64))
     if total >= 2**31 or (limit is not None and total > limit * cells):
         return None  # int32 slots would overflow, or the listing is not worth it
-    cursor = wp.empty_like(counts)
+    cursor = scratch.get("cursor", len(counts), wp.int32)
     wp.utils.array_scan(counts, cursor, inclusive=False)
-    cell_start = wp.clone(cursor)
-    cell_faces = wp.empty(max(total, 1), dtype=wp.int32, device=device)
+    cell_start = scratch.get("cell_start", len(counts), wp.int32)
+    wp.copy(cell_start, cursor)
+    cell_faces = scratch.get("cell_faces", max(total, 1), wp.int32)
+    copy = len(vertices) * 24 > COPY_CORNERS_BYTES
+    cell_corners = scratch.get("cell_corners", 3 * max(total, 1) if copy else 0, wp.vec3d)
+    lengths = listed.numpy()
+    # Each part's listed triangles start where its range of triangles starts.
+    fills = [(a, a + int(length)) for (a, _), length in zip(parts, lengths)]
 
     def fill(index, a, b):
-        wp.launch(slices.list_triangles, dim=b - a, inputs=[spans, bins, a, index, len(parts), cursor],
-                  outputs=[cell_faces], device=device)
+        wp.launch(slices.list_triangles, dim=b - a,
+                  inputs=[listed_faces, spans, vertices, indices, bins, a, index, int(copy), cursor],
+                  outputs=[cell_faces, cell_corners], device=device)
 
-    run_parts(slices.list_triangles, parts, fill, device)
-    return cell_start, cell_faces, len(parts)
+    run_parts(slices.list_triangles, fills, fill, device)
+    return cell_start, cell_faces, cell_corners if copy else None, len(parts)
+
+
+def cell_triangles(listing, cell_count):
+    """Host copy of a :func:`list_triangles` listing: a list of ``(k,) int32`` triangle
+    indices per cell, in cell order."""
+    cell_start, cell_faces, _, parts = listing
+    start, faces = cell_start.numpy(), cell_faces.numpy()
+    return [np.concatenate([faces[start[p * cell_count + c]:start[p * cell_count + c + 1]] for p in range(parts)])
+            for c in range(cell_count)]
 
 
 def cell_launcher(axis_inputs, vertices, indices, grid, listing, offset, last, out, device):
     """``launch(start, stop)``: sample the half-lines of cells ``start..stop - 1`` from their
     triangles into ``out`` (the arrays of :meth:`morph.bvh.SurfaceBVH.sample_grid_on_device`)."""
     _, _, points, frames, angle_cos_sin, level_cos_sin = axis_inputs
-    cell_start, cell_faces, parts = listing
-    inputs = [points, frames, angle_cos_sin, level_cos_sin, vertices, indices, cell_start, cell_faces,
+    cell_start, cell_faces, cell_corners, parts = listing
+    copied = cell_corners is not None
+    if not copied:
+        cell_corners = wp.empty(0, dtype=wp.vec3d, device=device)
+    inputs = [points, frames, angle_cos_sin, level_cos_sin, vertices, indices, cell_start, cell_faces, cell_corners,
+              int(copied),
               grid.sections, grid.angles, grid.cap_rings, parts, float(offset), CROSSING_TOLERANCE, int(bool(last))]
 
     def launch(a, b):

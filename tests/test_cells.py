@@ -39,12 +39,12 @@ def listing_of(mesh, axis, grid):
     frames = morph.rotation_minimizing_frames(points, axis.up)
     bins = cells.straight_bins(points, frames, grid, bvh.diagonal)
     assert bins is not None
-    start, faces, parts = cells.list_triangles(bvh.vertices_f64, bvh.mesh.indices, len(mesh.faces), bins, grid,
-                                               bvh.device, limit=None)
-    start, faces = start.numpy()[::parts], faces.numpy()
+    listing = cells.list_triangles(bvh.vertices_f64, bvh.mesh.indices, len(mesh.faces), bins, grid, bvh.device,
+                                   limit=None)
     sets = [None] * grid.vertex_count
-    for cell, vertex in enumerate(cells.cell_vertices(grid)):
-        sets[vertex] = set(faces[start[cell]:start[cell + 1]].tolist())
+    for vertex, faces in zip(cells.cell_vertices(grid), cells.cell_triangles(listing, grid.vertex_count)):
+        assert np.all(np.diff(faces) > 0), "a cell's triangles are listed once each, in index order"
+        sets[vertex] = set(faces.tolist())
     return sets, points, frames, bvh
 
 
@@ -134,3 +134,40 @@ def test_cells_are_chosen_on_the_cpu_for_fine_grids_only():
     cpu = resolve("cpu")
     assert cells.worth_binning(1000, Grid(64, 128, 16), cpu)
     assert not cells.worth_binning(10_000_000, Grid(64, 128, 16), cpu)
+
+
+def test_work_arrays_kept_on_the_bvh_give_the_same_samplings_on_any_grid_order():
+    mesh = bumpy(3)
+    axis = [[0.0, 0.0, -0.3], [0.0, 0.0, 0.3]]
+    small, large = Grid(6, 16, 2), Grid(20, 48, 6)
+    fresh = {grid: morph.sample(mesh, axis, grid, method="cells") for grid in (small, large)}
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
+    for grid in (small, large, small, large):  # the work arrays grow, then are reused in part
+        again = morph.sample(mesh, axis, grid, bvh=bvh, method="cells")
+        assert again.vertices.tobytes() == fresh[grid].vertices.tobytes()
+        assert np.array_equal(again.face_index, fresh[grid].face_index)
+
+
+def test_cells_are_refused_on_a_gpu(monkeypatch):
+    ball = trimesh.creation.icosphere(2)
+    bvh = SurfaceBVH(ball.vertices, ball.faces, "cpu")
+    monkeypatch.setattr(bvh, "device", type("Gpu", (), {"is_cuda": True})())
+    with pytest.raises(InputError, match="CPU only"):
+        bvh._listing(*_straight_axis_sections(Grid(6, 12, 2)), Grid(6, 12, 2), forced=True)
+
+
+def _straight_axis_sections(grid):
+    axis = morph.Axis(STRAIGHT)
+    points = axis.resample(grid.sections)
+    return points, morph.rotation_minimizing_frames(points, axis.up)
+
+
+def test_copying_each_cells_corners_changes_no_bit(monkeypatch):
+    mesh = bumpy(3)
+    axis = [[0.0, 0.0, -0.3], [0.0, 0.0, 0.3]]
+    grid = Grid(16, 40, 5)
+    gathered = morph.sample(mesh, axis, grid, method="cells")
+    monkeypatch.setattr(cells, "COPY_CORNERS_BYTES", 0)  # as on a mesh larger than the cache
+    copied = morph.sample(mesh, axis, grid, method="cells")
+    assert copied.vertices.tobytes() == gathered.vertices.tobytes()
+    assert np.array_equal(copied.face_index, gathered.face_index)
