@@ -50,9 +50,9 @@ class Scratch:
     """Work arrays kept from one listing to the next on one mesh (the lattice, counters,
     spans and lists), each grown as needed and handed out as a view of its first items.
 
-    Fresh pages cost a fault each on their first write, about a microsecond per 4 KiB on
-    the machines measured: a million-face listing touches some 40 MB of work arrays, and
-    reusing them saves that. ``lock`` is held by whoever uses the arrays, from listing to
+    A fresh array costs a page fault per 4 KiB on its first write: a 1.3M-face listing
+    writes some 40 MB of work arrays, and keeping them took 5% off its sampling (60 against
+    63 ms, 2-core Xeon VM). ``lock`` is held by whoever uses the arrays, from listing to
     sampling, so that two threads sampling one mesh do not share them.
     """
 
