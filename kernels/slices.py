@@ -240,26 +240,19 @@ def cap_levels(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d, cap: int, bins: AxisBins):
 
 
 @wp.func
-def tally(cell: int, part: int, face: int, listing: int, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, bins: AxisBins,
-          cursor: wp.array(dtype=wp.int32), out_faces: wp.array(dtype=wp.int32),
-          out_corners: wp.array(dtype=wp.vec3d)):
-    """Count ``face`` in ``cell`` of ``part`` (``listing`` = 0) or write it at the cell's
-    cursor (1), with its corners ``a, b, c`` (2)."""
+def tally(cell: int, part: int, face: int, listing: int, bins: AxisBins, cursor: wp.array(dtype=wp.int32),
+          out_faces: wp.array(dtype=wp.int32)):
+    """Count ``face`` in ``cell`` of ``part`` (``listing`` = 0) or write it at the cell's cursor."""
     k = part * bins.cells + cell
     slot = cursor[k]
     cursor[k] = slot + 1
     if listing != 0:
         out_faces[slot] = face
-    if listing == 2:
-        out_corners[3 * slot] = a
-        out_corners[3 * slot + 1] = b
-        out_corners[3 * slot + 2] = c
 
 
 @wp.func
 def tally_spans(face: int, spans: wp.vec4i, levels: wp.vec4i, bins: AxisBins, part: int, listing: int,
-                a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, cursor: wp.array(dtype=wp.int32),
-                out_faces: wp.array(dtype=wp.int32), out_corners: wp.array(dtype=wp.vec3d)):
+                cursor: wp.array(dtype=wp.int32), out_faces: wp.array(dtype=wp.int32)):
     """:func:`tally` ``face`` in every cell of its spans: sections × angles ``spans = (i0, i1,
     j0, j1)`` and cap levels × angles ``levels = (start l0, l1, end l0, l1)``; return how many."""
     m = bins.angles
@@ -267,19 +260,18 @@ def tally_spans(face: int, spans: wp.vec4i, levels: wp.vec4i, bins: AxisBins, pa
     tallied = int(0)
     for i in range(spans[0], spans[1] + 1):
         for j in range(spans[2], spans[3] + 1):
-            tally(i * m + wrapped(j, m), part, face, listing, a, b, c, bins, cursor, out_faces, out_corners)
+            tally(i * m + wrapped(j, m), part, face, listing, bins, cursor, out_faces)
             tallied += 1
     for cap in range(2):
         l0 = levels[2 * cap]
         l1 = levels[2 * cap + 1]
         base = bins.sections * m + cap * (k * m + 1)
         if l0 <= l1 and l1 == k + 1:
-            tally(base + k * m, part, face, listing, a, b, c, bins, cursor, out_faces, out_corners)
+            tally(base + k * m, part, face, listing, bins, cursor, out_faces)
             tallied += 1
         for level in range(l0, wp.min(l1, k) + 1):
             for j in range(spans[2], spans[3] + 1):
-                tally(base + (level - 1) * m + wrapped(j, m), part, face, listing, a, b, c, bins, cursor, out_faces,
-                      out_corners)
+                tally(base + (level - 1) * m + wrapped(j, m), part, face, listing, bins, cursor, out_faces)
                 tallied += 1
     return tallied
 
@@ -292,7 +284,6 @@ def count_triangles(
     bins: AxisBins,
     first: int,
     part: int,
-    no_corners: wp.array(dtype=wp.vec3d),
     counts: wp.array(dtype=wp.int32),
     listed: wp.array(dtype=wp.int32),
     out_faces: wp.array(dtype=wp.int32),
@@ -302,7 +293,7 @@ def count_triangles(
     meet and, where there is any, append it to its part's list for :func:`list_triangles`:
     the part's ``listed[part]``-th entry, at ``first + listed[part]``, is the face in
     ``out_faces`` and its spans (:func:`tally_spans`) in ``out_spans`` at twice that and one
-    more. ``no_corners`` is an empty array: counting writes no corners.
+    more.
 
     One thread runs a part's triangles in order (the CPU backend), so each list keeps
     index order and the counters need no atomics.
@@ -324,8 +315,7 @@ def count_triangles(
     e0, e1 = cap_levels(a, b, c, 1, bins)
     spans = wp.vec4i(i0, i1, j0, j1)
     levels = wp.vec4i(s0, s1, e0, e1)
-    none = wp.vec3d()
-    if tally_spans(face, spans, levels, bins, part, 0, none, none, none, counts, counts, no_corners) == 0:
+    if tally_spans(face, spans, levels, bins, part, 0, counts, counts) == 0:
         return
     slot = first + listed[part]
     listed[part] = listed[part] + 1
@@ -338,37 +328,17 @@ def count_triangles(
 def list_triangles(
     faces: wp.array(dtype=wp.int32),
     spans: wp.array(dtype=wp.vec4i),
-    vertices: wp.array(dtype=wp.vec3d),
-    indices: wp.array(dtype=wp.int32),
     bins: AxisBins,
     first: int,
     part: int,
-    copy_corners: int,
     cursor: wp.array(dtype=wp.int32),
     out_faces: wp.array(dtype=wp.int32),
-    out_corners: wp.array(dtype=wp.vec3d),
 ):
     """Write the ``tid``-th listed triangle of the part that starts at ``first`` (from
-    :func:`count_triangles`) at the cursor of every cell of its spans, with its float64
-    corners where ``copy_corners`` is 1, and advance the cursors (the counts' exclusive scan).
-
-    Copying the corners lets each half-line read its cell's triangles from one run of
-    memory: on a mesh larger than the cache, gathering them by index in cell order misses
-    three times per triangle, while here, in index order, they are mostly near. On a small
-    mesh the copy is only more memory to write."""
+    :func:`count_triangles`) at the cursor of every cell of its spans, and advance the
+    cursors (the counts' exclusive scan)."""
     slot = first + wp.tid()
-    face = faces[slot]
-    listing = 1
-    a = wp.vec3d()
-    b = wp.vec3d()
-    c = wp.vec3d()
-    if copy_corners != 0:
-        listing = 2
-        a = vertices[indices[3 * face]]
-        b = vertices[indices[3 * face + 1]]
-        c = vertices[indices[3 * face + 2]]
-    tally_spans(face, spans[2 * slot], spans[2 * slot + 1], bins, part, listing, a, b, c, cursor, out_faces,
-                out_corners)
+    tally_spans(faces[slot], spans[2 * slot], spans[2 * slot + 1], bins, part, 1, cursor, out_faces)
 
 
 @wp.func
@@ -402,8 +372,6 @@ def sample_cells(
     indices: wp.array(dtype=wp.int32),
     cell_start: wp.array(dtype=wp.int32),
     cell_faces: wp.array(dtype=wp.int32),
-    cell_corners: wp.array(dtype=wp.vec3d),
-    copied: int,
     sections: int,
     angles: int,
     cap_rings: int,
@@ -425,9 +393,7 @@ def sample_cells(
 
     ``cell_start`` is the exclusive scan of the (part, cell) counts, so cell c's triangles
     from part p are at ``cell_start[p C + c] : cell_start[p C + c + 1]`` for C cells (one
-    entry more at the end: the total), taken part after part: their indices in
-    ``cell_faces`` and, where ``copied`` is 1, their corners at three times that in
-    ``cell_corners`` (else they are read from ``vertices`` and ``indices``). A triangle is
+    entry more at the end: the total), taken part after part. A triangle is
     crossed where the half-line meets its plane with all three barycentric weights at least
     ``-tolerance``, so that a half-line through a shared edge cannot slip between its two
     triangles. Ties keep the lower triangle index.
@@ -445,18 +411,10 @@ def sample_cells(
     best_c = wp.vec3d()
     for part in range(parts):
         for slot in range(cell_start[part * cells + cell], cell_start[part * cells + cell + 1]):
-            a = wp.vec3d()
-            b = wp.vec3d()
-            c = wp.vec3d()
-            if copied != 0:
-                a = cell_corners[3 * slot]
-                b = cell_corners[3 * slot + 1]
-                c = cell_corners[3 * slot + 2]
-            else:
-                face = cell_faces[slot]
-                a = vertices[indices[3 * face]]
-                b = vertices[indices[3 * face + 1]]
-                c = vertices[indices[3 * face + 2]]
+            face = cell_faces[slot]
+            a = vertices[indices[3 * face]]
+            b = vertices[indices[3 * face + 1]]
+            c = vertices[indices[3 * face + 2]]
             normal = wp.cross(b - a, c - a)
             across = wp.dot(normal, direction)
             if across == wp.float64(0.0):
@@ -469,7 +427,7 @@ def sample_cells(
             wb, wc = plane_weights(origin + dist * direction, a, b, c, normal)
             if wb < -tolerance or wc < -tolerance or wp.float64(1.0) - wb - wc < -tolerance:
                 continue
-            best = cell_faces[slot]
+            best = face
             reach = dist
             best_a = a
             best_b = b

@@ -38,9 +38,6 @@ MAX_FACES_PER_HALF_LINE = 12.0
 #: counting them: long slivers (a flat cap triangulated rim to rim) or triangles near the
 #: axis are listed in many cells each. Smooth meshes average 2 to 3.
 MAX_LISTINGS_PER_CELL = 8
-#: Bytes of float64 vertices above which each cell's triangles are listed with their
-#: corners: past the cache, reading them by index in cell order costs a miss each.
-COPY_CORNERS_BYTES = 2 * 2**20
 #: Element-wise items one triangle or vertex of the binning passes stands for when
 #: judging whether splitting a pass over CPU threads pays.
 BINNING_ITEMS = 2
@@ -109,10 +106,8 @@ def worth_binning(face_count, grid, device):
 
 
 def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_LISTINGS_PER_CELL, scratch=None):
-    """The triangles of every cell: ``(cell_start, cell_faces, cell_corners, parts)``, two
-    int32 Warp arrays, their float64 corners (three vec3d per entry of ``cell_faces``; None
-    for a mesh small enough to read them from, :data:`COPY_CORNERS_BYTES`) and the number
-    of parts P the triangles were split in. Of the C cells, cell c's triangles
+    """The triangles of every cell: ``(cell_start, cell_faces, parts)``, two int32 Warp
+    arrays and the number of parts P the triangles were split in. Of the C cells, cell c's triangles
     are ``cell_faces[cell_start[p C + c]:cell_start[p C + c + 1]]`` for p = 0..P-1 in turn,
     in index order (:func:`cell_triangles` gathers them on the host). None when
     they would average more than ``limit`` per cell (None: no limit). The arrays come from
@@ -134,10 +129,9 @@ def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_
     listed = scratch.zeros("listed", len(parts), wp.int32)
     listed_faces = scratch.get("listed_faces", face_count, wp.int32)
     spans = scratch.get("spans", 2 * face_count, wp.vec4i)
-    no_corners = scratch.get("no_corners", 0, wp.vec3d)
 
     def count(index, a, b):
-        wp.launch(slices.count_triangles, dim=b - a, inputs=[lattice, coarse, indices, bins, a, index, no_corners],
+        wp.launch(slices.count_triangles, dim=b - a, inputs=[lattice, coarse, indices, bins, a, index],
                   outputs=[counts, listed, listed_faces, spans], device=device)
 
     run_parts(slices.count_triangles, parts, count, device)
@@ -149,25 +143,22 @@ def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_
     cell_start = scratch.get("cell_start", len(counts), wp.int32)
     wp.copy(cell_start, cursor)
     cell_faces = scratch.get("cell_faces", max(total, 1), wp.int32)
-    copy = len(vertices) * 24 > COPY_CORNERS_BYTES
-    cell_corners = scratch.get("cell_corners", 3 * max(total, 1) if copy else 0, wp.vec3d)
     lengths = listed.numpy()
     # Each part's listed triangles start where its range of triangles starts.
     fills = [(a, a + int(length)) for (a, _), length in zip(parts, lengths)]
 
     def fill(index, a, b):
-        wp.launch(slices.list_triangles, dim=b - a,
-                  inputs=[listed_faces, spans, vertices, indices, bins, a, index, int(copy), cursor],
-                  outputs=[cell_faces, cell_corners], device=device)
+        wp.launch(slices.list_triangles, dim=b - a, inputs=[listed_faces, spans, bins, a, index, cursor],
+                  outputs=[cell_faces], device=device)
 
     run_parts(slices.list_triangles, fills, fill, device)
-    return cell_start, cell_faces, cell_corners if copy else None, len(parts)
+    return cell_start, cell_faces, len(parts)
 
 
 def cell_triangles(listing, cell_count):
     """Host copy of a :func:`list_triangles` listing: a list of ``(k,) int32`` triangle
     indices per cell, in cell order."""
-    cell_start, cell_faces, _, parts = listing
+    cell_start, cell_faces, parts = listing
     start, faces = cell_start.numpy(), cell_faces.numpy()
     return [np.concatenate([faces[start[p * cell_count + c]:start[p * cell_count + c + 1]] for p in range(parts)])
             for c in range(cell_count)]
@@ -177,12 +168,8 @@ def cell_launcher(axis_inputs, vertices, indices, grid, listing, offset, last, o
     """``launch(start, stop)``: sample the half-lines of cells ``start..stop - 1`` from their
     triangles into ``out`` (the arrays of :meth:`morph.bvh.SurfaceBVH.sample_grid_on_device`)."""
     _, _, points, frames, angle_cos_sin, level_cos_sin = axis_inputs
-    cell_start, cell_faces, cell_corners, parts = listing
-    copied = cell_corners is not None
-    if not copied:
-        cell_corners = wp.empty(0, dtype=wp.vec3d, device=device)
-    inputs = [points, frames, angle_cos_sin, level_cos_sin, vertices, indices, cell_start, cell_faces, cell_corners,
-              int(copied),
+    cell_start, cell_faces, parts = listing
+    inputs = [points, frames, angle_cos_sin, level_cos_sin, vertices, indices, cell_start, cell_faces,
               grid.sections, grid.angles, grid.cap_rings, parts, float(offset), CROSSING_TOLERANCE, int(bool(last))]
 
     def launch(a, b):

@@ -161,13 +161,3 @@ def _straight_axis_sections(grid):
     points = axis.resample(grid.sections)
     return points, morph.rotation_minimizing_frames(points, axis.up)
 
-
-def test_copying_each_cells_corners_changes_no_bit(monkeypatch):
-    mesh = bumpy(3)
-    axis = [[0.0, 0.0, -0.3], [0.0, 0.0, 0.3]]
-    grid = Grid(16, 40, 5)
-    gathered = morph.sample(mesh, axis, grid, method="cells")
-    monkeypatch.setattr(cells, "COPY_CORNERS_BYTES", 0)  # as on a mesh larger than the cache
-    copied = morph.sample(mesh, axis, grid, method="cells")
-    assert copied.vertices.tobytes() == gathered.vertices.tobytes()
-    assert np.array_equal(copied.face_index, gathered.face_index)
