@@ -118,7 +118,7 @@ class SurfaceBVH:
                 if listing is not None:
                     launch = cells.cell_launcher(axis, self.vertices_f64, self.mesh.indices, grid, listing,
                                                  self.offset, last, out, dev)
-                    run_parts(slices.sample_cells, cpu_parts(count, dev, BVH_QUERY_ITEMS),
+                    run_parts(slices.sample_cells, cpu_parts(count, dev, cells.CELL_ITEMS),
                               lambda index, a, b: launch(a, b), dev)
                     return out
         run_parts(raycast.sample_half_lines, cpu_parts(count, dev, BVH_QUERY_ITEMS), launch_range, dev)

@@ -15,7 +15,7 @@ import warp as wp
 
 from kernels import slices
 
-from .device import cpu_parts, run_parts
+from .device import MIN_ITEMS_PER_THREAD, cpu_parts, run_parts
 
 #: How far, times the mesh's bounding-box diagonal, the axis may stray from one straight
 #: line with evenly spaced sections and one frame for cells to be used.
@@ -38,9 +38,17 @@ MAX_FACES_PER_HALF_LINE = 12.0
 #: counting them: long slivers (a flat cap triangulated rim to rim) or triangles near the
 #: axis are listed in many cells each. Smooth meshes average 2 to 3.
 MAX_LISTINGS_PER_CELL = 8
-#: Element-wise items one triangle or vertex of the binning passes stands for when
-#: judging whether splitting a pass over CPU threads pays.
-BINNING_ITEMS = 2
+#: Items (:data:`morph.device.BVH_QUERY_ITEMS` to a BVH query of about a microsecond) that
+#: one unit of each pass stands for when judging whether splitting it over CPU threads
+#: pays, from single-thread times on the benchmark meshes: a vertex's lattice coordinates
+#: (5-10 ns), a triangle's test (10-40 ns) and each cell it is then tallied in (about
+#: 10 ns; a triangle is tallied in some two cells per cell it has to itself), a listed
+#: triangle's writes, and a half-line's tests in its cell (75-170 ns).
+LATTICE_ITEMS = 0.25
+TRIANGLE_ITEMS = 1.0
+TALLY_ITEMS = 0.33
+LIST_ITEMS = 0.5
+CELL_ITEMS = 4.0
 
 
 class Scratch:
@@ -120,11 +128,10 @@ def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_
     def locate(index, a, b):
         wp.launch(slices.lattice_coordinates, dim=b - a, inputs=[vertices, bins, a], outputs=[lattice, coarse], device=device)
 
-    run_parts(slices.lattice_coordinates, cpu_parts(len(vertices), device, BINNING_ITEMS), locate, device)
+    run_parts(slices.lattice_coordinates, cpu_parts(len(vertices), device, LATTICE_ITEMS), locate, device)
     cells = grid.vertex_count
-    # A triangle is tallied in about two cells per cell it has to itself (a cell lists 2 to
-    # 3 triangles): on a fine grid over a coarse mesh that, not the triangle, is the work.
-    parts = cpu_parts(face_count, device, BINNING_ITEMS + 2 * cells // max(face_count, 1))
+    # On a fine grid over a coarse mesh the tallies, not the triangles, are the work.
+    parts = cpu_parts(face_count, device, TRIANGLE_ITEMS + TALLY_ITEMS * 2 * cells / max(face_count, 1))
     counts = scratch.zeros("counts", cells * len(parts) + 1, wp.int32)
     listed = scratch.zeros("listed", len(parts), wp.int32)
     listed_faces = scratch.get("listed_faces", face_count, wp.int32)
@@ -151,7 +158,8 @@ def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_
         wp.launch(slices.list_triangles, dim=b - a, inputs=[listed_faces, spans, bins, a, index, cursor],
                   outputs=[cell_faces], device=device)
 
-    run_parts(slices.list_triangles, fills, fill, device)
+    worth = sum(int(length) for length in lengths) * LIST_ITEMS >= MIN_ITEMS_PER_THREAD
+    run_parts(slices.list_triangles, fills, fill, device, parallel=worth)
     return cell_start, cell_faces, len(parts)
 
 

@@ -86,25 +86,26 @@ def _pool():
 def cpu_parts(count, device, items_per_unit=1):
     """Contiguous ranges ``[(start, stop), ...]`` covering ``[0, count)``: one on a GPU or for
     a launch too small to split, else one per CPU thread. ``items_per_unit`` is how many
-    threads of the kernel one unit of ``count`` stands for (e.g. the vertices of one time),
-    to judge whether splitting pays."""
+    threads of the kernel one unit of ``count`` stands for (e.g. the vertices of one time;
+    a fraction for a unit cheaper than an element-wise item), to judge whether splitting pays."""
     if count <= 0:
         return []
-    threads = min(cpu_threads(), count, max(1, count * max(1, items_per_unit) // MIN_ITEMS_PER_THREAD))
+    threads = min(cpu_threads(), count, max(1, int(count * items_per_unit) // MIN_ITEMS_PER_THREAD))
     if device.is_cuda or threads == 1:
         return [(0, count)]
     bounds = [count * k // threads for k in range(threads + 1)]
     return [(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
 
 
-def run_parts(kernel, parts, launch_part, device):
+def run_parts(kernel, parts, launch_part, device, parallel=True):
     """Run ``launch_part(index, start, stop)`` for every range of :func:`cpu_parts`, the
-    ranges at once on the CPU threads.
+    ranges at once on the CPU threads (one after the other on this thread when not
+    ``parallel``: ranges that must stay apart but are too small to be worth a thread each).
 
     Warp runs a CPU launch on one thread; its native call releases the GIL, so ranges
     launched from a thread pool run on all cores.
     """
-    if len(parts) <= 1:
+    if len(parts) <= 1 or not parallel:
         for index, (a, b) in enumerate(parts):
             launch_part(index, a, b)
         return
