@@ -79,11 +79,13 @@ def azimuth(x: wp.float64, y: wp.float64):
 
 @wp.kernel
 def lattice_coordinates(vertices: wp.array(dtype=wp.vec3d), bins: AxisBins, first: int,
-                        out: wp.array(dtype=wp.vec4d), out_coarse: wp.array(dtype=wp.vec2f)):
+                        out: wp.array(dtype=wp.vec4d), out_coarse: wp.array(dtype=wp.vec3f)):
     """Vertex ``first + tid`` in lattice units: (distance along the axis from γ_0 in section
     spacings, angle around it in angle steps in [-m/2, m/2), and its coordinates x, y across
     the axis); the angle is ON_AXIS within ``radius_margin`` of the axis. ``out_coarse``
-    has the first two again in float32, for :func:`out_of_reach`."""
+    has the first two again in float32, and the vertex's cap level coordinate
+    (k + 1)(1 - φ / (π/2)) for its polar angle φ seen from the extremity it lies beyond
+    (-1 between the extremities), for :func:`out_of_reach`."""
     v = first + wp.tid()
     p = vertices[v] - bins.origin
     x = wp.dot(p, bins.e2)
@@ -93,31 +95,58 @@ def lattice_coordinates(vertices: wp.array(dtype=wp.vec3d), bins: AxisBins, firs
         turn = azimuth(x, y) * wp.float64(bins.angles) / TWO_PI
     z = wp.dot(p, bins.e1) / bins.spacing
     out[v] = wp.vec4d(z, turn, x, y)
-    out_coarse[v] = wp.vec2f(wp.float32(z), wp.float32(turn))
+    h = -z
+    if z > wp.float64(bins.sections - 1):
+        h = z - wp.float64(bins.sections - 1)
+    level = wp.float64(-1.0)
+    if h > wp.float64(0.0):
+        r = wp.sqrt(x * x + y * y)
+        level = wp.float64(bins.cap_rings + 1) * (wp.float64(1.0) - polar_angle(r, h * bins.spacing) * TWO_OVER_PI)
+    out_coarse[v] = wp.vec3f(wp.float32(z), wp.float32(turn), wp.float32(level))
 
 
 @wp.func
-def out_of_reach(a: wp.vec2f, b: wp.vec2f, c: wp.vec2f, bins: AxisBins):
-    """Whether a triangle with corners at (section, angle) lattice coordinates ``a, b, c``
-    (float32) surely meets no half-line: its corners lie strictly between two consecutive
-    angles of the grid, away from the seam at ±m/2 (every cell needs an angle; one that
-    can meet a pole's half-line comes near the axis and gets every angle), or strictly
-    between two consecutive sections inside the cylinder (the caps' half-lines only reach
-    beyond the extremities). A cheap test on 24 bytes per triangle that most triangles of
-    a fine mesh pass; the margins cover float32 rounding."""
+def out_of_reach(a: wp.vec3f, b: wp.vec3f, c: wp.vec3f, bins: AxisBins):
+    """Whether a triangle with corners at coarse lattice coordinates ``a, b, c`` (float32
+    section, angle and cap level, :func:`lattice_coordinates`) surely meets no half-line.
+
+    A cheap test on 36 bytes per triangle that most triangles of a fine mesh pass: the
+    triangle lies strictly between two consecutive angles of the grid, away from the seam
+    at ±m/2 (every cell needs an angle; one that can meet a pole's half-line comes near
+    the axis and gets every angle); or strictly between two consecutive sections inside
+    the cylinder (the caps' half-lines only reach beyond the extremities); or beyond one
+    extremity and between two consecutive levels of its cap. Seen from the extremity, a
+    cap half-line is a point at radius tan α_l of the plane one unit out, and the
+    triangle's image there is the triangle of its corners' images: its farthest point is
+    a corner, and within an angle span Δθ its nearest is at least cos(Δθ / 2) times the
+    nearest corner's radius, which raises the level coordinate by at most
+    (k + 1)(1 - c) / (π c) for c = cos(Δθ / 2). The margins cover float32 rounding and
+    the atan2 approximation."""
     m = wp.float32(bins.angles)
     lo = wp.min(wp.min(a[1], b[1]), c[1])
     hi = wp.max(wp.max(a[1], b[1]), c[1])
     # Near the seam, near the axis (ON_AXIS) or wide: the full test decides.
-    if hi - lo < wp.float32(0.25) * m and hi < wp.float32(ON_AXIS):
-        margin = wp.float32(bins.turn_margin) + m * wp.float32(1.0e-6)
-        if wp.ceil(lo - margin) > wp.floor(hi + margin):
-            return True
+    narrow = hi - lo < wp.float32(0.25) * m and hi < wp.float32(ON_AXIS)
+    turn_margin = wp.float32(bins.turn_margin) + m * wp.float32(1.0e-6)
+    if narrow and wp.ceil(lo - turn_margin) > wp.floor(hi + turn_margin):
+        return True
     n = wp.float32(bins.sections)
     margin = wp.float32(bins.margin) + n * wp.float32(1.0e-6)
     low = wp.min(wp.min(a[0], b[0]), c[0]) - margin
     high = wp.max(wp.max(a[0], b[0]), c[0]) + margin
-    return low > wp.float32(0.0) and high < n - wp.float32(1.0) and wp.ceil(low) > wp.floor(high)
+    if low > wp.float32(0.0) and high < n - wp.float32(1.0):
+        return wp.ceil(low) > wp.floor(high)
+    if not narrow or not (high < wp.float32(0.0) or low > n - wp.float32(1.0)):
+        return False  # across an extremity, or too wide for the bound below
+    levels = wp.float32(bins.cap_rings + 1)
+    span = (hi - lo + wp.float32(2.0) * turn_margin) * wp.float32(TWO_PI) / m
+    cosine = wp.float32(1.0) - span * span / wp.float32(8.0)  # at most cos(span / 2)
+    level_margin = wp.float32(bins.margin) + levels * wp.float32(2.0e-5)
+    least = wp.min(wp.min(a[2], b[2]), c[2]) - level_margin
+    most = (wp.max(wp.max(a[2], b[2]), c[2]) + levels * (wp.float32(1.0) - cosine) / (wp.float32(3.14159265) * cosine)
+            + level_margin)
+    # Cap levels are l = 1..k+1 (k + 1 the pole).
+    return wp.floor(wp.min(most, levels)) < wp.max(wp.ceil(least), wp.float32(1.0))
 
 
 @wp.func
@@ -279,7 +308,7 @@ def tally_spans(face: int, spans: wp.vec4i, levels: wp.vec4i, bins: AxisBins, pa
 @wp.kernel
 def count_triangles(
     lattice: wp.array(dtype=wp.vec4d),
-    coarse: wp.array(dtype=wp.vec2f),
+    coarse: wp.array(dtype=wp.vec3f),
     indices: wp.array(dtype=wp.int32),
     bins: AxisBins,
     first: int,

@@ -123,10 +123,11 @@ def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_
     until its next use."""
     scratch = Scratch(device) if scratch is None else scratch
     lattice = scratch.get("lattice", len(vertices), wp.vec4d)
-    coarse = scratch.get("coarse", len(vertices), wp.vec2f)
+    coarse = scratch.get("coarse", len(vertices), wp.vec3f)
 
     def locate(index, a, b):
-        wp.launch(slices.lattice_coordinates, dim=b - a, inputs=[vertices, bins, a], outputs=[lattice, coarse], device=device)
+        wp.launch(slices.lattice_coordinates, dim=b - a, inputs=[vertices, bins, a], outputs=[lattice, coarse],
+                  device=device)
 
     run_parts(slices.lattice_coordinates, cpu_parts(len(vertices), device, LATTICE_ITEMS), locate, device)
     cells = grid.vertex_count

@@ -48,12 +48,17 @@ def listing_of(mesh, axis, grid):
     return sets, points, frames, bvh
 
 
-@pytest.mark.parametrize("make", [lambda: bumpy(2), lambda: trimesh.creation.box((1.6, 1.2, 2.0)),
-                                  lambda: trimesh.creation.cone(0.8, 1.6, sections=11)])
-def test_every_crossed_triangle_is_listed_in_its_half_lines_cell(make):
+@pytest.mark.parametrize("make, grid", [
+    (lambda: bumpy(2), Grid(9, 17, 4)),
+    (lambda: trimesh.creation.box((1.6, 1.2, 2.0)), Grid(9, 17, 4)),
+    (lambda: trimesh.creation.cone(0.8, 1.6, sections=11), Grid(9, 17, 4)),
+    # Small triangles against many angles and cap levels: most are dropped by the
+    # float32 pre-test, the caps' included.
+    (lambda: bumpy(3), Grid(6, 48, 16)),
+])
+def test_every_crossed_triangle_is_listed_in_its_half_lines_cell(make, grid):
     mesh = make()
     mesh.vertices -= mesh.bounds.mean(axis=0)
-    grid = Grid(9, 17, 4)
     sets, points, frames, bvh = listing_of(mesh, [[0.02, -0.03, -0.3], [-0.05, 0.04, 0.3]], grid)
     origins, directions = half_lines(points, frames, grid)
     crossed = all_crossings(origins, directions, mesh.triangles, bvh.offset)
