@@ -30,6 +30,11 @@ TWO_OVER_PI = wp.constant(wp.float64(0.6366197723675814))
 ATAN_ERROR = wp.constant(wp.float64(2.0e-5))
 #: Angle coordinate of a point too near the axis to have an angle.
 ON_AXIS = wp.constant(wp.float64(1.0e30))
+#: Its wedge code, and the offsets of the two caps' level intervals in band codes
+#: (:func:`lattice_coordinates`).
+ON_AXIS_WEDGE = wp.constant(-(2**30))
+START_BAND = wp.constant(2**28)
+END_BAND = wp.constant(2**29)
 
 
 @wp.struct
@@ -49,6 +54,8 @@ class AxisBins:
     cells: int
     margin: wp.float64
     turn_margin: wp.float64
+    level_margin: wp.float64
+    cap_reach: wp.float64
     radius_margin: wp.float64
 
 
@@ -77,76 +84,101 @@ def azimuth(x: wp.float64, y: wp.float64):
     return a
 
 
+@wp.func
+def interval(x: wp.float64, margin: wp.float64, high: wp.float64):
+    """floor(x) where x lies more than ``margin`` inside an interval between consecutive
+    integers (and more than ``high`` below its top); else -1."""
+    k = wp.floor(x)
+    if x - k <= margin or k + wp.float64(1.0) - x <= margin + high:
+        return -1
+    return int(k)
+
+
 @wp.kernel
 def lattice_coordinates(vertices: wp.array(dtype=wp.vec3d), bins: AxisBins, first: int,
-                        out: wp.array(dtype=wp.vec4d), out_coarse: wp.array(dtype=wp.vec3f)):
+                        out: wp.array(dtype=wp.vec4d), out_codes: wp.array(dtype=wp.vec2i)):
     """Vertex ``first + tid`` in lattice units: (distance along the axis from γ_0 in section
     spacings, angle around it in angle steps in [-m/2, m/2), and its coordinates x, y across
-    the axis); the angle is ON_AXIS within ``radius_margin`` of the axis. ``out_coarse``
-    has the first two again in float32, and the vertex's cap level coordinate
-    (k + 1)(1 - φ / (π/2)) for its polar angle φ seen from the extremity it lies beyond
-    (-1 between the extremities), for :func:`out_of_reach`."""
+    the axis); the angle is ON_AXIS within ``radius_margin`` of the axis.
+
+    ``out_codes`` says which open interval of the lattice holds the vertex, for
+    :func:`out_of_reach`: (band, wedge). The band is the section interval i for
+    i < z < i + 1 inside the cylinder; beyond an extremity it is the interval of the cap
+    level coordinate λ = (k + 1)(1 - φ / (π/2)) of the vertex's polar angle φ seen from
+    that extremity, plus START_BAND or END_BAND; -1 within a margin of any bound. The wedge
+    is the angle interval j for j < angle < j + 1, plus m; within a margin of j or j + 1
+    it is -1 - (j + m); on the axis ON_AXIS_WEDGE."""
     v = first + wp.tid()
     p = vertices[v] - bins.origin
     x = wp.dot(p, bins.e2)
     y = wp.dot(p, bins.e3)
     turn = ON_AXIS
+    wedge = ON_AXIS_WEDGE
     if x * x + y * y > bins.radius_margin * bins.radius_margin:
         turn = azimuth(x, y) * wp.float64(bins.angles) / TWO_PI
+        shifted = turn + wp.float64(bins.angles)  # positive, so that -1 only means near
+        wedge = interval(shifted, bins.turn_margin, wp.float64(0.0))
+        if wedge < 0:
+            wedge = -1 - int(wp.floor(shifted))
     z = wp.dot(p, bins.e1) / bins.spacing
     out[v] = wp.vec4d(z, turn, x, y)
-    h = -z
-    if z > wp.float64(bins.sections - 1):
-        h = z - wp.float64(bins.sections - 1)
-    level = wp.float64(-1.0)
-    if h > wp.float64(0.0):
-        r = wp.sqrt(x * x + y * y)
-        level = wp.float64(bins.cap_rings + 1) * (wp.float64(1.0) - polar_angle(r, h * bins.spacing) * TWO_OVER_PI)
-    out_coarse[v] = wp.vec3f(wp.float32(z), wp.float32(turn), wp.float32(level))
+    last = wp.float64(bins.sections - 1)
+    band = int(-1)
+    if z > bins.margin and z < last - bins.margin:
+        band = interval(z, bins.margin, wp.float64(0.0))
+    elif z < -bins.margin or z > last + bins.margin:
+        h = -z
+        base = START_BAND
+        if z > last:
+            h = z - last
+            base = END_BAND
+        level = wp.float64(bins.cap_rings + 1) * (wp.float64(1.0) - polar_angle(wp.sqrt(x * x + y * y), h * bins.spacing)
+                                                   * TWO_OVER_PI)
+        band = interval(level, bins.level_margin, bins.cap_reach)
+        if band >= 0:
+            band = band + base
+    out_codes[v] = wp.vec2i(band, wedge)
 
 
 @wp.func
-def out_of_reach(a: wp.vec3f, b: wp.vec3f, c: wp.vec3f, bins: AxisBins):
-    """Whether a triangle with corners at coarse lattice coordinates ``a, b, c`` (float32
-    section, angle and cap level, :func:`lattice_coordinates`) surely meets no half-line.
+def wedge_of(code: int):
+    """The angle interval (plus m) of a wedge code that is not ON_AXIS_WEDGE."""
+    if code < 0:
+        return -1 - code
+    return code
 
-    A cheap test on 36 bytes per triangle that most triangles of a fine mesh pass: the
-    triangle lies strictly between two consecutive angles of the grid, away from the seam
-    at ±m/2 (every cell needs an angle; one that can meet a pole's half-line comes near
-    the axis and gets every angle); or strictly between two consecutive sections inside
-    the cylinder (the caps' half-lines only reach beyond the extremities); or beyond one
-    extremity and between two consecutive levels of its cap. Seen from the extremity, a
-    cap half-line is a point at radius tan α_l of the plane one unit out, and the
-    triangle's image there is the triangle of its corners' images: its farthest point is
-    a corner, and within an angle span Δθ its nearest is at least cos(Δθ / 2) times the
-    nearest corner's radius, which raises the level coordinate by at most
-    (k + 1)(1 - c) / (π c) for c = cos(Δθ / 2). The margins cover float32 rounding and
-    the atan2 approximation."""
-    m = wp.float32(bins.angles)
-    lo = wp.min(wp.min(a[1], b[1]), c[1])
-    hi = wp.max(wp.max(a[1], b[1]), c[1])
-    # Near the seam, near the axis (ON_AXIS) or wide: the full test decides.
-    narrow = hi - lo < wp.float32(0.25) * m and hi < wp.float32(ON_AXIS)
-    turn_margin = wp.float32(bins.turn_margin) + m * wp.float32(1.0e-6)
-    if narrow and wp.ceil(lo - turn_margin) > wp.floor(hi + turn_margin):
+
+@wp.func
+def out_of_reach(a: wp.vec2i, b: wp.vec2i, c: wp.vec2i):
+    """Whether a triangle whose corners have lattice codes ``a, b, c`` (band, wedge;
+    :func:`lattice_coordinates`) surely meets no half-line: a cheap test on 24 bytes per
+    triangle that most triangles of a fine mesh pass.
+
+    - All corners inside one wedge between consecutive angles: a wedge narrower than a
+      half-turn is convex, so the triangle lies inside it, off the axis, and every cell
+      needs an angle.
+    - All corners inside one section interval of the cylinder: so is the triangle, and the
+      caps' half-lines only reach beyond the extremities.
+    - All corners beyond one extremity, inside one interval between its cap's levels, and
+      within two consecutive wedges (an angle span Δθ of at most two steps). Seen from the
+      extremity, a cap half-line is a point at radius tan α_l of the plane one unit out,
+      and the triangle's image there is the triangle of its corners' images: its farthest
+      point is a corner, and its nearest is at least cos(Δθ / 2) times the nearest
+      corner's radius (project onto the wedge's bisector), which raises the level
+      coordinate by at most ``cap_reach`` (kept clear of the interval's top).
+    """
+    if a[1] >= 0 and a[1] == b[1] and b[1] == c[1]:
         return True
-    n = wp.float32(bins.sections)
-    margin = wp.float32(bins.margin) + n * wp.float32(1.0e-6)
-    low = wp.min(wp.min(a[0], b[0]), c[0]) - margin
-    high = wp.max(wp.max(a[0], b[0]), c[0]) + margin
-    if low > wp.float32(0.0) and high < n - wp.float32(1.0):
-        return wp.ceil(low) > wp.floor(high)
-    if not narrow or not (high < wp.float32(0.0) or low > n - wp.float32(1.0)):
-        return False  # across an extremity, or too wide for the bound below
-    levels = wp.float32(bins.cap_rings + 1)
-    span = (hi - lo + wp.float32(2.0) * turn_margin) * wp.float32(TWO_PI) / m
-    cosine = wp.float32(1.0) - span * span / wp.float32(8.0)  # at most cos(span / 2)
-    level_margin = wp.float32(bins.margin) + levels * wp.float32(2.0e-5)
-    least = wp.min(wp.min(a[2], b[2]), c[2]) - level_margin
-    most = (wp.max(wp.max(a[2], b[2]), c[2]) + levels * (wp.float32(1.0) - cosine) / (wp.float32(3.14159265) * cosine)
-            + level_margin)
-    # Cap levels are l = 1..k+1 (k + 1 the pole).
-    return wp.floor(wp.min(most, levels)) < wp.max(wp.ceil(least), wp.float32(1.0))
+    if a[0] < 0 or a[0] != b[0] or b[0] != c[0]:
+        return False
+    if a[0] < START_BAND:
+        return True
+    if a[1] == ON_AXIS_WEDGE or b[1] == ON_AXIS_WEDGE or c[1] == ON_AXIS_WEDGE:
+        return False
+    wa = wedge_of(a[1])
+    wb = wedge_of(b[1])
+    wc = wedge_of(c[1])
+    return wp.max(wp.max(wa, wb), wc) - wp.min(wp.min(wa, wb), wc) <= 1
 
 
 @wp.func
@@ -308,7 +340,7 @@ def tally_spans(face: int, spans: wp.vec4i, levels: wp.vec4i, bins: AxisBins, pa
 @wp.kernel
 def count_triangles(
     lattice: wp.array(dtype=wp.vec4d),
-    coarse: wp.array(dtype=wp.vec3f),
+    codes: wp.array(dtype=wp.vec2i),
     indices: wp.array(dtype=wp.int32),
     bins: AxisBins,
     first: int,
@@ -331,7 +363,7 @@ def count_triangles(
     ia = indices[3 * face]
     ib = indices[3 * face + 1]
     ic = indices[3 * face + 2]
-    if out_of_reach(coarse[ia], coarse[ib], coarse[ic], bins):
+    if out_of_reach(codes[ia], codes[ib], codes[ic]):
         return
     a = lattice[ia]
     b = lattice[ib]

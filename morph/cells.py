@@ -103,8 +103,23 @@ def straight_bins(points, frames, grid, diagonal):
     bins.margin = LATTICE_MARGIN
     # Corner angles come from an approximation of atan2 (kernels.slices.azimuth).
     bins.turn_margin = LATTICE_MARGIN + grid.angles / (2.0 * np.pi) * float(slices.ATAN_ERROR)
+    levels = grid.cap_rings + 1
+    bins.level_margin = LATTICE_MARGIN + levels / (0.5 * np.pi) * float(slices.ATAN_ERROR)
+    bins.cap_reach = cap_reach(grid.angles, levels, bins.turn_margin)
     bins.radius_margin = AXIS_MARGIN * diagonal
     return bins
+
+
+def cap_reach(angles, levels, turn_margin):
+    """Cap levels by which a triangle's interior may come nearer the pole than its nearest
+    corner when its corners lie within two consecutive wedges (:func:`kernels.slices.out_of_reach`):
+    (k + 1)(1 - c) / (π c) for c = cos(Δθ / 2) bounded below by 1 - Δθ² / 8, Δθ = two angle
+    steps and both corners' margins; None of it applies from a half-turn on."""
+    span = (2.0 + 2.0 * turn_margin) * 2.0 * np.pi / angles
+    cosine = 1.0 - span * span / 8.0
+    if span >= np.pi or cosine <= 0.0:
+        return float(levels)  # no interval is that wide: the cap test never drops a triangle
+    return levels * (1.0 - cosine) / (np.pi * cosine)
 
 
 def worth_binning(face_count, grid, device):
@@ -123,10 +138,10 @@ def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_
     until its next use."""
     scratch = Scratch(device) if scratch is None else scratch
     lattice = scratch.get("lattice", len(vertices), wp.vec4d)
-    coarse = scratch.get("coarse", len(vertices), wp.vec3f)
+    codes = scratch.get("codes", len(vertices), wp.vec2i)
 
     def locate(index, a, b):
-        wp.launch(slices.lattice_coordinates, dim=b - a, inputs=[vertices, bins, a], outputs=[lattice, coarse],
+        wp.launch(slices.lattice_coordinates, dim=b - a, inputs=[vertices, bins, a], outputs=[lattice, codes],
                   device=device)
 
     run_parts(slices.lattice_coordinates, cpu_parts(len(vertices), device, LATTICE_ITEMS), locate, device)
@@ -139,7 +154,7 @@ def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_
     spans = scratch.get("spans", 2 * face_count, wp.vec4i)
 
     def count(index, a, b):
-        wp.launch(slices.count_triangles, dim=b - a, inputs=[lattice, coarse, indices, bins, a, index],
+        wp.launch(slices.count_triangles, dim=b - a, inputs=[lattice, codes, indices, bins, a, index],
                   outputs=[counts, listed, listed_faces, spans], device=device)
 
     run_parts(slices.count_triangles, parts, count, device)

@@ -27,8 +27,9 @@ def bumpy(subdivisions=3):
 
 def all_crossings(origins, directions, triangles, offset, slack=1e-7):
     """``(R, F) bool``: which triangles each ray crosses past ``offset``, slightly widened."""
-    det, u, v, t = ray_triangle_parameters(origins, directions, triangles)
-    return (np.abs(det) > 1e-300) & (u >= -slack) & (v >= -slack) & (u + v <= 1 + slack) & (t > offset)
+    with np.errstate(divide="ignore", invalid="ignore"):  # rays in a triangle's plane
+        det, u, v, t = ray_triangle_parameters(origins, directions, triangles)
+        return (np.abs(det) > 1e-300) & (u >= -slack) & (v >= -slack) & (u + v <= 1 + slack) & (t > offset)
 
 
 def listing_of(mesh, axis, grid):
@@ -48,18 +49,22 @@ def listing_of(mesh, axis, grid):
     return sets, points, frames, bvh
 
 
-@pytest.mark.parametrize("make, grid", [
-    (lambda: bumpy(2), Grid(9, 17, 4)),
-    (lambda: trimesh.creation.box((1.6, 1.2, 2.0)), Grid(9, 17, 4)),
-    (lambda: trimesh.creation.cone(0.8, 1.6, sections=11), Grid(9, 17, 4)),
-    # Small triangles against many angles and cap levels: most are dropped by the
-    # float32 pre-test, the caps' included.
-    (lambda: bumpy(3), Grid(6, 48, 16)),
+TILTED = [[0.02, -0.03, -0.3], [-0.05, 0.04, 0.3]]
+
+
+@pytest.mark.parametrize("make, grid, axis", [
+    (lambda: bumpy(2), Grid(9, 17, 4), TILTED),
+    (lambda: trimesh.creation.box((1.6, 1.2, 2.0)), Grid(9, 17, 4), TILTED),
+    (lambda: trimesh.creation.cone(0.8, 1.6, sections=11), Grid(9, 17, 4), TILTED),
+    # Small triangles against many angles, sections and cap levels: most are dropped by
+    # the pre-test on their corners' lattice intervals, the caps' included.
+    (lambda: bumpy(3), Grid(6, 48, 16), TILTED),
+    (lambda: bumpy(4), Grid(24, 24, 8), [[0.1, 0.0, -0.5], [0.1, 0.0, 0.5]]),
 ])
-def test_every_crossed_triangle_is_listed_in_its_half_lines_cell(make, grid):
+def test_every_crossed_triangle_is_listed_in_its_half_lines_cell(make, grid, axis):
     mesh = make()
     mesh.vertices -= mesh.bounds.mean(axis=0)
-    sets, points, frames, bvh = listing_of(mesh, [[0.02, -0.03, -0.3], [-0.05, 0.04, 0.3]], grid)
+    sets, points, frames, bvh = listing_of(mesh, axis, grid)
     origins, directions = half_lines(points, frames, grid)
     crossed = all_crossings(origins, directions, mesh.triangles, bvh.offset)
     assert crossed.any(axis=1).all()
