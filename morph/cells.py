@@ -15,7 +15,8 @@ import warp as wp
 
 from kernels import slices
 
-from .device import MIN_ITEMS_PER_THREAD, cpu_parts, run_parts
+from . import device as devices
+from .device import cpu_parts, run_parts
 
 #: How far, times the mesh's bounding-box diagonal, the axis may stray from one straight
 #: line with evenly spaced sections and one frame for cells to be used.
@@ -29,11 +30,14 @@ AXIS_MARGIN = 1e-9
 #: A crossing counts where all barycentric weights are at least ``-CROSSING_TOLERANCE``,
 #: so that a half-line through a shared edge meets one of its two triangles.
 CROSSING_TOLERANCE = 1e-10
-#: Faces per half-line above which the BVH is used: listing every triangle then costs
-#: more than the half-lines' descents (measured on this project's benchmark meshes, 1k to
-#: 1.3M faces: cells won at 6.7 faces per half-line, 1.1 to 1.3 times, and lost or tied at
-#: 27, 0.75 to 0.96 times).
+#: Faces per half-line above which the BVH is used, counting :data:`FIXED_FACES` more
+#: faces for the cells' fixed cost (four passes, each a wake of the CPU threads): listing
+#: every triangle then costs more than the half-lines' descents. Measured on this
+#: project's benchmark meshes, 1k to 1.3M faces, 64 x 128 to 512 x 1024: at 6.7 faces per
+#: half-line the cells won 1.2 to 1.4 times with 49k half-lines or more and lost 0.9
+#: times with 12k; at 27 they lost 0.77 to 0.91 times.
 MAX_FACES_PER_HALF_LINE = 12.0
+FIXED_FACES = 80_000
 #: Listings per cell, on average, above which the cells are given up for the BVH after
 #: counting them: long slivers (a flat cap triangulated rim to rim) or triangles near the
 #: axis are listed in many cells each. Smooth meshes average 2 to 3.
@@ -124,8 +128,9 @@ def cap_reach(angles, levels, turn_margin):
 
 def worth_binning(face_count, grid, device):
     """Whether cells beat the BVH for this many faces on this grid: on the CPU, with at
-    most :data:`MAX_FACES_PER_HALF_LINE` faces per half-line."""
-    return not device.is_cuda and face_count <= MAX_FACES_PER_HALF_LINE * grid.vertex_count
+    most :data:`MAX_FACES_PER_HALF_LINE` faces per half-line, :data:`FIXED_FACES` counted
+    on top."""
+    return not device.is_cuda and face_count + FIXED_FACES <= MAX_FACES_PER_HALF_LINE * grid.vertex_count
 
 
 def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_LISTINGS_PER_CELL, scratch=None):
@@ -174,7 +179,7 @@ def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_
         wp.launch(slices.list_triangles, dim=b - a, inputs=[listed_faces, spans, bins, a, index, cursor],
                   outputs=[cell_faces], device=device)
 
-    worth = sum(int(length) for length in lengths) * LIST_ITEMS >= MIN_ITEMS_PER_THREAD
+    worth = sum(int(length) for length in lengths) * LIST_ITEMS >= devices.MIN_ITEMS_PER_THREAD
     run_parts(slices.list_triangles, fills, fill, device, parallel=worth)
     return cell_start, cell_faces, len(parts)
 

@@ -144,6 +144,27 @@ def test_cells_are_chosen_on_the_cpu_for_fine_grids_only():
     cpu = resolve("cpu")
     assert cells.worth_binning(1000, Grid(64, 128, 16), cpu)
     assert not cells.worth_binning(10_000_000, Grid(64, 128, 16), cpu)
+    # The same faces per half-line, but on few half-lines the passes' fixed cost tips it.
+    assert cells.worth_binning(327_680, Grid(128, 256, 32), cpu)
+    assert not cells.worth_binning(81_920, Grid(64, 128, 16), cpu)
+
+
+@pytest.mark.parametrize("threads", [2, 3])
+def test_splitting_the_cells_passes_over_threads_changes_no_bit(monkeypatch, threads):
+    monkeypatch.setattr(morph.device, "MIN_ITEMS_PER_THREAD", 64)  # split even small passes
+    mesh = bumpy(3)
+    axis = [[0.0, 0.0, -0.3], [0.0, 0.0, 0.3]]
+    grid = Grid(12, 40, 4)
+    before = morph.device.cpu_threads()
+    try:
+        morph.device.set_cpu_threads(1)
+        single = morph.sample(mesh, axis, grid, method="cells")
+        morph.device.set_cpu_threads(threads)
+        split = morph.sample(mesh, axis, grid, method="cells")
+    finally:
+        morph.device.set_cpu_threads(before)
+    assert split.vertices.tobytes() == single.vertices.tobytes()
+    assert np.array_equal(split.face_index, single.face_index)
 
 
 def test_work_arrays_kept_on_the_bvh_give_the_same_samplings_on_any_grid_order():
