@@ -4,9 +4,10 @@ Around a straight axis the cylinder half-lines of section i lie in one plane acr
 axis and start on it, and the caps' half-lines start at the axis's extremities: every
 half-line is fixed by where it starts along the axis and by two angles. A triangle can
 only meet the half-lines whose cells its own span of those coordinates reaches. Each
-triangle is listed in those cells (one thread per triangle, counted, then written), and
-each half-line tests only its cell's triangles, exactly, in float64 (one thread per
-half-line).
+vertex gets its lattice coordinates once; each triangle is first tested on its corners'
+lattice intervals (most of a fine mesh's triangles lie inside one and stop there), then
+listed in the cells of its spans (one thread per triangle, counted, then written); each
+half-line tests only its cell's triangles, exactly, in float64 (one thread per half-line).
 
 Cells, one per grid vertex: cylinder cell ``i m + j`` for section i and angle j, then
 for each cap (start, end) its rings ``l = 1..k`` from the cylinder side, cell

@@ -4,8 +4,9 @@ Around a straight axis the cylinder half-lines of one section form a flat fan fr
 point, the fans of all sections are parallel, and each cap's half-lines fan out from one
 extremity. Listing every triangle in the cells whose half-lines it can meet costs one
 pass over the triangles; each half-line then tests a handful of triangles instead of
-descending a BVH. On the CPU this beats the BVH once there are more than a few
-half-lines per hundred triangles. The hits are found exactly, in float64.
+descending a BVH. On the CPU this beats the BVH once there is more than about one
+half-line per dozen triangles (:func:`worth_binning`). The hits are found exactly, in
+float64.
 """
 
 import threading
