@@ -117,9 +117,11 @@ def straight_bins(points, frames, grid, diagonal):
 
 def cap_reach(angles, levels, turn_margin):
     """Cap levels by which a triangle's interior may come nearer the pole than its nearest
-    corner when its corners lie within two consecutive wedges (:func:`kernels.slices.out_of_reach`):
-    (k + 1)(1 - c) / (π c) for c = cos(Δθ / 2) bounded below by 1 - Δθ² / 8, Δθ = two angle
-    steps and both corners' margins; None of it applies from a half-turn on."""
+    corner when its corners lie within two consecutive wedges
+    (:func:`kernels.slices.out_of_reach`): (k + 1)(1 - c) / (π c) for c = cos(Δθ / 2),
+    bounded below by 1 - Δθ² / 8, Δθ being two angle steps and both corners' margins. The
+    bound needs Δθ under a half-turn; past that, all k + 1 levels, so that the cap test
+    drops nothing."""
     span = (2.0 + 2.0 * turn_margin) * 2.0 * np.pi / angles
     cosine = 1.0 - span * span / 8.0
     if span >= np.pi or cosine <= 0.0:
@@ -136,12 +138,12 @@ def worth_binning(face_count, grid, device):
 
 def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_LISTINGS_PER_CELL, scratch=None):
     """The triangles of every cell: ``(cell_start, cell_faces, parts)``, two int32 Warp
-    arrays and the number of parts P the triangles were split in. Of the C cells, cell c's triangles
-    are ``cell_faces[cell_start[p C + c]:cell_start[p C + c + 1]]`` for p = 0..P-1 in turn,
-    in index order (:func:`cell_triangles` gathers them on the host). None when
-    they would average more than ``limit`` per cell (None: no limit). The arrays come from
-    ``scratch`` (a :class:`Scratch`, its lock held by the caller) when given, and stay valid
-    until its next use."""
+    arrays and the number of parts P the triangles were split in. Of the C cells, cell c's
+    triangles are ``cell_faces[cell_start[p C + c]:cell_start[p C + c + 1]]`` for
+    p = 0..P-1 in turn, in index order (:func:`cell_triangles` gathers them on the host).
+    None when they would average more than ``limit`` per cell (None: no limit). The arrays
+    come from ``scratch`` (a :class:`Scratch`, its lock held by the caller) when given, and
+    stay valid until its next use."""
     scratch = Scratch(device) if scratch is None else scratch
     lattice = scratch.get("lattice", len(vertices), wp.vec4d)
     codes = scratch.get("codes", len(vertices), wp.vec2i)
