@@ -90,6 +90,12 @@ def plane_weights(p: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d, normal: wp
 
 
 @wp.func
+def triangle_corners(vertices: wp.array(dtype=wp.vec3d), indices: wp.array(dtype=wp.int32), face: int):
+    """The float64 corners of triangle ``face`` of a flat (3 F,) index buffer."""
+    return vertices[indices[3 * face]], vertices[indices[3 * face + 1]], vertices[indices[3 * face + 2]]
+
+
+@wp.func
 def write_hit(
     vertex: int,
     face: int,
@@ -181,9 +187,7 @@ def sample_half_lines(
     c = wp.vec3d()
     if face >= 0:
         # The BVH mesh's own index buffer: its entry for the hit triangle was just read.
-        a = vertices[indices[3 * face]]
-        b = vertices[indices[3 * face + 1]]
-        c = vertices[indices[3 * face + 2]]
+        a, b, c = triangle_corners(vertices, indices, face)
     write_hit(vertex, face, a, b, c, origin, direction, frames[section], out_face, out_distance, out_barycentric,
               out_position, out_local, out_facing)
 

@@ -19,7 +19,7 @@ reading each cell's triangles part after part keeps them in index order whatever
 
 import warp as wp
 
-from .raycast import half_line_direction, half_line_section, plane_weights, write_hit
+from .raycast import half_line_direction, half_line_section, plane_weights, triangle_corners, write_hit
 
 wp.set_module_options({"enable_backward": False})
 
@@ -474,9 +474,7 @@ def sample_cells(
     for part in range(parts):
         for slot in range(cell_start[part * cells + cell], cell_start[part * cells + cell + 1]):
             face = cell_faces[slot]
-            a = vertices[indices[3 * face]]
-            b = vertices[indices[3 * face + 1]]
-            c = vertices[indices[3 * face + 2]]
+            a, b, c = triangle_corners(vertices, indices, face)
             normal = wp.cross(b - a, c - a)
             across = wp.dot(normal, direction)
             if across == wp.float64(0.0):
