@@ -248,7 +248,8 @@ def segment_reach2(p: wp.vec2d, q: wp.vec2d):
     length2 = wp.dot(d, d)
     if s >= length2:
         return wp.dot(q, q)
-    return wp.max(wp.dot(p, p) - s * s / length2, wp.float64(0.0))
+    e = p + (s / length2) * d  # the nearest point itself: |p|² - s²/|d|² would cancel near the axis
+    return wp.dot(e, e)
 
 
 @wp.func
