@@ -10,12 +10,19 @@ Two launches of the same equation, ``p(t) = γ_f(t) + R_f(t) ((1 - t) l_A + t l_
   share their section, so a block loads each frame once per run of equal attachments, and
   the two times share each vertex's local coordinates.
 
-Both evaluate the same float64 expression in the same order.
+Both evaluate the same float64 expression in the same order, multiplies fused with adds
+where the compiler chooses (on CUDA by default, on the CPU by this module's flags).
 """
 
 import warp as wp
 
-wp.set_module_options({"enable_backward": False})
+# The CPU build may fuse a multiply with the add that follows it, as CUDA builds do by
+# default: the CPU kernel is bound by its arithmetic, and fused it took 15% less time (37
+# against 43 ms on one thread, 120 times x 100k vertices, 2-core Xeon VM). Where the
+# compiler fuses is its choice, so the two kernels agree to rounding, not to the bit. The
+# rest of Warp's CPU flags are kept.
+CPU_COMPILER_FLAGS = (wp.config.cpu_compiler_flags or "-march=native") + " -ffp-contract=fast"
+wp.set_module_options({"enable_backward": False, "cpu_compiler_flags": CPU_COMPILER_FLAGS})
 
 #: Vertices one thread of ``interpolate_vertex_blocks`` writes.
 VERTEX_BLOCK = wp.constant(256)

@@ -73,7 +73,8 @@ def _random_batch(rng, times, vertices, sections):
 @pytest.mark.parametrize("times, vertices", [(3, 1000), (1, 40_000), (2, 30_000), (5, 257), (8, 300)])
 def test_cpu_vertex_blocks_equal_one_thread_per_vertex(times, vertices):
     """The CPU launch (blocks of vertices, split over cores by times or by blocks) writes the
-    same float64 values as one thread per (time, vertex), block edges and all."""
+    same float64 values as one thread per (time, vertex), block edges and all, to the
+    rounding of a fused multiply-add (the compiler fuses each kernel its own way)."""
     rng = np.random.default_rng(7)
     points, frames, attachment, source, target, t = _random_batch(rng, times, vertices, 11)
     blocks = interpolate_vertices(points, frames, attachment, source, target, t, device="cpu")
@@ -85,7 +86,8 @@ def test_cpu_vertex_blocks_equal_one_thread_per_vertex(times, vertices):
                 wp.array(target, dtype=wp.vec3d), 0],
         outputs=[per_vertex], device="cpu",
     )
-    np.testing.assert_array_equal(blocks, per_vertex.numpy())
+    scale = np.abs(points).max() + np.abs(source).max() + np.abs(target).max()
+    np.testing.assert_allclose(blocks, per_vertex.numpy(), rtol=0, atol=8 * np.finfo(float).eps * scale)
     local = (1 - t)[:, None, None] * source + t[:, None, None] * target
     expected = points[:, attachment] + np.einsum("tvij,tvj->tvi", frames[:, attachment], local)
     np.testing.assert_allclose(blocks, expected, rtol=0, atol=1e-12)
