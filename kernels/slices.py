@@ -314,10 +314,11 @@ def tally(cell: int, part: int, face: int, listing: int, bins: AxisBins, cursor:
 
 
 @wp.func
-def tally_spans(face: int, spans: wp.vec4i, levels: wp.vec4i, bins: AxisBins, part: int, listing: int,
+def tally_spans(face: int, spans: wp.vec4i, levels: wp.vec4i, bins: AxisBins, part: int, listing: int, caps: int,
                 cursor: wp.array(dtype=wp.int32), out_faces: wp.array(dtype=wp.int32)):
     """:func:`tally` ``face`` in every cell of its spans: sections × angles ``spans = (i0, i1,
-    j0, j1)`` and cap levels × angles ``levels = (start l0, l1, end l0, l1)``; return how many."""
+    j0, j1)`` and, unless ``caps`` is 0, cap levels × angles ``levels = (start l0, l1, end l0,
+    l1)``; return how many."""
     m = bins.angles
     k = bins.cap_rings
     tallied = int(0)
@@ -325,7 +326,7 @@ def tally_spans(face: int, spans: wp.vec4i, levels: wp.vec4i, bins: AxisBins, pa
         for j in range(spans[2], spans[3] + 1):
             tally(i * m + wrapped(j, m), part, face, listing, bins, cursor, out_faces)
             tallied += 1
-    for cap in range(2):
+    for cap in range(2 * caps):
         l0 = levels[2 * cap]
         l1 = levels[2 * cap + 1]
         base = bins.sections * m + cap * (k * m + 1)
@@ -378,7 +379,7 @@ def count_triangles(
     e0, e1 = cap_levels(a, b, c, 1, bins)
     spans = wp.vec4i(i0, i1, j0, j1)
     levels = wp.vec4i(s0, s1, e0, e1)
-    if tally_spans(face, spans, levels, bins, part, 0, counts, counts) == 0:
+    if tally_spans(face, spans, levels, bins, part, 0, 1, counts, counts) == 0:
         return
     slot = first + listed[part]
     listed[part] = listed[part] + 1
@@ -394,14 +395,15 @@ def list_triangles(
     bins: AxisBins,
     first: int,
     part: int,
+    caps: int,
     cursor: wp.array(dtype=wp.int32),
     out_faces: wp.array(dtype=wp.int32),
 ):
     """Write the ``tid``-th listed triangle of the part that starts at ``first`` (from
-    :func:`count_triangles`) at the cursor of every cell of its spans, and advance the
-    cursors (the counts' exclusive scan)."""
+    :func:`count_triangles`) at the cursor of every cell of its spans (the cylinder's only
+    where ``caps`` is 0), and advance the cursors (the counts' exclusive scan)."""
     slot = first + wp.tid()
-    tally_spans(faces[slot], spans[2 * slot], spans[2 * slot + 1], bins, part, 1, cursor, out_faces)
+    tally_spans(faces[slot], spans[2 * slot], spans[2 * slot + 1], bins, part, 1, caps, cursor, out_faces)
 
 
 @wp.func

@@ -118,8 +118,15 @@ class SurfaceBVH:
                 if listing is not None:
                     launch = cells.cell_launcher(axis, self.vertices_f64, self.mesh.indices, grid, listing,
                                                  self.offset, last, out, dev)
-                    run_parts(slices.sample_cells, cpu_parts(count, dev, cells.CELL_ITEMS),
+                    run_parts(slices.sample_cells, cpu_parts(listing.cells, dev, cells.CELL_ITEMS),
                               lambda index, a, b: launch(a, b), dev)
+                    if listing.cells < count:  # the caps' half-lines go to the BVH
+                        caps = cells.cap_vertex_ranges(grid)
+                        threads = len(cpu_parts(sum(b - a for a, b in caps), dev, BVH_QUERY_ITEMS))
+                        pieces = max(1, threads // len(caps))  # each thread takes a piece of one cap
+                        ranges = [(a + (b - a) * i // pieces, a + (b - a) * (i + 1) // pieces)
+                                  for a, b in caps for i in range(pieces)]
+                        run_parts(raycast.sample_half_lines, ranges, launch_range, dev)
                     return out
         run_parts(raycast.sample_half_lines, cpu_parts(count, dev, BVH_QUERY_ITEMS), launch_range, dev)
         return out

@@ -10,6 +10,7 @@ float64.
 """
 
 import threading
+from collections import namedtuple
 
 import numpy as np
 import warp as wp
@@ -136,12 +137,19 @@ def worth_binning(face_count, grid, device):
     return not device.is_cuda and face_count + FIXED_FACES <= MAX_FACES_PER_HALF_LINE * grid.vertex_count
 
 
+#: The triangles of a grid's cells (:func:`list_triangles`): ``start`` and ``faces``, int32
+#: Warp arrays; ``parts``, the number P of parts the triangles were split in; ``cells``, how
+#: many cells, from the first, are listed (all C, or the cylinder's n m). Cell c's triangles
+#: are ``faces[start[p C + c]:start[p C + c + 1]]`` for p = 0..P-1 in turn, in index order.
+Listing = namedtuple("Listing", "start faces parts cells")
+
+
 def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_LISTINGS_PER_CELL, scratch=None):
-    """The triangles of every cell: ``(cell_start, cell_faces, parts)``, two int32 Warp
-    arrays and the number of parts P the triangles were split in. Of the C cells, cell c's
-    triangles are ``cell_faces[cell_start[p C + c]:cell_start[p C + c + 1]]`` for
-    p = 0..P-1 in turn, in index order (:func:`cell_triangles` gathers them on the host).
-    None when they would average more than ``limit`` per cell (None: no limit). The arrays
+    """The triangles of the grid's cells, a :class:`Listing` (:func:`cell_triangles` gathers
+    them on the host). Where they would average more than ``limit`` per cell (None: no
+    limit), only the cylinder's cells are listed if they average at most that, leaving the
+    caps to the BVH (long slivers of a flat cap triangulated rim to rim, or fan triangles
+    with a corner on the axis, are listed in many cap cells each); else None. The arrays
     come from ``scratch`` (a :class:`Scratch`, its lock held by the caller) when given, and
     stay valid until its next use."""
     scratch = Scratch(device) if scratch is None else scratch
@@ -166,9 +174,17 @@ def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_
                   outputs=[counts, listed, listed_faces, spans], device=device)
 
     run_parts(slices.count_triangles, parts, count, device)
-    total = int(counts.numpy().sum(dtype=np.int64))
-    if total >= 2**31 or (limit is not None and total > limit * cells):
-        return None  # int32 slots would overflow, or the listing is not worth it
+    per_part = counts.numpy()[:-1].reshape(len(parts), cells)  # a view: edits reach the counts
+    total = int(per_part.sum(dtype=np.int64))
+    listed_cells = cells
+    if limit is not None and total > limit * cells:
+        listed_cells = grid.sections * grid.angles
+        total = int(per_part[:, :listed_cells].sum(dtype=np.int64))
+        if total > limit * listed_cells:
+            return None  # the listing is not worth it
+        per_part[:, listed_cells:] = 0  # the caps are left out of the slots
+    if total >= 2**31:
+        return None  # int32 slots would overflow
     cursor = scratch.get("cursor", len(counts), wp.int32)
     wp.utils.array_scan(counts, cursor, inclusive=False)
     cell_start = scratch.get("cell_start", len(counts), wp.int32)
@@ -179,35 +195,42 @@ def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_
     fills = [(a, a + int(length)) for (a, _), length in zip(parts, lengths)]
 
     def fill(index, a, b):
-        wp.launch(slices.list_triangles, dim=b - a, inputs=[listed_faces, spans, bins, a, index, cursor],
+        wp.launch(slices.list_triangles, dim=b - a,
+                  inputs=[listed_faces, spans, bins, a, index, int(listed_cells == cells), cursor],
                   outputs=[cell_faces], device=device)
 
     worth = sum(int(length) for length in lengths) * LIST_ITEMS >= devices.MIN_ITEMS_PER_THREAD
     run_parts(slices.list_triangles, fills, fill, device, parallel=worth)
-    return cell_start, cell_faces, len(parts)
+    return Listing(cell_start, cell_faces, len(parts), listed_cells)
 
 
 def cell_triangles(listing, cell_count):
-    """Host copy of a :func:`list_triangles` listing: a list of ``(k,) int32`` triangle
-    indices per cell, in cell order."""
-    cell_start, cell_faces, parts = listing
-    start, faces = cell_start.numpy(), cell_faces.numpy()
-    return [np.concatenate([faces[start[p * cell_count + c]:start[p * cell_count + c + 1]] for p in range(parts)])
-            for c in range(cell_count)]
+    """Host copy of a :class:`Listing` of a grid of ``cell_count`` cells: a list of
+    ``(k,) int32`` triangle indices per listed cell, in cell order."""
+    start, faces = listing.start.numpy(), listing.faces.numpy()
+    return [np.concatenate([faces[start[p * cell_count + c]:start[p * cell_count + c + 1]]
+                            for p in range(listing.parts)])
+            for c in range(listing.cells)]
 
 
 def cell_launcher(axis_inputs, vertices, indices, grid, listing, offset, last, out, device):
     """``launch(start, stop)``: sample the half-lines of cells ``start..stop - 1`` from their
     triangles into ``out`` (the arrays of :meth:`morph.bvh.SurfaceBVH.sample_grid_on_device`)."""
     _, _, points, frames, angle_cos_sin, level_cos_sin = axis_inputs
-    cell_start, cell_faces, parts = listing
-    inputs = [points, frames, angle_cos_sin, level_cos_sin, vertices, indices, cell_start, cell_faces,
-              grid.sections, grid.angles, grid.cap_rings, parts, float(offset), CROSSING_TOLERANCE, int(bool(last))]
+    inputs = [points, frames, angle_cos_sin, level_cos_sin, vertices, indices, listing.start, listing.faces,
+              grid.sections, grid.angles, grid.cap_rings, listing.parts, float(offset), CROSSING_TOLERANCE,
+              int(bool(last))]
 
     def launch(a, b):
         wp.launch(slices.sample_cells, dim=b - a, inputs=[*inputs, a], outputs=list(out.values()), device=device)
 
     return launch
+
+
+def cap_vertex_ranges(grid):
+    """The grid vertices of the two caps, rings and poles: ``[(start, stop), (start, stop)]``."""
+    n, m, k = grid.sections, grid.angles, grid.cap_rings
+    return [(0, 1 + k * m), (1 + (k + n) * m, grid.vertex_count)]
 
 
 def cell_vertices(grid):

@@ -192,3 +192,26 @@ def _straight_axis_sections(grid):
     points = axis.resample(grid.sections)
     return points, morph.rotation_minimizing_frames(points, axis.up)
 
+
+
+def test_dense_caps_go_to_the_bvh_and_the_cylinder_keeps_its_cells():
+    # A prism with flat fans at both ends: every fan triangle has a corner on the axis, so
+    # it is listed at every angle of its cap levels, far more than the cylinder's cells hold.
+    theta = np.linspace(0.0, 2.0 * np.pi, 96, endpoint=False)
+    profile = np.stack([np.cos(theta), np.sin(theta)], axis=1) * (1.0 + 0.1 * np.cos(12 * theta))[:, None]
+    shape = morph.shapes.generalized_cylinder([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]], profile, samples=24, caps="flat")
+    mesh, axis = shape.mesh, shape.axis
+    grid = Grid(16, 64, 8)
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
+    points = axis.resample(grid.sections)
+    frames = morph.rotation_minimizing_frames(points, axis.up)
+    bins = cells.straight_bins(points, frames, grid, bvh.diagonal)
+    listing = cells.list_triangles(bvh.vertices_f64, bvh.mesh.indices, len(mesh.faces), bins, grid, bvh.device)
+    assert listing is not None and listing.cells == grid.sections * grid.angles
+    everything = cells.list_triangles(bvh.vertices_f64, bvh.mesh.indices, len(mesh.faces), bins, grid, bvh.device,
+                                      limit=None)
+    assert everything.cells == grid.vertex_count
+    by_cells = morph.sample(mesh, axis, grid, bvh=bvh, method="cells")
+    by_bvh = morph.sample(mesh, axis, grid, bvh=bvh, method="bvh")
+    diag = np.linalg.norm(np.ptp(mesh.vertices, axis=0))
+    np.testing.assert_allclose(by_cells.vertices, by_bvh.vertices, rtol=0, atol=1e-12 * diag)
