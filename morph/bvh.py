@@ -26,6 +26,10 @@ SAMPLING_METHODS = ("auto", "bvh", "cells")
 class SurfaceBVH:
     """Warp BVH of a triangle mesh.
 
+    On the CPU it also keeps the work arrays of the cells search (:mod:`morph.cells`)
+    from one sampling to the next: up to about 40 bytes per vertex, 36 per triangle and
+    24 per half-line of the largest grid sampled, freed with the BVH.
+
     Parameters
     ----------
     vertices : (N, 3) float64
