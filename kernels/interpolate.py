@@ -21,7 +21,7 @@ import warp as wp
 # against 43 ms on one thread, 120 times x 100k vertices, 2-core Xeon VM). Where the
 # compiler fuses is its choice, so the two kernels agree to rounding, not to the bit. The
 # rest of Warp's CPU flags are kept.
-CPU_COMPILER_FLAGS = (wp.config.cpu_compiler_flags or "-march=native") + " -ffp-contract=fast"
+CPU_COMPILER_FLAGS = (getattr(wp.config, "cpu_compiler_flags", None) or "-march=native") + " -ffp-contract=fast"
 wp.set_module_options({"enable_backward": False, "cpu_compiler_flags": CPU_COMPILER_FLAGS})
 
 #: Vertices one thread of ``interpolate_vertex_blocks`` writes.
