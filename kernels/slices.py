@@ -19,7 +19,7 @@ reading each cell's triangles part after part keeps them in index order whatever
 
 import warp as wp
 
-from .raycast import half_line_direction, half_line_section, plane_weights, triangle_corners, write_hit
+from .raycast import half_line_direction, half_line_section, plane_weights, write_hit
 
 wp.set_module_options({"enable_backward": False})
 
@@ -303,20 +303,21 @@ def cap_levels(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d, cap: int, bins: AxisBins):
 
 
 @wp.func
-def tally(cell: int, part: int, face: int, listing: int, bins: AxisBins, cursor: wp.array(dtype=wp.int32),
-          out_faces: wp.array(dtype=wp.int32)):
-    """Count ``face`` in ``cell`` of ``part`` (``listing`` = 0) or write it at the cell's cursor."""
+def tally(cell: int, part: int, entry: wp.vec4i, listing: int, bins: AxisBins, cursor: wp.array(dtype=wp.int32),
+          out_entries: wp.array(dtype=wp.vec4i)):
+    """Count a triangle in ``cell`` of ``part`` (``listing`` = 0) or write its ``entry``
+    (face, corner indices) at the cell's cursor."""
     k = part * bins.cells + cell
     slot = cursor[k]
     cursor[k] = slot + 1
     if listing != 0:
-        out_faces[slot] = face
+        out_entries[slot] = entry
 
 
 @wp.func
-def tally_spans(face: int, spans: wp.vec4i, levels: wp.vec4i, bins: AxisBins, part: int, listing: int, caps: int,
-                cursor: wp.array(dtype=wp.int32), out_faces: wp.array(dtype=wp.int32)):
-    """:func:`tally` ``face`` in every cell of its spans: sections × angles ``spans = (i0, i1,
+def tally_spans(entry: wp.vec4i, spans: wp.vec4i, levels: wp.vec4i, bins: AxisBins, part: int, listing: int,
+                caps: int, cursor: wp.array(dtype=wp.int32), out_entries: wp.array(dtype=wp.vec4i)):
+    """:func:`tally` a triangle in every cell of its spans: sections × angles ``spans = (i0, i1,
     j0, j1)`` and, unless ``caps`` is 0, cap levels × angles ``levels = (start l0, l1, end l0,
     l1)``; return how many."""
     m = bins.angles
@@ -324,18 +325,18 @@ def tally_spans(face: int, spans: wp.vec4i, levels: wp.vec4i, bins: AxisBins, pa
     tallied = int(0)
     for i in range(spans[0], spans[1] + 1):
         for j in range(spans[2], spans[3] + 1):
-            tally(i * m + wrapped(j, m), part, face, listing, bins, cursor, out_faces)
+            tally(i * m + wrapped(j, m), part, entry, listing, bins, cursor, out_entries)
             tallied += 1
     for cap in range(2 * caps):
         l0 = levels[2 * cap]
         l1 = levels[2 * cap + 1]
         base = bins.sections * m + cap * (k * m + 1)
         if l0 <= l1 and l1 == k + 1:
-            tally(base + k * m, part, face, listing, bins, cursor, out_faces)
+            tally(base + k * m, part, entry, listing, bins, cursor, out_entries)
             tallied += 1
         for level in range(l0, wp.min(l1, k) + 1):
             for j in range(spans[2], spans[3] + 1):
-                tally(base + (level - 1) * m + wrapped(j, m), part, face, listing, bins, cursor, out_faces)
+                tally(base + (level - 1) * m + wrapped(j, m), part, entry, listing, bins, cursor, out_entries)
                 tallied += 1
     return tallied
 
@@ -379,7 +380,8 @@ def count_triangles(
     e0, e1 = cap_levels(a, b, c, 1, bins)
     spans = wp.vec4i(i0, i1, j0, j1)
     levels = wp.vec4i(s0, s1, e0, e1)
-    if tally_spans(face, spans, levels, bins, part, 0, 1, counts, counts) == 0:
+    # Counting writes no entries: the spans' array stands in for them.
+    if tally_spans(wp.vec4i(face, ia, ib, ic), spans, levels, bins, part, 0, 1, counts, out_spans) == 0:
         return
     slot = first + listed[part]
     listed[part] = listed[part] + 1
@@ -392,18 +394,26 @@ def count_triangles(
 def list_triangles(
     faces: wp.array(dtype=wp.int32),
     spans: wp.array(dtype=wp.vec4i),
+    indices: wp.array(dtype=wp.int32),
     bins: AxisBins,
     first: int,
     part: int,
     caps: int,
     cursor: wp.array(dtype=wp.int32),
-    out_faces: wp.array(dtype=wp.int32),
+    out_entries: wp.array(dtype=wp.vec4i),
 ):
     """Write the ``tid``-th listed triangle of the part that starts at ``first`` (from
     :func:`count_triangles`) at the cursor of every cell of its spans (the cylinder's only
-    where ``caps`` is 0), and advance the cursors (the counts' exclusive scan)."""
+    where ``caps`` is 0), and advance the cursors (the counts' exclusive scan).
+
+    Each entry is the face and its three corner indices: a half-line then reads its cell's
+    corners straight from the vertices, where fetching the indices by face first, in cell
+    order, costs one more cache miss per triangle on a large mesh (a third of the cell
+    search's time on 1.3M faces); here, in face order, the indices are read in sequence."""
     slot = first + wp.tid()
-    tally_spans(faces[slot], spans[2 * slot], spans[2 * slot + 1], bins, part, 1, caps, cursor, out_faces)
+    face = faces[slot]
+    entry = wp.vec4i(face, indices[3 * face], indices[3 * face + 1], indices[3 * face + 2])
+    tally_spans(entry, spans[2 * slot], spans[2 * slot + 1], bins, part, 1, caps, cursor, out_entries)
 
 
 @wp.func
@@ -434,9 +444,8 @@ def sample_cells(
     angle_cos_sin: wp.array(dtype=wp.vec2d),
     level_cos_sin: wp.array(dtype=wp.vec2d),
     vertices: wp.array(dtype=wp.vec3d),
-    indices: wp.array(dtype=wp.int32),
     cell_start: wp.array(dtype=wp.int32),
-    cell_faces: wp.array(dtype=wp.int32),
+    cell_entries: wp.array(dtype=wp.vec4i),
     sections: int,
     angles: int,
     cap_rings: int,
@@ -458,7 +467,8 @@ def sample_cells(
 
     ``cell_start`` is the exclusive scan of the (part, cell) counts, so cell c's triangles
     from part p are at ``cell_start[p C + c] : cell_start[p C + c + 1]`` for C cells (one
-    entry more at the end: the total), taken part after part. A triangle is
+    entry more at the end: the total), taken part after part, in ``cell_entries`` (face,
+    corner indices into ``vertices``). A triangle is
     crossed where the half-line meets its plane with all three barycentric weights at least
     ``-tolerance``, so that a half-line through a shared edge cannot slip between its two
     triangles. Ties keep the lower triangle index.
@@ -476,8 +486,11 @@ def sample_cells(
     best_c = wp.vec3d()
     for part in range(parts):
         for slot in range(cell_start[part * cells + cell], cell_start[part * cells + cell + 1]):
-            face = cell_faces[slot]
-            a, b, c = triangle_corners(vertices, indices, face)
+            entry = cell_entries[slot]
+            face = entry[0]
+            a = vertices[entry[1]]
+            b = vertices[entry[2]]
+            c = vertices[entry[3]]
             normal = wp.cross(b - a, c - a)
             across = wp.dot(normal, direction)
             if across == wp.float64(0.0):

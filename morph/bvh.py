@@ -120,8 +120,7 @@ class SurfaceBVH:
             with self.scratch.lock:
                 listing = self._listing(points, frames, grid, method == "cells")
                 if listing is not None:
-                    launch = cells.cell_launcher(axis, self.vertices_f64, self.mesh.indices, grid, listing,
-                                                 self.offset, last, out, dev)
+                    launch = cells.cell_launcher(axis, self.vertices_f64, grid, listing, self.offset, last, out, dev)
                     run_parts(slices.sample_cells, cpu_parts(listing.cells, dev, cells.CELL_ITEMS),
                               lambda index, a, b: launch(a, b), dev)
                     if listing.cells < count:  # the caps' half-lines go to the BVH

@@ -137,11 +137,12 @@ def worth_binning(face_count, grid, device):
     return not device.is_cuda and face_count + FIXED_FACES <= MAX_FACES_PER_HALF_LINE * grid.vertex_count
 
 
-#: The triangles of a grid's cells (:func:`list_triangles`): ``start`` and ``faces``, int32
-#: Warp arrays; ``parts``, the number P of parts the triangles were split in; ``cells``, how
-#: many cells, from the first, are listed (all C, or the cylinder's n m). Cell c's triangles
-#: are ``faces[start[p C + c]:start[p C + c + 1]]`` for p = 0..P-1 in turn, in index order.
-Listing = namedtuple("Listing", "start faces parts cells")
+#: The triangles of a grid's cells (:func:`list_triangles`): ``start``, an int32 Warp array,
+#: and ``entries``, a vec4i one of (face, its three corner indices); ``parts``, the number P
+#: of parts the triangles were split in; ``cells``, how many cells, from the first, are
+#: listed (all C, or the cylinder's n m). Cell c's triangles are
+#: ``entries[start[p C + c]:start[p C + c + 1]]`` for p = 0..P-1 in turn, in index order.
+Listing = namedtuple("Listing", "start entries parts cells")
 
 
 def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_LISTINGS_PER_CELL, scratch=None):
@@ -189,35 +190,35 @@ def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_
     wp.utils.array_scan(counts, cursor, inclusive=False)
     cell_start = scratch.get("cell_start", len(counts), wp.int32)
     wp.copy(cell_start, cursor)
-    cell_faces = scratch.get("cell_faces", max(total, 1), wp.int32)
+    entries = scratch.get("entries", max(total, 1), wp.vec4i)
     lengths = listed.numpy()
     # Each part's listed triangles start where its range of triangles starts.
     fills = [(a, a + int(length)) for (a, _), length in zip(parts, lengths)]
 
     def fill(index, a, b):
         wp.launch(slices.list_triangles, dim=b - a,
-                  inputs=[listed_faces, spans, bins, a, index, int(listed_cells == cells), cursor],
-                  outputs=[cell_faces], device=device)
+                  inputs=[listed_faces, spans, indices, bins, a, index, int(listed_cells == cells), cursor],
+                  outputs=[entries], device=device)
 
     worth = sum(int(length) for length in lengths) * LIST_ITEMS >= devices.MIN_ITEMS_PER_THREAD
     run_parts(slices.list_triangles, fills, fill, device, parallel=worth)
-    return Listing(cell_start, cell_faces, len(parts), listed_cells)
+    return Listing(cell_start, entries, len(parts), listed_cells)
 
 
 def cell_triangles(listing, cell_count):
     """Host copy of a :class:`Listing` of a grid of ``cell_count`` cells: a list of
     ``(k,) int32`` triangle indices per listed cell, in cell order."""
-    start, faces = listing.start.numpy(), listing.faces.numpy()
+    start, faces = listing.start.numpy(), listing.entries.numpy()[:, 0]
     return [np.concatenate([faces[start[p * cell_count + c]:start[p * cell_count + c + 1]]
                             for p in range(listing.parts)])
             for c in range(listing.cells)]
 
 
-def cell_launcher(axis_inputs, vertices, indices, grid, listing, offset, last, out, device):
+def cell_launcher(axis_inputs, vertices, grid, listing, offset, last, out, device):
     """``launch(start, stop)``: sample the half-lines of cells ``start..stop - 1`` from their
     triangles into ``out`` (the arrays of :meth:`morph.bvh.SurfaceBVH.sample_grid_on_device`)."""
     _, _, points, frames, angle_cos_sin, level_cos_sin = axis_inputs
-    inputs = [points, frames, angle_cos_sin, level_cos_sin, vertices, indices, listing.start, listing.faces,
+    inputs = [points, frames, angle_cos_sin, level_cos_sin, vertices, listing.start, listing.entries,
               grid.sections, grid.angles, grid.cap_rings, listing.parts, float(offset), CROSSING_TOLERANCE,
               int(bool(last))]
 
