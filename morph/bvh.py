@@ -28,7 +28,7 @@ class SurfaceBVH:
 
     On the CPU it also keeps the work arrays of the cells search (:mod:`morph.cells`)
     from one sampling to the next: up to about 40 bytes per vertex, 36 per triangle and
-    35 per half-line of the largest grid sampled (on two threads), freed with the BVH.
+    65 per half-line of the largest grid sampled (on two threads), freed with the BVH.
 
     Parameters
     ----------
