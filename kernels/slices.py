@@ -205,25 +205,26 @@ def wrapped(j: int, angles: int):
 
 
 @wp.func
-def angle_span(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d, bins: AxisBins):
-    """Angles ``(j0, j1)`` (j modulo m) between the corners' angles around the axis.
+def angle_span(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d, angles: int, turn_margin: wp.float64):
+    """Angles ``(j0, j1)`` (j modulo m) between the corners' angles around the axis (in
+    ``a[1], b[1], c[1]``, angle steps in [-m/2, m/2], ON_AXIS near it), widened by ``turn_margin``.
 
     They bound the angle of every point of a triangle that lies within a half-plane
     through the axis; a triangle that does not, or comes near the axis, gets every angle.
     """
-    m = wp.float64(bins.angles)
+    m = wp.float64(angles)
     if a[1] == ON_AXIS or b[1] == ON_AXIS or c[1] == ON_AXIS:
-        return 0, bins.angles - 1
+        return 0, angles - 1
     db = turn_difference(a[1], b[1], m)
     dc = turn_difference(a[1], c[1], m)
     lo = wp.min(wp.min(db, dc), wp.float64(0.0))
     hi = wp.max(wp.max(db, dc), wp.float64(0.0))
-    if hi - lo >= wp.float64(0.5) * m - bins.turn_margin:
-        return 0, bins.angles - 1
-    j0 = int(wp.ceil(a[1] + lo - bins.turn_margin))
-    j1 = int(wp.floor(a[1] + hi + bins.turn_margin))
-    if j1 - j0 >= bins.angles:
-        return 0, bins.angles - 1
+    if hi - lo >= wp.float64(0.5) * m - turn_margin:
+        return 0, angles - 1
+    j0 = int(wp.ceil(a[1] + lo - turn_margin))
+    j1 = int(wp.floor(a[1] + hi + turn_margin))
+    if j1 - j0 >= angles:
+        return 0, angles - 1
     return j0, j1
 
 
@@ -372,7 +373,7 @@ def count_triangles(
     a = lattice[ia]
     b = lattice[ib]
     c = lattice[ic]
-    j0, j1 = angle_span(a, b, c, bins)
+    j0, j1 = angle_span(a, b, c, bins.angles, bins.turn_margin)
     if j0 > j1:
         return
     i0, i1 = section_span(a, b, c, bins)
