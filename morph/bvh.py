@@ -14,13 +14,13 @@ import warp as wp
 
 from kernels import proximity, raycast, slices
 
-from . import cells, constants
+from . import cells, constants, fans
 from .device import BVH_QUERY_ITEMS, cpu_parts, launch_split, resolve, run_parts
 from .errors import InputError
 
 
 #: How :meth:`SurfaceBVH.sample_grid` may find each half-line's triangle.
-SAMPLING_METHODS = ("auto", "bvh", "cells")
+SAMPLING_METHODS = ("auto", "bvh", "cells", "fans")
 
 
 class SurfaceBVH:
@@ -28,7 +28,9 @@ class SurfaceBVH:
 
     On the CPU it also keeps the work arrays of the cells search (:mod:`morph.cells`)
     from one sampling to the next: up to about 40 bytes per vertex, 36 per triangle and
-    65 per half-line of the largest grid sampled (on two threads), freed with the BVH.
+    65 per half-line of the largest grid sampled (on two threads), and, once sampled by
+    fans (:mod:`morph.fans`), their tree (about 44 bytes per triangle and 24 per vertex)
+    and 40 bytes per half-line; all freed with the BVH.
 
     Parameters
     ----------
@@ -41,7 +43,7 @@ class SurfaceBVH:
         self.device = resolve(device)
         self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
         self.faces = np.ascontiguousarray(faces, dtype=np.int64)
-        lo, hi = bounding_box(self.vertices)
+        lo, hi = self.box = bounding_box(self.vertices)
         self.center = 0.5 * (lo + hi)
         self.diagonal = float(np.linalg.norm(hi - lo))
         self.offset = constants.RAY_OFFSET * self.diagonal
@@ -52,6 +54,7 @@ class SurfaceBVH:
         # triangles' corners come from the BVH mesh's own index buffer).
         self.vertices_f64 = wp.array(self.vertices, dtype=wp.vec3d, device=self.device)
         self.scratch = cells.Scratch(self.device)
+        self._fan_tree = None
 
     def to_device(self, values, dtype):
         """Host float64 positions, moved to the BVH's frame, as a float32 Warp array."""
@@ -78,8 +81,10 @@ class SurfaceBVH:
         coordinates; the directions are built from the frames inside the kernel. With
         ``last`` each half-line keeps its last crossing of the surface instead of its first.
         ``method`` "bvh" casts every half-line against the BVH; "cells" tests each against
-        the triangles listed in its grid cell (:mod:`morph.cells`; a straight axis only);
-        "auto" (default) takes cells where the axis is straight and they are faster.
+        the triangles listed in its grid cell (:mod:`morph.cells`; a straight axis, on the
+        CPU only); "fans" searches ring by ring down a tree of the triangles
+        (:mod:`morph.fans`; any axis, made for the CPU: one thread per ring); "auto"
+        (default) takes whichever is fastest here (:meth:`auto_method`).
 
         Returns a dict of numpy arrays over the V grid vertices: ``face (V,) int64`` (-1 for a
         miss), ``distance (V,)``, ``barycentric (V, 3)``, ``vertices (V, 3)``, ``local (V, 3)``
@@ -115,6 +120,11 @@ class SurfaceBVH:
             wp.launch(raycast.sample_half_lines, dim=stop - start, inputs=[*inputs, start],
                       outputs=list(out.values()), device=dev)
 
+        auto = method == "auto"
+        if auto and not self._cells_first(grid):
+            method = "fans" if fans.worth_fans(len(self.faces), grid, dev) else "bvh"
+        if method == "fans":
+            return self._sample_fans(axis, grid, last, out)
         if method != "bvh":
             # Cells run on the CPU, whose launches return when done: the scratch is free after.
             with self.scratch.lock:
@@ -131,8 +141,37 @@ class SurfaceBVH:
                                   for a, b in caps for i in range(pieces)]
                         run_parts(raycast.sample_half_lines, ranges, launch_range, dev)
                     return out
+            if auto and fans.worth_fans(len(self.faces), grid, dev):
+                return self._sample_fans(axis, grid, last, out)
         run_parts(raycast.sample_half_lines, cpu_parts(count, dev, BVH_QUERY_ITEMS), launch_range, dev)
         return out
+
+    def _cells_first(self, grid):
+        """Whether "auto" tries cells first: where they beat the BVH and the fans both
+        (:func:`morph.cells.worth_binning`, :data:`morph.fans.MAX_FACES_OVER_CELLS`)."""
+        face_count = len(self.faces)
+        return cells.worth_binning(face_count, grid, self.device) and face_count > fans.MAX_FACES_OVER_CELLS
+
+    def auto_method(self, points, frames, grid):
+        """The method "auto" takes for this axis and grid: "cells" (with the caps' half-lines
+        handed to the BVH where the caps' cells are dense), "fans" or "bvh"."""
+        if self._cells_first(grid) and cells.straight_bins(points, frames, grid, self.diagonal) is not None:
+            return "cells"
+        return "fans" if fans.worth_fans(len(self.faces), grid, self.device) else "bvh"
+
+    def _sample_fans(self, axis, grid, last, out):
+        with self.scratch.lock:
+            fans.sample(axis, self.fan_tree(), grid, self.diagonal, self.offset, last, out, self.scratch, self.device)
+            if self.device.is_cuda:
+                wp.synchronize_device(self.device)  # the work arrays are reused by the next sampling
+        return out
+
+    def fan_tree(self):
+        """The tree of triangles the fans search walks (:func:`morph.fans.build_tree`), built on first use."""
+        with self.scratch.tree_lock:
+            if self._fan_tree is None:
+                self._fan_tree = fans.build_tree(self.vertices_f64, self.mesh.indices, self.box, self.device)
+            return self._fan_tree
 
     def _listing(self, points, frames, grid, forced=False):
         """The grid's cells (:func:`morph.cells.list_triangles`) where the axis is straight

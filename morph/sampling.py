@@ -126,10 +126,12 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None, on_
 
     All half-lines of the three sheets are cast in one Warp launch, one thread per
     half-line, against a BVH of the mesh; the same thread recomputes its hit in float64
-    on the triangle it found, with its local coordinates. On the CPU, around a straight
-    axis, the triangles are instead first binned by the grid cells they can reach, and
-    each half-line tests its cell's few triangles (:mod:`morph.cells`), several times
-    faster on all but coarse grids over large meshes; the hits are the same.
+    on the triangle it found, with its local coordinates. On the CPU, where the grid is
+    fine for the mesh, the half-lines instead test only the few triangles they can reach,
+    several times faster, with the same hits: around a straight axis the triangles are
+    binned by the grid cells they can reach (:mod:`morph.cells`); around any axis, and on
+    small meshes, each ring of half-lines is searched at once down a tree of the
+    triangles (:mod:`morph.fans`).
 
     Parameters
     ----------
@@ -149,8 +151,9 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None, on_
     hit : "first" (default) keeps each half-line's first crossing of the surface, "last"
         its last (where the object is not star-shaped around the axis, "last" reaches the
         outer surface)
-    method : "auto" (default), "bvh" or "cells": how each half-line finds its triangle (see
-        above); "cells" needs a straight axis
+    method : "auto" (default), "bvh", "cells" or "fans": how each half-line finds its
+        triangle (see above; "auto" picks the fastest); "cells" needs a straight axis and
+        the CPU
 
     Raises
     ------

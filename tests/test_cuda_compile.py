@@ -10,7 +10,8 @@ import warp as wp
 
 from morph.device import resolve
 
-MODULES = ["kernels.interpolate", "kernels.intersect", "kernels.lattice", "kernels.proximity", "kernels.raycast", "kernels.slices"]
+MODULES = ["kernels.interpolate", "kernels.intersect", "kernels.lattice", "kernels.proximity", "kernels.raycast",
+           "kernels.slices", "kernels.fans"]
 #: Compute capability of the H100 and H200.
 HOPPER = 90
 

@@ -38,9 +38,12 @@ AXES = {
 
 
 @pytest.mark.parametrize("name", ["box", "ball", "bumpy"])
-@pytest.mark.parametrize("axis, method", [("straight", "bvh"), ("straight", "cells"), ("oblique", "bvh"),
-                                          ("oblique", "cells"), ("bent", "auto")])
+@pytest.mark.parametrize("axis, method", [("straight", "bvh"), ("straight", "cells"), ("straight", "fans"),
+                                          ("oblique", "bvh"), ("oblique", "cells"), ("oblique", "fans"),
+                                          ("bent", "bvh"), ("bent", "fans")])
 def test_kernel_hits_equal_brute_force(name, axis, method, device):
+    if method == "cells" and device != "cpu":
+        pytest.skip("cells run on the CPU only")
     mesh = small_meshes()[name]
     grid = Grid(6, 13, 3)
     s = morph.sample(mesh, AXES[axis], grid, device=device, method=method)

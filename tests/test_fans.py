@@ -1,0 +1,177 @@
+"""Sampling ring by ring down a tree of the triangles (morph.fans, kernels.fans)."""
+
+import numpy as np
+import pytest
+import trimesh
+import warp as wp
+
+import morph
+from morph import Grid, fans
+from morph.bvh import SurfaceBVH
+from morph.device import resolve
+from kernels import fans as fan_kernels
+
+BENT = [[0.0, 0.0, -0.35], [0.1, 0.05, 0.0], [0.0, 0.15, 0.3]]
+STRAIGHT = [[0.0, 0.0, -0.3], [0.0, 0.0, 0.3]]
+
+
+def bumpy(subdivisions=3):
+    mesh = trimesh.creation.icosphere(subdivisions)
+    v = mesh.vertices
+    mesh.vertices = v * (1.0 + 0.2 * np.sin(3 * v[:, [0]]) * np.cos(2 * v[:, [1]]) + 0.1 * v[:, [2]] ** 2)
+    return mesh
+
+
+def tree_of(mesh):
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
+    return bvh, bvh.fan_tree()
+
+
+@pytest.mark.parametrize("faces", [1, 7, 8, 9, 1280])
+def test_the_tree_holds_every_triangle_once_inside_boxes_that_nest(faces):
+    mesh = bumpy(3)
+    mesh = trimesh.Trimesh(mesh.vertices, mesh.faces[:faces], process=False)
+    bvh, tree = tree_of(mesh)
+    depth = fans.tree_depth(faces)
+    assert tree.first_leaf == 2**depth - 1
+    start = tree.leaf_start.numpy()
+    sizes = np.diff(start)
+    assert start[0] == 0 and start[-1] == faces and sizes.min() >= min(faces, fans.LEAF_SIZE)
+    assert sizes.max() < 2 * fans.LEAF_SIZE or depth == 0
+    entries = tree.entries.numpy()
+    assert sorted(entries[:, 0].tolist()) == list(range(faces))
+    # The tree's vertices are exact copies, its entries' corners the faces' own.
+    corners = tree.vertices.numpy()[entries[:, 1:]]
+    assert corners.tobytes() == mesh.vertices[mesh.faces[entries[:, 0]]].tobytes()
+    center, half, radius = tree.center.numpy(), tree.half.numpy(), tree.radius.numpy()
+    lo, hi = center - half, center + half
+    slack = 1e-12 * bvh.diagonal
+    leaf = tree.first_leaf + np.repeat(np.arange(len(sizes)), sizes)
+    assert np.all(corners.min(axis=1) >= lo[leaf] - slack) and np.all(corners.max(axis=1) <= hi[leaf] + slack)
+    parents = np.arange(tree.first_leaf)
+    for child in (2 * parents + 1, 2 * parents + 2):
+        assert np.all(lo[child] >= lo[parents] - slack) and np.all(hi[child] <= hi[parents] + slack)
+    assert np.all(radius >= np.linalg.norm(half, axis=1))
+
+
+def test_the_tree_is_the_same_on_every_build():
+    mesh = bumpy(3)
+    first, second = tree_of(mesh)[1], tree_of(mesh)[1]
+    for name in ("center", "half", "radius", "leaf_start", "entries", "vertices"):
+        assert getattr(first, name).numpy().tobytes() == getattr(second, name).numpy().tobytes()
+
+
+def test_morton_codes_interleave_the_coordinates_bits():
+    rng = np.random.default_rng(3)
+    cells = rng.integers(0, 1024, size=(200, 3))
+    low = np.zeros(3)
+    points = cells + 0.5  # cell centres, at one cell per unit
+
+    @wp.kernel
+    def codes(points: wp.array(dtype=wp.vec3d), out: wp.array(dtype=wp.int32)):
+        i = wp.tid()
+        out[i] = fan_kernels.morton_code(points[i], wp.vec3d(0.0, 0.0, 0.0), wp.vec3d(1.0, 1.0, 1.0))
+
+    device = resolve("cpu")
+    out = wp.empty(len(points), dtype=wp.int32, device=device)
+    wp.launch(codes, dim=len(points), inputs=[wp.array(points - low, dtype=wp.vec3d, device=device)], outputs=[out],
+              device=device)
+    expected = np.zeros(len(cells), dtype=np.int64)
+    for bit in range(10):
+        for axis in range(3):
+            expected |= ((cells[:, axis] >> bit) & 1) << (3 * bit + axis)
+    np.testing.assert_array_equal(out.numpy(), expected)
+
+
+@pytest.mark.parametrize("hit", ["first", "last"])
+@pytest.mark.parametrize("make", [
+    lambda: morph.shapes.fish(),
+    lambda: morph.shapes.sickle(),
+    lambda: (bumpy(4), morph.Axis(BENT)),
+    lambda: (trimesh.creation.box((1.6, 1.2, 2.0)), morph.Axis(BENT)),
+    lambda: (trimesh.creation.cone(0.8, 1.6, sections=11), morph.Axis([[0.0, 0.0, 0.2], [0.0, 0.05, 0.6]])),
+], ids=["fish", "sickle", "bumpy", "box", "cone"])
+def test_fans_and_the_bvh_find_the_same_points(make, hit):
+    mesh, axis = make()
+    if hit == "last":  # a second, inner surface: half-lines cross three times or more
+        inner = trimesh.creation.icosphere(2, radius=0.02)
+        inner.vertices += axis.points[len(axis.points) // 2]
+        inner.invert()
+        mesh = trimesh.util.concatenate([mesh, inner])
+    grid = Grid(12, 40, 5)
+    by_bvh = morph.sample(mesh, axis, grid, method="bvh", hit=hit, on_miss="fill")
+    by_fans = morph.sample(mesh, axis, grid, method="fans", hit=hit, on_miss="fill")
+    diag = np.linalg.norm(np.ptp(mesh.vertices, axis=0))
+    np.testing.assert_allclose(by_fans.vertices, by_bvh.vertices, rtol=0, atol=1e-12 * diag)
+    np.testing.assert_allclose(by_fans.local, by_bvh.local, rtol=0, atol=1e-12 * diag)
+    same = by_fans.face_index == by_bvh.face_index
+    # The rest met a shared edge or corner, where either triangle is right.
+    assert same.mean() > 0.8
+    np.testing.assert_allclose(by_fans.barycentric[same], by_bvh.barycentric[same], rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(by_fans.filled, by_bvh.filled)
+
+
+def test_misses_are_found_where_the_bvh_finds_them():
+    ball = trimesh.creation.icosphere(3)
+    ball.update_faces(ball.triangles_center[:, 2] < 0.8)  # a hole at the top
+    grid = Grid(8, 24, 4)
+    by_bvh = morph.sample(ball, STRAIGHT, grid, method="bvh", on_miss="fill")
+    by_fans = morph.sample(ball, STRAIGHT, grid, method="fans", on_miss="fill")
+    assert by_bvh.filled.any()
+    np.testing.assert_array_equal(by_fans.filled, by_bvh.filled)
+    with pytest.raises(morph.SamplingError, match="end cap pole"):
+        morph.sample(ball, STRAIGHT, grid, method="fans")
+
+
+@pytest.mark.parametrize("threads", [2, 3])
+def test_splitting_the_rings_over_threads_changes_no_bit(monkeypatch, threads):
+    monkeypatch.setattr(morph.device, "MIN_ITEMS_PER_THREAD", 64)  # split even a few rings
+    mesh = bumpy(3)
+    grid = Grid(12, 40, 4)
+    before = morph.device.cpu_threads()
+    try:
+        morph.device.set_cpu_threads(1)
+        single = morph.sample(mesh, BENT, grid, method="fans")
+        morph.device.set_cpu_threads(threads)
+        split = morph.sample(mesh, BENT, grid, method="fans")
+    finally:
+        morph.device.set_cpu_threads(before)
+    assert split.vertices.tobytes() == single.vertices.tobytes()
+    assert np.array_equal(split.face_index, single.face_index)
+
+
+def test_work_arrays_kept_on_the_bvh_give_the_same_samplings_on_any_grid_order():
+    mesh = bumpy(3)
+    small, large = Grid(6, 16, 2), Grid(20, 48, 6)
+    fresh = {grid: morph.sample(mesh, BENT, grid, method="fans") for grid in (small, large)}
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
+    for grid in (small, large, small, large):
+        again = morph.sample(mesh, BENT, grid, bvh=bvh, method="fans")
+        assert again.vertices.tobytes() == fresh[grid].vertices.tobytes()
+        assert np.array_equal(again.face_index, fresh[grid].face_index)
+
+
+def test_fans_are_chosen_on_the_cpu_where_they_beat_the_bvh():
+    cpu = resolve("cpu")
+    gpu = type("Gpu", (), {"is_cuda": True})()
+    grid = Grid(64, 128, 16)  # 12290 half-lines
+    assert fans.worth_fans(20_480, grid, cpu)
+    assert not fans.worth_fans(81_920, grid, cpu)
+    assert fans.worth_fans(1_310_720, Grid(512, 1024, 128), cpu)
+    assert not fans.worth_fans(1_000, grid, gpu)
+
+
+@pytest.mark.parametrize("faces, axis, grid, expected", [
+    (1_280, STRAIGHT, Grid(16, 32, 4), "fans"),  # small meshes: fans beat the cells too
+    (20_480, STRAIGHT, Grid(64, 128, 16), "cells"),
+    (20_480, BENT, Grid(16, 32, 4), "bvh"),  # 20480 faces on 770 half-lines
+    (20_480, BENT, Grid(64, 128, 16), "fans"),
+    (5_120, BENT, Grid(5, 8, 1), "bvh"),
+])
+def test_auto_takes_cells_then_fans_then_the_bvh(faces, axis, grid, expected):
+    mesh = bumpy({1_280: 3, 5_120: 4, 20_480: 5}[faces])
+    assert len(mesh.faces) == faces
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
+    axis = morph.Axis(axis)
+    points = axis.resample(grid.sections)
+    assert bvh.auto_method(points, morph.rotation_minimizing_frames(points, axis.up), grid) == expected
