@@ -1,16 +1,20 @@
 """Half-lines per second of ``morph.sample`` against trimesh + embreex on the same half-lines.
 
-    python benchmarks/bench_sampling.py [--quick] [--json PATH] [--repeat K]
+    python benchmarks/bench_sampling.py [--quick] [--axis straight|bent] [--json PATH] [--repeat K]
 
 Test meshes are deformed icospheres (1280 to 1310720 faces, ``common.deformed_icosphere``)
-around a straight axis along z. For every mesh and grid, both sides start from the same
-axis and grid:
+around a straight axis along z (``--axis bent``: a polyline bent in two directions,
+``common.bent_axis``). For every mesh and grid, both sides start from the same axis and
+grid:
 
 - Warp: ``morph.sample(mesh, axis, grid, bvh=bvh)`` with the BVH built beforehand, i.e.
-  resampling, frames, the casting kernel and the float64 work on the hit triangles. Around
-  this straight axis it bins the triangles by grid cell on all but coarse grids over large
-  meshes (column ``path``; ``morph.cells``); ``warp BVH path s`` times ``method="bvh"``,
-  every half-line through the BVH, beside it.
+  resampling, frames, the casting kernel and the float64 work on the hit triangles. The
+  column ``path`` says how it found the half-lines' triangles (``SurfaceBVH.auto_method``):
+  around the straight axis it bins the triangles by grid cell on all but the smallest
+  meshes and coarse grids over large meshes (``morph.cells``); on small meshes, and around
+  the bent axis on grids with at least a quarter as many half-lines as faces, it searches
+  ring by ring (``morph.fans``); else every half-line descends the BVH.
+  ``warp BVH path s`` times ``method="bvh"`` beside it.
 - embree: the same resampling and frames, ``morph.sampling.half_lines`` to build the
   half-lines, then ``RayMeshIntersector.intersects_location(..., multiple_hits=False)``
   with the intersector's scene built beforehand.
@@ -19,7 +23,8 @@ Each side is timed in its own run of repeats, not in turn with the other: an emb
 leaves the allocator and caches in a state that slows the Warp call after it (measured:
 up to 1.8x on the 1280-face mesh at 256 x 512), which would charge one library for the
 other. Both BVH builds are timed separately (``SurfaceBVH(vertices, faces)`` against creating the
-intersector and committing its scene with one ray). Two more columns time the bare
+intersector and committing its scene with one ray), and the tree the fans walk
+(``SurfaceBVH.fan_tree``, built on first use) beside them. Two more columns time the bare
 traversal on the prebuilt half-lines, triangle indices only: ``warp cast``
 (``SurfaceBVH.cast``) and ``embree first`` (``intersects_first``); set against the full
 times they show how much of each side is host work. Hit counts and the largest distance
@@ -32,7 +37,7 @@ import numpy as np
 
 import common
 import morph
-from morph import cells
+from morph import fans
 from morph.bvh import SurfaceBVH
 from morph.device import resolve
 from morph.sampling import half_lines
@@ -48,6 +53,7 @@ COLUMNS = [
     ("half_lines", "half-lines", "d"),
     ("warp_bvh_s", "warp BVH s", ".4f"),
     ("embree_bvh_s", "embree BVH s", ".4f"),
+    ("warp_tree_s", "fan tree s", ".4f"),
     ("path", "path", "s"),
     ("warp_s", "warp s", ".4f"),
     ("warp_bvh_path_s", "warp BVH path s", ".4f"),
@@ -97,13 +103,18 @@ def compare(sampling, locations, index_ray, index_tri):
     }
 
 
-def run_mesh(subdivisions, grids, repeat, device):
+AXES = {"straight": common.straight_axis, "bent": common.bent_axis}
+
+
+def run_mesh(subdivisions, grids, repeat, device, axis_name="straight"):
     """Records for one test mesh over every grid."""
     mesh = common.deformed_icosphere(subdivisions)
-    axis = common.straight_axis()
+    axis = AXES[axis_name]()
     warp_bvh = common.measure(lambda: SurfaceBVH(mesh.vertices, mesh.faces, device), repeat, device=device)
     embree_bvh = common.measure(lambda: embree_intersector(mesh), repeat)
     bvh, intersector = warp_bvh["result"], embree_bvh["result"]
+    tree = common.measure(lambda: fans.build_tree(bvh.vertices_f64, bvh.mesh.indices, bvh.box, bvh.device), repeat,
+                          device=device)
     records = []
     for sections, angles in grids:
         grid = grid_for(sections, angles)
@@ -122,6 +133,7 @@ def run_mesh(subdivisions, grids, repeat, device):
         record = {
             "faces": int(len(mesh.faces)),
             "subdivisions": subdivisions,
+            "axis": axis_name,
             "grid": common.grid_label(grid),
             "sections": grid.sections,
             "angles": grid.angles,
@@ -131,7 +143,8 @@ def run_mesh(subdivisions, grids, repeat, device):
             "warp_bvh_median_s": warp_bvh["median"],
             "embree_bvh_s": embree_bvh["best"],
             "embree_bvh_median_s": embree_bvh["median"],
-            "path": "cells" if cells.worth_binning(len(mesh.faces), grid, device) else "bvh",
+            "warp_tree_s": tree["best"],
+            "path": bvh.auto_method(sampling.axis_points, sampling.axis_frames, grid),
             "warp_s": warp["best"],
             "warp_bvh_path_s": bvh_path["best"],
             "warp_median_s": warp["median"],
@@ -159,6 +172,7 @@ def run_mesh(subdivisions, grids, repeat, device):
 
 def parse_args(argv):
     parser = common.base_parser(__doc__, "only the smallest mesh and grid (a few seconds)", repeat=5)
+    parser.add_argument("--axis", choices=sorted(AXES), default="straight", help="the axis (default straight)")
     parser.add_argument("--subdivisions", type=int, nargs="+", choices=range(1, 10), metavar="S",
                         help=f"icosphere subdivisions to run (default {' '.join(map(str, SUBDIVISIONS))})")
     return parser.parse_args(argv)
@@ -172,9 +186,10 @@ def main(argv=None):
     grids = GRIDS[:1] if args.quick else GRIDS
     info = common.machine(device)
     print(common.machine_line(info))
+    print(f"axis: {args.axis}")
     records = []
     for s in subdivisions:
-        records.extend(run_mesh(s, grids, args.repeat, device))
+        records.extend(run_mesh(s, grids, args.repeat, device, args.axis))
     return common.finish(info, records, COLUMNS, args.json)
 
 

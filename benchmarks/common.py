@@ -152,6 +152,12 @@ def straight_axis(half_length=0.4):
     return morph.Axis([[0.0, 0.0, -half_length], [0.0, 0.0, half_length]])
 
 
+def bent_axis(half_length=0.4):
+    """A polyline from ``z = -half_length`` to ``+half_length`` bent off z in two directions,
+    inside every :func:`deformed_icosphere`: its sections' frames turn, so cells cannot be used."""
+    return morph.Axis([[0.0, 0.0, -half_length], [0.05, 0.03, 0.0], [0.0, 0.06, half_length]])
+
+
 def grid_label(grid):
     return f"{grid.sections}x{grid.angles}+{grid.cap_rings}"
 

@@ -3,9 +3,10 @@
     python benchmarks/run.py [--quick] [--device D] [--out DIR]
 
 Each script runs in its own interpreter (a clean GL context and kernel state), with
-``--quick`` passed through for a smoke run. The report (``DIR/report.md``) holds each
-script's machine line and table; ``DIR/results.json`` their raw records; ``DIR/scaling.png``
-the scaling plot. Figures are as measured in this run; compare only figures from one run.
+``--quick`` passed through for a smoke run; the sampling benchmark runs twice, around the
+straight axis and the bent one. The report (``DIR/report.md``) holds each run's machine
+line and table; ``DIR/results.json`` their raw records, by run; ``DIR/scaling.png`` the
+scaling plot. Figures are as measured in this run; compare only figures from one run.
 """
 
 import argparse
@@ -18,6 +19,10 @@ import sys
 HERE = pathlib.Path(__file__).resolve().parent
 SCRIPTS = ["bench_sampling.py", "bench_interpolation.py", "bench_adjustment.py", "bench_render.py",
            "bench_end_to_end.py", "bench_scaling.py", "bench_device.py"]
+#: Each run: its name (its key in the results and its section), its script, the script's
+#: own options, and the name of its record's file.
+RUNS = [(script, script, [], script[:-3]) for script in SCRIPTS]
+RUNS.insert(1, ("bench_sampling.py --axis bent", "bench_sampling.py", ["--axis", "bent"], "bench_sampling_bent"))
 
 
 def main(argv=None):
@@ -31,20 +36,22 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE.parent), os.environ.get("PYTHONPATH", "")])}
     report, results, failed = [], {}, []
-    for script in args.only or SCRIPTS:
-        record = out / f"{script[:-3]}.json"
-        cmd = [sys.executable, str(HERE / script), "--json", str(record)]
+    for name, script, options, stem in RUNS:
+        if args.only and script not in args.only:
+            continue
+        record = out / f"{stem}.json"
+        cmd = [sys.executable, str(HERE / script), "--json", str(record), *options]
         cmd += ["--quick"] if args.quick else []
         cmd += ["--device", args.device] if args.device and script != "bench_render.py" else []
         cmd += ["--plot", str(out / "scaling.png")] if script == "bench_scaling.py" else []
-        print(f"running {script} ...", file=sys.stderr, flush=True)
+        print(f"running {name} ...", file=sys.stderr, flush=True)
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=HERE)
         if proc.returncode != 0:
-            failed.append(script)
-            report.append(f"## {script}\n\nfailed (exit {proc.returncode}):\n\n```\n{proc.stderr[-2000:]}\n```\n")
+            failed.append(name)
+            report.append(f"## {name}\n\nfailed (exit {proc.returncode}):\n\n```\n{proc.stderr[-2000:]}\n```\n")
             continue
-        results[script] = json.loads(record.read_text(encoding="utf-8"))
-        report.append(f"## {script}\n\n{proc.stdout.strip()}\n")
+        results[name] = json.loads(record.read_text(encoding="utf-8"))
+        report.append(f"## {name}\n\n{proc.stdout.strip()}\n")
     (out / "report.md").write_text("\n".join(report), encoding="utf-8")
     (out / "results.json").write_text(json.dumps(results, indent=1), encoding="utf-8")
     print(f"wrote {out / 'report.md'} and {out / 'results.json'}", file=sys.stderr)

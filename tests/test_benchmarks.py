@@ -14,13 +14,14 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 BENCHMARKS = ROOT / "benchmarks"
 
 
-def run_quick(script, tmp_path):
-    """Run ``benchmarks/<script> --quick --json`` in a fresh interpreter; return (stdout, json data)."""
+def run_quick(script, tmp_path, *options):
+    """Run ``benchmarks/<script> --quick --json [options]`` in a fresh interpreter; return
+    (stdout, json data)."""
     out = tmp_path / "records.json"
     # The child finds ``morph`` whether or not the project is installed.
     path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
     proc = subprocess.run(
-        [sys.executable, str(BENCHMARKS / script), "--quick", "--repeat", "1", "--json", str(out)],
+        [sys.executable, str(BENCHMARKS / script), "--quick", "--repeat", "1", "--json", str(out), *options],
         capture_output=True, text=True, timeout=120, cwd=tmp_path, env={**os.environ, "PYTHONPATH": path},
     )
     assert proc.returncode == 0, proc.stderr
@@ -45,13 +46,18 @@ def check_common(stdout, data, keys):
 @pytest.mark.skipif(
     importlib.util.find_spec("embreex") is None, reason="embreex is not installed (pip install embreex)"
 )
-def test_bench_sampling_quick(tmp_path):
-    stdout, data = run_quick("bench_sampling.py", tmp_path)
+@pytest.mark.parametrize("axis", ["straight", "bent"])
+def test_bench_sampling_quick(tmp_path, axis):
+    stdout, data = run_quick("bench_sampling.py", tmp_path, "--axis", axis)
     keys = {
-        "faces", "grid", "half_lines", "warp_bvh_s", "embree_bvh_s", "warp_s", "warp_cast_s", "embree_s",
-        "embree_first_s", "warp_rate", "embree_rate", "ratio", "hits_warp", "hits_embree", "max_distance",
+        "faces", "grid", "half_lines", "warp_bvh_s", "embree_bvh_s", "warp_tree_s", "warp_s", "warp_cast_s",
+        "embree_s", "embree_first_s", "warp_rate", "embree_rate", "ratio", "hits_warp", "hits_embree",
+        "max_distance",
     }
     record = check_common(stdout, data, keys)
+    assert record["axis"] == axis and f"axis: {axis}" in stdout
+    # The 1280-face mesh on 12290 half-lines is searched ring by ring around either axis.
+    assert record["path"] == "fans"
     assert record["faces"] == 1280
     assert record["half_lines"] == 128 * (64 + 2 * 16) + 2  # V = m (n + 2k) + 2
     assert record["hits_warp"] == record["hits_embree"] == record["half_lines"]
