@@ -22,7 +22,9 @@ grid:
 Each side is timed in its own run of repeats, not in turn with the other: an embree call
 leaves the allocator and caches in a state that slows the Warp call after it (measured:
 up to 1.8x on the 1280-face mesh at 256 x 512), which would charge one library for the
-other. Both BVH builds are timed separately (``SurfaceBVH(vertices, faces)`` against creating the
+other. The two Warp samplings (``path`` and the BVH path) are timed in turn, after two
+warm-up calls each: timed one after the other, the first came out up to 30% slower on
+the same path. Both BVH builds are timed separately (``SurfaceBVH(vertices, faces)`` against creating the
 intersector and committing its scene with one ray), and the tree the fans walk
 (``SurfaceBVH.fan_tree``, built on first use) beside them. Two more columns time the bare
 traversal on the prebuilt half-lines, triangle indices only: ``warp cast``
@@ -118,13 +120,13 @@ def run_mesh(subdivisions, grids, repeat, device, axis_name="straight"):
     records = []
     for sections, angles in grids:
         grid = grid_for(sections, angles)
-        warp = common.measure(
-            lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh), repeat, device=device
+        # The two Warp samplings in turn, so that a slow spell of the machine falls on both.
+        warp, bvh_path = common.measure_interleaved(
+            [lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh),
+             lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh, method="bvh")],
+            repeat, warmup=2, device=device,
         )
         sampling = warp["result"]
-        bvh_path = common.measure(
-            lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh, method="bvh"), repeat, device=device
-        )
         embree = common.measure(lambda: embree_first_hits(intersector, axis, grid), repeat)
         origins, directions = half_lines(sampling.axis_points, sampling.axis_frames, grid)
         cast = common.measure(lambda: bvh.cast(origins, directions), repeat, device=device)
