@@ -122,7 +122,7 @@ class SurfaceBVH:
 
         auto = method == "auto"
         if auto and not self._cells_first(grid):
-            method = "fans" if fans.worth_fans(len(self.faces), grid, dev) else "bvh"
+            method = "fans" if fans.worth_fans(len(self.faces), count, dev) else "bvh"
         if method == "fans":
             return self._sample_fans(axis, grid, last, out)
         if method != "bvh":
@@ -133,7 +133,10 @@ class SurfaceBVH:
                     launch = cells.cell_launcher(axis, self.vertices_f64, grid, listing, self.offset, last, out, dev)
                     run_parts(slices.sample_cells, cpu_parts(listing.cells, dev, cells.CELL_ITEMS),
                               lambda index, a, b: launch(a, b), dev)
-                    if listing.cells < count:  # the caps' half-lines go to the BVH
+                    if listing.cells < count:
+                        # The caps' half-lines go to the BVH: fans would try every angle of a
+                        # cap triangle with a corner on the axis (on the 100k-face gear at
+                        # 256 x 512, 1.4 times the BVH's time).
                         caps = cells.cap_vertex_ranges(grid)
                         threads = len(cpu_parts(sum(b - a for a, b in caps), dev, BVH_QUERY_ITEMS))
                         pieces = max(1, threads // len(caps))  # each thread takes a piece of one cap
@@ -141,7 +144,7 @@ class SurfaceBVH:
                                   for a, b in caps for i in range(pieces)]
                         run_parts(raycast.sample_half_lines, ranges, launch_range, dev)
                     return out
-            if auto and fans.worth_fans(len(self.faces), grid, dev):
+            if auto and fans.worth_fans(len(self.faces), count, dev):
                 return self._sample_fans(axis, grid, last, out)
         run_parts(raycast.sample_half_lines, cpu_parts(count, dev, BVH_QUERY_ITEMS), launch_range, dev)
         return out
@@ -157,7 +160,7 @@ class SurfaceBVH:
         handed to the BVH where the caps' cells are dense), "fans" or "bvh"."""
         if self._cells_first(grid) and cells.straight_bins(points, frames, grid, self.diagonal) is not None:
             return "cells"
-        return "fans" if fans.worth_fans(len(self.faces), grid, self.device) else "bvh"
+        return "fans" if fans.worth_fans(len(self.faces), grid.vertex_count, self.device) else "bvh"
 
     def _sample_fans(self, axis, grid, last, out):
         with self.scratch.lock:

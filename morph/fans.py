@@ -107,11 +107,11 @@ MAX_FACES_PER_HALF_LINE = 4.0
 MAX_FACES_OVER_CELLS = 8192
 
 
-def worth_fans(face_count, grid, device):
-    """Whether fans beat the BVH for this many faces on this grid: on the CPU, with at most
-    :data:`MAX_FACES_PER_HALF_LINE` faces per half-line (one thread per ring would leave a
-    GPU idle)."""
-    return not device.is_cuda and face_count <= MAX_FACES_PER_HALF_LINE * grid.vertex_count
+def worth_fans(face_count, half_lines, device):
+    """Whether fans beat the BVH for this many faces and half-lines: on the CPU, with at
+    most :data:`MAX_FACES_PER_HALF_LINE` faces per half-line (one thread per ring would
+    leave a GPU idle)."""
+    return not device.is_cuda and face_count <= MAX_FACES_PER_HALF_LINE * half_lines
 
 
 def fan_count(grid):
@@ -140,7 +140,7 @@ def fan_launcher(axis_inputs, tree, grid, diagonal, offset, last, out, scratch, 
 
 
 def sample(axis_inputs, tree, grid, diagonal, offset, last, out, scratch, device):
-    """Sample every half-line of ``grid`` by fans, the rings split over the CPU threads."""
+    """Sample every half-line of ``grid`` by fans into ``out``, the rings split over the CPU threads."""
     launch = fan_launcher(axis_inputs, tree, grid, diagonal, offset, last, out, scratch, device)
     run_parts(fans.sample_fans, cpu_parts(fan_count(grid), device, FAN_ITEMS), lambda index, a, b: launch(a, b),
               device)

@@ -154,11 +154,11 @@ def test_work_arrays_kept_on_the_bvh_give_the_same_samplings_on_any_grid_order()
 def test_fans_are_chosen_on_the_cpu_where_they_beat_the_bvh():
     cpu = resolve("cpu")
     gpu = type("Gpu", (), {"is_cuda": True})()
-    grid = Grid(64, 128, 16)  # 12290 half-lines
-    assert fans.worth_fans(20_480, grid, cpu)
-    assert not fans.worth_fans(81_920, grid, cpu)
-    assert fans.worth_fans(1_310_720, Grid(512, 1024, 128), cpu)
-    assert not fans.worth_fans(1_000, grid, gpu)
+    half_lines = Grid(64, 128, 16).vertex_count  # 12290
+    assert fans.worth_fans(20_480, half_lines, cpu)
+    assert not fans.worth_fans(81_920, half_lines, cpu)
+    assert fans.worth_fans(1_310_720, Grid(512, 1024, 128).vertex_count, cpu)
+    assert not fans.worth_fans(1_000, half_lines, gpu)
 
 
 @pytest.mark.parametrize("faces, axis, grid, expected", [
