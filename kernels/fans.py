@@ -21,7 +21,7 @@ so the rings may run on any number of threads.
 import warp as wp
 
 from .raycast import frame_column, plane_weights, write_hit
-from .slices import ON_AXIS, angle_span, axis_reach, azimuth, wrapped
+from .slices import ON_AXIS, angle_span, axis_reach, azimuth, turn_difference, wrapped
 
 wp.set_module_options({"enable_backward": False})
 
@@ -230,6 +230,18 @@ def visit_triangle(
         qb = wp.vec4d(hb, rounds(xb, yb, margin, m), xb, yb)
         qc = wp.vec4d(hc, rounds(xc, yc, margin, m), xc, yc)
         j0, j1 = angle_span(qa, qb, qc, angles, turn_margin)
+        if j1 - j0 > 1:
+            # A wide span: a corner near the axis may be what widens it. Hits lie at least
+            # ``floor`` from the axis: past the offset, and on a cone at least at the height
+            # of the lowest corner.
+            floor = wp.float64(0.5) * offset * f.sin_alpha
+            low = wp.min(wp.min(ha, hb), hc) - margin
+            if f.cos_alpha != wp.float64(0.0) and low > wp.float64(0.0):
+                floor = wp.max(floor, low * f.sin_alpha / f.cos_alpha)
+            k0, k1 = span_past_a_near_corner(qa, qb, qc, floor, angles, turn_margin)
+            if k1 - k0 < j1 - j0:
+                j0 = k0
+                j1 = k1
     normal = wp.cross(b - a, c - a)
     for j in range(j0, j1 + 1):
         vertex = f.first + wrapped(j, angles)
@@ -248,6 +260,52 @@ def visit_triangle(
         reach[vertex] = dist
         best[vertex] = entry[0]
         best_slot[vertex] = slot
+
+
+@wp.func
+def span_past_a_near_corner(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d, floor: wp.float64, angles: int,
+                            turn_margin: wp.float64):
+    """Angles ``(j0, j1)`` (j modulo m) of the points of a triangle at least ``floor`` from
+    the axis, its corners at (x, y) = ``[2], [3]`` across it with their angles in ``[1]``
+    (:func:`rounds`); every angle where this does not narrow them.
+
+    Put the corner p nearest the axis first: every point of the triangle lies within |p|
+    of the wedge spanned by the other two corners (drop p's share of it), so a point at
+    least ``floor`` out lies within asin(|p| / floor) <= s / sqrt(1 - s²), s = |p| / floor,
+    of the wedge's angles. That holds the fan triangles of a cap around the axis, whose
+    corner on it would otherwise give them every angle.
+    """
+    everything = wp.vec2i(0, angles - 1)
+    ra = a[2] * a[2] + a[3] * a[3]
+    rb = b[2] * b[2] + b[3] * b[3]
+    rc = c[2] * c[2] + c[3] * c[3]
+    near = ra
+    u = b
+    v = c
+    if rb < near and rb <= rc:
+        near = rb
+        u = a
+    elif rc < near:
+        near = rc
+        u = a
+        v = b
+    if u[1] == ON_AXIS or v[1] == ON_AXIS or floor <= wp.float64(0.0):
+        return everything[0], everything[1]
+    s = wp.sqrt(near) / floor
+    if s >= wp.float64(0.5):
+        return everything[0], everything[1]
+    m = wp.float64(angles)
+    d = turn_difference(u[1], v[1], m)
+    if wp.abs(d) >= wp.float64(0.5) * m - turn_margin:
+        return everything[0], everything[1]
+    widen = s / wp.sqrt(wp.float64(1.0) - s * s) * m / TWO_PI + turn_margin
+    lo = wp.min(u[1], u[1] + d) - widen
+    hi = wp.max(u[1], u[1] + d) + widen
+    j0 = int(wp.ceil(lo))
+    j1 = int(wp.floor(hi))
+    if j1 - j0 >= angles:
+        return everything[0], everything[1]
+    return j0, j1
 
 
 @wp.func

@@ -9,7 +9,10 @@ import morph
 from morph import Grid, fans
 from morph.bvh import SurfaceBVH
 from morph.device import resolve
+from morph.sampling import half_lines
 from kernels import fans as fan_kernels
+
+from test_sampling import brute_force_first_hits
 
 BENT = [[0.0, 0.0, -0.35], [0.1, 0.05, 0.0], [0.0, 0.15, 0.3]]
 STRAIGHT = [[0.0, 0.0, -0.3], [0.0, 0.0, 0.3]]
@@ -175,3 +178,85 @@ def test_auto_takes_cells_then_fans_then_the_bvh(faces, axis, grid, expected):
     axis = morph.Axis(axis)
     points = axis.resample(grid.sections)
     assert bvh.auto_method(points, morph.rotation_minimizing_frames(points, axis.up), grid) == expected
+
+
+def flat_capped(curve):
+    """A tube with flat caps triangulated as fans around their centres, and an axis."""
+    theta = np.linspace(0.0, 2.0 * np.pi, 40, endpoint=False)
+    profile = np.stack([np.cos(theta), np.sin(theta)], axis=1) * (1.0 + 0.1 * np.cos(6 * theta))[:, None]
+    shape = morph.shapes.generalized_cylinder(curve, profile, samples=10, caps="flat")
+    return shape.mesh, shape.axis
+
+
+@pytest.mark.parametrize("case", ["through the caps' centres", "beside them", "bent"])
+def test_fan_triangles_around_a_cap_centre_are_found_as_by_brute_force(case):
+    # Every cap triangle has a corner at the cap's centre, on or near the axis's line.
+    t = np.linspace(-1.0, 1.0, 5)
+    curve = np.stack([0.3 * np.sin(1.5 * t), 0.1 * t, 2.0 * t], axis=1) if case == "bent" else \
+        np.stack([0.0 * t, 0.0 * t, 2.0 * t], axis=1)
+    mesh, axis = flat_capped(curve)
+    if case != "bent":
+        shift = [0.0, 0.0, 0.0] if case == "through the caps' centres" else [1e-3, -2e-3, 0.0]
+        axis = morph.Axis([[0.0, 0.0, -1.2], [0.0, 0.0, 1.2]] + np.array(shift))
+    grid = Grid(6, 48, 16)
+    sampled = morph.sample(mesh, axis, grid, method="fans")
+    origins, directions = half_lines(sampled.axis_points, sampled.axis_frames, grid)
+    offset = morph.constants.RAY_OFFSET * np.linalg.norm(np.ptp(mesh.vertices, axis=0))
+    with np.errstate(invalid="ignore"):  # half-lines in a triangle's plane
+        face, dist, margin = brute_force_first_hits(origins, directions, mesh.triangles, offset)
+    clear = margin > 1e-6
+    assert clear.mean() > 0.8
+    np.testing.assert_array_equal(sampled.face_index[clear], face[clear])
+    np.testing.assert_allclose(sampled.distance[clear], dist[clear], rtol=1e-12)
+    # Through an edge or a corner, where brute force in float64 may slip between two
+    # triangles, the BVH's points stand in for it.
+    by_bvh = morph.sample(mesh, axis, grid, method="bvh")
+    np.testing.assert_allclose(sampled.vertices, by_bvh.vertices, rtol=0, atol=1e-12 * np.ptp(mesh.vertices).max())
+
+
+def test_the_span_past_a_near_corner_holds_every_point_that_far_out():
+    rng = np.random.default_rng(11)
+    angles = 64
+    count = 400
+    near = rng.uniform(0.0, 0.2, count)[:, None] * _unit(rng.uniform(0, 2 * np.pi, count))
+    # The two far corners within a quarter turn of each other, 1 to 2 out.
+    start = rng.uniform(-np.pi, np.pi, count)
+    far = [rng.uniform(1.0, 2.0, count)[:, None] * _unit(start + rng.uniform(0, 0.5 * np.pi, count) * k)
+           for k in (0.0, 1.0)]
+    floor = rng.uniform(0.5, 1.0, count)
+    corners = np.stack([near, *far], axis=1)  # (count, 3, 2); the near corner first or not
+    corners = corners[np.arange(count)[:, None], np.argsort(rng.uniform(size=(count, 3)), axis=1)]
+    turns = np.arctan2(corners[..., 1], corners[..., 0]) * angles / (2 * np.pi)
+    device = resolve("cpu")
+
+    @wp.kernel
+    def spans(corners: wp.array(dtype=wp.vec4d, ndim=2), floor: wp.array(dtype=wp.float64),
+              out: wp.array(dtype=wp.vec2i)):
+        i = wp.tid()
+        j0, j1 = fan_kernels.span_past_a_near_corner(corners[i, 0], corners[i, 1], corners[i, 2], floor[i], 64,
+                                                     wp.float64(1e-6))
+        out[i] = wp.vec2i(j0, j1)
+
+    packed = np.concatenate([np.zeros((count, 3, 1)), turns[..., None], corners], axis=2)
+    out = wp.empty(count, dtype=wp.vec2i, device=device)
+    wp.launch(spans, dim=count, inputs=[wp.array(packed, dtype=wp.vec4d, device=device),
+                                        wp.array(floor, dtype=wp.float64, device=device)], outputs=[out], device=device)
+    span = out.numpy()
+    narrowed = span[:, 1] - span[:, 0] < angles - 1
+    assert narrowed.mean() > 0.5
+    # Points all over each triangle: those at least ``floor`` out lie within the span.
+    w = rng.dirichlet(np.ones(3), size=(count, 2000))
+    points = np.einsum("nsk,nkd->nsd", w, corners)
+    out_far = np.linalg.norm(points, axis=2) >= floor[:, None]
+    turn = np.arctan2(points[..., 1], points[..., 0]) * angles / (2 * np.pi)
+    for i in np.flatnonzero(narrowed):
+        t = turn[i][out_far[i]]
+        # Wrap each point's turn into the span's neighbourhood before comparing.
+        t = t + angles * np.round((0.5 * (span[i, 0] + span[i, 1]) - t) / angles)
+        # No half-line outside the span meets such a point: none lies at or past an angle
+        # step beyond either end.
+        assert np.floor(t.max()) <= span[i, 1] and np.ceil(t.min()) >= span[i, 0]
+
+
+def _unit(angle):
+    return np.stack([np.cos(angle), np.sin(angle)], axis=1)
