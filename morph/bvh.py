@@ -133,10 +133,7 @@ class SurfaceBVH:
                     launch = cells.cell_launcher(axis, self.vertices_f64, grid, listing, self.offset, last, out, dev)
                     run_parts(slices.sample_cells, cpu_parts(listing.cells, dev, cells.CELL_ITEMS),
                               lambda index, a, b: launch(a, b), dev)
-                    if listing.cells < count:
-                        # The caps' half-lines go to the BVH: fans would try every angle of a
-                        # cap triangle with a corner on the axis (on the 100k-face gear at
-                        # 256 x 512, 1.4 times the BVH's time).
+                    if listing.cells < count:  # the caps' half-lines go to the BVH
                         caps = cells.cap_vertex_ranges(grid)
                         threads = len(cpu_parts(sum(b - a for a, b in caps), dev, BVH_QUERY_ITEMS))
                         pieces = max(1, threads // len(caps))  # each thread takes a piece of one cap
@@ -156,8 +153,9 @@ class SurfaceBVH:
         return cells.worth_binning(face_count, grid, self.device) and face_count > fans.MAX_FACES_OVER_CELLS
 
     def auto_method(self, points, frames, grid):
-        """The method "auto" takes for this axis and grid: "cells" (with the caps' half-lines
-        handed to the BVH where the caps' cells are dense), "fans" or "bvh"."""
+        """The method "auto" takes for this axis and grid: "cells", "fans" or "bvh". Cells
+        whose caps turn out dense when counted hand the caps' half-lines to the BVH, or the
+        whole grid to the fans where those pay on it."""
         if self._cells_first(grid) and cells.straight_bins(points, frames, grid, self.diagonal) is not None:
             return "cells"
         return "fans" if fans.worth_fans(len(self.faces), grid.vertex_count, self.device) else "bvh"
@@ -178,8 +176,8 @@ class SurfaceBVH:
 
     def _listing(self, points, frames, grid, forced=False):
         """The grid's cells (:func:`morph.cells.list_triangles`) where the axis is straight
-        and cells beat the BVH (or, ``forced``, wherever the axis is straight); None where the
-        BVH samples every half-line."""
+        and cells beat the BVH (or, ``forced``, wherever the axis is straight); None where
+        they are not used and the fans or the BVH sample every half-line."""
         face_count = len(self.faces)
         if forced and self.device.is_cuda:
             # The counting passes rely on one CPU thread running its part of the triangles in order.
@@ -191,8 +189,12 @@ class SurfaceBVH:
             raise InputError("sampling by cells needs a straight axis with evenly spaced sections; use method='bvh'")
         if bins is None:
             return None
+        # Where fans would take the whole grid, they beat cells that leave the caps to the BVH
+        # (on the 100k-face gear at 256 x 512: 15 against 28 ms; its cap triangles fan out
+        # from the axis, too many to a cap cell).
+        caps_apart = forced or not fans.worth_fans(face_count, grid.vertex_count, self.device)
         listing = cells.list_triangles(self.vertices_f64, self.mesh.indices, face_count, bins, grid, self.device,
-                                       scratch=self.scratch)
+                                       scratch=self.scratch, caps_apart=caps_apart)
         if listing is None and forced:
             listing = cells.list_triangles(self.vertices_f64, self.mesh.indices, face_count, bins, grid,
                                            self.device, limit=None, scratch=self.scratch)

@@ -146,12 +146,14 @@ def worth_binning(face_count, grid, device):
 Listing = namedtuple("Listing", "start entries parts cells")
 
 
-def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_LISTINGS_PER_CELL, scratch=None):
+def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_LISTINGS_PER_CELL, scratch=None,
+                   caps_apart=True):
     """The triangles of the grid's cells, a :class:`Listing` (:func:`cell_triangles` gathers
     them on the host). Where they would average more than ``limit`` per cell (None: no
-    limit), only the cylinder's cells are listed if they average at most that, leaving the
-    caps to the BVH (long slivers of a flat cap triangulated rim to rim, or fan triangles
-    with a corner on the axis, are listed in many cap cells each); else None. The arrays
+    limit), only the cylinder's cells are listed if they average at most that and
+    ``caps_apart``, leaving the caps to the BVH (long slivers of a flat cap triangulated rim
+    to rim, or fan triangles with a corner on the axis, are listed in many cap cells each);
+    else None. The arrays
     come from ``scratch`` (a :class:`Scratch`, its lock held by the caller) when given, and
     stay valid until its next use."""
     scratch = Scratch(device) if scratch is None else scratch
@@ -182,7 +184,7 @@ def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_
     if limit is not None and total > limit * cells:
         listed_cells = grid.sections * grid.angles
         total = int(per_part[:, :listed_cells].sum(dtype=np.int64))
-        if total > limit * listed_cells:
+        if total > limit * listed_cells or not caps_apart:
             return None  # the listing is not worth it
         per_part[:, listed_cells:] = 0  # the caps are left out of the slots
     if total >= 2**31:

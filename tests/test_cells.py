@@ -208,6 +208,9 @@ def test_dense_caps_go_to_the_bvh_and_the_cylinder_keeps_its_cells():
     bins = cells.straight_bins(points, frames, grid, bvh.diagonal)
     listing = cells.list_triangles(bvh.vertices_f64, bvh.mesh.indices, len(mesh.faces), bins, grid, bvh.device)
     assert listing is not None and listing.cells == grid.sections * grid.angles
+    # Unless the caps may be left apart, such a listing is given up.
+    assert cells.list_triangles(bvh.vertices_f64, bvh.mesh.indices, len(mesh.faces), bins, grid, bvh.device,
+                                caps_apart=False) is None
     everything = cells.list_triangles(bvh.vertices_f64, bvh.mesh.indices, len(mesh.faces), bins, grid, bvh.device,
                                       limit=None)
     assert everything.cells == grid.vertex_count

@@ -260,3 +260,24 @@ def test_the_span_past_a_near_corner_holds_every_point_that_far_out():
 
 def _unit(angle):
     return np.stack([np.cos(angle), np.sin(angle)], axis=1)
+
+
+def test_auto_gives_dense_caps_cells_up_for_the_fans_where_they_pay(monkeypatch):
+    # A prism with flat fans at both ends around a straight axis: the cells are tried first
+    # (over 8k faces), their caps come out dense, and the fans take the whole grid.
+    theta = np.linspace(0.0, 2.0 * np.pi, 240, endpoint=False)
+    profile = np.stack([np.cos(theta), np.sin(theta)], axis=1) * (1.0 + 0.1 * np.cos(12 * theta))[:, None]
+    shape = morph.shapes.generalized_cylinder([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]], profile, samples=24, caps="flat")
+    mesh, axis = shape.mesh, shape.axis
+    grid = Grid(96, 192, 24)
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
+    points = axis.resample(grid.sections)
+    assert len(mesh.faces) > fans.MAX_FACES_OVER_CELLS
+    assert bvh.auto_method(points, morph.rotation_minimizing_frames(points, axis.up), grid) == "cells"
+    calls = []
+    sample_fans = fans.sample
+    monkeypatch.setattr(fans, "sample", lambda *args: calls.append(args) or sample_fans(*args))
+    by_auto = morph.sample(mesh, axis, grid, bvh=bvh)
+    assert len(calls) == 1
+    by_bvh = morph.sample(mesh, axis, grid, bvh=bvh, method="bvh")
+    np.testing.assert_allclose(by_auto.vertices, by_bvh.vertices, rtol=0, atol=1e-12 * bvh.diagonal)
