@@ -82,3 +82,31 @@ def ray_triangle_parameters(origins, directions, triangles):
         v = np.einsum("rfk,rfk->rf", np.broadcast_to(d, q.shape), q) * inv
         t = np.einsum("rfk,rfk->rf", np.broadcast_to(e2, q.shape), q) * inv
     return det, u, v, t
+
+
+def sampled_on_threads(threads, *args, **kwargs):
+    """``morph.sample(*args, **kwargs)`` with CPU launches split over ``threads`` threads."""
+    before = morph.device.cpu_threads()
+    try:
+        morph.device.set_cpu_threads(threads)
+        return morph.sample(*args, **kwargs)
+    finally:
+        morph.device.set_cpu_threads(before)
+
+
+def assert_same_sampling(a, b):
+    """The two samplings hit the same triangles at the same points, to the bit."""
+    assert a.vertices.tobytes() == b.vertices.tobytes()
+    assert np.array_equal(a.face_index, b.face_index)
+
+
+def assert_work_arrays_reused_faithfully(mesh, axis, method):
+    """Samplings on one BVH, whose work arrays grow and are then reused in part, equal
+    samplings each on a BVH of its own."""
+    from morph.bvh import SurfaceBVH
+
+    small, large = morph.Grid(6, 16, 2), morph.Grid(20, 48, 6)
+    fresh = {grid: morph.sample(mesh, axis, grid, method=method) for grid in (small, large)}
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
+    for grid in (small, large, small, large):
+        assert_same_sampling(morph.sample(mesh, axis, grid, bvh=bvh, method=method), fresh[grid])

@@ -12,7 +12,8 @@ from morph.device import resolve
 from morph.sampling import half_lines
 from kernels import slices
 
-from conftest import ray_triangle_parameters
+from conftest import (assert_same_sampling, assert_work_arrays_reused_faithfully, ray_triangle_parameters,
+                      sampled_on_threads)
 
 STRAIGHT = [[-0.2, -0.1, -0.3], [0.15, 0.2, 0.35]]
 BENT = [[0.0, 0.0, -0.35], [0.1, 0.05, 0.0], [0.0, 0.15, 0.3]]
@@ -152,31 +153,13 @@ def test_cells_are_chosen_on_the_cpu_for_fine_grids_only():
 @pytest.mark.parametrize("threads", [2, 3])
 def test_splitting_the_cells_passes_over_threads_changes_no_bit(monkeypatch, threads):
     monkeypatch.setattr(morph.device, "MIN_ITEMS_PER_THREAD", 64)  # split even small passes
-    mesh = bumpy(3)
-    axis = [[0.0, 0.0, -0.3], [0.0, 0.0, 0.3]]
-    grid = Grid(12, 40, 4)
-    before = morph.device.cpu_threads()
-    try:
-        morph.device.set_cpu_threads(1)
-        single = morph.sample(mesh, axis, grid, method="cells")
-        morph.device.set_cpu_threads(threads)
-        split = morph.sample(mesh, axis, grid, method="cells")
-    finally:
-        morph.device.set_cpu_threads(before)
-    assert split.vertices.tobytes() == single.vertices.tobytes()
-    assert np.array_equal(split.face_index, single.face_index)
+    args = (bumpy(3), [[0.0, 0.0, -0.3], [0.0, 0.0, 0.3]], Grid(12, 40, 4))
+    assert_same_sampling(sampled_on_threads(threads, *args, method="cells"),
+                         sampled_on_threads(1, *args, method="cells"))
 
 
 def test_work_arrays_kept_on_the_bvh_give_the_same_samplings_on_any_grid_order():
-    mesh = bumpy(3)
-    axis = [[0.0, 0.0, -0.3], [0.0, 0.0, 0.3]]
-    small, large = Grid(6, 16, 2), Grid(20, 48, 6)
-    fresh = {grid: morph.sample(mesh, axis, grid, method="cells") for grid in (small, large)}
-    bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
-    for grid in (small, large, small, large):  # the work arrays grow, then are reused in part
-        again = morph.sample(mesh, axis, grid, bvh=bvh, method="cells")
-        assert again.vertices.tobytes() == fresh[grid].vertices.tobytes()
-        assert np.array_equal(again.face_index, fresh[grid].face_index)
+    assert_work_arrays_reused_faithfully(bumpy(3), [[0.0, 0.0, -0.3], [0.0, 0.0, 0.3]], "cells")
 
 
 def test_cells_are_refused_on_a_gpu(monkeypatch):

@@ -12,6 +12,7 @@ from morph.device import resolve
 from morph.sampling import half_lines
 from kernels import fans as fan_kernels
 
+from conftest import assert_same_sampling, assert_work_arrays_reused_faithfully, sampled_on_threads
 from test_sampling import brute_force_first_hits
 
 BENT = [[0.0, 0.0, -0.35], [0.1, 0.05, 0.0], [0.0, 0.15, 0.3]]
@@ -129,29 +130,12 @@ def test_misses_are_found_where_the_bvh_finds_them():
 @pytest.mark.parametrize("threads", [2, 3])
 def test_splitting_the_rings_over_threads_changes_no_bit(monkeypatch, threads):
     monkeypatch.setattr(morph.device, "MIN_ITEMS_PER_THREAD", 64)  # split even a few rings
-    mesh = bumpy(3)
-    grid = Grid(12, 40, 4)
-    before = morph.device.cpu_threads()
-    try:
-        morph.device.set_cpu_threads(1)
-        single = morph.sample(mesh, BENT, grid, method="fans")
-        morph.device.set_cpu_threads(threads)
-        split = morph.sample(mesh, BENT, grid, method="fans")
-    finally:
-        morph.device.set_cpu_threads(before)
-    assert split.vertices.tobytes() == single.vertices.tobytes()
-    assert np.array_equal(split.face_index, single.face_index)
+    args = (bumpy(3), BENT, Grid(12, 40, 4))
+    assert_same_sampling(sampled_on_threads(threads, *args, method="fans"), sampled_on_threads(1, *args, method="fans"))
 
 
 def test_work_arrays_kept_on_the_bvh_give_the_same_samplings_on_any_grid_order():
-    mesh = bumpy(3)
-    small, large = Grid(6, 16, 2), Grid(20, 48, 6)
-    fresh = {grid: morph.sample(mesh, BENT, grid, method="fans") for grid in (small, large)}
-    bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
-    for grid in (small, large, small, large):
-        again = morph.sample(mesh, BENT, grid, bvh=bvh, method="fans")
-        assert again.vertices.tobytes() == fresh[grid].vertices.tobytes()
-        assert np.array_equal(again.face_index, fresh[grid].face_index)
+    assert_work_arrays_reused_faithfully(bumpy(3), BENT, "fans")
 
 
 def test_fans_are_chosen_on_the_cpu_where_they_beat_the_bvh():
