@@ -161,6 +161,7 @@ class SurfaceBVH:
         return "fans" if fans.worth_fans(len(self.faces), grid.vertex_count, self.device) else "bvh"
 
     def _sample_fans(self, axis, grid, last, out):
+        """Sample every half-line of ``grid`` by fans into ``out``; return it."""
         with self.scratch.lock:
             fans.sample(axis, self.fan_tree(), grid, self.diagonal, self.offset, last, out, self.scratch, self.device)
             if self.device.is_cuda:
