@@ -25,7 +25,9 @@ from .slices import ON_AXIS, angle_span, axis_reach, azimuth, turn_difference, w
 
 wp.set_module_options({"enable_backward": False})
 
-TWO_PI = wp.constant(wp.float64(6.283185307179586))
+#: 1 / (2π): angles are turned into angle steps by multiplying, not dividing (a division
+#: costs as much as a dozen multiplications, and a node test would take several).
+INV_TWO_PI = wp.constant(wp.float64(0.15915494309189535))
 
 
 @wp.struct
@@ -145,13 +147,15 @@ def reaches_an_angle(x: wp.float64, y: wp.float64, radius: wp.float64, angles: i
     d2 = x * x + y * y
     if d2 <= radius * radius:
         return True
-    m = wp.float64(angles)
-    width = radius / wp.sqrt(d2 - radius * radius) * m / TWO_PI + turn_margin
-    if width >= wp.float64(0.5):
+    # The angular radius in steps is ``reach / root``, kept as a fraction to spare a division.
+    steps = wp.float64(angles) * INV_TWO_PI
+    root = wp.sqrt(d2 - radius * radius)
+    reach = radius * steps
+    if reach >= (wp.float64(0.5) - turn_margin) * root:
         return True
-    turn = azimuth(x, y) * m / TWO_PI
+    turn = azimuth(x, y) * steps
     t = turn - wp.floor(turn)
-    return t <= width or wp.float64(1.0) - t <= width
+    return (wp.min(t, wp.float64(1.0) - t) - turn_margin) * root <= reach
 
 
 @wp.func
@@ -298,7 +302,7 @@ def span_past_a_near_corner(a: wp.vec4d, b: wp.vec4d, c: wp.vec4d, floor: wp.flo
     d = turn_difference(u[1], v[1], m)
     if wp.abs(d) >= wp.float64(0.5) * m - turn_margin:
         return everything[0], everything[1]
-    widen = s / wp.sqrt(wp.float64(1.0) - s * s) * m / TWO_PI + turn_margin
+    widen = s / wp.sqrt(wp.float64(1.0) - s * s) * m * INV_TWO_PI + turn_margin
     lo = wp.min(u[1], u[1] + d) - widen
     hi = wp.max(u[1], u[1] + d) + widen
     j0 = int(wp.ceil(lo))
@@ -314,7 +318,7 @@ def rounds(x: wp.float64, y: wp.float64, margin: wp.float64, angles: wp.float64)
     ``margin`` of the axis."""
     if x * x + y * y <= margin * margin:
         return ON_AXIS
-    return azimuth(x, y) * angles / TWO_PI
+    return azimuth(x, y) * angles * INV_TWO_PI
 
 
 @wp.kernel
