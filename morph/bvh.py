@@ -8,6 +8,7 @@ and move exactly with the input under rigid motions.
 """
 
 import functools
+import threading
 
 import numpy as np
 import warp as wp
@@ -55,6 +56,7 @@ class SurfaceBVH:
         self.vertices_f64 = wp.array(self.vertices, dtype=wp.vec3d, device=self.device)
         self.scratch = cells.Scratch(self.device)
         self._fan_tree = None
+        self._tree_lock = threading.Lock()
 
     def to_device(self, values, dtype):
         """Host float64 positions, moved to the BVH's frame, as a float32 Warp array."""
@@ -170,7 +172,7 @@ class SurfaceBVH:
 
     def fan_tree(self):
         """The tree of triangles the fans search walks (:func:`morph.fans.build_tree`), built on first use."""
-        with self.scratch.tree_lock:
+        with self._tree_lock:
             if self._fan_tree is None:
                 self._fan_tree = fans.build_tree(self.vertices_f64, self.mesh.indices, self.box, self.device)
             return self._fan_tree

@@ -70,7 +70,6 @@ class Scratch:
     def __init__(self, device):
         self.device = device
         self.lock = threading.Lock()
-        self.tree_lock = threading.Lock()
         self._arrays = {}
 
     def get(self, name, count, dtype):
