@@ -110,3 +110,12 @@ def assert_work_arrays_reused_faithfully(mesh, axis, method):
     bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
     for grid in (small, large, small, large):
         assert_same_sampling(morph.sample(mesh, axis, grid, bvh=bvh, method=method), fresh[grid])
+
+
+def flat_capped(curve, points=96, waves=12, samples=24):
+    """A wavy tube swept along ``curve`` whose flat caps are triangulated as fans around
+    their centres (every cap triangle has a corner there), and its axis."""
+    theta = np.linspace(0.0, 2.0 * np.pi, points, endpoint=False)
+    profile = np.stack([np.cos(theta), np.sin(theta)], axis=1) * (1.0 + 0.1 * np.cos(waves * theta))[:, None]
+    shape = morph.shapes.generalized_cylinder(curve, profile, samples=samples, caps="flat")
+    return shape.mesh, shape.axis

@@ -12,7 +12,7 @@ from morph.device import resolve
 from morph.sampling import half_lines
 from kernels import slices
 
-from conftest import (assert_same_sampling, assert_work_arrays_reused_faithfully, ray_triangle_parameters,
+from conftest import (assert_same_sampling, assert_work_arrays_reused_faithfully, flat_capped, ray_triangle_parameters,
                       sampled_on_threads)
 
 STRAIGHT = [[-0.2, -0.1, -0.3], [0.15, 0.2, 0.35]]
@@ -180,10 +180,7 @@ def _straight_axis_sections(grid):
 def test_dense_caps_go_to_the_bvh_and_the_cylinder_keeps_its_cells():
     # A prism with flat fans at both ends: every fan triangle has a corner on the axis, so
     # it is listed at every angle of its cap levels, far more than the cylinder's cells hold.
-    theta = np.linspace(0.0, 2.0 * np.pi, 96, endpoint=False)
-    profile = np.stack([np.cos(theta), np.sin(theta)], axis=1) * (1.0 + 0.1 * np.cos(12 * theta))[:, None]
-    shape = morph.shapes.generalized_cylinder([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]], profile, samples=24, caps="flat")
-    mesh, axis = shape.mesh, shape.axis
+    mesh, axis = flat_capped([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]])
     grid = Grid(16, 64, 8)
     bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
     points = axis.resample(grid.sections)

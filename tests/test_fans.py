@@ -12,7 +12,7 @@ from morph.device import resolve
 from morph.sampling import half_lines
 from kernels import fans as fan_kernels
 
-from conftest import assert_same_sampling, assert_work_arrays_reused_faithfully, sampled_on_threads
+from conftest import assert_same_sampling, assert_work_arrays_reused_faithfully, flat_capped, sampled_on_threads
 from test_sampling import brute_force_first_hits
 
 BENT = [[0.0, 0.0, -0.35], [0.1, 0.05, 0.0], [0.0, 0.15, 0.3]]
@@ -164,21 +164,13 @@ def test_auto_takes_cells_then_fans_then_the_bvh(faces, axis, grid, expected):
     assert bvh.auto_method(points, morph.rotation_minimizing_frames(points, axis.up), grid) == expected
 
 
-def flat_capped(curve):
-    """A tube with flat caps triangulated as fans around their centres, and an axis."""
-    theta = np.linspace(0.0, 2.0 * np.pi, 40, endpoint=False)
-    profile = np.stack([np.cos(theta), np.sin(theta)], axis=1) * (1.0 + 0.1 * np.cos(6 * theta))[:, None]
-    shape = morph.shapes.generalized_cylinder(curve, profile, samples=10, caps="flat")
-    return shape.mesh, shape.axis
-
-
 @pytest.mark.parametrize("case", ["through the caps' centres", "beside them", "bent"])
 def test_fan_triangles_around_a_cap_centre_are_found_as_by_brute_force(case):
     # Every cap triangle has a corner at the cap's centre, on or near the axis's line.
     t = np.linspace(-1.0, 1.0, 5)
     curve = np.stack([0.3 * np.sin(1.5 * t), 0.1 * t, 2.0 * t], axis=1) if case == "bent" else \
         np.stack([0.0 * t, 0.0 * t, 2.0 * t], axis=1)
-    mesh, axis = flat_capped(curve)
+    mesh, axis = flat_capped(curve, points=40, waves=6, samples=10)
     if case != "bent":
         shift = [0.0, 0.0, 0.0] if case == "through the caps' centres" else [1e-3, -2e-3, 0.0]
         axis = morph.Axis([[0.0, 0.0, -1.2], [0.0, 0.0, 1.2]] + np.array(shift))
@@ -249,10 +241,7 @@ def _unit(angle):
 def test_auto_gives_dense_caps_cells_up_for_the_fans_where_they_pay(monkeypatch):
     # A prism with flat fans at both ends around a straight axis: the cells are tried first
     # (over 8k faces), their caps come out dense, and the fans take the whole grid.
-    theta = np.linspace(0.0, 2.0 * np.pi, 240, endpoint=False)
-    profile = np.stack([np.cos(theta), np.sin(theta)], axis=1) * (1.0 + 0.1 * np.cos(12 * theta))[:, None]
-    shape = morph.shapes.generalized_cylinder([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]], profile, samples=24, caps="flat")
-    mesh, axis = shape.mesh, shape.axis
+    mesh, axis = flat_capped([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]], points=240)
     grid = Grid(96, 192, 24)
     bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
     points = axis.resample(grid.sections)
