@@ -47,10 +47,10 @@ MAX_LISTINGS_PER_CELL = 8
 #: Items (:data:`morph.device.BVH_QUERY_ITEMS` to a BVH query of about a microsecond) that
 #: one unit of each pass stands for when judging whether splitting it over CPU threads
 #: pays, from single-thread times on the benchmark meshes: a vertex's lattice coordinates
-#: (5-10 ns), a triangle's test (10-40 ns) and each cell it is then tallied in (about
+#: (22-24 ns: three float64 divisions), a triangle's test (10-40 ns) and each cell it is then tallied in (about
 #: 10 ns; a triangle is tallied in some two cells per cell it has to itself), a listed
 #: triangle's writes, and a half-line's tests in its cell (75-170 ns).
-LATTICE_ITEMS = 0.25
+LATTICE_ITEMS = 0.75
 TRIANGLE_ITEMS = 1.0
 TALLY_ITEMS = 0.33
 LIST_ITEMS = 0.5
