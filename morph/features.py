@@ -109,6 +109,21 @@ def join_chains(edges):
     return chains
 
 
+#: Chain lengths within this, times the mesh's size, of each other count as equal.
+LENGTH_TIE = 1e-9
+
+
+def _by_length(lengths, tie):
+    """Indices of ``lengths`` in increasing order, those within ``tie`` of the one before
+    kept in their own order: chains of equal length (a prism's edges) would otherwise be
+    ordered by rounding, which a rigid motion changes, and with them which chain wins a
+    vertex two of them claim."""
+    lengths = np.asarray(lengths, dtype=np.float64)
+    order = np.argsort(lengths, kind="stable")
+    group = np.cumsum(np.diff(lengths[order], prepend=-np.inf) > tie)
+    return order[np.lexsort((order, group))]
+
+
 def detect_features(mesh, angle=constants.SHARP_ANGLE, defect=constants.CONIC_DEFECT):
     """Detect sharp edges, their chains, and conic points.
 
@@ -142,7 +157,8 @@ def detect_features(mesh, angle=constants.SHARP_ANGLE, defect=constants.CONIC_DE
     points = np.asarray(mesh.vertices, dtype=np.float64)
     chains = join_chains(edges)
     lengths = [np.linalg.norm(np.diff(points[c], axis=0), axis=1).sum() for c in chains]
-    chains = [chains[i] for i in np.argsort(lengths, kind="stable")]
+    scale = float(np.ptp(points, axis=0).max()) if len(points) else 0.0
+    chains = [chains[i] for i in _by_length(lengths, LENGTH_TIE * scale)]
     return Features(points, edges, chains, np.flatnonzero(corners | apices).astype(np.int64), edge_faces)
 
 

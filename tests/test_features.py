@@ -5,7 +5,7 @@ import trimesh
 from morph import Features, InputError, detect_features
 from morph.features import join_chains
 
-from conftest import moved, rigid_motion
+from conftest import moved, random_rotation, rigid_motion
 
 
 def chain_sets(features):
@@ -109,3 +109,19 @@ def test_join_chains_uses_every_edge_once_and_breaks_only_where_edges_do_not_pai
             closed = c[0] == c[-1]
             assert np.all(degree[c[1:-1]] == 2)  # a chain passes only through vertices of degree 2
             assert closed or (degree[c[0]] != 2 and degree[c[-1]] != 2)
+
+
+def test_chains_of_equal_length_keep_their_order_under_a_rigid_motion():
+    # A prism's vertical edges are chains of one length; rounded after a motion, their
+    # lengths differ in the last bits, which must not reorder them (the later chain wins a
+    # vertex two chains claim).
+    prism = trimesh.creation.cylinder(radius=1.0, height=2.0, sections=7)
+    reference = detect_features(prism).chains
+    assert len({len(c) for c in reference}) < len(reference)  # some chains have one length
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        matrix = np.eye(4)
+        matrix[:3, :3] = random_rotation(rng) * rng.uniform(0.2, 5.0)
+        matrix[:3, 3] = rng.uniform(-10.0, 10.0, 3)
+        chains = detect_features(moved(prism, matrix)).chains
+        assert [c.tolist() for c in chains] == [c.tolist() for c in reference]
