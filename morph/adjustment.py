@@ -36,8 +36,11 @@ CORNER_GAP = 1e-7
 #: Regula falsi iterations for a zone crossing (the zone excess is nearly linear across a
 #: bracket of at most a quarter cell).
 CROSSING_STEPS = 6
-#: Bisection steps that pull a nearest point found a hair outside its zone back inside.
-PULL_STEPS = 8
+#: Bisection steps that pull a nearest point found a hair outside its zone back inside:
+#: enough to place it to 1e-12 of its bracket (a fraction of a cell), so that where it
+#: lands follows a rigid motion of the scene (8 steps left it to 1/256 of the bracket:
+#: 3e-4 of the diagonal on a prism's cap).
+PULL_STEPS = 40
 
 
 @dataclass

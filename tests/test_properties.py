@@ -84,6 +84,34 @@ def test_no_nan_ends_reproduced_and_swap_symmetry(scene, grid):
     np.testing.assert_allclose(np.linalg.det(frames), 1.0, atol=1e-9)
 
 
+def test_a_vertex_pulled_back_inside_its_zone_follows_a_rigid_motion():
+    # Grid vertex 73 (last section, angle 7) of a triangular prism moves onto the nearest
+    # point of a rim edge; that point falls a hair outside its zone and is pulled back by
+    # bisection, which placed it only to 1/256 of its bracket: 3e-4 away from where the
+    # motion took it.
+    box = trimesh.creation.box((2.705070233727838, 2.2, 2.3658670238027524))
+    prism = trimesh.creation.cylinder(radius=1.0, height=2.0, sections=3)
+    axis_a = (np.array([[-0.3637937020500000, 0.0, -0.069806877430283062],
+                        [-0.27050702337278382, 0.068872593906357513, 0.0]]),
+              np.array([0.17384640095586604, -0.26784813298015214, 0.03194301805555756]))
+    axis_b = (np.array([[0.070956172815296134, 0.0, -0.20023888227971118],
+                        [0.0, 0.14187027632502200, 0.073882908800468619]]),
+              np.array([0.23323527961689172, 0.16049966469725407, -0.02269301155898696]))
+    matrix = np.eye(4)
+    matrix[:3, :3] = [[0.06200187356452821, -0.4329158694147175, 2.862519931157079],
+                      [-2.5262508125731724, 1.390365789855255, 0.26499158658661587],
+                      [-1.4140344190422003, -2.502947773925218, -0.34790780582637454]]
+    matrix[:3, 3] = [-3.470331084224724, -7.937953949004361, 5.908272404129518]
+    grid = Grid(6, 13, 0)
+    before = Morph(box, prism, make_axis(axis_a), make_axis(axis_b), grid=grid)
+    after = Morph(moved(box, matrix), moved(prism, matrix), make_axis(axis_a, matrix), make_axis(axis_b, matrix),
+                  grid=grid)
+    assert before.target.moved[73]
+    scale = np.cbrt(np.linalg.det(matrix[:3, :3]))
+    expected = before.target.vertices @ matrix[:3, :3].T + matrix[:3, 3]
+    np.testing.assert_allclose(after.target.vertices, expected, atol=1e-6 * scale)
+
+
 @PROPERTY
 @given(scene=scenes(), grid=grids, seed=st.integers(0, 2**31 - 1), scale=st.floats(0.2, 5.0))
 def test_similarity_covariance(scene, grid, seed, scale):
