@@ -14,14 +14,15 @@ import numpy as np
 import warp as wp
 
 from kernels import proximity, raycast, slices
+from kernels.wide import sample_wide
 
-from . import cells, constants, fans
+from . import cells, constants, fans, wide
 from .device import BVH_QUERY_ITEMS, cpu_parts, launch_split, resolve, run_parts
 from .errors import InputError
 
 
 #: How :meth:`SurfaceBVH.sample_grid` may find each half-line's triangle.
-SAMPLING_METHODS = ("auto", "bvh", "cells", "fans")
+SAMPLING_METHODS = ("auto", "bvh", "cells", "fans", "wide")
 
 
 class SurfaceBVH:
@@ -48,27 +49,35 @@ class SurfaceBVH:
         self.center = 0.5 * (lo + hi)
         self.diagonal = float(np.linalg.norm(hi - lo))
         self.offset = constants.RAY_OFFSET * self.diagonal
-        points = wp.array((self.vertices - self.center).astype(np.float32), dtype=wp.vec3, device=self.device)
-        indices = wp.array(self.faces.astype(np.int32).reshape(-1), dtype=wp.int32, device=self.device)
-        self.mesh = wp.Mesh(points=points, indices=indices)
-        # Float64 positions for the exact recomputation of hits on the device (the
-        # triangles' corners come from the BVH mesh's own index buffer).
+        #: The flat (3 F,) int32 index buffer every kernel reads the triangles' corners from.
+        self.indices = wp.array(self.faces.astype(np.int32).reshape(-1), dtype=wp.int32, device=self.device)
+        # Float64 positions for the exact recomputation of hits on the device.
         self.vertices_f64 = wp.array(self.vertices, dtype=wp.vec3d, device=self.device)
         self.scratch = cells.Scratch(self.device)
-        self._fan_tree = None
+        self._mesh = self._fan_tree = self._wide_tree = None
         self._tree_lock = threading.Lock()
+
+    @property
+    def mesh(self):
+        """The Warp BVH mesh (``wp.Mesh``, float32 points relative to :attr:`center`), built on
+        first use: on the CPU a sampling may need none (the cells, the fans and the wide
+        tree search without it), and it takes 0.5 s to build on 1.3M faces."""
+        with self._tree_lock:
+            if self._mesh is None:
+                points = wp.array((self.vertices - self.center).astype(np.float32), dtype=wp.vec3, device=self.device)
+                self._mesh = wp.Mesh(points=points, indices=self.indices)
+            return self._mesh
 
     def to_device(self, values, dtype):
         """Host float64 positions, moved to the BVH's frame, as a float32 Warp array."""
         return wp.array(np.ascontiguousarray(values, dtype=np.float32), dtype=dtype, device=self.device)
 
     def _grid_inputs(self, points, frames, grid):
-        """The arguments every grid kernel starts with: the BVH and the axis on the device
-        ``(mesh, center, points, frames, angle cos/sin, level cos/sin)``, then the lattice
+        """The axis on the device, as the grid kernels take it after the BVH mesh's id
+        ``(center, points, frames, angle cos/sin, level cos/sin)``, and the lattice
         ``(sections, angles, cap_rings, offset)``."""
         dev = self.device
         axis = [
-            self.mesh.id,
             wp.vec3d(*self.center),
             wp.array(np.ascontiguousarray(points, dtype=np.float64), dtype=wp.vec3d, device=dev),
             wp.array(np.ascontiguousarray(frames, dtype=np.float64), dtype=wp.mat33d, device=dev),
@@ -85,8 +94,9 @@ class SurfaceBVH:
         ``method`` "bvh" casts every half-line against the BVH; "cells" tests each against
         the triangles listed in its grid cell (:mod:`morph.cells`; a straight axis, on the
         CPU only); "fans" searches ring by ring down a tree of the triangles
-        (:mod:`morph.fans`; any axis, made for the CPU: one thread per ring); "auto"
-        (default) takes whichever is fastest here (:meth:`auto_method`).
+        (:mod:`morph.fans`; any axis, made for the CPU: one thread per ring); "wide" casts
+        every half-line down a four-wide tree made for one CPU thread (:mod:`morph.wide`);
+        "auto" (default) takes whichever is fastest here (:meth:`auto_method`).
 
         Returns a dict of numpy arrays over the V grid vertices: ``face (V,) int64`` (-1 for a
         miss), ``distance (V,)``, ``barycentric (V, 3)``, ``vertices (V, 3)``, ``local (V, 3)``
@@ -101,7 +111,8 @@ class SurfaceBVH:
         """:meth:`sample_grid` with its results left on the BVH's device: a dict of Warp
         arrays (``face`` int32, the others float64 and vec3d), queued, not synchronised.
 
-        Raises InputError for an unknown ``method``, or "cells" on an axis that is not straight.
+        Raises InputError for an unknown ``method``, "cells" on an axis that is not straight,
+        or "wide" on a mesh too large for its tree.
         """
         if method not in SAMPLING_METHODS:
             raise InputError(f"sampling method must be one of {', '.join(SAMPLING_METHODS)}, got {method!r}")
@@ -116,36 +127,58 @@ class SurfaceBVH:
             "facing": wp.empty(count, dtype=wp.float64, device=dev),
         }
         axis, lattice = self._grid_inputs(points, frames, grid)
-        inputs = [*axis, self.vertices_f64, self.mesh.indices, *lattice, int(bool(last))]
-
-        def launch_range(index, start, stop):
-            wp.launch(raycast.sample_half_lines, dim=stop - start, inputs=[*inputs, start],
-                      outputs=list(out.values()), device=dev)
-
         auto = method == "auto"
         if auto and not self._cells_first(grid):
-            method = "fans" if fans.worth_fans(len(self.faces), count, dev) else "bvh"
-        if method == "fans":
-            return self._sample_fans(axis, grid, last, out)
-        if method != "bvh":
+            method = self._method_beside_cells(count)
+        if method in ("auto", "cells"):
             # Cells run on the CPU, whose launches return when done: the scratch is free after.
             with self.scratch.lock:
-                listing = self._listing(points, frames, grid, method == "cells")
+                listing = self._listing(points, frames, grid, forced=not auto)
                 if listing is not None:
                     launch = cells.cell_launcher(axis, self.vertices_f64, grid, listing, self.offset, last, out, dev)
                     run_parts(slices.sample_cells, cpu_parts(listing.cells, dev, cells.CELL_ITEMS),
                               lambda index, a, b: launch(a, b), dev)
-                    if listing.cells < count:  # the caps' half-lines go to the BVH
+                    if listing.cells < count:  # the caps' half-lines go to a tree
                         caps = cells.cap_vertex_ranges(grid)
                         threads = len(cpu_parts(sum(b - a for a, b in caps), dev, BVH_QUERY_ITEMS))
                         pieces = max(1, threads // len(caps))  # each thread takes a piece of one cap
                         ranges = [(a + (b - a) * i // pieces, a + (b - a) * (i + 1) // pieces)
                                   for a, b in caps for i in range(pieces)]
-                        run_parts(raycast.sample_half_lines, ranges, launch_range, dev)
+                        self._cast(self._descent() if auto else "bvh", ranges, axis, lattice, last, out)
                     return out
-            if auto and fans.worth_fans(len(self.faces), count, dev):
-                return self._sample_fans(axis, grid, last, out)
-        run_parts(raycast.sample_half_lines, cpu_parts(count, dev, BVH_QUERY_ITEMS), launch_range, dev)
+            method = self._method_beside_cells(count)
+        if method == "fans":
+            return self._sample_fans(axis, grid, last, out)
+        return self._cast(method, cpu_parts(count, dev, BVH_QUERY_ITEMS), axis, lattice, last, out)
+
+    def _method_beside_cells(self, count):
+        """What "auto" takes where the cells are not used, for ``count`` half-lines: the fans
+        where they pay (:func:`morph.fans.worth_fans`), else on the CPU the wide tree, else
+        the BVH."""
+        return "fans" if fans.worth_fans(len(self.faces), count, self.device) else self._descent()
+
+    def _descent(self):
+        """How "auto" casts half-lines one by one: down the wide tree on the CPU (0.35 to 0.8
+        of the BVH's time on the benchmark meshes, :mod:`morph.wide`), else down the BVH."""
+        return "bvh" if self.device.is_cuda or not wide.fits(len(self.faces)) else "wide"
+
+    def _cast(self, method, ranges, axis, lattice, last, out):
+        """Sample the grid vertices of ``ranges`` (``[(start, stop), ...]``, run at once on
+        the CPU threads) one half-line at a time, down the wide tree (``method`` "wide", where
+        it fits the mesh) or Warp's BVH, into ``out``; return it."""
+        dev = self.device
+        if method == "wide":
+            tree = self.wide_tree()
+            kernel, inputs = sample_wide, [tree, self.indices, *axis[1:], *lattice[:3], float(self.offset),
+                                                                   cells.CROSSING_TOLERANCE, int(bool(last))]
+        else:
+            kernel, inputs = raycast.sample_half_lines, [self.mesh.id, *axis, self.vertices_f64, self.indices,
+                                                         *lattice, int(bool(last))]
+
+        def launch_range(index, start, stop):
+            wp.launch(kernel, dim=stop - start, inputs=[*inputs, start], outputs=list(out.values()), device=dev)
+
+        run_parts(kernel, ranges, launch_range, dev)
         return out
 
     def _cells_first(self, grid):
@@ -155,12 +188,12 @@ class SurfaceBVH:
         return cells.worth_binning(face_count, grid, self.device) and face_count > fans.MAX_FACES_OVER_CELLS
 
     def auto_method(self, points, frames, grid):
-        """The method "auto" takes for this axis and grid: "cells", "fans" or "bvh". Cells
-        whose caps turn out dense when counted hand the caps' half-lines to the BVH, or the
-        whole grid to the fans where those pay on it."""
+        """The method "auto" takes for this axis and grid: "cells", "fans", "wide" or "bvh".
+        Cells whose caps turn out dense when counted hand the caps' half-lines to the wide
+        tree (the BVH on a GPU), or the whole grid to the fans where those pay on it."""
         if self._cells_first(grid) and cells.straight_bins(points, frames, grid, self.diagonal) is not None:
             return "cells"
-        return "fans" if fans.worth_fans(len(self.faces), grid.vertex_count, self.device) else "bvh"
+        return self._method_beside_cells(grid.vertex_count)
 
     def _sample_fans(self, axis, grid, last, out):
         """Sample every half-line of ``grid`` by fans into ``out``; return it."""
@@ -174,8 +207,16 @@ class SurfaceBVH:
         """The tree of triangles the fans search walks (:func:`morph.fans.build_tree`), built on first use."""
         with self._tree_lock:
             if self._fan_tree is None:
-                self._fan_tree = fans.build_tree(self.vertices_f64, self.mesh.indices, self.box, self.device)
+                self._fan_tree = fans.build_tree(self.vertices_f64, self.indices, self.box, self.device)
             return self._fan_tree
+
+    def wide_tree(self):
+        """The four-wide tree half-lines descend one by one (:func:`morph.wide.build_tree`),
+        built on first use."""
+        with self._tree_lock:
+            if self._wide_tree is None:
+                self._wide_tree = wide.build_tree(self.vertices_f64, self.indices, self.box, self.device)
+            return self._wide_tree
 
     def _listing(self, points, frames, grid, forced=False):
         """The grid's cells (:func:`morph.cells.list_triangles`) where the axis is straight
@@ -196,10 +237,10 @@ class SurfaceBVH:
         # (on the 100k-face gear at 256 x 512: 15 against 28 ms; its cap triangles fan out
         # from the axis, too many to a cap cell).
         caps_apart = forced or not fans.worth_fans(face_count, grid.vertex_count, self.device)
-        listing = cells.list_triangles(self.vertices_f64, self.mesh.indices, face_count, bins, grid, self.device,
+        listing = cells.list_triangles(self.vertices_f64, self.indices, face_count, bins, grid, self.device,
                                        scratch=self.scratch, caps_apart=caps_apart)
         if listing is None and forced:
-            listing = cells.list_triangles(self.vertices_f64, self.mesh.indices, face_count, bins, grid,
+            listing = cells.list_triangles(self.vertices_f64, self.indices, face_count, bins, grid,
                                            self.device, limit=None, scratch=self.scratch)
             if listing is None:
                 raise InputError("the grid's cells would list over 2**31 triangles; use method='bvh'")
@@ -209,7 +250,7 @@ class SurfaceBVH:
         """How many times each half-line of ``grid`` crosses the surface: ``(V,) int64``."""
         count = wp.empty(grid.vertex_count, dtype=wp.int32, device=self.device)
         axis, lattice = self._grid_inputs(points, frames, grid)
-        wp.launch(raycast.count_crossings, dim=grid.vertex_count, inputs=[*axis, *lattice], outputs=[count],
+        wp.launch(raycast.count_crossings, dim=grid.vertex_count, inputs=[self.mesh.id, *axis, *lattice], outputs=[count],
                   device=self.device)
         return count.numpy().astype(np.int64)
 

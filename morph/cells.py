@@ -219,7 +219,7 @@ def cell_triangles(listing, cell_count):
 def cell_launcher(axis_inputs, vertices, grid, listing, offset, last, out, device):
     """``launch(start, stop)``: sample the half-lines of cells ``start..stop - 1`` from their
     triangles into ``out`` (the arrays of :meth:`morph.bvh.SurfaceBVH.sample_grid_on_device`)."""
-    _, _, points, frames, angle_cos_sin, level_cos_sin = axis_inputs
+    _, points, frames, angle_cos_sin, level_cos_sin = axis_inputs
     inputs = [points, frames, angle_cos_sin, level_cos_sin, vertices, listing.start, listing.entries,
               grid.sections, grid.angles, grid.cap_rings, listing.parts, float(offset), CROSSING_TOLERANCE,
               int(bool(last))]

@@ -123,7 +123,7 @@ def fan_launcher(axis_inputs, tree, grid, diagonal, offset, last, out, scratch, 
     """``launch(start, stop)``: sample the half-lines of fans ``start..stop - 1`` into ``out``
     (the arrays of :meth:`morph.bvh.SurfaceBVH.sample_grid_on_device`), the work arrays
     from ``scratch`` (a :class:`morph.cells.Scratch`, its lock held by the caller)."""
-    _, _, points, frames, angle_cos_sin, level_cos_sin = axis_inputs
+    _, points, frames, angle_cos_sin, level_cos_sin = axis_inputs
     count = grid.vertex_count
     # Angles come from an approximation of atan2 (kernels.slices.azimuth).
     turn_margin = LATTICE_MARGIN + grid.angles / (2.0 * np.pi) * float(slices.ATAN_ERROR)

@@ -151,17 +151,27 @@ def test_fans_are_chosen_on_the_cpu_where_they_beat_the_bvh():
 @pytest.mark.parametrize("faces, axis, grid, expected", [
     (1_280, STRAIGHT, Grid(16, 32, 4), "fans"),  # small meshes: fans beat the cells too
     (20_480, STRAIGHT, Grid(64, 128, 16), "cells"),
-    (20_480, BENT, Grid(16, 32, 4), "bvh"),  # 20480 faces on 770 half-lines
+    (20_480, BENT, Grid(16, 32, 4), "wide"),  # 20480 faces on 770 half-lines
     (20_480, BENT, Grid(64, 128, 16), "fans"),
-    (5_120, BENT, Grid(5, 8, 1), "bvh"),
+    (5_120, BENT, Grid(5, 8, 1), "wide"),
 ])
-def test_auto_takes_cells_then_fans_then_the_bvh(faces, axis, grid, expected):
+def test_auto_takes_cells_then_fans_then_the_wide_tree(faces, axis, grid, expected):
     mesh = bumpy({1_280: 3, 5_120: 4, 20_480: 5}[faces])
     assert len(mesh.faces) == faces
     bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
     axis = morph.Axis(axis)
     points = axis.resample(grid.sections)
     assert bvh.auto_method(points, morph.rotation_minimizing_frames(points, axis.up), grid) == expected
+
+
+def test_auto_descends_the_bvh_on_a_gpu(monkeypatch):
+    mesh = bumpy(3)
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
+    monkeypatch.setattr(bvh, "device", type("Gpu", (), {"is_cuda": True})())
+    axis = morph.Axis(STRAIGHT)
+    grid = Grid(64, 128, 16)
+    points = axis.resample(grid.sections)
+    assert bvh.auto_method(points, morph.rotation_minimizing_frames(points, axis.up), grid) == "bvh"
 
 
 @pytest.mark.parametrize("case", ["through the caps' centres", "beside them", "bent"])

@@ -39,8 +39,9 @@ AXES = {
 
 @pytest.mark.parametrize("name", ["box", "ball", "bumpy"])
 @pytest.mark.parametrize("axis, method", [("straight", "bvh"), ("straight", "cells"), ("straight", "fans"),
-                                          ("oblique", "bvh"), ("oblique", "cells"), ("oblique", "fans"),
-                                          ("bent", "bvh"), ("bent", "fans")])
+                                          ("straight", "wide"), ("oblique", "bvh"), ("oblique", "cells"),
+                                          ("oblique", "fans"), ("oblique", "wide"), ("bent", "bvh"), ("bent", "fans"),
+                                          ("bent", "wide")])
 def test_kernel_hits_equal_brute_force(name, axis, method, device):
     if method == "cells" and device != "cpu":
         pytest.skip("cells run on the CPU only")

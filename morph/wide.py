@@ -1,0 +1,113 @@
+"""Half-lines cast down a four-wide tree of the triangles (:mod:`kernels.wide`), on the CPU.
+
+Where a grid has few half-lines for its mesh (a coarse grid over a fine mesh), neither the
+cells nor the fans pay: both read far more triangles than those few half-lines meet. Each
+half-line then descends a tree on its own, as it does Warp's BVH, but a tree made for one
+CPU thread: a complete binary tree split at the median of the longest side at every
+node, read two levels at a time, the four boxes of a quad side by side in float32, and
+the few triangles of each leaf tested exactly in float64, as the cells and the fans test
+theirs, so that all three find the same triangles. On the benchmark meshes, one thread
+per half-line, it takes 0.35 to 0.75 of the time of Warp's BVH query on the CPU.
+
+The tree is built once per mesh, in Warp kernels, on first use: a Morton sort, then one
+median selection per node, level by level. It keeps about 64 bytes per triangle.
+"""
+
+import numpy as np
+import warp as wp
+
+from kernels import fans as fan_kernels
+from kernels import wide
+
+from .device import launch_split
+from .errors import InputError
+from .fans import MORTON_BITS, _launch
+
+#: Levels below the root, at most: 2^25 leaves of one or two triangles, 64M faces (the
+#: stack of :mod:`kernels.wide` holds three nodes per quad level).
+MAX_DEPTH = 25
+#: Length, times the mesh's bounding-box diagonal, by which every float32 box is widened:
+#: far more than float32 rounding of coordinates and ray parameters (6e-8 of the diagonal),
+#: so that a half-line that crosses a triangle always enters the boxes above it.
+BOX_PAD = 1e-5
+#: Items (:data:`morph.device.BVH_QUERY_ITEMS` to a BVH query of about a microsecond) one
+#: node's median selection stands for per triangle under it, when splitting a level over
+#: CPU threads: a few comparisons and swaps.
+SELECT_ITEMS = 0.1
+
+
+def fits(face_count):
+    """Whether a mesh of ``face_count`` triangles has a wide tree (at most 2^(MAX_DEPTH + 1) - 1)."""
+    return tree_depth(face_count) <= MAX_DEPTH
+
+
+def tree_depth(face_count):
+    """Levels below the root: the most leaves, a power of two, with a triangle each at least."""
+    return max(int(face_count).bit_length() - 1, 0)
+
+
+def quad_count(depth):
+    """Quads of a tree of ``depth`` levels: one per node at each even level above the leaves."""
+    return sum(2**level for level in range(0, depth, 2))
+
+
+def build_tree(vertices, indices, box, device):
+    """The :class:`kernels.wide.WideTree` of a mesh.
+
+    ``vertices`` is the mesh's (N,) vec3d and ``indices`` its flat (3 F,) int32 Warp array
+    on ``device`` (the tree refers to both); ``box`` the vertices' bounding box
+    ``(lo (3,), hi (3,))``. Raises InputError for a mesh too large for the tree (:func:`fits`).
+    """
+    face_count = len(indices) // 3
+    depth = tree_depth(face_count)
+    if not fits(face_count):
+        raise InputError(f"the wide tree takes at most {2 ** (MAX_DEPTH + 1) - 1} faces, got {face_count}; "
+                         "use method='bvh'")
+    lo, hi = (np.asarray(b, dtype=np.float64) for b in box)
+    center = 0.5 * (lo + hi)
+    # Morton order first: the selections then move triangles only a little, and the
+    # leaves of one quad read nearby memory.
+    scale = wp.vec3d(*((2**MORTON_BITS - 1) / np.maximum(hi - lo, 1e-300)))
+    codes = wp.empty(2 * face_count, dtype=wp.int32, device=device)
+    order = wp.empty(2 * face_count, dtype=wp.int32, device=device)
+    low, high = (wp.empty(face_count, dtype=wp.vec3d, device=device) for _ in range(2))
+    _launch(fan_kernels.triangle_boxes, face_count, [vertices, indices, wp.vec3d(*lo), scale],
+            [low, high, codes, order], device)
+    wp.utils.radix_sort_pairs(codes, order, face_count, end_bit=3 * MORTON_BITS)
+    order = order[:face_count]
+    centres = wp.empty(face_count, dtype=wp.vec3f, device=device)
+    _launch(wide.gather_centres, face_count, [low, high, order], [centres], device)
+    for level in range(depth):
+        _split_level(centres, order, face_count, level, device)
+    tree = wide.WideTree()
+    tree.center = wp.vec3d(*center)
+    tree.depth = depth
+    leaves, nodes = 2**depth, 2 ** (depth + 1) - 1
+    leaf_start = (np.arange(leaves + 1, dtype=np.int64) * face_count) >> depth
+    tree.leaf_start = wp.array(leaf_start.astype(np.int32), dtype=wp.int32, device=device)
+    node_low = wp.empty(nodes, dtype=wp.vec3d, device=device)
+    node_high = wp.empty(nodes, dtype=wp.vec3d, device=device)
+    tree.entries = wp.empty(face_count, dtype=wp.vec4i, device=device)
+    tree.vertices = vertices
+    same = wp.array(np.arange(len(vertices), dtype=np.int32), dtype=wp.int32, device=device)
+    _launch(fan_kernels.leaf_boxes, leaves, [order, low, high, indices, same, tree.leaf_start, leaves - 1],
+            [node_low, node_high, tree.entries], device)
+    for level in range(depth - 1, -1, -1):
+        _launch(fan_kernels.parent_boxes, 2**level, [node_low, node_high], [], device, base=2**level - 1)
+    tree.quads = wp.empty(max(6 * quad_count(depth), 1), dtype=wp.vec4f, device=device)
+    pad = BOX_PAD * float(np.linalg.norm(hi - lo))
+    for level in range(0, depth, 2):
+        _launch(wide.pack_quads, 2**level, [node_low, node_high, tree.center, pad, depth, level],
+                [tree.quads], device)
+    return tree
+
+
+def _split_level(centres, order, face_count, level, device):
+    """Every node of ``level`` split at its median, the nodes shared out over CPU threads."""
+    nodes = 2**level
+
+    def launch_range(a, b):
+        wp.launch(wide.split_level, dim=b - a, inputs=[centres, order, face_count, level, a], device=device)
+
+    launch_split(wide.split_level, nodes, launch_range, device,
+                 items_per_unit=SELECT_ITEMS * face_count / nodes)

@@ -1,0 +1,157 @@
+"""Half-lines cast one by one down the four-wide tree (morph.wide, kernels.wide)."""
+
+import numpy as np
+import pytest
+import trimesh
+
+import morph
+from morph import Grid, wide
+from morph.bvh import SurfaceBVH
+
+from conftest import assert_same_sampling, flat_capped, sampled_on_threads
+from test_fans import BENT, STRAIGHT, bumpy
+
+
+def quads_of(tree):
+    """``(Q, 2, 3, 4)``: per quad the low and high corners of its four boxes."""
+    return tree.quads.numpy().reshape(-1, 2, 3, 4)
+
+
+def box_of(tree, node, level):
+    """Low and high corners ``(3,), (3,)`` of the box of ``node`` at ``level``, as the quad
+    above it holds it; None at a level whose boxes the descent skips (odd, above the leaves)."""
+    if level % 2 == 0 and level >= 2:
+        parent, slot, parent_level = (node - 3) // 4, (node - 3) % 4, level - 2
+    elif level == tree.depth:
+        parent, slot, parent_level = (node - 1) // 2, (node - 1) % 2, level - 1
+    else:
+        return None
+    first = 2**parent_level - 1
+    q = quads_of(tree)[first // 3 + parent - first]
+    return q[0, :, slot], q[1, :, slot]
+
+
+@pytest.mark.parametrize("faces", [1, 2, 3, 7, 8, 9, 1280])
+def test_the_tree_holds_every_triangle_once_inside_every_box_above_it(faces):
+    mesh = bumpy(3)
+    mesh = trimesh.Trimesh(mesh.vertices, mesh.faces[:faces], process=False)
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
+    tree = bvh.wide_tree()
+    depth = wide.tree_depth(faces)
+    assert tree.depth == depth and 2**depth <= faces < 2 ** (depth + 1)
+    start = tree.leaf_start.numpy()
+    sizes = np.diff(start)
+    assert start[0] == 0 and start[-1] == faces and sizes.min() >= 1 and sizes.max() <= 2
+    entries = tree.entries.numpy()
+    assert sorted(entries[:, 0].tolist()) == list(range(faces))
+    np.testing.assert_array_equal(entries[:, 1:], mesh.faces[entries[:, 0]])
+    assert len(tree.quads) == max(6 * wide.quad_count(depth), 1)
+    # Each triangle lies in the (float32, widened) box of every node above its leaf, as the
+    # quads hold them, and no further than the widening outside it.
+    corners = mesh.vertices[mesh.faces[entries[:, 0]]] - bvh.center
+    pad = wide.BOX_PAD * bvh.diagonal
+    for leaf, (a, b) in enumerate(zip(start[:-1], start[1:])):
+        node, level = 2**depth - 1 + leaf, depth
+        lo_t, hi_t = corners[a:b].min(axis=(0, 1)), corners[a:b].max(axis=(0, 1))
+        while level > 0:
+            box = box_of(tree, node, level)
+            if box is not None:
+                lo, hi = box
+                assert np.all(lo <= lo_t) and np.all(hi >= hi_t)
+                if level == depth:
+                    assert np.all(lo >= lo_t - 2 * pad) and np.all(hi <= hi_t + 2 * pad)
+            node, level = (node - 1) // 2, level - 1
+    # A tree of two levels or less has empty boxes beside its leaves: they hold nothing.
+    if depth % 2 == 1:
+        last = quads_of(tree)[-(2 ** (depth - 1)):]
+        assert np.all(last[:, 0, :, 2:] > last[:, 1, :, 2:])
+
+
+def test_every_node_splits_its_triangles_at_a_median():
+    mesh = bumpy(4)
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
+    tree = bvh.wide_tree()
+    faces = tree.entries.numpy()[:, 0]
+    centres = (mesh.vertices[mesh.faces[faces]].min(axis=1) + mesh.vertices[mesh.faces[faces]].max(axis=1)) / 2
+    count = len(faces)
+    for level in range(tree.depth):
+        for node in range(2**level):
+            a, m, b = (node * count) >> level, ((2 * node + 1) * count) >> (level + 1), ((node + 1) * count) >> level
+            c = centres[a:b]
+            axis = int(np.argmax(np.ptp(c, axis=0)))
+            # float32 centres decide the split: allow their rounding
+            assert c[:m - a, axis].max() <= c[m - a:, axis].min() + 1e-6 * bvh.diagonal
+
+
+def test_the_tree_is_the_same_on_every_build():
+    mesh = bumpy(3)
+    first, second = (SurfaceBVH(mesh.vertices, mesh.faces, "cpu").wide_tree() for _ in range(2))
+    for name in ("quads", "leaf_start", "entries"):
+        assert getattr(first, name).numpy().tobytes() == getattr(second, name).numpy().tobytes()
+
+
+@pytest.mark.parametrize("hit", ["first", "last"])
+@pytest.mark.parametrize("make", [
+    lambda: morph.shapes.fish(),
+    lambda: morph.shapes.sickle(),
+    lambda: (bumpy(4), morph.Axis(BENT)),
+    lambda: (trimesh.creation.box((1.6, 1.2, 2.0)), morph.Axis(BENT)),
+    lambda: (trimesh.creation.cone(0.8, 1.6, sections=11), morph.Axis([[0.0, 0.0, 0.2], [0.0, 0.05, 0.6]])),
+    lambda: flat_capped(np.stack([0.3 * np.sin(np.linspace(-1.5, 1.5, 5)), np.zeros(5), np.linspace(-2, 2, 5)], 1)),
+], ids=["fish", "sickle", "bumpy", "box", "cone", "flat caps"])
+def test_the_wide_tree_finds_the_triangles_the_fans_find(make, hit):
+    mesh, axis = make()
+    if hit == "last":  # a second, inner surface: half-lines cross three times or more
+        inner = trimesh.creation.icosphere(2, radius=0.02)
+        inner.vertices += axis.points[len(axis.points) // 2]
+        inner.invert()
+        mesh = trimesh.util.concatenate([mesh, inner])
+    grid = Grid(12, 40, 5)
+    by_wide = morph.sample(mesh, axis, grid, method="wide", hit=hit, on_miss="fill")
+    by_fans = morph.sample(mesh, axis, grid, method="fans", hit=hit, on_miss="fill")
+    # Both test their triangles exactly, in the same order of operations, ties to the lower index.
+    assert_same_sampling(by_wide, by_fans)
+    by_bvh = morph.sample(mesh, axis, grid, method="bvh", hit=hit, on_miss="fill")
+    diag = np.linalg.norm(np.ptp(mesh.vertices, axis=0))
+    np.testing.assert_allclose(by_wide.vertices, by_bvh.vertices, rtol=0, atol=1e-12 * diag)
+    np.testing.assert_array_equal(by_wide.filled, by_bvh.filled)
+
+
+def test_misses_are_found_where_the_bvh_finds_them():
+    ball = trimesh.creation.icosphere(3)
+    ball.update_faces(ball.triangles_center[:, 2] < 0.8)  # a hole at the top
+    grid = Grid(8, 24, 4)
+    by_bvh = morph.sample(ball, STRAIGHT, grid, method="bvh", on_miss="fill")
+    by_wide = morph.sample(ball, STRAIGHT, grid, method="wide", on_miss="fill")
+    assert by_bvh.filled.any()
+    np.testing.assert_array_equal(by_wide.filled, by_bvh.filled)
+    with pytest.raises(morph.SamplingError, match="end cap pole"):
+        morph.sample(ball, STRAIGHT, grid, method="wide")
+
+
+@pytest.mark.parametrize("threads", [2, 3])
+def test_splitting_the_half_lines_over_threads_changes_no_bit(monkeypatch, threads):
+    monkeypatch.setattr(morph.device, "MIN_ITEMS_PER_THREAD", 64)  # split even small launches
+    args = (bumpy(3), BENT, Grid(12, 40, 4))
+    assert_same_sampling(sampled_on_threads(threads, *args, method="wide"), sampled_on_threads(1, *args, method="wide"))
+
+
+def test_a_mesh_sampled_down_the_wide_tree_needs_no_warp_bvh():
+    mesh = bumpy(4)
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
+    morph.sample(mesh, BENT, Grid(8, 16, 2), bvh=bvh)  # 5120 faces on 162 half-lines: the wide tree
+    assert bvh._mesh is None and bvh._wide_tree is not None
+    morph.sample(mesh, BENT, Grid(8, 16, 2), bvh=bvh, method="bvh")
+    assert bvh._mesh is not None
+
+
+def test_a_mesh_too_large_for_the_tree_is_refused_or_left_to_the_bvh(monkeypatch):
+    monkeypatch.setattr(wide, "MAX_DEPTH", 3)  # trees of at most 15 faces
+    mesh = bumpy(3)
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
+    grid = Grid(8, 16, 2)
+    points = morph.Axis(BENT).resample(grid.sections)
+    assert bvh.auto_method(points, morph.rotation_minimizing_frames(points), grid) == "bvh"
+    with pytest.raises(morph.InputError, match="wide tree takes at most 15 faces"):
+        morph.sample(mesh, BENT, grid, bvh=bvh, method="wide")
+    assert morph.sample(mesh, BENT, grid, bvh=bvh).face_index.min() >= 0
