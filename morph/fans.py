@@ -96,11 +96,12 @@ def _launch(kernel, count, inputs, outputs, device, items_per_unit=1, base=0):
     launch_split(kernel, count, launch_range, device, items_per_unit=items_per_unit)
 
 
-#: Faces per half-line up to which fans beat the BVH on the CPU. Measured on this
-#: project's benchmark meshes around a bent axis, 1k to 1.3M faces, 64 x 128 to
-#: 512 x 1024 (2-core Xeon VM): at 1.7 faces per half-line fans took 0.75 to 0.9 of the
-#: BVH's time, at 6.7 they took 1.05 to 1.3 times it, at 27 up to 1.85 times.
-MAX_FACES_PER_HALF_LINE = 4.0
+#: Faces per half-line up to which fans beat the half-lines' own descents of the wide tree
+#: (:mod:`morph.wide`) on the CPU. Measured on this project's benchmark meshes around a
+#: bent axis, 1k to 1.3M faces, 64 x 128 to 512 x 1024 (2-core Xeon VM): at 0.1 and 0.42
+#: faces per half-line fans took 0.2 to 0.85 of the wide tree's time, at 1.7 they took
+#: 1.05 to 1.3 times it (and 0.75 to 0.9 of Warp's BVH's), at 6.7 and more 1.2 to 2 times.
+MAX_FACES_PER_HALF_LINE = 1.0
 #: Faces up to which fans beat the cells too around a straight axis, on every grid
 #: measured: 1.3k and 5k faces (0.6 to 1.0 of the cells' time); at 20k the cells won on all
 #: but the finest grid, and by more on larger meshes.
@@ -108,7 +109,7 @@ MAX_FACES_OVER_CELLS = 8192
 
 
 def worth_fans(face_count, half_lines, device):
-    """Whether fans beat the BVH for this many faces and half-lines: on the CPU, with at
+    """Whether fans beat a descent per half-line for this many faces and half-lines: on the CPU, with at
     most :data:`MAX_FACES_PER_HALF_LINE` faces per half-line (one thread per ring would
     leave a GPU idle)."""
     return not device.is_cuda and face_count <= MAX_FACES_PER_HALF_LINE * half_lines

@@ -138,12 +138,12 @@ def test_work_arrays_kept_on_the_bvh_give_the_same_samplings_on_any_grid_order()
     assert_work_arrays_reused_faithfully(bumpy(3), BENT, "fans")
 
 
-def test_fans_are_chosen_on_the_cpu_where_they_beat_the_bvh():
+def test_fans_are_chosen_on_the_cpu_where_they_beat_a_descent_per_half_line():
     cpu = resolve("cpu")
     gpu = type("Gpu", (), {"is_cuda": True})()
     half_lines = Grid(64, 128, 16).vertex_count  # 12290
-    assert fans.worth_fans(20_480, half_lines, cpu)
-    assert not fans.worth_fans(81_920, half_lines, cpu)
+    assert fans.worth_fans(5_120, half_lines, cpu)
+    assert not fans.worth_fans(20_480, half_lines, cpu)
     assert fans.worth_fans(1_310_720, Grid(512, 1024, 128).vertex_count, cpu)
     assert not fans.worth_fans(1_000, half_lines, gpu)
 
@@ -152,7 +152,8 @@ def test_fans_are_chosen_on_the_cpu_where_they_beat_the_bvh():
     (1_280, STRAIGHT, Grid(16, 32, 4), "fans"),  # small meshes: fans beat the cells too
     (20_480, STRAIGHT, Grid(64, 128, 16), "cells"),
     (20_480, BENT, Grid(16, 32, 4), "wide"),  # 20480 faces on 770 half-lines
-    (20_480, BENT, Grid(64, 128, 16), "fans"),
+    (20_480, BENT, Grid(64, 128, 16), "wide"),  # on 12290: 1.7 faces per half-line
+    (5_120, BENT, Grid(64, 128, 16), "fans"),
     (5_120, BENT, Grid(5, 8, 1), "wide"),
 ])
 def test_auto_takes_cells_then_fans_then_the_wide_tree(faces, axis, grid, expected):
