@@ -144,12 +144,13 @@ def test_fans_are_chosen_on_the_cpu_where_they_beat_a_descent_per_half_line():
     half_lines = Grid(64, 128, 16).vertex_count  # 12290
     assert fans.worth_fans(5_120, half_lines, cpu)
     assert not fans.worth_fans(20_480, half_lines, cpu)
-    assert fans.worth_fans(1_310_720, Grid(512, 1024, 128).vertex_count, cpu)
+    assert fans.worth_fans(327_680, Grid(512, 1024, 128).vertex_count, cpu)
+    assert not fans.worth_fans(1_310_720, Grid(512, 1024, 128).vertex_count, cpu)
     assert not fans.worth_fans(1_000, half_lines, gpu)
 
 
 @pytest.mark.parametrize("faces, axis, grid, expected", [
-    (1_280, STRAIGHT, Grid(16, 32, 4), "fans"),  # small meshes: fans beat the cells too
+    (1_280, STRAIGHT, Grid(32, 64, 8), "fans"),  # small meshes: fans beat the cells too
     (20_480, STRAIGHT, Grid(64, 128, 16), "cells"),
     (20_480, BENT, Grid(16, 32, 4), "wide"),  # 20480 faces on 770 half-lines
     (20_480, BENT, Grid(64, 128, 16), "wide"),  # on 12290: 1.7 faces per half-line
