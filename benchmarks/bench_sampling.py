@@ -12,9 +12,10 @@ grid:
   column ``path`` says how it found the half-lines' triangles (``SurfaceBVH.auto_method``):
   around the straight axis it bins the triangles by grid cell on all but the smallest
   meshes and coarse grids over large meshes (``morph.cells``); on small meshes, and around
-  the bent axis on grids with at least a quarter as many half-lines as faces, it searches
-  ring by ring (``morph.fans``); else every half-line descends the BVH.
-  ``warp BVH path s`` times ``method="bvh"`` beside it.
+  the bent axis on grids with at least as many half-lines as faces, it searches ring by
+  ring (``morph.fans``); else every half-line descends a four-wide tree made for the CPU
+  (``morph.wide``). ``warp BVH path s`` times ``method="bvh"`` beside it: every half-line
+  through Warp's BVH (``wp.mesh_query_ray``).
 - embree: the same resampling and frames, ``morph.sampling.half_lines`` to build the
   half-lines, then ``RayMeshIntersector.intersects_location(..., multiple_hits=False)``
   with the intersector's scene built beforehand.
@@ -24,9 +25,10 @@ leaves the allocator and caches in a state that slows the Warp call after it (me
 up to 1.8x on the 1280-face mesh at 256 x 512), which would charge one library for the
 other. The two Warp samplings (``path`` and the BVH path) are timed in turn, after two
 warm-up calls each: timed one after the other, the first came out up to 30% slower on
-the same path. Both BVH builds are timed separately (``SurfaceBVH(vertices, faces)`` against creating the
-intersector and committing its scene with one ray), and the tree the fans walk
-(``SurfaceBVH.fan_tree``, built on first use) beside them. Two more columns time the bare
+the same path. Both BVH builds are timed separately (``SurfaceBVH(vertices, faces)`` and its
+Warp BVH, ``SurfaceBVH.mesh``, against creating the intersector and committing its scene
+with one ray), and the trees the fans and the descents walk (``SurfaceBVH.fan_tree`` and
+``SurfaceBVH.wide_tree``, each built on first use) beside them. Two more columns time the bare
 traversal on the prebuilt half-lines, triangle indices only: ``warp cast``
 (``SurfaceBVH.cast``) and ``embree first`` (``intersects_first``); set against the full
 times they show how much of each side is host work. Hit counts and the largest distance
@@ -39,7 +41,7 @@ import numpy as np
 
 import common
 import morph
-from morph import fans
+from morph import fans, wide
 from morph.bvh import SurfaceBVH
 from morph.device import resolve
 from morph.sampling import half_lines
@@ -56,6 +58,7 @@ COLUMNS = [
     ("warp_bvh_s", "warp BVH s", ".4f"),
     ("embree_bvh_s", "embree BVH s", ".4f"),
     ("warp_tree_s", "fan tree s", ".4f"),
+    ("warp_wide_tree_s", "wide tree s", ".4f"),
     ("path", "path", "s"),
     ("warp_s", "warp s", ".4f"),
     ("warp_bvh_path_s", "warp BVH path s", ".4f"),
@@ -73,6 +76,12 @@ COLUMNS = [
 
 def grid_for(sections, angles):
     return morph.Grid(sections, angles, angles // 8)
+
+
+def with_warp_bvh(bvh):
+    """``bvh`` with its Warp BVH built (it is otherwise built on first use)."""
+    bvh.mesh
+    return bvh
 
 
 def embree_intersector(mesh):
@@ -112,11 +121,14 @@ def run_mesh(subdivisions, grids, repeat, device, axis_name="straight"):
     """Records for one test mesh over every grid."""
     mesh = common.deformed_icosphere(subdivisions)
     axis = AXES[axis_name]()
-    warp_bvh = common.measure(lambda: SurfaceBVH(mesh.vertices, mesh.faces, device), repeat, device=device)
+    warp_bvh = common.measure(lambda: with_warp_bvh(SurfaceBVH(mesh.vertices, mesh.faces, device)), repeat,
+                              device=device)
     embree_bvh = common.measure(lambda: embree_intersector(mesh), repeat)
     bvh, intersector = warp_bvh["result"], embree_bvh["result"]
-    tree = common.measure(lambda: fans.build_tree(bvh.vertices_f64, bvh.mesh.indices, bvh.box, bvh.device), repeat,
+    tree = common.measure(lambda: fans.build_tree(bvh.vertices_f64, bvh.indices, bvh.box, bvh.device), repeat,
                           device=device)
+    wide_tree = common.measure(lambda: wide.build_tree(bvh.vertices_f64, bvh.indices, bvh.box, bvh.device), repeat,
+                               device=device)
     records = []
     for sections, angles in grids:
         grid = grid_for(sections, angles)
@@ -146,6 +158,7 @@ def run_mesh(subdivisions, grids, repeat, device, axis_name="straight"):
             "embree_bvh_s": embree_bvh["best"],
             "embree_bvh_median_s": embree_bvh["median"],
             "warp_tree_s": tree["best"],
+            "warp_wide_tree_s": wide_tree["best"],
             "path": bvh.auto_method(sampling.axis_points, sampling.axis_frames, grid),
             "warp_s": warp["best"],
             "warp_bvh_path_s": bvh_path["best"],

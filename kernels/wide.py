@@ -110,6 +110,15 @@ while (true) {
         int child = 4 * node + 3;
         int child_level = level + 2;
         if (child_level > depth) { child = 2 * node + 1; child_level = depth; }
+#if !defined(__CUDA_ARCH__)
+        // The four children's quads lie side by side: ask for them now, so that whichever is
+        // entered next (or later, from the stack) is on its way while these boxes are tested.
+        if (child_level < depth) {
+            const int first_child = (1 << child_level) - 1;
+            const char* next = reinterpret_cast<const char*>(q4 + 6 * (first_child / 3 + child - first_child));
+            for (int line = 0; line < 6 * 4 * 16; line += 64) __builtin_prefetch(next + line);
+        }
+#endif
         // The four boxes' entries and exits, each slab's nearer plane first.
         float enter[4], leave[4];
 #if defined(__CUDA_ARCH__)
