@@ -46,7 +46,7 @@ def quad_index(node: int, level: int):
 
 
 # The descent, in C++: Warp's kernel language keeps small arrays indexed at run time (the
-# stack, the boxes met) in memory, which took 2.5 times as long. The triangles are tested
+# stack, the boxes met) in memory, which took 1.3 to 1.85 times as long. The triangles are tested
 # with Warp's own vector functions, in the order the cells and the fans test theirs, so
 # that all three keep the same triangles to the bit. (Warp's headers define ``float(x)`` as a
 # macro: casts here are spelled ``static_cast``.)
@@ -225,7 +225,7 @@ def sample_wide(
     """Grid half-line ``first + tid`` down the tree: its nearest crossing past ``offset``
     (with ``last`` = 1 its farthest), written as :func:`kernels.raycast.sample_half_lines`
     writes it; ``out_face = -1`` for a miss. ``indices`` is the mesh's flat (3 F,) index
-    buffer, into the tree's vertices."""
+    buffer, into the tree's vertices (the mesh's own)."""
     vertex = first + wp.tid()
     section = half_line_section(vertex, sections, angles, cap_rings)
     origin = points[section]

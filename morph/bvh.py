@@ -158,7 +158,7 @@ class SurfaceBVH:
         return "fans" if fans.worth_fans(len(self.faces), count, self.device) else self._descent()
 
     def _descent(self):
-        """How "auto" casts half-lines one by one: down the wide tree on the CPU (0.35 to 0.8
+        """How "auto" casts half-lines one by one: down the wide tree on the CPU (0.6 to 0.85
         of the BVH's time on the benchmark meshes, :mod:`morph.wide`), else down the BVH."""
         return "bvh" if self.device.is_cuda or not wide.fits(len(self.faces)) else "wide"
 
@@ -170,7 +170,7 @@ class SurfaceBVH:
         if method == "wide":
             tree = self.wide_tree()
             kernel, inputs = sample_wide, [tree, self.indices, *axis[1:], *lattice[:3], float(self.offset),
-                                                                   cells.CROSSING_TOLERANCE, int(bool(last))]
+                                           cells.CROSSING_TOLERANCE, int(bool(last))]
         else:
             kernel, inputs = raycast.sample_half_lines, [self.mesh.id, *axis, self.vertices_f64, self.indices,
                                                          *lattice, int(bool(last))]

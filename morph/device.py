@@ -126,3 +126,12 @@ def launch_split(kernel, count, launch_range, device, items_per_unit=1):
     """
     parts = cpu_parts(count, device, items_per_unit)
     run_parts(kernel, parts, lambda index, a, b: launch_range(a, b), device)
+
+
+def launch_items(kernel, count, inputs, outputs, device, items_per_unit=1, base=0):
+    """Launch an element-wise kernel over items ``base .. base + count - 1``, split over the
+    CPU threads (:func:`launch_split`); each range's first item follows ``inputs``."""
+    def launch_range(a, b):
+        wp.launch(kernel, dim=b - a, inputs=[*inputs, base + a], outputs=outputs, device=device)
+
+    launch_split(kernel, count, launch_range, device, items_per_unit=items_per_unit)

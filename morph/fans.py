@@ -21,7 +21,7 @@ from kernels import fans, slices
 from kernels.fans import MORTON_BITS
 
 from .cells import CROSSING_TOLERANCE, LATTICE_MARGIN
-from .device import cpu_parts, launch_split, run_parts
+from .device import cpu_parts, launch_items, run_parts
 
 #: Triangles per leaf of the tree, about (between this and twice it): the boxes of a
 #: leaf's few triangles are tested one by one, which is cheaper than one more level.
@@ -58,16 +58,16 @@ def build_tree(vertices, indices, box, device):
     codes = wp.empty(2 * face_count, dtype=wp.int32, device=device)
     order = wp.empty(2 * face_count, dtype=wp.int32, device=device)
     boxes = [wp.empty(face_count, dtype=wp.vec3d, device=device) for _ in range(2)]
-    _launch(fans.triangle_boxes, face_count, [vertices, indices, low, scale], [*boxes, codes, order], device)
+    launch_items(fans.triangle_boxes, face_count, [vertices, indices, low, scale], [*boxes, codes, order], device)
     wp.utils.radix_sort_pairs(codes, order, face_count, end_bit=3 * MORTON_BITS)
     vertex_keys = wp.empty(2 * vertex_count, dtype=wp.int32, device=device)
     vertex_order = wp.empty(2 * vertex_count, dtype=wp.int32, device=device)
-    _launch(fans.vertex_codes, vertex_count, [vertices, low, scale], [vertex_keys, vertex_order], device)
+    launch_items(fans.vertex_codes, vertex_count, [vertices, low, scale], [vertex_keys, vertex_order], device)
     wp.utils.radix_sort_pairs(vertex_keys, vertex_order, vertex_count, end_bit=3 * MORTON_BITS)
     tree = fans.FanTree()
     tree.vertices = wp.empty(vertex_count, dtype=wp.vec3d, device=device)
     renumber = wp.empty(vertex_count, dtype=wp.int32, device=device)
-    _launch(fans.reorder_vertices, vertex_count, [vertices, vertex_order], [tree.vertices, renumber], device)
+    launch_items(fans.reorder_vertices, vertex_count, [vertices, vertex_order], [tree.vertices, renumber], device)
     depth = tree_depth(face_count)
     leaves, nodes = 2**depth, 2 ** (depth + 1) - 1
     tree.first_leaf = leaves - 1
@@ -76,24 +76,15 @@ def build_tree(vertices, indices, box, device):
     node_low = wp.empty(nodes, dtype=wp.vec3d, device=device)
     node_high = wp.empty(nodes, dtype=wp.vec3d, device=device)
     tree.entries = wp.empty(face_count, dtype=wp.vec4i, device=device)
-    _launch(fans.leaf_boxes, leaves, [order, *boxes, indices, renumber, tree.leaf_start, tree.first_leaf],
+    launch_items(fans.leaf_boxes, leaves, [order, *boxes, indices, renumber, tree.leaf_start, tree.first_leaf],
             [node_low, node_high, tree.entries], device, items_per_unit=LEAF_SIZE)
     for level in range(depth - 1, -1, -1):  # each level up: the union of pairs
-        _launch(fans.parent_boxes, 2**level, [node_low, node_high], [], device, base=2**level - 1)
+        launch_items(fans.parent_boxes, 2**level, [node_low, node_high], [], device, base=2**level - 1)
     tree.center = wp.empty(nodes, dtype=wp.vec3d, device=device)
     tree.half = wp.empty(nodes, dtype=wp.vec3d, device=device)
     tree.radius = wp.empty(nodes, dtype=wp.float64, device=device)
-    _launch(fans.node_spheres, nodes, [node_low, node_high], [tree.center, tree.half, tree.radius], device)
+    launch_items(fans.node_spheres, nodes, [node_low, node_high], [tree.center, tree.half, tree.radius], device)
     return tree
-
-
-def _launch(kernel, count, inputs, outputs, device, items_per_unit=1, base=0):
-    """Launch an element-wise build kernel over items ``base .. base + count - 1``, split over
-    the CPU threads; each range's first item follows ``inputs``."""
-    def launch_range(a, b):
-        wp.launch(kernel, dim=b - a, inputs=[*inputs, base + a], outputs=outputs, device=device)
-
-    launch_split(kernel, count, launch_range, device, items_per_unit=items_per_unit)
 
 
 #: Faces per half-line up to which fans beat the half-lines' own descents of the wide tree

@@ -7,10 +7,10 @@ CPU thread: a complete binary tree split at the median of the longest side at ev
 node, read two levels at a time, the four boxes of a quad side by side in float32, and
 the few triangles of each leaf tested exactly in float64, as the cells and the fans test
 theirs, so that all three find the same triangles. On the benchmark meshes, one thread
-per half-line, it takes 0.35 to 0.75 of the time of Warp's BVH query on the CPU.
+per half-line, it takes 0.6 to 0.85 of the time of Warp's BVH query on the CPU.
 
 The tree is built once per mesh, in Warp kernels, on first use: a Morton sort, then one
-median selection per node, level by level. It keeps about 64 bytes per triangle.
+median selection per node, level by level. It keeps 50 to 85 bytes per triangle.
 """
 
 import numpy as np
@@ -19,9 +19,9 @@ import warp as wp
 from kernels import fans as fan_kernels
 from kernels import wide
 
-from .device import launch_split
+from .device import launch_items, launch_split
 from .errors import InputError
-from .fans import MORTON_BITS, _launch
+from .fans import MORTON_BITS
 
 #: Levels below the root, at most: 2^25 leaves of one or two triangles, 64M faces (the
 #: stack of :mod:`kernels.wide` holds three nodes per quad level).
@@ -71,12 +71,12 @@ def build_tree(vertices, indices, box, device):
     codes = wp.empty(2 * face_count, dtype=wp.int32, device=device)
     order = wp.empty(2 * face_count, dtype=wp.int32, device=device)
     low, high = (wp.empty(face_count, dtype=wp.vec3d, device=device) for _ in range(2))
-    _launch(fan_kernels.triangle_boxes, face_count, [vertices, indices, wp.vec3d(*lo), scale],
+    launch_items(fan_kernels.triangle_boxes, face_count, [vertices, indices, wp.vec3d(*lo), scale],
             [low, high, codes, order], device)
     wp.utils.radix_sort_pairs(codes, order, face_count, end_bit=3 * MORTON_BITS)
     order = order[:face_count]
     centres = wp.empty(face_count, dtype=wp.vec3f, device=device)
-    _launch(wide.gather_centres, face_count, [low, high, order], [centres], device)
+    launch_items(wide.gather_centres, face_count, [low, high, order], [centres], device)
     for level in range(depth):
         _split_level(centres, order, face_count, level, device)
     tree = wide.WideTree()
@@ -88,16 +88,18 @@ def build_tree(vertices, indices, box, device):
     node_low = wp.empty(nodes, dtype=wp.vec3d, device=device)
     node_high = wp.empty(nodes, dtype=wp.vec3d, device=device)
     tree.entries = wp.empty(face_count, dtype=wp.vec4i, device=device)
+    # The entries' corners index the mesh's own vertices: a copy in Morton order (as the
+    # fans keep) took 1.1 to 1.2 times as long on the 1.3M-face benchmark mesh.
     tree.vertices = vertices
     same = wp.array(np.arange(len(vertices), dtype=np.int32), dtype=wp.int32, device=device)
-    _launch(fan_kernels.leaf_boxes, leaves, [order, low, high, indices, same, tree.leaf_start, leaves - 1],
-            [node_low, node_high, tree.entries], device)
+    launch_items(fan_kernels.leaf_boxes, leaves, [order, low, high, indices, same, tree.leaf_start, leaves - 1],
+                 [node_low, node_high, tree.entries], device)
     for level in range(depth - 1, -1, -1):
-        _launch(fan_kernels.parent_boxes, 2**level, [node_low, node_high], [], device, base=2**level - 1)
+        launch_items(fan_kernels.parent_boxes, 2**level, [node_low, node_high], [], device, base=2**level - 1)
     tree.quads = wp.empty(max(6 * quad_count(depth), 1), dtype=wp.vec4f, device=device)
     pad = BOX_PAD * float(np.linalg.norm(hi - lo))
     for level in range(0, depth, 2):
-        _launch(wide.pack_quads, 2**level, [node_low, node_high, tree.center, pad, depth, level],
+        launch_items(wide.pack_quads, 2**level, [node_low, node_high, tree.center, pad, depth, level],
                 [tree.quads], device)
     return tree
 
