@@ -33,14 +33,14 @@ REFINE_ROUNDS = 24
 #: A diagonal step is refined until its gap is this small (segment parameter), to tell a
 #: true corner crossing from a short visit to a third zone.
 CORNER_GAP = 1e-7
+#: Fractions of the way to the inside end by which a point found a hair outside its zone
+#: is stepped in, in turn (:func:`_pull_inside`), and the bisection steps for the few that
+#: none brings inside.
+PULL_FRACTIONS = (1e-12, 1e-9, 1e-6, 1e-3)
+PULL_STEPS = 8
 #: Regula falsi iterations for a zone crossing (the zone excess is nearly linear across a
 #: bracket of at most a quarter cell).
 CROSSING_STEPS = 6
-#: Bisection steps that pull a nearest point found a hair outside its zone back inside:
-#: enough to place it to 1e-12 of its bracket (a fraction of a cell), so that where it
-#: lands follows a rigid motion of the scene (8 steps left it to 1/256 of the bracket:
-#: 3e-4 of the diagonal on a prism's cap).
-PULL_STEPS = 40
 
 
 @dataclass
@@ -226,23 +226,43 @@ def _crossings_on_host(pmap, a, b, seg, t_out, t_in, zone_in, foot):
 
 def _pull_inside(pmap, a, b, seg, t, t_in, zone):
     """``t (K,)`` on segments ``seg``, with those whose points lie outside the zone of
-    ``zone (K,)`` moved towards ``t_in`` (inside) by bisection to the last inside point.
+    ``zone (K,)`` moved towards ``t_in`` (inside) until they are in it.
 
     A nearest point clamped to a crossing can land a hair outside the zone: the crossing
-    search casts its rays from one foot per bracket, the zone test from each point's own.
-    Along the segment the metric only grows away from the clamped point, so the inside
-    point nearest it is the best one left.
+    search casts its rays from one foot per bracket, the zone test from each point's own,
+    and the two disagree by some 1e-10 of a cell. Along the segment the metric only grows
+    away from the clamped point, so the inside point nearest it is the best one left: it
+    is stepped inside by :data:`PULL_FRACTIONS` of the way to ``t_in`` in turn, the first
+    that lands inside kept, so that it moves by little more than the hair and follows a
+    rigid motion of the scene (bisection over the whole bracket, 8 steps, moved it by up to
+    1/256 of it: 3e-4 of the diagonal on a prism's rim). What no step brings inside is
+    bisected between the last step and ``t_in``.
     """
     t = t.copy()
-    out = np.flatnonzero(pmap.zone(a[seg] + t[:, None] * (b[seg] - a[seg])) != zone)
-    lo, hi = t[out], t_in[out]  # outside, inside
-    s = seg[out]
-    for _ in range(PULL_STEPS if len(out) else 0):
-        mid = 0.5 * (lo + hi)
-        inside = pmap.zone(a[s] + mid[:, None] * (b[s] - a[s])) == zone[out]
-        hi, lo = np.where(inside, mid, hi), np.where(inside, lo, mid)
+    out = np.flatnonzero(pmap.zone(_on_segments(a, b, seg, t)) != zone)
+    lo, hi = t[out], t_in[out].copy()  # outside, inside
+    s, z = seg[out], zone[out]
+    pending = np.arange(len(out))
+    for fraction in PULL_FRACTIONS:
+        if len(pending) == 0:
+            break
+        trial = lo[pending] + fraction * (hi[pending] - lo[pending])
+        inside = pmap.zone(_on_segments(a, b, s[pending], trial)) == z[pending]
+        hi[pending[inside]] = trial[inside]
+        lo[pending[~inside]] = trial[~inside]
+        pending = pending[~inside]
+    for _ in range(PULL_STEPS if len(pending) else 0):
+        mid = 0.5 * (lo[pending] + hi[pending])
+        inside = pmap.zone(_on_segments(a, b, s[pending], mid)) == z[pending]
+        hi[pending] = np.where(inside, mid, hi[pending])
+        lo[pending] = np.where(inside, lo[pending], mid)
     t[out] = hi
     return t
+
+
+def _on_segments(a, b, seg, t):
+    """Points ``a + t (b - a)`` of segments ``seg``: ``(K, 3)``."""
+    return a[seg] + t[:, None] * (b[seg] - a[seg])
 
 
 def _nearest_on_segment(a, b, seg, lo, hi, half_line):
