@@ -32,7 +32,9 @@ class SurfaceBVH:
     from one sampling to the next: up to about 40 bytes per vertex, 36 per triangle and
     65 per half-line of the largest grid sampled (on two threads), and, once sampled by
     fans (:mod:`morph.fans`), their tree (about 44 bytes per triangle and 24 per vertex)
-    and 40 bytes per half-line; all freed with the BVH.
+    and 40 bytes per half-line, and once sampled down the wide tree (:mod:`morph.wide`),
+    that tree (34 to 52 bytes per triangle); all freed with the BVH. Warp's BVH itself is
+    built on first use (:attr:`mesh`).
 
     Parameters
     ----------
@@ -158,14 +160,14 @@ class SurfaceBVH:
         return "fans" if fans.worth_fans(len(self.faces), count, self.device) else self._descent()
 
     def _descent(self):
-        """How "auto" casts half-lines one by one: down the wide tree on the CPU (0.6 to 0.85
+        """How "auto" casts half-lines one by one: down the wide tree on the CPU (0.67 to 0.86
         of the BVH's time on the benchmark meshes, :mod:`morph.wide`), else down the BVH."""
         return "bvh" if self.device.is_cuda or not wide.fits(len(self.faces)) else "wide"
 
     def _cast(self, method, ranges, axis, lattice, last, out):
         """Sample the grid vertices of ``ranges`` (``[(start, stop), ...]``, run at once on
-        the CPU threads) one half-line at a time, down the wide tree (``method`` "wide", where
-        it fits the mesh) or Warp's BVH, into ``out``; return it."""
+        the CPU threads) one half-line at a time, down the wide tree (``method`` "wide") or
+        Warp's BVH ("bvh"), into ``out``; return it."""
         dev = self.device
         if method == "wide":
             tree = self.wide_tree()

@@ -7,10 +7,12 @@ CPU thread: a complete binary tree split at the median of the longest side at ev
 node, read two levels at a time, the four boxes of a quad side by side in float32, and
 the few triangles of each leaf tested exactly in float64, as the cells and the fans test
 theirs, so that all three find the same triangles. On the benchmark meshes, one thread
-per half-line, it takes 0.6 to 0.85 of the time of Warp's BVH query on the CPU.
+per half-line, a sampling down it took 0.67 to 0.86 of the time of one by Warp's BVH on
+the CPU.
 
 The tree is built once per mesh, in Warp kernels, on first use: a Morton sort, then one
-median selection per node, level by level. It keeps 50 to 85 bytes per triangle.
+median selection per node, level by level. It keeps 34 to 52 bytes per triangle (45 on
+the benchmark meshes).
 """
 
 import numpy as np
