@@ -84,6 +84,14 @@ def ray_triangle_parameters(origins, directions, triangles):
     return det, u, v, t
 
 
+def bumpy(subdivisions=3):
+    """An icosphere with bumps: a star-shaped mesh with no symmetry for a grid to line up with."""
+    mesh = trimesh.creation.icosphere(subdivisions)
+    v = mesh.vertices
+    mesh.vertices = v * (1.0 + 0.2 * np.sin(3 * v[:, [0]]) * np.cos(2 * v[:, [1]]) + 0.1 * v[:, [2]] ** 2)
+    return mesh
+
+
 def sampled_on_threads(threads, *args, **kwargs):
     """``morph.sample(*args, **kwargs)`` with CPU launches split over ``threads`` threads."""
     before = morph.device.cpu_threads()

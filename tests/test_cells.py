@@ -12,18 +12,11 @@ from morph.device import resolve
 from morph.sampling import half_lines
 from kernels import slices
 
-from conftest import (assert_same_sampling, assert_work_arrays_reused_faithfully, flat_capped, ray_triangle_parameters,
-                      sampled_on_threads)
+from conftest import (assert_same_sampling, assert_work_arrays_reused_faithfully, bumpy, flat_capped,
+                      ray_triangle_parameters, sampled_on_threads)
 
 STRAIGHT = [[-0.2, -0.1, -0.3], [0.15, 0.2, 0.35]]
 BENT = [[0.0, 0.0, -0.35], [0.1, 0.05, 0.0], [0.0, 0.15, 0.3]]
-
-
-def bumpy(subdivisions=3):
-    mesh = trimesh.creation.icosphere(subdivisions)
-    v = mesh.vertices
-    mesh.vertices = v * (1.0 + 0.2 * np.sin(3 * v[:, [0]]) * np.cos(2 * v[:, [1]]) + 0.1 * v[:, [2]] ** 2)
-    return mesh
 
 
 def all_crossings(origins, directions, triangles, offset, slack=1e-7):

@@ -12,18 +12,11 @@ from morph.device import resolve
 from morph.sampling import half_lines
 from kernels import fans as fan_kernels
 
-from conftest import assert_same_sampling, assert_work_arrays_reused_faithfully, flat_capped, sampled_on_threads
+from conftest import assert_work_arrays_reused_faithfully, bumpy, flat_capped
 from test_sampling import brute_force_first_hits
 
 BENT = [[0.0, 0.0, -0.35], [0.1, 0.05, 0.0], [0.0, 0.15, 0.3]]
 STRAIGHT = [[0.0, 0.0, -0.3], [0.0, 0.0, 0.3]]
-
-
-def bumpy(subdivisions=3):
-    mesh = trimesh.creation.icosphere(subdivisions)
-    v = mesh.vertices
-    mesh.vertices = v * (1.0 + 0.2 * np.sin(3 * v[:, [0]]) * np.cos(2 * v[:, [1]]) + 0.1 * v[:, [2]] ** 2)
-    return mesh
 
 
 def tree_of(mesh):
@@ -87,21 +80,32 @@ def test_morton_codes_interleave_the_coordinates_bits():
     np.testing.assert_array_equal(out.numpy(), expected)
 
 
-@pytest.mark.parametrize("hit", ["first", "last"])
-@pytest.mark.parametrize("make", [
-    lambda: morph.shapes.fish(),
-    lambda: morph.shapes.sickle(),
-    lambda: (bumpy(4), morph.Axis(BENT)),
-    lambda: (trimesh.creation.box((1.6, 1.2, 2.0)), morph.Axis(BENT)),
-    lambda: (trimesh.creation.cone(0.8, 1.6, sections=11), morph.Axis([[0.0, 0.0, 0.2], [0.0, 0.05, 0.6]])),
-], ids=["fish", "sickle", "bumpy", "box", "cone"])
-def test_fans_and_the_bvh_find_the_same_points(make, hit):
+#: Meshes and axes the searches are held to the BVH's points on: ``(name, make)``.
+SCENES = [
+    ("fish", lambda: morph.shapes.fish()),
+    ("sickle", lambda: morph.shapes.sickle()),
+    ("bumpy", lambda: (bumpy(4), morph.Axis(BENT))),
+    ("box", lambda: (trimesh.creation.box((1.6, 1.2, 2.0)), morph.Axis(BENT))),
+    ("cone", lambda: (trimesh.creation.cone(0.8, 1.6, sections=11), morph.Axis([[0.0, 0.0, 0.2], [0.0, 0.05, 0.6]]))),
+]
+
+
+def scene(make, hit):
+    """``make()``'s mesh and axis; for last hits with a second, inner surface, so that
+    half-lines cross three times or more."""
     mesh, axis = make()
-    if hit == "last":  # a second, inner surface: half-lines cross three times or more
+    if hit == "last":
         inner = trimesh.creation.icosphere(2, radius=0.02)
         inner.vertices += axis.points[len(axis.points) // 2]
         inner.invert()
         mesh = trimesh.util.concatenate([mesh, inner])
+    return mesh, axis
+
+
+@pytest.mark.parametrize("hit", ["first", "last"])
+@pytest.mark.parametrize("make", [make for _, make in SCENES], ids=[name for name, _ in SCENES])
+def test_fans_and_the_bvh_find_the_same_points(make, hit):
+    mesh, axis = scene(make, hit)
     grid = Grid(12, 40, 5)
     by_bvh = morph.sample(mesh, axis, grid, method="bvh", hit=hit, on_miss="fill")
     by_fans = morph.sample(mesh, axis, grid, method="fans", hit=hit, on_miss="fill")
@@ -113,25 +117,6 @@ def test_fans_and_the_bvh_find_the_same_points(make, hit):
     assert same.mean() > 0.8
     np.testing.assert_allclose(by_fans.barycentric[same], by_bvh.barycentric[same], rtol=0, atol=1e-9)
     np.testing.assert_array_equal(by_fans.filled, by_bvh.filled)
-
-
-def test_misses_are_found_where_the_bvh_finds_them():
-    ball = trimesh.creation.icosphere(3)
-    ball.update_faces(ball.triangles_center[:, 2] < 0.8)  # a hole at the top
-    grid = Grid(8, 24, 4)
-    by_bvh = morph.sample(ball, STRAIGHT, grid, method="bvh", on_miss="fill")
-    by_fans = morph.sample(ball, STRAIGHT, grid, method="fans", on_miss="fill")
-    assert by_bvh.filled.any()
-    np.testing.assert_array_equal(by_fans.filled, by_bvh.filled)
-    with pytest.raises(morph.SamplingError, match="end cap pole"):
-        morph.sample(ball, STRAIGHT, grid, method="fans")
-
-
-@pytest.mark.parametrize("threads", [2, 3])
-def test_splitting_the_rings_over_threads_changes_no_bit(monkeypatch, threads):
-    monkeypatch.setattr(morph.device, "MIN_ITEMS_PER_THREAD", 64)  # split even a few rings
-    args = (bumpy(3), BENT, Grid(12, 40, 4))
-    assert_same_sampling(sampled_on_threads(threads, *args, method="fans"), sampled_on_threads(1, *args, method="fans"))
 
 
 def test_work_arrays_kept_on_the_bvh_give_the_same_samplings_on_any_grid_order():

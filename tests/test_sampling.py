@@ -7,7 +7,7 @@ from morph import Grid, SamplingError
 from morph.metrics import surface_distance
 from morph.sampling import half_lines
 
-from conftest import moved, ray_triangle_parameters, rigid_motion
+from conftest import assert_same_sampling, bumpy, moved, ray_triangle_parameters, rigid_motion, sampled_on_threads
 
 
 def brute_force_first_hits(origins, directions, triangles, offset):
@@ -153,3 +153,25 @@ def test_half_lines_of_some_vertices_are_those_rows_of_all():
     np.testing.assert_array_equal(d, directions[some])
     # Each sampling vertex lies on its own half-line, at its distance from the origin.
     np.testing.assert_allclose(origins + s.distance[:, None] * directions, s.vertices, atol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["fans", "wide"])
+def test_misses_are_found_where_the_bvh_finds_them(method):
+    ball = trimesh.creation.icosphere(3)
+    ball.update_faces(ball.triangles_center[:, 2] < 0.8)  # a hole at the top
+    grid = Grid(8, 24, 4)
+    axis = [[0.0, 0.0, -0.3], [0.0, 0.0, 0.3]]
+    by_bvh = morph.sample(ball, axis, grid, method="bvh", on_miss="fill")
+    by_method = morph.sample(ball, axis, grid, method=method, on_miss="fill")
+    assert by_bvh.filled.any()
+    np.testing.assert_array_equal(by_method.filled, by_bvh.filled)
+    with pytest.raises(SamplingError, match="end cap pole"):
+        morph.sample(ball, axis, grid, method=method)
+
+
+@pytest.mark.parametrize("method", ["fans", "wide"])
+@pytest.mark.parametrize("threads", [2, 3])
+def test_splitting_a_sampling_over_threads_changes_no_bit(monkeypatch, method, threads):
+    monkeypatch.setattr(morph.device, "MIN_ITEMS_PER_THREAD", 64)  # split even small launches
+    args = (bumpy(3), AXES["bent"], Grid(12, 40, 4))
+    assert_same_sampling(sampled_on_threads(threads, *args, method=method), sampled_on_threads(1, *args, method=method))

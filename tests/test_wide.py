@@ -8,8 +8,8 @@ import morph
 from morph import Grid, wide
 from morph.bvh import SurfaceBVH
 
-from conftest import assert_same_sampling, flat_capped, sampled_on_threads
-from test_fans import BENT, STRAIGHT, bumpy
+from conftest import assert_same_sampling, bumpy, flat_capped
+from test_fans import BENT, SCENES, scene
 
 
 def quads_of(tree):
@@ -90,22 +90,15 @@ def test_the_tree_is_the_same_on_every_build():
         assert getattr(first, name).numpy().tobytes() == getattr(second, name).numpy().tobytes()
 
 
+FLAT_CAPS = ("flat caps", lambda: flat_capped(np.stack([0.3 * np.sin(np.linspace(-1.5, 1.5, 5)), np.zeros(5),
+                                                          np.linspace(-2, 2, 5)], 1)))
+
+
 @pytest.mark.parametrize("hit", ["first", "last"])
-@pytest.mark.parametrize("make", [
-    lambda: morph.shapes.fish(),
-    lambda: morph.shapes.sickle(),
-    lambda: (bumpy(4), morph.Axis(BENT)),
-    lambda: (trimesh.creation.box((1.6, 1.2, 2.0)), morph.Axis(BENT)),
-    lambda: (trimesh.creation.cone(0.8, 1.6, sections=11), morph.Axis([[0.0, 0.0, 0.2], [0.0, 0.05, 0.6]])),
-    lambda: flat_capped(np.stack([0.3 * np.sin(np.linspace(-1.5, 1.5, 5)), np.zeros(5), np.linspace(-2, 2, 5)], 1)),
-], ids=["fish", "sickle", "bumpy", "box", "cone", "flat caps"])
+@pytest.mark.parametrize("make", [make for _, make in SCENES + [FLAT_CAPS]],
+                         ids=[name for name, _ in SCENES + [FLAT_CAPS]])
 def test_the_wide_tree_finds_the_triangles_the_fans_find(make, hit):
-    mesh, axis = make()
-    if hit == "last":  # a second, inner surface: half-lines cross three times or more
-        inner = trimesh.creation.icosphere(2, radius=0.02)
-        inner.vertices += axis.points[len(axis.points) // 2]
-        inner.invert()
-        mesh = trimesh.util.concatenate([mesh, inner])
+    mesh, axis = scene(make, hit)
     grid = Grid(12, 40, 5)
     by_wide = morph.sample(mesh, axis, grid, method="wide", hit=hit, on_miss="fill")
     by_fans = morph.sample(mesh, axis, grid, method="fans", hit=hit, on_miss="fill")
@@ -115,25 +108,6 @@ def test_the_wide_tree_finds_the_triangles_the_fans_find(make, hit):
     diag = np.linalg.norm(np.ptp(mesh.vertices, axis=0))
     np.testing.assert_allclose(by_wide.vertices, by_bvh.vertices, rtol=0, atol=1e-12 * diag)
     np.testing.assert_array_equal(by_wide.filled, by_bvh.filled)
-
-
-def test_misses_are_found_where_the_bvh_finds_them():
-    ball = trimesh.creation.icosphere(3)
-    ball.update_faces(ball.triangles_center[:, 2] < 0.8)  # a hole at the top
-    grid = Grid(8, 24, 4)
-    by_bvh = morph.sample(ball, STRAIGHT, grid, method="bvh", on_miss="fill")
-    by_wide = morph.sample(ball, STRAIGHT, grid, method="wide", on_miss="fill")
-    assert by_bvh.filled.any()
-    np.testing.assert_array_equal(by_wide.filled, by_bvh.filled)
-    with pytest.raises(morph.SamplingError, match="end cap pole"):
-        morph.sample(ball, STRAIGHT, grid, method="wide")
-
-
-@pytest.mark.parametrize("threads", [2, 3])
-def test_splitting_the_half_lines_over_threads_changes_no_bit(monkeypatch, threads):
-    monkeypatch.setattr(morph.device, "MIN_ITEMS_PER_THREAD", 64)  # split even small launches
-    args = (bumpy(3), BENT, Grid(12, 40, 4))
-    assert_same_sampling(sampled_on_threads(threads, *args, method="wide"), sampled_on_threads(1, *args, method="wide"))
 
 
 def test_a_mesh_sampled_down_the_wide_tree_needs_no_warp_bvh():
