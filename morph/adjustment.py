@@ -34,10 +34,11 @@ REFINE_ROUNDS = 24
 #: true corner crossing from a short visit to a third zone.
 CORNER_GAP = 1e-7
 #: Fractions of the way to the inside end by which a point found a hair outside its zone
-#: is stepped in, in turn (:func:`_pull_inside`), and the bisection steps for the few that
-#: none brings inside.
+#: is tried (:func:`_pull_inside`), and for the few that none brings inside, the rounds and
+#: points of a search between the last fraction and the inside end: 1/4096 of that span.
 PULL_FRACTIONS = (1e-12, 1e-9, 1e-6, 1e-3)
-PULL_STEPS = 8
+PULL_ROUNDS = 3
+PULL_PROBES = 15
 #: Regula falsi iterations for a zone crossing (the zone excess is nearly linear across a
 #: bracket of at most a quarter cell).
 CROSSING_STEPS = 6
@@ -231,33 +232,44 @@ def _pull_inside(pmap, a, b, seg, t, t_in, zone):
     A nearest point clamped to a crossing can land a hair outside the zone: the crossing
     search casts its rays from one foot per bracket, the zone test from each point's own,
     and the two disagree by some 1e-10 of a cell. Along the segment the metric only grows
-    away from the clamped point, so the inside point nearest it is the best one left: it
-    is stepped inside by :data:`PULL_FRACTIONS` of the way to ``t_in`` in turn, the first
-    that lands inside kept, so that it moves by little more than the hair and follows a
-    rigid motion of the scene (bisection over the whole bracket, 8 steps, moved it by up to
-    1/256 of it: 3e-4 of the diagonal on a prism's rim). What no step brings inside is
-    bisected between the last step and ``t_in``.
+    away from the clamped point, so the inside point nearest it is the best one left. The
+    point is tried :data:`PULL_FRACTIONS` of the way to ``t_in`` at once and the least that
+    lands inside kept, so that it moves by little more than the hair and follows a rigid
+    motion of the scene (a bisection over the whole bracket moved it by up to 1/256 of it:
+    3e-4 of the diagonal on a prism's rim). What none brings inside is searched between the
+    last fraction and ``t_in``, :data:`PULL_PROBES` points at once, :data:`PULL_ROUNDS` times.
+    Each zone test costs a launch or two: they are few, and each takes many points.
     """
     t = t.copy()
     out = np.flatnonzero(pmap.zone(_on_segments(a, b, seg, t)) != zone)
-    lo, hi = t[out], t_in[out].copy()  # outside, inside
+    if len(out) == 0:
+        return t
     s, z = seg[out], zone[out]
-    pending = np.arange(len(out))
-    for fraction in PULL_FRACTIONS:
-        if len(pending) == 0:
-            break
-        trial = lo[pending] + fraction * (hi[pending] - lo[pending])
-        inside = pmap.zone(_on_segments(a, b, s[pending], trial)) == z[pending]
-        hi[pending[inside]] = trial[inside]
-        lo[pending[~inside]] = trial[~inside]
-        pending = pending[~inside]
-    for _ in range(PULL_STEPS if len(pending) else 0):
-        mid = 0.5 * (lo[pending] + hi[pending])
-        inside = pmap.zone(_on_segments(a, b, s[pending], mid)) == z[pending]
-        hi[pending] = np.where(inside, mid, hi[pending])
-        lo[pending] = np.where(inside, lo[pending], mid)
+    lo, hi = t[out], t_in[out].copy()  # outside, inside
+    fractions = np.asarray(PULL_FRACTIONS)
+    lo, hi, pending = _first_inside(pmap, a, b, s, z, lo, hi, lo[:, None] + fractions * (hi - lo)[:, None])
+    steps = np.arange(1, PULL_PROBES + 1) / (PULL_PROBES + 1)
+    for _ in range(PULL_ROUNDS if len(pending) else 0):
+        trials = lo[pending, None] + steps * (hi[pending] - lo[pending])[:, None]
+        lo[pending], hi[pending], _ = _first_inside(pmap, a, b, s[pending], z[pending], lo[pending], hi[pending],
+                                                    trials)
     t[out] = hi
     return t
+
+
+def _first_inside(pmap, a, b, seg, zone, lo, hi, trials):
+    """Of ``trials (K, S)`` on segments ``seg`` between ``lo`` (outside) and ``hi`` (inside),
+    in increasing order of distance from ``lo``, the first inside the zone of ``zone`` and the
+    trial before it, tested in one call: the new ``(lo, hi)``, and the rows whose trials were
+    all outside (their ``lo`` now the last trial)."""
+    count, samples = trials.shape
+    points = a[seg][:, None, :] + trials[:, :, None] * (b[seg] - a[seg])[:, None, :]
+    inside = pmap.zone(points.reshape(-1, 3)).reshape(count, samples) == zone[:, None]
+    first = np.where(inside.any(axis=1), inside.argmax(axis=1), samples)
+    rows = np.arange(count)
+    new_lo = np.where(first > 0, trials[rows, np.maximum(first - 1, 0)], lo)
+    new_hi = np.where(first < samples, trials[rows, np.minimum(first, samples - 1)], hi)
+    return new_lo, new_hi, np.flatnonzero(first == samples)
 
 
 def _on_segments(a, b, seg, t):
