@@ -7,7 +7,7 @@ CPU thread: a complete binary tree split at the median of the longest side at ev
 node, read two levels at a time, the four boxes of a quad side by side in float32, and
 the few triangles of each leaf tested exactly in float64, as the cells and the fans test
 theirs, so that all three find the same triangles. On the benchmark meshes, one thread
-per half-line, a sampling down it took 0.67 to 0.86 of the time of one by Warp's BVH on
+per half-line, a sampling down it took 0.67 to 0.88 of the time of one by Warp's BVH on
 the CPU.
 
 The tree is built once per mesh, in Warp kernels, on first use: a Morton sort, then one
