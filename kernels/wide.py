@@ -3,34 +3,55 @@
 The tree (:class:`WideTree`, built by :mod:`morph.wide`) is a complete binary tree whose
 every node splits its triangles at their median along the longest side of their centres'
 box; its leaves hold one or two triangles. A half-line descends it two levels at a time:
-the four grandchildren's float32 boxes, kept side by side in one quad, are tested at once,
-and the nearest one met is entered next. The boxes are widened by far more than float32
-rounding, so they only decide where to look; each triangle met is then tested exactly, in
-float64, as the cells and the fans test theirs (ties to the lower triangle index).
+the four grandchildren's boxes, kept side by side in one cache line (:class:`Quad`, a
+byte a side, in 255 steps across the box of the quad's node), are tested at once, and the
+nearest one met is entered next. The boxes are widened by far more than float32 rounding,
+so they only decide where to look; each triangle met is then tested exactly, in float64,
+as the cells and the fans test theirs (ties to the lower triangle index), on corners the
+tree keeps in the order its leaves use them.
 """
 
 import warp as wp
 
-from .raycast import half_line_direction, half_line_section, triangle_corners, write_hit
+from .raycast import half_line_direction, half_line_section, write_hit
 
 wp.set_module_options({"enable_backward": False})
 
 FAR = wp.constant(wp.float32(3.0e38))
+#: Steps across a node's box that its quad's sides count in (a byte's largest value):
+#: read in bytes, a quad fits one cache line, where four float32 boxes took 96 bytes,
+#: and on the 1.3M-face benchmark mesh the descents took 0.9 of the time.
+STEPS = wp.constant(255)
+
+Sides = wp.types.vector(length=40, dtype=wp.uint8)
+
+
+@wp.struct
+class Quad:
+    """A node's four grandchildren's boxes, in 64 bytes (one cache line): the frame of the
+    node's own box (widened), its low corner ``base`` and ``step`` (its sides over 255),
+    float32 relative to the tree's centre; then, in ``sides``, for axis a at ``8 a`` the
+    four boxes' low sides and at ``8 a + 4`` their high sides, in steps, rounded outward:
+    side ``base[a] + byte step[a]`` (bytes 24 to 39 are left empty, to fill the line)."""
+
+    base: wp.vec3f
+    step: wp.vec3f
+    sides: Sides
 
 
 @wp.struct
 class WideTree:
     """Quads of boxes and leaves of triangles.
 
-    Node k at an even level L below the root (L < depth) has quad ``quad_index(k, L)``:
-    six ``vec4f`` in ``quads`` from ``6 q``, the low x, y, z and high x, y, z corners of its
-    four grandchildren 4k + 3 .. 4k + 6 (of its two children 2k + 1, 2k + 2 and two empty
-    boxes when L + 1 = depth), in float32 relative to ``center``. Leaf l (node
-    ``2^depth - 1 + l``) holds ``entries[leaf_start[l]:leaf_start[l + 1]]``: (face, three
-    corner indices into ``vertices``, the mesh's float64 vertices)."""
+    Node k at an even level L below the root (L < depth) has quad ``quads[quad_index(k, L)]``
+    (:class:`Quad`): the boxes of its four grandchildren 4k + 3 .. 4k + 6 (of its two
+    children 2k + 1, 2k + 2 and two empty boxes, low 255 and high 0, when L + 1 = depth).
+    Leaf l (node ``2^depth - 1 + l``) holds ``entries[(l F) >> depth : ((l + 1) F) >> depth]``
+    of the F entries: (face, three corner indices into
+    ``vertices``, a float64 copy of the mesh's vertices in the order the leaves first use
+    them, so that a leaf's corners mostly share a cache line or two)."""
 
-    quads: wp.array(dtype=wp.vec4f)
-    leaf_start: wp.array(dtype=wp.int32)
+    quads: wp.array(dtype=Quad)
     entries: wp.array(dtype=wp.vec4i)
     vertices: wp.array(dtype=wp.vec3d)
     center: wp.vec3d
@@ -56,21 +77,20 @@ int stack_node[STACK];
 float stack_key[STACK];
 int count = 0;
 const float far_key = 3.0e38f;
-const wp::vec4f* q4 = quads.data;
-const int* starts = leaf_start.data;
+const unsigned char* q8 = reinterpret_cast<const unsigned char*>(quads.data);
 const wp::vec4i* items = entries.data;
 const wp::vec3d* points = vertices.data;
+const long long faces = entries.shape[0];
 float o[3] = {static_cast<float>(origin[0] - center[0]), static_cast<float>(origin[1] - center[1]),
              static_cast<float>(origin[2] - center[2])};
 float inv[3];
-int near_side[3];
 for (int axis = 0; axis < 3; ++axis) {
     float d = static_cast<float>(direction[axis]);
     if (d == 0.0f) d = 1.0e-20f;  // a finite inverse: no 0 * inf in the slabs
     inv[axis] = 1.0f / d;
-    near_side[axis] = inv[axis] >= 0.0f ? 0 : 3;
 }
 int best = -1;
+int best_slot = -1;
 double reach = 0.0;
 float limit = last ? -far_key : far_key;
 int node = 0;
@@ -79,8 +99,9 @@ const int first_leaf = (1 << depth) - 1;
 while (true) {
     bool descended = false;
     if (level == depth) {
-        const int leaf = node - first_leaf;
-        for (int slot = starts[leaf]; slot < starts[leaf + 1]; ++slot) {
+        const long long leaf = node - first_leaf;
+        const int stop = static_cast<int>(((leaf + 1) * faces) >> depth);
+        for (int slot = static_cast<int>((leaf * faces) >> depth); slot < stop; ++slot) {
             const wp::vec4i item = items[slot];
             const int face = item[0];
             const wp::vec3d a = points[item[1]];
@@ -101,72 +122,102 @@ while (true) {
             const double wc = wp::div(wp::dot(wp::cross(wp::sub(b, a), wp::sub(p, a)), normal), area);
             if (wb < -tolerance || wc < -tolerance || 1.0 - wb - wc < -tolerance) continue;
             best = face;
+            best_slot = slot;
             reach = dist;
         }
         if (best >= 0) limit = static_cast<float>(reach);
     } else {
         const int first_at_level = (1 << level) - 1;
-        const wp::vec4f* q = q4 + 6 * (first_at_level / 3 + node - first_at_level);
+        const unsigned char* q = q8 + 64 * (first_at_level / 3 + node - first_at_level);
+        const float* frame = reinterpret_cast<const float*>(q);  // base x, y, z, then step
+        const float* base = frame;
+        const float* step = frame + 3;
+        q += 24;
         int child = 4 * node + 3;
         int child_level = level + 2;
         if (child_level > depth) { child = 2 * node + 1; child_level = depth; }
+        // The four boxes' entries and exits: side base + k step is met at
+        // (base - o) inv + k (step inv).
+        float enter[4], leave[4];
+        float start[3], stride[3];
+        for (int axis = 0; axis < 3; ++axis) {
+            start[axis] = (base[axis] - o[axis]) * inv[axis];
+            stride[axis] = step[axis] * inv[axis];
+        }
 #if !defined(__CUDA_ARCH__)
         // The four children's quads lie side by side: ask for them now, so that whichever is
         // entered next (or later, from the stack) is on its way while these boxes are tested.
         if (child_level < depth) {
             const int first_child = (1 << child_level) - 1;
-            const char* next = reinterpret_cast<const char*>(q4 + 6 * (first_child / 3 + child - first_child));
-            for (int line = 0; line < 6 * 4 * 16; line += 64) __builtin_prefetch(next + line);
+            const char* next = reinterpret_cast<const char*>(q8 + 64 * (first_child / 3 + child - first_child));
+            for (int line = 0; line < 4 * 64; line += 64) __builtin_prefetch(next + line);
         }
-#endif
-        // The four boxes' entries and exits, each slab's nearer plane first.
-        float enter[4], leave[4];
-#if defined(__CUDA_ARCH__)
-        for (int i = 0; i < 4; ++i) { enter[i] = 0.0f; leave[i] = far_key; }
-        for (int axis = 0; axis < 3; ++axis) {
-            const wp::vec4f lo = q[near_side[axis] + axis];
-            const wp::vec4f hi = q[3 - near_side[axis] + axis];
-            for (int i = 0; i < 4; ++i) {
-                const float t0 = (lo[i] - o[axis]) * inv[axis];
-                const float t1 = (hi[i] - o[axis]) * inv[axis];
-                enter[i] = t0 > enter[i] ? t0 : enter[i];
-                leave[i] = t1 < leave[i] ? t1 : leave[i];
-            }
-        }
-#else
-        // Four lanes at once (clang's vector extension, one SSE register).
+        // An axis's eight sides at once, then its four entries and exits (clang's vector
+        // extension: SSE or AVX registers).
+        typedef float lanes8 __attribute__((vector_size(32)));
         typedef float lanes __attribute__((vector_size(16)));
+        typedef unsigned char bytes8 __attribute__((vector_size(8)));
         lanes in = {0.0f, 0.0f, 0.0f, 0.0f};
         lanes out = {far_key, far_key, far_key, far_key};
         for (int axis = 0; axis < 3; ++axis) {
-            lanes lo, hi;
-            __builtin_memcpy(&lo, &q[near_side[axis] + axis], sizeof(lo));
-            __builtin_memcpy(&hi, &q[3 - near_side[axis] + axis], sizeof(hi));
-            const lanes t0 = (lo - o[axis]) * inv[axis];
-            const lanes t1 = (hi - o[axis]) * inv[axis];
+            bytes8 sides;
+            __builtin_memcpy(&sides, q + 8 * axis, sizeof(sides));
+            const lanes8 t = start[axis] + __builtin_convertvector(sides, lanes8) * stride[axis];
+            const lanes t_lo = __builtin_shufflevector(t, t, 0, 1, 2, 3);
+            const lanes t_hi = __builtin_shufflevector(t, t, 4, 5, 6, 7);
+            const bool positive = inv[axis] >= 0.0f;
+            const lanes t0 = positive ? t_lo : t_hi;
+            const lanes t1 = positive ? t_hi : t_lo;
             in = t0 > in ? t0 : in;
             out = t1 < out ? t1 : out;
         }
         for (int i = 0; i < 4; ++i) { enter[i] = in[i]; leave[i] = out[i]; }
+#else
+        for (int i = 0; i < 4; ++i) { enter[i] = 0.0f; leave[i] = far_key; }
+        for (int axis = 0; axis < 3; ++axis) {
+            const bool positive = inv[axis] >= 0.0f;
+            for (int i = 0; i < 4; ++i) {
+                const float t_lo = start[axis] + static_cast<float>(q[8 * axis + i]) * stride[axis];
+                const float t_hi = start[axis] + static_cast<float>(q[8 * axis + 4 + i]) * stride[axis];
+                const float t0 = positive ? t_lo : t_hi;
+                const float t1 = positive ? t_hi : t_lo;
+                enter[i] = t0 > enter[i] ? t0 : enter[i];
+                leave[i] = t1 < leave[i] ? t1 : leave[i];
+            }
+        }
 #endif
         // The boxes met, keyed so that the one to enter first has the smallest key
         // (its entry; with last, minus its exit), sorted largest key first.
         int met = 0;
-        int met_node[4];
+        int met_slot[4];
         float met_key[4];
         for (int i = 0; i < 4; ++i) {
             const bool ok = enter[i] <= leave[i] && (last ? leave[i] >= limit : enter[i] <= limit);
             if (!ok) continue;
             const float key = last ? -leave[i] : enter[i];
             int j = met;
-            while (j > 0 && met_key[j - 1] < key) { met_key[j] = met_key[j - 1]; met_node[j] = met_node[j - 1]; --j; }
+            while (j > 0 && met_key[j - 1] < key) { met_key[j] = met_key[j - 1]; met_slot[j] = met_slot[j - 1]; --j; }
             met_key[j] = key;
-            met_node[j] = child + i;
+            met_slot[j] = i;
             ++met;
         }
+#if !defined(__CUDA_ARCH__)
+        // The leaves met: ask for their entries now.
+        if (child_level == depth) {
+            for (int j = 0; j < met; ++j) {
+                const long long leaf = child + met_slot[j] - first_leaf;
+                __builtin_prefetch(items + ((leaf * faces) >> depth));
+            }
+        }
+#endif
         if (met > 0) {
-            for (int i = 0; i < met - 1; ++i) { stack_node[count] = met_node[i]; stack_key[count] = met_key[i]; ++count; }
-            node = met_node[met - 1];
+            for (int j = 0; j < met - 1; ++j) {
+                const int i = met_slot[j];
+                stack_node[count] = child + i;
+                stack_key[count] = met_key[j];
+                ++count;
+            }
+            node = child + met_slot[met - 1];
             level = child_level;
             descended = true;
         }
@@ -179,20 +230,24 @@ while (true) {
             if (last ? -key >= limit : key <= limit) { node = stack_node[count]; found = true; break; }
         }
         if (!found) break;
-        level = 0;
-        for (int k = node + 1; k > 1; k >>= 1) ++level;
+#if defined(__CUDA_ARCH__)
+        level = 31 - __clz(node + 1);
+#else
+        level = 31 - __builtin_clz(static_cast<unsigned>(node + 1));
+#endif
     }
 }
-return best;
+return best_slot;
 """
 
 
 @wp.func_native(DESCENT)
-def wide_cast(quads: wp.array(dtype=wp.vec4f), leaf_start: wp.array(dtype=wp.int32), entries: wp.array(dtype=wp.vec4i),
-              vertices: wp.array(dtype=wp.vec3d), center: wp.vec3d, depth: int, origin: wp.vec3d, direction: wp.vec3d,
-              offset: wp.float64, tolerance: wp.float64, last: int) -> int:
-    """The triangle of the half-line ``origin + s direction`` (s >= ``offset``, unit
-    ``direction``, float64) nearest along it (with ``last``, farthest), -1 for a miss:
+def wide_cast(quads: wp.array(dtype=Quad), entries: wp.array(dtype=wp.vec4i), vertices: wp.array(dtype=wp.vec3d),
+              center: wp.vec3d, depth: int, origin: wp.vec3d, direction: wp.vec3d, offset: wp.float64,
+              tolerance: wp.float64, last: int) -> int:
+    """The slot in ``entries`` of the triangle of the half-line ``origin + s direction``
+    (s >= ``offset``, unit ``direction``, float64) nearest along it (with ``last``,
+    farthest), -1 for a miss:
     crossed where it meets the plane with every weight at least ``-tolerance``, ties to
     the lower triangle index. Boxes are entered nearest first (with ``last``, farthest
     exit first); one whose entry lies past the best crossing (with ``last``, whose exit
@@ -203,7 +258,6 @@ def wide_cast(quads: wp.array(dtype=wp.vec4f), leaf_start: wp.array(dtype=wp.int
 @wp.kernel
 def sample_wide(
     tree: WideTree,
-    indices: wp.array(dtype=wp.int32),
     points: wp.array(dtype=wp.vec3d),
     frames: wp.array(dtype=wp.mat33d),
     angle_cos_sin: wp.array(dtype=wp.vec2d),
@@ -224,19 +278,24 @@ def sample_wide(
 ):
     """Grid half-line ``first + tid`` down the tree: its nearest crossing past ``offset``
     (with ``last`` = 1 its farthest), written as :func:`kernels.raycast.sample_half_lines`
-    writes it; ``out_face = -1`` for a miss. ``indices`` is the mesh's flat (3 F,) index
-    buffer, into the tree's vertices (the mesh's own)."""
+    writes it; ``out_face = -1`` for a miss."""
     vertex = first + wp.tid()
     section = half_line_section(vertex, sections, angles, cap_rings)
     origin = points[section]
     direction = half_line_direction(vertex, frames, angle_cos_sin, level_cos_sin, sections, angles, cap_rings)
-    face = wide_cast(tree.quads, tree.leaf_start, tree.entries, tree.vertices, tree.center, tree.depth, origin,
-                     direction, offset, tolerance, last)
+    slot = wide_cast(tree.quads, tree.entries, tree.vertices, tree.center, tree.depth, origin, direction, offset,
+                     tolerance, last)
+    face = int(-1)
     a = wp.vec3d()
     b = wp.vec3d()
     c = wp.vec3d()
-    if face >= 0:
-        a, b, c = triangle_corners(tree.vertices, indices, face)
+    if slot >= 0:
+        # the corners the descent has just read, still in cache
+        entry = tree.entries[slot]
+        face = entry[0]
+        a = tree.vertices[entry[1]]
+        b = tree.vertices[entry[2]]
+        c = tree.vertices[entry[3]]
     write_hit(vertex, face, a, b, c, origin, direction, frames[section], out_face, out_distance, out_barycentric,
               out_position, out_local, out_facing)
 
@@ -322,29 +381,62 @@ def gather_centres(low: wp.array(dtype=wp.vec3d), high: wp.array(dtype=wp.vec3d)
 
 
 @wp.func
-def outward(value: wp.float64, pad: wp.float64):
-    return wp.float32(value + pad)
+def side_steps(value: wp.float64, base: wp.float64, step: wp.float64, up: int):
+    """``value`` in steps of ``step`` from ``base``, rounded down (``up``: up), kept in 0 .. 255."""
+    steps = wp.floor((value - base) / step)
+    if up:
+        steps = wp.ceil((value - base) / step)
+    return int(wp.clamp(steps, wp.float64(0.0), wp.float64(STEPS)))
 
 
 @wp.kernel
 def pack_quads(low: wp.array(dtype=wp.vec3d), high: wp.array(dtype=wp.vec3d), center: wp.vec3d, pad: wp.float64,
-               depth: int, level: int, first: int, out_quads: wp.array(dtype=wp.vec4f)):
-    """The quad of node ``2^level - 1 + first + tid`` (``level`` even, below ``depth``):
-    its grandchildren's boxes (children's, and two empty boxes, when ``level + 1 = depth``),
-    relative to ``center`` and widened by ``pad`` on every side, in float32."""
+               depth: int, level: int, first: int, out_quads: wp.array(dtype=Quad)):
+    """The quad of node ``k = 2^level - 1 + first + tid`` (``level`` even, below ``depth``):
+    the frame of its box and its grandchildren's boxes (children's, and two empty boxes,
+    when ``level + 1 = depth``) in the frame's steps, all relative to ``center``, widened
+    by ``pad`` on every side and rounded outward."""
     node = (1 << level) - 1 + first + wp.tid()
     child = 4 * node + 3
     children = 4
     if level + 1 == depth:
         child = 2 * node + 1
         children = 2
-    q = 6 * quad_index(node, level)
-    for axis in range(3):
-        lo = wp.vec4f(FAR, FAR, FAR, FAR)
-        hi = wp.vec4f(-FAR, -FAR, -FAR, -FAR)
-        for i in range(children):
-            lo[i] = outward(low[child + i][axis] - center[axis], -pad)
-            hi[i] = outward(high[child + i][axis] - center[axis], pad)
-        out_quads[q + axis] = lo
-        out_quads[q + 3 + axis] = hi
+    quad = Quad()
+    # float32 rounding of the frame moves it by far less than the widening
+    quad.base = wp.vec3f(low[node] - center - wp.vec3d(pad, pad, pad))
+    extent = high[node] - low[node] + wp.vec3d(pad, pad, pad) * wp.float64(2.0)
+    tiny = wp.float64(1.0e-30)  # a point-like mesh (no pad): no division by zero below
+    quad.step = wp.vec3f(wp.max(extent / wp.float64(STEPS), wp.vec3d(tiny, tiny, tiny)))
+    base = wp.vec3d(quad.base)
+    step = wp.vec3d(quad.step)
+    for i in range(4):
+        for axis in range(3):
+            lo_steps = int(STEPS)
+            hi_steps = int(0)
+            if i < children:
+                lo_steps = side_steps(low[child + i][axis] - center[axis] - pad, base[axis], step[axis], 0)
+                hi_steps = side_steps(high[child + i][axis] - center[axis] + pad, base[axis], step[axis], 1)
+            quad.sides[8 * axis + i] = wp.uint8(lo_steps)
+            quad.sides[8 * axis + 4 + i] = wp.uint8(hi_steps)
+    out_quads[quad_index(node, level)] = quad
+
+
+
+@wp.kernel
+def first_use(order: wp.array(dtype=wp.int32), indices: wp.array(dtype=wp.int32),
+              out_keys: wp.array(dtype=wp.int32)):
+    """Slot ``tid`` of the leaves (triangle ``order[tid]``): each corner's key lowered to
+    its place ``3 tid + k`` among the leaves' corners, so that a vertex keeps its first."""
+    slot = wp.tid()
+    face = order[slot]
+    for k in range(3):
+        wp.atomic_min(out_keys, indices[3 * face + k], 3 * slot + k)
+
+
+@wp.kernel
+def identity(first: int, out_values: wp.array(dtype=wp.int32)):
+    """``out_values[i] = i`` for ``i = first + tid``."""
+    i = first + wp.tid()
+    out_values[i] = i
 

@@ -171,7 +171,7 @@ class SurfaceBVH:
         dev = self.device
         if method == "wide":
             tree = self.wide_tree()
-            kernel, inputs = sample_wide, [tree, self.indices, *axis[1:], *lattice[:3], float(self.offset),
+            kernel, inputs = sample_wide, [tree, *axis[1:], *lattice[:3], float(self.offset),
                                            cells.CROSSING_TOLERANCE, int(bool(last))]
         else:
             kernel, inputs = raycast.sample_half_lines, [self.mesh.id, *axis, self.vertices_f64, self.indices,

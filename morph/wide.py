@@ -48,16 +48,31 @@ def tree_depth(face_count):
     return max(int(face_count).bit_length() - 1, 0)
 
 
+def leaf_slots(face_count, depth):
+    """``(2^depth + 1,)`` int64: leaf l holds entries ``[slots[l], slots[l + 1])``, the
+    triangles split evenly, ``(l F) >> depth`` (the descent computes the same)."""
+    return (np.arange(2**depth + 1, dtype=np.int64) * face_count) >> depth
+
+
 def quad_count(depth):
     """Quads of a tree of ``depth`` levels: one per node at each even level above the leaves."""
     return sum(2**level for level in range(0, depth, 2))
+
+
+def quad_boxes(tree):
+    """The boxes of every quad as the descent reads them: ``(Q, 2, 3, 4)`` float32, per quad
+    the low then high corners (x, y, z) of its four boxes, relative to the tree's centre
+    (an empty box's low corner lies above its high one)."""
+    quads = tree.quads.numpy()
+    sides = quads["sides"][:, :24].reshape(-1, 3, 2, 4).transpose(0, 2, 1, 3).astype(np.float32)
+    return quads["base"][:, None, :, None] + sides * quads["step"][:, None, :, None]
 
 
 def build_tree(vertices, indices, box, device):
     """The :class:`kernels.wide.WideTree` of a mesh.
 
     ``vertices`` is the mesh's (N,) vec3d and ``indices`` its flat (3 F,) int32 Warp array
-    on ``device`` (the tree refers to both); ``box`` the vertices' bounding box
+    on ``device`` (the tree keeps a copy of the vertices); ``box`` the vertices' bounding box
     ``(lo (3,), hi (3,))``. Raises InputError for a mesh too large for the tree (:func:`fits`).
     """
     face_count = len(indices) // 3
@@ -85,25 +100,39 @@ def build_tree(vertices, indices, box, device):
     tree.center = wp.vec3d(*center)
     tree.depth = depth
     leaves, nodes = 2**depth, 2 ** (depth + 1) - 1
-    leaf_start = (np.arange(leaves + 1, dtype=np.int64) * face_count) >> depth
-    tree.leaf_start = wp.array(leaf_start.astype(np.int32), dtype=wp.int32, device=device)
+    leaf_start = wp.array(leaf_slots(face_count, depth).astype(np.int32), dtype=wp.int32, device=device)
     node_low = wp.empty(nodes, dtype=wp.vec3d, device=device)
     node_high = wp.empty(nodes, dtype=wp.vec3d, device=device)
     tree.entries = wp.empty(face_count, dtype=wp.vec4i, device=device)
-    # The entries' corners index the mesh's own vertices: a copy in Morton order (as the
-    # fans keep) took 1.1 to 1.2 times as long on the 1.3M-face benchmark mesh.
-    tree.vertices = vertices
-    same = wp.array(np.arange(len(vertices), dtype=np.int32), dtype=wp.int32, device=device)
-    launch_items(fan_kernels.leaf_boxes, leaves, [order, low, high, indices, same, tree.leaf_start, leaves - 1],
+    tree.vertices, renumber = _leaf_ordered_vertices(vertices, indices, order, device)
+    launch_items(fan_kernels.leaf_boxes, leaves, [order, low, high, indices, renumber, leaf_start, leaves - 1],
                  [node_low, node_high, tree.entries], device)
     for level in range(depth - 1, -1, -1):
         launch_items(fan_kernels.parent_boxes, 2**level, [node_low, node_high], [], device, base=2**level - 1)
-    tree.quads = wp.empty(max(6 * quad_count(depth), 1), dtype=wp.vec4f, device=device)
+    tree.quads = wp.zeros(max(quad_count(depth), 1), dtype=wide.Quad, device=device)
     pad = BOX_PAD * float(np.linalg.norm(hi - lo))
     for level in range(0, depth, 2):
         launch_items(wide.pack_quads, 2**level, [node_low, node_high, tree.center, pad, depth, level],
-                [tree.quads], device)
+                     [tree.quads], device)
     return tree
+
+
+def _leaf_ordered_vertices(vertices, indices, order, device):
+    """A copy of the mesh's vertices in the order the leaves first use them, and each old
+    index's new one: ``(vertices (N,) vec3d, renumber (N,) int32)``. A leaf's corners then
+    lie side by side, mostly in one or two cache lines: on the 1.3M-face benchmark mesh
+    the descents took 0.9 of the time they took on the mesh's own vertices."""
+    face_count, vertex_count = len(order), len(vertices)
+    keys = wp.full(2 * vertex_count, 2**31 - 1, dtype=wp.int32, device=device)  # unused vertices: last
+    # One launch, not split over CPU threads: the minima are taken by atomics.
+    wp.launch(wide.first_use, dim=face_count, inputs=[order, indices], outputs=[keys], device=device)
+    vertex_order = wp.empty(2 * vertex_count, dtype=wp.int32, device=device)
+    launch_items(wide.identity, vertex_count, [], [vertex_order], device)
+    wp.utils.radix_sort_pairs(keys, vertex_order, vertex_count)
+    copy = wp.empty(vertex_count, dtype=wp.vec3d, device=device)
+    renumber = wp.empty(vertex_count, dtype=wp.int32, device=device)
+    launch_items(fan_kernels.reorder_vertices, vertex_count, [vertices, vertex_order], [copy, renumber], device)
+    return copy, renumber
 
 
 def _split_level(centres, order, face_count, level, device):

@@ -12,11 +12,6 @@ from conftest import assert_same_sampling, bumpy, flat_capped
 from test_fans import BENT, SCENES, scene
 
 
-def quads_of(tree):
-    """``(Q, 2, 3, 4)``: per quad the low and high corners of its four boxes."""
-    return tree.quads.numpy().reshape(-1, 2, 3, 4)
-
-
 def box_of(tree, node, level):
     """Low and high corners ``(3,), (3,)`` of the box of ``node`` at ``level``, as the quad
     above it holds it; None at a level whose boxes the descent skips (odd, above the leaves)."""
@@ -27,8 +22,16 @@ def box_of(tree, node, level):
     else:
         return None
     first = 2**parent_level - 1
-    q = quads_of(tree)[first // 3 + parent - first]
+    q = wide.quad_boxes(tree)[first // 3 + parent - first]
     return q[0, :, slot], q[1, :, slot]
+
+
+def step_of(tree, node, level):
+    """The step ``(3,)`` the sides of ``node``'s box count in: its parent quad's."""
+    parent_level = level - 2 if level % 2 == 0 else level - 1
+    parent = (node - 3) // 4 if level % 2 == 0 else (node - 1) // 2
+    first = 2**parent_level - 1
+    return tree.quads.numpy()["step"][first // 3 + parent - first]
 
 
 @pytest.mark.parametrize("faces", [1, 2, 3, 7, 8, 9, 1280])
@@ -39,16 +42,21 @@ def test_the_tree_holds_every_triangle_once_inside_every_box_above_it(faces):
     tree = bvh.wide_tree()
     depth = wide.tree_depth(faces)
     assert tree.depth == depth and 2**depth <= faces < 2 ** (depth + 1)
-    start = tree.leaf_start.numpy()
+    start = wide.leaf_slots(faces, depth)
     sizes = np.diff(start)
     assert start[0] == 0 and start[-1] == faces and sizes.min() >= 1 and sizes.max() <= 2
     entries = tree.entries.numpy()
     assert sorted(entries[:, 0].tolist()) == list(range(faces))
-    np.testing.assert_array_equal(entries[:, 1:], mesh.faces[entries[:, 0]])
-    assert len(tree.quads) == max(6 * wide.quad_count(depth), 1)
-    # Each triangle lies in the (float32, widened) box of every node above its leaf, as the
-    # quads hold them, and no further than the widening outside it.
-    corners = mesh.vertices[mesh.faces[entries[:, 0]]] - bvh.center
+    # The corners index the tree's copy of the vertices, numbered as the leaves first use them.
+    vertices = tree.vertices.numpy()
+    np.testing.assert_array_equal(vertices[entries[:, 1:]], mesh.vertices[mesh.faces[entries[:, 0]]])
+    used = entries[:, 1:].ravel()
+    first_use = used[np.sort(np.unique(used, return_index=True)[1])]
+    np.testing.assert_array_equal(first_use, np.arange(len(first_use)))
+    assert len(tree.quads) == max(wide.quad_count(depth), 1)
+    # Each triangle lies in the (float32, widened, rounded to steps) box of every node above
+    # its leaf, as the quads hold them, and no further than the widening and a step outside it.
+    corners = vertices[entries[:, 1:]] - bvh.center
     pad = wide.BOX_PAD * bvh.diagonal
     for leaf, (a, b) in enumerate(zip(start[:-1], start[1:])):
         node, level = 2**depth - 1 + leaf, depth
@@ -59,11 +67,12 @@ def test_the_tree_holds_every_triangle_once_inside_every_box_above_it(faces):
                 lo, hi = box
                 assert np.all(lo <= lo_t) and np.all(hi >= hi_t)
                 if level == depth:
-                    assert np.all(lo >= lo_t - 2 * pad) and np.all(hi <= hi_t + 2 * pad)
+                    slack = 2 * pad + step_of(tree, node, level)
+                    assert np.all(lo >= lo_t - slack) and np.all(hi <= hi_t + slack)
             node, level = (node - 1) // 2, level - 1
     # A tree of two levels or less has empty boxes beside its leaves: they hold nothing.
     if depth % 2 == 1:
-        last = quads_of(tree)[-(2 ** (depth - 1)):]
+        last = wide.quad_boxes(tree)[-(2 ** (depth - 1)):]
         assert np.all(last[:, 0, :, 2:] > last[:, 1, :, 2:])
 
 
@@ -86,7 +95,7 @@ def test_every_node_splits_its_triangles_at_a_median():
 def test_the_tree_is_the_same_on_every_build():
     mesh = bumpy(3)
     first, second = (SurfaceBVH(mesh.vertices, mesh.faces, "cpu").wide_tree() for _ in range(2))
-    for name in ("quads", "leaf_start", "entries"):
+    for name in ("quads", "entries", "vertices"):
         assert getattr(first, name).numpy().tobytes() == getattr(second, name).numpy().tobytes()
 
 
