@@ -33,7 +33,7 @@ class SurfaceBVH:
     65 per half-line of the largest grid sampled (on two threads), and, once sampled by
     fans (:mod:`morph.fans`), their tree (about 44 bytes per triangle and 24 per vertex)
     and 40 bytes per half-line, and once sampled down the wide tree (:mod:`morph.wide`),
-    that tree (34 to 52 bytes per triangle); all freed with the BVH. Warp's BVH itself is
+    that tree (27 to 59 bytes per triangle and 24 per vertex); all freed with the BVH. Warp's BVH itself is
     built on first use (:attr:`mesh`).
 
     Parameters

@@ -4,9 +4,9 @@ Around a straight axis the cylinder half-lines of one section form a flat fan fr
 point, the fans of all sections are parallel, and each cap's half-lines fan out from one
 extremity. Listing every triangle in the cells whose half-lines it can meet costs one
 pass over the triangles; each half-line then tests a handful of triangles instead of
-descending a BVH. On the CPU this beats the BVH once there is more than about one
-half-line per dozen triangles (:func:`worth_binning`). The hits are found exactly, in
-float64.
+descending a tree. On the CPU this beats the half-lines' own descents (:mod:`morph.wide`)
+once there is more than about one half-line per four triangles (:func:`worth_binning`).
+The hits are found exactly, in float64.
 """
 
 import threading
@@ -32,13 +32,14 @@ AXIS_MARGIN = 1e-9
 #: A crossing counts where all barycentric weights are at least ``-CROSSING_TOLERANCE``,
 #: so that a half-line through a shared edge meets one of its two triangles.
 CROSSING_TOLERANCE = 1e-10
-#: Faces per half-line above which the BVH is used, counting :data:`FIXED_FACES` more
-#: faces for the cells' fixed cost (four passes, each a wake of the CPU threads): listing
-#: every triangle then costs more than the half-lines' descents. Measured on this
-#: project's benchmark meshes, 1k to 1.3M faces, 64 x 128 to 512 x 1024: at 6.7 faces per
-#: half-line the cells won 1.2 to 1.4 times with 49k half-lines or more and lost 0.9
-#: times with 12k; at 27 they lost 0.77 to 0.91 times.
-MAX_FACES_PER_HALF_LINE = 12.0
+#: Faces per half-line above which the half-lines descend the wide tree (the BVH on a
+#: GPU), counting :data:`FIXED_FACES` more faces for the cells' fixed cost (four passes,
+#: each a wake of the CPU threads): listing every triangle then costs more than the
+#: descents. Measured on this project's benchmark meshes, 20k to 1.3M faces, 64 x 128 to
+#: 512 x 1024 (2-core Xeon VM): at 6.7 faces per half-line the wide tree took 0.81 to 0.90
+#: of the cells' time, at 1.7 the cells took 0.72 to 0.88 of the tree's, but for 12k
+#: half-lines over 20k faces (0.94 of the cells' time by the tree).
+MAX_FACES_PER_HALF_LINE = 4.0
 FIXED_FACES = 80_000
 #: Listings per cell, on average, above which the cells are given up for the BVH after
 #: counting them: long slivers (a flat cap triangulated rim to rim) or triangles near the
@@ -131,9 +132,9 @@ def cap_reach(angles, levels, turn_margin):
 
 
 def worth_binning(face_count, grid, device):
-    """Whether cells beat the BVH for this many faces on this grid: on the CPU, with at
-    most :data:`MAX_FACES_PER_HALF_LINE` faces per half-line, :data:`FIXED_FACES` counted
-    on top."""
+    """Whether cells beat the half-lines' own descents for this many faces on this grid: on
+    the CPU, with at most :data:`MAX_FACES_PER_HALF_LINE` faces per half-line,
+    :data:`FIXED_FACES` counted on top."""
     return not device.is_cuda and face_count + FIXED_FACES <= MAX_FACES_PER_HALF_LINE * grid.vertex_count
 
 

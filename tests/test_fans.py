@@ -136,7 +136,8 @@ def test_fans_are_chosen_on_the_cpu_where_they_beat_a_descent_per_half_line():
 
 @pytest.mark.parametrize("faces, axis, grid, expected", [
     (1_280, STRAIGHT, Grid(32, 64, 8), "fans"),  # small meshes: fans beat the cells too
-    (20_480, STRAIGHT, Grid(64, 128, 16), "cells"),
+    (20_480, STRAIGHT, Grid(128, 256, 32), "cells"),
+    (20_480, STRAIGHT, Grid(64, 128, 16), "wide"),  # few half-lines: the cells' passes cost more
     (20_480, BENT, Grid(16, 32, 4), "wide"),  # 20480 faces on 770 half-lines
     (20_480, BENT, Grid(64, 128, 16), "wide"),  # on 12290: 1.7 faces per half-line
     (5_120, BENT, Grid(64, 128, 16), "fans"),
