@@ -4,15 +4,16 @@ Where a grid has few half-lines for its mesh (a coarse grid over a fine mesh), n
 cells nor the fans pay: both read far more triangles than those few half-lines meet. Each
 half-line then descends a tree on its own, as it does Warp's BVH, but a tree made for one
 CPU thread: a complete binary tree split at the median of the longest side at every
-node, read two levels at a time, the four boxes of a quad side by side in float32, and
-the few triangles of each leaf tested exactly in float64, as the cells and the fans test
-theirs, so that all three find the same triangles. On the benchmark meshes, one thread
-per half-line, a sampling down it took 0.67 to 0.88 of the time of one by Warp's BVH on
-the CPU.
+node, read two levels at a time, the four boxes of a quad side by side in one cache line
+(a byte a side, in steps across the box of the quad's node), and the few triangles of
+each leaf tested exactly in float64, as the cells and the fans test theirs, so that all
+three find the same triangles, on a copy of the vertices in the order the leaves use
+them. On the benchmark meshes, one thread per half-line, a sampling down it took
+0.56 to 0.94 of the time of one by Warp's BVH on the CPU.
 
 The tree is built once per mesh, in Warp kernels, on first use: a Morton sort, then one
-median selection per node, level by level. It keeps 34 to 52 bytes per triangle (45 on
-the benchmark meshes).
+median selection per node, level by level. It keeps 27 to 59 bytes per triangle and 24
+per vertex (45 per triangle in all on the benchmark meshes).
 """
 
 import numpy as np
