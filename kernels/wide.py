@@ -17,7 +17,6 @@ from .raycast import half_line_direction, half_line_section, write_hit
 
 wp.set_module_options({"enable_backward": False})
 
-FAR = wp.constant(wp.float32(3.0e38))
 #: Steps across a node's box that its quad's sides count in (a byte's largest value):
 #: read in bytes, a quad fits one cache line, where four float32 boxes took 96 bytes,
 #: and on the 1.3M-face benchmark mesh the descents took 0.9 of the time.
@@ -47,9 +46,9 @@ class WideTree:
     (:class:`Quad`): the boxes of its four grandchildren 4k + 3 .. 4k + 6 (of its two
     children 2k + 1, 2k + 2 and two empty boxes, low 255 and high 0, when L + 1 = depth).
     Leaf l (node ``2^depth - 1 + l``) holds ``entries[(l F) >> depth : ((l + 1) F) >> depth]``
-    of the F entries: (face, three corner indices into
-    ``vertices``, a float64 copy of the mesh's vertices in the order the leaves first use
-    them, so that a leaf's corners mostly share a cache line or two)."""
+    of the F entries: (face, three corner indices into ``vertices``, a float64 copy of the
+    mesh's vertices in the order the leaves first use them, so that a leaf's corners
+    mostly share a cache line or two)."""
 
     quads: wp.array(dtype=Quad)
     entries: wp.array(dtype=wp.vec4i)
@@ -422,7 +421,6 @@ def pack_quads(low: wp.array(dtype=wp.vec3d), high: wp.array(dtype=wp.vec3d), ce
     out_quads[quad_index(node, level)] = quad
 
 
-
 @wp.kernel
 def first_use(order: wp.array(dtype=wp.int32), indices: wp.array(dtype=wp.int32),
               out_keys: wp.array(dtype=wp.int32)):
@@ -432,11 +430,4 @@ def first_use(order: wp.array(dtype=wp.int32), indices: wp.array(dtype=wp.int32)
     face = order[slot]
     for k in range(3):
         wp.atomic_min(out_keys, indices[3 * face + k], 3 * slot + k)
-
-
-@wp.kernel
-def identity(first: int, out_values: wp.array(dtype=wp.int32)):
-    """``out_values[i] = i`` for ``i = first + tid``."""
-    i = first + wp.tid()
-    out_values[i] = i
 

@@ -127,8 +127,7 @@ def _leaf_ordered_vertices(vertices, indices, order, device):
     keys = wp.full(2 * vertex_count, 2**31 - 1, dtype=wp.int32, device=device)  # unused vertices: last
     # One launch, not split over CPU threads: the minima are taken by atomics.
     wp.launch(wide.first_use, dim=face_count, inputs=[order, indices], outputs=[keys], device=device)
-    vertex_order = wp.empty(2 * vertex_count, dtype=wp.int32, device=device)
-    launch_items(wide.identity, vertex_count, [], [vertex_order], device)
+    vertex_order = wp.array(np.arange(2 * vertex_count, dtype=np.int32), device=device)  # sorted: the first half
     wp.utils.radix_sort_pairs(keys, vertex_order, vertex_count)
     copy = wp.empty(vertex_count, dtype=wp.vec3d, device=device)
     renumber = wp.empty(vertex_count, dtype=wp.int32, device=device)
