@@ -23,7 +23,10 @@ grid:
 Each side is timed in its own run of repeats, not in turn with the other: an embree call
 leaves the allocator and caches in a state that slows the Warp call after it (measured:
 up to 1.8x on the 1280-face mesh at 256 x 512), which would charge one library for the
-other. The two Warp samplings (``path`` and the BVH path) are timed in turn, after two
+other. Every call is repeated ``--repeat`` times and more, on both sides alike, until its
+runs add up to ``MIN_TIME`` seconds (at most ``common.MAX_RUNS``), and the best kept: a
+best of five runs of a few milliseconds moved single ratios by up to 40% between runs of
+the benchmark on this shared machine. The two Warp samplings (``path`` and the BVH path) are timed in turn, after two
 warm-up calls each: timed one after the other, the first came out up to 30% slower on
 the same path. Both BVH builds are timed separately (``SurfaceBVH(vertices, faces)`` and its
 Warp BVH, ``SurfaceBVH.mesh``, against creating the intersector and committing its scene
@@ -74,6 +77,10 @@ COLUMNS = [
 ]
 
 
+#: Seconds of timed runs each measured call is repeated for, at least (``common.measure``).
+MIN_TIME = 0.2
+
+
 def grid_for(sections, angles):
     return morph.Grid(sections, angles, angles // 8)
 
@@ -117,8 +124,8 @@ def compare(sampling, locations, index_ray, index_tri):
 AXES = {"straight": common.straight_axis, "bent": common.bent_axis}
 
 
-def run_mesh(subdivisions, grids, repeat, device, axis_name="straight"):
-    """Records for one test mesh over every grid."""
+def run_mesh(subdivisions, grids, repeat, device, axis_name="straight", min_time=MIN_TIME):
+    """Records for one test mesh over every grid, each call timed for ``min_time`` seconds at least."""
     mesh = common.deformed_icosphere(subdivisions)
     axis = AXES[axis_name]()
     warp_bvh = common.measure(lambda: with_warp_bvh(SurfaceBVH(mesh.vertices, mesh.faces, device)), repeat,
@@ -136,13 +143,13 @@ def run_mesh(subdivisions, grids, repeat, device, axis_name="straight"):
         warp, bvh_path = common.measure_interleaved(
             [lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh),
              lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh, method="bvh")],
-            repeat, warmup=2, device=device,
+            repeat, warmup=2, device=device, min_time=min_time,
         )
         sampling = warp["result"]
-        embree = common.measure(lambda: embree_first_hits(intersector, axis, grid), repeat)
+        embree = common.measure(lambda: embree_first_hits(intersector, axis, grid), repeat, min_time=min_time)
         origins, directions = half_lines(sampling.axis_points, sampling.axis_frames, grid)
-        cast = common.measure(lambda: bvh.cast(origins, directions), repeat, device=device)
-        first = common.measure(lambda: intersector.intersects_first(origins, directions), repeat)
+        cast = common.measure(lambda: bvh.cast(origins, directions), repeat, device=device, min_time=min_time)
+        first = common.measure(lambda: intersector.intersects_first(origins, directions), repeat, min_time=min_time)
         count = grid.vertex_count
         record = {
             "faces": int(len(mesh.faces)),
@@ -204,7 +211,7 @@ def main(argv=None):
     print(f"axis: {args.axis}")
     records = []
     for s in subdivisions:
-        records.extend(run_mesh(s, grids, args.repeat, device, args.axis))
+        records.extend(run_mesh(s, grids, args.repeat, device, args.axis, 0.0 if args.quick else MIN_TIME))
     return common.finish(info, records, COLUMNS, args.json)
 
 

@@ -66,13 +66,25 @@ def machine_line(info):
     )
 
 
-def measure(fn, repeat=3, warmup=1, device=None):
+#: Timed runs at most, however short the call (:func:`measure`'s ``min_time``).
+MAX_RUNS = 100
+
+
+def _more_runs(runs, repeat, min_time):
+    """Whether to time another run: fewer than ``repeat`` so far, or fewer than
+    :data:`MAX_RUNS` that add up to less than ``min_time`` seconds."""
+    return len(runs) < max(1, repeat) or (len(runs) < MAX_RUNS and sum(runs) < min_time)
+
+
+def measure(fn, repeat=3, warmup=1, device=None, min_time=0.0):
     """Time ``fn()`` with ``time.perf_counter``.
 
     ``warmup`` calls run first and are not timed, so Warp's kernel compilation and
     trimesh's cached properties are out of the numbers. When ``device`` is given, the
     device is synchronised before the clock starts and before it stops, so queued
-    launches are counted where they run.
+    launches are counted where they run. It runs ``repeat`` times, and more while the runs
+    add up to less than ``min_time`` seconds (at most :data:`MAX_RUNS`): on a shared
+    machine the best of a few millisecond-long runs often all fall in one slow spell.
 
     Returns
     -------
@@ -84,7 +96,7 @@ def measure(fn, repeat=3, warmup=1, device=None):
         result = None
         result = fn()
     runs = []
-    for _ in range(max(1, repeat)):
+    while _more_runs(runs, repeat, min_time):
         result = None  # free the last result first, so runs do not hold two outputs at once
         if device is not None:
             wp.synchronize_device(device)
@@ -96,9 +108,10 @@ def measure(fn, repeat=3, warmup=1, device=None):
     return {"best": min(runs), "median": statistics.median(runs), "runs": runs, "result": result}
 
 
-def measure_interleaved(fns, repeat=3, warmup=1, device=None):
+def measure_interleaved(fns, repeat=3, warmup=1, device=None, min_time=0.0):
     """:func:`measure` for several functions whose times are compared, called in turn
-    (a, b, a, b, ...) so that a slow spell of a shared machine falls on all of them.
+    (a, b, a, b, ...) so that a slow spell of a shared machine falls on all of them;
+    ``min_time`` counts the first function's runs.
 
     Returns one :func:`measure` dict per function, in order.
     """
@@ -108,7 +121,7 @@ def measure_interleaved(fns, repeat=3, warmup=1, device=None):
             results[k] = None
             results[k] = fn()
     runs = [[] for _ in fns]
-    for _ in range(max(1, repeat)):
+    while _more_runs(runs[0], repeat, min_time):
         for k, fn in enumerate(fns):
             results[k] = None
             if device is not None:

@@ -7,6 +7,7 @@ import os
 import pathlib
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -126,3 +127,26 @@ def test_suite_runner_quick(tmp_path):
     assert "## bench_interpolation.py" in report and "## bench_adjustment.py" in report and "| ---: |" in report
     results = json.loads((tmp_path / "results.json").read_text())
     assert set(results) == {"bench_interpolation.py", "bench_adjustment.py"}
+
+
+def load_common():
+    """``benchmarks/common.py`` as a module (the scripts import it from their own folder)."""
+    spec = importlib.util.spec_from_file_location("bench_common", BENCHMARKS / "common.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_measure_repeats_short_calls_until_their_runs_add_up_to_min_time():
+    common = load_common()
+    calls = []
+    assert len(common.measure(lambda: calls.append(1), repeat=3)["runs"]) == 3
+    # A call far shorter than min_time: repeated up to the cap, the warm-up call besides.
+    calls.clear()
+    runs = common.measure(lambda: calls.append(1), repeat=3, min_time=10.0)["runs"]
+    assert len(runs) == common.MAX_RUNS and len(calls) == common.MAX_RUNS + 1
+    # Calls of about 5 ms for 30 ms: a handful of runs, never fewer than asked for.
+    runs = common.measure(lambda: time.sleep(0.005), repeat=2, min_time=0.03)["runs"]
+    assert 2 <= len(runs) < 10 and sum(runs) >= 0.03
+    a, b = common.measure_interleaved([lambda: None, lambda: None], repeat=2, min_time=10.0)
+    assert len(a["runs"]) == len(b["runs"]) == common.MAX_RUNS
