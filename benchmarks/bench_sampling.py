@@ -21,23 +21,28 @@ grid:
   with the intersector's scene built beforehand.
 
 Each side is timed in its own run of repeats, not in turn with the other: an embree call
-leaves the allocator and caches in a state that slows the Warp call after it (measured:
-up to 1.8x on the 1280-face mesh at 256 x 512), which would charge one library for the
-other. Every call is repeated ``--repeat`` times and more, on both sides alike, until its
-runs add up to ``MIN_TIME`` seconds (at most ``common.MAX_RUNS``), and the best kept: a
-best of five runs of a few milliseconds moved single ratios by up to 40% between runs of
-the benchmark on this shared machine. The two Warp samplings (``path`` and the BVH path) are timed in turn, after two
-warm-up calls each: timed one after the other, the first came out up to 30% slower on
-the same path. Both BVH builds are timed separately (``SurfaceBVH(vertices, faces)`` and its
-Warp BVH, ``SurfaceBVH.mesh``, against creating the intersector and committing its scene
-with one ray), and the trees the fans and the descents walk (``SurfaceBVH.fan_tree`` and
-``SurfaceBVH.wide_tree``, each built on first use) beside them. Two more columns time the bare
-traversal on the prebuilt half-lines, triangle indices only: ``warp cast``
+leaves the allocator and caches in a state that slows the Warp call after it (measured: up
+to 1.8x on the 1280-face mesh at 256 x 512), which would charge one library for the other.
+Each side's runs are instead split in ``ROUNDS`` blocks, the two sides' blocks in turn,
+each block repeating its call ``--repeat / ROUNDS`` times (rounded up) and more until its
+runs add up to ``MIN_TIME / ROUNDS`` seconds (at most ``common.MAX_RUNS``), after a
+warm-up call; the best of all a side's runs is kept. With one block a side, best of five,
+a slow spell of this shared machine that fell on one side made the ratio of the same code
+on 82k faces at 64 x 128 1.25x in one run of the benchmark and 1.84x in the next. The
+two Warp samplings (``path`` and the BVH path) are timed in turn, after two warm-up calls
+each: timed one after the other, the first came out up to 30% slower on the same path.
+
+Both BVH builds are timed separately (``SurfaceBVH(vertices, faces)`` and its Warp BVH,
+``SurfaceBVH.mesh``, against creating the intersector and committing its scene with one
+ray), and the trees the fans and the descents walk (``SurfaceBVH.fan_tree`` and
+``SurfaceBVH.wide_tree``, each built on first use) beside them. Two more columns time the
+bare traversal on the prebuilt half-lines, triangle indices only: ``warp cast``
 (``SurfaceBVH.cast``) and ``embree first`` (``intersects_first``); set against the full
 times they show how much of each side is host work. Hit counts and the largest distance
 between the two sides' hit points are printed as a sanity check; they are not timed.
 """
 
+import statistics
 import sys
 
 import numpy as np
@@ -79,6 +84,29 @@ COLUMNS = [
 
 #: Seconds of timed runs each measured call is repeated for, at least (``common.measure``).
 MIN_TIME = 0.2
+
+
+#: Blocks each side's runs are split in, the sides' blocks taken in turn (``merged_rounds``).
+ROUNDS = 3
+
+
+def merged_rounds(blocks, rounds=ROUNDS):
+    """Run each of ``blocks`` (callables returning lists of ``common.measure`` dicts)
+    ``rounds`` times, in turn, and merge each measurement's runs over the rounds: a slow
+    spell of the machine lasting seconds then falls on every side, not on one. Returns the
+    merged dicts, in order (``result`` from the last round)."""
+    merged = None
+    for _ in range(rounds):
+        measured = [m for block in blocks for m in block()]
+        if merged is None:
+            merged = [dict(m, runs=list(m["runs"])) for m in measured]
+            continue
+        for total, m in zip(merged, measured):
+            total["runs"] += m["runs"]
+            total["result"] = m["result"]
+    for total in merged:
+        total["best"], total["median"] = min(total["runs"]), statistics.median(total["runs"])
+    return merged
 
 
 def grid_for(sections, angles):
@@ -139,17 +167,25 @@ def run_mesh(subdivisions, grids, repeat, device, axis_name="straight", min_time
     records = []
     for sections, angles in grids:
         grid = grid_for(sections, angles)
-        # The two Warp samplings in turn, so that a slow spell of the machine falls on both.
-        warp, bvh_path = common.measure_interleaved(
-            [lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh),
-             lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh, method="bvh")],
-            repeat, warmup=2, device=device, min_time=min_time,
-        )
+        # The two Warp samplings in turn, so that a slow spell of the machine falls on both;
+        # each side's runs in ROUNDS blocks, the sides' blocks in turn.
+        repeat_block = -(-repeat // ROUNDS)
+        warp, bvh_path, embree = merged_rounds([
+            lambda: common.measure_interleaved(
+                [lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh),
+                 lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh, method="bvh")],
+                repeat_block, warmup=2, device=device, min_time=min_time / ROUNDS),
+            lambda: [common.measure(lambda: embree_first_hits(intersector, axis, grid), repeat_block,
+                                    min_time=min_time / ROUNDS)],
+        ])
         sampling = warp["result"]
-        embree = common.measure(lambda: embree_first_hits(intersector, axis, grid), repeat, min_time=min_time)
         origins, directions = half_lines(sampling.axis_points, sampling.axis_frames, grid)
-        cast = common.measure(lambda: bvh.cast(origins, directions), repeat, device=device, min_time=min_time)
-        first = common.measure(lambda: intersector.intersects_first(origins, directions), repeat, min_time=min_time)
+        cast, first = merged_rounds([
+            lambda: [common.measure(lambda: bvh.cast(origins, directions), repeat_block, device=device,
+                                    min_time=min_time / ROUNDS)],
+            lambda: [common.measure(lambda: intersector.intersects_first(origins, directions), repeat_block,
+                                    min_time=min_time / ROUNDS)],
+        ])
         count = grid.vertex_count
         record = {
             "faces": int(len(mesh.faces)),
