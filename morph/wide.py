@@ -22,7 +22,7 @@ import warp as wp
 from kernels import fans as fan_kernels
 from kernels import wide
 
-from .device import launch_items, launch_split
+from .device import launch_items, launch_split, zeros
 from .errors import InputError
 from .fans import MORTON_BITS
 
@@ -104,13 +104,13 @@ def build_tree(vertices, indices, box, device):
     leaf_start = wp.array(leaf_slots(face_count, depth).astype(np.int32), dtype=wp.int32, device=device)
     node_low = wp.empty(nodes, dtype=wp.vec3d, device=device)
     node_high = wp.empty(nodes, dtype=wp.vec3d, device=device)
-    tree.entries = wp.empty(face_count, dtype=wp.vec4i, device=device)
+    tree.entries = zeros(face_count, wp.vec4i, device)
     tree.vertices, renumber = _leaf_ordered_vertices(vertices, indices, order, device)
     launch_items(fan_kernels.leaf_boxes, leaves, [order, low, high, indices, renumber, leaf_start, leaves - 1],
                  [node_low, node_high, tree.entries], device)
     for level in range(depth - 1, -1, -1):
         launch_items(fan_kernels.parent_boxes, 2**level, [node_low, node_high], [], device, base=2**level - 1)
-    tree.quads = wp.zeros(max(quad_count(depth), 1), dtype=wide.Quad, device=device)
+    tree.quads = zeros(max(quad_count(depth), 1), wide.Quad, device)
     pad = BOX_PAD * float(np.linalg.norm(hi - lo))
     for level in range(0, depth, 2):
         launch_items(wide.pack_quads, 2**level, [node_low, node_high, tree.center, pad, depth, level],
@@ -129,7 +129,7 @@ def _leaf_ordered_vertices(vertices, indices, order, device):
     wp.launch(wide.first_use, dim=face_count, inputs=[order, indices], outputs=[keys], device=device)
     vertex_order = wp.array(np.arange(2 * vertex_count, dtype=np.int32), device=device)  # sorted: the first half
     wp.utils.radix_sort_pairs(keys, vertex_order, vertex_count)
-    copy = wp.empty(vertex_count, dtype=wp.vec3d, device=device)
+    copy = zeros(vertex_count, wp.vec3d, device)
     renumber = wp.empty(vertex_count, dtype=wp.int32, device=device)
     launch_items(fan_kernels.reorder_vertices, vertex_count, [vertices, vertex_order], [copy, renumber], device)
     return copy, renumber

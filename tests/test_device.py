@@ -50,3 +50,38 @@ def test_an_empty_launch_runs_nothing():
     calls = []
     morph.device.launch_split(None, 0, lambda a, b: calls.append((a, b)), morph.device.resolve("cpu"))
     assert calls == []
+
+
+def test_large_host_arrays_are_zeroed_in_2mb_aligned_pages_and_small_ones_plain():
+    import mmap
+
+    import warp as wp
+
+    from morph import device
+
+    cpu = device.resolve("cpu")
+    count = device.MIN_HUGE_BYTES // 24 + 1
+    large = device.zeros(count, wp.vec3d, cpu)
+    assert large.shape == (count,) and not large.numpy().any()
+    if hasattr(mmap, "MADV_HUGEPAGE"):
+        assert large.ptr % device.HUGE_PAGE == 0 and hasattr(large, "_pages")
+    values = np.arange(3 * count, dtype=np.float64).reshape(count, 3)
+    wp.copy(large, wp.array(values, dtype=wp.vec3d, device=cpu))  # kernels write into it
+    np.testing.assert_array_equal(large.numpy(), values)
+    small = device.zeros(100, wp.vec3d, cpu)
+    assert small.shape == (100,) and not hasattr(small, "_pages") and not small.numpy().any()
+
+
+def test_a_wide_tree_in_huge_pages_samples_the_same(monkeypatch):
+    from conftest import bumpy
+
+    from morph import device
+
+    mesh = bumpy(4)
+    axis = [[0, 0, -0.3], [0.05, 0, 0.3]]
+    grid = Grid(12, 40, 4)
+    plain = morph.sample(mesh, axis, grid, method="wide", device="cpu")
+    monkeypatch.setattr(device, "MIN_HUGE_BYTES", 1)  # every tree array in its own pages
+    paged = morph.sample(mesh, axis, grid, method="wide", device="cpu")
+    np.testing.assert_array_equal(paged.face_index, plain.face_index)
+    np.testing.assert_array_equal(paged.vertices, plain.vertices)
