@@ -13,7 +13,8 @@ them. On the benchmark meshes, one thread per half-line, a sampling down it took
 
 The tree is built once per mesh, in Warp kernels, on first use: a Morton sort, then one
 median selection per node, level by level. It keeps 27 to 59 bytes per triangle and 24
-per vertex (45 per triangle in all on the benchmark meshes).
+per vertex (45 per triangle in all on the benchmark meshes), on the CPU in 2 MB pages
+where the system offers them (:func:`morph.device.zeros`).
 """
 
 import numpy as np
