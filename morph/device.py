@@ -2,6 +2,7 @@
 
 import ctypes
 import functools
+import math
 import mmap
 import os
 import threading
@@ -152,7 +153,7 @@ def zeros(shape, dtype, device):
     took 0.86 to 0.91 of their time on one thread, and whole samplings of it at 64 x 128
     0.91 to 0.95 (2-core Xeon VM). Elsewhere, or where the system does not offer it, a
     plain ``wp.zeros``."""
-    count = int(functools.reduce(lambda a, b: a * b, shape if isinstance(shape, tuple) else (shape,), 1))
+    count = math.prod(shape) if isinstance(shape, tuple) else int(shape)
     nbytes = count * wp.types.type_size_in_bytes(dtype)
     if device.is_cuda or nbytes < MIN_HUGE_BYTES or not hasattr(mmap, "MADV_HUGEPAGE"):
         return wp.zeros(shape, dtype=dtype, device=device)
