@@ -9,6 +9,11 @@ nearest one met is entered next. The boxes are widened by far more than float32 
 so they only decide where to look; each triangle met is then tested exactly, in float64,
 as the cells and the fans test theirs (ties to the lower triangle index), on corners the
 tree keeps in the order its leaves use them.
+
+On the CPU the half-lines descend it four at a time (:func:`sample_wide_packets`): a packet
+of two neighbouring angles on two neighbouring rings, whose paths down the tree are mostly
+the same, tests each box for all four at once and enters it where any of them meets it.
+On a GPU each half-line descends alone, one thread each (:func:`sample_wide`).
 """
 
 import warp as wp
@@ -254,6 +259,282 @@ def wide_cast(quads: wp.array(dtype=Quad), entries: wp.array(dtype=wp.vec4i), ve
     ...
 
 
+# Four half-lines at once, on the CPU: each quad's boxes are tested for all four in one
+# pass, in 16 lanes (lane 4 b + r: box b, half-line r), and a box is entered with the mask
+# of the half-lines that meet it (entry at most their own best crossing so far). Stack
+# entries keep each half-line's key, so that a half-line whose best crossing has since
+# come nearer drops out of a box on the way back up. Each half-line ends with the crossing
+# it finds alone: the same triangles are tested exactly, only in another order. On a GPU
+# (never launched there: it keeps one thread per half-line) it runs the descent lane by lane.
+PACKET = r"""
+#if defined(__CUDA_ARCH__)
+wp::vec4i slots(-1, -1, -1, -1);
+const wp::vec3d lane_origin[4] = {o0, o1, o2, o3};
+const wp::vec3d lane_direction[4] = {d0, d1, d2, d3};
+for (int lane = 0; lane < 4; ++lane) {
+    if (!((rays >> lane) & 1)) continue;
+    const wp::vec3d origin = lane_origin[lane];
+    const wp::vec3d direction = lane_direction[lane];
+    auto descend = [&]() -> int {
+DESCENT_BODY
+    };
+    slots[lane] = descend();
+}
+return slots;
+#else
+const int STACK = 48;
+const float far_key = 3.0e38f;
+typedef float lanes16 __attribute__((vector_size(64)));
+typedef int ints16 __attribute__((vector_size(64)));
+typedef float lanes8 __attribute__((vector_size(32)));
+typedef int ints8 __attribute__((vector_size(32)));
+typedef float lanes4 __attribute__((vector_size(16)));
+typedef int ints4 __attribute__((vector_size(16)));
+typedef unsigned char bytes8 __attribute__((vector_size(8)));
+const unsigned char* q8 = reinterpret_cast<const unsigned char*>(quads.data);
+const wp::vec4i* items = entries.data;
+const wp::vec3d* points = vertices.data;
+const long long faces = entries.shape[0];
+const int first_leaf = (1 << depth) - 1;
+const wp::vec3d origin[4] = {o0, o1, o2, o3};
+const wp::vec3d direction[4] = {d0, d1, d2, d3};
+// Each half-line's origin and inverse direction, repeated for the four boxes.
+lanes16 o16[3], inv16[3];
+ints16 positive16[3];
+for (int axis = 0; axis < 3; ++axis) {
+    lanes4 o4, inv4;
+    for (int r = 0; r < 4; ++r) {
+        o4[r] = static_cast<float>(origin[r][axis] - center[axis]);
+        float d = static_cast<float>(direction[r][axis]);
+        if (d == 0.0f) d = 1.0e-20f;  // a finite inverse: no 0 * inf in the slabs
+        inv4[r] = 1.0f / d;
+    }
+    o16[axis] = __builtin_shufflevector(o4, o4, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3);
+    inv16[axis] = __builtin_shufflevector(inv4, inv4, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3);
+    positive16[axis] = inv16[axis] >= 0.0f;
+}
+int best[4], best_slot[4];
+double reach[4];
+float limit[4];
+for (int r = 0; r < 4; ++r) { best[r] = -1; best_slot[r] = -1; reach[r] = 0.0; limit[r] = last ? -far_key : far_key; }
+lanes4 limit4 = {limit[0], limit[1], limit[2], limit[3]};
+lanes16 limit16 = __builtin_shufflevector(limit4, limit4, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3);
+int stack_node[STACK];
+unsigned stack_mask[STACK];
+lanes4 stack_key[STACK];
+int count = 0;
+int node = 0;
+int level = 0;
+unsigned mask = static_cast<unsigned>(rays) & 15u;
+while (mask) {
+    bool descended = false;
+    if (level == depth) {
+        const long long leaf = node - first_leaf;
+        const int stop = static_cast<int>(((leaf + 1) * faces) >> depth);
+        for (int slot = static_cast<int>((leaf * faces) >> depth); slot < stop; ++slot) {
+            const wp::vec4i item = items[slot];
+            const int face = item[0];
+            const wp::vec3d a = points[item[1]];
+            const wp::vec3d b = points[item[2]];
+            const wp::vec3d c = points[item[3]];
+            const wp::vec3d normal = wp::cross(wp::sub(b, a), wp::sub(c, a));
+            const double area = wp::dot(normal, normal);
+            for (unsigned m = mask; m; m &= m - 1) {
+                const int r = __builtin_ctz(m);
+                const double across = wp::dot(normal, direction[r]);
+                if (across == 0.0) continue;
+                const double dist = wp::div(wp::dot(normal, wp::sub(a, origin[r])), across);
+                if (dist < offset) continue;
+                if (best[r] >= 0) {
+                    if (dist == reach[r]) { if (face >= best[r]) continue; }
+                    else if (last ? dist < reach[r] : dist > reach[r]) continue;
+                }
+                const wp::vec3d p = wp::add(origin[r], wp::mul(dist, direction[r]));
+                const double wb = wp::div(wp::dot(wp::cross(wp::sub(p, a), wp::sub(c, a)), normal), area);
+                const double wc = wp::div(wp::dot(wp::cross(wp::sub(b, a), wp::sub(p, a)), normal), area);
+                if (wb < -tolerance || wc < -tolerance || 1.0 - wb - wc < -tolerance) continue;
+                best[r] = face;
+                best_slot[r] = slot;
+                reach[r] = dist;
+                limit[r] = static_cast<float>(dist);
+            }
+        }
+        limit4 = (lanes4){limit[0], limit[1], limit[2], limit[3]};
+        limit16 = __builtin_shufflevector(limit4, limit4, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3);
+    } else {
+        const int first_at_level = (1 << level) - 1;
+        const unsigned char* q = q8 + 64 * (first_at_level / 3 + node - first_at_level);
+        const float* frame = reinterpret_cast<const float*>(q);  // base x, y, z, then step
+        q += 24;
+        int child = 4 * node + 3;
+        int child_level = level + 2;
+        if (child_level > depth) { child = 2 * node + 1; child_level = depth; }
+        // The children's quads, side by side: on their way while these boxes are tested.
+        if (child_level < depth) {
+            const int first_child = (1 << child_level) - 1;
+            const char* next = reinterpret_cast<const char*>(q8 + 64 * (first_child / 3 + child - first_child));
+            for (int line = 0; line < 4 * 64; line += 64) __builtin_prefetch(next + line);
+        }
+        lanes16 in = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
+        lanes16 out = in + far_key;
+        for (int axis = 0; axis < 3; ++axis) {
+            bytes8 sides;
+            __builtin_memcpy(&sides, q + 8 * axis, sizeof(sides));
+            const lanes8 steps = __builtin_convertvector(sides, lanes8);
+            const lanes16 lo = __builtin_shufflevector(steps, steps, 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3);
+            const lanes16 hi = __builtin_shufflevector(steps, steps, 4, 4, 4, 4, 5, 5, 5, 5, 6, 6, 6, 6, 7, 7, 7, 7);
+            const lanes16 start = (frame[axis] - o16[axis]) * inv16[axis];
+            const lanes16 stride = frame[3 + axis] * inv16[axis];
+            const lanes16 t_lo = start + lo * stride;
+            const lanes16 t_hi = start + hi * stride;
+            const lanes16 t0 = positive16[axis] ? t_lo : t_hi;
+            const lanes16 t1 = positive16[axis] ? t_hi : t_lo;
+            in = t0 > in ? t0 : in;
+            out = t1 < out ? t1 : out;
+        }
+        const ints16 ok = last ? ((in <= out) & (out >= limit16)) : ((in <= out) & (in <= limit16));
+        const lanes16 key16 = last ? -out : in;
+        // Each box's key: the least of the keys of the half-lines that meet it.
+        const lanes16 met_keys = ok ? key16 : in + far_key;
+        const lanes16 pairs = __builtin_shufflevector(met_keys, met_keys, 1, 0, 3, 2, 5, 4, 7, 6, 9, 8, 11, 10, 13, 12, 15, 14);
+        const lanes16 least2 = pairs < met_keys ? pairs : met_keys;
+        const lanes16 halves = __builtin_shufflevector(least2, least2, 2, 3, 0, 1, 6, 7, 4, 5, 10, 11, 8, 9, 14, 15, 12, 13);
+        const lanes16 least = halves < least2 ? halves : least2;
+        unsigned bits = 0;
+#if defined(__AVX__)
+        const ints8 ok_lo = __builtin_shufflevector(ok, ok, 0, 1, 2, 3, 4, 5, 6, 7);
+        const ints8 ok_hi = __builtin_shufflevector(ok, ok, 8, 9, 10, 11, 12, 13, 14, 15);
+        bits = static_cast<unsigned>(__builtin_ia32_movmskps256(reinterpret_cast<lanes8>(ok_lo))) |
+               (static_cast<unsigned>(__builtin_ia32_movmskps256(reinterpret_cast<lanes8>(ok_hi))) << 8);
+#else
+        for (int l = 0; l < 16; ++l) bits |= (ok[l] ? 1u : 0u) << l;
+#endif
+        // The boxes met, sorted largest key first: the one to enter next comes last.
+        int met = 0;
+        int met_box[4];
+        float met_key[4];
+        unsigned box_mask[4];
+        for (int b = 0; b < 4; ++b) {
+            const unsigned m = (bits >> (4 * b)) & mask;
+            box_mask[b] = m;
+            if (!m) continue;
+            const float key = least[4 * b];
+            int j = met;
+            while (j > 0 && met_key[j - 1] < key) { met_key[j] = met_key[j - 1]; met_box[j] = met_box[j - 1]; --j; }
+            met_key[j] = key;
+            met_box[j] = b;
+            ++met;
+        }
+        if (child_level == depth) {
+            for (int j = 0; j < met; ++j) {
+                const long long leaf = child + met_box[j] - first_leaf;
+                __builtin_prefetch(items + ((leaf * faces) >> depth));
+            }
+        }
+        if (met > 0) {
+            for (int j = 0; j < met - 1; ++j) {
+                const int b = met_box[j];
+                stack_node[count] = child + b;
+                stack_mask[count] = box_mask[b];
+                lanes4 keys;
+                __builtin_memcpy(&keys, reinterpret_cast<const float*>(&key16) + 4 * b, sizeof(keys));
+                stack_key[count] = keys;
+                ++count;
+            }
+            const int b = met_box[met - 1];
+            node = child + b;
+            mask = box_mask[b];
+            level = child_level;
+            descended = true;
+        }
+    }
+    if (!descended) {
+        bool found = false;
+        while (count > 0) {
+            --count;
+            const lanes4 key = stack_key[count];
+            const ints4 keep = last ? (-key >= limit4) : (key <= limit4);
+            unsigned m = stack_mask[count];
+            for (int r = 0; r < 4; ++r) if (!keep[r]) m &= ~(1u << r);
+            if (m) { node = stack_node[count]; mask = m; found = true; break; }
+        }
+        if (!found) break;
+        level = 31 - __builtin_clz(static_cast<unsigned>(node + 1));
+    }
+}
+return wp::vec4i(best_slot[0], best_slot[1], best_slot[2], best_slot[3]);
+#endif
+""".replace("DESCENT_BODY", DESCENT)
+
+
+@wp.func_native(PACKET)
+def wide_cast_packet(quads: wp.array(dtype=Quad), entries: wp.array(dtype=wp.vec4i), vertices: wp.array(dtype=wp.vec3d),
+                     center: wp.vec3d, depth: int, o0: wp.vec3d, o1: wp.vec3d, o2: wp.vec3d, o3: wp.vec3d,
+                     d0: wp.vec3d, d1: wp.vec3d, d2: wp.vec3d, d3: wp.vec3d, rays: int, offset: wp.float64,
+                     tolerance: wp.float64, last: int) -> wp.vec4i:
+    """:func:`wide_cast` for the half-lines ``o_r + s d_r`` of the set bits r of ``rays``
+    (0 to 15), at once: their four slots in ``entries`` (-1 for a miss or an unset bit)."""
+    ...
+
+
+@wp.func
+def packet_vertex(packet: int, lane: int, sections: int, angles: int, cap_rings: int, start: int, stop: int):
+    """The grid vertex of lane ``lane`` (0 to 3) of ``packet``, -1 for none or one outside
+    ``start .. stop - 1``. Packet 0 holds the start pole, the last the end pole; packet
+    ``1 + R ceil(m / 2) + J`` the vertices of rings 2R, 2R + 1 (of the rings of all three
+    sheets, in vertex order) and angles 2J, 2J + 1, lane ``2 dr + dj`` ring 2R + dr, angle 2J + dj."""
+    rings = sections + 2 * cap_rings
+    pairs = (angles + 1) / 2
+    blocks = ((rings + 1) / 2) * pairs
+    vertex = int(-1)
+    if packet == 0:
+        if lane == 0:
+            vertex = 0
+    elif packet == blocks + 1:
+        if lane == 0:
+            vertex = rings * angles + 1
+    else:
+        block = packet - 1
+        ring = 2 * (block / pairs) + lane / 2
+        j = 2 * (block % pairs) + lane % 2
+        if ring < rings and j < angles:
+            vertex = 1 + ring * angles + j
+    if vertex < start or vertex >= stop:
+        vertex = -1
+    return vertex
+
+
+@wp.func
+def write_slot(
+    tree: WideTree,
+    vertex: int,
+    slot: int,
+    origin: wp.vec3d,
+    direction: wp.vec3d,
+    frame: wp.mat33d,
+    out_face: wp.array(dtype=wp.int32),
+    out_distance: wp.array(dtype=wp.float64),
+    out_barycentric: wp.array(dtype=wp.vec3d),
+    out_position: wp.array(dtype=wp.vec3d),
+    out_local: wp.array(dtype=wp.vec3d),
+    out_facing: wp.array(dtype=wp.float64),
+):
+    """Write grid vertex ``vertex``'s sample from the entry ``slot`` its descent found (-1: a miss)."""
+    face = int(-1)
+    a = wp.vec3d()
+    b = wp.vec3d()
+    c = wp.vec3d()
+    if slot >= 0:
+        # the corners the descent has just read, still in cache
+        entry = tree.entries[slot]
+        face = entry[0]
+        a = tree.vertices[entry[1]]
+        b = tree.vertices[entry[2]]
+        c = tree.vertices[entry[3]]
+    write_hit(vertex, face, a, b, c, origin, direction, frame, out_face, out_distance, out_barycentric, out_position,
+              out_local, out_facing)
+
+
 @wp.kernel
 def sample_wide(
     tree: WideTree,
@@ -284,19 +565,83 @@ def sample_wide(
     direction = half_line_direction(vertex, frames, angle_cos_sin, level_cos_sin, sections, angles, cap_rings)
     slot = wide_cast(tree.quads, tree.entries, tree.vertices, tree.center, tree.depth, origin, direction, offset,
                      tolerance, last)
-    face = int(-1)
-    a = wp.vec3d()
-    b = wp.vec3d()
-    c = wp.vec3d()
-    if slot >= 0:
-        # the corners the descent has just read, still in cache
-        entry = tree.entries[slot]
-        face = entry[0]
-        a = tree.vertices[entry[1]]
-        b = tree.vertices[entry[2]]
-        c = tree.vertices[entry[3]]
-    write_hit(vertex, face, a, b, c, origin, direction, frames[section], out_face, out_distance, out_barycentric,
-              out_position, out_local, out_facing)
+    write_slot(tree, vertex, slot, origin, direction, frames[section], out_face, out_distance, out_barycentric,
+               out_position, out_local, out_facing)
+
+
+@wp.kernel
+def sample_wide_packets(
+    tree: WideTree,
+    points: wp.array(dtype=wp.vec3d),
+    frames: wp.array(dtype=wp.mat33d),
+    angle_cos_sin: wp.array(dtype=wp.vec2d),
+    level_cos_sin: wp.array(dtype=wp.vec2d),
+    sections: int,
+    angles: int,
+    cap_rings: int,
+    offset: wp.float64,
+    tolerance: wp.float64,
+    last: int,
+    start: int,
+    stop: int,
+    first: int,
+    out_face: wp.array(dtype=wp.int32),
+    out_distance: wp.array(dtype=wp.float64),
+    out_barycentric: wp.array(dtype=wp.vec3d),
+    out_position: wp.array(dtype=wp.vec3d),
+    out_local: wp.array(dtype=wp.vec3d),
+    out_facing: wp.array(dtype=wp.float64),
+):
+    """The half-lines of packet ``first + tid`` (:func:`packet_vertex`) that lie in grid
+    vertices ``start .. stop - 1``, down the tree at once (:func:`wide_cast_packet`), each
+    written as :func:`sample_wide` writes it."""
+    packet = first + wp.tid()
+    v0 = packet_vertex(packet, 0, sections, angles, cap_rings, start, stop)
+    v1 = packet_vertex(packet, 1, sections, angles, cap_rings, start, stop)
+    v2 = packet_vertex(packet, 2, sections, angles, cap_rings, start, stop)
+    v3 = packet_vertex(packet, 3, sections, angles, cap_rings, start, stop)
+    rays = int(0)
+    spare = int(-1)  # a lane's vertex, given to the empty lanes (their bits stay unset)
+    if v3 >= 0:
+        rays = rays | 8
+        spare = v3
+    if v2 >= 0:
+        rays = rays | 4
+        spare = v2
+    if v1 >= 0:
+        rays = rays | 2
+        spare = v1
+    if v0 >= 0:
+        rays = rays | 1
+        spare = v0
+    if rays == 0:
+        return
+    if v0 < 0:
+        v0 = spare
+    if v1 < 0:
+        v1 = spare
+    if v2 < 0:
+        v2 = spare
+    if v3 < 0:
+        v3 = spare
+    o0 = points[half_line_section(v0, sections, angles, cap_rings)]
+    o1 = points[half_line_section(v1, sections, angles, cap_rings)]
+    o2 = points[half_line_section(v2, sections, angles, cap_rings)]
+    o3 = points[half_line_section(v3, sections, angles, cap_rings)]
+    d0 = half_line_direction(v0, frames, angle_cos_sin, level_cos_sin, sections, angles, cap_rings)
+    d1 = half_line_direction(v1, frames, angle_cos_sin, level_cos_sin, sections, angles, cap_rings)
+    d2 = half_line_direction(v2, frames, angle_cos_sin, level_cos_sin, sections, angles, cap_rings)
+    d3 = half_line_direction(v3, frames, angle_cos_sin, level_cos_sin, sections, angles, cap_rings)
+    slots = wide_cast_packet(tree.quads, tree.entries, tree.vertices, tree.center, tree.depth, o0, o1, o2, o3, d0, d1,
+                             d2, d3, rays, offset, tolerance, last)
+    for lane in range(4):
+        if (rays >> lane) & 1:
+            vertex = packet_vertex(packet, lane, sections, angles, cap_rings, start, stop)
+            section = half_line_section(vertex, sections, angles, cap_rings)
+            origin = points[section]
+            direction = half_line_direction(vertex, frames, angle_cos_sin, level_cos_sin, sections, angles, cap_rings)
+            write_slot(tree, vertex, slots[lane], origin, direction, frames[section], out_face, out_distance,
+                       out_barycentric, out_position, out_local, out_facing)
 
 
 @wp.func

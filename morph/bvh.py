@@ -14,7 +14,7 @@ import numpy as np
 import warp as wp
 
 from kernels import proximity, raycast, slices
-from kernels.wide import sample_wide
+from kernels.wide import sample_wide, sample_wide_packets
 
 from . import cells, constants, fans, wide
 from .device import BVH_QUERY_ITEMS, cpu_parts, launch_split, resolve, run_parts
@@ -109,6 +109,19 @@ class SurfaceBVH:
         result["face"] = result["face"].astype(np.int64)
         return result
 
+    def outputs(self, count):
+        """Empty arrays on the BVH's device for the samples of ``count`` grid vertices, as
+        :meth:`sample_grid_on_device` returns them."""
+        dev = self.device
+        return {
+            "face": wp.empty(count, dtype=wp.int32, device=dev),
+            "distance": wp.empty(count, dtype=wp.float64, device=dev),
+            "barycentric": wp.empty(count, dtype=wp.vec3d, device=dev),
+            "vertices": wp.empty(count, dtype=wp.vec3d, device=dev),
+            "local": wp.empty(count, dtype=wp.vec3d, device=dev),
+            "facing": wp.empty(count, dtype=wp.float64, device=dev),
+        }
+
     def sample_grid_on_device(self, points, frames, grid, last=False, method="auto"):
         """:meth:`sample_grid` with its results left on the BVH's device: a dict of Warp
         arrays (``face`` int32, the others float64 and vec3d), queued, not synchronised.
@@ -120,14 +133,7 @@ class SurfaceBVH:
             raise InputError(f"sampling method must be one of {', '.join(SAMPLING_METHODS)}, got {method!r}")
         count = grid.vertex_count
         dev = self.device
-        out = {
-            "face": wp.empty(count, dtype=wp.int32, device=dev),
-            "distance": wp.empty(count, dtype=wp.float64, device=dev),
-            "barycentric": wp.empty(count, dtype=wp.vec3d, device=dev),
-            "vertices": wp.empty(count, dtype=wp.vec3d, device=dev),
-            "local": wp.empty(count, dtype=wp.vec3d, device=dev),
-            "facing": wp.empty(count, dtype=wp.float64, device=dev),
-        }
+        out = self.outputs(count)
         axis, lattice = self._grid_inputs(points, frames, grid)
         auto = method == "auto"
         if auto and not self._cells_first(grid):
@@ -164,11 +170,13 @@ class SurfaceBVH:
         of the BVH's time on the benchmark meshes, :mod:`morph.wide`), else down the BVH."""
         return "bvh" if self.device.is_cuda or not wide.fits(len(self.faces)) else "wide"
 
-    def _cast(self, method, ranges, axis, lattice, last, out):
+    def _cast(self, method, ranges, axis, lattice, last, out, alone=False):
         """Sample the grid vertices of ``ranges`` (``[(start, stop), ...]``, run at once on
-        the CPU threads) one half-line at a time, down the wide tree (``method`` "wide") or
-        Warp's BVH ("bvh"), into ``out``; return it."""
+        the CPU threads) one half-line at a time, down the wide tree (``method`` "wide"; on
+        the CPU four at a time, unless ``alone``) or Warp's BVH ("bvh"), into ``out``; return it."""
         dev = self.device
+        if method == "wide" and not (dev.is_cuda or alone):
+            return self._cast_packets(ranges, axis, lattice, last, out)
         if method == "wide":
             tree = self.wide_tree()
             kernel, inputs = sample_wide, [tree, *axis[1:], *lattice[:3], float(self.offset),
@@ -181,6 +189,23 @@ class SurfaceBVH:
             wp.launch(kernel, dim=stop - start, inputs=[*inputs, start], outputs=list(out.values()), device=dev)
 
         run_parts(kernel, ranges, launch_range, dev)
+        return out
+
+    def _cast_packets(self, ranges, axis, lattice, last, out):
+        """:meth:`_cast` down the wide tree on the CPU, four half-lines at a time: each range
+        launches the packets that hold its vertices (:func:`morph.wide.packet_range`) and
+        writes only its own."""
+        dev, tree = self.device, self.wide_tree()
+        sections, angles, cap_rings = lattice[:3]
+        inputs = [tree, *axis[1:], sections, angles, cap_rings, float(self.offset), cells.CROSSING_TOLERANCE,
+                  int(bool(last))]
+
+        def launch_range(index, start, stop):
+            first, count = wide.packet_range(sections, angles, cap_rings, start, stop)
+            wp.launch(sample_wide_packets, dim=count, inputs=[*inputs, start, stop, first],
+                      outputs=list(out.values()), device=dev)
+
+        run_parts(sample_wide_packets, ranges, launch_range, dev)
         return out
 
     def _cells_first(self, grid):

@@ -35,12 +35,13 @@ CROSSING_TOLERANCE = 1e-10
 #: Faces per half-line above which the half-lines descend the wide tree (the BVH on a
 #: GPU), counting :data:`FIXED_FACES` more faces for the cells' fixed cost (four passes,
 #: each a wake of the CPU threads): listing every triangle then costs more than the
-#: descents. Measured on this project's benchmark meshes, 20k to 1.3M faces, 64 x 128 to
-#: 512 x 1024 (2-core Xeon VM): at 6.7 faces per half-line the wide tree took 0.81 to 0.90
-#: of the cells' time, at 1.7 the cells took 0.72 to 0.88 of the tree's, but for 12k
-#: half-lines over 20k faces (0.94 of the cells' time by the tree).
-MAX_FACES_PER_HALF_LINE = 4.0
-FIXED_FACES = 80_000
+#: descents, four half-lines at a time. Measured on this project's benchmark meshes
+#: around a straight axis (2-core Xeon VM), the descents and the cells broke even at
+#: some 39k half-lines over 20k faces, 70k over 82k, 210k over 0.3M and 770k over 1.3M
+#: (the tree took 0.90 to 0.94 of the cells' time at about half those, 1.13 to 1.16 at
+#: about twice).
+MAX_FACES_PER_HALF_LINE = 1.8
+FIXED_FACES = 50_000
 #: Listings per cell, on average, above which the cells are given up for the BVH after
 #: counting them: long slivers (a flat cap triangulated rim to rim) or triangles near the
 #: axis are listed in many cells each. Smooth meshes average 2 to 3.

@@ -5,9 +5,9 @@ plane across the axis, a cone at a cap, a line at a pole). One CPU thread per ri
 a tree of the mesh's triangles down the boxes that meet that surface near one of the
 ring's angles, and tests the triangles there against the half-lines of their angles,
 exactly, in float64, as the cells search does (:mod:`morph.cells`). It works on any axis,
-straight or bent, where the cells need a straight one. It beats a BVH descent per
-half-line once a ring's half-lines are dense on the surface, with up to about four faces
-per half-line (:func:`worth_fans`), and beats the cells too on small meshes.
+straight or bent, where the cells need a straight one. It beats the descents of the
+wide tree once a ring's half-lines are dense on the surface, with up to about one face
+per four half-lines (:func:`worth_fans`), and beats the cells too on small meshes.
 
 The tree is built once per mesh, in Warp kernels and a radix sort, on first use: 0.1 s
 for 1.3M faces on the 2-core CPU, against 0.5 s for Warp's BVH. It keeps about 44 bytes
@@ -88,11 +88,11 @@ def build_tree(vertices, indices, box, device):
 
 
 #: Faces per half-line up to which fans beat the half-lines' own descents of the wide tree
-#: (:mod:`morph.wide`) on the CPU. Measured on this project's benchmark meshes around a
-#: bent axis, 1k to 1.3M faces, 64 x 128 to 512 x 1024 (2-core Xeon VM): at 0.1 and 0.42
-#: faces per half-line fans took 0.2 to 0.85 of the wide tree's time, at 1.7 they took
-#: 1.05 to 1.3 times it (and 0.75 to 0.9 of Warp's BVH's), at 6.7 and more 1.2 to 2 times.
-MAX_FACES_PER_HALF_LINE = 1.0
+#: (:mod:`morph.wide`, four half-lines at a time) on the CPU. Measured on this project's
+#: benchmark meshes around a bent axis, 1k to 1.3M faces, 16 x 32 to 512 x 1024 (2-core
+#: Xeon VM): at 0.1 faces per half-line the tree took 1.10 to 1.22 times the fans' time,
+#: at 0.19 1.02 to 1.05, at 0.42 0.87 to 0.95, at 1.7 0.59 to 0.90.
+MAX_FACES_PER_HALF_LINE = 0.25
 #: Faces up to which fans beat the cells too around a straight axis, on every grid
 #: measured: 1.3k and 5k faces (0.6 to 1.0 of the cells' time); at 20k the cells won on all
 #: but the finest grid, and by more on larger meshes.

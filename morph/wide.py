@@ -8,7 +8,9 @@ node, read two levels at a time, the four boxes of a quad side by side in one ca
 (a byte a side, in steps across the box of the quad's node), and the few triangles of
 each leaf tested exactly in float64, as the cells and the fans test theirs, so that all
 three find the same triangles, on a copy of the vertices in the order the leaves use
-them. On the benchmark meshes, one thread per half-line, a sampling down it took
+them. On the CPU the half-lines descend it four at a time, two angles on two rings
+(:func:`packet_range`), whose paths are mostly the same: each box is read and tested once
+for all four. On the benchmark meshes, one thread per half-line, a sampling down it took
 0.56 to 0.94 of the time of one by Warp's BVH on the CPU.
 
 The tree is built once per mesh, in Warp kernels, on first use: a Morton sort, then one
@@ -54,6 +56,27 @@ def leaf_slots(face_count, depth):
     """``(2^depth + 1,)`` int64: leaf l holds entries ``[slots[l], slots[l + 1])``, the
     triangles split evenly, ``(l F) >> depth`` (the descent computes the same)."""
     return (np.arange(2**depth + 1, dtype=np.int64) * face_count) >> depth
+
+
+def packet_count(sections, angles, cap_rings):
+    """Packets of four half-lines the vertices of a grid fall in (:func:`kernels.wide.packet_vertex`):
+    one per pole and one per two rings and two angles."""
+    rings = sections + 2 * cap_rings
+    return ((rings + 1) // 2) * ((angles + 1) // 2) + 2
+
+
+def packet_range(sections, angles, cap_rings, start, stop):
+    """``(first, count)``: the packets that hold the grid vertices ``start .. stop - 1``, with
+    others of their rings (the kernel leaves those out)."""
+    count = packet_count(sections, angles, cap_rings)
+    if stop <= start:
+        return 0, 0
+    pairs = (angles + 1) // 2
+    vertex_count = angles * (sections + 2 * cap_rings) + 2
+    first = 0 if start == 0 else 1 + ((start - 1) // angles // 2) * pairs
+    # past the ring pair of the last vertex (the start pole: packet 0 alone)
+    end = count if stop == vertex_count else 1 if stop == 1 else 1 + ((stop - 2) // angles // 2 + 1) * pairs
+    return first, end - first
 
 
 def quad_count(depth):

@@ -139,10 +139,11 @@ def test_cells_are_chosen_on_the_cpu_for_fine_grids_only():
     assert cells.worth_binning(1000, Grid(128, 256, 32), cpu)
     assert not cells.worth_binning(10_000_000, Grid(64, 128, 16), cpu)
     # The same faces per half-line, but on few half-lines the passes' fixed cost tips it.
-    assert cells.worth_binning(81_920, Grid(128, 256, 32), cpu)
-    assert not cells.worth_binning(20_480, Grid(64, 128, 16), cpu)
-    # More than four faces per half-line: the half-lines' own descents.
-    assert not cells.worth_binning(327_680, Grid(128, 256, 32), cpu)
+    assert cells.worth_binning(20_480, Grid(128, 256, 32), cpu)
+    assert not cells.worth_binning(5_120, Grid(64, 128, 16), cpu)
+    # More than 1.8 faces per half-line: the half-lines' own descents.
+    assert not cells.worth_binning(81_920, Grid(128, 256, 32), cpu)
+    assert cells.worth_binning(327_680, Grid(512, 1024, 128), cpu)
 
 
 @pytest.mark.parametrize("threads", [2, 3])

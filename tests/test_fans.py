@@ -127,20 +127,22 @@ def test_fans_are_chosen_on_the_cpu_where_they_beat_a_descent_per_half_line():
     cpu = resolve("cpu")
     gpu = type("Gpu", (), {"is_cuda": True})()
     half_lines = Grid(64, 128, 16).vertex_count  # 12290
-    assert fans.worth_fans(5_120, half_lines, cpu)
-    assert not fans.worth_fans(20_480, half_lines, cpu)
-    assert fans.worth_fans(327_680, Grid(512, 1024, 128).vertex_count, cpu)
-    assert not fans.worth_fans(1_310_720, Grid(512, 1024, 128).vertex_count, cpu)
+    assert fans.worth_fans(1_280, half_lines, cpu)
+    assert not fans.worth_fans(5_120, half_lines, cpu)
+    assert fans.worth_fans(81_920, Grid(512, 1024, 128).vertex_count, cpu)
+    assert not fans.worth_fans(327_680, Grid(512, 1024, 128).vertex_count, cpu)
     assert not fans.worth_fans(1_000, half_lines, gpu)
 
 
 @pytest.mark.parametrize("faces, axis, grid, expected", [
-    (1_280, STRAIGHT, Grid(32, 64, 8), "fans"),  # small meshes: fans beat the cells too
+    (1_280, STRAIGHT, Grid(64, 128, 16), "fans"),  # small meshes: fans beat the cells too
+    (1_280, STRAIGHT, Grid(32, 64, 8), "wide"),  # 0.42 faces per half-line
     (20_480, STRAIGHT, Grid(128, 256, 32), "cells"),
     (20_480, STRAIGHT, Grid(64, 128, 16), "wide"),  # few half-lines: the cells' passes cost more
     (20_480, BENT, Grid(16, 32, 4), "wide"),  # 20480 faces on 770 half-lines
     (20_480, BENT, Grid(64, 128, 16), "wide"),  # on 12290: 1.7 faces per half-line
-    (5_120, BENT, Grid(64, 128, 16), "fans"),
+    (5_120, BENT, Grid(128, 256, 32), "fans"),
+    (5_120, BENT, Grid(64, 128, 16), "wide"),
     (5_120, BENT, Grid(5, 8, 1), "wide"),
 ])
 def test_auto_takes_cells_then_fans_then_the_wide_tree(faces, axis, grid, expected):
@@ -240,7 +242,7 @@ def test_auto_gives_dense_caps_cells_up_for_the_fans_where_they_pay(monkeypatch)
     # A prism with flat fans at both ends around a straight axis: the cells are tried first
     # (over 8k faces), their caps come out dense, and the fans take the whole grid.
     mesh, axis = flat_capped([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]], points=240)
-    grid = Grid(96, 192, 24)
+    grid = Grid(160, 320, 40)  # 11520 faces on 76802 half-lines
     bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
     points = axis.resample(grid.sections)
     assert len(mesh.faces) > fans.MAX_FACES_OVER_CELLS

@@ -1,8 +1,11 @@
-"""Half-lines cast one by one down the four-wide tree (morph.wide, kernels.wide)."""
+"""Half-lines cast down the four-wide tree, one by one and four at a time (morph.wide, kernels.wide)."""
 
 import numpy as np
 import pytest
 import trimesh
+import warp as wp
+
+import kernels.wide
 
 import morph
 from morph import Grid, wide
@@ -138,3 +141,55 @@ def test_a_mesh_too_large_for_the_tree_is_refused_or_left_to_the_bvh(monkeypatch
     with pytest.raises(morph.InputError, match="wide tree takes at most 15 faces"):
         morph.sample(mesh, BENT, grid, bvh=bvh, method="wide")
     assert morph.sample(mesh, BENT, grid, bvh=bvh).face_index.min() >= 0
+
+
+@wp.kernel
+def packet_lanes(sections: int, angles: int, cap_rings: int, start: int, stop: int, first: int,
+                 out_vertices: wp.array(dtype=wp.int32)):
+    """Each lane's grid vertex of packet ``first + tid``, at ``4 tid + lane`` (-1 for none)."""
+    tid = wp.tid()
+    for lane in range(4):
+        out_vertices[4 * tid + lane] = kernels.wide.packet_vertex(first + tid, lane, sections, angles, cap_rings,
+                                                                   start, stop)
+
+
+def lanes_of(grid, start, stop):
+    """The grid vertices the packets of ``start .. stop - 1`` (:func:`morph.wide.packet_range`) give their lanes."""
+    first, count = wide.packet_range(grid.sections, grid.angles, grid.cap_rings, start, stop)
+    out = wp.full(4 * max(count, 1), -2, dtype=wp.int32, device="cpu")
+    if count:
+        wp.launch(packet_lanes, dim=count, inputs=[grid.sections, grid.angles, grid.cap_rings, start, stop, first],
+                  outputs=[out], device="cpu")
+    lanes = out.numpy()[: 4 * count]
+    assert np.all(lanes >= -1)
+    return lanes[lanes >= 0]
+
+
+@pytest.mark.parametrize("sections, angles, cap_rings", [(2, 3, 0), (3, 4, 1), (5, 13, 3), (12, 40, 5)])
+def test_every_grid_vertex_has_one_lane_of_one_packet(sections, angles, cap_rings):
+    grid = Grid(sections, angles, cap_rings)
+    count = grid.vertex_count
+    assert wide.packet_range(sections, angles, cap_rings, 0, count) == (0, wide.packet_count(sections, angles,
+                                                                                               cap_rings))
+    np.testing.assert_array_equal(np.sort(lanes_of(grid, 0, count)), np.arange(count))
+    # A range's packets hold each of its vertices once, and leave the others out.
+    ring = angles * cap_rings + 1
+    for start, stop in [(0, 1), (1, angles + 3), (ring, count - 1), (count - 1, count), (5, 6), (2, 2),
+                        (ring - 1, ring + angles + 1)]:
+        np.testing.assert_array_equal(np.sort(lanes_of(grid, start, stop)), np.arange(start, stop))
+
+
+@pytest.mark.parametrize("hit", ["first", "last"])
+def test_packets_of_half_lines_find_what_each_finds_alone(hit):
+    mesh, grid = bumpy(3), Grid(7, 13, 3)  # odd rings and angles: packets short of lanes
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
+    points = morph.Axis(BENT).resample(grid.sections)
+    axis, lattice = bvh._grid_inputs(points, morph.rotation_minimizing_frames(points), grid)
+    count, last = grid.vertex_count, hit == "last"
+    alone = bvh._cast("wide", [(0, count)], axis, lattice, last, bvh.outputs(count), alone=True)
+    # ranges that cut packets: a cap's end inside a ring pair, a ring's middle, the poles apart
+    ranges = [(0, 1), (1, 3 * 13 + 1), (3 * 13 + 1, 50), (50, count - 1), (count - 1, count)]
+    packed = bvh._cast("wide", ranges, axis, lattice, last, bvh.outputs(count))
+    assert (alone["face"].numpy() >= 0).all()
+    for name in alone:
+        np.testing.assert_array_equal(packed[name].numpy(), alone[name].numpy(), err_msg=name)
