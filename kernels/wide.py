@@ -29,6 +29,10 @@ STEPS = wp.constant(255)
 
 Sides = wp.types.vector(length=40, dtype=wp.uint8)
 
+#: Trees this deep or deeper (64k faces or more, some 3 MB: more than a core's L2 holds
+#: with the rest of a sampling) have their last subtrees asked for whole (:func:`subtree_level`).
+PREFETCH_DEPTH = 16
+
 
 @wp.struct
 class Quad:
@@ -36,7 +40,9 @@ class Quad:
     node's own box (widened), its low corner ``base`` and ``step`` (its sides over 255),
     float32 relative to the tree's centre; then, in ``sides``, for axis a at ``8 a`` the
     four boxes' low sides and at ``8 a + 4`` their high sides, in steps, rounded outward:
-    side ``base[a] + byte step[a]`` (bytes 24 to 39 are left empty, to fill the line)."""
+    side ``base[a] + byte step[a]``. Bytes 24 to 39 of a quad two levels above
+    :func:`subtree_level` hold, for grandchild i at ``24 + 4 i``, the first vertex its
+    subtree's leaves use first (int32, little-endian); elsewhere they are left empty."""
 
     base: wp.vec3f
     step: wp.vec3f
@@ -60,6 +66,15 @@ class WideTree:
     vertices: wp.array(dtype=wp.vec3d)
     center: wp.vec3d
     depth: int
+
+
+def subtree_level(depth):
+    """The level of the roots of the subtrees a descent asks for whole, their two quad levels,
+    entries and vertices at once, on reaching the quad above them: the even level two quad
+    levels above the leaves; -1 on trees shallower than :data:`PREFETCH_DEPTH`."""
+    if depth < PREFETCH_DEPTH:
+        return -1
+    return depth - 4 if depth % 2 == 0 else depth - 3
 
 
 @wp.func
@@ -296,6 +311,8 @@ const wp::vec4i* items = entries.data;
 const wp::vec3d* points = vertices.data;
 const long long faces = entries.shape[0];
 const int first_leaf = (1 << depth) - 1;
+// as subtree_level(depth)
+const int subtree = depth < PREFETCH_DEPTH ? -1 : (depth % 2 == 0 ? depth - 4 : depth - 3);
 const wp::vec3d origin[4] = {o0, o1, o2, o3};
 const wp::vec3d direction[4] = {d0, d1, d2, d3};
 // Each half-line's origin and inverse direction, repeated for the four boxes.
@@ -431,6 +448,28 @@ while (mask) {
                 __builtin_prefetch(items + ((leaf * faces) >> depth));
             }
         }
+        if (child_level == subtree) {
+            // The boxes met root the last subtrees of two quad levels: ask for their quads,
+            // entries and vertices at once, not one level after the other (on the 1.3M-face
+            // benchmark mesh at 64 x 128 the descents took 0.66 to 0.86 of their time).
+            const int first_below = (1 << (subtree + 2)) - 1;
+            const int leaves = 1 << (depth - subtree);
+            for (int j = 0; j < met; ++j) {
+                const int root = child + met_box[j];
+                const char* below = reinterpret_cast<const char*>(q8 + 64 * (first_below / 3 + 4 * root + 3 - first_below));
+                for (int line = 0; line < 4 * 64; line += 64) __builtin_prefetch(below + line);
+                const long long leaf = static_cast<long long>(root + 1) * leaves - 1 - first_leaf;
+                const char* entry = reinterpret_cast<const char*>(items + ((leaf * faces) >> depth));
+                const char* entries_end = reinterpret_cast<const char*>(items + (((leaf + leaves) * faces) >> depth));
+                for (const char* e = entry; e < entries_end + 63; e += 64) __builtin_prefetch(e);
+                int first_vertex;
+                __builtin_memcpy(&first_vertex, q + 24 + 4 * met_box[j], sizeof(first_vertex));
+                // about half a new vertex per triangle
+                const char* vertex = reinterpret_cast<const char*>(points + first_vertex);
+                const char* vertices_end = vertex + 12 * (entries_end - entry) / 16 + 64;
+                for (const char* v = vertex; v < vertices_end; v += 64) __builtin_prefetch(v);
+            }
+        }
         if (met > 0) {
             for (int j = 0; j < met - 1; ++j) {
                 const int b = met_box[j];
@@ -464,7 +503,7 @@ while (mask) {
 }
 return wp::vec4i(best_slot[0], best_slot[1], best_slot[2], best_slot[3]);
 #endif
-""".replace("DESCENT_BODY", DESCENT)
+""".replace("DESCENT_BODY", DESCENT).replace("PREFETCH_DEPTH", str(PREFETCH_DEPTH))
 
 
 @wp.func_native(PACKET)
@@ -764,6 +803,32 @@ def pack_quads(low: wp.array(dtype=wp.vec3d), high: wp.array(dtype=wp.vec3d), ce
             quad.sides[8 * axis + i] = wp.uint8(lo_steps)
             quad.sides[8 * axis + 4 + i] = wp.uint8(hi_steps)
     out_quads[quad_index(node, level)] = quad
+
+
+@wp.kernel
+def write_first_vertices(keys: wp.array(dtype=wp.int32), vertex_count: int, face_count: int, depth: int,
+                         level: int, first: int, out_quads: wp.array(dtype=Quad)):
+    """In the quad of node ``2^(level - 2) - 1 + first + tid``, the first vertex in leaf order
+    that the subtree of each of its grandchildren (at ``level``) uses first: the first whose
+    first use (``keys``, sorted, those of :func:`first_use`) lies in the subtree's slots."""
+    node = (1 << (level - 2)) - 1 + first + wp.tid()
+    index = quad_index(node, level - 2)
+    quad = out_quads[index]
+    for i in range(4):
+        leaf = ((4 * node + 4 + i) << (depth - level)) - (1 << depth)
+        key = 3 * range_start(leaf, depth, face_count)
+        lo = int(0)
+        hi = vertex_count
+        while lo < hi:
+            mid = (lo + hi) / 2
+            if keys[mid] < key:
+                lo = mid + 1
+            else:
+                hi = mid
+        vertex = wp.min(lo, vertex_count - 1)
+        for b in range(4):
+            quad.sides[24 + 4 * i + b] = wp.uint8((vertex >> (8 * b)) & 255)
+    out_quads[index] = quad
 
 
 @wp.kernel

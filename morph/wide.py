@@ -129,7 +129,7 @@ def build_tree(vertices, indices, box, device):
     node_low = wp.empty(nodes, dtype=wp.vec3d, device=device)
     node_high = wp.empty(nodes, dtype=wp.vec3d, device=device)
     tree.entries = zeros(face_count, wp.vec4i, device)
-    tree.vertices, renumber = _leaf_ordered_vertices(vertices, indices, order, device)
+    tree.vertices, renumber, first_keys = _leaf_ordered_vertices(vertices, indices, order, device)
     launch_items(fan_kernels.leaf_boxes, leaves, [order, low, high, indices, renumber, leaf_start, leaves - 1],
                  [node_low, node_high, tree.entries], device)
     for level in range(depth - 1, -1, -1):
@@ -139,14 +139,20 @@ def build_tree(vertices, indices, box, device):
     for level in range(0, depth, 2):
         launch_items(wide.pack_quads, 2**level, [node_low, node_high, tree.center, pad, depth, level],
                      [tree.quads], device)
+    subtree = wide.subtree_level(depth)
+    if subtree >= 0:
+        launch_items(wide.write_first_vertices, 2 ** (subtree - 2),
+                     [first_keys, len(tree.vertices), face_count, depth, subtree], [tree.quads], device)
     return tree
 
 
 def _leaf_ordered_vertices(vertices, indices, order, device):
-    """A copy of the mesh's vertices in the order the leaves first use them, and each old
-    index's new one: ``(vertices (N,) vec3d, renumber (N,) int32)``. A leaf's corners then
-    lie side by side, mostly in one or two cache lines: on the 1.3M-face benchmark mesh
-    the descents took 0.9 of the time they took on the mesh's own vertices."""
+    """A copy of the mesh's vertices in the order the leaves first use them, each old
+    index's new one, and each new vertex's first use, ``3 slot + corner`` (2^31 - 1 for an
+    unused vertex), ascending: ``(vertices (N,) vec3d, renumber (N,) int32, first (2 N,)
+    int32)``, the first N of ``first`` meaningful. A leaf's corners then lie side by side,
+    mostly in one or two cache lines: on the 1.3M-face benchmark mesh the descents took 0.9
+    of the time they took on the mesh's own vertices."""
     face_count, vertex_count = len(order), len(vertices)
     keys = wp.full(2 * vertex_count, 2**31 - 1, dtype=wp.int32, device=device)  # unused vertices: last
     # One launch, not split over CPU threads: the minima are taken by atomics.
@@ -156,7 +162,7 @@ def _leaf_ordered_vertices(vertices, indices, order, device):
     copy = zeros(vertex_count, wp.vec3d, device)
     renumber = wp.empty(vertex_count, dtype=wp.int32, device=device)
     launch_items(fan_kernels.reorder_vertices, vertex_count, [vertices, vertex_order], [copy, renumber], device)
-    return copy, renumber
+    return copy, renumber, keys
 
 
 def _split_level(centres, order, face_count, level, device):

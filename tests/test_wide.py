@@ -193,3 +193,41 @@ def test_packets_of_half_lines_find_what_each_finds_alone(hit):
     assert (alone["face"].numpy() >= 0).all()
     for name in alone:
         np.testing.assert_array_equal(packed[name].numpy(), alone[name].numpy(), err_msg=name)
+
+
+def test_the_quads_above_the_last_subtrees_name_their_first_vertices():
+    mesh = bumpy(6)  # 81920 faces: a tree deep enough to have them
+    tree = SurfaceBVH(mesh.vertices, mesh.faces, "cpu").wide_tree()
+    subtree = kernels.wide.subtree_level(tree.depth)
+    assert tree.depth >= kernels.wide.PREFETCH_DEPTH and subtree == tree.depth - 4
+    entries = tree.entries.numpy()
+    face_count, vertex_count = len(entries), len(tree.vertices)
+    # The slot where each vertex (in leaf order) is first used: ascending.
+    first_slot = np.full(vertex_count, face_count)
+    np.minimum.at(first_slot, entries[:, 1:].ravel(), np.repeat(np.arange(face_count), 3))
+    assert np.all(np.diff(first_slot) >= 0)
+    slots = wide.leaf_slots(face_count, tree.depth)
+    parents = np.arange(2 ** (subtree - 2)) + 2 ** (subtree - 2) - 1
+    first = 2 ** (subtree - 2) - 1
+    hints = tree.quads.numpy()["sides"][first // 3 + parents - first, 24:40].copy().view(np.int32)
+    roots = 4 * parents[:, None] + 3 + np.arange(4)
+    leaves = (roots + 1) * 2 ** (tree.depth - subtree) - 2**tree.depth
+    expected = np.minimum(np.searchsorted(first_slot, slots[leaves]), vertex_count - 1)
+    np.testing.assert_array_equal(hints, expected)
+    # Each subtree's first vertex is first used by one of its own triangles.
+    ends = slots[leaves + 2 ** (tree.depth - subtree)]
+    assert np.all((first_slot[hints] >= slots[leaves]) & (first_slot[hints] < ends))
+
+
+@pytest.mark.parametrize("hit", ["first", "last"])
+def test_packets_down_a_deep_tree_find_what_each_half_line_finds_alone(hit):
+    mesh, grid = bumpy(6), Grid(9, 22, 3)
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
+    points = morph.Axis(BENT).resample(grid.sections)
+    axis, lattice = bvh._grid_inputs(points, morph.rotation_minimizing_frames(points), grid)
+    count, last = grid.vertex_count, hit == "last"
+    alone = bvh._cast("wide", [(0, count)], axis, lattice, last, bvh.outputs(count), alone=True)
+    packed = bvh._cast("wide", [(0, count)], axis, lattice, last, bvh.outputs(count))
+    assert bvh.wide_tree().depth >= kernels.wide.PREFETCH_DEPTH and (alone["face"].numpy() >= 0).all()
+    for name in alone:
+        np.testing.assert_array_equal(packed[name].numpy(), alone[name].numpy(), err_msg=name)
