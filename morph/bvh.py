@@ -17,7 +17,7 @@ from kernels import proximity, raycast, slices
 from kernels.wide import sample_wide, sample_wide_packets
 
 from . import cells, constants, fans, wide
-from .device import BVH_QUERY_ITEMS, cpu_parts, launch_split, resolve, run_parts
+from .device import BVH_QUERY_ITEMS, cpu_parts, launch, launch_split, resolve, run_parts
 from .errors import InputError
 
 
@@ -143,9 +143,10 @@ class SurfaceBVH:
             with self.scratch.lock:
                 listing = self._listing(points, frames, grid, forced=not auto)
                 if listing is not None:
-                    launch = cells.cell_launcher(axis, self.vertices_f64, grid, listing, self.offset, last, out, dev)
+                    launch_cells = cells.cell_launcher(axis, self.vertices_f64, grid, listing, self.offset, last,
+                                                       out, dev)
                     run_parts(slices.sample_cells, cpu_parts(listing.cells, dev, cells.CELL_ITEMS),
-                              lambda index, a, b: launch(a, b), dev)
+                              lambda index, a, b: launch_cells(a, b), dev)
                     if listing.cells < count:  # the caps' half-lines go to a tree
                         caps = cells.cap_vertex_ranges(grid)
                         threads = len(cpu_parts(sum(b - a for a, b in caps), dev, BVH_QUERY_ITEMS))
@@ -186,7 +187,7 @@ class SurfaceBVH:
                                                          *lattice, int(bool(last))]
 
         def launch_range(index, start, stop):
-            wp.launch(kernel, dim=stop - start, inputs=[*inputs, start], outputs=list(out.values()), device=dev)
+            launch(kernel, stop - start, [*inputs, start], list(out.values()), dev)
 
         run_parts(kernel, ranges, launch_range, dev)
         return out
@@ -202,8 +203,7 @@ class SurfaceBVH:
 
         def launch_range(index, start, stop):
             first, count = wide.packet_range(sections, angles, cap_rings, start, stop)
-            wp.launch(sample_wide_packets, dim=count, inputs=[*inputs, start, stop, first],
-                      outputs=list(out.values()), device=dev)
+            launch(sample_wide_packets, count, [*inputs, start, stop, first], list(out.values()), dev)
 
         run_parts(sample_wide_packets, ranges, launch_range, dev)
         return out
@@ -293,8 +293,8 @@ class SurfaceBVH:
         face = wp.empty(count, dtype=wp.int32, device=self.device)
 
         def launch_range(a, b):
-            wp.launch(raycast.cast_rays, dim=b - a, inputs=[self.mesh.id, starts[a:b], directions[a:b], self.offset],
-                      outputs=[face[a:b]], device=self.device)
+            launch(raycast.cast_rays, b - a, [self.mesh.id, starts[a:b], directions[a:b], self.offset], [face[a:b]],
+                   self.device)
 
         launch_split(raycast.cast_rays, count, launch_range, self.device, items_per_unit=BVH_QUERY_ITEMS)
         return face
@@ -306,8 +306,7 @@ class SurfaceBVH:
         queries = self.to_device(points - self.center, wp.vec3)
 
         def launch_range(a, b):
-            wp.launch(proximity.closest_faces, dim=b - a, inputs=[self.mesh.id, queries[a:b], 1.0e30],
-                      outputs=[face[a:b]], device=self.device)
+            launch(proximity.closest_faces, b - a, [self.mesh.id, queries[a:b], 1.0e30], [face[a:b]], self.device)
 
         launch_split(proximity.closest_faces, count, launch_range, self.device, items_per_unit=BVH_QUERY_ITEMS)
         return face.numpy().astype(np.int64)

@@ -18,7 +18,7 @@ import warp as wp
 from kernels import slices
 
 from . import device as devices
-from .device import cpu_parts, run_parts
+from .device import cpu_parts, launch, run_parts
 
 #: How far, times the mesh's bounding-box diagonal, the axis may stray from one straight
 #: line with evenly spaced sections and one frame for cells to be used.
@@ -162,8 +162,7 @@ def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_
     codes = scratch.get("codes", len(vertices), wp.vec2i)
 
     def locate(index, a, b):
-        wp.launch(slices.lattice_coordinates, dim=b - a, inputs=[vertices, bins, a], outputs=[lattice, codes],
-                  device=device)
+        launch(slices.lattice_coordinates, b - a, [vertices, bins, a], [lattice, codes], device)
 
     run_parts(slices.lattice_coordinates, cpu_parts(len(vertices), device, LATTICE_ITEMS), locate, device)
     cells = grid.vertex_count
@@ -175,8 +174,8 @@ def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_
     spans = scratch.get("spans", 2 * face_count, wp.vec4i)
 
     def count(index, a, b):
-        wp.launch(slices.count_triangles, dim=b - a, inputs=[lattice, codes, indices, bins, a, index],
-                  outputs=[counts, listed, listed_faces, spans], device=device)
+        launch(slices.count_triangles, b - a, [lattice, codes, indices, bins, a, index],
+               [counts, listed, listed_faces, spans], device)
 
     run_parts(slices.count_triangles, parts, count, device)
     per_part = counts.numpy()[:-1].reshape(len(parts), cells)  # a view: edits reach the counts
@@ -200,9 +199,8 @@ def list_triangles(vertices, indices, face_count, bins, grid, device, limit=MAX_
     fills = [(a, a + int(length)) for (a, _), length in zip(parts, lengths)]
 
     def fill(index, a, b):
-        wp.launch(slices.list_triangles, dim=b - a,
-                  inputs=[listed_faces, spans, indices, bins, a, index, int(listed_cells == cells), cursor],
-                  outputs=[entries], device=device)
+        launch(slices.list_triangles, b - a,
+               [listed_faces, spans, indices, bins, a, index, int(listed_cells == cells), cursor], [entries], device)
 
     worth = sum(int(length) for length in lengths) * LIST_ITEMS >= devices.MIN_ITEMS_PER_THREAD
     run_parts(slices.list_triangles, fills, fill, device, parallel=worth)
@@ -219,17 +217,17 @@ def cell_triangles(listing, cell_count):
 
 
 def cell_launcher(axis_inputs, vertices, grid, listing, offset, last, out, device):
-    """``launch(start, stop)``: sample the half-lines of cells ``start..stop - 1`` from their
+    """``launch_cells(start, stop)``: sample the half-lines of cells ``start..stop - 1`` from their
     triangles into ``out`` (the arrays of :meth:`morph.bvh.SurfaceBVH.sample_grid_on_device`)."""
     _, points, frames, angle_cos_sin, level_cos_sin = axis_inputs
     inputs = [points, frames, angle_cos_sin, level_cos_sin, vertices, listing.start, listing.entries,
               grid.sections, grid.angles, grid.cap_rings, listing.parts, float(offset), CROSSING_TOLERANCE,
               int(bool(last))]
 
-    def launch(a, b):
-        wp.launch(slices.sample_cells, dim=b - a, inputs=[*inputs, a], outputs=list(out.values()), device=device)
+    def launch_cells(a, b):
+        launch(slices.sample_cells, b - a, [*inputs, a], list(out.values()), device)
 
-    return launch
+    return launch_cells
 
 
 def cap_vertex_ranges(grid):

@@ -10,7 +10,7 @@ from kernels import intersect
 
 from .api import check_times
 from .bvh import bounding_box
-from .device import BVH_QUERY_ITEMS, launch_split, resolve
+from .device import BVH_QUERY_ITEMS, launch, launch_split, resolve
 
 
 @dataclass(frozen=True)
@@ -103,8 +103,7 @@ class SelfIntersections:
         kernel = intersect.count_self_intersections
 
         def launch_range(a, b):
-            wp.launch(kernel, dim=b - a, inputs=[self.mesh.id, self.mesh.points, self.triangles, a], outputs=[out],
-                      device=self.device)
+            launch(kernel, b - a, [self.mesh.id, self.mesh.points, self.triangles, a], [out], self.device)
 
         launch_split(kernel, len(self.faces), launch_range, self.device, items_per_unit=BVH_QUERY_ITEMS)
         return int(out.numpy().sum())

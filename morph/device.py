@@ -29,6 +29,8 @@ MIN_HUGE_BYTES = 4 * HUGE_PAGE
 
 _threads = {"count": None, "pool": None}
 _lock = threading.Lock()
+# While run_parts packs the launches of parallel ranges: the list they are recorded in.
+_recording = threading.local()
 
 
 @functools.lru_cache(maxsize=None)
@@ -105,23 +107,53 @@ def cpu_parts(count, device, items_per_unit=1):
     return [(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
 
 
+def launch(kernel, dim, inputs, outputs=(), device=None):
+    """``wp.launch``, or, while :func:`run_parts` packs the launches of ranges it runs at
+    once, recorded for it to run (the ``launch_part`` it is given launches through this)."""
+    commands = getattr(_recording, "commands", None)
+    if commands is None:
+        wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=device)
+    else:
+        commands.append(wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=device, record_cmd=True))
+
+
+def _recorded(launch_part, index, a, b):
+    """The launches ``launch_part(index, a, b)`` makes through :func:`launch`, packed, not run."""
+    _recording.commands = []
+    try:
+        launch_part(index, a, b)
+        return _recording.commands
+    finally:
+        _recording.commands = None
+
+
+def _run_commands(commands):
+    for command in commands:
+        command.launch()
+
+
 def run_parts(kernel, parts, launch_part, device, parallel=True):
     """Run ``launch_part(index, start, stop)`` for every range of :func:`cpu_parts`, the
     ranges at once on the CPU threads (one after the other on this thread when not
     ``parallel``: ranges that must stay apart but are too small to be worth a thread each).
+    ``launch_part`` launches through :func:`launch`, and must not read what it launches.
 
     Warp runs a CPU launch on one thread; its native call releases the GIL, so ranges
-    launched from a thread pool run on all cores.
+    launched from a thread pool run on all cores. Their launches are packed here first,
+    one after the other (some 30 microseconds each), and only run on the threads: packed
+    on the threads, each waited for the lock of Python's interpreter while the other packed,
+    and the second range started 0.1 to 0.15 ms after the first.
     """
     if len(parts) <= 1 or not parallel:
         for index, (a, b) in enumerate(parts):
             launch_part(index, a, b)
         return
     wp.load_module(kernel.module, device=device)  # compile once, before the threads race to
+    commands = [_recorded(launch_part, index, a, b) for index, (a, b) in enumerate(parts)]
     # The first range runs on this thread: waking a pool thread costs tens of microseconds.
-    futures = [_pool().submit(launch_part, index, a, b) for index, (a, b) in enumerate(parts) if index > 0]
+    futures = [_pool().submit(_run_commands, part) for part in commands[1:]]
     try:
-        launch_part(0, *parts[0])
+        _run_commands(commands[0])
     finally:
         for future in futures:
             future.result()
@@ -140,7 +172,7 @@ def launch_items(kernel, count, inputs, outputs, device, items_per_unit=1, base=
     """Launch an element-wise kernel over items ``base .. base + count - 1``, split over the
     CPU threads (:func:`launch_split`); each range's first item follows ``inputs``."""
     def launch_range(a, b):
-        wp.launch(kernel, dim=b - a, inputs=[*inputs, base + a], outputs=outputs, device=device)
+        launch(kernel, b - a, [*inputs, base + a], outputs, device)
 
     launch_split(kernel, count, launch_range, device, items_per_unit=items_per_unit)
 

@@ -21,7 +21,7 @@ from kernels import fans, slices
 from kernels.fans import MORTON_BITS
 
 from .cells import CROSSING_TOLERANCE, LATTICE_MARGIN
-from .device import cpu_parts, launch_items, run_parts
+from .device import cpu_parts, launch, launch_items, run_parts
 
 #: Triangles per leaf of the tree, about (between this and twice it): the boxes of a
 #: leaf's few triangles are tested one by one, which is cheaper than one more level.
@@ -112,7 +112,7 @@ def fan_count(grid):
 
 
 def fan_launcher(axis_inputs, tree, grid, diagonal, offset, last, out, scratch, device):
-    """``launch(start, stop)``: sample the half-lines of fans ``start..stop - 1`` into ``out``
+    """``launch_fans(start, stop)``: sample the half-lines of fans ``start..stop - 1`` into ``out``
     (the arrays of :meth:`morph.bvh.SurfaceBVH.sample_grid_on_device`), the work arrays
     from ``scratch`` (a :class:`morph.cells.Scratch`, its lock held by the caller)."""
     _, points, frames, angle_cos_sin, level_cos_sin = axis_inputs
@@ -125,14 +125,14 @@ def fan_launcher(axis_inputs, tree, grid, diagonal, offset, last, out, scratch, 
     work = [scratch.get("fan_directions", count, wp.vec3d), scratch.get("fan_reach", count, wp.float64),
             scratch.get("fan_best", count, wp.int32), scratch.get("fan_slot", count, wp.int32)]
 
-    def launch(a, b):
-        wp.launch(fans.sample_fans, dim=b - a, inputs=[*inputs, a], outputs=[*work, *out.values()], device=device)
+    def launch_fans(a, b):
+        launch(fans.sample_fans, b - a, [*inputs, a], [*work, *out.values()], device)
 
-    return launch
+    return launch_fans
 
 
 def sample(axis_inputs, tree, grid, diagonal, offset, last, out, scratch, device):
     """Sample every half-line of ``grid`` by fans into ``out``, the rings split over the CPU threads."""
-    launch = fan_launcher(axis_inputs, tree, grid, diagonal, offset, last, out, scratch, device)
-    run_parts(fans.sample_fans, cpu_parts(fan_count(grid), device, FAN_ITEMS), lambda index, a, b: launch(a, b),
+    launch_fans = fan_launcher(axis_inputs, tree, grid, diagonal, offset, last, out, scratch, device)
+    run_parts(fans.sample_fans, cpu_parts(fan_count(grid), device, FAN_ITEMS), lambda index, a, b: launch_fans(a, b),
               device)

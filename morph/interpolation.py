@@ -6,7 +6,7 @@ import warp as wp
 from kernels import interpolate
 
 from . import quaternions
-from .device import cpu_threads, launch_split, resolve
+from .device import cpu_threads, launch, launch_split, resolve
 from .errors import InputError
 
 ANCHORS = ("start", "middle", "end")
@@ -170,11 +170,10 @@ def _launch_blocks(by_time, by_vertex, target, device):
 
     def pairs_range(a, b):
         times = slice(2 * a, min(2 * b, frames))
-        wp.launch(kernel, dim=(b - a, blocks), inputs=[*(x[times] for x in by_time), *by_vertex, 0],
-                  outputs=[target[times]], device=device)
+        launch(kernel, (b - a, blocks), [*(x[times] for x in by_time), *by_vertex, 0], [target[times]], device)
 
     def blocks_range(a, b):
-        wp.launch(kernel, dim=(pairs, b - a), inputs=[*by_time, *by_vertex, a], outputs=[target], device=device)
+        launch(kernel, (pairs, b - a), [*by_time, *by_vertex, a], [target], device)
 
     if pairs >= cpu_threads():
         launch_split(kernel, pairs, pairs_range, device, items_per_unit=2 * count)

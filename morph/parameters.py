@@ -32,7 +32,7 @@ from kernels import lattice, proximity
 
 from . import constants
 from .bvh import SurfaceBVH, barycentric_of, bounding_box, closest_point_barycentric, ray_plane_distance
-from .device import BVH_QUERY_ITEMS, launch_split, resolve
+from .device import BVH_QUERY_ITEMS, launch, launch_split, resolve
 
 #: Points within this many cells of a zone boundary go to the upper zone, so that a
 #: feature lying exactly on a boundary (common on CAD models) is assigned consistently.
@@ -146,8 +146,7 @@ class ParameterMap:
 
         def launch_range(a, b):
             sliced = [x[a:b] if given or k == 0 else x for k, x in enumerate(inputs)]
-            wp.launch(lattice.lattice_ray_hits, dim=b - a, inputs=[*sliced, int(given), *fixed],
-                      outputs=[x[a:b] for x in out], device=dev)
+            launch(lattice.lattice_ray_hits, b - a, [*sliced, int(given), *fixed], [x[a:b] for x in out], dev)
 
         queries = BVH_QUERY_ITEMS * max(window, 1) ** 2  # the work of one point, in items
         launch_split(lattice.lattice_ray_hits, count, launch_range, dev, items_per_unit=queries)
@@ -173,8 +172,7 @@ class ParameterMap:
         fixed = [*self._lattice, self._offset, int(iterations)]
 
         def launch_range(a, b):
-            wp.launch(lattice.zone_crossings, dim=b - a, inputs=[*(x[a:b] for x in inputs), *fixed],
-                      outputs=[out_t[a:b], settled[a:b]], device=dev)
+            launch(lattice.zone_crossings, b - a, [*(x[a:b] for x in inputs), *fixed], [out_t[a:b], settled[a:b]], dev)
 
         launch_split(lattice.zone_crossings, count, launch_range, dev, items_per_unit=BVH_QUERY_ITEMS * (iterations + 2))
         return out_t.numpy(), settled.numpy() == 1
@@ -283,8 +281,7 @@ def closest_on_polyline(p, points, device=None, coordinate=False):
     inputs = polyline_blocks(points, device)
 
     def launch_range(a, b):
-        wp.launch(proximity.closest_on_polyline, dim=b - a, inputs=[queries[a:b], *inputs], outputs=[out[a:b], along[a:b]],
-                  device=device)
+        launch(proximity.closest_on_polyline, b - a, [queries[a:b], *inputs], [out[a:b], along[a:b]], device)
 
     launch_split(proximity.closest_on_polyline, len(p), launch_range, device, items_per_unit=AXIS_BLOCK)
     foot = out.numpy().reshape(-1, 3)

@@ -25,7 +25,7 @@ import warp as wp
 from kernels import fans as fan_kernels
 from kernels import wide
 
-from .device import launch_items, launch_split, zeros
+from .device import launch, launch_items, launch_split, zeros
 from .errors import InputError
 from .fans import MORTON_BITS
 
@@ -170,7 +170,7 @@ def _split_level(centres, order, face_count, level, device):
     nodes = 2**level
 
     def launch_range(a, b):
-        wp.launch(wide.split_level, dim=b - a, inputs=[centres, order, face_count, level, a], device=device)
+        launch(wide.split_level, b - a, [centres, order, face_count, level, a], device=device)
 
     launch_split(wide.split_level, nodes, launch_range, device,
                  items_per_unit=SELECT_ITEMS * face_count / nodes)

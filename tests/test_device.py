@@ -1,6 +1,9 @@
+import threading
+
 import numpy as np
 import pytest
 import trimesh
+import warp as wp
 
 import morph
 from morph import Grid, InputError
@@ -85,3 +88,38 @@ def test_a_wide_tree_in_huge_pages_samples_the_same(monkeypatch):
     paged = morph.sample(mesh, axis, grid, method="wide", device="cpu")
     np.testing.assert_array_equal(paged.face_index, plain.face_index)
     np.testing.assert_array_equal(paged.vertices, plain.vertices)
+
+
+@wp.kernel
+def write_thread_range(first: int, out: wp.array(dtype=wp.int32)):
+    i = first + wp.tid()
+    out[i] = i + 1
+
+
+def test_parallel_ranges_are_packed_first_then_run_on_every_thread(restore_threads):
+    set_cpu_threads(3)
+    cpu = morph.device.resolve("cpu")
+    out = wp.zeros(90, dtype=wp.int32, device=cpu)
+    seen, threads = [], []
+
+    def launch_part(index, a, b):
+        morph.device.launch(write_thread_range, b - a, [a], [out], cpu)
+        seen.append(int(out.numpy().sum()))  # packed, not run yet
+
+    run = morph.device._run_commands
+
+    def run_commands(commands):
+        threads.append(threading.get_ident())
+        run(commands)
+
+    morph.device._run_commands = run_commands
+    try:
+        morph.device.run_parts(write_thread_range, [(0, 30), (30, 60), (60, 90)], launch_part, cpu)
+    finally:
+        morph.device._run_commands = run
+    assert seen == [0, 0, 0]
+    np.testing.assert_array_equal(out.numpy(), np.arange(1, 91))
+    assert len(threads) == 3 and threads.count(threading.get_ident()) == 1  # the rest on the pool
+    # Outside run_parts a launch runs at once.
+    morph.device.launch(write_thread_range, 10, [0], [out], cpu)
+    assert out.numpy()[:10].sum() == 55
