@@ -167,7 +167,7 @@ class SurfaceBVH:
         return "fans" if fans.worth_fans(len(self.faces), count, self.device) else self._descent()
 
     def _descent(self):
-        """How "auto" casts half-lines one by one: down the wide tree on the CPU (0.56 to 0.94
+        """How "auto" casts half-lines one by one: down the wide tree on the CPU (0.41 to 0.71
         of the BVH's time on the benchmark meshes, :mod:`morph.wide`), else down the BVH."""
         return "bvh" if self.device.is_cuda or not wide.fits(len(self.faces)) else "wide"
 

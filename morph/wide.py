@@ -10,8 +10,9 @@ each leaf tested exactly in float64, as the cells and the fans test theirs, so t
 three find the same triangles, on a copy of the vertices in the order the leaves use
 them. On the CPU the half-lines descend it four at a time, two angles on two rings
 (:func:`packet_range`), whose paths are mostly the same: each box is read and tested once
-for all four. On the benchmark meshes, one thread per half-line, a sampling down it took
-0.56 to 0.94 of the time of one by Warp's BVH on the CPU.
+for all four, and on a deep tree the last subtrees a packet enters are asked for whole, at
+once (:func:`kernels.wide.subtree_level`). On the benchmark meshes a sampling down it took
+0.41 to 0.71 of the time of one by Warp's BVH on the CPU.
 
 The tree is built once per mesh, in Warp kernels, on first use: a Morton sort, then one
 median selection per node, level by level. It keeps 27 to 59 bytes per triangle and 24
