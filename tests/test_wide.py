@@ -187,12 +187,17 @@ def test_packets_of_half_lines_find_what_each_finds_alone(hit):
     axis, lattice = bvh._grid_inputs(points, morph.rotation_minimizing_frames(points), grid)
     count, last = grid.vertex_count, hit == "last"
     alone = bvh._cast("wide", [(0, count)], axis, lattice, last, bvh.outputs(count), alone=True)
-    # ranges that cut packets: a cap's end inside a ring pair, a ring's middle, the poles apart
-    ranges = [(0, 1), (1, 3 * 13 + 1), (3 * 13 + 1, 50), (50, count - 1), (count - 1, count)]
-    packed = bvh._cast("wide", ranges, axis, lattice, last, bvh.outputs(count))
     assert (alone["face"].numpy() >= 0).all()
+    # Runs of ranges that cut packets: the start cap's end inside a ring pair, a ring's
+    # middle; the vertices between the runs and the end pole are left alone.
+    packed = bvh.outputs(count)
+    packed["face"].fill_(-7)
+    bvh._cast("wide", [(0, 1), (1, 3 * 13 + 1), (50, count - 1)], axis, lattice, last, packed)
+    written = np.r_[0:3 * 13 + 1, 50:count - 1]
     for name in alone:
-        np.testing.assert_array_equal(packed[name].numpy(), alone[name].numpy(), err_msg=name)
+        np.testing.assert_array_equal(packed[name].numpy()[written], alone[name].numpy()[written], err_msg=name)
+    untouched = np.setdiff1d(np.arange(count), written)
+    assert len(untouched) == 11 and np.all(packed["face"].numpy()[untouched] == -7)
 
 
 def test_the_quads_above_the_last_subtrees_name_their_first_vertices():
@@ -231,3 +236,4 @@ def test_packets_down_a_deep_tree_find_what_each_half_line_finds_alone(hit):
     assert bvh.wide_tree().depth >= kernels.wide.PREFETCH_DEPTH and (alone["face"].numpy() >= 0).all()
     for name in alone:
         np.testing.assert_array_equal(packed[name].numpy(), alone[name].numpy(), err_msg=name)
+
