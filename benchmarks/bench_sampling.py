@@ -12,9 +12,9 @@ grid:
   column ``path`` says how it found the half-lines' triangles (``SurfaceBVH.auto_method``):
   around the straight axis it bins the triangles by grid cell on all but the smallest
   meshes and coarse grids over large meshes (``morph.cells``); on small meshes, and around
-  the bent axis on grids with at least as many half-lines as faces, it searches ring by
-  ring (``morph.fans``); else every half-line descends a four-wide tree made for the CPU
-  (``morph.wide``). ``warp BVH path s`` times ``method="bvh"`` beside it: every half-line
+  the bent axis on grids with at least four times as many half-lines as faces, it searches
+  ring by ring (``morph.fans``); else the half-lines descend, four at a time, a four-wide
+  tree made for the CPU (``morph.wide``). ``warp BVH path s`` times ``method="bvh"`` beside it: every half-line
   through Warp's BVH (``wp.mesh_query_ray``).
 - embree: the same resampling and frames, ``morph.sampling.half_lines`` to build the
   half-lines, then ``RayMeshIntersector.intersects_location(..., multiple_hits=False)``
