@@ -85,6 +85,40 @@ def quad_index(node: int, level: int):
     return first / 3 + node - first
 
 
+# The exact test of triangle ``face`` (entry ``slot``, corners a, b, c, ``normal`` and its
+# squared length ``area``) against one half-line, in a loop over triangles: where it is
+# crossed at least ``offset`` along and nearer than the best crossing so far (with last,
+# farther; ties to the lower index), that best is replaced. The operations are those of
+# the cells' and the fans' tests, in the same order, so that all find the same triangles.
+CROSSING = r"""
+const double across = wp::dot(normal, DIRECTION);
+if (across == 0.0) continue;
+const double dist = wp::div(wp::dot(normal, wp::sub(a, ORIGIN)), across);
+if (dist < offset) continue;
+if (BEST >= 0) {
+    if (dist == REACH) { if (face >= BEST) continue; }
+    else if (last ? dist < REACH : dist > REACH) continue;
+}
+const wp::vec3d p = wp::add(ORIGIN, wp::mul(dist, DIRECTION));
+const double wb = wp::div(wp::dot(wp::cross(wp::sub(p, a), wp::sub(c, a)), normal), area);
+const double wc = wp::div(wp::dot(wp::cross(wp::sub(b, a), wp::sub(p, a)), normal), area);
+if (wb < -tolerance || wc < -tolerance || 1.0 - wb - wc < -tolerance) continue;
+BEST_SLOT = slot;
+BEST = face;
+REACH = dist;
+"""
+
+
+def crossing(suffix=""):
+    """:data:`CROSSING` for the half-line ``origin``, ``direction`` and its best crossing
+    ``best``, ``best_slot``, ``reach``, each name followed by ``suffix`` (``"[r]"``: lane r's)."""
+    names = {"BEST_SLOT": "best_slot", "BEST": "best", "REACH": "reach", "ORIGIN": "origin", "DIRECTION": "direction"}
+    text = CROSSING
+    for token, name in names.items():  # BEST_SLOT before BEST
+        text = text.replace(token, name + suffix)
+    return text
+
+
 # The descent, in C++: Warp's kernel language keeps small arrays indexed at run time (the
 # stack, the boxes met) in memory, which took 1.3 to 1.85 times as long. The triangles are tested
 # with Warp's own vector functions, in the order the cells and the fans test theirs, so
@@ -127,22 +161,8 @@ while (true) {
             const wp::vec3d b = points[item[2]];
             const wp::vec3d c = points[item[3]];
             const wp::vec3d normal = wp::cross(wp::sub(b, a), wp::sub(c, a));
-            const double across = wp::dot(normal, direction);
-            if (across == 0.0) continue;
-            const double dist = wp::div(wp::dot(normal, wp::sub(a, origin)), across);
-            if (dist < offset) continue;
-            if (best >= 0) {
-                if (dist == reach) { if (face >= best) continue; }
-                else if (last ? dist < reach : dist > reach) continue;
-            }
-            const wp::vec3d p = wp::add(origin, wp::mul(dist, direction));
             const double area = wp::dot(normal, normal);
-            const double wb = wp::div(wp::dot(wp::cross(wp::sub(p, a), wp::sub(c, a)), normal), area);
-            const double wc = wp::div(wp::dot(wp::cross(wp::sub(b, a), wp::sub(p, a)), normal), area);
-            if (wb < -tolerance || wc < -tolerance || 1.0 - wb - wc < -tolerance) continue;
-            best = face;
-            best_slot = slot;
-            reach = dist;
+CROSSING_ALONE
         }
         if (best >= 0) limit = static_cast<float>(reach);
     } else {
@@ -257,7 +277,7 @@ while (true) {
     }
 }
 return best_slot;
-"""
+""".replace("CROSSING_ALONE", crossing())
 
 
 @wp.func_native(DESCENT)
@@ -358,21 +378,7 @@ while (mask) {
             const double area = wp::dot(normal, normal);
             for (unsigned m = mask; m; m &= m - 1) {
                 const int r = __builtin_ctz(m);
-                const double across = wp::dot(normal, direction[r]);
-                if (across == 0.0) continue;
-                const double dist = wp::div(wp::dot(normal, wp::sub(a, origin[r])), across);
-                if (dist < offset) continue;
-                if (best[r] >= 0) {
-                    if (dist == reach[r]) { if (face >= best[r]) continue; }
-                    else if (last ? dist < reach[r] : dist > reach[r]) continue;
-                }
-                const wp::vec3d p = wp::add(origin[r], wp::mul(dist, direction[r]));
-                const double wb = wp::div(wp::dot(wp::cross(wp::sub(p, a), wp::sub(c, a)), normal), area);
-                const double wc = wp::div(wp::dot(wp::cross(wp::sub(b, a), wp::sub(p, a)), normal), area);
-                if (wb < -tolerance || wc < -tolerance || 1.0 - wb - wc < -tolerance) continue;
-                best[r] = face;
-                best_slot[r] = slot;
-                reach[r] = dist;
+CROSSING_LANE
                 limit[r] = static_cast<float>(dist);
             }
         }
@@ -503,7 +509,8 @@ while (mask) {
 }
 return wp::vec4i(best_slot[0], best_slot[1], best_slot[2], best_slot[3]);
 #endif
-""".replace("DESCENT_BODY", DESCENT).replace("PREFETCH_DEPTH", str(PREFETCH_DEPTH))
+""".replace("DESCENT_BODY", DESCENT).replace("CROSSING_LANE", crossing("[r]")).replace("PREFETCH_DEPTH",
+                                                                                          str(PREFETCH_DEPTH))
 
 
 @wp.func_native(PACKET)
