@@ -38,8 +38,8 @@ CROSSING_TOLERANCE = 1e-10
 #: descents, four half-lines at a time. Measured on this project's benchmark meshes
 #: around a straight axis (2-core Xeon VM), the descents and the cells broke even at
 #: some 39k half-lines over 20k faces, 70k over 82k, 210k over 0.3M and 770k over 1.3M
-#: (the tree took 0.90 to 0.94 of the cells' time at about half those, 1.13 to 1.16 at
-#: about twice).
+#: (the tree took 0.90 to 0.94 of the cells' time at 0.7 times those counts on 20k and 82k
+#: faces, 1.13 to 1.16 at 1.6 to 2.1 times them on 82k and 0.3M).
 MAX_FACES_PER_HALF_LINE = 1.8
 FIXED_FACES = 50_000
 #: Listings per cell, on average, above which the cells are given up for the BVH after
