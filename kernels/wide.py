@@ -85,6 +85,18 @@ def quad_index(node: int, level: int):
     return first / 3 + node - first
 
 
+# The triangle of entry ``slot`` of a leaf, read for its tests: its index, corners, normal
+# and the normal's squared length.
+TRIANGLE = r"""
+const wp::vec4i item = items[slot];
+const int face = item[0];
+const wp::vec3d a = points[item[1]];
+const wp::vec3d b = points[item[2]];
+const wp::vec3d c = points[item[3]];
+const wp::vec3d normal = wp::cross(wp::sub(b, a), wp::sub(c, a));
+const double area = wp::dot(normal, normal);
+"""
+
 # The exact test of triangle ``face`` (entry ``slot``, corners a, b, c, ``normal`` and its
 # squared length ``area``) against one half-line, in a loop over triangles: where it is
 # crossed at least ``offset`` along and nearer than the best crossing so far (with last,
@@ -155,13 +167,7 @@ while (true) {
         const long long leaf = node - first_leaf;
         const int stop = static_cast<int>(((leaf + 1) * faces) >> depth);
         for (int slot = static_cast<int>((leaf * faces) >> depth); slot < stop; ++slot) {
-            const wp::vec4i item = items[slot];
-            const int face = item[0];
-            const wp::vec3d a = points[item[1]];
-            const wp::vec3d b = points[item[2]];
-            const wp::vec3d c = points[item[3]];
-            const wp::vec3d normal = wp::cross(wp::sub(b, a), wp::sub(c, a));
-            const double area = wp::dot(normal, normal);
+LEAF_TRIANGLE
 CROSSING_ALONE
         }
         if (best >= 0) limit = static_cast<float>(reach);
@@ -277,7 +283,7 @@ CROSSING_ALONE
     }
 }
 return best_slot;
-""".replace("CROSSING_ALONE", crossing())
+""".replace("LEAF_TRIANGLE", TRIANGLE).replace("CROSSING_ALONE", crossing())
 
 
 @wp.func_native(DESCENT)
@@ -369,13 +375,7 @@ while (mask) {
         const long long leaf = node - first_leaf;
         const int stop = static_cast<int>(((leaf + 1) * faces) >> depth);
         for (int slot = static_cast<int>((leaf * faces) >> depth); slot < stop; ++slot) {
-            const wp::vec4i item = items[slot];
-            const int face = item[0];
-            const wp::vec3d a = points[item[1]];
-            const wp::vec3d b = points[item[2]];
-            const wp::vec3d c = points[item[3]];
-            const wp::vec3d normal = wp::cross(wp::sub(b, a), wp::sub(c, a));
-            const double area = wp::dot(normal, normal);
+LEAF_TRIANGLE
             for (unsigned m = mask; m; m &= m - 1) {
                 const int r = __builtin_ctz(m);
 CROSSING_LANE
@@ -509,8 +509,8 @@ CROSSING_LANE
 }
 return wp::vec4i(best_slot[0], best_slot[1], best_slot[2], best_slot[3]);
 #endif
-""".replace("DESCENT_BODY", DESCENT).replace("CROSSING_LANE", crossing("[r]")).replace("PREFETCH_DEPTH",
-                                                                                          str(PREFETCH_DEPTH))
+""".replace("DESCENT_BODY", DESCENT).replace("LEAF_TRIANGLE", TRIANGLE).replace("CROSSING_LANE", crossing("[r]"))
+PACKET = PACKET.replace("PREFETCH_DEPTH", str(PREFETCH_DEPTH))
 
 
 @wp.func_native(PACKET)
