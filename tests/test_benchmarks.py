@@ -127,6 +127,9 @@ def test_suite_runner_quick(tmp_path):
     assert "## bench_interpolation.py" in report and "## bench_adjustment.py" in report and "| ---: |" in report
     results = json.loads((tmp_path / "results.json").read_text())
     assert set(results) == {"bench_interpolation.py", "bench_adjustment.py"}
+    # A run of some scripts writes its RESULTS.md beside its records, never over the published one.
+    page = (tmp_path / "RESULTS.md").read_text()
+    assert "## Where each target stands" in page and "Sampling (target:" in page and "): not run." in page
 
 
 def load_common():
@@ -150,3 +153,47 @@ def test_measure_repeats_short_calls_until_their_runs_add_up_to_min_time():
     assert 2 <= len(runs) < 10 and sum(runs) >= 0.03
     a, b = common.measure_interleaved([lambda: None, lambda: None], repeat=2, min_time=10.0)
     assert len(a["runs"]) == len(b["runs"]) == common.MAX_RUNS
+
+
+def load_runner():
+    """``benchmarks/run.py`` as a module (it imports only the standard library)."""
+    spec = importlib.util.spec_from_file_location("bench_run", BENCHMARKS / "run.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_results_md_has_the_tables_and_the_standing_computed_from_the_records():
+    run = load_runner()
+    machine = {"cpu": "Test CPU", "cores": 2, "warp_device": "cpu", "warp": "1.0"}
+    sampling = [{"faces": 1280, "grid": "64x128+16", "half_lines": 12290, "warp_s": 0.002, "embree_s": 0.004,
+                 "ratio": 2.0, "axis": "straight"},
+                {"faces": 5120, "grid": "128x256+32", "half_lines": 49154, "warp_s": 0.01, "embree_s": 0.014,
+                 "ratio": 1.4, "axis": "straight"}]
+    results = {
+        "bench_sampling.py": {"machine": machine, "records": sampling},
+        "bench_interpolation.py": {"machine": machine, "records": [
+            {"vertices": 1002, "times": 120, "warp_s": 0.002, "numpy_s": 0.007, "warp_rate": 6e7, "ratio": 3.5,
+             "warp_kernel_s": 0.0006, "bound_s": 0.0001, "bound_ratio": 5.0},
+            {"vertices": 100002, "times": 120, "warp_s": 0.05, "numpy_s": 0.5, "warp_rate": 2e8, "ratio": 10.0,
+             "warp_kernel_s": 0.02, "bound_s": 0.012, "bound_ratio": 1.9}]},
+        "bench_adjustment.py": {"machine": machine, "records": [
+            {"mesh": "fandisk", "faces": 12946, "grid": "256x512+64", "sampling_s": 0.02, "adjustment_s": 0.07,
+             "ratio": 3.5, "moved": 5390, "conflicts": 62, "coverage": 0.978}]},
+        "bench_render.py": {"machine": machine, "records": [
+            {"size": "3840x2160", "samples": 4, "viewer_fps": 5.5, "pyrender_fps": None, "ratio": None}]},
+    }
+    text = run.results_markdown(results, failed=["bench_end_to_end.py"], plot="../docs/scaling.png")
+    assert "Machine: Test CPU, 2 cores; Warp device cpu; warp 1.0." in text
+    assert "| faces | grid n x m + k | half-lines | morph.sample s | embree s | ratio |" in text
+    assert "| 5120 | 128x256+32 | 49154 | 0.0100 | 0.0140 | 1.40 |" in text
+    assert "| 3840x2160 | 4 | 5.50 | - | - |" in text  # pyrender absent: dashes, not a crash
+    standing = text.split("## Where each target stands\n\n", 1)[1].split("\n", 1)[0]
+    assert "least ratio 1.40x over 2 rows (5120 faces, 128x256+32, straight axis); bent axis not run: not met" in standing
+    assert "10.00x numpy at 100002 vertices x 120 times, the kernel 1.90x its bound: met" in standing
+    assert "3.50x (0.0700 s against 0.0200 s): not met" in standing
+    assert "5.50 fps, pyrender not run" in standing
+    assert standing.endswith("of the whole job): failed.")
+    assert "Around the bent axis: not run." in text and "## Scaling" in text
+    assert "![scaling]" not in text  # no plot without the scaling run
+    assert "cells" not in text and "fans" not in text
