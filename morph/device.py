@@ -5,6 +5,8 @@ import functools
 import math
 import mmap
 import os
+import sys
+import tempfile
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
@@ -33,10 +35,49 @@ _lock = threading.Lock()
 _recording = threading.local()
 
 
+#: Set to 1 to let Warp's native start-up line about a missing CUDA driver through.
+SHOW_WARP_MESSAGES = "AXISMORPH_WARP_MESSAGES"
+#: What Warp's native library writes when it finds no CUDA driver (on every CPU-only
+#: machine), by version, in lower case; its other messages (a driver too old) stay visible.
+_NO_DRIVER = ("could not find or load the nvidia cuda driver", "could not open libcuda", "failed to load cuda driver",
+              "cuda driver is a stub library", "cuda driver not found", "could not find the cuda driver")
+
+
 @functools.lru_cache(maxsize=None)
 def _init():
-    wp.init()
+    """Start Warp once. Its native library writes straight to file descriptor 2 that it found
+    no CUDA driver, which a library's users should not see on every CPU-only machine: that
+    line is dropped and anything else it writes passed on to ``sys.stderr``. With
+    ``AXISMORPH_WARP_MESSAGES=1`` nothing is hidden; a program that starts Warp itself
+    first (``wp.init()``, as ``morph --verbose`` does) sees Warp's messages as they come."""
+    if os.environ.get(SHOW_WARP_MESSAGES) == "1":
+        wp.init()
+        return True
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (AttributeError, OSError, ValueError):  # no usable stderr: nothing to hide it from
+        wp.init()
+        return True
+    with tempfile.TemporaryFile() as caught:
+        try:
+            os.dup2(caught.fileno(), 2)
+            wp.init()
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            _pass_on(caught)  # also when Warp fails to start: its reasons may be among them
     return True
+
+
+def _pass_on(caught):
+    """Write what Warp's start-up wrote into the file ``caught`` to ``sys.stderr``, less the no-driver lines."""
+    caught.seek(0)
+    lines = caught.read().decode(errors="replace").splitlines(keepends=True)
+    kept = [line for line in lines if not any(words in line.lower() for words in _NO_DRIVER)]
+    if kept:
+        sys.stderr.write("".join(kept))
+        sys.stderr.flush()
 
 
 def resolve(device=None):

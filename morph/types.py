@@ -14,6 +14,7 @@ if TYPE_CHECKING:
     from typing import TypeAlias
 
     import trimesh
+    import warp as wp
 
     from .axis import Axis
 
@@ -23,7 +24,10 @@ MeshLike: TypeAlias = "trimesh.Trimesh | str | os.PathLike[str] | tuple[np.ndarr
 #: An axis as :func:`morph.axis.as_axis` takes it: an Axis, ``(m, 3)`` points or an axis-file path.
 AxisLike: TypeAlias = "Axis | np.ndarray | Sequence[Sequence[float]] | str | os.PathLike[str]"
 
+#: A Warp device or its name ("cpu", "cuda:0"); None picks CUDA when present, else the CPU.
+DeviceLike: TypeAlias = "wp.Device | str | None"
+
 #: One time, or a sequence of times, in [0, 1].
 Times: TypeAlias = "float | Sequence[float] | np.ndarray"
 
-__all__ = ["ArrayLike", "AxisLike", "MeshLike", "Times"]
+__all__ = ["ArrayLike", "AxisLike", "DeviceLike", "MeshLike", "Times"]
