@@ -1,5 +1,9 @@
 """The public entry point: :class:`Morph`, the shape transformation between two objects."""
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Literal
+
 import numpy as np
 import trimesh
 
@@ -10,11 +14,19 @@ from .errors import InputError, SamplingError
 from .grid import Grid
 from .interpolation import TURNS, anchor_section, interpolate_axis, interpolate_vertices
 from .io import load_mesh
+from .log import timed
 from .sampling import default_axis, sample
 from .topology import common_topology
 
+if TYPE_CHECKING:
+    import warp as wp
 
-def check_times(times, extrapolate=False):
+    from .features import Features
+    from .sampling import Sampling
+    from .types import AxisLike, DeviceLike, MeshLike, Times
+
+
+def check_times(times: Times, extrapolate: bool = False) -> np.ndarray:
     """``(T,) float64`` times from a scalar or a sequence; raises InputError for non-finite
     times, and outside [0, 1] unless ``extrapolate``."""
     try:
@@ -72,9 +84,19 @@ class Morph:
     star-shaped around its axis.
     """
 
-    def __init__(self, source_mesh, target_mesh, source_axis=None, target_axis=None, grid=None,
-                 anchor="start", turn="short", device=None, features=True, on_miss="raise", hit="first",
-                 extrapolate=False):
+    grid: Grid
+    device: wp.Device
+    #: The two samplings in their common topology (equal ``faces``).
+    source: Sampling
+    target: Sampling
+
+    def __init__(self, source_mesh: MeshLike, target_mesh: MeshLike, source_axis: AxisLike | None = None,
+                 target_axis: AxisLike | None = None, grid: Grid | None = None,
+                 anchor: Literal["start", "middle", "end"] = "start", turn: Literal["short", "long"] = "short",
+                 device: DeviceLike = None,
+                 features: bool | tuple[Features | None, Features | None] = True,
+                 on_miss: Literal["raise", "fill"] = "raise", hit: Literal["first", "last"] = "first",
+                 extrapolate: bool = False) -> None:
         self.grid = Grid() if grid is None else grid
         if turn not in TURNS:
             raise InputError(f"turn must be 'short' or 'long', got {turn!r}")
@@ -85,27 +107,31 @@ class Morph:
         source_features, target_features = _feature_pair(features)
         source = self._sample(source_mesh, source_axis, "source", source_features)
         target = self._sample(target_mesh, target_axis, "target", target_features)
-        self.source, self.target = common_topology(source, target)
+        with timed("common topology", faces=len(source.faces)) as step:
+            self.source, self.target = common_topology(source, target)
+            step["common_faces"] = len(self.source.faces)
 
     def _sample(self, mesh, axis, role, features):
         """Sample one object; errors are prefixed with its role ("source" or "target")."""
         try:
-            mesh = load_mesh(mesh)
-            bvh = SurfaceBVH(mesh.vertices, mesh.faces, self.device)
-            axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
-            return sample(mesh, axis, self.grid, self.device, bvh=bvh, features=features, on_miss=self.on_miss,
-                          hit=self.hit)
+            with timed(f"sampling the {role}", grid=self.grid, device=self.device) as step:
+                mesh = load_mesh(mesh)
+                step["faces"] = len(mesh.faces)
+                bvh = SurfaceBVH(mesh.vertices, mesh.faces, self.device)
+                axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
+                return sample(mesh, axis, self.grid, self.device, bvh=bvh, features=features,
+                              on_miss=self.on_miss, hit=self.hit)
         except SamplingError as exc:
             raise SamplingError(f"{role}: {exc}", misses=exc.misses) from None
         except InputError as exc:
             raise InputError(f"{role}: {exc}") from None
 
     @property
-    def faces(self):
+    def faces(self) -> np.ndarray:
         """``(F, 3) int64`` triangles shared by every in-between."""
         return self.source.faces
 
-    def axis_at(self, t):
+    def axis_at(self, t: Times) -> tuple[np.ndarray, np.ndarray]:
         """The in-between axis at time t: ``(points (n, 3), frames (n, 3, 3))``; for a sequence
         of T times, ``(T, n, 3)`` and ``(T, n, 3, 3)``."""
         times = check_times(t, self.extrapolate)
@@ -115,7 +141,7 @@ class Morph:
         )
         return (points[0], frames[0]) if np.ndim(t) == 0 else (points, frames)
 
-    def vertices(self, t, out=None):
+    def vertices(self, t: Times, out: np.ndarray | None = None) -> np.ndarray:
         """In-between vertices: ``(V, 3) float64`` for a scalar t, ``(T, V, 3)`` for T times.
 
         A batch of times is one kernel launch. ``out``, a float64 C-contiguous array of the
@@ -131,18 +157,20 @@ class Morph:
         elif np.ndim(t) == 0 and isinstance(out, np.ndarray):
             out = out[None]  # always a view, so the caller's array is the one written
         points, frames = self.axis_at(times)
-        result = interpolate_vertices(
-            points, frames, self.source.attachment, self.source.local, self.target.local, times, self.device, out=out
-        )
+        with timed("interpolation", times=len(times), vertices=count, device=self.device):
+            result = interpolate_vertices(
+                points, frames, self.source.attachment, self.source.local, self.target.local, times, self.device,
+                out=out,
+            )
         return result[0] if np.ndim(t) == 0 else result
 
-    def at(self, t):
+    def at(self, t: float) -> trimesh.Trimesh:
         """The in-between at a scalar time t as a ``trimesh.Trimesh``."""
         if np.ndim(t) != 0:
             raise InputError("Morph.at takes one time; use Morph.vertices for a batch")
         return trimesh.Trimesh(self.vertices(t), np.array(self.faces), process=False)
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         g = self.grid
         return (f"Morph(grid=Grid({g.sections}, {g.angles}, {g.cap_rings}), V={g.vertex_count}, "
                 f"anchor={self.anchor!r}, turn={self.turn!r}, device={str(self.device)!r})")
