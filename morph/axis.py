@@ -1,12 +1,20 @@
 """The axis: a 3D polyline inside the object, from its start to its end extremity."""
 
+from __future__ import annotations
+
 import json
 import os
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from . import constants
 from .errors import InputError
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .types import AxisLike
 
 
 def _as_points(points):
@@ -54,7 +62,7 @@ class Axis:
         segment that exactly reverses the previous one, or an ``up`` along the first tangent.
     """
 
-    def __init__(self, points, up=None):
+    def __init__(self, points: ArrayLike, up: ArrayLike | None = None) -> None:
         pts = _as_points(points)
         if len(pts) < 2:
             raise InputError(f"an axis needs at least 2 points, got {len(pts)}")
@@ -81,11 +89,11 @@ class Axis:
                 raise InputError("axis up is parallel to the axis's first segment: choose an up across it")
 
     @property
-    def length(self):
+    def length(self) -> float:
         """Arc length of the polyline, in the mesh's units."""
         return float(np.linalg.norm(np.diff(self.points, axis=0), axis=1).sum())
 
-    def resample(self, n):
+    def resample(self, n: int) -> np.ndarray:
         """Return ``(n, 3) float64`` points uniform in arc length, both extremities included.
 
         Raises InputError when n < 2.
@@ -102,27 +110,27 @@ class Axis:
         out[0], out[-1] = self.points[0], self.points[-1]
         return out
 
-    def transformed(self, matrix):
+    def transformed(self, matrix: ArrayLike) -> Axis:
         """This axis moved by a ``(4, 4)`` rigid (or similarity) transform."""
         matrix = np.asarray(matrix, dtype=np.float64)
         pts = self.points @ matrix[:3, :3].T + matrix[:3, 3]
         up = None if self.up is None else matrix[:3, :3] @ self.up
         return Axis(pts, up)
 
-    def to_json(self):
+    def to_json(self) -> dict[str, Any]:
         """The axis-file form: ``{"points": [[x, y, z], ...], "up": [x, y, z]}``."""
         data = {"points": self.points.tolist()}
         if self.up is not None:
             data["up"] = self.up.tolist()
         return data
 
-    def save(self, path):
+    def save(self, path: str | os.PathLike[str]) -> None:
         """Write this axis as a JSON axis file."""
         with open(path, "w", encoding="utf-8") as fh:
             json.dump(self.to_json(), fh, indent=1)
 
     @classmethod
-    def load(cls, path):
+    def load(cls, path: str | os.PathLike[str]) -> Axis:
         """Read an axis file: JSON ``{"points": [[x, y, z], ...], "up": [x, y, z]}``, up optional.
 
         Raises InputError naming the file and the key that is wrong.
@@ -149,11 +157,11 @@ class Axis:
         except InputError as exc:
             raise InputError(f"axis file {path}: {exc}") from None
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f"Axis({len(self.points)} points, length {self.length:.6g})"
 
 
-def as_axis(axis):
+def as_axis(axis: AxisLike) -> Axis:
     """Coerce an Axis, an (m, 3) array or an axis-file path into an :class:`Axis`."""
     if isinstance(axis, Axis):
         return axis

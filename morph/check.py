@@ -1,7 +1,10 @@
 """Validity of in-betweens: :func:`check` (NaNs, degenerate and reversing triangles,
 self-intersections, volume and area over time)."""
 
+from __future__ import annotations
+
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import warp as wp
@@ -11,6 +14,10 @@ from kernels import intersect
 from .api import check_times
 from .bvh import bounding_box
 from .device import BVH_QUERY_ITEMS, launch, launch_split, resolve
+
+if TYPE_CHECKING:
+    from .api import Morph
+    from .types import DeviceLike, Times
 
 
 @dataclass(frozen=True)
@@ -36,11 +43,11 @@ class CheckReport:
     area: np.ndarray
 
     @property
-    def ok(self):
+    def ok(self) -> bool:
         """True when no time has NaNs, reversing triangles or self-intersections."""
         return not (self.nonfinite.any() or self.reversed.any() or self.self_intersections.any())
 
-    def summary(self):
+    def summary(self) -> str:
         """One line: what was checked and what is wrong, with the first time it happens."""
         parts = []
         for name, counts in (("non-finite vertices", self.nonfinite), ("reversing triangles", self.reversed),
@@ -55,7 +62,7 @@ class CheckReport:
         return head + ("; ".join(parts) if parts else "no problems") + f"; {vol}"
 
 
-def check(morph, times, device=None):
+def check(morph: Morph, times: Times, device: DeviceLike = None) -> CheckReport:
     """Check the in-betweens of ``morph`` at ``times`` (in [0, 1]); returns a CheckReport.
 
     Self-intersections are found by a Warp kernel, one thread per triangle, over candidates

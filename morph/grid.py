@@ -1,5 +1,7 @@
 """The sampling grid: one latitude-longitude net from the start pole to the end pole."""
 
+from __future__ import annotations
+
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -30,7 +32,7 @@ class Grid:
     angles: int = 16
     cap_rings: int = 3
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name, low in (("sections", 2), ("angles", 3), ("cap_rings", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
@@ -47,29 +49,29 @@ class Grid:
             )
 
     @property
-    def rings(self):
+    def rings(self) -> int:
         """Number of rings, poles excluded: ``n + 2k``."""
         return self.sections + 2 * self.cap_rings
 
     @property
-    def vertex_count(self):
+    def vertex_count(self) -> int:
         return self.angles * self.rings + 2
 
     @property
-    def quad_count(self):
+    def quad_count(self) -> int:
         return (self.rings - 1) * self.angles
 
     @property
-    def triangle_count(self):
+    def triangle_count(self) -> int:
         """Triangles of :attr:`faces`: two per quad plus the pole fans."""
         return 2 * self.quad_count + 2 * self.angles
 
-    def ring_vertex(self, ring, angle):
+    def ring_vertex(self, ring: int | np.ndarray, angle: int | np.ndarray) -> np.ndarray:
         """Vertex index of ``(ring, angle)``; both may be arrays and ``angle`` wraps."""
         return 1 + np.asarray(ring) * self.angles + np.asarray(angle) % self.angles
 
     @cached_property
-    def quads(self):
+    def quads(self) -> np.ndarray:
         """``(Q, 4) int64`` quads ``(r,j), (r,j+1), (r+1,j+1), (r+1,j)``, counter-clockwise outside.
 
         Quad ``q = r m + j`` lies between rings r and r+1 and angles j and j+1.
@@ -81,7 +83,7 @@ class Grid:
         return out.astype(np.int64)
 
     @cached_property
-    def pole_triangles(self):
+    def pole_triangles(self) -> np.ndarray:
         """``(2m, 3) int64``: the start pole's fan, then the end pole's."""
         j = np.arange(self.angles)
         start = np.stack([np.zeros_like(j), self.ring_vertex(0, j + 1), self.ring_vertex(0, j)], axis=1)
@@ -92,13 +94,13 @@ class Grid:
         return np.concatenate([start, end]).astype(np.int64)
 
     @cached_property
-    def faces(self):
+    def faces(self) -> np.ndarray:
         """``(F, 3) int64`` triangles: each quad split along its ``(r,j)–(r+1,j+1)`` diagonal, then the poles."""
         out = self.triangulate(np.zeros(self.quad_count, dtype=np.int8))
         out.flags.writeable = False
         return out
 
-    def triangulate(self, diagonals):
+    def triangulate(self, diagonals: np.ndarray) -> np.ndarray:
         """``(F, 3) int64`` triangles with quad q split along ``diagonals[q]``: 0 or 1 the
         ``(r,j)–(r+1,j+1)`` diagonal, 2 the ``(r,j+1)–(r+1,j)`` one; then the pole fans.
         Winding stays counter-clockwise seen from outside."""
@@ -115,7 +117,7 @@ class Grid:
         return out
 
     @cached_property
-    def sheet(self):
+    def sheet(self) -> np.ndarray:
         """``(V,) int8`` sheet code of every vertex (START_CAP, CYLINDER, END_CAP)."""
         ring = self.vertex_ring
         out = np.full(self.vertex_count, CYLINDER, dtype=np.int8)
@@ -124,7 +126,7 @@ class Grid:
         return out
 
     @cached_property
-    def vertex_ring(self):
+    def vertex_ring(self) -> np.ndarray:
         """``(V,) int64`` ring of every vertex: -1 for the start pole, ``rings`` for the end pole."""
         out = np.empty(self.vertex_count, dtype=np.int64)
         out[0], out[-1] = -1, self.rings
@@ -132,21 +134,21 @@ class Grid:
         return out
 
     @cached_property
-    def vertex_angle(self):
+    def vertex_angle(self) -> np.ndarray:
         """``(V,) int64`` angle index j of every vertex (0 for the poles)."""
         out = np.zeros(self.vertex_count, dtype=np.int64)
         out[1:-1] = np.arange(self.rings * self.angles) % self.angles
         return out
 
     @cached_property
-    def attachment(self):
+    def attachment(self) -> np.ndarray:
         """``(V,) int64`` the section whose frame each vertex is attached to."""
         ring = self.vertex_ring - self.cap_rings
         out = np.clip(ring, 0, self.sections - 1)
         out.flags.writeable = False  # shared by every sampling on the grid
         return out
 
-    def locate(self, vertex):
+    def locate(self, vertex: int | np.ndarray) -> np.ndarray:
         """``(K, 3) int64`` rows ``(sheet, ring, angle)`` for vertex indices, for reports.
 
         Cylinder rings are the section index i; cap rings are ``l = 1..k`` counted from the
@@ -160,7 +162,7 @@ class Grid:
         return np.stack([sheet, local, self.vertex_angle[vertex]], axis=1)
 
     @cached_property
-    def half_line_angles(self):
+    def half_line_angles(self) -> tuple[np.ndarray, np.ndarray]:
         """``(theta (m,), alpha (k + 2,))``: the angles θ_j = 2πj/m around the axis and the
         polar angles α_l = (π/2)(1 - l/(k+1)) of the cap levels l = 0..k+1 (l = k+1 the pole)."""
         theta = 2.0 * np.pi * np.arange(self.angles) / self.angles

@@ -1,7 +1,10 @@
 """The headless renderer: objects in, colour and eye-space depth images out."""
 
+from __future__ import annotations
+
 from contextlib import contextmanager
 from importlib import resources
+from typing import TYPE_CHECKING
 
 import moderngl
 import numpy as np
@@ -13,6 +16,20 @@ from . import constants
 from .context import check_gl, create_context
 from .model import as_model
 from .style import AMBIENT, LIGHTS, SPECULAR, Style
+
+if TYPE_CHECKING:
+    from typing import TypeAlias
+
+    import trimesh
+
+    import morph
+
+    from .camera import Camera
+    from .model import Model
+
+    #: What :meth:`Renderer.upload` draws: one object, or a list of them.
+    Drawable: TypeAlias = "Model | morph.Sampling | morph.Morph | trimesh.Trimesh | tuple[np.ndarray, np.ndarray]"
+    Drawables: TypeAlias = "Drawable | list[Drawable]"
 
 
 def shader_source(name):
@@ -223,7 +240,7 @@ class Renderer:
     they lie on), and the overlay's pixels hold the overlay's depth.
     """
 
-    def __init__(self, width, height, samples=4, backend="egl"):
+    def __init__(self, width: int, height: int, samples: int = 4, backend: str | None = "egl") -> None:
         for name, value, low in (("width", width, 1), ("height", height, 1), ("samples", samples, 0)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
                 raise ValueError(f"{name} must be a whole number of at least {low}, got {value!r}")
@@ -278,13 +295,13 @@ class Renderer:
 
     # -- life cycle -------------------------------------------------------------------
 
-    def __enter__(self):
+    def __enter__(self) -> Renderer:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.release()
 
-    def release(self):
+    def release(self) -> None:
         """Free every GL object and the context; the renderer cannot be used afterwards."""
         if self.ctx is None:
             return
@@ -311,14 +328,14 @@ class Renderer:
             finally:
                 self._active = False
 
-    def check(self, what="drawing"):
+    def check(self, what: str = "drawing") -> None:
         """Raise :class:`viewer.GLError` if OpenGL has recorded an error."""
         with self._current():
             check_gl(self.ctx, what)
 
     # -- scenes ------------------------------------------------------------------------
 
-    def upload(self, objects, style=None):
+    def upload(self, objects: Drawables, style: Style | list[Style | None] | None = None) -> Scene:
         """A :class:`Scene` of ``objects``: one object (a Trimesh, a ``(vertices, faces)``
         pair, a Sampling, a Morph at t = 0 or a :class:`viewer.Model`) or a ``list`` of
         them; ``style`` is one Style for all or a list, one per object."""
@@ -418,7 +435,8 @@ class Renderer:
         depth[d >= 1.0] = np.inf
         return depth.astype(np.float32)
 
-    def render(self, objects, camera, style=None):
+    def render(self, objects: Drawables | Scene, camera: Camera,
+               style: Style | list[Style | None] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Draw ``objects`` (see :meth:`upload`, or a :class:`Scene`) seen by ``camera``.
 
         Returns ``(color (h, w, 3) uint8, depth (h, w) float32)``, top row first; depth
@@ -437,7 +455,8 @@ class Renderer:
                     self._scenes.remove(scene)
         return color, depth
 
-    def render_color(self, objects, camera, style=None):
+    def render_color(self, objects: Drawables | Scene, camera: Camera,
+                     style: Style | list[Style | None] | None = None) -> np.ndarray:
         """Like :meth:`render`, the colour image only (no depth is read back)."""
         with self._current():
             scene, owned = self._scene(objects, style)

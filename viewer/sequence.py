@@ -1,9 +1,12 @@
 """Rendering a morph's in-betweens to numbered PNG frames with one fixed camera."""
 
+from __future__ import annotations
+
 import collections
 import os
 import pathlib
 from concurrent.futures import ThreadPoolExecutor
+from typing import TYPE_CHECKING
 
 import numpy as np
 from tqdm import tqdm
@@ -16,6 +19,12 @@ from .model import morph_model
 from .png import encode_png, write_atomic
 from .renderer import Renderer
 from .style import Style
+
+if TYPE_CHECKING:
+    from concurrent.futures import Future
+
+    from morph.api import Morph
+    from morph.types import Times
 
 #: In-betweens computed per ``Morph.vertices`` call (one kernel launch).
 CHUNK = 8
@@ -73,8 +82,10 @@ def frame_names(count, prefix="frame_"):
     return [f"{prefix}{i:0{digits}d}.png" for i in range(count)]
 
 
-def render_sequence(m, times, out_dir, size=(3840, 2160), samples=4, style=None, progress=True, camera=None,
-                    direction=constants.DEFAULT_VIEW, backend="egl", encoders=None, chunk=CHUNK):
+def render_sequence(m: Morph, times: Times, out_dir: str | os.PathLike[str], size: tuple[int, int] = (3840, 2160),
+                    samples: int = 4, style: Style | None = None, progress: bool = True, camera: Camera | None = None,
+                    direction: tuple[float, float, float] = constants.DEFAULT_VIEW, backend: str | None = "egl",
+                    encoders: int | None = None, chunk: int = CHUNK) -> list[pathlib.Path]:
     """Render morph ``m`` at ``times`` into ``out_dir/frame_0000.png``, ... and return their paths.
 
     Parameters
@@ -119,7 +130,7 @@ def render_sequence(m, times, out_dir, size=(3840, 2160), samples=4, style=None,
         scene = renderer.upload(model, style)
         normals_of = scene._items[0].normals_of
         buffers = [bytearray(width * height * 3) for _ in range(encoders + 1)]
-        pending = collections.deque()
+        pending: collections.deque[Future[pathlib.Path]] = collections.deque()
         try:
             upcoming = compute.submit(_frame_data, m, times[chunks[0]], normals_of, style.axis)
             with renderer._current():  # held for the whole loop: no context switch per frame
