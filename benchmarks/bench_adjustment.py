@@ -28,7 +28,7 @@ import trimesh
 
 import common
 import morph
-from morph.bvh import SurfaceBVH
+from morph.search import SurfaceBVH
 
 SHARED = pathlib.Path(__file__).resolve().parents[2] / "shared" / "meshes"
 GRIDS = ((64, 128, 16), (256, 512, 64))

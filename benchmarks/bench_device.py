@@ -9,7 +9,7 @@ synchronised before and after each timed call:
 - ``copy``: ``wp.copy`` between two device arrays of COPY_BYTES (GPU) or QUICK_COPY_BYTES;
   bandwidth = bytes read + written / time. It is the memory-bandwidth limit below, and is
   measured after the kernels (on this project's CPU, kernels timed after it ran slower).
-- ``sampling``: ``SurfaceBVH.sample_grid_on_device`` on a deformed icosphere of 1.3M
+- ``sampling``: ``SurfaceBVH.search().hits`` (the search "auto" takes there) on a deformed icosphere of 1.3M
   faces (``common.deformed_icosphere(8)``), half-lines per second; beside it the bare BVH
   query on the same half-lines (``SurfaceBVH.cast_on_device``: first-hit triangle only),
   the ray rate Warp's BVH reaches on that device, and the time the sampling's outputs take
@@ -27,7 +27,7 @@ import warp as wp
 import common
 import morph
 from bench_interpolation import build_morph, bytes_moved
-from morph.bvh import SurfaceBVH
+from morph.search import SurfaceBVH
 from morph.interpolation import interpolate_axis, launch_interpolation
 from morph.sampling import half_lines
 
@@ -77,7 +77,8 @@ def sampling_records(subdivisions, grids, repeat, device):
         frames = morph.rotation_minimizing_frames(points, axis.up)
         origins, directions = half_lines(points, frames, grid)
         starts, dirs = bvh.to_device(origins - bvh.center, wp.vec3), bvh.to_device(directions, wp.vec3)
-        sample = common.measure(lambda: bvh.sample_grid_on_device(points, frames, grid), repeat, device=device)
+        search = bvh.search("auto")
+        sample = common.measure(lambda: search.hits(points, frames, grid), repeat, device=device)
         cast = common.measure(lambda: bvh.cast_on_device(starts, dirs), repeat, device=device)
         hits = int(np.count_nonzero(sample["result"]["face"].numpy() >= 0))
         if hits != grid.vertex_count:

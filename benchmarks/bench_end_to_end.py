@@ -26,7 +26,7 @@ import numpy as np
 
 import common
 import morph
-from morph.bvh import SurfaceBVH
+from morph.search import SurfaceBVH
 
 from bench_adjustment import gear
 

@@ -7,36 +7,29 @@ around a straight axis along z (``--axis bent``: a polyline bent in two directio
 ``common.bent_axis``). For every mesh and grid, both sides start from the same axis and
 grid:
 
-- Warp: ``morph.sample(mesh, axis, grid, bvh=bvh)`` with the BVH built beforehand, i.e.
-  resampling, frames, the casting kernel and the float64 work on the hit triangles. The
-  column ``path`` says how it found the half-lines' triangles (``SurfaceBVH.auto_method``):
-  around the straight axis it bins the triangles by grid cell on all but the smallest
-  meshes and coarse grids over large meshes (``morph.cells``); on small meshes, and around
-  the bent axis on grids with at least four times as many half-lines as faces, it searches
-  ring by ring (``morph.fans``); else the half-lines descend, four at a time, a four-wide
-  tree made for the CPU (``morph.wide``). ``warp BVH path s`` times ``method="bvh"`` beside it: every half-line
-  through Warp's BVH (``wp.mesh_query_ray``).
+- Warp: ``morph.sample(mesh, axis, grid, bvh=bvh)`` with the mesh's ``SurfaceBVH`` made
+  beforehand, i.e. resampling, frames, the casting kernel and the float64 work on the hit
+  triangles. The column ``path`` is the search ``method="auto"`` takes
+  (``SurfaceBVH.search``): on the CPU the wide tree, half-lines descending it four at a
+  time. ``warp BVH path s`` times ``method="bvh"`` beside it: every half-line through
+  Warp's BVH (``wp.mesh_query_ray``).
 - embree: the same resampling and frames, ``morph.sampling.half_lines`` to build the
   half-lines, then ``RayMeshIntersector.intersects_location(..., multiple_hits=False)``
   with the intersector's scene built beforehand.
 
 Each side is timed in its own run of repeats, not in turn with the other: an embree call
-leaves the allocator and caches in a state that slows the Warp call after it (measured: up
-to 1.8x on the 1280-face mesh at 256 x 512), which would charge one library for the other.
-Each side's runs are instead split in ``ROUNDS`` blocks, the two sides' blocks in turn,
-each block repeating its call ``--repeat / ROUNDS`` times (rounded up) and more until its
-runs add up to ``MIN_TIME / ROUNDS`` seconds (at most ``common.MAX_RUNS``), after a
-warm-up call; the best of all a side's runs is kept. With one block a side, best of five,
-a slow spell of this shared machine that fell on one side made the ratio of the same code
-on 82k faces at 64 x 128 1.25x in one run of the benchmark and 1.84x in the next. The
-two Warp samplings (``path`` and the BVH path) are timed in turn, after two warm-up calls
-each: timed one after the other, the first came out up to 30% slower on the same path.
+leaves the allocator and caches in a state that slows the Warp call after it, which would
+charge one library for the other. Each side's runs are instead split in ``ROUNDS`` blocks,
+the two sides' blocks in turn, each block repeating its call ``--repeat / ROUNDS`` times
+(rounded up) and more until its runs add up to ``MIN_TIME / ROUNDS`` seconds (at most
+``common.MAX_RUNS``), after a warm-up call; the best of all a side's runs is kept, so that
+a slow spell of this shared machine falls on both sides, not on one. The two Warp
+samplings (``path`` and the BVH path) are timed in turn, after two warm-up calls each.
 
 Both BVH builds are timed separately (``SurfaceBVH(vertices, faces)`` and its Warp BVH,
 ``SurfaceBVH.mesh``, against creating the intersector and committing its scene with one
-ray), and the trees the fans and the descents walk (``SurfaceBVH.fan_tree`` and
-``SurfaceBVH.wide_tree``, each built on first use) beside them. Two more columns time the
-bare traversal on the prebuilt half-lines, triangle indices only: ``warp cast``
+ray), and the wide tree (``SurfaceBVH.search("wide").tree``, built on first use) beside
+them. Two more columns time the bare traversal on the prebuilt half-lines, triangle indices only: ``warp cast``
 (``SurfaceBVH.cast``) and ``embree first`` (``intersects_first``); set against the full
 times they show how much of each side is host work. Hit counts and the largest distance
 between the two sides' hit points are printed as a sanity check; they are not timed.
@@ -49,8 +42,8 @@ import numpy as np
 
 import common
 import morph
-from morph import fans, wide
-from morph.bvh import SurfaceBVH
+from morph.search import SurfaceBVH
+from morph.search.wide import build_tree
 from morph.device import resolve
 from morph.sampling import half_lines
 
@@ -65,7 +58,6 @@ COLUMNS = [
     ("half_lines", "half-lines", "d"),
     ("warp_bvh_s", "warp BVH s", ".4f"),
     ("embree_bvh_s", "embree BVH s", ".4f"),
-    ("warp_tree_s", "fan tree s", ".4f"),
     ("warp_wide_tree_s", "wide tree s", ".4f"),
     ("path", "path", "s"),
     ("warp_s", "warp s", ".4f"),
@@ -160,9 +152,7 @@ def run_mesh(subdivisions, grids, repeat, device, axis_name="straight", min_time
                               device=device)
     embree_bvh = common.measure(lambda: embree_intersector(mesh), repeat)
     bvh, intersector = warp_bvh["result"], embree_bvh["result"]
-    tree = common.measure(lambda: fans.build_tree(bvh.vertices_f64, bvh.indices, bvh.box, bvh.device), repeat,
-                          device=device)
-    wide_tree = common.measure(lambda: wide.build_tree(bvh.vertices_f64, bvh.indices, bvh.box, bvh.device), repeat,
+    wide_tree = common.measure(lambda: build_tree(bvh.vertices_f64, bvh.indices, bvh.box, bvh.device), repeat,
                                device=device)
     records = []
     for sections, angles in grids:
@@ -200,9 +190,8 @@ def run_mesh(subdivisions, grids, repeat, device, axis_name="straight", min_time
             "warp_bvh_median_s": warp_bvh["median"],
             "embree_bvh_s": embree_bvh["best"],
             "embree_bvh_median_s": embree_bvh["median"],
-            "warp_tree_s": tree["best"],
             "warp_wide_tree_s": wide_tree["best"],
-            "path": bvh.auto_method(sampling.axis_points, sampling.axis_frames, grid),
+            "path": bvh.search("auto").name,
             "warp_s": warp["best"],
             "warp_bvh_path_s": bvh_path["best"],
             "warp_median_s": warp["median"],

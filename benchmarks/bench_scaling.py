@@ -20,7 +20,7 @@ import numpy as np
 
 import common
 import morph
-from morph.bvh import SurfaceBVH
+from morph.search import SurfaceBVH
 
 
 def fit_slope(x, y):

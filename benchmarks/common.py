@@ -167,7 +167,7 @@ def straight_axis(half_length=0.4):
 
 def bent_axis(half_length=0.4):
     """A polyline from ``z = -half_length`` to ``+half_length`` bent off z in two directions,
-    inside every :func:`deformed_icosphere`: its sections' frames turn, so cells cannot be used."""
+    inside every :func:`deformed_icosphere`: its sections' frames turn."""
     return morph.Axis([[0.0, 0.0, -half_length], [0.05, 0.03, 0.0], [0.0, 0.06, half_length]])
 
 

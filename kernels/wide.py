@@ -1,14 +1,14 @@
 """Half-lines cast down a four-wide tree of the triangles, on the CPU: one thread per half-line.
 
-The tree (:class:`WideTree`, built by :mod:`morph.wide`) is a complete binary tree whose
+The tree (:class:`WideTree`, built by :mod:`morph.search.wide`) is a complete binary tree whose
 every node splits its triangles at their median along the longest side of their centres'
 box; its leaves hold one or two triangles. A half-line descends it two levels at a time:
 the four grandchildren's boxes, kept side by side in one cache line (:class:`Quad`, a
 byte a side, in 255 steps across the box of the quad's node), are tested at once, and the
 nearest one met is entered next. The boxes are widened by far more than float32 rounding,
-so they only decide where to look; each triangle met is then tested exactly, in float64,
-as the cells and the fans test theirs (ties to the lower triangle index), on corners the
-tree keeps in the order its leaves use them.
+so they only decide where to look; each triangle met is then tested exactly, in float64
+(ties to the lower triangle index), on corners the tree keeps in the order its leaves use
+them.
 
 On the CPU the half-lines descend it four at a time (:func:`sample_wide_packets`): a packet
 of two neighbouring angles on two neighbouring rings, whose paths down the tree are mostly
@@ -18,13 +18,12 @@ On a GPU each half-line descends alone, one thread each (:func:`sample_wide`).
 
 import warp as wp
 
-from .raycast import half_line_direction, half_line_section, write_hit
+from .half_lines import half_line_direction, half_line_section, write_hit
 
 wp.set_module_options({"enable_backward": False})
 
 #: Steps across a node's box that its quad's sides count in (a byte's largest value):
-#: read in bytes, a quad fits one cache line, where four float32 boxes took 96 bytes,
-#: and on the 1.3M-face benchmark mesh the descents took 0.9 of the time.
+#: read in bytes, a quad's four boxes fit one cache line with its frame.
 STEPS = wp.constant(255)
 
 Sides = wp.types.vector(length=40, dtype=wp.uint8)
@@ -100,8 +99,8 @@ const double area = wp::dot(normal, normal);
 # The exact test of triangle ``face`` (entry ``slot``, corners a, b, c, ``normal`` and its
 # squared length ``area``) against one half-line, in a loop over triangles: where it is
 # crossed at least ``offset`` along and nearer than the best crossing so far (with last,
-# farther; ties to the lower index), that best is replaced. The operations are those of
-# the cells' and the fans' tests, in the same order, so that all find the same triangles.
+# farther; ties to the lower index), that best is replaced. Written once, for the lone
+# descent and for each lane of a packet, so that both find the same triangles.
 CROSSING = r"""
 const double across = wp::dot(normal, DIRECTION);
 if (across == 0.0) continue;
@@ -132,10 +131,9 @@ def crossing(suffix=""):
 
 
 # The descent, in C++: Warp's kernel language keeps small arrays indexed at run time (the
-# stack, the boxes met) in memory, which took 1.3 to 1.85 times as long. The triangles are tested
-# with Warp's own vector functions, in the order the cells and the fans test theirs, so
-# that all three keep the same triangles to the bit. (Warp's headers define ``float(x)`` as a
-# macro: casts here are spelled ``static_cast``.)
+# stack, the boxes met) in memory, which is far slower on the CPU. The triangles are tested
+# with Warp's own vector functions (:data:`CROSSING`). (Warp's headers define ``float(x)``
+# as a macro: casts here are spelled ``static_cast``.)
 DESCENT = r"""
 const int STACK = 48;
 int stack_node[STACK];
@@ -456,8 +454,8 @@ CROSSING_LANE
         }
         if (child_level == subtree) {
             // The boxes met root the last subtrees of two quad levels: ask for their quads,
-            // entries and vertices at once, not one level after the other (on the 1.3M-face
-            // benchmark mesh at 64 x 128 the descents took 0.66 to 0.86 of their time).
+            // entries and vertices at once, not one level after the other: on a tree far
+            // larger than the caches, each level would otherwise wait for memory.
             const int first_below = (1 << (subtree + 2)) - 1;
             const int leaves = 1 << (depth - subtree);
             for (int j = 0; j < met; ++j) {
@@ -688,163 +686,3 @@ def sample_wide_packets(
             direction = half_line_direction(vertex, frames, angle_cos_sin, level_cos_sin, sections, angles, cap_rings)
             write_slot(tree, vertex, slots[lane], origin, direction, frames[section], out_face, out_distance,
                        out_barycentric, out_position, out_local, out_facing)
-
-
-@wp.func
-def range_start(node: int, level: int, count: int):
-    """First item of node ``node`` (index within its level) at ``level``: items are split
-    evenly, (node count) >> level, in 64 bits (2^25 nodes of 2^25 items overflow 32)."""
-    return int((wp.int64(node) * wp.int64(count)) >> wp.int64(level))
-
-
-@wp.func
-def select(centres: wp.array(dtype=wp.vec3f), order: wp.array(dtype=wp.int32), start: int, stop: int, nth: int,
-           axis: int):
-    """Reorder items ``start .. stop - 1`` of ``centres`` and ``order`` (together) so that
-    item ``nth`` holds the centre it would hold sorted along ``axis``, none before it
-    greater and none after it smaller (Hoare's selection, median-of-three pivots)."""
-    lo = start
-    hi = stop - 1
-    while hi > lo:
-        mid = lo + (hi - lo) / 2
-        a = centres[lo][axis]
-        b = centres[mid][axis]
-        c = centres[hi][axis]
-        pivot = wp.max(wp.min(a, b), wp.min(wp.max(a, b), c))
-        i = lo
-        j = hi
-        while i <= j:
-            while centres[i][axis] < pivot:
-                i += 1
-            while centres[j][axis] > pivot:
-                j -= 1
-            if i <= j:
-                swap_c = centres[i]
-                centres[i] = centres[j]
-                centres[j] = swap_c
-                swap_o = order[i]
-                order[i] = order[j]
-                order[j] = swap_o
-                i += 1
-                j -= 1
-        # [lo, j] <= pivot <= [i, hi], and j < i
-        if nth <= j:
-            hi = j
-        elif nth >= i:
-            lo = i
-        else:
-            return
-
-
-@wp.kernel
-def split_level(centres: wp.array(dtype=wp.vec3f), order: wp.array(dtype=wp.int32), count: int, level: int,
-                first: int):
-    """Node ``first + tid`` of ``level``: its items split at their median along the longest
-    side of their centres' box, the lower half first (its two children's items)."""
-    node = first + wp.tid()
-    start = range_start(node, level, count)
-    stop = range_start(node + 1, level, count)
-    if stop - start < 2:
-        return
-    lo = centres[start]
-    hi = lo
-    for k in range(start + 1, stop):
-        lo = wp.min(lo, centres[k])
-        hi = wp.max(hi, centres[k])
-    extent = hi - lo
-    axis = int(0)
-    if extent[1] > extent[axis]:
-        axis = 1
-    if extent[2] > extent[axis]:
-        axis = 2
-    select(centres, order, start, stop, range_start(2 * node + 1, level + 1, count), axis)
-
-
-@wp.kernel
-def gather_centres(low: wp.array(dtype=wp.vec3d), high: wp.array(dtype=wp.vec3d), order: wp.array(dtype=wp.int32),
-                   first: int, out_centres: wp.array(dtype=wp.vec3f)):
-    """The box centre of triangle ``order[first + tid]``, at ``first + tid``, in float32
-    (enough to split on: any split gives a valid tree)."""
-    k = first + wp.tid()
-    face = order[k]
-    out_centres[k] = wp.vec3f(wp.float64(0.5) * (low[face] + high[face]))
-
-
-@wp.func
-def side_steps(value: wp.float64, base: wp.float64, step: wp.float64, up: int):
-    """``value`` in steps of ``step`` from ``base``, rounded down (``up``: up), kept in 0 .. 255."""
-    steps = wp.floor((value - base) / step)
-    if up:
-        steps = wp.ceil((value - base) / step)
-    return int(wp.clamp(steps, wp.float64(0.0), wp.float64(STEPS)))
-
-
-@wp.kernel
-def pack_quads(low: wp.array(dtype=wp.vec3d), high: wp.array(dtype=wp.vec3d), center: wp.vec3d, pad: wp.float64,
-               depth: int, level: int, first: int, out_quads: wp.array(dtype=Quad)):
-    """The quad of node ``k = 2^level - 1 + first + tid`` (``level`` even, below ``depth``):
-    the frame of its box and its grandchildren's boxes (children's, and two empty boxes,
-    when ``level + 1 = depth``) in the frame's steps, all relative to ``center``, widened
-    by ``pad`` on every side and rounded outward."""
-    node = (1 << level) - 1 + first + wp.tid()
-    child = 4 * node + 3
-    children = 4
-    if level + 1 == depth:
-        child = 2 * node + 1
-        children = 2
-    quad = Quad()
-    # float32 rounding of the frame moves it by far less than the widening
-    quad.base = wp.vec3f(low[node] - center - wp.vec3d(pad, pad, pad))
-    extent = high[node] - low[node] + wp.vec3d(pad, pad, pad) * wp.float64(2.0)
-    tiny = wp.float64(1.0e-30)  # a point-like mesh (no pad): no division by zero below
-    quad.step = wp.vec3f(wp.max(extent / wp.float64(STEPS), wp.vec3d(tiny, tiny, tiny)))
-    base = wp.vec3d(quad.base)
-    step = wp.vec3d(quad.step)
-    for i in range(4):
-        for axis in range(3):
-            lo_steps = int(STEPS)
-            hi_steps = int(0)
-            if i < children:
-                lo_steps = side_steps(low[child + i][axis] - center[axis] - pad, base[axis], step[axis], 0)
-                hi_steps = side_steps(high[child + i][axis] - center[axis] + pad, base[axis], step[axis], 1)
-            quad.sides[8 * axis + i] = wp.uint8(lo_steps)
-            quad.sides[8 * axis + 4 + i] = wp.uint8(hi_steps)
-    out_quads[quad_index(node, level)] = quad
-
-
-@wp.kernel
-def write_first_vertices(keys: wp.array(dtype=wp.int32), vertex_count: int, face_count: int, depth: int,
-                         level: int, first: int, out_quads: wp.array(dtype=Quad)):
-    """In the quad of node ``2^(level - 2) - 1 + first + tid``, the first vertex in leaf order
-    that the subtree of each of its grandchildren (at ``level``) uses first: the first whose
-    first use (``keys``, sorted, those of :func:`first_use`) lies in the subtree's slots."""
-    node = (1 << (level - 2)) - 1 + first + wp.tid()
-    index = quad_index(node, level - 2)
-    quad = out_quads[index]
-    for i in range(4):
-        leaf = ((4 * node + 4 + i) << (depth - level)) - (1 << depth)
-        key = 3 * range_start(leaf, depth, face_count)
-        lo = int(0)
-        hi = vertex_count
-        while lo < hi:
-            mid = (lo + hi) / 2
-            if keys[mid] < key:
-                lo = mid + 1
-            else:
-                hi = mid
-        vertex = wp.min(lo, vertex_count - 1)
-        for b in range(4):
-            quad.sides[24 + 4 * i + b] = wp.uint8((vertex >> (8 * b)) & 255)
-    out_quads[index] = quad
-
-
-@wp.kernel
-def first_use(order: wp.array(dtype=wp.int32), indices: wp.array(dtype=wp.int32),
-              out_keys: wp.array(dtype=wp.int32)):
-    """Slot ``tid`` of the leaves (triangle ``order[tid]``): each corner's key lowered to
-    its place ``3 tid + k`` among the leaves' corners, so that a vertex keeps its first."""
-    slot = wp.tid()
-    face = order[slot]
-    for k in range(3):
-        wp.atomic_min(out_keys, indices[3 * face + k], 3 * slot + k)
-

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bvh import closest_point_barycentric
+from .search import closest_point_barycentric
 from .grid import CYLINDER
 from .parameters import ParameterMap, diagonal_of, neighbours
 from .sampling import half_lines

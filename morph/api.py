@@ -8,7 +8,7 @@ import numpy as np
 import trimesh
 
 from .axis import as_axis
-from .bvh import SurfaceBVH
+from .search import SurfaceBVH
 from .device import ensure_fits, resolve
 from .errors import InputError, SamplingError
 from .grid import Grid

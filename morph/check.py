@@ -12,7 +12,7 @@ import warp as wp
 from kernels import intersect
 
 from .api import check_times
-from .bvh import bounding_box
+from .search import bounding_box
 from .device import BVH_QUERY_ITEMS, launch, launch_split, resolve
 
 if TYPE_CHECKING:

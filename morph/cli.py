@@ -255,7 +255,7 @@ def _problem_image(sampling, path):
 
 
 def _crossings(sampling):
-    from .bvh import SurfaceBVH
+    from .search import SurfaceBVH
 
     bvh = SurfaceBVH(sampling.mesh.vertices, sampling.mesh.faces)
     return bvh.crossings(sampling.axis_points, sampling.axis_frames, sampling.grid)

@@ -4,6 +4,11 @@
 #: the axis, so that an axis lying on a face does not hit that face at t = 0.
 RAY_OFFSET = 1e-7
 
+#: A half-line crosses a triangle of the wide tree where all the crossing's barycentric
+#: weights are at least ``-CROSSING_TOLERANCE``, so that a half-line through a shared edge
+#: meets one of its two triangles.
+CROSSING_TOLERANCE = 1e-10
+
 #: Points closer than this (times the axis's bounding-box diagonal) are duplicates.
 AXIS_DUPLICATE = 1e-12
 

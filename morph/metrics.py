@@ -5,7 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from .bvh import SurfaceBVH
+from .search import SurfaceBVH
 from .edges import unique_edges
 from .io import load_mesh
 
@@ -133,7 +133,7 @@ def feature_coverage(sampling, features, mesh, tol=1e-6, spacing=None, device=No
     is reached when the ray from its closest point on the axis meets the surface first
     there. Chains are measured at points ``spacing`` apart (default diagonal / 4000).
     """
-    from .bvh import ray_plane_distance
+    from .search import ray_plane_distance
     from .parameters import closest_on_polyline
 
     mesh = load_mesh(mesh)

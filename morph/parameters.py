@@ -31,7 +31,7 @@ import warp as wp
 from kernels import lattice, proximity
 
 from . import constants
-from .bvh import SurfaceBVH, barycentric_of, bounding_box, closest_point_barycentric, ray_plane_distance
+from .search import SurfaceBVH, barycentric_of, bounding_box, closest_point_barycentric, ray_plane_distance
 from .device import BVH_QUERY_ITEMS, launch, launch_split, resolve
 
 #: Points within this many cells of a zone boundary go to the upper zone, so that a

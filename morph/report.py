@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bvh import SurfaceBVH, ray_plane_distance
+from .search import SurfaceBVH, ray_plane_distance
 from .edges import unique_edges
 from .metrics import Fidelity, fidelity, surface_samples
 

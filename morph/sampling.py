@@ -7,7 +7,7 @@ import trimesh
 
 from . import constants
 from .axis import Axis, as_axis
-from .bvh import SurfaceBVH, ray_plane_distance
+from .search import SurfaceBVH, hits_to_numpy, ray_plane_distance
 from .device import ensure_fits
 from .edges import unique_edges
 from .errors import InputError, SamplingError
@@ -124,14 +124,10 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None, on_
            method="auto"):
     """Sample ``mesh`` with the half-lines of ``grid`` around ``axis``.
 
-    All half-lines of the three sheets are cast in one Warp launch, one thread per
-    half-line, against a BVH of the mesh; the same thread recomputes its hit in float64
-    on the triangle it found, with its local coordinates. On the CPU, where the grid is
-    fine for the mesh, the half-lines instead test only the few triangles they can reach,
-    several times faster, with the same hits: around a straight axis the triangles are
-    binned by the grid cells they can reach (:mod:`morph.cells`); around any axis, and on
-    small meshes, each ring of half-lines is searched at once down a tree of the
-    triangles (:mod:`morph.fans`).
+    Every half-line of the three sheets is cast at once, in Warp kernels, one thread per
+    half-line (on the CPU, one per four), by one search of the mesh
+    (:mod:`morph.search`); the triangle it finds, the hit is recomputed on in float64, with
+    its local coordinates.
 
     Parameters
     ----------
@@ -139,7 +135,7 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None, on_
     axis : Axis, (m, 3) array, axis file path, or None for :func:`morph.default_axis`
     grid : Grid, default ``Grid(7, 16, 3)``
     device : Warp device name, default CUDA when available, else CPU
-    bvh : SurfaceBVH of this mesh, to reuse one already built
+    bvh : morph.search.SurfaceBVH of this mesh, to reuse its searches across samplings
     features : None (plain sampling), True (adjust to :func:`morph.detect_features`), or a
         :class:`morph.Features` of this mesh: vertices whose zones a sharp edge crosses move
         onto it, vertices whose zones hold a conic point onto that, and diagonals are added
@@ -151,14 +147,14 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None, on_
     hit : "first" (default) keeps each half-line's first crossing of the surface, "last"
         its last (where the object is not star-shaped around the axis, "last" reaches the
         outer surface)
-    method : "auto" (default), "bvh", "cells" or "fans": how each half-line finds its
-        triangle (see above; "auto" picks the fastest); "cells" needs a straight axis and
-        the CPU
+    method : "auto" (default), "bvh" or "wide": the search (:data:`morph.search.METHODS`):
+        Warp's BVH, or the wide tree made for the CPU; "auto" takes the wide tree on the
+        CPU and the BVH on a GPU. Both give the same points.
 
     Raises
     ------
     InputError
-        for a malformed mesh or axis.
+        for a malformed mesh or axis, or an unknown ``method``.
     SamplingError
         when half-lines miss the surface, or start outside a closed mesh: the message says
         how many and where (sheet, ring, angle).
@@ -175,10 +171,11 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None, on_
     ensure_fits(grid.vertex_count * 40 * 8, f"sampling on a grid of {grid.vertex_count} half-lines",
                 "use a coarser grid")
     bvh = SurfaceBVH(mesh.vertices, mesh.faces, device) if bvh is None else bvh
+    search = bvh.search(method)
     axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
     points = axis.resample(grid.sections)
     frames = rotation_minimizing_frames(points, axis.up)
-    hits = bvh.sample_grid(points, frames, grid, last=hit == "last", method=method)
+    hits = hits_to_numpy(search.hits(points, frames, grid, last=hit == "last"))
     _raise_on_outside(mesh, hits, grid)
     missed = hits["face"] < 0
     if on_miss == "raise":

@@ -108,18 +108,6 @@ def assert_same_sampling(a, b):
     assert np.array_equal(a.face_index, b.face_index)
 
 
-def assert_work_arrays_reused_faithfully(mesh, axis, method):
-    """Samplings on one BVH, whose work arrays grow and are then reused in part, equal
-    samplings each on a BVH of its own."""
-    from morph.bvh import SurfaceBVH
-
-    small, large = morph.Grid(6, 16, 2), morph.Grid(20, 48, 6)
-    fresh = {grid: morph.sample(mesh, axis, grid, method=method) for grid in (small, large)}
-    bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
-    for grid in (small, large, small, large):
-        assert_same_sampling(morph.sample(mesh, axis, grid, bvh=bvh, method=method), fresh[grid])
-
-
 def flat_capped(curve, points=96, waves=12, samples=24):
     """A wavy tube swept along ``curve`` whose flat caps are triangulated as fans around
     their centres (every cap triangle has a corner there), and its axis."""

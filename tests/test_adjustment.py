@@ -133,7 +133,7 @@ def test_vertices_moved_onto_edges_take_a_triangle_beside_the_edge(monkeypatch):
     """With detected features the input triangle under a vertex moved onto a sharp edge is
     one of the edge's two faces, found without a search; given as lists, the features make
     the same sampling through the input's BVH."""
-    from morph.bvh import SurfaceBVH
+    from morph.search import SurfaceBVH
 
     shape = morph.shapes.cylinder()
     mesh, grid = shape.mesh, morph.Grid(10, 24, 3)

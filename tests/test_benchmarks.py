@@ -51,14 +51,14 @@ def check_common(stdout, data, keys):
 def test_bench_sampling_quick(tmp_path, axis):
     stdout, data = run_quick("bench_sampling.py", tmp_path, "--axis", axis)
     keys = {
-        "faces", "grid", "half_lines", "warp_bvh_s", "embree_bvh_s", "warp_tree_s", "warp_s", "warp_cast_s",
+        "faces", "grid", "half_lines", "warp_bvh_s", "embree_bvh_s", "warp_wide_tree_s", "warp_s", "warp_cast_s",
         "embree_s", "embree_first_s", "warp_rate", "embree_rate", "ratio", "hits_warp", "hits_embree",
         "max_distance",
     }
     record = check_common(stdout, data, keys)
     assert record["axis"] == axis and f"axis: {axis}" in stdout
-    # The 1280-face mesh on 12290 half-lines is searched ring by ring around either axis.
-    assert record["path"] == "fans"
+    # On the CPU, "auto" takes the wide tree around either axis.
+    assert record["path"] == "wide"
     assert record["faces"] == 1280
     assert record["half_lines"] == 128 * (64 + 2 * 16) + 2  # V = m (n + 2k) + 2
     assert record["hits_warp"] == record["hits_embree"] == record["half_lines"]

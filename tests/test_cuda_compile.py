@@ -11,7 +11,7 @@ import warp as wp
 from morph.device import resolve
 
 MODULES = ["kernels.interpolate", "kernels.intersect", "kernels.lattice", "kernels.proximity", "kernels.raycast",
-           "kernels.slices", "kernels.fans", "kernels.wide"]
+           "kernels.wide", "kernels.wide_build"]
 #: Compute capability of the H100 and H200.
 HOPPER = 90
 

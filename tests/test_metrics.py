@@ -3,7 +3,7 @@ import pytest
 import trimesh
 
 import morph
-from morph.bvh import point_triangle_distance
+from morph.search import point_triangle_distance
 from morph.metrics import fidelity, surface_distance
 
 

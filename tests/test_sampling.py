@@ -38,13 +38,9 @@ AXES = {
 
 
 @pytest.mark.parametrize("name", ["box", "ball", "bumpy"])
-@pytest.mark.parametrize("axis, method", [("straight", "bvh"), ("straight", "cells"), ("straight", "fans"),
-                                          ("straight", "wide"), ("oblique", "bvh"), ("oblique", "cells"),
-                                          ("oblique", "fans"), ("oblique", "wide"), ("bent", "bvh"), ("bent", "fans"),
-                                          ("bent", "wide")])
+@pytest.mark.parametrize("axis", ["straight", "oblique", "bent"])
+@pytest.mark.parametrize("method", ["bvh", "wide"])
 def test_kernel_hits_equal_brute_force(name, axis, method, device):
-    if method == "cells" and device != "cpu":
-        pytest.skip("cells run on the CPU only")
     mesh = small_meshes()[name]
     grid = Grid(6, 13, 3)
     s = morph.sample(mesh, AXES[axis], grid, device=device, method=method)
@@ -155,23 +151,28 @@ def test_half_lines_of_some_vertices_are_those_rows_of_all():
     np.testing.assert_allclose(origins + s.distance[:, None] * directions, s.vertices, atol=1e-12)
 
 
-@pytest.mark.parametrize("method", ["fans", "wide"])
-def test_misses_are_found_where_the_bvh_finds_them(method):
+def test_misses_down_the_wide_tree_are_found_where_the_bvh_finds_them():
     ball = trimesh.creation.icosphere(3)
     ball.update_faces(ball.triangles_center[:, 2] < 0.8)  # a hole at the top
     grid = Grid(8, 24, 4)
     axis = [[0.0, 0.0, -0.3], [0.0, 0.0, 0.3]]
     by_bvh = morph.sample(ball, axis, grid, method="bvh", on_miss="fill")
-    by_method = morph.sample(ball, axis, grid, method=method, on_miss="fill")
+    by_wide = morph.sample(ball, axis, grid, method="wide", on_miss="fill")
     assert by_bvh.filled.any()
-    np.testing.assert_array_equal(by_method.filled, by_bvh.filled)
+    np.testing.assert_array_equal(by_wide.filled, by_bvh.filled)
     with pytest.raises(SamplingError, match="end cap pole"):
-        morph.sample(ball, axis, grid, method=method)
+        morph.sample(ball, axis, grid, method="wide")
 
 
-@pytest.mark.parametrize("method", ["fans", "wide"])
+@pytest.mark.parametrize("method", ["bvh", "wide"])
 @pytest.mark.parametrize("threads", [2, 3])
 def test_splitting_a_sampling_over_threads_changes_no_bit(monkeypatch, method, threads):
     monkeypatch.setattr(morph.device, "MIN_ITEMS_PER_THREAD", 64)  # split even small launches
     args = (bumpy(3), AXES["bent"], Grid(12, 40, 4))
     assert_same_sampling(sampled_on_threads(threads, *args, method=method), sampled_on_threads(1, *args, method=method))
+
+
+@pytest.mark.parametrize("method", ["cells", "fans", "raster", None])
+def test_unknown_sampling_methods_are_refused_naming_the_accepted_ones(method):
+    with pytest.raises(morph.InputError, match="must be one of 'auto', 'bvh', 'wide'"):
+        morph.sample(trimesh.creation.icosphere(2), AXES["straight"], Grid(6, 12, 2), method=method)

@@ -10,7 +10,7 @@ import moderngl
 import numpy as np
 import scipy.sparse
 
-from morph.bvh import bounding_box
+from morph.search import bounding_box
 
 from . import constants
 from .context import check_gl, create_context
