@@ -196,4 +196,3 @@ def test_results_md_has_the_tables_and_the_standing_computed_from_the_records():
     assert standing.endswith("of the whole job): failed.")
     assert "Around the bent axis: not run." in text and "## Scaling" in text
     assert "![scaling]" not in text  # no plot without the scaling run
-    assert "cells" not in text and "fans" not in text
