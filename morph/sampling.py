@@ -1,6 +1,9 @@
 """Half-line sampling of a mesh around its axis (paper, section 3.1)."""
 
+from __future__ import annotations
+
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 import trimesh
@@ -8,12 +11,19 @@ import trimesh
 from . import constants
 from .axis import Axis, as_axis
 from .search import SurfaceBVH, hits_to_numpy, ray_plane_distance
+
+if TYPE_CHECKING:
+    from .adjustment import Adjustment
+    from .features import Features
+    from .report import SamplingReport
 from .device import ensure_fits
 from .edges import unique_edges
 from .errors import InputError, SamplingError
 from .frames import rotation_minimizing_frames
 from .grid import SHEET_NAMES, Grid
 from .io import load_mesh
+from .log import timed
+from .types import AxisLike, DeviceLike, MeshLike
 
 
 def half_lines(points, frames, grid, vertex=None):
@@ -79,12 +89,12 @@ class Sampling:
     axis_frames: np.ndarray
     grid: Grid
     axis: Axis = field(repr=False)
-    diagonals: np.ndarray = None
-    moved: np.ndarray = None
-    features: object = field(default=None, repr=False)
-    adjustment: object = field(default=None, repr=False)
-    filled: np.ndarray = None
-    mesh: object = field(default=None, repr=False)
+    diagonals: np.ndarray | None = None
+    moved: np.ndarray | None = None
+    features: Features | None = field(default=None, repr=False)
+    adjustment: Adjustment | None = field(default=None, repr=False)
+    filled: np.ndarray | None = None
+    mesh: trimesh.Trimesh | None = field(default=None, repr=False)
     hit: str = "first"
 
     def __post_init__(self):
@@ -96,7 +106,7 @@ class Sampling:
             self.filled = np.zeros(len(self.vertices), dtype=bool)
 
     @property
-    def report(self):
+    def report(self) -> SamplingReport:
         """A :class:`morph.SamplingReport` of this sampling: misses, multi-hit half-lines,
         degenerate and flipped faces, fidelity, reached area (computed on first use)."""
         cached = self.__dict__.get("_report")
@@ -106,7 +116,7 @@ class Sampling:
             cached = self.__dict__["_report"] = sampling_report(self)
         return cached
 
-    def to_trimesh(self):
+    def to_trimesh(self) -> trimesh.Trimesh:
         """The sampled mesh as a ``trimesh.Trimesh`` (vertices kept in grid order)."""
         return trimesh.Trimesh(self.vertices.copy(), np.array(self.faces), process=False)
 
@@ -120,8 +130,9 @@ ON_MISS = ("raise", "fill")
 HITS = ("first", "last")
 
 
-def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None, on_miss="raise", hit="first",
-           method="auto"):
+def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = None, device: DeviceLike = None,
+           bvh: SurfaceBVH | None = None, features: Features | bool | None = None, on_miss: str = "raise",
+           hit: str = "first", method: str = "auto") -> Sampling:
     """Sample ``mesh`` with the half-lines of ``grid`` around ``axis``.
 
     Every half-line of the three sheets is cast at once, in Warp kernels, one thread per
@@ -175,7 +186,9 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None, on_
     axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
     points = axis.resample(grid.sections)
     frames = rotation_minimizing_frames(points, axis.up)
-    hits = hits_to_numpy(search.hits(points, frames, grid, last=hit == "last"))
+    with timed("casting the half-lines", search=search.name, device=bvh.device.alias, half_lines=grid.vertex_count,
+               faces=len(mesh.faces)):
+        hits = hits_to_numpy(search.hits(points, frames, grid, last=hit == "last"))
     _raise_on_outside(mesh, hits, grid)
     missed = hits["face"] < 0
     if on_miss == "raise":
@@ -200,7 +213,8 @@ def sample(mesh, axis=None, grid=None, device=None, bvh=None, features=None, on_
     )
     if features is None or features is False:
         return plain
-    return adjusted(plain, mesh, features, bvh)
+    with timed("feature adjustment", half_lines=grid.vertex_count):
+        return adjusted(plain, mesh, features, bvh)
 
 
 def adjusted(plain, mesh, features, bvh):
@@ -329,7 +343,7 @@ def _raise_on_outside(mesh, hits, grid):
     )
 
 
-def default_axis(mesh, bvh=None):
+def default_axis(mesh: MeshLike, bvh: SurfaceBVH | None = None) -> Axis:
     """A straight axis along the mesh's principal direction through its centroid.
 
     The centroid is the volume centroid of a closed mesh, else the area-weighted centroid

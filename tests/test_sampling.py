@@ -176,3 +176,14 @@ def test_splitting_a_sampling_over_threads_changes_no_bit(monkeypatch, method, t
 def test_unknown_sampling_methods_are_refused_naming_the_accepted_ones(method):
     with pytest.raises(morph.InputError, match="must be one of 'auto', 'bvh', 'wide'"):
         morph.sample(trimesh.creation.icosphere(2), AXES["straight"], Grid(6, 12, 2), method=method)
+
+
+@pytest.mark.parametrize("method, search", [("auto", "wide"), ("bvh", "bvh"), ("wide", "wide")])
+def test_a_sampling_logs_its_search_device_and_times(caplog, method, search):
+    with caplog.at_level("DEBUG", logger="axismorph"):
+        morph.sample(trimesh.creation.icosphere(2), AXES["straight"], Grid(6, 12, 2), device="cpu", method=method,
+                     features=True)
+    messages = [r.getMessage() for r in caplog.records if r.name == "axismorph"]
+    cast = [m for m in messages if m.startswith("casting the half-lines took ")]
+    assert len(cast) == 1 and f"search={search}" in cast[0] and "device=cpu" in cast[0]
+    assert any(m.startswith("feature adjustment took ") for m in messages)
