@@ -17,8 +17,7 @@ where the compiler chooses (on CUDA by default, on the CPU by this module's flag
 import warp as wp
 
 # The CPU build may fuse a multiply with the add that follows it, as CUDA builds do by
-# default: the CPU kernel is bound by its arithmetic, and fused it took 15% less time (37
-# against 43 ms on one thread, 120 times x 100k vertices, 2-core Xeon VM). Where the
+# default: the CPU kernel is bound by its arithmetic, which fusing shortens. Where the
 # compiler fuses is its choice, so the two kernels agree to rounding, not to the bit. The
 # rest of Warp's CPU flags are kept.
 CPU_COMPILER_FLAGS = (getattr(wp.config, "cpu_compiler_flags", None) or "-march=native") + " -ffp-contract=fast"

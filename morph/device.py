@@ -180,10 +180,9 @@ def run_parts(kernel, parts, launch_part, device, parallel=True):
     ``launch_part`` launches through :func:`launch`, and must not read what it launches.
 
     Warp runs a CPU launch on one thread; its native call releases the GIL, so ranges
-    launched from a thread pool run on all cores. Their launches are packed here first,
-    one after the other (some 30 microseconds each), and only run on the threads: packed
-    on the threads, each waited for the lock of Python's interpreter while the other packed,
-    and the second range started 0.1 to 0.15 ms after the first.
+    launched from a thread pool run on all cores. Their launches are packed here first, on
+    this thread, and only run on the threads: packing holds the interpreter's lock, so
+    ranges packed on the threads would wait for each other and start late.
     """
     if len(parts) <= 1 or not parallel:
         for index, (a, b) in enumerate(parts):
@@ -221,11 +220,8 @@ def launch_items(kernel, count, inputs, outputs, device, items_per_unit=1, base=
 def zeros(shape, dtype, device):
     """A zeroed Warp array, as ``wp.zeros``; on the CPU, one of :data:`MIN_HUGE_BYTES` or more
     lies in memory the kernel is asked to back with 2 MB pages where it can (Linux's
-    transparent huge pages), so that a search reading it at random misses the TLB far less:
-    with the wide tree's arrays so placed, its bare descents of the 1.3M-face benchmark mesh
-    took 0.86 to 0.91 of their time on one thread, and whole samplings of it at 64 x 128
-    0.91 to 0.95 (2-core Xeon VM). Elsewhere, or where the system does not offer it, a
-    plain ``wp.zeros``."""
+    transparent huge pages), so that a search reading it at random (the wide tree) misses
+    the TLB far less. Elsewhere, or where the system does not offer it, a plain ``wp.zeros``."""
     count = math.prod(shape) if isinstance(shape, tuple) else int(shape)
     nbytes = count * wp.types.type_size_in_bytes(dtype)
     if device.is_cuda or nbytes < MIN_HUGE_BYTES or not hasattr(mmap, "MADV_HUGEPAGE"):
