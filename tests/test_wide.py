@@ -15,7 +15,7 @@ from morph.sampling import half_lines
 from morph.search import SurfaceBVH, wide
 from morph.search.base import grid_half_lines, hit_arrays
 
-from conftest import assert_same_sampling, bumpy, flat_capped
+from conftest import bumpy, flat_capped
 from test_sampling import brute_force_first_hits
 
 BENT = [[0.0, 0.0, -0.35], [0.1, 0.05, 0.0], [0.0, 0.15, 0.3]]
