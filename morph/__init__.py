@@ -1,5 +1,12 @@
 """Axis-based, feature-based shape transformation (Lazarus & Verroust, INRIA RR-2264)."""
 
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("axismorph")  # pyproject.toml's version, as installed
+except PackageNotFoundError:  # imported from a source tree that was never installed
+    __version__ = "0+unknown"
+
 from . import device  # noqa: F401  (configures Warp before any kernel module loads)
 from . import metrics, shapes
 from .api import Morph
@@ -14,6 +21,7 @@ from .report import SamplingReport
 from .sampling import Sampling, default_axis, sample
 
 __all__ = [
+    "__version__",
     "Axis",
     "CheckReport",
     "Features",

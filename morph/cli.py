@@ -2,14 +2,18 @@
 
 Errors the library raises on purpose become one line on stderr and exit status 2; any
 other failure is exit status 1 (with the traceback under ``--verbose``); Ctrl-C is 130.
+``--verbose`` and ``--quiet`` may come before the subcommand or after it.
 """
 
 import argparse
+import contextlib
+import logging
 import os
 import sys
 
 import numpy as np
 
+from . import __version__, log
 from .errors import MorphError
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -37,7 +41,15 @@ def _output_options(parser, frames, out):
     parser.add_argument("--no-check", action="store_true", help="skip the validity check of the written in-betweens")
     parser.add_argument("--size", type=_size, default=(960, 540), metavar="WxH",
                         help="rendered frame size (default 960x540)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+
+
+def _common_options(parser, default):
+    """``--verbose`` and ``--quiet``: on the main parser with ``default`` False, on each
+    subcommand with ``argparse.SUPPRESS``, so that an option given before the subcommand is
+    not reset by the subcommand's default after it."""
+    parser.add_argument("--verbose", action="store_true", default=default,
+                        help="show tracebacks, Warp's messages and the library's log (timings)")
+    parser.add_argument("--quiet", action="store_true", default=default, help="no progress bar or summary")
 
 
 def _sampling_options(parser, on_miss):
@@ -67,7 +79,8 @@ def _size(text):
 
 def build_parser():
     parser = _Parser(prog="morph", description="Morph one triangle mesh into another around two axes (Lazarus & Verroust).")
-    parser.add_argument("--verbose", action="store_true", help="show tracebacks and Warp's messages")
+    parser.add_argument("--version", action="version", version=f"morph {__version__}")
+    _common_options(parser, False)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     demo = sub.add_parser("demo", help="morph the paper's cube into its cone: meshes, frames, contact sheet, video")
@@ -97,24 +110,21 @@ def build_parser():
     gallery = sub.add_parser("gallery", help="reproduce the paper's figures as contact sheets")
     gallery.add_argument("--out", required=True, help="output folder")
     gallery.add_argument("--size", type=_size, default=(320, 240), metavar="WxH", help="size of each cell (default 320x240)")
+    for command in (demo, run, info, gallery):
+        _common_options(command, argparse.SUPPRESS)
     return parser
 
 
 def _init_warp(device, verbose):
-    """Start Warp; unless verbose, hide the native 'no CUDA driver' line it prints on CPU machines."""
+    """Start Warp. The library hides Warp's native line saying it found no CUDA driver;
+    verbose, Warp is started here first, so that its messages all show."""
     from . import device as devices
 
     if verbose:
-        return devices.resolve(device)
-    sys.stderr.flush()
-    saved = os.dup(2)
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 2)
-            return devices.resolve(device)
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
+        import warp as wp
+
+        wp.init()
+    return devices.resolve(device)
 
 
 def _grid(args):
@@ -194,7 +204,8 @@ def cmd_run(args):
 
 def cmd_gallery(args):
     paths = _viewer().gallery(args.out, size=args.size)
-    print(f"wrote {len(paths)} figures to {args.out}")
+    if not args.quiet:
+        print(f"wrote {len(paths)} figures to {args.out}")
     return EXIT_OK
 
 
@@ -278,8 +289,9 @@ def main(argv=None):
     except SystemExit as exc:  # --help, or a bad invocation already reported in one line
         return exc.code
     try:
-        _init_warp(getattr(args, "device", None), args.verbose)
-        return COMMANDS[args.command](args)
+        with log.to_stderr(logging.DEBUG) if args.verbose else contextlib.nullcontext():
+            _init_warp(getattr(args, "device", None), args.verbose)
+            return COMMANDS[args.command](args)
     except MorphError as exc:
         if args.verbose:
             raise
