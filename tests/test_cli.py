@@ -167,3 +167,48 @@ def _axis_file(folder):
     path = folder / "axis.json"
     path.write_text('{"points": [[0, 0, -0.3], [0, 0, 0.3]]}')
     return path
+
+
+@pytest.mark.parametrize("command", [["demo"], ["run", "a.ply", "b.ply", "--out", "o"], ["info", "a.ply"],
+                                     ["gallery", "--out", "g"]])
+def test_verbose_and_quiet_before_or_after_the_subcommand(command):
+    from morph.cli import build_parser
+
+    def parsed(*argv):
+        args = build_parser().parse_args(list(argv))
+        return args.verbose, args.quiet
+
+    assert parsed(*command) == (False, False)
+    assert parsed("--verbose", *command) == (True, False)
+    assert parsed(*command, "--verbose") == (True, False)
+    assert parsed("--quiet", *command) == (False, True)
+    assert parsed(*command, "--quiet") == (False, True)
+    # Given before the subcommand, an option is not reset by the subcommand's default.
+    assert parsed("--verbose", *command, "--quiet") == (True, True)
+
+
+def test_quiet_before_the_subcommand_silences_it(tmp_path, capsys):
+    argv = ["demo", "--frames", "2", "--no-render", "--no-check"]
+    code, stdout, _ = run(capsys, *argv, "--out", str(tmp_path / "a"))
+    assert code == 0 and "wrote 2 in-betweens" in stdout
+    code, stdout, _ = run(capsys, "--quiet", *argv, "--out", str(tmp_path / "b"))
+    assert code == 0 and stdout == ""
+    assert len(list((tmp_path / "b").glob("frame_*.ply"))) == 2
+
+
+@pytest.mark.parametrize("where", ["before", "after"])
+def test_verbose_shows_the_library_log_on_stderr(tmp_path, capsys, where):
+    from morph.log import logger
+
+    def demo(out, *verbose):
+        argv = ["demo", "--out", str(tmp_path / out), "--frames", "2", "--no-render", "--no-check", "--quiet"]
+        return run(capsys, *(verbose + tuple(argv) if where == "before" else tuple(argv) + verbose))
+
+    handlers, level = list(logger.handlers), logger.level
+    code, stdout, err = demo("verbose", "--verbose")
+    assert code == 0 and stdout == ""
+    assert "morph: sampling the source took " in err and "morph: interpolation took " in err
+    # The handler is the command's own: gone, with the logger's level, once it returns.
+    assert logger.handlers == handlers and logger.level == level
+    code, _, err = demo("plain")
+    assert code == 0 and "took" not in err
