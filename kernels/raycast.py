@@ -73,6 +73,22 @@ def sample_half_lines(
               out_position, out_local, out_facing)
 
 
+@wp.func
+def crossings_along(mesh: wp.uint64, start: wp.vec3, direction: wp.vec3, offset: float):
+    """How many times the ray ``start + s direction`` (unit direction, s past ``offset``)
+    crosses the surface, followed from hit to hit, so that a crossing through a shared
+    edge or vertex of two triangles counts once."""
+    reach = offset
+    count = int(0)
+    for _ in range(MAX_CROSSINGS):
+        hit = wp.mesh_query_ray(mesh, start + reach * direction, direction, 1.0e30)
+        if not hit.result:
+            break
+        count += 1
+        reach = reach + hit.t + offset
+    return count
+
+
 @wp.kernel
 def count_crossings(
     mesh: wp.uint64,
@@ -96,16 +112,36 @@ def count_crossings(
     origin = points[half_line_section(vertex, sections, angles, cap_rings)]
     direction = wp.normalize(wp.vec3(half_line_direction(vertex, frames, angle_cos_sin, level_cos_sin, sections,
                                                          angles, cap_rings)))
-    start = wp.vec3(origin - center)
+    out_count[vertex] = crossings_along(mesh, wp.vec3(origin - center), direction, offset)
+
+
+@wp.kernel
+def winding_along_rays(
+    mesh: wp.uint64,
+    origins: wp.array(dtype=wp.vec3),
+    directions: wp.array(dtype=wp.vec3),
+    offset: float,
+    out_winding: wp.array(dtype=wp.int32),
+):
+    """For each ray (unit directions, origins relative to the BVH's centre), followed from
+    hit to hit past ``offset``: the surfaces it leaves (+1, the face's normal along the
+    ray) minus those it enters (-1). From a point of a closed, outward-wound surface this
+    is the point's winding number: 1 inside, 0 outside, 2 where two parts overlap."""
+    i = wp.tid()
+    start = origins[i]
+    direction = directions[i]
     reach = offset
-    count = int(0)
+    winding = int(0)
     for _ in range(MAX_CROSSINGS):
         hit = wp.mesh_query_ray(mesh, start + reach * direction, direction, 1.0e30)
         if not hit.result:
             break
-        count += 1
+        if wp.dot(hit.normal, direction) > 0.0:
+            winding += 1
+        else:
+            winding -= 1
         reach = reach + hit.t + offset
-    out_count[vertex] = count
+    out_winding[i] = winding
 
 
 @wp.kernel

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import trimesh
 
-from . import constants
+from . import constants, diagnosis
 from .axis import Axis, as_axis
 from .search import SurfaceBVH, hits_to_numpy, ray_plane_distance
 
@@ -189,10 +189,10 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
     with timed("casting the half-lines", search=search.name, device=bvh.device.alias, half_lines=grid.vertex_count,
                faces=len(mesh.faces)):
         hits = hits_to_numpy(search.hits(points, frames, grid, last=hit == "last"))
-    _raise_on_outside(mesh, hits, grid)
+    _raise_on_outside(mesh, bvh, hits, points, grid, hit)
     missed = hits["face"] < 0
     if on_miss == "raise":
-        _raise_on_misses(missed, grid)
+        _raise_on_misses(mesh, missed, grid)
     elif np.any(missed):
         _fill_misses(hits, missed, points, frames, grid)
     plain = Sampling(
@@ -312,22 +312,23 @@ def _unreachable(block, isolated):
     return not np.all(touching)
 
 
-def _raise_on_misses(missed, grid):
+def _raise_on_misses(mesh, missed, grid):
     if not np.any(missed):
         return
     where, rows = _describe(np.flatnonzero(missed), grid)
     raise SamplingError(
         f"{int(missed.sum())} of {grid.vertex_count} half-lines missed the surface ({where}): "
-        "usually the axis leaves the object there or the mesh has holes; move the axis inside "
-        "the object or close the holes",
+        f"{diagnosis.miss_advice(mesh)}",
         misses=rows,
     )
 
 
-def _raise_on_outside(mesh, hits, grid):
+def _raise_on_outside(mesh, bvh, hits, points, grid, hit):
     """On a closed, consistently wound mesh every half-line from inside meets the surface
-    leaving it: a miss, or a first hit entering it, means its origin is outside."""
-    if not (mesh.is_watertight and mesh.is_winding_consistent):
+    leaving it: a miss, or a crossing entering it, means its origin is outside, or (where
+    the origin is inside by its winding number) that the input self-intersects or holds
+    inner shells."""
+    if not diagnosis.is_closed(mesh):
         return
     outward = np.sign(mesh.volume) or 1.0
     outside = (hits["face"] < 0) | (hits["facing"] * outward < 0.0)
@@ -335,10 +336,14 @@ def _raise_on_outside(mesh, hits, grid):
         return
     sections = np.unique(grid.attachment[outside])
     where, rows = _describe(np.flatnonzero(outside), grid)
+    advice = diagnosis.outside_advice(bvh, mesh, points[sections], hit)
+    if advice.startswith("the input"):
+        raise SamplingError(f"{int(outside.sum())} of {grid.vertex_count} half-lines start inside the object but "
+                            f"meet its surface entering it ({where}): {advice}", misses=rows)
     raise SamplingError(
         f"the axis leaves the object: sections {_ranges(sections)} of 0-{grid.sections - 1} lie outside it "
         f"({int(outside.sum())} of {grid.vertex_count} half-lines miss the surface or start outside: {where}); "
-        "move the axis inside the object",
+        f"{advice}",
         misses=rows,
     )
 
@@ -352,8 +357,10 @@ def default_axis(mesh: MeshLike, bvh: SurfaceBVH | None = None) -> Axis:
     centroid, rays along both directions meet the surface at distances d- and d+; the axis
     runs from ``c - 0.6 d- u`` to ``c + 0.6 d+ u`` so both extremities stay inside.
 
-    Raises InputError when the centroid is not inside the mesh (a ray misses or enters the
-    surface): such objects need an axis drawn by hand.
+    Raises InputError when the centroid is not inside the mesh (a ray misses, or, on a
+    closed mesh, the centroid's winding number says it lies outside): such objects need an
+    axis fitted (:func:`morph.fit_axis`) or drawn by hand. Inner shells and
+    self-intersections do not fool the test, as the facing of the first surface met would.
     """
     mesh = load_mesh(mesh)
     bvh = SurfaceBVH(mesh.vertices, mesh.faces) if bvh is None else bvh
@@ -369,12 +376,10 @@ def default_axis(mesh: MeshLike, bvh: SurfaceBVH | None = None) -> Axis:
     origins = np.stack([center, center])
     directions = np.stack([u, -u])
     face = bvh.cast(origins, directions)
-    if np.any(face < 0):
-        raise InputError("cannot place a default axis: the centroid is not inside the mesh; give an axis")
+    outside = np.any(face < 0) or (diagnosis.is_closed(mesh) and not diagnosis.inside(bvh, mesh, center)[0])
+    if outside:
+        raise InputError("cannot place a default axis: the centroid is outside the mesh"
+                         + (diagnosis.genus_advice(mesh) or f"; give an axis ({diagnosis.WRITE_AXIS})"))
     dist = ray_plane_distance(origins, directions, bvh.vertices[bvh.faces[face]])
-    if mesh.is_watertight and mesh.is_winding_consistent:
-        facing = np.einsum("ij,ij->i", mesh.face_normals[face], directions) * (np.sign(mesh.volume) or 1.0)
-        if np.any(facing < 0.0):
-            raise InputError("cannot place a default axis: the centroid is outside the mesh; give an axis")
     reach = constants.DEFAULT_AXIS_REACH
     return Axis([center - reach * dist[1] * u, center + reach * dist[0] * u])

@@ -99,6 +99,23 @@ class SurfaceBVH:
                   device=self.device)
         return count.numpy().astype(np.int64)
 
+    def winding(self, origins, directions):
+        """The winding number ``(K,) int64`` of each of ``origins (K, 3)``, counted along the
+        ray in unit ``directions (K, 3)`` (:func:`kernels.raycast.winding_along_rays`): on a
+        closed surface wound outward, 1 or more inside, 0 outside, whatever inner shells or
+        self-intersections the ray passes (their crossings cancel)."""
+        count = len(origins)
+        out = wp.empty(count, dtype=wp.int32, device=self.device)
+        starts = self.to_device(np.asarray(origins) - self.center, wp.vec3)
+        dirs = self.to_device(directions, wp.vec3)
+
+        def launch_range(a, b):
+            launch(raycast.winding_along_rays, b - a, [self.mesh.id, starts[a:b], dirs[a:b], self.offset],
+                   [out[a:b]], self.device)
+
+        launch_split(raycast.winding_along_rays, count, launch_range, self.device, items_per_unit=BVH_QUERY_ITEMS)
+        return out.numpy().astype(np.int64)
+
     def cast(self, origins, directions):
         """First hits of rays ``origins (K, 3)``, unit ``directions (K, 3)``: ``face (K,) int64``, -1 = miss."""
         starts = self.to_device(origins - self.center, wp.vec3)
