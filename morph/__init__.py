@@ -12,7 +12,7 @@ from . import metrics, shapes
 from .api import Morph
 from .axis import Axis
 from .check import CheckReport, check
-from .errors import InputError, MorphError, SamplingError
+from .errors import InputError, MorphError, MorphWarning, SamplingError, SamplingWarning
 from .features import Features, detect_features
 from .frames import rotation_minimizing_frames
 from .grid import Grid
@@ -29,9 +29,11 @@ __all__ = [
     "InputError",
     "Morph",
     "MorphError",
+    "MorphWarning",
     "Sampling",
     "SamplingReport",
     "SamplingError",
+    "SamplingWarning",
     "check",
     "default_axis",
     "detect_features",

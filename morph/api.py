@@ -2,26 +2,29 @@
 
 from __future__ import annotations
 
+import warnings
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import trimesh
 
+from . import constants
 from .axis import as_axis
-from .search import SurfaceBVH
 from .device import ensure_fits, resolve
-from .errors import InputError, SamplingError
+from .errors import InputError, SamplingError, SamplingWarning
 from .grid import Grid
 from .interpolation import TURNS, anchor_section, interpolate_axis, interpolate_vertices
 from .io import load_mesh
 from .log import timed
 from .sampling import default_axis, sample
+from .search import SurfaceBVH, bounding_box
 from .topology import common_topology
 
 if TYPE_CHECKING:
     import warp as wp
 
     from .features import Features
+    from .report import SamplingReport
     from .sampling import Sampling
     from .types import AxisLike, DeviceLike, MeshLike, Times
 
@@ -55,6 +58,44 @@ def _feature_pair(features):
     return source, target
 
 
+def normalizing_transform(mesh: trimesh.Trimesh) -> np.ndarray:
+    """The ``(4, 4)`` matrix that moves ``mesh``'s bounding-box centre to the origin and
+    scales it to a unit bounding-box diagonal."""
+    lo, hi = bounding_box(mesh.vertices)
+    diagonal = float(np.linalg.norm(hi - lo))
+    if not diagonal > 0.0:
+        raise InputError("cannot normalize a mesh whose vertices all coincide")
+    matrix = np.eye(4)
+    matrix[:3, :3] /= diagonal
+    matrix[:3, 3] = -0.5 * (lo + hi) / diagonal
+    return matrix
+
+
+def _warn_if_unfaithful(role, sampling):
+    """A :class:`SamplingWarning` naming ``role`` when its sampling misrepresents its object,
+    with what is likely the cause and what to try."""
+    report = sampling.report
+    hausdorff, reached, flipped = report.fidelity.hausdorff, report.reached_area, report.flipped_faces
+    far, blind = hausdorff > constants.FAITHFUL_HAUSDORFF, reached < constants.FAITHFUL_REACHED
+    if not (far or blind or flipped):
+        return
+    if blind:
+        advice = ("the half-lines from its axis do not see all of it, so parts of it (legs, ears, handles) come "
+                  "out as blades; a finer grid does not bring them back, a better axis (morph.fit_axis) or "
+                  'hit="last" (--hit last) may')
+    elif far:
+        advice = "the grid is coarse for its shape: a finer grid, or features=True, follows it more closely"
+    else:
+        advice = "triangles wound inside out where the surface folds back as seen from the axis"
+    name = sampling.mesh.metadata.get("file_name") if sampling.mesh is not None else None
+    warnings.warn(
+        f"{role}{f' ({name})' if name else ''}: its sampling misrepresents the object: Hausdorff distance "
+        f"{hausdorff:.1%} of its diagonal (faithful: {constants.FAITHFUL_HAUSDORFF:.0%} or less), "
+        f"{reached:.1%} of its surface reached (faithful: {constants.FAITHFUL_REACHED:.0%} or more), "
+        f"{flipped} flipped faces: {advice}",
+        SamplingWarning, stacklevel=3)
+
+
 class Morph:
     """The shape transformation between two objects star-shaped around their axes.
 
@@ -77,6 +118,18 @@ class Morph:
     on_miss, hit : how half-lines that miss, or cross the surface several times, are
         treated (see :func:`morph.sample`)
     extrapolate : accept times outside [0, 1] (the equations extend beyond the two objects)
+    normalize : move each object (and its axis) to the origin and scale it to a unit
+        bounding-box diagonal before the morph, so that objects of any size and place morph
+        into each other at one scale; the in-betweens are then in those coordinates, and
+        :attr:`transforms` holds the two ``(4, 4)`` matrices applied
+
+    Warnings
+    --------
+    SamplingWarning, for each object whose sampling misrepresents it (Hausdorff distance
+    above :data:`morph.constants.FAITHFUL_HAUSDORFF` of its diagonal, less than
+    :data:`morph.constants.FAITHFUL_REACHED` of its surface reached, or any flipped face):
+    the morph is made, but parts of the object (legs, ears, handles) are missing from it.
+    :attr:`reports` holds both samplings' reports.
 
     Raises
     ------
@@ -89,6 +142,11 @@ class Morph:
     #: The two samplings in their common topology (equal ``faces``).
     source: Sampling
     target: Sampling
+    #: ``{"source": SamplingReport, "target": SamplingReport}`` of the two samplings.
+    reports: dict[str, SamplingReport]
+    #: ``{"source": (4, 4), "target": (4, 4)}``: the motion and scale each input was given
+    #: before the morph (the identity without ``normalize``).
+    transforms: dict[str, np.ndarray]
 
     def __init__(self, source_mesh: MeshLike, target_mesh: MeshLike, source_axis: AxisLike | None = None,
                  target_axis: AxisLike | None = None, grid: Grid | None = None,
@@ -96,7 +154,7 @@ class Morph:
                  device: DeviceLike = None,
                  features: bool | tuple[Features | None, Features | None] = True,
                  on_miss: Literal["raise", "fill"] = "raise", hit: Literal["first", "last"] = "first",
-                 extrapolate: bool = False) -> None:
+                 extrapolate: bool = False, normalize: bool = False) -> None:
         self.grid = Grid() if grid is None else grid
         if turn not in TURNS:
             raise InputError(f"turn must be 'short' or 'long', got {turn!r}")
@@ -105,18 +163,29 @@ class Morph:
         self.on_miss, self.hit, self.extrapolate = on_miss, hit, extrapolate
         self.device = resolve(device)
         source_features, target_features = _feature_pair(features)
-        source = self._sample(source_mesh, source_axis, "source", source_features)
-        target = self._sample(target_mesh, target_axis, "target", target_features)
+        self.transforms = {}
+        source = self._sample(source_mesh, source_axis, "source", source_features, normalize)
+        target = self._sample(target_mesh, target_axis, "target", target_features, normalize)
+        with timed("sampling reports"):
+            self.reports = {"source": source.report, "target": target.report}
+        for role, sampling in (("source", source), ("target", target)):
+            _warn_if_unfaithful(role, sampling)
         with timed("common topology", faces=len(source.faces)) as step:
             self.source, self.target = common_topology(source, target)
             step["common_faces"] = len(self.source.faces)
 
-    def _sample(self, mesh, axis, role, features):
-        """Sample one object; errors are prefixed with its role ("source" or "target")."""
+    def _sample(self, mesh, axis, role, features, normalize):
+        """Sample one object (moved and scaled first where ``normalize``); errors are
+        prefixed with its role ("source" or "target")."""
         try:
             with timed(f"sampling the {role}", grid=self.grid, device=self.device) as step:
                 mesh = load_mesh(mesh)
                 step["faces"] = len(mesh.faces)
+                self.transforms[role] = normalizing_transform(mesh) if normalize else np.eye(4)
+                if normalize:
+                    mesh = mesh.copy()
+                    mesh.apply_transform(self.transforms[role])
+                    axis = None if axis is None else as_axis(axis).transformed(self.transforms[role])
                 bvh = SurfaceBVH(mesh.vertices, mesh.faces, self.device)
                 axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
                 return sample(mesh, axis, self.grid, self.device, bvh=bvh, features=features,

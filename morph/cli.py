@@ -10,6 +10,7 @@ import contextlib
 import logging
 import os
 import sys
+import warnings
 
 import numpy as np
 
@@ -65,6 +66,8 @@ def _morph_options(parser):
     parser.add_argument("--anchor", default="start", choices=("start", "middle", "end"), help="axis section interpolated directly")
     parser.add_argument("--turn", default="short", choices=("short", "long"), help="arc the anchor frame turns along")
     parser.add_argument("--device", default=None, help="Warp device, e.g. cpu or cuda:0 (default: CUDA if present)")
+    parser.add_argument("--normalize", action="store_true",
+                        help="move both inputs to the origin and scale them to a unit diagonal before the morph")
 
 
 def _size(text):
@@ -98,6 +101,8 @@ def build_parser():
     _output_options(run, 11, None)
     _morph_options(run)
     run.add_argument("--render", action="store_true", help="also render frames, a contact sheet and a video")
+    run.add_argument("--up", choices=("x", "y", "z", "-x", "-y", "-z"), default=None,
+                     help="the world's up in renders (default: y where the objects are taller in y than in z, else z)")
 
     info = sub.add_parser("info", help="sample a mesh and report vertex count, misses and fidelity")
     info.add_argument("mesh", help="mesh file")
@@ -166,10 +171,28 @@ def _write(morph, args, render):
 
 
 def _morph(source, target, source_axis, target_axis, args):
+    """The Morph of the options; its warnings (an unfaithful sampling) printed one line each."""
     from .api import Morph
+    from .errors import MorphWarning
 
-    return Morph(source, target, source_axis, target_axis, grid=_grid(args), anchor=args.anchor, turn=args.turn,
-                 device=args.device, features=not args.no_features, on_miss=args.on_miss, hit=args.hit)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", MorphWarning)
+        morph = Morph(source, target, source_axis, target_axis, grid=_grid(args), anchor=args.anchor,
+                      turn=args.turn, device=args.device, features=not args.no_features, on_miss=args.on_miss,
+                      hit=args.hit, normalize=args.normalize)
+    _print_warnings(caught)
+    return morph
+
+
+def _print_warnings(caught):
+    """Print the library's warnings among ``caught`` one line each; pass the others on."""
+    from .errors import MorphWarning
+
+    for warning in caught:
+        if issubclass(warning.category, MorphWarning):
+            print(f"morph: warning: {' '.join(str(warning.message).split())}", file=sys.stderr)
+        else:
+            warnings.showwarning(warning.message, warning.category, warning.filename, warning.lineno)
 
 
 def _viewer():
@@ -183,9 +206,22 @@ def _viewer():
     return viewer
 
 
+def _guessed_up(morph):
+    """``"y"`` where the two objects together are taller in y than in z (most OBJ files are
+    y-up), else ``"z"``."""
+    extent = np.ptp(np.concatenate([morph.source.vertices, morph.target.vertices]), axis=0)
+    return "y" if extent[1] > extent[2] else "z"
+
+
 def _render(morph, args):
-    done = _viewer().demo_render(morph, os.path.join(args.out, "render"), size=args.size, frames=args.frames,
-                                 progress=not args.quiet)
+    from .errors import MorphWarning
+
+    up = getattr(args, "up", None) or _guessed_up(morph)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", MorphWarning)
+        done = _viewer().demo_render(morph, os.path.join(args.out, "render"), size=args.size, frames=args.frames,
+                                     progress=not args.quiet, up=up)
+    _print_warnings(caught)
     if not args.quiet:
         print(f"rendered {len(done.frames)} frames at {args.size[0]}x{args.size[1]}, {done.contact_sheet} "
               f"and {done.video}")

@@ -31,3 +31,10 @@ SHARP_ANGLE = 30.0
 
 #: Default angle defect, radians, above which a vertex on no sharp edge is a conic apex.
 CONIC_DEFECT = 0.5
+
+#: A sampling whose Hausdorff distance to its object exceeds this share of the object's
+#: diagonal misrepresents it (:class:`morph.SamplingWarning`).
+FAITHFUL_HAUSDORFF = 0.01
+
+#: A sampling that reaches less than this share of its object's surface misrepresents it.
+FAITHFUL_REACHED = 0.98

@@ -27,3 +27,13 @@ class SamplingError(MorphError):
     def __init__(self, message, misses=None):
         super().__init__(message)
         self.misses = misses
+
+
+class MorphWarning(UserWarning):
+    """Base class of the warnings this library issues: the result is made, but is not what a
+    user would expect; the message says why and what to do."""
+
+
+class SamplingWarning(MorphWarning):
+    """A sampling misrepresents its object: far from its surface (Hausdorff distance), blind
+    to part of it (reached area), or with triangles wound inside out (flipped faces)."""

@@ -27,6 +27,10 @@ def _manifest(morph, times, fmt, files, complete):
         "turn": morph.turn,
         "vertices": int(len(morph.source.vertices)),
         "frames": [{"file": f, "t": float(t)} for f, t in zip(files, times)],
+        # What each input was moved and scaled by (the identity without normalize), and
+        # how faithfully each was sampled.
+        "transforms": {role: np.asarray(m).tolist() for role, m in morph.transforms.items()},
+        "reports": {role: r.to_dict() for role, r in morph.reports.items()},
     }
 
 

@@ -1,6 +1,7 @@
 """What a sampling could and could not represent: the report behind ``Sampling.report`` and
 ``morph info``."""
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,6 +58,12 @@ class SamplingReport:
         if self.reached_area < 0.999:
             found.append(f"{1 - self.reached_area:.1%} of the surface not reached")
         return found
+
+    def to_dict(self):
+        """The report as plain JSON-ready values (the manifest of ``morph run`` records it)."""
+        values = dataclasses.asdict(self)
+        values["problems"] = self.problems
+        return values
 
     def rows(self):
         """``(label, value)`` rows for a table."""

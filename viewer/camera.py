@@ -32,6 +32,33 @@ def _fov(fov_y):
     return fov_y
 
 
+#: World up directions by name, as ``morph run --up`` takes them.
+UP_AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0),
+           "-x": (-1.0, 0.0, 0.0), "-y": (0.0, -1.0, 0.0), "-z": (0.0, 0.0, -1.0)}
+
+
+def view_for_up(up="z", direction=constants.DEFAULT_VIEW):
+    """``(direction (3,), up (3,))``: the view ``direction``, given as for a world whose up is
+    +z, turned with the world so that +z goes to ``up`` (a name of :data:`UP_AXES` or a
+    vector), by the least rotation (half a turn about x for -z). A y-up mesh (most OBJ files)
+    is then seen as a z-up one is with ``up="z"``.
+
+    Raises ValueError for an unknown name or a zero vector."""
+    if isinstance(up, str):
+        if up not in UP_AXES:
+            raise ValueError(f"up must be one of {', '.join(UP_AXES)} or a vector, got {up!r}")
+        up = UP_AXES[up]
+    target = _unit("up", up)
+    z = np.array([0.0, 0.0, 1.0])
+    axis, cos = np.cross(z, target), float(np.dot(z, target))
+    if np.linalg.norm(axis) < 1e-12:
+        turn = np.eye(3) if cos > 0.0 else np.diag([1.0, -1.0, -1.0])
+    else:
+        k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+        turn = np.eye(3) + k + k @ k / (1.0 + cos)  # Rodrigues, for the rotation taking z to target
+    return turn @ _unit("direction", direction), target
+
+
 def _up_for(forward, up):
     """``up`` made orthogonal to ``forward``; when they are parallel, world y (or x) instead."""
     for candidate in (up, np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])):

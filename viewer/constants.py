@@ -36,3 +36,7 @@ GOLDEN_MAX_SIDE = 256
 PNG_LEVEL = 1
 #: GIF frames (the fallback when imageio-ffmpeg is absent) are scaled to at most this width.
 GIF_MAX_WIDTH = 960
+
+#: Objects whose bounding-box diagonals differ by more than this factor are warned about
+#: when one camera frames a sequence of both (the smaller one would be a speck).
+SIZE_RATIO_WARNING = 10.0

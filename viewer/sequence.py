@@ -5,6 +5,7 @@ from __future__ import annotations
 import collections
 import os
 import pathlib
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING
 
@@ -12,9 +13,10 @@ import numpy as np
 from tqdm import tqdm
 
 from morph.api import check_times
+from morph.errors import MorphWarning
 
 from . import constants
-from .camera import Camera
+from .camera import Camera, view_for_up
 from .model import morph_model
 from .png import encode_png, write_atomic
 from .renderer import Renderer
@@ -82,10 +84,24 @@ def frame_names(count, prefix="frame_"):
     return [f"{prefix}{i:0{digits}d}.png" for i in range(count)]
 
 
+def _warn_if_sizes_differ(m):
+    """A MorphWarning where the two objects' sizes differ by more than
+    :data:`viewer.constants.SIZE_RATIO_WARNING`: one camera frames both, so the smaller is
+    a speck at one end of the sequence."""
+    sizes = [float(np.linalg.norm(np.ptp(s.vertices, axis=0))) for s in (m.source, m.target)]
+    ratio = max(sizes) / max(min(sizes), 1e-300)
+    if ratio > constants.SIZE_RATIO_WARNING:
+        smaller = "source" if sizes[0] < sizes[1] else "target"
+        warnings.warn(f"the source and target differ in size by {ratio:.0f}x: one camera frames the whole sequence, "
+                      f"so the {smaller} is a speck in its frames; morph.Morph(..., normalize=True) (--normalize) "
+                      "scales both to one size", MorphWarning, stacklevel=3)
+
+
 def render_sequence(m: Morph, times: Times, out_dir: str | os.PathLike[str], size: tuple[int, int] = (3840, 2160),
                     samples: int = 4, style: Style | None = None, progress: bool = True, camera: Camera | None = None,
                     direction: tuple[float, float, float] = constants.DEFAULT_VIEW, backend: str | None = "egl",
-                    encoders: int | None = None, chunk: int = CHUNK) -> list[pathlib.Path]:
+                    encoders: int | None = None, chunk: int = CHUNK,
+                    up: str | tuple[float, float, float] = "z") -> list[pathlib.Path]:
     """Render morph ``m`` at ``times`` into ``out_dir/frame_0000.png``, ... and return their paths.
 
     Parameters
@@ -99,6 +115,8 @@ def render_sequence(m: Morph, times: Times, out_dir: str | os.PathLike[str], siz
     progress : show a tqdm progress bar (on stderr)
     camera : Camera, default :func:`sequence_camera` looking along ``direction``: one camera
         that frames every in-between, so the view never jumps
+    up : the world's up, "z" (default), "y", "-y", ... or a vector: ``direction`` is given
+        as for a z-up world and turned with it (:func:`viewer.camera.view_for_up`)
     encoders : PNG encoding threads (default: one per core but one, from 2 to 4)
     chunk : in-betweens computed per ``Morph.vertices`` call
 
@@ -116,7 +134,9 @@ def render_sequence(m: Morph, times: Times, out_dir: str | os.PathLike[str], siz
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [out_dir / name for name in frame_names(len(times))]
     if camera is None:
-        camera = sequence_camera(m, times, (width, height), direction, style=style)
+        direction, up_vector = view_for_up(up, direction)
+        camera = sequence_camera(m, times, (width, height), direction, up=up_vector, style=style)
+    _warn_if_sizes_differ(m)
     if encoders is None:
         encoders = min(4, max(2, (os.cpu_count() or 2) - 1))
     model = morph_model(m, style)
