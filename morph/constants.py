@@ -32,6 +32,17 @@ SHARP_ANGLE = 30.0
 #: Default angle defect, radians, above which a vertex on no sharp edge is a conic apex.
 CONIC_DEFECT = 0.5
 
+#: A triangle of an input mesh whose area is at most this (times the square of the
+#: bounding-box diagonal of its triangles) is degenerate and dropped when the mesh is loaded.
+DEGENERATE_AREA = 0.5e-14
+
+#: Input vertices whose positions round to the same multiple of this (times the
+#: bounding-box diagonal) are one vertex. Zero: only exactly equal positions merge, as the
+#: copies a file makes of a vertex along a texture seam or per triangle (OBJ per-corner
+#: UVs, STL, glTF) hold the same digits, and any tolerance would merge the vertices of a
+#: mesh finer than it.
+VERTEX_MERGE = 0.0
+
 #: A sampling whose Hausdorff distance to its object exceeds this share of the object's
 #: diagonal misrepresents it (:class:`morph.SamplingWarning`).
 FAITHFUL_HAUSDORFF = 0.01

@@ -1,11 +1,14 @@
 """Reading meshes from files or objects, writing in-between meshes."""
 
+import math
 import os
 import weakref
 
 import numpy as np
 import trimesh
+from trimesh.visual import ColorVisuals, TextureVisuals
 
+from .constants import DEGENERATE_AREA, VERTEX_MERGE
 from .errors import InputError
 
 #: File formats the command line writes in-between meshes in.
@@ -15,42 +18,67 @@ EXPORT_FORMATS = ("ply", "obj", "glb", "stl", "off")
 def load_mesh(source):
     """A ``trimesh.Trimesh`` from a mesh object, ``(vertices, faces)`` or a file path.
 
-    Files are read by trimesh (OBJ, PLY, STL, GLB/GLTF, OFF, ...); a scene is merged into
-    one mesh. Quads and polygons are split into triangles (fans). Degenerate triangles
-    (a repeated corner or zero area) are dropped from a copy (the caller's mesh is never
-    modified), whose ``metadata["morph_dropped_faces"]`` counts them.
+    Files are read as they are (trimesh with ``process=False``: OBJ, PLY, STL, GLB/GLTF,
+    OFF, ...) and cleaned here; a scene's meshes are joined, each moved by its node's
+    transform. Quads and polygons are split into triangles (fans).
+
+    Cleaning, on a copy (the caller's mesh is never modified):
+
+    - vertices at exactly the same position (``constants.VERTEX_MERGE``) become one, so a
+      surface that a file splits along its texture seams, or per triangle, is one surface;
+    - vertices of a file that no face uses are dropped;
+    - degenerate triangles (a repeated corner after merging, or an area of at most
+      ``constants.DEGENERATE_AREA`` times the diagonal squared) are dropped, and
+      ``metadata["morph_dropped_faces"]`` counts them.
+
+    All of it is relative to the mesh's size, so any scale float64 holds loads unchanged.
+    The copy is plain geometry; what the input had per corner stays in its metadata,
+    aligned with its faces: ``"morph_corner_uv"`` ``(F, 3, 2) float64`` texture
+    coordinates (NaN for the corners of a part that has none) and ``"morph_corner_color"``
+    ``(F, 3, 4) uint8`` vertex colours (where every part has them). A Trimesh that needs
+    no cleaning is returned itself, visuals and all.
 
     Raises InputError for a missing, unreadable or unknown-format file, an empty mesh,
-    non-finite vertices, face indices out of range, or a mesh with no triangle left.
+    non-finite vertices (named by index, and by line in an OBJ file), face indices out
+    of range, or a mesh with no triangle left.
     """
     if isinstance(source, trimesh.Trimesh):
         known = _checked.get(id(source))
         # trimesh hashes its arrays (xxhash): a mesh unchanged since it was checked is reused.
         if known is not None and known[0]() is source and known[1] == hash(source):
             return source if known[2] is None else known[2]
-        mesh = source
+        name = source.metadata.get("file_name", "mesh")
+        _check_arrays(source.vertices, source.faces, name)
+        cleaned = _cleaned(source.vertices, source.faces, name, _corners(source), source.metadata, source)
+        _remember(source, cleaned)
     elif isinstance(source, (str, os.PathLike)):
-        mesh = _read(os.fspath(source))
+        path = os.fspath(source)
+        vertices, faces, corners = _read(path)
+        _check_arrays(vertices, faces, path, lambda index: _vertex_in_file(path, index))
+        metadata = {"file_name": os.path.basename(path), "file_path": os.path.abspath(path)}
+        cleaned = _cleaned(vertices, faces, path, corners, metadata, unreferenced=True)
     elif isinstance(source, (tuple, list)) and len(source) == 2:
         vertices, faces = np.asarray(source[0]), _triangulated(source[1])
         _check_arrays(vertices, faces, "mesh")
         mesh = trimesh.Trimesh(vertices, faces, process=False)
+        cleaned = _cleaned(mesh.vertices, mesh.faces, "mesh", {}, {}, mesh)
     else:
         raise InputError(f"a mesh must be a trimesh.Trimesh, (vertices, faces) or a file path, got {type(source).__name__}")
-    name = getattr(mesh, "metadata", {}).get("file_name", "mesh")
-    _check_arrays(mesh.vertices, mesh.faces, name)
-    cleaned = _cleaned(mesh, name)
-    if isinstance(source, trimesh.Trimesh):
-        if id(source) not in _checked:
-            weakref.finalize(source, _checked.pop, id(source), None)
-        # Holding the source itself here would keep it alive for ever: None stands for it.
-        _checked[id(source)] = (weakref.ref(source), hash(source), None if cleaned is source else cleaned)
+    if isinstance(cleaned, trimesh.Trimesh) and cleaned is not source:
+        _remember(cleaned, cleaned)  # so that passing the result on checks nothing twice
     return cleaned
 
 
 #: Meshes already checked, by id: (a weak reference, the hash of their data then, the
 #: cleaned mesh). An entry goes when its mesh does.
 _checked = {}
+
+
+def _remember(mesh, cleaned):
+    if id(mesh) not in _checked:
+        weakref.finalize(mesh, _checked.pop, id(mesh), None)
+    # Holding the mesh itself here would keep it alive for ever: None stands for it.
+    _checked[id(mesh)] = (weakref.ref(mesh), hash(mesh), None if cleaned is mesh else cleaned)
 
 
 def _triangulated(faces):
@@ -74,23 +102,88 @@ def _triangulated(faces):
     return np.asarray(tris, dtype=np.int64).reshape(-1, 3)
 
 
-def _cleaned(mesh, name):
-    """Drop degenerate triangles, on a copy that records how many."""
-    faces = mesh.faces
+def _cleaned(vertices, faces, name, corners, metadata, unchanged=None, unreferenced=False):
+    """Merge coincident vertices, drop degenerate triangles and, where ``unreferenced``,
+    the vertices no triangle uses: a new plain Trimesh, or ``unchanged`` where there was
+    nothing to do.
+
+    vertices : (V, 3) float, finite
+    faces : (F, 3) int, in range
+    corners : metadata key -> (F, 3, ...) array of per-corner data, kept aligned with faces
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    used = np.zeros(len(vertices), bool)
+    used[faces] = True
+    # Scaling by a power of two is exact, so the tests below are the same at any size and
+    # neither overflow nor underflow.
+    exponent = np.frexp(np.abs(vertices).max())[1]
+    scaled = np.ldexp(vertices, -exponent)
+    corner_points = scaled[faces]
+    diagonal = float(np.linalg.norm(np.ptp(scaled[used], axis=0))) or 1.0
+    merged_vertices, merged_faces = _merged(vertices, faces, VERTEX_MERGE * diagonal * 2.0**exponent)
+    changed = merged_faces is not faces
+    vertices, faces = merged_vertices, merged_faces
     repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
-    # trimesh caches face areas with the mesh, so sampling one mesh again costs nothing here.
-    scale = float(np.linalg.norm(mesh.extents)) or 1.0
-    bad = repeated | (mesh.area_faces <= 0.5e-14 * scale**2)
+    doubled_area = np.linalg.norm(np.cross(corner_points[:, 1] - corner_points[:, 0],
+                                           corner_points[:, 2] - corner_points[:, 0]), axis=1)
+    bad = repeated | (0.5 * doubled_area <= DEGENERATE_AREA * diagonal**2)
     if bad.all():
         raise InputError(f"{name}: every triangle is degenerate (zero area); nothing to sample")
+    if not changed and not bad.any() and unchanged is not None:
+        return unchanged
+    keep = ~bad
+    faces = faces[keep]
+    if unreferenced:
+        used = np.zeros(len(vertices), bool)
+        used[faces] = True
+        if not used.all():
+            vertices, faces = vertices[used], (np.cumsum(used) - 1)[faces]
+    meta = {k: v for k, v in metadata.items() if not k.startswith("morph_") and k != "_ply_raw"}
+    meta.update({key: value[keep] for key, value in corners.items()})
     if bad.any():
-        mesh = mesh.copy()
-        mesh.update_faces(~bad)
-        mesh.metadata["morph_dropped_faces"] = int(bad.sum())
-    return mesh
+        meta["morph_dropped_faces"] = int(bad.sum())
+    return trimesh.Trimesh(vertices, faces, process=False, metadata=meta)
+
+
+def _merged(vertices, faces, tolerance=0.0):
+    """``(vertices, faces)`` with each position once, in the order the positions first
+    appear; the inputs themselves where no position repeats. Positions merge where they
+    are equal (``-0.0`` and ``0.0`` included) or, with a ``tolerance`` (a length), where
+    they round to the same multiple of it."""
+    key = vertices + 0.0  # turns -0.0 into 0.0
+    if tolerance > 0.0:
+        key = np.round(key / tolerance)
+    rows = np.ascontiguousarray(key).view(np.dtype((np.void, key.itemsize * 3))).ravel()
+    _, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
+    if len(first) == len(vertices):
+        return vertices, faces
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return vertices[first[order]], rank[inverse.reshape(-1)][faces]
+
+
+def _corners(mesh):
+    """Per-corner data of a Trimesh, ``{metadata key: (F, 3, ...) array}``: from its visuals
+    where it has them, else from metadata an earlier load left aligned with its faces."""
+    faces = mesh.faces
+    visual = mesh.visual
+    corners = {}
+    if isinstance(visual, TextureVisuals) and visual.uv is not None and len(visual.uv) == len(mesh.vertices):
+        corners["morph_corner_uv"] = np.asarray(visual.uv, dtype=np.float64)[:, :2][faces]
+    elif isinstance(visual, ColorVisuals) and visual.kind == "vertex":
+        corners["morph_corner_color"] = np.asarray(visual.vertex_colors, dtype=np.uint8)[faces]
+    for key, shape in (("morph_corner_uv", (3, 2)), ("morph_corner_color", (3, 4))):
+        known = mesh.metadata.get(key)
+        if key not in corners and isinstance(known, np.ndarray) and known.shape == (len(faces), *shape):
+            corners[key] = known
+    return corners
 
 
 def _read(path):
+    """``(vertices, faces, corners)`` of a file's meshes as stored, joined in the order of
+    their scene nodes' names; corners as :func:`_corners` gives them."""
     if not os.path.exists(path):
         raise InputError(f"mesh file not found: {path}")
     if os.path.isdir(path):
@@ -98,16 +191,59 @@ def _read(path):
     ext = os.path.splitext(path)[1].lower().lstrip(".")
     if ext not in trimesh.available_formats():
         raise InputError(f"unknown mesh format '.{ext}' for {path}: use OBJ, PLY, STL, GLB or OFF")
+    # Materials are not needed, and reading their textures would take most of the time;
+    # the glTF reader drops the UVs too where told to skip them.
+    options = {"skip_materials": True} if ext in ("obj", "ply") else {}
     try:
-        mesh = trimesh.load(path, force="mesh", process=True)
+        scene = trimesh.load_scene(path, process=False, **options)
     except Exception as exc:  # trimesh raises many types for malformed files
         raise InputError(f"cannot read mesh file {path}: {exc}") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+    parts = []
+    for node in sorted(scene.graph.nodes_geometry):
+        matrix, key = scene.graph[node]
+        part = scene.geometry[key]
+        if not isinstance(part, trimesh.Trimesh) or len(part.faces) == 0:
+            continue
+        vertices, faces, corners = np.asarray(part.vertices, dtype=np.float64), part.faces, _corners(part)
+        if not np.array_equal(matrix, np.eye(4)):
+            vertices = vertices @ matrix[:3, :3].T + matrix[:3, 3]
+            if np.linalg.det(matrix[:3, :3]) < 0:  # a mirror: keep the faces counter-clockwise
+                faces, corners = faces[:, ::-1], {k: v[:, ::-1] for k, v in corners.items()}
+        parts.append((vertices, faces, corners))
+    if not parts:
         raise InputError(f"mesh file {path} holds no triangles")
-    return mesh
+    offsets = np.cumsum([0] + [len(p[0]) for p in parts])
+    vertices = np.concatenate([p[0] for p in parts])
+    faces = np.concatenate([p[1] + offset for p, offset in zip(parts, offsets)])
+    corners = {}
+    if any("morph_corner_uv" in p[2] for p in parts):
+        corners["morph_corner_uv"] = np.concatenate(
+            [p[2].get("morph_corner_uv", np.full((len(p[1]), 3, 2), np.nan)) for p in parts])
+    if all("morph_corner_color" in p[2] for p in parts):
+        corners["morph_corner_color"] = np.concatenate([p[2]["morph_corner_color"] for p in parts])
+    return vertices, faces, corners
 
 
-def _check_arrays(vertices, faces, name):
+def _vertex_in_file(path, index):
+    """Words naming vertex ``index`` of a file's mesh that is not finite: for an OBJ file the
+    first ``v`` line that is not (OBJ's 1-based number and the line), else the index."""
+    if path.lower().endswith(".obj"):
+        count = 0
+        with open(path, "rb") as lines:
+            for number, line in enumerate(lines, 1):
+                fields = line.split()
+                if not fields or fields[0] != b"v":
+                    continue
+                count += 1
+                try:
+                    if not all(math.isfinite(float(x)) for x in fields[1:4]):
+                        return f"vertex {count} (line {number})"
+                except ValueError:
+                    return f"vertex {count} (line {number})"
+    return f"vertex {index}"
+
+
+def _check_arrays(vertices, faces, name, describe=lambda index: f"vertex {index}"):
     vertices = np.asarray(vertices)
     faces = np.asarray(faces)
     if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) == 0:
@@ -116,7 +252,7 @@ def _check_arrays(vertices, faces, name):
         raise InputError(f"{name}: faces must be a non-empty (F, 3) array of triangles, got shape {faces.shape}")
     if not np.all(np.isfinite(vertices)):
         bad = int(np.flatnonzero(~np.all(np.isfinite(vertices), axis=1))[0])
-        raise InputError(f"{name}: vertex {bad} is not finite; remove or repair it")
+        raise InputError(f"{name}: {describe(bad)} is not finite; remove or repair it")
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise InputError(f"{name}: face indices must lie in [0, {len(vertices) - 1}], found {faces.min()}..{faces.max()}")
 
