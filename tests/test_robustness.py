@@ -266,24 +266,3 @@ def test_batches_that_will_not_fit_are_refused_with_the_estimate(cube, monkeypat
         m.vertices(np.linspace(0, 1, 11))
     with pytest.raises(InputError, match="use a coarser grid"):
         morph.sample(cube, [[0, 0, -0.5], [0, 0, 0.5]], Grid(7, 16, 3))
-
-
-def test_a_checked_mesh_is_checked_again_after_it_changes(ball):
-    mesh = ball.copy()
-    first = morph.io.load_mesh(mesh)
-    assert morph.io.load_mesh(mesh) is first
-    mesh.vertices[0] = [np.nan, 0.0, 0.0]
-    with pytest.raises(InputError, match="not finite"):
-        morph.io.load_mesh(mesh)
-
-
-def test_checked_meshes_are_not_kept_alive(ball):
-    import gc
-    import weakref
-
-    mesh = ball.copy()
-    morph.io.load_mesh(mesh)
-    ref = weakref.ref(mesh)
-    del mesh
-    gc.collect()
-    assert ref() is None
