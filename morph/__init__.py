@@ -14,6 +14,7 @@ from .axis import Axis
 from .check import CheckReport, check
 from .errors import InputError, MorphError, MorphWarning, SamplingError, SamplingWarning
 from .features import Features, detect_features
+from .fitting import fit_axis, match_axes
 from .frames import rotation_minimizing_frames
 from .grid import Grid
 from .interpolation import interpolate_axis, interpolate_vertices
@@ -37,8 +38,10 @@ __all__ = [
     "check",
     "default_axis",
     "detect_features",
+    "fit_axis",
     "interpolate_axis",
     "interpolate_vertices",
+    "match_axes",
     "metrics",
     "rotation_minimizing_frames",
     "sample",
