@@ -196,3 +196,14 @@ def test_results_md_has_the_tables_and_the_standing_computed_from_the_records():
     assert standing.endswith("of the whole job): failed.")
     assert "Around the bent axis: not run." in text and "## Scaling" in text
     assert "![scaling]" not in text  # no plot without the scaling run
+
+
+def test_bench_fit_axis_quick(tmp_path):
+    stdout, data = run_quick("bench_fit_axis.py", tmp_path)
+    keys = {"mesh", "faces", "chosen", "points", "fit_s", "probe_s", "ratio", "hit", "misses", "multi_hits",
+            "hausdorff", "reached", "default_hausdorff", "default_reached"}
+    record = check_common(stdout, data, keys)
+    assert record["mesh"] == "fish" and record["faces"] > 0
+    assert record["ratio"] == pytest.approx(record["fit_s"] / record["probe_s"])
+    assert record["misses"] == 0 and 0.0 < record["reached"] <= 1.0
+    assert record["chosen"] and record["hit"] == "first"
