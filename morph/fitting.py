@@ -701,8 +701,14 @@ def _conventional(axis):
 # ----------------------------------------------------------------------------------------
 
 
+#: Two candidates whose points (resampled to 8) are all this close, times the diagonal,
+#: are one: the earlier is kept.
+SAME = 0.02
+
+
 def candidates(mesh, kind="auto", device=None, bvh=None):
-    """The candidate axes of ``mesh`` for ``kind``: ``([(name, Axis), ...], bvh, body)``."""
+    """The candidate axes of ``mesh`` for ``kind``: ``([(name, Axis), ...], bvh, body)``,
+    without near-duplicates (:data:`SAME`)."""
     if kind not in KINDS:
         accepted = ", ".join(repr(k) for k in KINDS)
         raise InputError(f"axis kind must be one of {accepted}, got {kind!r}")
@@ -714,11 +720,14 @@ def candidates(mesh, kind="auto", device=None, bvh=None):
         found += straight_candidates(mesh, bvh, body, spine)
     if kind in ("auto", "curved"):
         found += curved_candidates(spine, bvh, body.spacing, body)
-    unique = {}
+    kept, outlines = [], []
     for name, axis in found:
         axis = _conventional(axis)
-        unique.setdefault(axis.points.tobytes(), (name, axis))
-    return list(unique.values()), bvh, body
+        outline = axis.resample(8)
+        if not any(np.abs(outline - other).max() <= SAME * bvh.diagonal for other in outlines):
+            kept.append((name, axis))
+            outlines.append(outline)
+    return kept, bvh, body
 
 
 def fit_candidates(mesh: MeshLike, kind: str = "auto", grid: Grid | None = None,
