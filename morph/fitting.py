@@ -701,8 +701,8 @@ def _conventional(axis):
 # ----------------------------------------------------------------------------------------
 
 
-#: Two candidates whose points (resampled to 8) are all this close, times the diagonal,
-#: are one: the earlier is kept.
+#: Two straight candidates whose ends are this close, times the diagonal, are one: the
+#: earlier is kept.
 SAME = 0.02
 
 
@@ -720,14 +720,23 @@ def candidates(mesh, kind="auto", device=None, bvh=None):
         found += straight_candidates(mesh, bvh, body, spine)
     if kind in ("auto", "curved"):
         found += curved_candidates(spine, bvh, body.spacing, body)
-    kept, outlines = [], []
+    kept = []
     for name, axis in found:
         axis = _conventional(axis)
-        outline = axis.resample(8)
-        if not any(np.abs(outline - other).max() <= SAME * bvh.diagonal for other in outlines):
+        if not any(_same(axis, other, bvh.diagonal) for _, other in kept):
             kept.append((name, axis))
-            outlines.append(outline)
     return kept, bvh, body
+
+
+def _same(a, b, diagonal):
+    """Whether two candidates are one: straight lines whose ends are within :data:`SAME`
+    of the diagonal, or curves with the very same points (two curves as close may still
+    bend differently)."""
+    if len(a.points) != len(b.points):
+        return False
+    if len(a.points) > 2:
+        return a.points.tobytes() == b.points.tobytes()
+    return float(np.abs(a.points - b.points).max()) <= SAME * diagonal
 
 
 def fit_candidates(mesh: MeshLike, kind: str = "auto", grid: Grid | None = None,

@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 import morph
-from morph import diagnosis, fitting
+from morph import fitting
 from morph.search import SurfaceBVH
 
 from conftest import ray_triangle_parameters
@@ -15,11 +15,22 @@ from conftest import ray_triangle_parameters
 FINE = morph.Grid(32, 64, 8)
 
 
+def winding_numbers(mesh, points):
+    """The generalized winding number of ``mesh`` at each of ``points (K, 3)``, brute force:
+    the solid angles of all its triangles (Van Oosterom and Strackee) over 4π."""
+    a, b, c = (mesh.triangles[None, :, i] - points[:, None] for i in range(3))
+    la, lb, lc = (np.linalg.norm(v, axis=2) for v in (a, b, c))
+    det = np.einsum("kfd,kfd->kf", a, np.cross(b, c))
+    dots = (la * lb * lc + np.einsum("kfd,kfd->kf", a, b) * lc + np.einsum("kfd,kfd->kf", b, c) * la
+            + np.einsum("kfd,kfd->kf", c, a) * lb)
+    return 2.0 * np.arctan2(det, dots).sum(axis=1) / (4.0 * np.pi)
+
+
 def inside(mesh, axis, count=64):
-    """Whether ``count`` points along ``axis`` lie inside ``mesh`` by their winding number."""
+    """Whether ``count`` points along ``axis`` lie inside ``mesh`` by their winding number
+    (over two parts that overlap it is 2; inside a cavity, 0)."""
     mesh = morph.io.load_mesh(mesh)
-    bvh = SurfaceBVH(mesh.vertices, mesh.faces)
-    return bool(np.all(diagnosis.inside(bvh, mesh, axis.resample(count))))
+    return bool(np.all(winding_numbers(mesh, axis.resample(count)) > 0.5))
 
 
 def bent_tube(sweep_degrees=140.0, radius=2.0, tube=0.45):
@@ -288,17 +299,22 @@ def test_crossings_agree_with_a_brute_force_ray_triangle_test():
         np.testing.assert_array_equal(sign[r][np.isfinite(t[r])] > 0, entering)
 
 
-def test_the_inside_voxels_hold_the_volume_and_agree_with_winding_numbers():
-    mesh = morph.shapes.fish().mesh
+@pytest.mark.parametrize("inverted", [True, False])
+def test_the_inside_voxels_hold_the_volume_and_agree_with_winding_numbers(inverted):
+    outer = trimesh.creation.icosphere(3, radius=1.0)
+    inner = trimesh.creation.icosphere(2, radius=0.5)
+    inner.apply_translation((0.2, 0.1, 0.0))
+    if inverted:
+        inner.invert()  # a cavity; not inverted, an inner shell, inside all the same
+    mesh = trimesh.util.concatenate([outer, inner])
     bvh = SurfaceBVH(mesh.vertices, mesh.faces)
     body = fitting.solid(mesh, bvh)
-    assert body.inside.sum() * body.spacing**3 == pytest.approx(mesh.volume, rel=0.05)
+    expected = outer.volume + (inner.volume if inverted else 0.0)  # an inverted mesh's volume is negative
+    assert body.inside.sum() * body.spacing**3 == pytest.approx(expected, rel=0.03)
     rng = np.random.default_rng(2)
-    lo, hi = mesh.bounds
-    points = rng.uniform(lo, hi, size=(400, 3))
-    depth = bvh.distances(points)
-    clear = depth > body.spacing  # away from the surface, a voxel's centre says what its points are
-    np.testing.assert_array_equal(body.contains(points[clear]), diagnosis.inside(bvh, mesh, points[clear]))
+    points = rng.uniform(-1.0, 1.0, size=(400, 3))
+    clear = bvh.distances(points) > body.spacing  # away from the surface, a voxel's centre says what its points are
+    np.testing.assert_array_equal(body.contains(points[clear]), winding_numbers(mesh, points[clear]) > 0.5)
 
 
 def test_tree_sums_and_paths_agree_with_walking_the_tree():
