@@ -145,7 +145,7 @@ def solid(mesh, bvh, resolution=RESOLUTION):
     lo, hi = bvh.box
     extent = hi - lo
     spacing = float(np.max(extent)) / resolution
-    thickness = abs(float(mesh.volume)) / max(float(mesh.area), 1e-300)
+    thickness = abs(_volume(mesh)) / max(float(mesh.area), 1e-300)
     if 0.0 < thickness < THIN_VOXELS * spacing:
         # The finest spacing the voxel budget allows: (e + 3 h)^3 products up to MAX_VOXELS.
         finest = float(np.max(extent)) / 2.0
@@ -159,7 +159,7 @@ def solid(mesh, bvh, resolution=RESOLUTION):
     # face or through the edges of an axis-aligned mesh.
     origin = lo - 1.5 * spacing + 0.0137 * spacing
     shape = np.ceil((hi - origin) / spacing + 1.5).astype(np.int64)
-    orientation = float(np.sign(mesh.volume) or 1.0)
+    orientation = _orientation(mesh)
     votes = np.zeros(tuple(shape), dtype=np.int8)
     for a in range(3):
         b, c = [d for d in range(3) if d != a]
@@ -280,7 +280,7 @@ def coarsened(body, limit=SKELETON_VOXELS):
 
 def skeleton_path(body):
     """The spine of the curve skeleton of a :class:`Solid`: ``(points (P, 3), depth (P,))``,
-    voxel centres from one end to the other.
+    voxel centres from one end to the other (none where no voxel is inside).
 
     Over the voxels connected to the deepest one (of at most :data:`SKELETON_VOXELS`, see
     :func:`coarsened`), shortest paths by the cost ``length (depth_max / depth)^4`` follow
@@ -289,6 +289,8 @@ def skeleton_path(body):
     over thin protrusions such as legs) is taken, then the end B heaviest from A, and the
     spine is the path from A to B.
     """
+    if not np.any(body.inside):
+        return np.empty((0, 3)), np.empty(0)
     body = coarsened(body)
     ijk, depth, cost = _voxel_graph(body)
     points = body.centres(ijk)
@@ -308,8 +310,15 @@ def skeleton_path(body):
 # ----------------------------------------------------------------------------------------
 
 
+def _volume(mesh):
+    """The mesh's signed volume (trimesh's), quietly 0 for a flat one."""
+    with np.errstate(divide="ignore", invalid="ignore"):  # trimesh divides by it for the centroid
+        return float(np.nan_to_num(mesh.volume))
+
+
 def _orientation(mesh):
-    return float(np.sign(mesh.volume) or 1.0)
+    """-1 for a mesh wound inside out, else 1."""
+    return float(np.sign(_volume(mesh)) or 1.0)
 
 
 def _signed(u):
@@ -380,6 +389,7 @@ def clipped_line(mesh, bvh, body, centre, u, reach=REACHES[0]):
 
 
 def _centroid(mesh):
+    """The volume centroid of a closed mesh, else the area-weighted centroid of its surface."""
     if mesh.is_volume:
         return np.asarray(mesh.center_mass, dtype=np.float64)
     area = mesh.area_faces
@@ -415,10 +425,12 @@ def straight_candidates(mesh, bvh, body, spine=None):
     area = mesh.area_faces
     directions = np.linalg.eigh((spread * area[:, None]).T @ spread)[1][:, ::-1].T
     lines = [(f"principal {i}", centre, _signed(u)) for i, u in enumerate(directions)]
-    points, depth = _slice_centres(body, _signed(directions[0]), PROBE_GRID.sections)
-    c, dirs = _principal(points, depth**2)
-    lines.append(("slice centres", c, dirs[0]))
-    if spine is not None:
+    if np.count_nonzero(body.inside) >= 2:
+        points, depth = _slice_centres(body, _signed(directions[0]), PROBE_GRID.sections)
+        if len(points) >= 2:
+            c, dirs = _principal(points, depth**2)
+            lines.append(("slice centres", c, dirs[0]))
+    if spine is not None and len(spine[0]) >= 2:
         c, dirs = _principal(spine[0], np.maximum(spine[1], 1e-300) ** 2)
         lines.append(("skeleton line", c, dirs[0]))
     out = []
@@ -739,6 +751,10 @@ def _same(a, b, diagonal):
     return float(np.abs(a.points - b.points).max()) <= SAME * diagonal
 
 
+def _kind_phrase(kind):
+    return "an axis" if kind == "auto" else f"a {kind} axis"
+
+
 def fit_candidates(mesh: MeshLike, kind: str = "auto", grid: Grid | None = None,
                    device: DeviceLike = None) -> list[Candidate]:
     """Every candidate axis of ``mesh`` for ``kind``, sampled on ``grid`` and scored, in the
@@ -754,8 +770,7 @@ def fit_candidates(mesh: MeshLike, kind: str = "auto", grid: Grid | None = None,
         raise InputError(f"grid must be a morph.Grid, got {type(grid).__name__}")
     found, bvh, body = candidates(mesh, kind, device)
     if not found:
-        raise InputError(f"cannot fit a{'n' if kind == 'auto' else ''} {kind} axis: no candidate line lies inside "
-                         "the mesh; give an axis")
+        raise InputError(f"cannot fit {_kind_phrase(kind)}: no candidate line lies inside the mesh; give an axis")
     scorer = Scorer(mesh, bvh, body)
     tried = []
     for name, axis in found:
@@ -764,8 +779,7 @@ def fit_candidates(mesh: MeshLike, kind: str = "auto", grid: Grid | None = None,
             measures = scorer.quick(sampling)
             tried.append(Candidate(name, axis, sampling, refused, measures, _score(measures, refused)))
     if not tried:
-        raise InputError(f"cannot fit a{'n' if kind == 'auto' else ''} {kind} axis: every candidate's sampling "
-                         "failed; give an axis")
+        raise InputError(f"cannot fit {_kind_phrase(kind)}: every candidate's sampling failed; give an axis")
     finalists = sorted(range(len(tried)), key=lambda i: (tried[i].score, i))[:FINALISTS]
     for i in finalists:
         # The finalists are sampled again with the up they are returned with, so that the

@@ -188,6 +188,13 @@ def test_an_unknown_kind_is_refused_naming_the_accepted_ones(kind):
     assert "'auto', 'straight', 'curved'" in str(info.value)
 
 
+@pytest.mark.parametrize("kind", fitting.KINDS)
+def test_a_mesh_with_no_inside_is_refused(kind):
+    sheet = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 1, 2], [0, 2, 3]], process=False)
+    with pytest.raises(morph.InputError, match="no candidate line lies inside the mesh"):
+        morph.fit_axis(sheet, kind)
+
+
 def test_a_bad_probe_grid_is_refused():
     with pytest.raises(morph.InputError, match="morph.Grid"):
         morph.fit_axis(morph.shapes.box().mesh, grid=(16, 32, 4))
