@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 from typing import TYPE_CHECKING, Literal
 
@@ -16,8 +17,9 @@ from .grid import Grid
 from .interpolation import TURNS, anchor_section, interpolate_axis, interpolate_vertices
 from .io import load_mesh
 from .log import timed
-from .sampling import default_axis, sample
-from .search import SurfaceBVH, bounding_box
+from .fitting import match_axes
+from .sampling import sample
+from .search import bounding_box
 from .topology import common_topology
 
 if TYPE_CHECKING:
@@ -71,6 +73,17 @@ def normalizing_transform(mesh: trimesh.Trimesh) -> np.ndarray:
     return matrix
 
 
+@contextlib.contextmanager
+def _prefixed(role):
+    """Errors raised on purpose within the block, prefixed with the object's ``role``."""
+    try:
+        yield
+    except SamplingError as exc:
+        raise SamplingError(f"{role}: {exc}", misses=exc.misses) from None
+    except InputError as exc:
+        raise InputError(f"{role}: {exc}") from None
+
+
 def _warn_if_unfaithful(role, sampling):
     """A :class:`SamplingWarning` naming ``role`` when its sampling misrepresents its object,
     with what is likely the cause and what to try."""
@@ -104,8 +117,8 @@ class Morph:
     Parameters
     ----------
     source_mesh, target_mesh : trimesh.Trimesh, (vertices, faces) or a mesh file path
-    source_axis, target_axis : Axis, (m, 3) array, axis-file path, or None for
-        :func:`morph.default_axis` (a straight axis along the principal direction)
+    source_axis, target_axis : Axis, (m, 3) array, axis-file path, or None: fitted to the
+        object (:func:`morph.fit_axis`) and turned to the other's (:func:`morph.match_axes`)
     grid : Grid, default ``Grid(7, 16, 3)`` (the paper's 7 sections and 16 angles)
     anchor : "start" (default), "middle" or "end", the section whose point and frame are
         interpolated directly; the rest of the axis is rebuilt from it
@@ -164,8 +177,21 @@ class Morph:
         self.device = resolve(device)
         source_features, target_features = _feature_pair(features)
         self.transforms = {}
-        source = self._sample(source_mesh, source_axis, "source", source_features, normalize)
-        target = self._sample(target_mesh, target_axis, "target", target_features, normalize)
+        source_mesh, source_axis = self._prepared(source_mesh, source_axis, "source", normalize)
+        target_mesh, target_axis = self._prepared(target_mesh, target_axis, "target", normalize)
+        if source_axis is None or target_axis is None:
+            with timed("fitting the axes"):
+                try:
+                    source_axis, target_axis = match_axes(source_mesh, source_axis, target_mesh, target_axis,
+                                                          device=self.device)
+                except InputError:
+                    # A given axis that cannot be sampled: its own sampling says why.
+                    for role, mesh, axis in (("source", source_mesh, source_axis), ("target", target_mesh, target_axis)):
+                        if axis is not None:
+                            self._sample(mesh, axis, role, None)
+                    raise
+        source = self._sample(source_mesh, source_axis, "source", source_features)
+        target = self._sample(target_mesh, target_axis, "target", target_features)
         with timed("sampling reports"):
             self.reports = {"source": source.report, "target": target.report}
         for role, sampling in (("source", source), ("target", target)):
@@ -174,26 +200,23 @@ class Morph:
             self.source, self.target = common_topology(source, target)
             step["common_faces"] = len(self.source.faces)
 
-    def _sample(self, mesh, axis, role, features, normalize):
-        """Sample one object (moved and scaled first where ``normalize``); errors are
-        prefixed with its role ("source" or "target")."""
-        try:
-            with timed(f"sampling the {role}", grid=self.grid, device=self.device) as step:
-                mesh = load_mesh(mesh)
-                step["faces"] = len(mesh.faces)
-                self.transforms[role] = normalizing_transform(mesh) if normalize else np.eye(4)
-                if normalize:
-                    mesh = mesh.copy()
-                    mesh.apply_transform(self.transforms[role])
-                    axis = None if axis is None else as_axis(axis).transformed(self.transforms[role])
-                bvh = SurfaceBVH(mesh.vertices, mesh.faces, self.device)
-                axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
-                return sample(mesh, axis, self.grid, self.device, bvh=bvh, features=features,
-                              on_miss=self.on_miss, hit=self.hit)
-        except SamplingError as exc:
-            raise SamplingError(f"{role}: {exc}", misses=exc.misses) from None
-        except InputError as exc:
-            raise InputError(f"{role}: {exc}") from None
+    def _prepared(self, mesh, axis, role, normalize):
+        """One object's mesh, loaded, and its axis (None where it is to be fitted), both moved
+        and scaled where ``normalize`` (the matrix kept in :attr:`transforms`)."""
+        with _prefixed(role):
+            mesh = load_mesh(mesh)
+            axis = None if axis is None else as_axis(axis)
+            self.transforms[role] = normalizing_transform(mesh) if normalize else np.eye(4)
+            if normalize:
+                mesh = mesh.copy()
+                mesh.apply_transform(self.transforms[role])
+                axis = None if axis is None else axis.transformed(self.transforms[role])
+            return mesh, axis
+
+    def _sample(self, mesh, axis, role, features):
+        """Sample one object; errors are prefixed with its role ("source" or "target")."""
+        with _prefixed(role), timed(f"sampling the {role}", grid=self.grid, device=self.device, faces=len(mesh.faces)):
+            return sample(mesh, axis, self.grid, self.device, features=features, on_miss=self.on_miss, hit=self.hit)
 
     @property
     def faces(self) -> np.ndarray:

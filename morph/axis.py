@@ -125,9 +125,19 @@ class Axis:
         return data
 
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write this axis as a JSON axis file."""
-        with open(path, "w", encoding="utf-8") as fh:
-            json.dump(self.to_json(), fh, indent=1)
+        """Write this axis as a JSON axis file, under a temporary name first, then renamed.
+
+        Raises InputError where the file cannot be written (a missing or read-only folder)."""
+        tmp = f"{os.fspath(path)}.part"
+        try:
+            with open(tmp, "w", encoding="utf-8") as fh:
+                json.dump(self.to_json(), fh, indent=1)
+            os.replace(tmp, path)
+        except OSError as exc:
+            raise InputError(f"cannot write axis file {path}: {exc.strerror or exc}") from None
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Axis:

@@ -106,10 +106,12 @@ def build_parser():
 
     info = sub.add_parser("info", help="sample a mesh and report vertex count, misses and fidelity")
     info.add_argument("mesh", help="mesh file")
-    info.add_argument("--axis", help="axis file (default: the principal direction through the centroid)")
+    info.add_argument("--axis", help="axis file (default: an axis fitted to the mesh, morph.fit_axis)")
+    info.add_argument("--write-axis", metavar="FILE", help="write the axis used as an axis file, to edit")
     _grid_options(info, 32, 64, 8)
     _sampling_options(info, "fill")
     info.add_argument("--image", help="also write a PNG of the sampled mesh, problems marked")
+    info.add_argument("--overwrite", action="store_true", help="replace the files of --image and --write-axis")
     info.add_argument("--device", default=None, help="Warp device (default: CUDA if present)")
 
     gallery = sub.add_parser("gallery", help="reproduce the paper's figures as contact sheets")
@@ -245,13 +247,28 @@ def cmd_gallery(args):
     return EXIT_OK
 
 
+def _refuse_existing(path, overwrite):
+    """InputError for an output file ``path`` that exists, unless ``overwrite``."""
+    from .errors import InputError
+
+    if path and os.path.exists(path) and not overwrite:
+        raise InputError(f"{path} exists: pass --overwrite to replace it")
+
+
 def cmd_info(args):
+    from .axis import as_axis
+    from .fitting import fit_axis
     from .io import load_mesh
     from .sampling import sample
 
     mesh = load_mesh(args.mesh)
     grid = _grid(args)
-    sampling = sample(mesh, args.axis, grid, args.device, features=not args.no_features, on_miss=args.on_miss,
+    for path in (args.image, args.write_axis):
+        _refuse_existing(path, args.overwrite)
+    axis = fit_axis(mesh, device=args.device) if args.axis is None else as_axis(args.axis)
+    if args.write_axis:
+        axis.save(args.write_axis)  # first: a user whose sampling fails still gets the axis to edit
+    sampling = sample(mesh, axis, grid, args.device, features=not args.no_features, on_miss=args.on_miss,
                       hit=args.hit)
     report = sampling.report
     rows = [("mesh", f"{args.mesh}: {len(mesh.vertices)} vertices, {len(mesh.faces)} triangles"),
@@ -261,6 +278,8 @@ def cmd_info(args):
             ("axis", f"{len(sampling.axis.points)} points, length {sampling.axis.length:.6g}"),
             *report.rows(),
             ("verdict", "; ".join(report.problems) if report.problems else "clean")]
+    if args.write_axis:
+        rows.append(("axis file", args.write_axis))
     if args.image:
         rows.append(("image", _problem_image(sampling, args.image)))
     _print_table(rows)
