@@ -27,8 +27,8 @@ import sys
 
 HERE = pathlib.Path(__file__).resolve().parent
 ROOT = HERE.parent
-SCRIPTS = ["bench_sampling.py", "bench_interpolation.py", "bench_adjustment.py", "bench_render.py",
-           "bench_end_to_end.py", "bench_scaling.py", "bench_device.py"]
+SCRIPTS = ["bench_sampling.py", "bench_interpolation.py", "bench_adjustment.py", "bench_fit_axis.py",
+           "bench_render.py", "bench_end_to_end.py", "bench_scaling.py", "bench_device.py"]
 #: Each run: its name (its key in the results and its section), its script, the script's
 #: own options, and the name of its record's file.
 RUNS = [(script, script, [], script[:-3]) for script in SCRIPTS]
@@ -44,6 +44,7 @@ ADJUSTMENT_CASE = ("fandisk", "256x512")
 RENDER_RATIO, RENDER_FPS = 2.5, 3.0  # viewer against pyrender, on RENDER_CASE
 RENDER_CASE = ("3840x2160", 4)
 END_TO_END_SHARE = 0.05  # "a small share": the in-betweens' part of the whole job
+FIT_AXIS_RATIO = 10.0  # fit_axis against one sampling (and report) of its probe grid, on every mesh
 
 #: RESULTS.md's sections: title, the runs whose records fill its tables, what is measured,
 #: and its columns ``(key, header, format)``. Only record keys the scripts keep are used.
@@ -66,6 +67,13 @@ SECTIONS = [
      [("mesh", "mesh", "s"), ("faces", "faces", "d"), ("grid", "grid", "s"), ("sampling_s", "sampling s", ".4f"),
       ("adjustment_s", "adjustment s", ".4f"), ("ratio", "adjustment / sampling", ".1f"), ("moved", "moved", "d"),
       ("conflicts", "conflicts", "d"), ("coverage", "covered", ".3f")]),
+    ("Fitted axis", ["bench_fit_axis.py"],
+     "`morph.fit_axis` (every candidate sampled and scored) against one sampling of its probe grid with its "
+     "report, on shapes and the shared meshes; and the fitted axis's sampling beside the default axis's.",
+     [("mesh", "mesh", "s"), ("faces", "faces", "d"), ("chosen", "winner", "s"), ("fit_s", "fit_axis s", ".3f"),
+      ("probe_s", "probe + report s", ".3f"), ("ratio", "fit/probe", ".1f"), ("misses", "misses", "d"),
+      ("multi_hits", "multi-hits", "d"), ("hausdorff", "Hausdorff", ".3f"), ("reached", "reached", ".3f"),
+      ("default_hausdorff", "default Hausdorff", "s"), ("default_reached", "default reached", "s")]),
     ("Rendering", ["bench_render.py"],
      "`viewer.render_sequence` of a 100k-triangle morph, PNG files included, against pyrender's "
      "`OffscreenRenderer` (always 4x MSAA) on the same frames and camera; ratio = viewer fps / pyrender fps.",
@@ -188,6 +196,14 @@ def end_to_end_standing(results, failed):
     return f"{share:.1%}: {_verdict(share < END_TO_END_SHARE)}"
 
 
+def fit_axis_standing(results, failed):
+    why = _absent(["bench_fit_axis.py"], results, failed)
+    if why:
+        return why
+    worst = max(results["bench_fit_axis.py"]["records"], key=lambda r: r["ratio"])
+    return f"at most {worst['ratio']:.1f}x ({worst['mesh']}): {_verdict(worst['ratio'] <= FIT_AXIS_RATIO)}"
+
+
 def standing(results, failed=()):
     """The paragraph on where each target stands, computed from ``results`` (by run name)."""
     return " ".join([
@@ -198,6 +214,8 @@ def standing(results, failed=()):
         f"{interpolation_standing(results, failed)}.",
         f"Adjustment (target: at most {ADJUSTMENT_RATIO:g}x its sampling, {ADJUSTMENT_CASE[0]} at "
         f"{ADJUSTMENT_CASE[1]}): {adjustment_standing(results, failed)}.",
+        f"Fitted axis (target: at most {FIT_AXIS_RATIO:g}x one sampling of its probe grid, on every mesh): "
+        f"{fit_axis_standing(results, failed)}.",
         f"Rendering (target: at least {RENDER_RATIO:g}x pyrender and {RENDER_FPS:g} fps at {RENDER_CASE[0]}, "
         f"{RENDER_CASE[1]}x MSAA): {render_standing(results, failed)}.",
         f"End to end (target: computing the in-betweens under {END_TO_END_SHARE:.0%} of the whole job): "
