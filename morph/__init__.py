@@ -13,6 +13,7 @@ from .api import Morph
 from .axis import Axis
 from .check import CheckReport, check
 from .errors import InputError, MorphError, MorphWarning, SamplingError, SamplingWarning
+from .export import export
 from .features import Features, detect_features
 from .fitting import fit_axis, match_axes
 from .frames import rotation_minimizing_frames
@@ -38,6 +39,7 @@ __all__ = [
     "check",
     "default_axis",
     "detect_features",
+    "export",
     "fit_axis",
     "interpolate_axis",
     "interpolate_vertices",
