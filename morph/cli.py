@@ -35,7 +35,10 @@ def _grid_options(parser, sections, angles, cap_rings):
 
 def _output_options(parser, frames, out):
     parser.add_argument("--frames", type=int, default=frames, help=f"in-betweens written, t from 0 to 1 (default {frames})")
-    parser.add_argument("--format", default="ply", choices=("ply", "obj", "glb", "stl", "off"), help="mesh file format")
+    parser.add_argument("--format", default="ply", choices=("ply", "obj", "glb", "stl", "off", "none"),
+                        help="mesh file format of the frames (none: no frames, only --animation)")
+    parser.add_argument("--animation", metavar="PATH",
+                        help="also write one animated file: .glb/.gltf morph targets, .usd/.usda/.usdc or .pc2")
     parser.add_argument("--out", default=out, required=out is None, help="output folder" + (f" (default {out})" if out else ""))
     parser.add_argument("--overwrite", action="store_true", help="replace what the output folder holds")
     parser.add_argument("--resume", action="store_true", help="keep the frames an interrupted run wrote, write the rest")
@@ -155,12 +158,23 @@ def _summary(morph, paths, out):
 
 
 def _write(morph, args, render):
+    from .errors import InputError
+    from .export import check_destination, export
     from .output import write_sequence
 
     times = _frame_times(args.frames)
-    paths = write_sequence(morph, times, args.out, args.format, args.quiet, args.overwrite, args.resume)
-    if not args.quiet:
+    if args.format == "none" and not args.animation:
+        raise InputError("--format none writes no frames: pass --animation PATH to write one animated file")
+    if args.animation:
+        check_destination(args.animation, args.overwrite)  # refused before any frame is written
+    paths = [] if args.format == "none" else write_sequence(morph, times, args.out, args.format, args.quiet,
+                                                            args.overwrite, args.resume)
+    if not args.quiet and paths:
         print(_summary(morph, paths, args.out))
+    if args.animation:
+        export(morph, args.animation, times, overwrite=args.overwrite)
+        if not args.quiet:
+            print(f"wrote {args.animation} ({len(times)} frames at 24 fps)")
     if render:
         _render(morph, args)
     if not args.no_check:
