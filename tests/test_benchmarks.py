@@ -207,3 +207,17 @@ def test_bench_fit_axis_quick(tmp_path):
     assert record["ratio"] == pytest.approx(record["fit_s"] / record["probe_s"])
     assert record["misses"] == 0 and 0.0 < record["reached"] <= 1.0
     assert record["chosen"] and record["hit"] == "first"
+
+
+def test_bench_export_quick(tmp_path):
+    pytest.importorskip("pygltflib")
+    pytest.importorskip("pxr")
+    stdout, data = run_quick("bench_export.py", tmp_path)
+    keys = {"vertices", "frames", "grid", "compute_s", "glb_s", "usd_s", "pc2_s", "glb_mb", "usd_mb", "pc2_mb",
+            "glb_rate"}
+    record = check_common(stdout, data, keys)
+    assert record["vertices"] == 64 * (16 + 2 * 4) + 2 and record["frames"] == 120
+    # 120 frames of float32 positions: the pc2 exactly, glTF and USD with normals beside them.
+    assert record["pc2_mb"] == pytest.approx((32 + 120 * record["vertices"] * 12) / 1e6, abs=1e-9)
+    assert record["glb_mb"] > 2 * record["pc2_mb"] and record["usd_mb"] > 1.5 * record["pc2_mb"]
+    assert [p.name for p in tmp_path.iterdir()] == ["records.json"]  # its files removed
