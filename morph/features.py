@@ -3,6 +3,7 @@
 from dataclasses import dataclass, field
 
 import numpy as np
+import trimesh
 
 from . import constants
 from .edges import boundary_vertices
@@ -131,7 +132,7 @@ def detect_features(mesh, angle=constants.SHARP_ANGLE, defect=constants.CONIC_DE
     ----------
     mesh : trimesh.Trimesh, (vertices, faces) or a mesh file
     angle : float, degrees: an edge is sharp where its two faces' normals differ by more
-        (boundary edges are never sharp)
+        (boundary edges are never sharp; see :func:`face_normals` for zero-area faces)
     defect : float, radians: a vertex on no sharp edge is a (smooth) apex where its angle
         defect, 2π minus the sum of its corner angles, exceeds this
 
@@ -145,21 +146,88 @@ def detect_features(mesh, angle=constants.SHARP_ANGLE, defect=constants.CONIC_DE
     mesh = load_mesh(mesh)
     if not 0.0 < angle < 180.0:
         raise InputError(f"the sharp-edge angle must lie in (0, 180) degrees, got {angle}")
-    sharp = mesh.face_adjacency_angles > np.radians(angle)
+    points = np.asarray(mesh.vertices, dtype=np.float64)
+    adjacency = mesh.face_adjacency
+    sharp = dihedral_angles(points, mesh.faces, adjacency) > np.radians(angle)
     edges = np.sort(mesh.face_adjacency_edges[sharp], axis=1).astype(np.int64)
     order = np.lexsort((edges[:, 1], edges[:, 0]))
-    edges, edge_faces = edges[order], mesh.face_adjacency[sharp][order].astype(np.int64)
-    degree = np.bincount(edges.ravel(), minlength=len(mesh.vertices))
+    edges, edge_faces = edges[order], adjacency[sharp][order].astype(np.int64)
+    degree = np.bincount(edges.ravel(), minlength=len(points))
     corners = (degree > 0) & (degree != 2)
-    apices = (degree == 0) & (mesh.vertex_defects > defect)
+    apices = (degree == 0) & (angle_defects(points, mesh.faces) > defect)
     if np.any(apices):  # only then is it worth finding the boundary, whose vertices have no defect to speak of
         apices &= _interior_vertices(mesh)
-    points = np.asarray(mesh.vertices, dtype=np.float64)
     chains = join_chains(edges)
     lengths = [np.linalg.norm(np.diff(points[c], axis=0), axis=1).sum() for c in chains]
     scale = float(np.ptp(points, axis=0).max()) if len(points) else 0.0
     chains = [chains[i] for i in _by_length(lengths, LENGTH_TIE * scale)]
     return Features(points, edges, chains, np.flatnonzero(corners | apices).astype(np.int64), edge_faces)
+
+
+def _scaled(points):
+    """``points`` centred and scaled by a power of two (exactly, so that nothing it feeds
+    depends on the mesh's size or place): unit-sized, whatever the units."""
+    points = np.asarray(points, dtype=np.float64)
+    if len(points) == 0:
+        return points
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    centred = points - 0.5 * (lo + hi)
+    size = float(np.abs(centred).max())
+    return np.ldexp(centred, -np.frexp(size)[1]) if size > 0.0 else centred
+
+
+def face_normals(vertices, faces, adjacency=None):
+    """Unit normals ``(F, 3) float64`` of triangles ``faces (F, 3)``, finite for every face.
+
+    Computed on the vertices scaled to unit size, so they do not depend on the mesh's units
+    (trimesh's absolute tolerance zeroes the normals of a mesh a millionth of a unit
+    across). A face of zero area (collinear or repeated corners) has no normal of its own:
+    it takes the normalised sum of the normals of the faces it shares an edge with
+    (``adjacency (A, 2)``, pairs of faces, trimesh's ``face_adjacency``; found when not
+    given), so that its edges do not read as sharp; where that sum vanishes too (no such
+    neighbour, or ones that cancel), it takes +z.
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    tri = _scaled(vertices)[faces]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    length = np.linalg.norm(cross, axis=1)
+    flat = ~(length > 0.0)
+    normals = cross / np.where(flat, 1.0, length)[:, None]
+    normals[flat] = 0.0
+    if np.any(flat):
+        if adjacency is None:
+            adjacency = trimesh.graph.face_adjacency(faces)
+        adjacency = np.asarray(adjacency, dtype=np.int64).reshape(-1, 2)
+        borrowed = np.zeros_like(normals)
+        np.add.at(borrowed, adjacency[:, 0], normals[adjacency[:, 1]])
+        np.add.at(borrowed, adjacency[:, 1], normals[adjacency[:, 0]])
+        size = np.linalg.norm(borrowed, axis=1)
+        ok = flat & (size > 0.0)
+        normals[ok] = borrowed[ok] / size[ok, None]
+        normals[flat & ~ok] = (0.0, 0.0, 1.0)
+    return normals
+
+
+def dihedral_angles(vertices, faces, adjacency):
+    """``(A,) float64`` radians between the normals (:func:`face_normals`) of each pair of
+    faces in ``adjacency (A, 2)``."""
+    adjacency = np.asarray(adjacency, dtype=np.int64).reshape(-1, 2)
+    normals = face_normals(vertices, faces, adjacency)
+    dot = np.einsum("ad,ad->a", normals[adjacency[:, 0]], normals[adjacency[:, 1]])
+    return np.arccos(np.clip(dot, -1.0, 1.0))
+
+
+def angle_defects(vertices, faces):
+    """``(V,) float64``: 2π minus the sum of each vertex's corner angles (computed on the
+    unit-sized vertices; a zero-length edge makes an angle of 0, never NaN)."""
+    faces = np.asarray(faces, dtype=np.int64)
+    tri = _scaled(vertices)[faces]
+    total = np.zeros(len(vertices))
+    for k in range(3):
+        u, w = tri[:, (k + 1) % 3] - tri[:, k], tri[:, (k + 2) % 3] - tri[:, k]
+        corner = np.arctan2(np.linalg.norm(np.cross(u, w), axis=1), np.einsum("fd,fd->f", u, w))
+        np.add.at(total, faces[:, k], corner)
+    return 2.0 * np.pi - total
 
 
 def _interior_vertices(mesh):

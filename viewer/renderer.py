@@ -40,7 +40,11 @@ def shader_source(name):
 class VertexNormals:
     """Area-weighted vertex normals of a fixed triangulation, for any vertex positions.
 
-    The vertex-face incidence is built once; each call is two vectorised passes.
+    The vertex-face incidence is built once; each call is two vectorised passes. Every
+    normal is a finite unit vector: a zero-area (degenerate) triangle adds nothing to its
+    corners (nor does one with a non-finite corner), and a vertex with no area around it
+    (only such triangles, or none) gets +z. The positions are centred and scaled by a power of two
+    before the float32 cross products, so no size of mesh overflows or underflows them.
     """
 
     def __init__(self, faces, count):
@@ -52,13 +56,23 @@ class VertexNormals:
 
     def __call__(self, vertices):
         """``(V, 3) float32`` unit normals (+z where a vertex has no area around it)."""
-        v = np.asarray(vertices, dtype=np.float32)
+        v = np.asarray(vertices, dtype=np.float64)
+        finite = np.isfinite(v).all(axis=1)
+        if finite.any():
+            lo, hi = v[finite].min(axis=0), v[finite].max(axis=0)
+            v = v - 0.5 * (lo + hi)
+            v = np.ldexp(v, -np.frexp(max(float(np.abs(hi - lo).max()), np.finfo(np.float64).tiny))[1])
+        v = v.astype(np.float32)
         a, b, c = v[self.faces[:, 0]], v[self.faces[:, 1]], v[self.faces[:, 2]]
-        n = self.incidence @ np.cross(b - a, c - a)
-        length = np.linalg.norm(n, axis=1, keepdims=True)
-        n /= np.where(length > 0.0, length, 1.0)
-        n[length[:, 0] == 0.0] = (0.0, 0.0, 1.0)
-        return n
+        with np.errstate(invalid="ignore", over="ignore"):
+            cross = np.cross(b - a, c - a)
+            cross[~np.isfinite(cross).all(axis=1)] = 0.0  # a triangle at a non-finite corner adds nothing
+            n = self.incidence @ cross
+            length = np.linalg.norm(n, axis=1, keepdims=True)
+        good = np.isfinite(length[:, 0]) & (length[:, 0] > 0.0)
+        n = np.where(good[:, None], n / np.where(good[:, None], length, 1.0), np.float32(0.0))
+        n[~good] = (0.0, 0.0, 1.0)
+        return n.astype(np.float32)
 
 
 def _tripods(points, frames, size):
