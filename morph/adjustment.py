@@ -12,15 +12,25 @@ priority order wins and the loss is recorded in :class:`Adjustment`.
 Everything is vectorised over all chains at once: chains are sampled densely (refined
 until consecutive samples fall in neighbouring zones), zone crossings are found by
 regula falsi (all of them in one Warp launch) and nearest points in closed form.
+
+A guard then compares the adjusted sampling with the plain one (:func:`_guard`): where a
+move makes a face flipped (facing the axis) or degenerate, or makes two faces cross, and
+the plain sampling's faces are not, the quad is split the other way or the move undone,
+and the faces around are checked again. On a noisy mesh forced to adjust to every sharp
+edge this is what keeps needle spikes out; on CAD models it undoes a few moves beside
+corners, where the grid is too coarse for the features meeting there.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+
+from kernels import intersect
 
 from .search import closest_point_barycentric
 from .grid import CYLINDER
 from .parameters import ParameterMap, diagonal_of, neighbours
+from .report import face_problems
 from .sampling import half_lines
 
 #: Initial samples per zone width along a sharp edge, before refinement.
@@ -42,6 +52,19 @@ PULL_PROBES = 15
 #: Regula falsi iterations for a zone crossing (the zone excess is nearly linear across a
 #: bracket of at most a quarter cell).
 CROSSING_STEPS = 6
+#: Rounds of the guard (:func:`_guard`) that undo moves: in the first
+#: :data:`GUARD_WORST_ROUNDS` one move per bad face, then every move in it, and after
+#: :data:`GUARD_ROUNDS` every move within a growing number of grid steps of it.
+GUARD_ROUNDS = 6
+GUARD_WORST_ROUNDS = 2
+#: A moved triangle is tested for crossings against the faces within this many grid cells
+#: of it: a moved vertex stays inside its own deformation zone, so its faces cover the
+#: parameter space of their own zones and their neighbours' only.
+GUARD_REACH = 1
+#: Faces whose footprint in the (ρ, θ) lattice is folded or thinner than this (in cells;
+#: a face of the plain sampling covers half a cell) are where the sampled surface may fold
+#: over itself: the guard looks for crossings beside them (and only there).
+GUARD_FOOTPRINT = 0.05
 
 
 @dataclass
@@ -59,6 +82,15 @@ class Adjustment:
     diagonal_conflicts : (K, 3) int64 rows ``(quad, winning item, losing item)``
     gaps : (K, 3) int64 rows ``(item, vertex, vertex)``: consecutive zones of a chain that are
         not grid neighbours (the chain jumps across the parameter space there)
+    undone : (U,) int64, vertices whose move was undone, in increasing order: it made a
+        sampled face flipped (facing the axis), degenerate (other than three moved vertices
+        in a line along a feature) or crossing another face, where the plain sampling's face
+        was not; these vertices keep their plain positions
+    undone_owner : (U,) int64, the feature item each undone vertex had been moved onto
+    resplit : (R,) int64, quads that no chain gave a diagonal, split the other way
+        (``(r,j+1)–(r+1,j)``) by the guard, because the usual split made a face flipped,
+        crossing, or degenerate in line along a feature (a chain turning through three of
+        the quad's corners); :attr:`split` has them, ``diagonals`` does not
     """
 
     moved: np.ndarray
@@ -67,6 +99,16 @@ class Adjustment:
     conflicts: np.ndarray
     diagonal_conflicts: np.ndarray
     gaps: np.ndarray
+    undone: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    undone_owner: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    resplit: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    @property
+    def split(self):
+        """``(Q,) int8`` how each quad is split: ``diagonals``, and 2 for the quads in ``resplit``."""
+        out = np.array(self.diagonals, dtype=np.int8)
+        out[self.resplit] = 2
+        return out
 
     @classmethod
     def none(cls, grid):
@@ -394,7 +436,7 @@ def _resolve(vertex, position, item, diag):
     return np.sort(winners), np.unique(conflicts, axis=0).astype(np.int64).reshape(-1, 3)
 
 
-def adjust(sampling, features, bvh, device=None):
+def adjust(sampling, features, bvh, device=None, guard=True):
     """Move ``sampling``'s vertices onto ``features`` and add diagonals.
 
     Parameters
@@ -402,6 +444,9 @@ def adjust(sampling, features, bvh, device=None):
     sampling : Sampling, plain (as :func:`morph.sample` makes it without features)
     features : Features of the sampled mesh
     bvh : SurfaceBVH of the input mesh (to find the triangle under each moved vertex)
+    guard : bool, undo the moves that would make a face flipped or degenerate or make two
+        faces cross where the plain sampling's do not (:func:`_guard`); recorded in
+        ``Adjustment.undone`` and ``Adjustment.resplit``
 
     Returns
     -------
@@ -435,10 +480,315 @@ def adjust(sampling, features, bvh, device=None):
     moved[vertex] = True
     owner = np.full(grid.vertex_count, -1, dtype=np.int64)
     owner[vertex] = item
-    steps = _chain_steps(*runs, vertices, 1e-9 * diag)
+    undone, resplit = np.zeros(0, np.int64), np.zeros(grid.quad_count, dtype=bool)
+    if guard:
+        undone, resplit = _guard(sampling, pmap, vertices, face_index, barycentric, moved, runs, 1e-9 * diag)
+    undone_owner = owner[undone]
+    owner[undone] = -1
+    steps = _chain_steps(*runs, vertices, 1e-9 * diag, _mask(undone, grid.vertex_count))
     diagonals, diagonal_conflicts, gaps = _diagonals(grid, steps)
-    report = Adjustment(moved, diagonals, owner, conflicts, diagonal_conflicts, gaps)
+    resplit &= diagonals == 0
+    report = Adjustment(moved, diagonals, owner, conflicts, diagonal_conflicts, gaps, undone, undone_owner,
+                        np.flatnonzero(resplit))
     return vertices, face_index, barycentric, report
+
+
+def _guard(sampling, pmap, vertices, face_index, barycentric, moved, runs, tol):
+    """Undo what makes the adjusted sampling worse than the plain one.
+
+    Where a face touching a moved vertex is flipped, degenerate or crosses another face and
+    the plain sampling's face is not (:func:`_new_problems`), the guard first splits the
+    face's quad the other way, if no chain's diagonal holds it (a quad whose corners sit on
+    two features, beside a corner, is often only badly split); where that does not help, it
+    undoes moves: the vertex goes back to its plain position, hit and all, and the chains'
+    diagonals are drawn again without it. In the first :data:`GUARD_WORST_ROUNDS` rounds one
+    move per face: the corner a chain turns through where all three vertices moved, else
+    the move that went farthest; later every move in the face, and after
+    :data:`GUARD_ROUNDS` rounds every move within one more grid step each round, until no
+    face is worse (at worst, the plain sampling). Each round after the first looks again
+    only at the faces beside what the last one changed. Faces whose three vertices all moved
+    may be degenerate: three grid vertices in a line along a sharp edge are the construction.
+
+    ``vertices``, ``face_index``, ``barycentric`` and ``moved`` are updated in place.
+    Returns ``(undone (U,) int64 sorted, resplit (Q,) bool)``: the undone vertices, and the
+    quads split the other way (diagonal 2) where the chains set no diagonal.
+    """
+    grid, plain = sampling.grid, sampling.vertices
+    lattice = _lattice(grid, pmap, vertices, moved)
+    undone = np.zeros(grid.vertex_count, dtype=bool)
+    resplit = np.zeros(grid.quad_count, dtype=bool)
+    tried = np.zeros(grid.quad_count, dtype=bool)
+    around = np.flatnonzero(moved)  # the vertices whose faces are looked at this round
+    round_ = 0
+    while len(around) and moved.any():
+        chained, _, _ = _diagonals(grid, _chain_steps(*runs, vertices, tol, undone))
+        diagonals = np.where((chained == 0) & resplit, np.int8(2), chained)
+        bad, line = _new_problems(sampling, vertices, lattice, _faces_around(grid, around), moved, diagonals,
+                                  pmap.diagonal)
+        # A chain turning through three corners of a quad makes a degenerate face there, in
+        # line along the feature; split the other way, the quad holds two faces of area.
+        line = line[(line < 2 * grid.quad_count) & ~tried[np.minimum(line // 2, grid.quad_count - 1)]]
+        line = line[chained[line // 2] == 0]
+        if len(bad) == 0 and len(line) == 0:
+            break
+        changed = [grid.quads[line // 2].ravel()]
+        tried[line // 2] = resplit[line // 2] = True
+        quad = np.minimum(bad // 2, grid.quad_count - 1)
+        in_quad = bad < 2 * grid.quad_count
+        free = in_quad & (chained[quad] == 0)
+        resplit[quad[free & resplit[quad]]] = False  # split the other way and still bad: back
+        fresh = free & ~tried[quad]
+        tried[quad[fresh]] = resplit[quad[fresh]] = True
+        changed.append(grid.quads[quad[free]].ravel())
+        bad, in_quad = bad[~fresh], in_quad[~fresh]
+        if len(bad):
+            corners = _corners(grid, bad, diagonals)
+            if round_ < GUARD_WORST_ROUNDS:
+                rows = np.arange(len(bad))
+                shift = np.where(moved[corners], np.linalg.norm(vertices[corners] - plain[corners], axis=2), -1.0)
+                back = corners[rows, np.argmax(shift, axis=1)]
+                # A face whose three vertices all moved is a chain turning through three
+                # corners of a quad: the corner off the quad's diagonal goes back, and the
+                # chain's diagonal between the other two covers it.
+                inside = moved[corners].all(axis=1) & in_quad
+                back[inside] = corners[rows, _off_diagonal(bad, diagonals)][inside]
+            else:
+                spread = np.unique(corners)
+                for _ in range(max(round_ - GUARD_ROUNDS + 1, 0)):
+                    spread = np.unique(_corners(grid, _faces_around(grid, spread), diagonals))
+                back = spread[moved[spread]]
+            back = np.unique(back)
+            vertices[back] = plain[back]
+            face_index[back] = sampling.face_index[back]
+            barycentric[back] = sampling.barycentric[back]
+            moved[back] = False
+            undone[back] = True
+            lattice[back, 0], lattice[back, 1] = grid.vertex_ring[back], grid.vertex_angle[back]
+            changed.append(back)
+            round_ += 1
+        # A change reaches the faces beside it and, through the diagonals redrawn, the next
+        # quads: the vertices of the faces around the changed ones are looked at again.
+        changed = np.unique(np.concatenate(changed))
+        around = np.unique(_corners(grid, _faces_around(grid, changed), diagonals))
+    return np.flatnonzero(undone), resplit
+
+
+def _faces_around(grid, vertex):
+    """Indices (sorted, unique) of the faces of the quads and pole fans around grid
+    vertices ``vertex (K,)``: every face that can hold one of them, whatever the splits."""
+    m, rows, quads = grid.angles, grid.rings - 1, 2 * grid.quad_count
+    vertex = np.asarray(vertex, dtype=np.int64)
+    out = []
+    pole = (vertex == 0) | (vertex == grid.vertex_count - 1)
+    if np.any(vertex == 0):
+        out.append(quads + np.arange(m))
+    if np.any(vertex == grid.vertex_count - 1):
+        out.append(quads + m + np.arange(m))
+    r, j = np.divmod(vertex[~pole] - 1, m)
+    for dj in (-1, 0):
+        for dr in (-1, 0):
+            row, col = r + dr, (j + dj) % m
+            ok = (row >= 0) & (row < rows)
+            q = row[ok] * m + col[ok]
+            out += [2 * q, 2 * q + 1]
+        out.append(quads + (j[r == 0] + dj) % m)  # the start pole's fan: face j holds (0, j) and (0, j + 1)
+        out.append(quads + m + (j[r == rows] + dj) % m)
+    return np.unique(np.concatenate(out)) if out else np.zeros(0, np.int64)
+
+
+def _corners(grid, face, diagonals):
+    """``(K, 3) int64`` corners of faces ``face (K,)`` of :meth:`Grid.triangulate(diagonals)`,
+    without building the whole triangulation."""
+    face = np.asarray(face, dtype=np.int64)
+    quads = 2 * grid.quad_count
+    out = np.empty((len(face), 3), dtype=np.int64)
+    fan = face >= quads
+    out[fan] = grid.pole_triangles[face[fan] - quads]
+    q = face[~fan] // 2
+    second = face[~fan] % 2 == 1
+    other = diagonals[q] == 2
+    pattern = np.array([[0, 1, 2], [0, 2, 3], [0, 1, 3], [1, 2, 3]])[2 * other + second]
+    out[~fan] = np.take_along_axis(grid.quads[q], pattern, axis=1)
+    return out
+
+
+def _off_diagonal(face, diagonals):
+    """``(K,)`` corner (0, 1 or 2) of each quad face ``face`` (as :meth:`Grid.triangulate`
+    orders them) opposite the quad's diagonal: the corner the chain turns through."""
+    quad = np.minimum(face // 2, len(diagonals) - 1)
+    second = face % 2 == 1
+    # Split 0/1: faces q[0, 1, 2] and q[0, 2, 3], diagonal q0-q2, corners q1 (1) and q3 (2).
+    # Split 2: faces q[0, 1, 3] and q[1, 2, 3], diagonal q1-q3, corners q0 (0) and q2 (1).
+    return np.where(diagonals[quad] == 2, np.where(second, 1, 0), np.where(second, 2, 1))
+
+
+def _lattice(grid, pmap, vertices, moved):
+    """``(V, 2)`` lattice coordinates (ρ, θ in angle cells) of the sampling ``vertices``: a
+    grid vertex's own (r, j), and for the ``moved`` ones (a mask or indices) where
+    ``pmap`` locates them."""
+    out = np.stack([grid.vertex_ring, grid.vertex_angle], axis=1).astype(np.float64)
+    index = np.flatnonzero(moved) if np.asarray(moved).dtype == bool else np.asarray(moved)
+    if len(index):
+        rho, theta = pmap.locate(vertices[index])
+        out[index] = np.stack([rho, theta * grid.angles / (2.0 * np.pi)], axis=1)
+    return out
+
+
+def _footprint(grid, lattice, corners):
+    """``(K,)`` signed area, in lattice cells, of the faces ``corners (K, 3)`` in the (ρ, θ)
+    lattice, positive for the grid's own winding; NaN for a pole's fan faces (no θ there)."""
+    at = lattice[corners]
+    m = grid.angles
+    d = at[:, 1:] - at[:, :1]
+    d[..., 1] = np.mod(d[..., 1] + 0.5 * m, m) - 0.5 * m  # across the θ seam
+    area = 0.5 * (d[:, 0, 0] * d[:, 1, 1] - d[:, 0, 1] * d[:, 1, 0])
+    pole = (grid.vertex_ring[corners] < 0).any(axis=1) | (grid.vertex_ring[corners] >= grid.rings).any(axis=1)
+    return np.where(pole, np.nan, -area)  # the grid's faces run (ρ, θ) clockwise
+
+
+def _new_problems(sampling, vertices, lattice, candidates, moved, diagonals, diagonal):
+    """Of the faces ``candidates`` (indices into the triangulation of ``diagonals``), those
+    touching a moved vertex whose moves the guard undoes: flipped or degenerate where the
+    plain sampling's face is not; and of each pair of faces that cross where the plain
+    sampling's do not, one: the face in more such pairs, else the one whose vertices moved
+    farther. A face the plain sampling does not have (across a quad split the other way)
+    counts as clean there. ``diagonal`` is the size degenerate faces are measured against
+    (the plain sampling's: a move onto the surface hardly changes it).
+
+    Crossings are looked for beside the faces folded or thin (:data:`GUARD_FOOTPRINT`) in
+    the lattice (``lattice``, the vertices' (ρ, θ)), a pole's fan faces, and the faces
+    flipped in the plain sampling: elsewhere the faces cover the parameter space in order,
+    one beside the other, and the sampled surface over it is a graph along the half-lines,
+    whose faces cannot cross.
+    """
+    plain, points, attachment = sampling.vertices, sampling.axis_points, sampling.attachment
+    grid = sampling.grid
+    corners = _corners(grid, candidates, diagonals)
+    touched = moved[corners].any(axis=1)
+    candidates, corners = candidates[touched], corners[touched]
+    if len(candidates) == 0:
+        return candidates, candidates
+    own = _not_plain(grid, candidates, diagonals)
+    degenerate, flipped = face_problems(vertices, corners, points, attachment, diagonal=diagonal)
+    was_degenerate, was_flipped = face_problems(plain, corners, points, attachment, diagonal=diagonal)
+    was_degenerate &= ~own
+    was_flipped &= ~own
+    in_line = moved[corners].all(axis=1)
+    bad = (flipped & ~was_flipped) | (degenerate & ~was_degenerate & ~in_line)
+    line = candidates[degenerate & ~was_degenerate & in_line]
+    footprint = _footprint(grid, lattice, corners)
+    suspect = was_flipped | ~(footprint >= GUARD_FOOTPRINT)  # NaN (a fan face) is suspect too
+    out = [candidates[bad]]
+    pairs = _crossing_pairs(vertices, grid, candidates[suspect & ~bad], diagonals)
+    if len(pairs):
+        was = triangles_cross(plain[_corners(grid, pairs[:, 0], diagonals)], plain[_corners(grid, pairs[:, 1], diagonals)])
+        was &= ~_not_plain(grid, pairs[:, 0], diagonals) & ~_not_plain(grid, pairs[:, 1], diagonals)
+        pairs = pairs[~was]
+    if len(pairs):
+        face, inverse = np.unique(pairs, return_inverse=True)
+        count = np.bincount(inverse.ravel())[inverse.reshape(-1, 2)]
+        corner = _corners(grid, face, diagonals)[inverse.reshape(-1, 2)]  # (P, 2, 3)
+        reach = np.where(moved[corner], np.linalg.norm(vertices[corner] - plain[corner], axis=3), -1.0).max(axis=2)
+        # Of each pair, the second face takes the blame where it is in more pairs, or in as
+        # many and moved farther; a face with no move left in it (reach -1) never does.
+        second = (reach[:, 1] >= 0) & ((reach[:, 0] < 0) | (count[:, 1] > count[:, 0])
+                                       | ((count[:, 1] == count[:, 0]) & (reach[:, 1] > reach[:, 0])))
+        out.append(pairs[np.arange(len(pairs)), second.astype(np.int64)])
+    return np.unique(np.concatenate(out)), line
+
+
+def _not_plain(grid, face, diagonals):
+    """``(K,) bool``: faces ``face`` of quads split the other way (diagonal 2), which the
+    plain sampling (split ``(r,j)–(r+1,j+1)``) does not have."""
+    quad = np.minimum(face // 2, grid.quad_count - 1)
+    return (face < 2 * grid.quad_count) & (diagonals[quad] == 2)
+
+
+def _crossing_pairs(vertices, grid, subset, diagonals):
+    """``(P, 2) int64`` pairs of faces (indices into the triangulation of ``diagonals``,
+    each pair once, smaller first) that cross and share no vertex, one of them in
+    ``subset``, the other within :data:`GUARD_REACH` grid cells of it, tested in float64
+    (:func:`triangles_cross`) where their bounding boxes overlap. A pole's fan faces are the
+    cells of a row beyond the first and last rings.
+
+    Why the grid and not a search of the whole mesh: a moved vertex stays inside its own
+    deformation zone, so the faces of a moved vertex cover, in parameter space, their own
+    cells and their neighbours' only, and two faces that cross overlap there. (A pole's zone
+    is a disc reaching half way to the first ring: its fan faces, whose other corners are
+    that ring's vertices, still cover no more than their own cells and their neighbours'
+    beyond the disc, and inside it they share the pole.) The grid gives the pairs without
+    building a tree, and float64 does not read touching as crossing beside the slivers that
+    adjustment leaves along sharp edges (morph.check's float32 kernel does).
+    """
+    if len(subset) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    m, rows, reach = grid.angles, grid.rings - 1, GUARD_REACH  # quad rows 0..rows-1
+    quads = 2 * grid.quad_count
+    fan = subset >= quads
+    # Cells: quad q at (q // m, q % m); the start fan's face j at (-1, j), the end fan's at (rows, j).
+    row = np.where(fan, np.where(subset < quads + m, -1, rows), subset // 2 // m)
+    col = np.where(fan, (subset - quads) % m, subset // 2 % m)
+    offsets = np.arange(-reach, reach + 1)
+    dr, dc = (x.ravel() for x in np.meshgrid(offsets, offsets, indexing="ij"))
+    mine = np.repeat(subset, len(dr))
+    r = np.repeat(row, len(dr)) + np.tile(dr, len(row))
+    c = (np.repeat(col, len(dr)) + np.tile(dc, len(row))) % m
+    inside = (r >= -1) & (r <= rows)
+    mine, r, c = mine[inside], r[inside], c[inside]
+    quad = (r >= 0) & (r < rows)
+    other = np.where(quad, 2 * (np.clip(r, 0, rows - 1) * m + c), np.where(r < 0, quads + c, quads + m + c))
+    mine, other = np.concatenate([mine, mine[quad]]), np.concatenate([other, other[quad] + 1])  # two faces a quad
+    # Each pair once: a pair of two subset faces is kept from its smaller face only.
+    member = np.zeros(quads + 2 * m, dtype=bool)
+    member[subset] = True
+    keep = (other != mine) & (~member[other] | (mine < other))
+    mine, other = mine[keep], other[keep]
+    a, b = _corners(grid, mine, diagonals), _corners(grid, other, diagonals)
+    tri_a, tri_b = vertices[a], vertices[b]
+    overlap = np.all((tri_a.min(axis=1) <= tri_b.max(axis=1)) & (tri_b.min(axis=1) <= tri_a.max(axis=1)), axis=1)
+    overlap &= ~(a[:, :, None] == b[:, None, :]).any(axis=(1, 2))
+    cross = np.flatnonzero(overlap)
+    cross = cross[triangles_cross(tri_a[cross], tri_b[cross])]
+    return np.unique(np.sort(np.stack([mine[cross], other[cross]], axis=1), axis=1), axis=0).reshape(-1, 2)
+
+
+def _segments_cross(p, q, a, b, c):
+    """Whether segments ``pq`` pass through the interiors of triangles ``abc`` (all ``(K, 3)``):
+    the float64 twin of ``kernels.intersect.segment_crosses``, with its tolerance."""
+    eps = float(intersect.EPS)
+    d, e1, e2 = q - p, b - a, c - a
+    h = np.cross(d, e2)
+    det = np.einsum("kd,kd->k", e1, h)
+    scale = np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1) * np.linalg.norm(d, axis=1)
+    ok = np.abs(det) > 1e-12 * scale
+    inv = 1.0 / np.where(ok, det, 1.0)
+    s = p - a
+    u = np.einsum("kd,kd->k", s, h) * inv
+    k = np.cross(s, e1)
+    v = np.einsum("kd,kd->k", d, k) * inv
+    t = np.einsum("kd,kd->k", e2, k) * inv
+    return ok & (u > eps) & (u < 1.0 - eps) & (v > eps) & (u + v < 1.0 - eps) & (t > eps) & (t < 1.0 - eps)
+
+
+def triangles_cross(first, second):
+    """``(K,) bool``: whether triangles ``first (K, 3, 3)`` and ``second (K, 3, 3)`` cross (an
+    edge of one through the other's interior), in float64, as ``kernels.intersect`` tests.
+    Pairs where one triangle lies wholly on one side of the other's plane are settled
+    first, without the edge tests."""
+    out = np.zeros(len(first), dtype=bool)
+    apart = np.zeros(len(first), dtype=bool)
+    for x, y in ((first, second), (second, first)):
+        normal = np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0])
+        side = np.einsum("kvd,kd->kv", y - x[:, :1], normal)
+        apart |= np.all(side > 0.0, axis=1) | np.all(side < 0.0, axis=1)
+    todo = np.flatnonzero(~apart)
+    x, y = first[todo], second[todo]
+    hit = np.zeros(len(todo), dtype=bool)
+    for a, b in ((x, y), (y, x)):
+        for k in range(3):
+            hit |= _segments_cross(a[:, k], a[:, (k + 1) % 3], b[:, 0], b[:, 1], b[:, 2])
+    out[todo] = hit
+    return out
 
 
 def _input_triangles(features, bvh, segments, seg, t, position):
@@ -476,12 +826,20 @@ def _input_triangles(features, bvh, segments, seg, t, position):
     return face, weights
 
 
-def _chain_steps(run_zone, run_position, run_item, vertices, tol):
+def _mask(indices, count):
+    out = np.zeros(count, dtype=bool)
+    out[indices] = True
+    return out
+
+
+def _chain_steps(run_zone, run_position, run_item, vertices, tol, undone=None):
     """``(item, a, b)`` steps between consecutive zones of each chain's path, skipping the
-    zones whose vertex ended up elsewhere (another feature won it). Where the skipped
-    vertex's two path neighbours are diagonal neighbours, as often beside a corner, the
-    chain is still covered, by that diagonal."""
+    zones whose vertex ended up elsewhere (another feature won it, or its move was
+    ``undone``, a ``(V,) bool`` mask). Where the skipped vertex's two path neighbours are diagonal neighbours, as
+    often beside a corner, the chain is still covered, by that diagonal."""
     kept = np.linalg.norm(vertices[run_zone] - run_position, axis=1) <= tol
+    if undone is not None:
+        kept &= ~undone[run_zone]
     zone, item = run_zone[kept], run_item[kept]
     same = (item[1:] == item[:-1]) & (zone[1:] != zone[:-1])
     return np.stack([item[:-1], zone[:-1], zone[1:]], axis=1)[same]

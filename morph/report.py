@@ -82,13 +82,15 @@ class SamplingReport:
         ]
 
 
-def face_problems(vertices, faces, axis_points, attachment, tol=1e-12):
+def face_problems(vertices, faces, axis_points, attachment, tol=1e-12, diagonal=None):
     """``(degenerate (F,) bool, flipped (F,) bool)`` of a sampled mesh: triangles of area below
-    ``tol`` times the squared diagonal, and triangles whose normal points towards the axis
-    point their first vertex hangs on."""
+    ``tol`` times the squared diagonal (of ``vertices``' bounding box, or ``diagonal`` where
+    given, so that a few faces of a large mesh are tested without reading all its
+    vertices), and triangles whose normal points towards the axis point their first vertex
+    hangs on."""
     tri = vertices[faces]
     normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    diag = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    diag = float(np.linalg.norm(np.ptp(vertices, axis=0))) if diagonal is None else float(diagonal)
     area = 0.5 * np.linalg.norm(normal, axis=1)
     degenerate = area <= tol * diag**2
     outward = tri.mean(axis=1) - axis_points[attachment[faces[:, 0]]]

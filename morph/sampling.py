@@ -150,7 +150,8 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
     features : None (plain sampling), True (adjust to :func:`morph.detect_features`), or a
         :class:`morph.Features` of this mesh: vertices whose zones a sharp edge crosses move
         onto it, vertices whose zones hold a conic point onto that, and diagonals are added
-        (paper, section 3.2; :mod:`morph.adjustment`)
+        (paper, section 3.2; :mod:`morph.adjustment`); moves that would add flipped or
+        degenerate faces or self-intersections are undone (``Sampling.adjustment.undone``)
     on_miss : "raise" (default) raises SamplingError when half-lines miss the surface;
         "fill" places each missed vertex on its own half-line at a distance interpolated
         (harmonically) from its grid neighbours that hit, marks it in ``filled`` and counts
@@ -218,7 +219,9 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
 
 
 def adjusted(plain, mesh, features, bvh):
-    """``plain`` with its vertices moved onto ``features`` (True: detected) and diagonals added."""
+    """``plain`` with its vertices moved onto ``features`` (True: detected) and diagonals added.
+    Moves that would add flipped or degenerate faces or self-intersections are undone
+    (:func:`morph.adjustment.adjust`); quads are split as ``Adjustment.split`` says."""
     from .adjustment import adjust
     from .features import Features, detect_features
 
@@ -236,11 +239,11 @@ def adjusted(plain, mesh, features, bvh):
     return replace(
         plain,
         vertices=vertices,
-        faces=plain.grid.triangulate(report.diagonals),
+        faces=plain.grid.triangulate(report.split),
         local=local,
         face_index=face_index,
         barycentric=barycentric,
-        diagonals=report.diagonals,
+        diagonals=report.split,
         moved=report.moved,
         features=features,
         adjustment=report,

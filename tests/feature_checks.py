@@ -1,6 +1,12 @@
-"""Checks shared by the feature tests: does a sampling cover a mesh's features?"""
+"""Checks shared by the feature tests: does a sampling cover a mesh's features, and is it
+free of the flipped, degenerate and crossing faces its plain sampling is free of?"""
 
 import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from morph.adjustment import triangles_cross
+from morph.report import face_problems
 
 
 def point_segment_distance(points, a, b):
@@ -70,3 +76,33 @@ def conic_distances(sampling, features):
     if len(conic) == 0:
         return np.zeros(0)
     return np.min(np.linalg.norm(conic[:, None] - sampling.vertices[None], axis=2), axis=1)
+
+
+def bumpy_ball(subdivisions=3, amplitude=0.04, seed=0):
+    """An icosphere whose vertices are pushed in and out by seeded noise: a sculpted-looking
+    surface with hundreds of edges sharper than 30 degrees and no feature."""
+    ball = trimesh.creation.icosphere(subdivisions=subdivisions)
+    rng = np.random.default_rng(seed)
+    return trimesh.Trimesh(ball.vertices * (1.0 + amplitude * rng.standard_normal(len(ball.vertices)))[:, None],
+                           ball.faces, process=False)
+
+
+def crossing_pairs(vertices, faces):
+    """Every pair of faces sharing no vertex that cross, in float64, by testing all pairs
+    whose bounding boxes overlap: ``set`` of frozensets of the two faces' corners."""
+    tri = vertices[faces]
+    lo, hi = tri.min(axis=1), tri.max(axis=1)
+    centre, radius = 0.5 * (lo + hi), 0.5 * np.linalg.norm(hi - lo, axis=1)
+    i, j = cKDTree(centre).query_pairs(2.0 * radius.max(), output_type="ndarray").T
+    overlap = np.all((lo[i] <= hi[j]) & (lo[j] <= hi[i]), axis=1)
+    i, j = i[overlap], j[overlap]
+    apart = ~(faces[i][:, :, None] == faces[j][:, None, :]).any(axis=(1, 2))
+    i, j = i[apart], j[apart]
+    hit = triangles_cross(tri[i], tri[j])
+    return {frozenset([tuple(sorted(faces[a])), tuple(sorted(faces[b]))]) for a, b in zip(i[hit], j[hit])}
+
+
+def sampling_problems(sampling):
+    """``(flipped, degenerate, crossing pairs)`` of a sampling."""
+    degenerate, flipped = face_problems(sampling.vertices, sampling.faces, sampling.axis_points, sampling.attachment)
+    return int(flipped.sum()), int(degenerate.sum()), crossing_pairs(sampling.vertices, sampling.faces)

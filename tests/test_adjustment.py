@@ -5,8 +5,10 @@ import trimesh
 import morph
 from morph import Features, Grid, detect_features, shapes
 from morph.metrics import fidelity, surface_distance
+from morph.report import face_problems
 
-from feature_checks import chain_coverage, conic_distances, point_segment_distance
+from feature_checks import (bumpy_ball, chain_coverage, conic_distances, crossing_pairs, point_segment_distance,
+                            sampling_problems)
 
 GRIDS = [Grid(7, 16, 3), Grid(16, 32, 6), Grid(24, 64, 8), Grid(33, 47, 5)]
 
@@ -265,3 +267,114 @@ def test_zone_crossings_in_one_launch_match_the_host_search(monkeypatch):
     assert np.all((t >= lo) & (t <= hi))
     monkeypatch.setattr(type(pmap), "crossings", lambda self, *args: (np.zeros(len(args[0])), np.zeros(len(args[0]), bool)))
     np.testing.assert_array_equal(real(pmap, a, b, seg, t_out, t_in, zone), host)
+
+
+# -- the guard: adjustment adds no flipped, degenerate or crossing faces -------------------------
+
+
+def _unguarded(mesh, axis, grid, features):
+    """The plain sampling, and the adjustment's vertices and faces with the guard off."""
+    from morph.adjustment import adjust
+    from morph.search import SurfaceBVH
+
+    plain = morph.sample(mesh, axis, grid)
+    vertices, _, _, report = adjust(plain, features, SurfaceBVH(mesh.vertices, mesh.faces), guard=False)
+    return plain, vertices, grid.triangulate(report.split)
+
+
+def test_forced_on_a_noisy_surface_the_guard_keeps_the_plain_samplings_quality():
+    """Every sharp edge of a noisy ball (features=True): without the guard the adjusted
+    sampling has flipped, degenerate and crossing faces the plain one lacks; with it, none."""
+    mesh, axis, grid = bumpy_ball(), [[0.0, 0.0, -0.5], [0.0, 0.0, 0.5]], Grid(24, 48, 6)
+    features = detect_features(mesh)
+    plain, vertices, faces = _unguarded(mesh, axis, grid, features)
+    degenerate, flipped = face_problems(vertices, faces, plain.axis_points, plain.attachment)
+    assert flipped.sum() > 5 and degenerate.sum() > 5 and len(crossing_pairs(vertices, faces)) > 0
+    s = morph.sample(mesh, axis, grid, features=features)
+    flipped, degenerate, crossing = sampling_problems(s)
+    assert sampling_problems(plain) == (0, 0, set())
+    assert (flipped, degenerate, crossing) == (0, 0, set())
+    assert s.moved.sum() > 1000  # it got there by splitting quads the other way, undoing few moves
+    assert len(s.adjustment.resplit) > 10 and len(s.adjustment.undone) < 20
+
+
+@pytest.mark.parametrize("name", ["cow.obj", "suzanne.obj"])
+def test_forced_on_a_sculpted_mesh_no_face_flips_that_did_not_in_the_plain_sampling(shared_mesh, name):
+    mesh = morph.io.load_mesh(shared_mesh(name))
+    grid = Grid(32, 64, 8)
+    plain = morph.sample(mesh, None, grid, on_miss="fill", hit="last")
+    s = morph.sample(mesh, None, grid, features=True, on_miss="fill", hit="last")
+    assert s.moved.sum() > 200
+    flipped, degenerate, crossing = sampling_problems(s)
+    plain_flipped, _, plain_crossing = sampling_problems(plain)
+    assert flipped <= plain_flipped and crossing <= plain_crossing
+    assert degenerate <= 10  # in line along a chain, in quads a chain's diagonal holds
+
+
+def test_what_the_guard_undid_is_in_the_report():
+    mesh, axis, grid = bumpy_ball(amplitude=0.08, seed=3), [[0.0, 0.0, -0.5], [0.0, 0.0, 0.5]], Grid(24, 48, 6)
+    plain = morph.sample(mesh, axis, grid)
+    s = morph.sample(mesh, axis, grid, features=True)
+    report = s.adjustment
+    assert len(report.undone) > 0 and np.all(np.diff(report.undone) > 0)
+    assert len(report.undone_owner) == len(report.undone) and np.all(report.undone_owner >= 0)
+    # An undone vertex is back on its half-line's hit, with the plain sampling's hit and coordinates.
+    u = report.undone
+    assert not s.moved[u].any() and np.all(report.owner[u] == -1)
+    np.testing.assert_array_equal(s.vertices[u], plain.vertices[u])
+    np.testing.assert_array_equal(s.face_index[u], plain.face_index[u])
+    np.testing.assert_array_equal(s.local[u], plain.local[u])
+    # Quads split the other way are the sampling's own splits, not the chains' diagonals.
+    assert np.all(report.diagonals[report.resplit] == 0) and np.all(s.diagonals[report.resplit] == 2)
+    np.testing.assert_array_equal(s.faces, grid.triangulate(s.diagonals))
+
+
+@pytest.mark.parametrize("make", [shapes.box, shapes.cone], ids=["cube", "cone"])
+def test_the_guard_leaves_the_papers_cube_and_cone_alone(make):
+    shape = make()
+    s = morph.sample(shape.mesh, shape.axis, Grid(7, 16, 3), features=True)
+    assert len(s.adjustment.undone) == 0 and len(s.adjustment.resplit) == 0
+    assert sampling_problems(s) == (0, 0, set())
+
+
+def test_a_chain_turning_through_a_quad_leaves_no_degenerate_face():
+    """A cube turned so that its edges cross the grid obliquely: where a chain passes three
+    corners of a quad, the guard splits the quad through the middle one (the other split
+    would hold a zero-area face along the edge); the chains stay covered."""
+    cube = shapes.box()
+    mesh = cube.mesh.copy()
+    mesh.apply_transform(trimesh.transformations.rotation_matrix(np.radians(35.0), [1.0, 1.0, 0.0]))
+    features = detect_features(mesh)
+    plain, vertices, faces = _unguarded(mesh, cube.axis, Grid(7, 16, 3), features)
+    assert face_problems(vertices, faces, plain.axis_points, plain.attachment)[0].sum() > 5
+    s = morph.sample(mesh, cube.axis, Grid(7, 16, 3), features=features)
+    assert sampling_problems(s) == (0, 0, set()) and len(s.adjustment.resplit) > 0
+    diag = np.linalg.norm(np.ptp(mesh.vertices, axis=0))
+    assert np.all(chain_coverage(s, features, 1e-6 * diag) >= 0.99)
+
+
+def test_float64_crossing_test_agrees_with_the_warp_kernel():
+    """The guard's float64 triangle-pair test and morph.check's Warp kernel agree on random
+    pairs of triangles (each pair far from the others, so the kernel sees only its own)."""
+    import warp as wp
+
+    from kernels import intersect
+    from morph.adjustment import triangles_cross
+
+    rng = np.random.default_rng(8)
+    k = 3000
+    first, second = rng.normal(size=(k, 3, 3)), rng.normal(size=(k, 3, 3)) * 0.8 + 0.3
+    apart = 20.0 * np.arange(k)[:, None, None] * np.array([1.0, 0.0, 0.0])
+    points = np.stack([first + apart, second + apart], axis=1).reshape(-1, 3)
+    tri = np.arange(len(points), dtype=np.int32).reshape(-1, 3)
+    device = morph.device.resolve("cpu")
+    mesh = wp.Mesh(points=wp.array(points.astype(np.float32), dtype=wp.vec3, device=device),
+                   indices=wp.array(tri.ravel(), dtype=wp.int32, device=device))
+    out = wp.zeros(len(tri), dtype=wp.int32, device=device)
+    wp.launch(intersect.count_self_intersections, dim=len(tri),
+              inputs=[mesh.id, mesh.points, wp.array(tri, dtype=wp.vec3i, device=device), 0], outputs=[out],
+              device=device)
+    kernel = out.numpy()[0::2] > 0  # triangle 2i counts 2i + 1, the only later one near it
+    ours = triangles_cross(first, second)
+    assert 0.1 < ours.mean() < 0.9
+    assert np.mean(kernel == ours) > 0.999  # float32 and float64 may part on a grazing pair
