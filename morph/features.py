@@ -25,6 +25,8 @@ class Features:
     edge_faces : (E, 2) int64 or None, the two faces beside each sharp edge where known
         (detected features): where adjustment moves a vertex onto an edge, the input
         triangle under it is then one of these, found without a search
+    selection : Selection or None, how ``detect_features(..., mode="auto")`` chose them
+        (None for every other way of making Features)
     """
 
     points: np.ndarray
@@ -32,6 +34,7 @@ class Features:
     chains: list = field(default_factory=list)
     conic_points: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     edge_faces: np.ndarray = None
+    selection: "Selection | None" = None
 
     @property
     def chain_lengths(self):
@@ -125,7 +128,60 @@ def _by_length(lengths, tie):
     return order[np.lexsort((order, group))]
 
 
-def detect_features(mesh, angle=constants.SHARP_ANGLE, defect=constants.CONIC_DEFECT):
+#: How :func:`detect_features` chooses: every sharp edge, or only those of CAD-like objects.
+MODES = ("all", "auto")
+
+#: ``mode="auto"``: a chain is *long* from this share of the mesh's diagonal on.
+AUTO_CHAIN_LENGTH = 0.1
+#: ``mode="auto"``: a chain is *consistently sharp* where the median dihedral angle of its
+#: edges is at least this many times the sharp-edge angle (noise sits just above it).
+AUTO_SHARPNESS = 1.5
+#: ``mode="auto"``: a chain is *smooth* where nine in ten of its turns (the angle between
+#: consecutive edges) are at most this, in degrees.
+AUTO_TURN = 45.0
+#: ``mode="auto"``: an object is CAD-like where the chains kept hold at least this share of
+#: its sharp edges' length ...
+AUTO_SHARE = 0.5
+#: ... and add up to at least this many diagonals.
+AUTO_LENGTH = 0.5
+#: ``mode="auto"``: a vertex on no kept sharp edge is an apex where its angle defect exceeds
+#: the ``defect`` threshold and this many times the largest of its neighbours' (off the
+#: kept edges): the defect is concentrated at one vertex, not spread by curvature or noise.
+AUTO_APEX_ISOLATION = 2.0
+
+
+@dataclass(frozen=True)
+class Selection:
+    """How ``detect_features(..., mode="auto")`` decided.
+
+    Attributes
+    ----------
+    sharp_edges, chains : int, what the dihedral-angle test found (every sharp edge)
+    kept_chains : int, chains long, consistently sharp and smooth, or joining two such
+        chains' ends, before the per-object decision
+    share : float, their share of the sharp edges' length
+    length : float, their length in diagonals of the mesh
+    cad_like : bool, whether the object kept them (``share >= AUTO_SHARE`` and
+        ``length >= AUTO_LENGTH``); when False the Features are empty
+    """
+
+    sharp_edges: int
+    chains: int
+    kept_chains: int
+    share: float
+    length: float
+    cad_like: bool
+
+    def summary(self):
+        """One line for a report: what was found and what was kept."""
+        head = f"{self.sharp_edges} sharp edges in {self.chains} chains; "
+        kept = (f"{self.kept_chains} long, consistently sharp, smooth chains hold {self.share:.0%} of their length "
+                f"({self.length:.2f} diagonals): ")
+        verdict = "kept (CAD-like)" if self.cad_like else "none kept (most sharp edges are short or weak: noise)"
+        return head + kept + verdict
+
+
+def detect_features(mesh, angle=constants.SHARP_ANGLE, defect=constants.CONIC_DEFECT, mode="all"):
     """Detect sharp edges, their chains, and conic points.
 
     Parameters
@@ -135,6 +191,17 @@ def detect_features(mesh, angle=constants.SHARP_ANGLE, defect=constants.CONIC_DE
         (boundary edges are never sharp; see :func:`face_normals` for zero-area faces)
     defect : float, radians: a vertex on no sharp edge is a (smooth) apex where its angle
         defect, 2π minus the sum of its corner angles, exceeds this
+    mode : "all" (default) keeps every sharp edge and apex. "auto" keeps the features of
+        CAD-like objects and drops the noise of scanned and sculpted ones: chains that are
+        long (:data:`AUTO_CHAIN_LENGTH` of the diagonal), consistently sharp (median
+        dihedral :data:`AUTO_SHARPNESS` times ``angle``) and smooth (:data:`AUTO_TURN`),
+        and the chains of any length joining two such chains' ends; then, per object,
+        these are kept only if they hold most of the sharp edges' length
+        (:data:`AUTO_SHARE`) and some diagonals of it (:data:`AUTO_LENGTH`), else the
+        object gets no features at all. Conic points are then the vertices where three or
+        more kept edges meet (or a kept chain ends on the boundary), and the apices whose
+        defect is isolated (:data:`AUTO_APEX_ISOLATION`). ``Features.selection`` says how
+        it went.
 
     Returns
     -------
@@ -142,26 +209,38 @@ def detect_features(mesh, angle=constants.SHARP_ANGLE, defect=constants.CONIC_DE
         Conic points are the vertices where sharp edges do not meet in pairs (one, three or
         more) and the smooth apices, in vertex order. Chains are ordered by increasing
         length, so that where two claim one sampling vertex the longer one wins.
+
+    Raises InputError for an angle outside (0, 180) or an unknown mode.
     """
     mesh = load_mesh(mesh)
     if not 0.0 < angle < 180.0:
         raise InputError(f"the sharp-edge angle must lie in (0, 180) degrees, got {angle}")
+    if mode not in MODES:
+        raise InputError(f"mode must be 'all' or 'auto', got {mode!r}")
     points = np.asarray(mesh.vertices, dtype=np.float64)
     adjacency = mesh.face_adjacency
-    sharp = dihedral_angles(points, mesh.faces, adjacency) > np.radians(angle)
+    dihedral = dihedral_angles(points, mesh.faces, adjacency)
+    sharp = dihedral > np.radians(angle)
     edges = np.sort(mesh.face_adjacency_edges[sharp], axis=1).astype(np.int64)
     order = np.lexsort((edges[:, 1], edges[:, 0]))
     edges, edge_faces = edges[order], adjacency[sharp][order].astype(np.int64)
-    degree = np.bincount(edges.ravel(), minlength=len(points))
-    corners = (degree > 0) & (degree != 2)
-    apices = (degree == 0) & (angle_defects(points, mesh.faces) > defect)
-    if np.any(apices):  # only then is it worth finding the boundary, whose vertices have no defect to speak of
-        apices &= _interior_vertices(mesh)
+    defects = angle_defects(points, mesh.faces)
+    if mode == "auto":
+        keep, selection = _auto_selection(points, edges, np.degrees(dihedral[sharp][order]), angle)
+        edges, edge_faces = edges[keep], edge_faces[keep]
+        corners, apices = _auto_conic_points(mesh, edges, defects, defect, selection)
+    else:
+        selection = None
+        degree = np.bincount(edges.ravel(), minlength=len(points))
+        corners = (degree > 0) & (degree != 2)
+        apices = (degree == 0) & (defects > defect)
+        if np.any(apices):  # only then is it worth finding the boundary, whose vertices have no defect to speak of
+            apices &= _interior_vertices(mesh)
     chains = join_chains(edges)
     lengths = [np.linalg.norm(np.diff(points[c], axis=0), axis=1).sum() for c in chains]
     scale = float(np.ptp(points, axis=0).max()) if len(points) else 0.0
     chains = [chains[i] for i in _by_length(lengths, LENGTH_TIE * scale)]
-    return Features(points, edges, chains, np.flatnonzero(corners | apices).astype(np.int64), edge_faces)
+    return Features(points, edges, chains, np.flatnonzero(corners | apices).astype(np.int64), edge_faces, selection)
 
 
 def _scaled(points):
@@ -228,6 +307,116 @@ def angle_defects(vertices, faces):
         corner = np.arctan2(np.linalg.norm(np.cross(u, w), axis=1), np.einsum("fd,fd->f", u, w))
         np.add.at(total, faces[:, k], corner)
     return 2.0 * np.pi - total
+
+
+def _grouped_quantile(values, groups, count, q):
+    """The ``q`` quantile (linear between ranks, as numpy's default) of ``values`` in each of
+    ``count`` groups (``groups`` the group of each value); 0 for an empty group."""
+    out = np.zeros(count)
+    if len(values) == 0:
+        return out
+    order = np.lexsort((values, groups))
+    values, groups = values[order], groups[order]
+    size = np.bincount(groups, minlength=count)
+    start = np.cumsum(size) - size
+    has = np.flatnonzero(size)
+    pos = q * (size[has] - 1)
+    lo = np.floor(pos).astype(np.int64)
+    hi = np.minimum(lo + 1, size[has] - 1)
+    a, b = values[start[has] + lo], values[start[has] + hi]
+    out[has] = a + (pos - lo) * (b - a)
+    return out
+
+
+def _chain_measures(points, chains, edges, edge_angles):
+    """Per chain: length, the 90th percentile of its turns (degrees) and the median dihedral
+    angle of its edges (degrees, ``edge_angles`` of ``edges`` sorted as detect_features
+    sorts them), each ``(C,)``."""
+    count = len(chains)
+    sizes = np.array([len(c) for c in chains], dtype=np.int64)
+    joined = np.concatenate(chains)
+    last = np.cumsum(sizes) - 1
+    starts = np.delete(np.arange(len(joined)), last)
+    seg_chain = np.repeat(np.arange(count), sizes - 1)
+    a, b = joined[starts], joined[starts + 1]
+    d = points[b] - points[a]
+    seg_length = np.linalg.norm(d, axis=1)
+    u = d / seg_length[:, None]
+    length = np.bincount(seg_chain, weights=seg_length, minlength=count)
+    # Turns between consecutive segments of a chain, and across the start of a closed one.
+    first_seg = np.cumsum(sizes - 1) - (sizes - 1)
+    last_seg = first_seg + sizes - 2
+    inner = np.flatnonzero(seg_chain[1:] == seg_chain[:-1])
+    closed = np.flatnonzero(joined[last] == joined[last - sizes + 1])
+    pa = np.concatenate([inner, last_seg[closed]])
+    pb = np.concatenate([inner + 1, first_seg[closed]])
+    cos = np.clip(np.einsum("kd,kd->k", u[pa], u[pb]), -1.0, 1.0)
+    turn = _grouped_quantile(np.degrees(np.arccos(cos)), seg_chain[pa], count, 0.9)
+    n = len(points)
+    keys = edges[:, 0] * n + edges[:, 1]
+    row = np.searchsorted(keys, np.minimum(a, b) * n + np.maximum(a, b))
+    sharpness = _grouped_quantile(edge_angles[row], seg_chain, count, 0.5)
+    return length, turn, sharpness
+
+
+def _auto_selection(points, edges, edge_angles, angle):
+    """Which of the sharp ``edges (E, 2)`` (dihedral ``edge_angles`` in degrees) a CAD-like
+    object keeps: ``(keep (E,) bool, Selection)``."""
+    chains = join_chains(edges)
+    diagonal = float(np.linalg.norm(np.ptp(points, axis=0))) if len(points) else 0.0
+    if not chains or diagonal == 0.0:
+        return np.zeros(len(edges), dtype=bool), Selection(len(edges), len(chains), 0, 0.0, 0.0, False)
+    length, turn, sharpness = _chain_measures(points, chains, edges, edge_angles)
+    sharp = sharpness >= AUTO_SHARPNESS * angle
+    kept = sharp & (length >= AUTO_CHAIN_LENGTH * diagonal) & (turn <= AUTO_TURN)
+    # Short chains between the ends of kept ones (a box's edge between two corners on a
+    # coarse grid of edges, a fandisk's short crease between two long ones) are features too.
+    ends = np.array([[c[0], c[-1]] for c in chains], dtype=np.int64)
+    while True:
+        touched = np.zeros(len(points), dtype=bool)
+        touched[ends[kept].ravel()] = True
+        joining = ~kept & sharp & touched[ends[:, 0]] & touched[ends[:, 1]]
+        if not joining.any():
+            break
+        kept |= joining
+    share = float(length[kept].sum() / length.sum())
+    total = float(length[kept].sum() / diagonal)
+    cad_like = share >= AUTO_SHARE and total >= AUTO_LENGTH
+    selection = Selection(len(edges), len(chains), int(kept.sum()), share, total, cad_like)
+    keep = np.zeros(len(edges), dtype=bool)
+    if cad_like:
+        n = len(points)
+        steps = np.concatenate([np.sort(np.stack([c[:-1], c[1:]], axis=1), axis=1)
+                                for c, k in zip(chains, kept) if k])
+        keep = np.isin(edges[:, 0] * n + edges[:, 1], steps[:, 0] * n + steps[:, 1])
+    return keep, selection
+
+
+def _auto_conic_points(mesh, edges, defects, threshold, selection):
+    """``(corners (V,) bool, apices (V,) bool)`` of ``mode="auto"``: where three or more of
+    the kept ``edges`` meet or one ends on the boundary, and the isolated apices (of a
+    CAD-like object, or of one with no sharp edge at all to judge it by)."""
+    degree = np.bincount(edges.ravel(), minlength=len(mesh.vertices))
+    interior = _interior_vertices(mesh)
+    corners = (degree >= 3) | ((degree == 1) & ~interior)
+    apices = np.zeros(len(degree), dtype=bool)
+    if selection.cad_like or selection.sharp_edges == 0:
+        apices = _isolated_apices(mesh, defects, degree, interior, threshold)
+    return corners, apices
+
+
+def _isolated_apices(mesh, defects, degree, interior, threshold):
+    """``(V,) bool``: interior vertices on no kept edge whose angle defect exceeds ``threshold``
+    and :data:`AUTO_APEX_ISOLATION` times every neighbour's off the kept edges."""
+    candidate = (degree == 0) & interior & (defects > threshold)
+    if not candidate.any():
+        return candidate
+    edges = np.asarray(mesh.edges_unique, dtype=np.int64)
+    spread = np.where(degree == 0, np.abs(defects), 0.0)
+    around = np.zeros(len(defects))
+    np.maximum.at(around, edges[:, 0], spread[edges[:, 1]])
+    np.maximum.at(around, edges[:, 1], spread[edges[:, 0]])
+    return candidate & (defects > AUTO_APEX_ISOLATION * around)
 
 
 def _interior_vertices(mesh):

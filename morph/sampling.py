@@ -131,7 +131,7 @@ HITS = ("first", "last")
 
 
 def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = None, device: DeviceLike = None,
-           bvh: SurfaceBVH | None = None, features: Features | bool | None = None, on_miss: str = "raise",
+           bvh: SurfaceBVH | None = None, features: Features | bool | str | None = None, on_miss: str = "raise",
            hit: str = "first", method: str = "auto") -> Sampling:
     """Sample ``mesh`` with the half-lines of ``grid`` around ``axis``.
 
@@ -147,7 +147,10 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
     grid : Grid, default ``Grid(7, 16, 3)``
     device : Warp device name, default CUDA when available, else CPU
     bvh : morph.search.SurfaceBVH of this mesh, to reuse its searches across samplings
-    features : None (plain sampling), True (adjust to :func:`morph.detect_features`), or a
+    features : None (plain sampling), True (adjust to every feature
+        :func:`morph.detect_features` finds), "auto" (only to those of a CAD-like object:
+        long, consistently sharp chains and their corners; a scanned or sculpted object gets
+        none and its plain sampling: ``detect_features(mesh, mode="auto")``), or a
         :class:`morph.Features` of this mesh: vertices whose zones a sharp edge crosses move
         onto it, vertices whose zones hold a conic point onto that, and diagonals are added
         (paper, section 3.2; :mod:`morph.adjustment`); moves that would add flipped or
@@ -219,19 +222,31 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
 
 
 def adjusted(plain, mesh, features, bvh):
-    """``plain`` with its vertices moved onto ``features`` (True: detected) and diagonals added.
-    Moves that would add flipped or degenerate faces or self-intersections are undone
-    (:func:`morph.adjustment.adjust`); quads are split as ``Adjustment.split`` says."""
-    from .adjustment import adjust
+    """``plain`` with its vertices moved onto ``features`` and diagonals added.
+
+    ``features`` is True (every detected sharp edge and conic point), "auto" (those of a
+    CAD-like object, none on a scanned or sculpted one: :func:`morph.detect_features` with
+    ``mode="auto"``) or a :class:`morph.Features` of ``mesh``. Moves that would add flipped
+    or degenerate faces or self-intersections are undone (:func:`morph.adjustment.adjust`);
+    quads are split as ``Adjustment.split`` says. With no feature at all, the plain
+    sampling itself, with an empty Adjustment.
+    """
+    from .adjustment import Adjustment, adjust
     from .features import Features, detect_features
 
     if features is True:
         features = detect_features(mesh)
+    elif isinstance(features, str) and features == "auto":
+        features = detect_features(mesh, mode="auto")
     if not isinstance(features, Features):
-        raise InputError(f"features must be None, True or a morph.Features, got {type(features).__name__}")
+        what = repr(features) if isinstance(features, str) else type(features).__name__
+        raise InputError(f"features must be None, True, 'auto' or a morph.Features, got {what}")
     if len(features.points) != len(mesh.vertices):
         raise InputError(f"features index {len(features.points)} points but the mesh has {len(mesh.vertices)} vertices: "
                          "detect them on the same mesh")
+    if not len(features.chains) and not len(features.conic_points):
+        # Nothing to adjust to (an organic object under "auto"): the plain sampling, reported.
+        return replace(plain, features=features, adjustment=Adjustment.none(plain.grid))
     vertices, face_index, barycentric, report = adjust(plain, features, bvh, bvh.device)
     local = plain.local.copy()  # only the moved vertices have new local coordinates
     moved = report.moved
