@@ -9,6 +9,7 @@ import pathlib
 import shutil
 import struct
 import subprocess
+import sys
 import tracemalloc
 
 import numpy as np
@@ -265,7 +266,11 @@ def test_glb_imports_into_blender(m, tmp_path):
         pytest.skip("blender is not installed (Debian: apt-get install blender)")
     needs("glb")
     path = morph.export(m, tmp_path / "morph.glb", TIMES, fps=FPS)
+    # Blender 3.4's glTF importer (Debian 12) still reads numpy.bool, which numpy 1.24 removed.
     script = f"""
+import numpy
+if not hasattr(numpy, "bool"):
+    numpy.bool = bool
 import bpy, json
 bpy.ops.wm.read_factory_settings(use_empty=True)
 bpy.ops.import_scene.gltf(filepath={str(path)!r})
@@ -274,10 +279,19 @@ keys = mesh.data.shape_keys
 print("RESULT" + json.dumps({{"keys": [k.name for k in keys.key_blocks], "actions": len(bpy.data.actions),
                              "animated": keys.animation_data is not None and keys.animation_data.action is not None}}))
 """
+    # Blender's own Python takes its standard library from the first python3.x on PATH: keep
+    # this interpreter's (a pyenv or a venv) off it, so that Blender finds the system's.
+    python = f"python{sys.version_info.major}.{sys.version_info.minor}"
+    path = [d for d in os.environ.get("PATH", "").split(os.pathsep)
+            if d in ("/usr/bin", "/bin") or not os.path.exists(os.path.join(d, python))]
     proc = subprocess.run([blender, "-b", "--factory-startup", "--python-expr", script], capture_output=True,
-                          text=True, timeout=300)
+                          text=True, timeout=300, env={**os.environ, "PATH": os.pathsep.join(path)})
+    if "No module named 'numpy'" in proc.stdout + proc.stderr:
+        pytest.skip("Blender's Python has no numpy, which its glTF importer needs (Debian: apt-get install python3-numpy)")
     assert proc.returncode == 0, proc.stderr[-2000:]
-    line = next(line for line in proc.stdout.splitlines() if line.startswith("RESULT"))
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("RESULT")]
+    assert lines, proc.stdout[-2000:]
+    line = lines[0]
     result = json.loads(line[len("RESULT"):])
     # Blender adds its "Basis" key before the targets.
     assert result["keys"][-len(TIMES):] == [f"frame_{k:04d}" for k in range(len(TIMES))]
