@@ -51,12 +51,12 @@ def check_times(times: Times, extrapolate: bool = False) -> np.ndarray:
 
 
 def _feature_pair(features):
-    if features is True or features is False or features is None:
+    if features is True or features is False or features is None or (isinstance(features, str) and features == "auto"):
         return (features or None), (features or None)
     try:
         source, target = features
     except (TypeError, ValueError):
-        raise InputError("features must be True, False or a pair (source Features, target Features)") from None
+        raise InputError("features must be 'auto', True, False or a pair (source Features, target Features)") from None
     return source, target
 
 
@@ -124,12 +124,15 @@ class Morph:
         interpolated directly; the rest of the axis is rebuilt from it
     turn : "short" (default) or "long", the arc the anchor frame turns along
     device : Warp device name; None picks CUDA when available, else the CPU
-    features : True (default) adjusts both samplings to their detected sharp edges and
-        conic points, False samples plainly, or a pair ``(Features, Features)`` for the
-        source and the target; the two are then put in one common topology
-        (:mod:`morph.topology`)
+    features : "auto" (default) adjusts each sampling to the sharp edges and conic points of
+        a CAD-like object and leaves a scanned or sculpted one plain (its noise is no
+        feature), True to every feature detected, False samples plainly, or a pair
+        ``(Features, Features)`` for the source and the target; the two are then put in one
+        common topology (:mod:`morph.topology`)
     on_miss, hit : how half-lines that miss, or cross the surface several times, are
-        treated (see :func:`morph.sample`)
+        treated (see :func:`morph.sample`); the default "auto" fills misses through the
+        holes of an open mesh, and keeps the outermost crossing where an input that
+        self-intersects or holds inner shells is met entering first
     extrapolate : accept times outside [0, 1] (the equations extend beyond the two objects)
     normalize : move each object (and its axis) to the origin and scale it to a unit
         bounding-box diagonal before the morph, so that objects of any size and place morph
@@ -165,8 +168,8 @@ class Morph:
                  target_axis: AxisLike | None = None, grid: Grid | None = None,
                  anchor: Literal["start", "middle", "end"] = "start", turn: Literal["short", "long"] = "short",
                  device: DeviceLike = None,
-                 features: bool | tuple[Features | None, Features | None] = True,
-                 on_miss: Literal["raise", "fill"] = "raise", hit: Literal["first", "last"] = "first",
+                 features: bool | str | tuple[Features | None, Features | None] = "auto",
+                 on_miss: Literal["raise", "fill", "auto"] = "auto", hit: Literal["first", "last", "auto"] = "auto",
                  extrapolate: bool = False, normalize: bool = False) -> None:
         self.grid = Grid() if grid is None else grid
         if turn not in TURNS:

@@ -18,6 +18,8 @@ from . import __version__, log
 from .errors import MorphError
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: ``--features`` as the library takes it.
+FEATURES = {"auto": "auto", "all": True, "none": False}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -57,15 +59,20 @@ def _common_options(parser, default):
 
 
 def _sampling_options(parser, on_miss):
-    parser.add_argument("--on-miss", default=on_miss, choices=("raise", "fill"),
-                        help=f"half-lines that miss the surface: fail, or fill them from their neighbours (default {on_miss})")
-    parser.add_argument("--hit", default="first", choices=("first", "last"),
-                        help="which crossing of the surface each half-line keeps (default first)")
-    parser.add_argument("--no-features", action="store_true", help="sample plainly, without sharp-edge adjustment")
+    parser.add_argument("--on-miss", default=on_miss, choices=("raise", "fill", "auto"),
+                        help="half-lines that miss the surface: fail, fill them from their neighbours, or auto: fill "
+                             f"through the holes of an open mesh, fail on a closed one (default {on_miss})")
+    parser.add_argument("--hit", default="auto", choices=("first", "last", "auto"),
+                        help="which crossing of the surface each half-line keeps; auto: the first, or the last where "
+                             "the first enters a closed surface (inner shells, self-intersections) (default auto)")
+    parser.add_argument("--features", default="auto", choices=("auto", "all", "none"),
+                        help="sharp-edge adjustment: auto (CAD-like objects only), all detected, or none (default auto)")
+    parser.add_argument("--no-features", action="store_const", const="none", dest="features",
+                        help="the same as --features none")
 
 
 def _morph_options(parser):
-    _sampling_options(parser, "raise")
+    _sampling_options(parser, "auto")
     parser.add_argument("--anchor", default="start", choices=("start", "middle", "end"), help="axis section interpolated directly")
     parser.add_argument("--turn", default="short", choices=("short", "long"), help="arc the anchor frame turns along")
     parser.add_argument("--device", default=None, help="Warp device, e.g. cpu or cuda:0 (default: CUDA if present)")
@@ -194,7 +201,7 @@ def _morph(source, target, source_axis, target_axis, args):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", MorphWarning)
         morph = Morph(source, target, source_axis, target_axis, grid=_grid(args), anchor=args.anchor,
-                      turn=args.turn, device=args.device, features=not args.no_features, on_miss=args.on_miss,
+                      turn=args.turn, device=args.device, features=FEATURES[args.features], on_miss=args.on_miss,
                       hit=args.hit, normalize=args.normalize)
     _print_warnings(caught)
     return morph
@@ -282,7 +289,7 @@ def cmd_info(args):
     axis = fit_axis(mesh, device=args.device) if args.axis is None else as_axis(args.axis)
     if args.write_axis:
         axis.save(args.write_axis)  # first: a user whose sampling fails still gets the axis to edit
-    sampling = sample(mesh, axis, grid, args.device, features=not args.no_features, on_miss=args.on_miss,
+    sampling = sample(mesh, axis, grid, args.device, features=FEATURES[args.features], on_miss=args.on_miss,
                       hit=args.hit)
     report = sampling.report
     rows = [("mesh", f"{args.mesh}: {len(mesh.vertices)} vertices, {len(mesh.faces)} triangles"),

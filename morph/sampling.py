@@ -74,7 +74,7 @@ class Sampling:
     adjustment : Adjustment or None, what adjustment did and could not do (conflicts)
     filled : (V,) bool, missed half-lines whose vertices were interpolated (``on_miss="fill"``)
     mesh : trimesh.Trimesh, the input that was sampled
-    hit : "first" or "last", which crossing each half-line kept
+    hit : "first", "last" or "auto", which crossing each half-line kept (see :func:`sample`)
     report : SamplingReport, see :func:`morph.report.sampling_report`
     """
 
@@ -126,8 +126,8 @@ def local_coordinates(vertices, attachment, points, frames):
     return np.einsum("vji,vj->vi", frames[attachment], vertices - points[attachment])
 
 
-ON_MISS = ("raise", "fill")
-HITS = ("first", "last")
+ON_MISS = ("raise", "fill", "auto")
+HITS = ("first", "last", "auto")
 
 
 def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = None, device: DeviceLike = None,
@@ -158,10 +158,13 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
     on_miss : "raise" (default) raises SamplingError when half-lines miss the surface;
         "fill" places each missed vertex on its own half-line at a distance interpolated
         (harmonically) from its grid neighbours that hit, marks it in ``filled`` and counts
-        it in the report
+        it in the report; "auto" fills where the mesh is open (the misses go through its
+        holes) and raises on a closed one (there they mean the axis leaves the object)
     hit : "first" (default) keeps each half-line's first crossing of the surface, "last"
         its last (where the object is not star-shaped around the axis, "last" reaches the
-        outer surface)
+        outer surface); "auto" the first, except on a closed mesh where the first crossing
+        enters the surface (an input that self-intersects or holds inner shells): there the
+        last
     method : "auto" (default), "bvh" or "wide": the search (:data:`morph.search.METHODS`):
         Warp's BVH, or the wide tree made for the CPU; "auto" takes the wide tree on the
         CPU and the BVH on a GPU. Both give the same points.
@@ -175,9 +178,9 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
         how many and where (sheet, ring, angle).
     """
     if on_miss not in ON_MISS:
-        raise InputError(f"on_miss must be 'raise' or 'fill', got {on_miss!r}")
+        raise InputError(f"on_miss must be 'raise', 'fill' or 'auto', got {on_miss!r}")
     if hit not in HITS:
-        raise InputError(f"hit must be 'first' or 'last', got {hit!r}")
+        raise InputError(f"hit must be 'first', 'last' or 'auto', got {hit!r}")
     mesh = load_mesh(mesh)
     grid = Grid() if grid is None else grid
     if not isinstance(grid, Grid):
@@ -193,8 +196,12 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
     with timed("casting the half-lines", search=search.name, device=bvh.device.alias, half_lines=grid.vertex_count,
                faces=len(mesh.faces)):
         hits = hits_to_numpy(search.hits(points, frames, grid, last=hit == "last"))
+        if hit == "auto":
+            _last_where_entering(mesh, search, hits, points, frames, grid)
     _raise_on_outside(mesh, bvh, hits, points, grid, hit)
     missed = hits["face"] < 0
+    if on_miss == "auto":
+        on_miss = "fill" if diagnosis.boundary_edges(mesh) else "raise"
     if on_miss == "raise":
         _raise_on_misses(mesh, missed, grid)
     elif np.any(missed):
@@ -339,6 +346,19 @@ def _raise_on_misses(mesh, missed, grid):
         f"{diagnosis.miss_advice(mesh)}",
         misses=rows,
     )
+
+
+def _last_where_entering(mesh, search, hits, points, frames, grid):
+    """``hit="auto"``: on a closed mesh, the half-lines whose first crossing enters the
+    surface take their last crossing instead (in place); elsewhere the first is kept."""
+    if not diagnosis.is_closed(mesh):
+        return
+    entering = (hits["face"] >= 0) & (hits["facing"] * (np.sign(mesh.volume) or 1.0) < 0.0)
+    if not np.any(entering):
+        return
+    outermost = hits_to_numpy(search.hits(points, frames, grid, last=True))
+    for name, values in hits.items():
+        values[entering] = outermost[name][entering]
 
 
 def _raise_on_outside(mesh, bvh, hits, points, grid, hit):

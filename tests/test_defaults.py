@@ -55,3 +55,45 @@ def test_an_axis_file_that_cannot_be_written_is_one_line_and_status_2(tmp_path, 
     code = main(["info", str(tmp_path / "fish.ply"), "--write-axis", str(tmp_path / "missing" / "a.json"), *GRID])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "cannot write axis file" in err[0]
+
+
+def test_hit_auto_keeps_the_outermost_crossing_where_the_first_enters_the_surface():
+    from test_diagnosis import GRID as DIAGNOSIS_GRID, with_inner_shell
+
+    mesh, axis = with_inner_shell(), [[0.0, 0.0, -0.6], [0.0, 0.0, 0.6]]
+    last = morph.sample(mesh, axis, DIAGNOSIS_GRID, hit="last")
+    auto = morph.sample(mesh, axis, DIAGNOSIS_GRID, hit="auto")
+    # The inner shell is wound outward: every crossing leaving the object is the outer sphere's.
+    np.testing.assert_allclose(np.linalg.norm(auto.vertices, axis=1), 1.0, atol=0.02)
+    np.testing.assert_allclose(auto.vertices, last.vertices, rtol=0, atol=1e-12)
+    ball = morph.shapes.sphere(subdivisions=3)
+    plain = morph.sample(ball.mesh, ball.axis, DIAGNOSIS_GRID)
+    assert morph.sample(ball.mesh, ball.axis, DIAGNOSIS_GRID, hit="auto").vertices.tobytes() == plain.vertices.tobytes()
+
+
+def test_on_miss_auto_fills_through_holes_and_refuses_an_axis_outside_a_closed_mesh():
+    import trimesh
+
+    ball = trimesh.creation.icosphere(3)
+    open_ball = ball.copy()
+    open_ball.update_faces(open_ball.triangles_center[:, 2] < 0.8)
+    axis = [[0.0, 0.0, -0.3], [0.0, 0.0, 0.3]]
+    filled = morph.sample(open_ball, axis, morph.Grid(8, 16, 3), on_miss="auto")
+    assert filled.filled.any() and filled.report.misses == filled.filled.sum()
+    with pytest.raises(morph.SamplingError, match="the axis leaves the object"):
+        morph.sample(ball, [[0.0, 0.0, 0.5], [0.0, 0.0, 1.5]], morph.Grid(8, 16, 3), on_miss="auto")
+
+
+@pytest.mark.parametrize("source, target", [("spot.obj", "cow.obj"), ("fandisk.obj", "rocker-arm.obj"),
+                                            ("stanford-bunny.obj", "teapot.obj")])
+def test_the_shared_pairs_morph_with_default_settings_and_say_what_they_miss(shared_mesh, source, target):
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", morph.MorphWarning)
+        m = morph.Morph(shared_mesh(source), shared_mesh(target), grid=morph.Grid(16, 32, 4))
+    vertices = m.vertices([0.0, 0.5, 1.0])
+    assert np.isfinite(vertices).all()
+    # Legs, horns, handles and through-holes are not seen from one axis: each is warned about.
+    warned = {str(w.message).split(":")[0] for w in caught if issubclass(w.category, morph.SamplingWarning)}
+    assert warned == {f"source ({source})", f"target ({target})"}

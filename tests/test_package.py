@@ -66,13 +66,13 @@ def test_the_library_writes_nothing_on_stderr_unasked():
     """Sampling, a morph and its in-betweens in a fresh interpreter: Warp starts there
     (saying on a CPU-only machine that it found no CUDA driver), the logger is not configured."""
     code = ("import morph\n"
-            "box, cone = morph.shapes.box(), morph.shapes.cone(sections=8)\n"
+            "box, cone = morph.shapes.box(), morph.shapes.cone()\n"
             "morph.sample(box.mesh, box.axis, grid=morph.Grid(7, 16, 3))\n"
-            "m = morph.Morph(box.mesh, cone.mesh, box.axis, cone.axis, grid=morph.Grid(4, 8, 1))\n"
+            "m = morph.Morph(box.mesh, cone.mesh, box.axis, cone.axis, grid=morph.Grid(8, 16, 3))\n"
             "print(m.vertices([0.0, 1.0]).shape)\n")
     result = python("-c", code)
     assert result.returncode == 0, result.stderr
-    assert result.stdout == "(2, 50, 3)\n"
+    assert result.stdout == "(2, 226, 3)\n"  # a faithful morph: no SamplingWarning either
     assert result.stderr == ""
 
 
