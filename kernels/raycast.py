@@ -75,18 +75,24 @@ def sample_half_lines(
 
 @wp.func
 def crossings_along(mesh: wp.uint64, start: wp.vec3, direction: wp.vec3, offset: float):
-    """How many times the ray ``start + s direction`` (unit direction, s past ``offset``)
-    crosses the surface, followed from hit to hit, so that a crossing through a shared
-    edge or vertex of two triangles counts once."""
+    """The ray ``start + s direction`` (unit direction, s past ``offset``) followed from hit
+    to hit, so that a crossing through a shared edge or vertex of two triangles counts once:
+    how many times it crosses the surface, and the surfaces it leaves (+1, the face's normal
+    along the ray) minus those it enters (-1)."""
     reach = offset
     count = int(0)
+    winding = int(0)
     for _ in range(MAX_CROSSINGS):
         hit = wp.mesh_query_ray(mesh, start + reach * direction, direction, 1.0e30)
         if not hit.result:
             break
         count += 1
+        if wp.dot(hit.normal, direction) > 0.0:
+            winding += 1
+        else:
+            winding -= 1
         reach = reach + hit.t + offset
-    return count
+    return count, winding
 
 
 @wp.kernel
@@ -112,7 +118,8 @@ def count_crossings(
     origin = points[half_line_section(vertex, sections, angles, cap_rings)]
     direction = wp.normalize(wp.vec3(half_line_direction(vertex, frames, angle_cos_sin, level_cos_sin, sections,
                                                          angles, cap_rings)))
-    out_count[vertex] = crossings_along(mesh, wp.vec3(origin - center), direction, offset)
+    count, winding = crossings_along(mesh, wp.vec3(origin - center), direction, offset)
+    out_count[vertex] = count
 
 
 @wp.kernel
@@ -123,24 +130,12 @@ def winding_along_rays(
     offset: float,
     out_winding: wp.array(dtype=wp.int32),
 ):
-    """For each ray (unit directions, origins relative to the BVH's centre), followed from
-    hit to hit past ``offset``: the surfaces it leaves (+1, the face's normal along the
-    ray) minus those it enters (-1). From a point of a closed, outward-wound surface this
-    is the point's winding number: 1 inside, 0 outside, 2 where two parts overlap."""
+    """For each ray (unit directions, origins relative to the BVH's centre) past ``offset``:
+    the surfaces it leaves minus those it enters (:func:`crossings_along`). From a point of
+    a closed, outward-wound surface this is the point's winding number: 1 inside, 0
+    outside, 2 where two parts overlap."""
     i = wp.tid()
-    start = origins[i]
-    direction = directions[i]
-    reach = offset
-    winding = int(0)
-    for _ in range(MAX_CROSSINGS):
-        hit = wp.mesh_query_ray(mesh, start + reach * direction, direction, 1.0e30)
-        if not hit.result:
-            break
-        if wp.dot(hit.normal, direction) > 0.0:
-            winding += 1
-        else:
-            winding -= 1
-        reach = reach + hit.t + offset
+    count, winding = crossings_along(mesh, origins[i], directions[i], offset)
     out_winding[i] = winding
 
 
