@@ -10,6 +10,7 @@ import numpy as np
 import trimesh
 
 from . import constants
+from .attributes import carried_pair, interpolated, texture_of
 from .axis import as_axis
 from .device import ensure_fits, resolve
 from .errors import InputError, SamplingError, SamplingWarning
@@ -138,6 +139,10 @@ class Morph:
         bounding-box diagonal before the morph, so that objects of any size and place morph
         into each other at one scale; the in-betweens are then in those coordinates, and
         :attr:`transforms` holds the two ``(4, 4)`` matrices applied
+    attributes : carry each object's surface attributes through the morph
+        (:mod:`morph.attributes`): its vertex colours, or its texture's colour (an OBJ's
+        ``map_Kd`` image, a Trimesh's material image), and its texture coordinates at the
+        sampled points; see :meth:`colors` and :attr:`uvs`
 
     Warnings
     --------
@@ -170,7 +175,7 @@ class Morph:
                  device: DeviceLike = None,
                  features: bool | str | tuple[Features | None, Features | None] = "auto",
                  on_miss: Literal["raise", "fill", "auto"] = "auto", hit: Literal["first", "last", "auto"] = "auto",
-                 extrapolate: bool = False, normalize: bool = False) -> None:
+                 extrapolate: bool = False, normalize: bool = False, attributes: bool = False) -> None:
         self.grid = Grid() if grid is None else grid
         if turn not in TURNS:
             raise InputError(f"turn must be 'short' or 'long', got {turn!r}")
@@ -180,6 +185,8 @@ class Morph:
         self.device = resolve(device)
         source_features, target_features = _feature_pair(features)
         self.transforms = {}
+        self.attributes = bool(attributes)
+        textures = (texture_of(source_mesh), texture_of(target_mesh)) if attributes else (None, None)
         source_mesh, source_axis = self._prepared(source_mesh, source_axis, "source", normalize)
         target_mesh, target_axis = self._prepared(target_mesh, target_axis, "target", normalize)
         if source_axis is None or target_axis is None:
@@ -202,6 +209,9 @@ class Morph:
         with timed("common topology", faces=len(source.faces)) as step:
             self.source, self.target = common_topology(source, target)
             step["common_faces"] = len(self.source.faces)
+        if attributes:
+            with timed("surface attributes"):
+                self._attributes = carried_pair(source, target, textures)
 
     def _prepared(self, mesh, axis, role, normalize):
         """One object's mesh, loaded, and its axis (None where it is to be fitted), both moved
@@ -258,6 +268,30 @@ class Morph:
                 out=out,
             )
         return result[0] if np.ndim(t) == 0 else result
+
+    def _carried(self):
+        if not self.attributes:
+            raise InputError("this morph carries no surface attributes: make it with attributes=True (--attributes)")
+        return self._attributes
+
+    def colors(self, t: Times) -> np.ndarray:
+        """In-between vertex colours: ``(V, 4) float64`` RGBA in [0, 1] for a scalar t,
+        ``(T, V, 4)`` for T times; the two objects' colours (:class:`morph.attributes.SurfaceAttributes`)
+        blended linearly in time. An object with neither vertex colours nor a texture is
+        :data:`morph.attributes.GREY`. Raises InputError for a morph made without
+        ``attributes=True`` or times outside [0, 1]."""
+        source, target = self._carried()
+        times = check_times(t, self.extrapolate)
+        result = interpolated(source.colors, target.colors, times)
+        return result[0] if np.ndim(t) == 0 else result
+
+    @property
+    def uvs(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The two objects' texture coordinates at their sampling vertices: ``(source, target)``,
+        each ``(V, 2) float64`` or None for an object without UVs. Raises InputError for a
+        morph made without ``attributes=True``."""
+        source, target = self._carried()
+        return source.uvs, target.uvs
 
     def at(self, t: float) -> trimesh.Trimesh:
         """The in-between at a scalar time t as a ``trimesh.Trimesh``."""
