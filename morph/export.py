@@ -177,12 +177,24 @@ def _vertex_attributes(m):
     """Per-vertex surface data of the morph to write beside the positions: ``{"color":
     (V, 3) float in [0, 1], "uv": (V, 2) float}``, each only where the morph has it.
 
-    The morph carries neither yet (its samplings keep the input's per-corner colours and
-    UVs only through ``face_index`` and ``barycentric``): this returns ``{}``. The writers
-    add what it returns: glTF ``COLOR_0`` and ``TEXCOORD_0``, USD ``primvars:displayColor``
-    and ``primvars:st`` (per vertex, not time-sampled).
+    Only a morph made with ``attributes=True`` has them. ``"color"`` is the in-between's
+    colour at t = 0, the source's (glTF ``COLOR_0`` is one colour per vertex for every
+    morph target, so a morph whose colours change keeps the source's; USD
+    ``primvars:displayColor`` holds the same, not time-sampled), left out where neither
+    object has colours or a texture; ``"uv"`` the source's texture coordinates, else the
+    target's, left out where neither has any. The writers add what it returns: glTF
+    ``COLOR_0`` and ``TEXCOORD_0``, USD ``primvars:displayColor`` and ``primvars:st``.
     """
-    return {}
+    if not getattr(m, "attributes", False):
+        return {}
+    extra = {}
+    source, target = m._carried()
+    if source.kind != "none" or target.kind != "none":
+        extra["color"] = m.colors(0.0)[:, :3]
+    uvs = [uv for uv in m.uvs if uv is not None]
+    if uvs:
+        extra["uv"] = uvs[0]
+    return extra
 
 
 class _Normals:
