@@ -30,6 +30,8 @@ class Model:
     points : (P,) int64 or None, highlighted vertices (a sampling's moved vertices)
     axis_points : (n, 3) float64 or None, the axis sections
     axis_frames : (n, 3, 3) float64 or None, the frames, tangent in column 0
+    colors : (V, 3 or 4) float in [0, 1] or None, per-vertex colours drawn instead of the
+        style's surface colour (alpha ignored)
     closed : bool, the faces bound a volume and wind counter-clockwise seen from outside
         (so back faces may be culled)
     """
@@ -42,6 +44,7 @@ class Model:
     points: np.ndarray = None
     axis_points: np.ndarray = None
     axis_frames: np.ndarray = None
+    colors: np.ndarray = None
     closed: bool = False
 
     def __post_init__(self):
@@ -53,6 +56,8 @@ class Model:
                 setattr(self, name, _indices(name, np.asarray(value).reshape(-1, 2), count))
         if self.points is not None:
             self.points = _indices("points", np.asarray(self.points).reshape(-1), count)
+        if self.colors is not None:
+            self.colors = vertex_colors(self.colors, count)
         if (self.axis_points is None) != (self.axis_frames is None):
             raise ValueError("give both axis_points and axis_frames, or neither")
         if self.axis_points is not None:
@@ -81,6 +86,18 @@ def _mesh_arrays(vertices, faces):
     if f.ndim != 2 or f.shape[1] != 3 or (f.size and not np.issubdtype(f.dtype, np.integer)):
         raise ValueError(f"faces must be a (F, 3) integer array, got shape {f.shape} of {f.dtype}")
     return v, _indices("faces", f.astype(np.int64), len(v))
+
+
+def vertex_colors(colors, count):
+    """``(count, 3) float32`` RGB of ``colors`` (count, 3 or 4) float in [0, 1] (alpha dropped).
+
+    Raises ValueError for another shape or values that are not finite."""
+    c = np.asarray(colors, dtype=np.float64)
+    if c.ndim != 2 or c.shape[0] != count or c.shape[1] not in (3, 4):
+        raise ValueError(f"colors must be ({count}, 3) or ({count}, 4), got shape {c.shape}")
+    if not np.all(np.isfinite(c)):
+        raise ValueError("colors must be finite")
+    return np.clip(c[:, :3], 0.0, 1.0).astype(np.float32)
 
 
 def _indices(name, idx, count):
@@ -242,13 +259,14 @@ def _sampling_features(sampling, vertices, mesh_edges):
 def morph_model(m, style=None):
     """A :class:`Model` of a :class:`morph.Morph` at t = 0: its common topology, the union of
     the two objects' diagonals (spokes where they differ), the feature paths of either
-    object, the vertices moved in either, and the source axis. In-betweens change only
-    ``vertices`` and the axis."""
+    object, the vertices moved in either, and the source axis; for a morph made with
+    ``attributes=True``, its colours at t = 0. In-betweens change only ``vertices``, the
+    axis and the colours."""
     style = style or Style()
     source, target = m.source, m.target
     grid = source.grid
     model = Model(source.vertices, m.faces, axis_points=source.axis_points, axis_frames=source.axis_frames,
-                  closed=True)
+                  colors=m.colors(0.0) if getattr(m, "attributes", False) else None, closed=True)
     a, b = own_diagonals(source), own_diagonals(target)
     union = np.where(a > 0, a, b)
     union[(a > 0) & (b > 0) & (a != b)] = 0

@@ -14,7 +14,7 @@ from morph.search import bounding_box
 
 from . import constants
 from .context import check_gl, create_context
-from .model import as_model
+from .model import as_model, vertex_colors
 from .style import AMBIENT, LIGHTS, SPECULAR, Style
 
 if TYPE_CHECKING:
@@ -95,11 +95,14 @@ class _Item:
         self.cull = model.closed if style.cull_back_faces is None else style.cull_back_faces
         self.normals_of = VertexNormals(model.faces, self.count) if self.smooth else None
         self.normals = self._buffer(self.normals_of(model.vertices), dynamic=True) if self.smooth else None
+        self.colors = None if model.colors is None else self._buffer(model.colors, dynamic=True)
         self.surface = None
         if style.shading != "none" and len(model.faces):
             content = [(self.positions, "3f", "position")]
             if self.smooth:
                 content.append((self.normals, "3f", "normal"))
+            if self.colors is not None:
+                content.append((self.colors, "3f", "vertex_color"))
             self.surface = self._array(programs["surface"], content, model.faces)
         self.lines = []
         for wanted, indices, color, width, offset in (
@@ -164,6 +167,11 @@ class _Item:
             self.normals.write(np.ascontiguousarray(normals, dtype=np.float32).tobytes())
         self._vertex_bounds = np.stack(bounding_box(v))
 
+    def set_colors(self, colors):
+        if self.colors is None:
+            raise ValueError("this object was uploaded without vertex colours: give its Model colors")
+        self.colors.write(vertex_colors(colors, self.count).tobytes())
+
     def set_axis(self, points, frames):
         if self.axis is None:
             return
@@ -209,6 +217,12 @@ class Scene:
         (V, 3) may be given precomputed for a smooth-shaded object."""
         with self.renderer._current():
             self._items[index].set_vertices(vertices, normals)
+
+    def set_colors(self, colors, index=0):
+        """Replace object ``index``'s vertex colours, ``(V, 3 or 4)`` in [0, 1]; the object
+        must have been uploaded with colours (a Model with ``colors``, a Morph with attributes)."""
+        with self.renderer._current():
+            self._items[index].set_colors(colors)
 
     def set_axis(self, points, frames, index=0):
         """Replace object ``index``'s axis, ``(n, 3)`` points and ``(n, 3, 3)`` frames (when drawn)."""
@@ -399,6 +413,7 @@ class Renderer:
                     ctx.polygon_offset = (item.overlay_width / 2.0 + 1.0, 2.0)
                 surface["color"].value = style.color
                 surface["smooth_normals"].value = item.smooth
+                surface["vertex_colors"].value = item.colors is not None
                 item.surface.render(moderngl.TRIANGLES)
                 ctx.polygon_offset = (0.0, 0.0)
                 ctx.disable(moderngl.CULL_FACE)

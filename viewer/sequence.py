@@ -64,12 +64,13 @@ def sequence_camera(m, times, size, direction=constants.DEFAULT_VIEW, fov_y=cons
     return Camera.fit(sequence_bounds(m, times, axis=axis), direction, fov_y=fov_y, up=up, aspect=w / h)
 
 
-def _frame_data(m, times, normals_of, axis):
-    """Positions (float32), normals (or None) and axes (or None) of the in-betweens at ``times``."""
+def _frame_data(m, times, normals_of, axis, colors=False):
+    """Positions (float32), normals (or None), axes (or None) and colours (or None) of the
+    in-betweens at ``times``."""
     vertices = m.vertices(times).astype(np.float32)
     normals = None if normals_of is None else [normals_of(v) for v in vertices]
     axes = m.axis_at(times) if axis else None
-    return vertices, normals, axes
+    return vertices, normals, axes, (m.colors(times) if colors else None)
 
 
 def _write_frame(buffer, width, height, path):
@@ -120,6 +121,9 @@ def render_sequence(m: Morph, times: Times, out_dir: str | os.PathLike[str], siz
     encoders : PNG encoding threads (default: one per core but one, from 2 to 4)
     chunk : in-betweens computed per ``Morph.vertices`` call
 
+    A morph made with ``attributes=True`` is drawn in its colours (:meth:`morph.Morph.colors`),
+    replaced every frame.
+
     The topology is uploaded once and only positions (and normals) per frame. Computing the
     next in-betweens (a worker thread), drawing (this thread) and PNG encoding (a pool)
     overlap; each file is written under a temporary name and renamed.
@@ -152,12 +156,14 @@ def render_sequence(m: Morph, times: Times, out_dir: str | os.PathLike[str], siz
         buffers = [bytearray(width * height * 3) for _ in range(encoders + 1)]
         pending: collections.deque[Future[pathlib.Path]] = collections.deque()
         try:
-            upcoming = compute.submit(_frame_data, m, times[chunks[0]], normals_of, style.axis)
+            colored = model.colors is not None
+            upcoming = compute.submit(_frame_data, m, times[chunks[0]], normals_of, style.axis, colored)
             with renderer._current():  # held for the whole loop: no context switch per frame
                 for c, frames in enumerate(chunks):
-                    vertices, normals, axes = upcoming.result()
+                    vertices, normals, axes, colors = upcoming.result()
                     if c + 1 < len(chunks):
-                        upcoming = compute.submit(_frame_data, m, times[chunks[c + 1]], normals_of, style.axis)
+                        upcoming = compute.submit(_frame_data, m, times[chunks[c + 1]], normals_of, style.axis,
+                                                  colored)
                     for k, i in enumerate(frames):
                         if len(pending) == len(buffers):  # the oldest buffer is free once its frame is written
                             pending.popleft().result()
@@ -165,6 +171,8 @@ def render_sequence(m: Morph, times: Times, out_dir: str | os.PathLike[str], siz
                         scene.set_vertices(vertices[k], normals=None if normals is None else normals[k])
                         if axes is not None:
                             scene.set_axis(axes[0][k], axes[1][k])
+                        if colors is not None:
+                            scene.set_colors(colors[k])
                         buffer = buffers[i % len(buffers)]
                         renderer._draw(scene, camera)
                         renderer._read_rgb_into(buffer)

@@ -5,6 +5,7 @@
 // from both sides (an in-between may show an inner face for a moment).
 
 uniform vec3 color;
+uniform bool vertex_colors;  // the vertices' own colours instead of ``color``
 uniform bool smooth_normals;
 uniform vec3 light_directions[3];
 uniform float light_intensities[3];
@@ -13,6 +14,7 @@ uniform vec2 specular;  // strength, exponent (key light only)
 
 in vec3 v_eye;
 in vec3 v_normal;
+in vec3 v_color;
 
 out vec4 frag_color;
 
@@ -30,5 +32,6 @@ void main() {
     }
     vec3 half_vector = normalize(light_directions[0] + to_eye);
     float highlight = specular.x * pow(max(dot(n, half_vector), 0.0), specular.y);
-    frag_color = vec4(clamp(color * shade + highlight, 0.0, 1.0), 1.0);
+    vec3 base = vertex_colors ? v_color : color;
+    frag_color = vec4(clamp(base * shade + highlight, 0.0, 1.0), 1.0);
 }
