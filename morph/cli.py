@@ -111,6 +111,9 @@ def build_parser():
     _output_options(run, 11, None)
     _morph_options(run)
     run.add_argument("--render", action="store_true", help="also render frames, a contact sheet and a video")
+    run.add_argument("--attributes", action="store_true",
+                     help="carry the inputs' vertex colours, textures (an OBJ's map_Kd image) and UVs through the "
+                          "morph: written to .glb/.usd exports and drawn in renders")
     run.add_argument("--up", choices=("x", "y", "z", "-x", "-y", "-z"), default=None,
                      help="the world's up in renders (default: y where the objects are taller in y than in z, else z)")
 
@@ -202,7 +205,7 @@ def _morph(source, target, source_axis, target_axis, args):
         warnings.simplefilter("always", MorphWarning)
         morph = Morph(source, target, source_axis, target_axis, grid=_grid(args), anchor=args.anchor,
                       turn=args.turn, device=args.device, features=FEATURES[args.features], on_miss=args.on_miss,
-                      hit=args.hit, normalize=args.normalize)
+                      hit=args.hit, normalize=args.normalize, attributes=getattr(args, "attributes", False))
     _print_warnings(caught)
     return morph
 
