@@ -130,6 +130,8 @@ def build_parser():
     gallery = sub.add_parser("gallery", help="reproduce the paper's figures as contact sheets")
     gallery.add_argument("--out", required=True, help="output folder")
     gallery.add_argument("--size", type=_size, default=(320, 240), metavar="WxH", help="size of each cell (default 320x240)")
+    gallery.add_argument("--overwrite", action="store_true", help="write into a folder that holds files, replacing "
+                         "the figures of the same names")
     for command in (demo, run, info, gallery):
         _common_options(command, argparse.SUPPRESS)
     return parser
@@ -167,26 +169,57 @@ def _summary(morph, paths, out):
             f"to {out}")
 
 
-def _write(morph, args, render):
+@contextlib.contextmanager
+def _user_os_errors(what):
+    """Turn an OSError of the user's file system (read-only, full, a path through a file) into
+    an InputError that starts with ``what``; other OSErrors stay bugs."""
+    from .output import user_os_error
+
+    try:
+        yield
+    except OSError as exc:
+        error = user_os_error(exc, what)
+        if error is None:
+            raise
+        raise error from None
+
+
+def _write(morph, args, render, inputs=None):
+    """Write the frames, the animation and the renders the options ask for, holding the
+    output folder's lock throughout; ``inputs`` as :func:`morph.output.write_sequence` takes it."""
+    from . import output
     from .errors import InputError
     from .export import check_destination, export
-    from .output import write_sequence
 
-    times = _frame_times(args.frames)
+    if args.overwrite and args.resume:
+        raise InputError("--overwrite and --resume exclude each other: pick one")
     if args.format == "none" and not args.animation:
         raise InputError("--format none writes no frames: pass --animation PATH to write one animated file")
+    frames = args.format != "none"
+    if frames or render:
+        output.check_folder(args.out)
+    if frames and not args.resume and args.frames >= 1:
+        output.check_room(morph, args.frames, args.out, args.format)  # before the times are even made
+    times = _frame_times(args.frames)
     if args.animation:
         check_destination(args.animation, args.overwrite)  # refused before any frame is written
-    paths = [] if args.format == "none" else write_sequence(morph, times, args.out, args.format, args.quiet,
-                                                            args.overwrite, args.resume)
-    if not args.quiet and paths:
-        print(_summary(morph, paths, args.out))
-    if args.animation:
-        export(morph, args.animation, times, overwrite=args.overwrite)
-        if not args.quiet:
-            print(f"wrote {args.animation} ({len(times)} frames at 24 fps)")
-    if render:
-        _render(morph, args)
+    inputs = {**(inputs or {}), "features": args.features, "normalize": args.normalize}
+    with output.locked(args.out) if frames or render else contextlib.nullcontext():
+        paths = [] if not frames else _write_frames(morph, times, args, inputs)
+        if not args.quiet and paths:
+            print(_summary(morph, paths, args.out))
+        if args.animation:
+            with _user_os_errors(f"cannot write {args.animation}"):
+                export(morph, args.animation, times, overwrite=args.overwrite)
+                if frames:
+                    output.record_written(args.out, [args.animation])
+            if not args.quiet:
+                print(f"wrote {args.animation} ({len(times)} frames at 24 fps)")
+        if render:
+            with _user_os_errors(f"cannot write the renders in {args.out}"):
+                done = _render(morph, args)
+                if frames:
+                    output.record_written(args.out, [*done.frames, done.contact_sheet, done.video])
     if not args.no_check:
         from .check import check
 
@@ -194,6 +227,13 @@ def _write(morph, args, render):
         if not args.quiet or not report.ok:
             print(("" if report.ok else "warning: ") + report.summary(), file=sys.stdout if report.ok else sys.stderr)
     return EXIT_OK
+
+
+def _write_frames(morph, times, args, inputs):
+    from .output import write_sequence
+
+    return write_sequence(morph, times, args.out, args.format, args.quiet, args.overwrite, args.resume,
+                          inputs=inputs)
 
 
 def _morph(source, target, source_axis, target_axis, args):
@@ -251,21 +291,41 @@ def _render(morph, args):
     if not args.quiet:
         print(f"rendered {len(done.frames)} frames at {args.size[0]}x{args.size[1]}, {done.contact_sheet} "
               f"and {done.video}")
+    return done
 
 
 def cmd_demo(args):
     from . import shapes
 
     cube, cone = shapes.box(), shapes.cone()
-    return _write(_morph(cube.mesh, cone.mesh, cube.axis, cone.axis, args), args, render=not args.no_render)
+    # In-memory inputs: the resume fingerprint takes their arrays' bytes.
+    inputs = {"source": cube.mesh, "target": cone.mesh,
+              "source_axis": np.asarray(cube.axis.points), "target_axis": np.asarray(cone.axis.points)}
+    return _write(_morph(cube.mesh, cone.mesh, cube.axis, cone.axis, args), args, not args.no_render, inputs)
 
 
 def cmd_run(args):
-    return _write(_morph(args.source, args.target, args.source_axis, args.target_axis, args), args, args.render)
+    import pathlib
+
+    # The files, by their bytes: --resume after an input changed must not mix two morphs.
+    inputs = {role: None if path is None else pathlib.Path(path) for role, path in
+              (("source", args.source), ("target", args.target), ("source_axis", args.source_axis),
+               ("target_axis", args.target_axis))}
+    morph = _morph(args.source, args.target, args.source_axis, args.target_axis, args)
+    return _write(morph, args, args.render, inputs)
 
 
 def cmd_gallery(args):
-    paths = _viewer().gallery(args.out, size=args.size)
+    from .errors import InputError
+    from .output import check_folder
+
+    check_folder(args.out)
+    held = os.listdir(args.out) if os.path.isdir(args.out) else []
+    if held and not args.overwrite:
+        raise InputError(f"output folder {args.out} already holds {len(held)} files; pass --overwrite to replace "
+                         "the figures in it")
+    with _user_os_errors(f"cannot write the figures in {args.out}"):
+        paths = _viewer().gallery(args.out, size=args.size)
     if not args.quiet:
         print(f"wrote {len(paths)} figures to {args.out}")
     return EXIT_OK
@@ -277,6 +337,12 @@ def _refuse_existing(path, overwrite):
 
     if path and os.path.exists(path) and not overwrite:
         raise InputError(f"{path} exists: pass --overwrite to replace it")
+    folder = os.path.dirname(os.path.abspath(path)) if path else None
+    if folder and not os.path.isdir(folder):
+        raise InputError(f"cannot write {path}: its folder {folder} " + ("is a file" if os.path.exists(folder) else
+                                                                          "does not exist"))
+    if path and os.path.isdir(path):
+        raise InputError(f"cannot write {path}: it is a folder")
 
 
 def cmd_info(args):
@@ -291,7 +357,8 @@ def cmd_info(args):
         _refuse_existing(path, args.overwrite)
     axis = fit_axis(mesh, device=args.device) if args.axis is None else as_axis(args.axis)
     if args.write_axis:
-        axis.save(args.write_axis)  # first: a user whose sampling fails still gets the axis to edit
+        with _user_os_errors(f"cannot write {args.write_axis}"):
+            axis.save(args.write_axis)  # first: a user whose sampling fails still gets the axis to edit
     sampling = sample(mesh, axis, grid, args.device, features=FEATURES[args.features], on_miss=args.on_miss,
                       hit=args.hit)
     report = sampling.report
@@ -305,7 +372,8 @@ def cmd_info(args):
     if args.write_axis:
         rows.append(("axis file", args.write_axis))
     if args.image:
-        rows.append(("image", _problem_image(sampling, args.image)))
+        with _user_os_errors(f"cannot write {args.image}"):
+            rows.append(("image", _problem_image(sampling, args.image)))
     _print_table(rows)
     return EXIT_OK
 
@@ -360,31 +428,46 @@ def _print_table(rows):
 COMMANDS = {"demo": cmd_demo, "run": cmd_run, "info": cmd_info, "gallery": cmd_gallery}
 
 
+def _interrupted(exc, command):
+    """The exit status of an interrupted run, after one line saying what was running and how far it got."""
+    from . import _entry
+
+    message = " ".join(str(exc).split()) or f"interrupted while {log.interrupted_step() or f'running morph {command}'}"
+    return _entry.interrupted(message)
+
+
 def main(argv=None):
-    """Entry point of the ``morph`` console script; returns the exit status."""
+    """Entry point of the ``morph`` command line; returns the exit status. Signals are turned
+    into KeyboardInterrupt by the console script (:mod:`morph._entry`), not here."""
+    from . import _entry
+
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, or a bad invocation already reported in one line
         return exc.code
+    log.interrupted_step(reset=True)
     try:
         with log.to_stderr(logging.DEBUG) if args.verbose else contextlib.nullcontext():
-            _init_warp(getattr(args, "device", None), args.verbose)
-            return COMMANDS[args.command](args)
+            with log.timed("starting Warp"):
+                _init_warp(getattr(args, "device", None), args.verbose)
+            status = COMMANDS[args.command](args)
     except MorphError as exc:
         if args.verbose:
             raise
         print(f"morph: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt as exc:
-        print(f"morph: {exc or 'interrupted'}", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _interrupted(exc, args.command)
     except Exception as exc:  # a bug: say so in one line, keep the traceback for --verbose
         if args.verbose:
             raise
         print(f"morph: internal error: {type(exc).__name__}: {' '.join(str(exc).split())} "
               "(run with --verbose for the traceback)", file=sys.stderr)
         return EXIT_INTERNAL
+    if _entry.received() is not None:  # a KeyboardInterrupt was swallowed on the way
+        return _interrupted("", args.command)
+    return status
 
 
 if __name__ == "__main__":
