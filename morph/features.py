@@ -115,6 +115,9 @@ def join_chains(edges):
 
 #: Chain lengths within this, times the mesh's size, of each other count as equal.
 LENGTH_TIE = 1e-9
+#: Angles within this (in degrees) of a threshold count as at it, so that a shape built at
+#: a threshold (a regular 12-gon's 30 degrees) is read the same after any motion.
+ANGLE_TIE = 1e-6
 
 
 def _by_length(lengths, tie):
@@ -220,7 +223,7 @@ def detect_features(mesh, angle=constants.SHARP_ANGLE, defect=constants.CONIC_DE
     points = np.asarray(mesh.vertices, dtype=np.float64)
     adjacency = mesh.face_adjacency
     dihedral = dihedral_angles(points, mesh.faces, adjacency)
-    sharp = dihedral > np.radians(angle)
+    sharp = dihedral > np.radians(angle + ANGLE_TIE)
     edges = np.sort(mesh.face_adjacency_edges[sharp], axis=1).astype(np.int64)
     order = np.lexsort((edges[:, 1], edges[:, 0]))
     edges, edge_faces = edges[order], adjacency[sharp][order].astype(np.int64)
@@ -367,8 +370,10 @@ def _auto_selection(points, edges, edge_angles, angle):
     if not chains or diagonal == 0.0:
         return np.zeros(len(edges), dtype=bool), Selection(len(edges), len(chains), 0, 0.0, 0.0, False)
     length, turn, sharpness = _chain_measures(points, chains, edges, edge_angles)
-    sharp = sharpness >= AUTO_SHARPNESS * angle
-    kept = sharp & (length >= AUTO_CHAIN_LENGTH * diagonal) & (turn <= AUTO_TURN)
+    # Within the ties of a threshold counts as at it: a regular octagon's turns and its
+    # prism's dihedral angles are 45 degrees, whatever the rounding after a motion.
+    sharp = sharpness >= AUTO_SHARPNESS * angle - ANGLE_TIE
+    kept = sharp & (length >= (AUTO_CHAIN_LENGTH - LENGTH_TIE) * diagonal) & (turn <= AUTO_TURN + ANGLE_TIE)
     # Short chains between the ends of kept ones (a box's edge between two corners on a
     # coarse grid of edges, a fandisk's short crease between two long ones) are features too.
     ends = np.array([[c[0], c[-1]] for c in chains], dtype=np.int64)
@@ -381,7 +386,7 @@ def _auto_selection(points, edges, edge_angles, angle):
         kept |= joining
     share = float(length[kept].sum() / length.sum())
     total = float(length[kept].sum() / diagonal)
-    cad_like = share >= AUTO_SHARE and total >= AUTO_LENGTH
+    cad_like = share >= AUTO_SHARE - LENGTH_TIE and total >= AUTO_LENGTH - LENGTH_TIE
     selection = Selection(len(edges), len(chains), int(kept.sum()), share, total, cad_like)
     keep = np.zeros(len(edges), dtype=bool)
     if cad_like:

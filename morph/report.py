@@ -12,6 +12,9 @@ from .metrics import Fidelity, fidelity, surface_samples
 
 #: Area samples used to estimate the share of the surface the sampling reaches.
 AREA_SAMPLES = 20000
+#: A sampled face whose normal is this close (in cosine) to perpendicular to the direction
+#: from the axis is edge-on, not flipped.
+EDGE_ON = 1e-9
 
 
 @dataclass(frozen=True)
@@ -87,14 +90,17 @@ def face_problems(vertices, faces, axis_points, attachment, tol=1e-12, diagonal=
     ``tol`` times the squared diagonal (of ``vertices``' bounding box, or ``diagonal`` where
     given, so that a few faces of a large mesh are tested without reading all its
     vertices), and triangles whose normal points towards the axis point their first vertex
-    hangs on."""
+    hangs on. A triangle seen edge-on from that point (the cosine between its normal and the
+    direction to it within :data:`EDGE_ON` of zero) is not flipped: rounding, not the
+    sampling, would decide its side."""
     tri = vertices[faces]
     normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     diag = float(np.linalg.norm(np.ptp(vertices, axis=0))) if diagonal is None else float(diagonal)
     area = 0.5 * np.linalg.norm(normal, axis=1)
     degenerate = area <= tol * diag**2
     outward = tri.mean(axis=1) - axis_points[attachment[faces[:, 0]]]
-    flipped = ~degenerate & (np.einsum("fd,fd->f", normal, outward) < 0.0)
+    size = 2.0 * area * np.linalg.norm(outward, axis=1)
+    flipped = ~degenerate & (np.einsum("fd,fd->f", normal, outward) < -EDGE_ON * size)
     return degenerate, flipped
 
 
