@@ -1,5 +1,10 @@
 """Axis-based, feature-based shape transformation (Lazarus & Verroust, INRIA RR-2264)."""
 
+from . import _entry
+
+if _entry.is_command_line():  # the morph command: Ctrl-C handled from here on, before the heavy imports
+    _entry.install()
+
 from importlib.metadata import PackageNotFoundError, version
 
 try:

@@ -216,7 +216,7 @@ class Morph:
     def _prepared(self, mesh, axis, role, normalize):
         """One object's mesh, loaded, and its axis (None where it is to be fitted), both moved
         and scaled where ``normalize`` (the matrix kept in :attr:`transforms`)."""
-        with _prefixed(role):
+        with _prefixed(role), timed(f"loading the {role}"):
             mesh = load_mesh(mesh)
             axis = None if axis is None else as_axis(axis)
             self.transforms[role] = normalizing_transform(mesh) if normalize else np.eye(4)

@@ -13,6 +13,7 @@ from kernels import intersect
 
 from .api import check_times
 from .search import bounding_box
+from .log import timed
 from .device import BVH_QUERY_ITEMS, launch, launch_split, resolve
 
 if TYPE_CHECKING:
@@ -62,6 +63,7 @@ class CheckReport:
         return head + ("; ".join(parts) if parts else "no problems") + f"; {vol}"
 
 
+@timed("checking the in-betweens")
 def check(morph: Morph, times: Times, device: DeviceLike = None) -> CheckReport:
     """Check the in-betweens of ``morph`` at ``times`` (in [0, 1]); returns a CheckReport.
 

@@ -428,31 +428,46 @@ def _print_table(rows):
 COMMANDS = {"demo": cmd_demo, "run": cmd_run, "info": cmd_info, "gallery": cmd_gallery}
 
 
+def _interrupted(exc, command):
+    """The exit status of an interrupted run, after one line saying what was running and how far it got."""
+    from . import _entry
+
+    message = " ".join(str(exc).split()) or f"interrupted while {log.interrupted_step() or f'running morph {command}'}"
+    return _entry.interrupted(message)
+
+
 def main(argv=None):
-    """Entry point of the ``morph`` console script; returns the exit status."""
+    """Entry point of the ``morph`` command line; returns the exit status. Signals are turned
+    into KeyboardInterrupt by the console script (:mod:`morph._entry`), not here."""
+    from . import _entry
+
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, or a bad invocation already reported in one line
         return exc.code
+    log.interrupted_step(reset=True)
     try:
         with log.to_stderr(logging.DEBUG) if args.verbose else contextlib.nullcontext():
-            _init_warp(getattr(args, "device", None), args.verbose)
-            return COMMANDS[args.command](args)
+            with log.timed("starting Warp"):
+                _init_warp(getattr(args, "device", None), args.verbose)
+            status = COMMANDS[args.command](args)
     except MorphError as exc:
         if args.verbose:
             raise
         print(f"morph: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt as exc:
-        print(f"morph: {exc or 'interrupted'}", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _interrupted(exc, args.command)
     except Exception as exc:  # a bug: say so in one line, keep the traceback for --verbose
         if args.verbose:
             raise
         print(f"morph: internal error: {type(exc).__name__}: {' '.join(str(exc).split())} "
               "(run with --verbose for the traceback)", file=sys.stderr)
         return EXIT_INTERNAL
+    if _entry.received() is not None:  # a KeyboardInterrupt was swallowed on the way
+        return _interrupted("", args.command)
+    return status
 
 
 if __name__ == "__main__":

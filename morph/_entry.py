@@ -1,0 +1,80 @@
+"""The ``morph`` command's first code: Ctrl-C and SIGTERM handlers, installed before the
+heavy imports (Warp, trimesh, numpy take about a second), so that a signal at any moment
+ends the command with one line and exit status 130 (143 for SIGTERM).
+
+Only the standard library here: this module must load in milliseconds.
+"""
+
+import os
+import signal
+import sys
+
+#: Exit status of a command ended by a signal: 128 + the signal's number.
+EXIT_SIGINT, EXIT_SIGTERM = 128 + signal.SIGINT, 128 + signal.SIGTERM
+
+#: The first signal received (``None`` until one is). Kept because some optional imports
+#: of our dependencies catch every exception, KeyboardInterrupt included, and go on.
+_received = {"signal": None}
+
+
+def _raise(signum, frame):
+    if _received["signal"] is None:
+        _received["signal"] = signum
+    raise KeyboardInterrupt
+
+
+def _exit_at_start_up(signum, frame):
+    # Nothing is written before the command line runs, so there is nothing to clean up, and
+    # a KeyboardInterrupt raised in the middle of the imports may be swallowed by one.
+    _received["signal"] = signum
+    os.write(2, b"morph: interrupted while starting up\n")
+    os._exit(exit_status())
+
+
+def is_command_line():
+    """Whether this process is the ``morph`` command (``python -m morph`` while Python is
+    still locating the module has ``sys.argv[0] == "-m"``; the console script is ``morph``)."""
+    name = os.path.basename(sys.argv[0]) if sys.argv else ""
+    return name == "-m" or os.path.splitext(name)[0] in ("morph", "morph-script")
+
+
+def install():
+    """Until :func:`arm`, SIGINT and SIGTERM end the process at once with one line."""
+    if signal.getsignal(signal.SIGTERM) is not _raise:
+        signal.signal(signal.SIGINT, _exit_at_start_up)
+        signal.signal(signal.SIGTERM, _exit_at_start_up)
+
+
+def arm():
+    """From now on SIGINT and SIGTERM raise KeyboardInterrupt, remembering which came."""
+    signal.signal(signal.SIGINT, _raise)
+    signal.signal(signal.SIGTERM, _raise)
+
+
+def received():
+    """The number of the signal received since :func:`install` (None if none)."""
+    return _received["signal"]
+
+
+def exit_status():
+    """130 after SIGINT (or a plain KeyboardInterrupt), 143 after SIGTERM."""
+    return EXIT_SIGTERM if _received["signal"] == signal.SIGTERM else EXIT_SIGINT
+
+
+def interrupted(message):
+    """Print ``morph: <message>`` on stderr; the exit status for the signal received."""
+    try:
+        print(f"morph: {message}", file=sys.stderr, flush=True)
+    except (KeyboardInterrupt, OSError, ValueError):  # a second signal, or stderr gone
+        pass
+    return exit_status()
+
+
+def run():
+    """The console script (and ``python -m morph``): the handlers first, then the imports,
+    then the command line."""
+    install()
+    from .cli import main
+
+    arm()
+    return main()

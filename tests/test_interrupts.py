@@ -1,0 +1,77 @@
+"""Ctrl-C and SIGTERM sent to a real ``morph`` process at any moment: one line, exit 130
+(143 for SIGTERM), no traceback, only complete files left."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import trimesh
+
+pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+
+#: A grid fine enough that a run lasts a few seconds on a CPU.
+GRID = ["--sections", "64", "--angles", "128", "--cap-rings", "8"]
+
+
+@pytest.fixture(scope="module")
+def meshes(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("meshes")
+    source, target = folder / "ball.ply", folder / "box.ply"
+    trimesh.creation.icosphere(3).export(source)
+    trimesh.creation.box().export(target)
+    return str(source), str(target)
+
+
+def start(meshes, out, *extra):
+    command = [sys.executable, "-m", "morph", "run", *meshes, "--out", str(out), "--quiet", *GRID, *extra]
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def leftovers(folder):
+    """Partial files: the ``.part`` and ``.tmp`` names files are written under before their rename."""
+    return [name for _, _, names in os.walk(folder) for name in names if name.endswith((".part", ".tmp"))]
+
+
+def assert_interrupted(process, out, status=130):
+    _, err = process.communicate(timeout=30)
+    lines = err.strip().splitlines()
+    assert process.returncode == status, err
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith("morph: interrupted") and lines[0] != "morph: interrupted", err
+    assert leftovers(out) == []
+    return lines[0]
+
+
+@pytest.mark.parametrize("delay", [0.05, 0.5, 1.5, 3.0])
+def test_ctrl_c_at_any_moment_ends_with_one_line(meshes, tmp_path, delay):
+    process = start(meshes, tmp_path / "out")
+    time.sleep(delay)
+    if process.poll() is not None:
+        pytest.fail(f"the run ended before the signal: {process.communicate()}")
+    process.send_signal(signal.SIGINT)
+    line = assert_interrupted(process, tmp_path / "out")
+    if delay < 0.5:
+        assert line == "morph: interrupted while starting up"
+
+
+def test_sigterm_ends_with_one_line(meshes, tmp_path):
+    process = start(meshes, tmp_path / "out")
+    time.sleep(2.0)
+    process.send_signal(signal.SIGTERM)
+    assert_interrupted(process, tmp_path / "out", status=143)
+
+
+def test_ctrl_c_while_writing_says_how_many_frames(meshes, tmp_path):
+    out = tmp_path / "out"
+    process = start(meshes, out, "--frames", "400", "--no-check")
+    deadline = time.monotonic() + 25
+    while not (out / "frame_0001.ply").exists() and time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.01)
+    process.send_signal(signal.SIGINT)
+    line = assert_interrupted(process, out)
+    assert " of 400 frames" in line and "--resume" in line
+    written = [name for name in os.listdir(out) if name.startswith("frame_")]
+    assert all(trimesh.load(out / name).vertices.shape[0] > 0 for name in written[:3])
