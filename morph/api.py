@@ -14,7 +14,7 @@ from .attributes import carried_pair, interpolated, texture_of
 from .axis import as_axis
 from .device import ensure_fits, resolve
 from .errors import InputError, SamplingError, SamplingWarning
-from .grid import Grid
+from .grid import Grid, as_grid
 from .interpolation import TURNS, anchor_section, interpolate_axis, interpolate_vertices
 from .io import load_mesh
 from .log import timed
@@ -33,12 +33,21 @@ if TYPE_CHECKING:
 
 
 def check_times(times: Times, extrapolate: bool = False) -> np.ndarray:
-    """``(T,) float64`` times from a scalar or a sequence; raises InputError for non-finite
-    times, and outside [0, 1] unless ``extrapolate``."""
+    """``(T,) float64`` times from a number or a 1-D sequence of numbers; raises InputError
+    for anything else (None, strings, booleans, 2-D arrays), non-finite times, and times
+    outside [0, 1] unless ``extrapolate``."""
+    expected = "times must be a number or a 1-D sequence of numbers in [0, 1]"
+    if times is None or isinstance(times, (str, bytes)):
+        raise InputError(f"{expected}, got {times!r}")
     try:
-        arr = np.asarray(times, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError(f"times must be numbers in [0, 1], got {times!r}") from None
+        arr = np.asarray(times)
+    except (TypeError, ValueError):  # ragged nested sequences
+        raise InputError(f"{expected}, got {times!r}") from None
+    if arr.dtype.kind not in "iuf":
+        raise InputError(f"{expected}, got {times!r}")
+    if arr.ndim > 1:
+        raise InputError(f"{expected}, got an array of shape {arr.shape}")
+    arr = arr.astype(np.float64)
     flat = arr.reshape(-1)
     if flat.size == 0:
         raise InputError("no times given: pass a number or a non-empty sequence in [0, 1]")
@@ -120,7 +129,8 @@ class Morph:
     source_mesh, target_mesh : trimesh.Trimesh, (vertices, faces) or a mesh file path
     source_axis, target_axis : Axis, (m, 3) array, axis-file path, or None: fitted to the
         object (:func:`morph.fit_axis`) and turned to the other's (:func:`morph.match_axes`)
-    grid : Grid, default ``Grid(7, 16, 3)`` (the paper's 7 sections and 16 angles)
+    grid : Grid or a tuple ``(sections, angles, cap_rings)`` of three whole numbers, default
+        ``Grid(7, 16, 3)`` (the paper's 7 sections and 16 angles)
     anchor : "start" (default), "middle" or "end", the section whose point and frame are
         interpolated directly; the rest of the axis is rebuilt from it
     turn : "short" (default) or "long", the arc the anchor frame turns along
@@ -170,13 +180,13 @@ class Morph:
     transforms: dict[str, np.ndarray]
 
     def __init__(self, source_mesh: MeshLike, target_mesh: MeshLike, source_axis: AxisLike | None = None,
-                 target_axis: AxisLike | None = None, grid: Grid | None = None,
+                 target_axis: AxisLike | None = None, grid: Grid | tuple[int, int, int] | None = None,
                  anchor: Literal["start", "middle", "end"] = "start", turn: Literal["short", "long"] = "short",
                  device: DeviceLike = None,
                  features: bool | str | tuple[Features | None, Features | None] = "auto",
                  on_miss: Literal["raise", "fill", "auto"] = "auto", hit: Literal["first", "last", "auto"] = "auto",
                  extrapolate: bool = False, normalize: bool = False, attributes: bool = False) -> None:
-        self.grid = Grid() if grid is None else grid
+        self.grid = as_grid(grid)
         if turn not in TURNS:
             raise InputError(f"turn must be 'short' or 'long', got {turn!r}")
         anchor_section(anchor, self.grid.sections)

@@ -25,7 +25,8 @@ class Grid:
     ``θ_j = 2πj/m``. So ``V = m (n + 2k) + 2``, with ``(n + 2k - 1) m`` quads and ``2m``
     pole triangles.
 
-    Raises InputError for n < 2, m < 3, k < 0, non-integers or a net too large to allocate.
+    Raises InputError, naming the field, for n < 2, m < 3, k < 0, non-integers or a value
+    over :data:`morph.constants.MAX_HALF_LINES`, and for a net too large to allocate.
     """
 
     sections: int = 7
@@ -39,6 +40,8 @@ class Grid:
                 raise InputError(f"grid {name} must be a whole number, got {value!r}")
             if value < low:
                 raise InputError(f"grid {name} must be at least {low}, got {value}")
+            if value > constants.MAX_HALF_LINES:
+                raise InputError(f"grid {name} must be at most {constants.MAX_HALF_LINES}, got {value}")
             object.__setattr__(self, name, int(value))
         if self.rings * self.angles > constants.MAX_HALF_LINES:
             mib = self.vertex_count * 8 * 3 * 8 / 2**20
@@ -168,3 +171,16 @@ class Grid:
         theta = 2.0 * np.pi * np.arange(self.angles) / self.angles
         alpha = 0.5 * np.pi * (1.0 - np.arange(self.cap_rings + 2) / (self.cap_rings + 1))
         return theta, alpha
+
+
+def as_grid(grid: Grid | tuple[int, int, int] | list[int] | None) -> Grid:
+    """A :class:`Grid` from a Grid, a ``(sections, angles, cap_rings)`` tuple or list of three
+    whole numbers, or None (the default ``Grid()``). Raises InputError for anything else."""
+    if grid is None:
+        return Grid()
+    if isinstance(grid, Grid):
+        return grid
+    if isinstance(grid, (tuple, list)) and len(grid) == 3:
+        return Grid(*grid)
+    raise InputError(f"grid must be a morph.Grid or a tuple (sections, angles, cap_rings) of three whole numbers, "
+                     f"got {grid!r}")
