@@ -264,3 +264,21 @@ def test_a_coloured_morph_renders_in_its_colours(egl, tmp_path):
     first, last = (viewer.read_png(p).astype(int) for p in frames)
     np.testing.assert_array_equal(first, color)
     np.testing.assert_allclose(last, blue, atol=2)
+
+
+@pytest.mark.parametrize("flag", [True, False])
+def test_morph_run_attributes_writes_the_colours(tmp_path, flag):
+    pytest.importorskip("pygltflib")
+    from morph.cli import main
+
+    source, target = tmp_path / "a.ply", tmp_path / "b.ply"
+    coloured(ellipsoid()).export(source)
+    ellipsoid().export(target)
+    out = tmp_path / "out"
+    args = ["run", str(source), str(target), "--sections", "7", "--angles", "16", "--cap-rings", "3", "--frames", "3",
+            "--format", "none", "--animation", str(out / "m.glb"), "--out", str(out), "--quiet"]
+    assert main(args + (["--attributes"] if flag else [])) == 0
+    primitive, array = _read_glb(out / "m.glb")
+    assert (primitive.attributes.COLOR_0 is not None) == flag
+    if flag:
+        assert array(primitive.attributes.COLOR_0).std(axis=0).min() > 0.05  # coloured by position, not grey
