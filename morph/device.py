@@ -94,19 +94,81 @@ def resolve(device=None):
         raise InputError(f"unknown or unavailable device {device!r}: {exc}; use 'cpu' or None") from None
 
 
-def available_memory():
-    """Bytes of physical memory free now (None where the system does not say)."""
+#: Where the memory limit of this process's control group is read: cgroup v2 files, then v1.
+CGROUP_FILES = (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+                ("/sys/fs/cgroup/memory/memory.limit_in_bytes", "/sys/fs/cgroup/memory/memory.usage_in_bytes"))
+
+
+def _read_int(path):
+    """The whole number a one-line file holds; None for "max", a number meaning no limit (v1
+    writes about 2**63), or a file that cannot be read."""
+    try:
+        with open(path, encoding="ascii") as fh:
+            text = fh.read().strip()
+    except (OSError, ValueError):
+        return None
+    return int(text) if text.isdigit() and int(text) < 2**60 else None
+
+
+def free_physical_memory():
+    """Bytes of physical memory available now: MemAvailable (free and reclaimable cache), or
+    the free pages where /proc/meminfo does not say; None where the system does not say."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
     try:
         return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError, AttributeError):
         return None
 
 
+def address_space_headroom():
+    """Bytes this process may still map under its RLIMIT_AS soft limit (None without one)."""
+    try:
+        import resource
+
+        limit, _ = resource.getrlimit(resource.RLIMIT_AS)
+    except (ImportError, OSError, ValueError):
+        return None
+    if limit == resource.RLIM_INFINITY:
+        return None
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            size = next(int(line.split()[1]) * 1024 for line in fh if line.startswith("VmSize:"))
+    except (OSError, ValueError, StopIteration):
+        return limit
+    return max(0, limit - size)
+
+
+def cgroup_headroom(files=CGROUP_FILES):
+    """Bytes left under this process's control group memory limit (None without one);
+    ``files`` are ``(limit, usage)`` file pairs, the first pair with a limit used."""
+    for limit_file, usage_file in files:
+        limit = _read_int(limit_file)
+        if limit is not None:
+            return max(0, limit - (_read_int(usage_file) or 0))
+    return None
+
+
+def available_memory():
+    """Bytes this process can still allocate: the least of the free physical memory, the
+    headroom under its address-space limit (RLIMIT_AS) and under its control group's memory
+    limit; None where none of them is known."""
+    known = [b for b in (free_physical_memory(), address_space_headroom(), cgroup_headroom()) if b is not None]
+    return min(known) if known else None
+
+
 def ensure_fits(nbytes, what, advice):
-    """Raise InputError, with the estimate, when ``nbytes`` will not fit in free memory."""
+    """Raise InputError, with the estimate, when ``nbytes`` will not fit in the memory this
+    process can still allocate (:func:`available_memory`)."""
     free = available_memory()
     if free is not None and nbytes > free:
-        raise InputError(f"{what} needs about {nbytes / 2**30:.1f} GiB but {free / 2**30:.1f} GiB is free; {advice}")
+        raise InputError(f"{what} needs about {nbytes / 2**30:.1f} GiB but {free / 2**30:.1f} GiB is free; "
+                         f"{advice}")
 
 
 def cpu_threads():

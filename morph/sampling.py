@@ -185,8 +185,8 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
     grid = Grid() if grid is None else grid
     if not isinstance(grid, Grid):
         raise InputError(f"grid must be a morph.Grid, got {type(grid).__name__}")
-    # Host and device arrays of a sampling hold about 40 float64 values per half-line.
-    ensure_fits(grid.vertex_count * 40 * 8, f"sampling on a grid of {grid.vertex_count} half-lines",
+    # A sampling and its report peak at about 1 KiB per half-line (measured: 0.9 to 1.0 KiB).
+    ensure_fits(grid.vertex_count * 1024, f"sampling on a grid of {grid.vertex_count} half-lines",
                 "use a coarser grid")
     bvh = SurfaceBVH(mesh.vertices, mesh.faces, device) if bvh is None else bvh
     search = bvh.search(method)

@@ -1,0 +1,96 @@
+"""The memory estimate of a sampling against its measured peak, and the limits it is held to."""
+
+import json
+import os
+import resource
+import subprocess
+import sys
+
+import pytest
+import trimesh
+
+from morph import device
+
+#: Run in a fresh process: the peak resident size a sampling and its report add (Warp's
+#: allocations are invisible to tracemalloc), and the estimate sample() checks before it.
+MEASURE = """
+import json, resource, sys, warnings
+import trimesh
+import morph
+import morph.sampling
+
+warnings.simplefilter("ignore")
+estimates = []
+check = morph.sampling.ensure_fits
+morph.sampling.ensure_fits = lambda nbytes, *args: (estimates.append(nbytes), check(nbytes, *args))
+mesh, axis = trimesh.creation.icosphere(3), [[0, 0, -0.3], [0, 0, 0.3]]
+morph.sample(mesh, axis, morph.Grid(4, 8, 1), "cpu", on_miss="fill", hit="auto").report  # kernels loaded
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+morph.sample(mesh, axis, morph.Grid(*map(int, sys.argv[1:4])), "cpu", on_miss="fill", hit="auto").report
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
+print(json.dumps({"estimate": estimates[-1], "peak": peak * 1024}))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="ru_maxrss in KiB, /proc")
+def test_the_sampling_estimate_is_within_1_5x_of_the_measured_peak():
+    proc = subprocess.run([sys.executable, "-c", MEASURE, "200", "1000", "4"], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    found = json.loads(proc.stdout.splitlines()[-1])  # 208002 half-lines
+    assert found["peak"] / 1.5 <= found["estimate"] <= 1.5 * found["peak"], found
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="RLIMIT_AS, /proc")
+def test_a_lowered_address_space_limit_refuses_before_allocating(tmp_path):
+    mesh, axis = tmp_path / "ball.ply", tmp_path / "axis.json"
+    trimesh.creation.icosphere(3).export(mesh)
+    axis.write_text(json.dumps({"points": [[0, 0, -0.3], [0, 0, 0.3]]}))
+    limit = 3 << 30
+
+    def lowered():
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+
+    # 4M half-lines: about 3.8 GiB, more than a 3 GiB address space leaves.
+    command = [sys.executable, "-m", "morph", "info", str(mesh), "--axis", str(axis), "--sections", "2000",
+               "--angles", "2000", "--cap-rings", "4"]
+    proc = subprocess.Popen(command, preexec_fn=lowered, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2, err
+    assert err.startswith("morph: error: sampling on a grid of 4016002 half-lines needs about 3.8 GiB but"), err
+    assert len(err.splitlines()) == 1
+
+
+def test_available_memory_is_the_least_of_the_three_limits(monkeypatch):
+    monkeypatch.setattr(device, "free_physical_memory", lambda: 8 << 30)
+    monkeypatch.setattr(device, "address_space_headroom", lambda: None)
+    monkeypatch.setattr(device, "cgroup_headroom", lambda: 3 << 30)
+    assert device.available_memory() == 3 << 30
+    monkeypatch.setattr(device, "address_space_headroom", lambda: 1 << 30)
+    assert device.available_memory() == 1 << 30
+    for name in ("free_physical_memory", "address_space_headroom", "cgroup_headroom"):
+        monkeypatch.setattr(device, name, lambda: None)
+    assert device.available_memory() is None
+
+
+def test_cgroup_headroom_reads_v2_then_v1_files(tmp_path):
+    def files(limit, usage):
+        paths = tmp_path / f"{limit}.limit", tmp_path / f"{limit}.usage"
+        paths[0].write_text(f"{limit}\n")
+        paths[1].write_text(f"{usage}\n")
+        return tuple(map(str, paths))
+
+    v2_unlimited, v1 = files("max", 5), files(4 << 30, 1 << 30)
+    assert device.cgroup_headroom((v2_unlimited, v1)) == 3 << 30
+    assert device.cgroup_headroom((files(2**63 - 4096, 7),)) is None  # v1's "no limit"
+    assert device.cgroup_headroom(((str(tmp_path / "none"), str(tmp_path / "none")),)) is None
+    assert device.cgroup_headroom((files(1 << 30, 2 << 30),)) == 0
+
+
+@pytest.mark.skipif(not hasattr(resource, "RLIMIT_AS") or not os.path.exists("/proc/self/status"), reason="Linux")
+def test_address_space_headroom_follows_the_soft_limit():
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    if soft != resource.RLIM_INFINITY:
+        assert device.address_space_headroom() <= soft
+    else:
+        assert device.address_space_headroom() is None
