@@ -182,8 +182,9 @@ def _vertex_attributes(m):
     morph target, so a morph whose colours change keeps the source's; USD
     ``primvars:displayColor`` holds the same, not time-sampled), left out where neither
     object has colours or a texture; ``"uv"`` the source's texture coordinates, else the
-    target's, left out where neither has any. The writers add what it returns: glTF
-    ``COLOR_0`` and ``TEXCOORD_0``, USD ``primvars:displayColor`` and ``primvars:st``.
+    target's, left out where neither has any, with v up the image as in OBJ and USD. The
+    writers add what it returns: glTF ``COLOR_0`` and ``TEXCOORD_0`` (v turned to run down
+    the image, glTF's way), USD ``primvars:displayColor`` and ``primvars:st``.
     """
     if not getattr(m, "attributes", False):
         return {}
@@ -505,7 +506,10 @@ def _write_gltf_buffer(m, times, fps, doc, write, groups, origin, extra):
     write("indices", groups.astype("<u4"))
     for name, key in (("COLOR_0", "color"), ("TEXCOORD_0", "uv")):
         if key in extra:
-            write(name, extra[key].astype("<f4"))
+            values = extra[key]
+            if key == "uv":  # glTF's v runs down the image, OBJ's and USD's up
+                values = np.stack([values[:, 0], 1.0 - values[:, 1]], axis=1)
+            write(name, values.astype("<f4"))
     primitive = doc["meshes"][0]["primitives"][0]
     accessors = doc["accessors"]
     for start, block in _chunks(m, times):
