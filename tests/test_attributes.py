@@ -220,7 +220,7 @@ def test_glb_export_writes_colours_and_uvs(shared_mesh, tmp_path):
     origin[faces.ravel()] = np.asarray(m.faces).ravel()
     color, uv = array(primitive.attributes.COLOR_0), array(primitive.attributes.TEXCOORD_0)
     np.testing.assert_allclose(color, m.colors(0.0)[origin, :3], atol=1e-6)  # the source's colours
-    np.testing.assert_allclose(uv, m.uvs[0][origin], atol=1e-6)
+    np.testing.assert_allclose(uv, m.uvs[0][origin] * (1, -1) + (0, 1), atol=1e-6)  # glTF's v runs down
     plain = morph.Morph(ellipsoid(), ellipsoid(), grid=GRID, attributes=True)
     morph.export(plain, tmp_path / "plain.glb", [0.0, 1.0])
     primitive, _ = _read_glb(tmp_path / "plain.glb")
