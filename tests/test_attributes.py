@@ -282,3 +282,15 @@ def test_morph_run_attributes_writes_the_colours(tmp_path, flag):
     assert (primitive.attributes.COLOR_0 is not None) == flag
     if flag:
         assert array(primitive.attributes.COLOR_0).std(axis=0).min() > 0.05  # coloured by position, not grey
+
+
+def test_usd_export_writes_display_colour_and_st(shared_mesh, tmp_path):
+    pytest.importorskip("pxr")
+    from pxr import Usd, UsdGeom
+
+    m = morph.Morph(str(textured_obj(shared_mesh, tmp_path)), coloured(ellipsoid()), grid=GRID, attributes=True)
+    morph.export(m, tmp_path / "morph.usda", [0.0, 1.0])
+    stage = Usd.Stage.Open(str(tmp_path / "morph.usda"))
+    api = UsdGeom.PrimvarsAPI(stage.GetPrimAtPath("/Morph/Mesh"))
+    np.testing.assert_allclose(np.array(api.GetPrimvar("displayColor").Get()), m.colors(0.0)[:, :3], atol=1e-6)
+    np.testing.assert_allclose(np.array(api.GetPrimvar("st").Get()), m.uvs[0], atol=1e-6)
