@@ -203,7 +203,8 @@ def _write(morph, args, render, inputs=None):
     times = _frame_times(args.frames)
     if args.animation:
         check_destination(args.animation, args.overwrite)  # refused before any frame is written
-    inputs = {**(inputs or {}), "features": args.features, "normalize": args.normalize}
+    inputs = {**(inputs or {}), "features": args.features, "normalize": args.normalize,
+              "attributes": getattr(args, "attributes", False)}
     with output.locked(args.out) if frames or render else contextlib.nullcontext():
         paths = [] if not frames else _write_frames(morph, times, args, inputs)
         if not args.quiet and paths:

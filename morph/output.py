@@ -354,6 +354,8 @@ def _write_locked(morph, times, out, fmt, quiet, overwrite, resume, inputs):
     if existing and resume:
         found = _resumable(out, wanted)
         earlier = {f.get("file"): f for f in found["frames"] if isinstance(f, dict)}
+        # What the interrupted run wrote besides the frames (renders, animation) stays recorded.
+        wanted["written"] += [n for n in found.get("written", []) if isinstance(n, str) and n not in files]
     elif existing and not overwrite:
         raise InputError(f"output folder {out} already holds {len(existing)} files; pass --overwrite to replace "
                          "them or --resume to continue an interrupted run")

@@ -12,10 +12,12 @@ import numpy as np
 import pytest
 import trimesh
 
+import morph
+import viewer
 from morph import output
 from morph.cli import main
 
-EGL, EGL_REASON = __import__("viewer").context_available()
+EGL, EGL_REASON = viewer.context_available()
 
 
 def run(capsys, *argv):
@@ -71,7 +73,7 @@ def inputs(tmp_path):
 # --- 1. --resume continues only the same sequence ---------------------------------------------
 
 
-@pytest.mark.parametrize("change", ["target file", "axis file", "option"])
+@pytest.mark.parametrize("change", ["target file", "axis file", "anchor", "features"])
 def test_resume_refuses_a_sequence_whose_inputs_or_options_changed(tmp_path, capsys, monkeypatch, inputs, change):
     out = tmp_path / "out"
     real = stop_after(monkeypatch, 2, KeyboardInterrupt)
@@ -84,15 +86,15 @@ def test_resume_refuses_a_sequence_whose_inputs_or_options_changed(tmp_path, cap
     elif change == "axis file":
         (tmp_path / "axis.json").write_text('{"points": [[0, 0, -0.2], [0, 0, 0.3]]}')
     else:
-        extra = ("--anchor", "middle")
+        extra = ("--anchor", "middle") if change == "anchor" else ("--features", "none")
     code, _, err = run(capsys, *inputs(out, "--resume", *extra))
     one_line_error(code, err, "different sequence", "--overwrite")
     assert digests(out) == before
 
 
 def test_the_fingerprint_covers_in_memory_inputs_and_times(cube):
-    m = __import__("morph").Morph(cube, trimesh.creation.cone(1.0, 2.0), [[0, 0, -0.5], [0, 0, 0.5]],
-                                  [[0, 0, 0.3], [0, 0, 1.1]], grid=__import__("morph").Grid(5, 8, 2))
+    m = morph.Morph(cube, trimesh.creation.cone(1.0, 2.0), [[0, 0, -0.5], [0, 0, 0.5]], [[0, 0, 0.3], [0, 0, 1.1]],
+                    grid=morph.Grid(7, 16, 3))
     times = np.linspace(0, 1, 3)
     base = output.fingerprint(m, times, "ply", {"source": np.zeros((4, 3))})
     assert base == output.fingerprint(m, times, "ply", {"source": np.zeros((4, 3))})
@@ -326,6 +328,6 @@ def test_a_hundred_million_frames_are_refused_up_front(tmp_path, capsys, monkeyp
     assert not (tmp_path / "out").exists()
     # With disk enough, the memory their bookkeeping needs is checked too.
     monkeypatch.setattr(output.shutil, "disk_usage", lambda path: type("U", (), {"free": 2 ** 60})())
-    monkeypatch.setattr(__import__("morph").device, "available_memory", lambda: 2 ** 30)
+    monkeypatch.setattr(morph.device, "available_memory", lambda: 2 ** 30)
     code, _, err = run(capsys, *demo_args(tmp_path / "out", frames=100_000_000))
     one_line_error(code, err, "writing 100000000 frames needs about", "GiB is free")
