@@ -461,6 +461,11 @@ def main(argv=None):
     except KeyboardInterrupt as exc:
         return _interrupted(exc, args.command)
     except Exception as exc:  # a bug: say so in one line, keep the traceback for --verbose
+        from .device import cache_failure
+
+        if cache_failure(exc):  # a kernel cache broken in a way repair_kernel_cache cannot see
+            print(f"morph: error: {cache_failure(exc)}", file=sys.stderr)
+            return EXIT_INPUT
         if args.verbose:
             raise
         print(f"morph: internal error: {type(exc).__name__}: {' '.join(str(exc).split())} "

@@ -2,9 +2,11 @@
 
 import ctypes
 import functools
+import json
 import math
 import mmap
 import os
+import shutil
 import sys
 import tempfile
 import threading
@@ -45,7 +47,14 @@ _NO_DRIVER = ("could not find or load the nvidia cuda driver", "could not open l
 
 @functools.lru_cache(maxsize=None)
 def _init():
-    """Start Warp once. Its native library writes straight to file descriptor 2 that it found
+    """Start Warp once (:func:`_start_warp`), then drop this project's broken kernel-cache entries."""
+    _start_warp()
+    repair_kernel_cache()
+    return True
+
+
+def _start_warp():
+    """Start Warp. Its native library writes straight to file descriptor 2 that it found
     no CUDA driver, which a library's users should not see on every CPU-only machine: that
     line is dropped and anything else it writes passed on to ``sys.stderr``. With
     ``AXISMORPH_WARP_MESSAGES=1`` nothing is hidden; a program that starts Warp itself
@@ -68,6 +77,83 @@ def _init():
             os.close(saved)
             _pass_on(caught)  # also when Warp fails to start: its reasons may be among them
     return True
+
+
+#: The first bytes of a CPU object file Warp writes on Linux (ELF).
+_ELF = b"\x7fELF"
+#: Prefixes of the folders of this project's modules in Warp's kernel cache (``wp_<module>_<hash>``).
+PROJECT_CACHE_PREFIXES = ("wp_kernels.", "wp_morph.", "wp_viewer.")
+
+
+def _broken_cache_entry(folder):
+    """Whether a module folder of Warp's kernel cache holds a file Warp would fail to load:
+    metadata that is not JSON, or a CPU object file that is not one."""
+    for name in os.listdir(folder):
+        path = os.path.join(folder, name)
+        try:
+            if name.endswith(".meta"):
+                with open(path, encoding="utf-8") as fh:
+                    json.load(fh)
+            elif name.endswith(".o") and _broken_object(path):
+                return True
+        except (OSError, ValueError):
+            return True
+    return False
+
+
+def _broken_object(path):
+    """Whether the object file ``path`` is empty or, on Linux, not a whole 64-bit ELF file
+    (its section headers, which end it, must lie within it: a file cut short fails this)."""
+    with open(path, "rb") as fh:
+        head = fh.read(64)
+    if not sys.platform.startswith("linux"):
+        return len(head) == 0
+    if len(head) < 64 or head[:4] != _ELF or head[4] != 2:
+        return True
+    order = "little" if head[5] == 1 else "big"
+    sections_at = int.from_bytes(head[0x28:0x30], order)
+    size, count = int.from_bytes(head[0x3A:0x3C], order), int.from_bytes(head[0x3C:0x3E], order)
+    return sections_at + size * count > os.path.getsize(path)
+
+
+def project_cache_entries():
+    """Paths of this project's module folders in Warp's kernel cache (after Warp started)."""
+    root = wp.config.kernel_cache_dir
+    try:
+        names = sorted(os.listdir(root)) if root else []
+    except OSError:
+        return []
+    return [os.path.join(root, n) for n in names if n.startswith(PROJECT_CACHE_PREFIXES)
+            and os.path.isdir(os.path.join(root, n))]
+
+
+def repair_kernel_cache():
+    """Remove this project's kernel-cache entries that Warp could not load (a file cut short
+    or overwritten), so that Warp compiles them again instead of failing; returns their paths."""
+    removed = []
+    for folder in project_cache_entries():
+        try:
+            if _broken_cache_entry(folder):
+                shutil.rmtree(folder)
+                removed.append(folder)
+        except OSError:
+            pass  # not ours to remove (read-only cache): loading it will say so
+    if removed:
+        from .log import logger
+
+        logger.warning("removed broken Warp kernel-cache entries: %s", ", ".join(removed))
+    return removed
+
+
+def cache_failure(exc):
+    """A one-line explanation when ``exc`` is Warp failing to load a compiled module from its
+    kernel cache, naming the folder to clear; None for any other error."""
+    text = str(exc)
+    if not (text.startswith(("Failed to load CPU module", "Failed to load CUDA module"))
+            or "was not found in the cache" in text):
+        return None
+    return (f"Warp could not load a compiled kernel module from its cache ({' '.join(text.split())}): "
+            f"delete the folder {wp.config.kernel_cache_dir} (or its wp_kernels.* entries) and run again")
 
 
 def _pass_on(caught):
