@@ -28,7 +28,7 @@ import sys
 HERE = pathlib.Path(__file__).resolve().parent
 ROOT = HERE.parent
 SCRIPTS = ["bench_sampling.py", "bench_interpolation.py", "bench_adjustment.py", "bench_fit_axis.py",
-           "bench_render.py", "bench_end_to_end.py", "bench_scaling.py", "bench_device.py"]
+           "bench_export.py", "bench_render.py", "bench_end_to_end.py", "bench_scaling.py", "bench_device.py"]
 #: Each run: its name (its key in the results and its section), its script, the script's
 #: own options, and the name of its record's file.
 RUNS = [(script, script, [], script[:-3]) for script in SCRIPTS]
@@ -45,6 +45,7 @@ RENDER_RATIO, RENDER_FPS = 2.5, 3.0  # viewer against pyrender, on RENDER_CASE
 RENDER_CASE = ("3840x2160", 4)
 END_TO_END_SHARE = 0.05  # "a small share": the in-betweens' part of the whole job
 FIT_AXIS_RATIO = 10.0  # fit_axis against one sampling (and report) of its probe grid, on every mesh
+EXPORT_SECONDS, EXPORT_CASE = 1.0, (49154, 120)  # a glb of 120 frames of 50k vertices, written in under 1 s
 
 #: RESULTS.md's sections: title, the runs whose records fill its tables, what is measured,
 #: and its columns ``(key, header, format)``. Only record keys the scripts keep are used.
@@ -74,6 +75,12 @@ SECTIONS = [
       ("probe_s", "probe + report s", ".3f"), ("ratio", "fit/probe", ".1f"), ("misses", "misses", "d"),
       ("multi_hits", "multi-hits", "d"), ("hausdorff", "Hausdorff", ".3f"), ("reached", "reached", ".3f"),
       ("default_hausdorff", "default Hausdorff", "s"), ("default_reached", "default reached", "s")]),
+    ("Export", ["bench_export.py"],
+     "`morph.export` of a morph's in-betweens as one animated file: glTF morph targets (glb), USD time samples "
+     "and a PC2 point cache, the in-betweens' own computation beside them.",
+     [("vertices", "vertices", "d"), ("frames", "frames", "d"), ("compute_s", "in-betweens s", ".4f"),
+      ("glb_s", "glb s", ".4f"), ("usd_s", "usd s", ".4f"), ("pc2_s", "pc2 s", ".4f"), ("glb_mb", "glb MB", ".1f"),
+      ("usd_mb", "usd MB", ".1f"), ("pc2_mb", "pc2 MB", ".1f")]),
     ("Rendering", ["bench_render.py"],
      "`viewer.render_sequence` of a 100k-triangle morph, PNG files included, against pyrender's "
      "`OffscreenRenderer` (always 4x MSAA) on the same frames and camera; ratio = viewer fps / pyrender fps.",
@@ -204,6 +211,17 @@ def fit_axis_standing(results, failed):
     return f"at most {worst['ratio']:.1f}x ({worst['mesh']}): {_verdict(worst['ratio'] <= FIT_AXIS_RATIO)}"
 
 
+def export_standing(results, failed):
+    why = _absent(["bench_export.py"], results, failed)
+    if why:
+        return why
+    vertices, frames = EXPORT_CASE
+    rows = [r for r in results["bench_export.py"]["records"] if r["vertices"] == vertices and r["frames"] == frames]
+    if not rows:
+        return f"no row of {vertices} vertices x {frames} frames in this run"
+    return f"{rows[0]['glb_s']:.2f} s: {_verdict(rows[0]['glb_s'] < EXPORT_SECONDS)}"
+
+
 def standing(results, failed=()):
     """The paragraph on where each target stands, computed from ``results`` (by run name)."""
     return " ".join([
@@ -216,6 +234,8 @@ def standing(results, failed=()):
         f"{ADJUSTMENT_CASE[1]}): {adjustment_standing(results, failed)}.",
         f"Fitted axis (target: at most {FIT_AXIS_RATIO:g}x one sampling of its probe grid, on every mesh): "
         f"{fit_axis_standing(results, failed)}.",
+        f"Export (target: a glb of {EXPORT_CASE[1]} frames of {EXPORT_CASE[0]} vertices in under "
+        f"{EXPORT_SECONDS:g} s): {export_standing(results, failed)}.",
         f"Rendering (target: at least {RENDER_RATIO:g}x pyrender and {RENDER_FPS:g} fps at {RENDER_CASE[0]}, "
         f"{RENDER_CASE[1]}x MSAA): {render_standing(results, failed)}.",
         f"End to end (target: computing the in-betweens under {END_TO_END_SHARE:.0%} of the whole job): "
