@@ -30,6 +30,22 @@ def start(meshes, out, *extra):
     return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+def handlers_installed(process, timeout=20):
+    """Wait until ``process`` catches SIGTERM: morph's handlers are in (its first code after
+    Python's own start-up, where a signal is still Python's to handle), then True."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and process.poll() is None:
+        try:
+            with open(f"/proc/{process.pid}/status") as fh:
+                caught = next(int(line.split()[1], 16) for line in fh if line.startswith("SigCgt:"))
+        except (OSError, StopIteration):
+            return True  # no /proc: the delay counts from the start
+        if caught & (1 << (signal.SIGTERM - 1)):
+            return True
+        time.sleep(0.002)
+    return False
+
+
 def leftovers(folder):
     """Partial files: the ``.part`` and ``.tmp`` names files are written under before their rename."""
     return [name for _, _, names in os.walk(folder) for name in names if name.endswith((".part", ".tmp"))]
@@ -48,6 +64,7 @@ def assert_interrupted(process, out, status=130):
 @pytest.mark.parametrize("delay", [0.05, 0.5, 1.5, 3.0])
 def test_ctrl_c_at_any_moment_ends_with_one_line(meshes, tmp_path, delay):
     process = start(meshes, tmp_path / "out")
+    assert handlers_installed(process)
     time.sleep(delay)
     if process.poll() is not None:
         pytest.fail(f"the run ended before the signal: {process.communicate()}")
@@ -59,6 +76,7 @@ def test_ctrl_c_at_any_moment_ends_with_one_line(meshes, tmp_path, delay):
 
 def test_sigterm_ends_with_one_line(meshes, tmp_path):
     process = start(meshes, tmp_path / "out")
+    assert handlers_installed(process)
     time.sleep(2.0)
     process.send_signal(signal.SIGTERM)
     assert_interrupted(process, tmp_path / "out", status=143)
