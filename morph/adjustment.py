@@ -578,22 +578,22 @@ def _faces_around(grid, vertex):
     vertices ``vertex (K,)``: every face that can hold one of them, whatever the splits."""
     m, rows, quads = grid.angles, grid.rings - 1, 2 * grid.quad_count
     vertex = np.asarray(vertex, dtype=np.int64)
-    out = []
-    pole = (vertex == 0) | (vertex == grid.vertex_count - 1)
+    out = np.zeros(grid.triangle_count, dtype=bool)
     if np.any(vertex == 0):
-        out.append(quads + np.arange(m))
+        out[quads:quads + m] = True
     if np.any(vertex == grid.vertex_count - 1):
-        out.append(quads + m + np.arange(m))
+        out[quads + m:] = True
+    pole = (vertex == 0) | (vertex == grid.vertex_count - 1)
     r, j = np.divmod(vertex[~pole] - 1, m)
     for dj in (-1, 0):
         for dr in (-1, 0):
             row, col = r + dr, (j + dj) % m
             ok = (row >= 0) & (row < rows)
             q = row[ok] * m + col[ok]
-            out += [2 * q, 2 * q + 1]
-        out.append(quads + (j[r == 0] + dj) % m)  # the start pole's fan: face j holds (0, j) and (0, j + 1)
-        out.append(quads + m + (j[r == rows] + dj) % m)
-    return np.unique(np.concatenate(out)) if out else np.zeros(0, np.int64)
+            out[2 * q] = out[2 * q + 1] = True
+        out[quads + (j[r == 0] + dj) % m] = True  # the start pole's fan: face j holds (0, j) and (0, j + 1)
+        out[quads + m + (j[r == rows] + dj) % m] = True
+    return np.flatnonzero(out)
 
 
 def _corners(grid, face, diagonals):
@@ -657,9 +657,9 @@ def _new_problems(sampling, vertices, lattice, candidates, moved, diagonals, dia
 
     Crossings are looked for beside the faces folded or thin (:data:`GUARD_FOOTPRINT`) in
     the lattice (``lattice``, the vertices' (ρ, θ)), a pole's fan faces, and the faces
-    flipped in the plain sampling: elsewhere the faces cover the parameter space in order,
-    one beside the other, and the sampled surface over it is a graph along the half-lines,
-    whose faces cannot cross.
+    flipped as the plain sampling's were: elsewhere the faces cover the parameter space in
+    order, one beside the other, and the sampled surface over it is a graph along the
+    half-lines, whose faces cannot cross.
     """
     plain, points, attachment = sampling.vertices, sampling.axis_points, sampling.attachment
     grid = sampling.grid
@@ -668,16 +668,16 @@ def _new_problems(sampling, vertices, lattice, candidates, moved, diagonals, dia
     candidates, corners = candidates[touched], corners[touched]
     if len(candidates) == 0:
         return candidates, candidates
-    own = _not_plain(grid, candidates, diagonals)
     degenerate, flipped = face_problems(vertices, corners, points, attachment, diagonal=diagonal)
-    was_degenerate, was_flipped = face_problems(plain, corners, points, attachment, diagonal=diagonal)
-    was_degenerate &= ~own
-    was_flipped &= ~own
+    # The plain sampling's faces, where the adjusted ones have a problem: did it have it too?
+    was_degenerate, was_flipped = np.zeros_like(degenerate), np.zeros_like(flipped)
+    ill = np.flatnonzero((degenerate | flipped) & ~_not_plain(grid, candidates, diagonals))
+    was_degenerate[ill], was_flipped[ill] = face_problems(plain, corners[ill], points, attachment, diagonal=diagonal)
     in_line = moved[corners].all(axis=1)
     bad = (flipped & ~was_flipped) | (degenerate & ~was_degenerate & ~in_line)
     line = candidates[degenerate & ~was_degenerate & in_line]
     footprint = _footprint(grid, lattice, corners)
-    suspect = was_flipped | ~(footprint >= GUARD_FOOTPRINT)  # NaN (a fan face) is suspect too
+    suspect = flipped | ~(footprint >= GUARD_FOOTPRINT)  # NaN (a fan face) is suspect too
     out = [candidates[bad]]
     pairs = _crossing_pairs(vertices, grid, candidates[suspect & ~bad], diagonals)
     if len(pairs):
