@@ -338,12 +338,19 @@ def _refuse_existing(path, overwrite):
 
     if path and os.path.exists(path) and not overwrite:
         raise InputError(f"{path} exists: pass --overwrite to replace it")
-    folder = os.path.dirname(os.path.abspath(path)) if path else None
-    if folder and not os.path.isdir(folder):
-        raise InputError(f"cannot write {path}: its folder {folder} " + ("is a file" if os.path.exists(folder) else
-                                                                          "does not exist"))
-    if path and os.path.isdir(path):
-        raise InputError(f"cannot write {path}: it is a folder")
+
+
+def _check_image_path(path):
+    """InputError for an ``--image`` path that cannot be written: a folder, or in a folder
+    that is missing or a file; checked before anything is sampled."""
+    from .errors import InputError
+
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise InputError(f"cannot write image {path}: its folder {folder} " +
+                         ("is a file" if os.path.exists(folder) else "does not exist"))
+    if os.path.isdir(path):
+        raise InputError(f"cannot write image {path}: it is a folder")
 
 
 def cmd_info(args):
@@ -356,6 +363,8 @@ def cmd_info(args):
     grid = _grid(args)
     for path in (args.image, args.write_axis):
         _refuse_existing(path, args.overwrite)
+    if args.image:
+        _check_image_path(args.image)
     axis = fit_axis(mesh, device=args.device) if args.axis is None else as_axis(args.axis)
     if args.write_axis:
         with _user_os_errors(f"cannot write {args.write_axis}"):

@@ -26,7 +26,7 @@ LOCK = ".morph.lock"
 MANIFEST_EVERY = 5.0
 #: Rough size on disk of a frame: bytes per vertex and per triangle, by format (ASCII
 #: formats at about 12 significant digits); the estimate refuses runs that cannot fit.
-FRAME_BYTES = {"ply": (24, 13), "obj": (40, 25), "off": (40, 25), "stl": (0, 50), "glb": (24, 12)}
+FRAME_BYTES = {"ply": (24, 13), "obj": (30, 18), "off": (30, 18), "stl": (0, 50), "glb": (24, 12)}
 #: Python memory a frame costs while a sequence is written (its time, name, manifest entry).
 FRAME_BOOKKEEPING = 1024
 #: errno values that mean the user's file system refused, not a bug: read-only, permissions,
@@ -188,7 +188,7 @@ def check_room(morph, count, out, fmt):
     their bookkeeping in memory, with the estimates, before anything is computed."""
     from .device import ensure_fits
 
-    per_vertex, per_face = FRAME_BYTES.get(fmt, (40, 25))
+    per_vertex, per_face = FRAME_BYTES.get(fmt, (30, 50))
     frame = 256 + per_vertex * len(morph.source.vertices) + per_face * len(morph.faces) + 200  # + manifest entry
     need = count * frame
     probe = os.path.abspath(out)
