@@ -30,9 +30,11 @@ FRAME_BYTES = {"ply": (24, 13), "obj": (30, 18), "off": (30, 18), "stl": (0, 50)
 #: Python memory a frame costs while a sequence is written (its time, name, manifest entry).
 FRAME_BOOKKEEPING = 1024
 #: errno values that mean the user's file system refused, not a bug: read-only, permissions,
-#: full disk or quota, a path through a file, a name too long.
+#: full disk or quota, a path through a file, a name too long, a folder removed meanwhile.
 USER_ERRNOS = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT, errno.ENOTDIR, errno.EEXIST,
                errno.EISDIR, errno.ENAMETOOLONG, errno.ENOENT}
+#: Output folders (real paths) whose lock this process holds: a nested hold (the command line
+#: around write_sequence) must not lock itself out, as a second flock on a new descriptor would.
 _HELD = set()
 
 
