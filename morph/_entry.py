@@ -31,11 +31,27 @@ def _exit_at_start_up(signum, frame):
     os._exit(exit_status())
 
 
-def is_command_line():
-    """Whether this process is the ``morph`` command (``python -m morph`` while Python is
-    still locating the module has ``sys.argv[0] == "-m"``; the console script is ``morph``)."""
-    name = os.path.basename(sys.argv[0]) if sys.argv else ""
-    return name == "-m" or os.path.splitext(name)[0] in ("morph", "morph-script")
+#: Python's options that take the next argument as their value.
+_OPTIONS_WITH_VALUE = ("-W", "-X", "--check-hash-based-pycs")
+
+
+def is_command_line(argv=None):
+    """Whether this process is the ``morph`` command: ``python -m morph`` or the console
+    script ``morph``, read from Python's own command line (``sys.orig_argv``), so that a
+    program that imports the library (``python -m other_tool``) is left alone."""
+    argv = list(getattr(sys, "orig_argv", None) or [sys.executable, *sys.argv]) if argv is None else list(argv)
+    args = iter(argv[1:])
+    for arg in args:
+        if arg in _OPTIONS_WITH_VALUE:
+            next(args, None)
+        elif arg == "-m" or arg.startswith("-m") and not arg.startswith("--"):
+            module = next(args, None) if arg == "-m" else arg[2:]
+            return module == "morph"
+        elif arg == "-c" or arg == "-" or arg.startswith("-c"):
+            return False
+        elif not arg.startswith("-"):
+            return os.path.splitext(os.path.basename(arg))[0] in ("morph", "morph-script")
+    return False
 
 
 def install():

@@ -93,3 +93,19 @@ def test_ctrl_c_while_writing_says_how_many_frames(meshes, tmp_path):
     assert " of 400 frames" in line and "--resume" in line
     written = [name for name in os.listdir(out) if name.startswith("frame_")]
     assert all(trimesh.load(out / name).vertices.shape[0] > 0 for name in written[:3])
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (["python", "-m", "morph", "run", "a", "b"], True),
+    (["python", "-X", "dev", "-u", "-m", "morph"], True),
+    (["python", "-mmorph"], True),
+    (["python", "/usr/local/bin/morph", "run"], True),
+    (["python", "-m", "other_tool", "-m", "morph"], False),
+    (["python", "-c", "import morph"], False),
+    (["python", "script.py", "morph"], False),
+    (["python", "-m", "pytest"], False),
+])
+def test_handlers_are_installed_only_for_the_morph_command(argv, expected):
+    from morph._entry import is_command_line
+
+    assert is_command_line(argv) is expected
