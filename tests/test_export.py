@@ -245,8 +245,9 @@ def test_vertex_attribute_hook_adds_color_and_uv(m, tmp_path, monkeypatch):
     g = Gltf(morph.export(m, tmp_path / "morph.glb", TIMES, fps=FPS))
     origin = origin_of(np.asarray(m.faces), g.faces(), len(g.array(g.primitive.attributes.POSITION)))
     np.testing.assert_array_equal(g.array(g.primitive.attributes.COLOR_0), color.astype(np.float32)[origin])
-    gltf_uv = np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1)  # glTF's v runs down the image
-    np.testing.assert_array_equal(g.array(g.primitive.attributes.TEXCOORD_0), gltf_uv.astype(np.float32)[origin])
+    uv32 = uv.astype(np.float32)
+    gltf_uv = np.stack([uv32[:, 0], np.float32(1.0) - uv32[:, 1]], axis=1)  # glTF's v runs down the image
+    np.testing.assert_array_equal(g.array(g.primitive.attributes.TEXCOORD_0), gltf_uv[origin])
     if shutil.which("node") and VALIDATOR.exists():
         issues = node_validate(tmp_path / "morph.glb")
         assert issues["numErrors"] == 0, issues["messages"]
