@@ -130,6 +130,16 @@ def test_overwrite_with_fewer_frames_leaves_nothing_of_the_earlier_run(tmp_path,
     assert manifest["written"] == ["frame_0000.ply", "frame_0001.ply"]
 
 
+def test_a_resumed_run_keeps_the_record_of_what_the_first_run_wrote(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert run(capsys, *demo_args(out, "--animation", out / "morph.glb", frames=3))[0] == 0
+    (out / "frame_0001.ply").write_bytes(b"")
+    assert run(capsys, *demo_args(out, "--resume", frames=3))[0] == 0
+    assert "morph.glb" in json.loads((out / "manifest.json").read_text())["written"]
+    assert run(capsys, *demo_args(out, "--overwrite", frames=2))[0] == 0
+    assert sorted(p.name for p in out.iterdir()) == ["frame_0000.ply", "frame_0001.ply", "manifest.json"]
+
+
 @pytest.mark.skipif(not EGL, reason=f"no headless EGL context can be created here: {EGL_REASON}")
 def test_overwrite_removes_the_earlier_renders(tmp_path, capsys):
     out = tmp_path / "out"
