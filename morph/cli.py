@@ -201,8 +201,10 @@ def _write(morph, args, render, inputs=None):
     if frames and not args.resume and args.frames >= 1:
         output.check_room(morph, args.frames, args.out, args.format)  # before the times are even made
     times = _frame_times(args.frames)
+    # A resumed run writes again the animation that the run it resumes wrote.
+    replace = args.overwrite or bool(args.resume and args.animation and output.recorded(args.out, args.animation))
     if args.animation:
-        check_destination(args.animation, args.overwrite)  # refused before any frame is written
+        check_destination(args.animation, replace)  # refused before any frame is written
     inputs = {**(inputs or {}), "features": args.features, "normalize": args.normalize,
               "attributes": getattr(args, "attributes", False)}
     with output.locked(args.out) if frames or render else contextlib.nullcontext():
@@ -211,7 +213,7 @@ def _write(morph, args, render, inputs=None):
             print(_summary(morph, paths, args.out))
         if args.animation:
             with _user_os_errors(f"cannot write {args.animation}"):
-                export(morph, args.animation, times, overwrite=args.overwrite)
+                export(morph, args.animation, times, overwrite=replace)
                 if frames:
                     output.record_written(args.out, [args.animation])
             if not args.quiet:
@@ -442,8 +444,10 @@ def _interrupted(exc, command):
     """The exit status of an interrupted run, after one line saying what was running and how far it got."""
     from . import _entry
 
-    message = " ".join(str(exc).split()) or f"interrupted while {log.interrupted_step() or f'running morph {command}'}"
-    return _entry.interrupted(message)
+    step = log.interrupted_step() or f"running morph {command}"
+    # Steps are logged as "sampling the source" or as "common topology".
+    what = f"while {step}" if step.split()[0].endswith("ing") else f"during {step}"
+    return _entry.interrupted(" ".join(str(exc).split()) or f"interrupted {what}")
 
 
 def main(argv=None):

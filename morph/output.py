@@ -289,6 +289,19 @@ def remove_earlier(out):
     os.remove(os.path.join(out, MANIFEST))
 
 
+def recorded(out, path):
+    """Whether ``path`` is among the files an earlier run recorded in ``out``'s manifest (so
+    that a resumed run may replace it)."""
+    if not os.path.exists(os.path.join(out, MANIFEST)):
+        return False
+    try:
+        written = read_manifest(out).get("written", [])
+    except InputError:
+        return False
+    rel = os.path.relpath(os.path.abspath(path), os.path.abspath(out))
+    return not rel.startswith(os.pardir) and rel in written
+
+
 def record_written(out, paths):
     """Add ``paths`` (those inside ``out``, with their folders) to the manifest's written list."""
     if not os.path.exists(os.path.join(out, MANIFEST)):

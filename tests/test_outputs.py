@@ -136,6 +136,12 @@ def test_a_resumed_run_keeps_the_record_of_what_the_first_run_wrote(tmp_path, ca
     (out / "frame_0001.ply").write_bytes(b"")
     assert run(capsys, *demo_args(out, "--resume", frames=3))[0] == 0
     assert "morph.glb" in json.loads((out / "manifest.json").read_text())["written"]
+    # Resumed with the same --animation, the run writes it again; a file it did not write stays refused.
+    assert run(capsys, *demo_args(out, "--resume", "--animation", out / "morph.glb", frames=3))[0] == 0
+    (tmp_path / "mine.glb").write_bytes(b"mine")
+    code, _, err = run(capsys, *demo_args(out, "--resume", "--animation", tmp_path / "mine.glb", frames=3))
+    one_line_error(code, err, "already exists")
+    assert (tmp_path / "mine.glb").read_bytes() == b"mine"
     assert run(capsys, *demo_args(out, "--overwrite", frames=2))[0] == 0
     assert sorted(p.name for p in out.iterdir()) == ["frame_0000.ply", "frame_0001.ply", "manifest.json"]
 
