@@ -93,4 +93,11 @@ def run():
     from .cli import main
 
     arm()
-    return main()
+    try:
+        status = main()
+    except KeyboardInterrupt:  # before main's own handling starts (parsing the options)
+        status = interrupted("interrupted while starting up")
+    # The status is decided: a signal now must not turn into a traceback at exit.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    return status

@@ -444,8 +444,10 @@ def _interrupted(exc, command):
     """The exit status of an interrupted run, after one line saying what was running and how far it got."""
     from . import _entry
 
-    message = " ".join(str(exc).split()) or f"interrupted while {log.interrupted_step() or f'running morph {command}'}"
-    return _entry.interrupted(message)
+    step = log.interrupted_step() or f"running morph {command}"
+    # Steps are logged as "sampling the source" or as "common topology".
+    what = f"while {step}" if step.split()[0].endswith("ing") else f"during {step}"
+    return _entry.interrupted(" ".join(str(exc).split()) or f"interrupted {what}")
 
 
 def main(argv=None):

@@ -12,8 +12,8 @@ import trimesh
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
 
-#: A grid fine enough that a run lasts a few seconds on a CPU.
-GRID = ["--sections", "64", "--angles", "128", "--cap-rings", "8"]
+#: A grid and frames enough that a whole run lasts about 10 s on a CPU (the tests stop it sooner).
+GRID = ["--sections", "128", "--angles", "192", "--cap-rings", "8", "--frames", "101"]
 
 
 @pytest.fixture(scope="module")
