@@ -11,13 +11,19 @@ import trimesh
 
 from morph import device
 
-#: Run in a fresh process: the peak resident size a sampling and its report add (Warp's
-#: allocations are invisible to tracemalloc), and the estimate sample() checks before it.
+#: Run in a fresh process: the peak of anonymous resident memory (RssAnon, polled: Warp's
+#: allocations are invisible to tracemalloc, and ru_maxrss also counts the shared libraries'
+#: pages, which a busy machine may evict meanwhile) that a sampling and its report add, and
+#: the estimate sample() checks before it.
 MEASURE = """
-import json, resource, sys, warnings
+import json, sys, threading, time, warnings
 import trimesh
 import morph
 import morph.sampling
+
+def anon():
+    with open("/proc/self/status") as fh:
+        return next(int(line.split()[1]) * 1024 for line in fh if line.startswith("RssAnon:"))
 
 warnings.simplefilter("ignore")
 estimates = []
@@ -25,10 +31,19 @@ check = morph.sampling.ensure_fits
 morph.sampling.ensure_fits = lambda nbytes, *args: (estimates.append(nbytes), check(nbytes, *args))
 mesh, axis = trimesh.creation.icosphere(3), [[0, 0, -0.3], [0, 0, 0.3]]
 morph.sample(mesh, axis, morph.Grid(4, 8, 1), "cpu", on_miss="fill", hit="auto").report  # kernels loaded
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+before, peak, done = anon(), [0], threading.Event()
+
+def watch():
+    while not done.is_set():
+        peak[0] = max(peak[0], anon())
+        time.sleep(0.0005)
+
+watcher = threading.Thread(target=watch)
+watcher.start()
 morph.sample(mesh, axis, morph.Grid(*map(int, sys.argv[1:4])), "cpu", on_miss="fill", hit="auto").report
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
-print(json.dumps({"estimate": estimates[-1], "peak": peak * 1024}))
+done.set()
+watcher.join()
+print(json.dumps({"estimate": estimates[-1], "peak": peak[0] - before}))
 """
 
 
