@@ -1,7 +1,8 @@
 """The ``morph`` command line: ``morph demo``, ``morph run``, ``morph info``, ``morph gallery``.
 
 Errors the library raises on purpose become one line on stderr and exit status 2; any
-other failure is exit status 1 (with the traceback under ``--verbose``); Ctrl-C is 130.
+other failure is exit status 1 (with the traceback under ``--verbose``); Ctrl-C is 130 and
+SIGTERM 143, at any moment, with one line saying what was interrupted (:mod:`morph._entry`).
 ``--verbose`` and ``--quiet`` may come before the subcommand or after it.
 """
 
