@@ -35,6 +35,10 @@ class SamplingReport:
     input_faces_dropped : degenerate input triangles dropped when the mesh was read
     input_parts : connected parts of the input
     input_boundary_edges : edges of the input with one face (an open surface has some)
+    undone_moves : feature moves adjustment undid, as they would have flipped, flattened or
+        crossed faces (adjusted samplings)
+    features : how ``features="auto"`` decided (:meth:`morph.features.Selection.summary`),
+        "" where it did not decide
     """
 
     half_lines: int
@@ -48,6 +52,8 @@ class SamplingReport:
     input_faces_dropped: int
     input_parts: int
     input_boundary_edges: int
+    undone_moves: int = 0
+    features: str = ""
 
     @property
     def problems(self):
@@ -78,6 +84,8 @@ class SamplingReport:
             ("degenerate faces", str(self.degenerate_faces)),
             ("flipped faces", str(self.flipped_faces)),
             ("feature conflicts", str(self.conflicts)),
+            ("feature moves undone", str(self.undone_moves)),
+            *([("features", self.features)] if self.features else []),
             ("surface reached", f"{self.reached_area:.1%}"),
             ("fidelity (/ diagonal)", f"Hausdorff {fid.hausdorff:.3g}, mean {fid.mean:.3g}, RMS {fid.rms:.3g}"),
             ("input", f"{self.input_parts} part(s), {self.input_boundary_edges} boundary edges, "
@@ -142,4 +150,11 @@ def sampling_report(sampling):
         input_faces_dropped=int(mesh.metadata.get("morph_dropped_faces", 0)),
         input_parts=int(mesh.body_count),
         input_boundary_edges=int((edge_uses == 1).sum()),
+        undone_moves=0 if sampling.adjustment is None else int(len(sampling.adjustment.undone)),
+        features=_selection_summary(sampling.features),
     )
+
+
+def _selection_summary(features):
+    selection = getattr(features, "selection", None)
+    return "" if selection is None else selection.summary()
