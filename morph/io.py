@@ -1,5 +1,7 @@
 """Reading meshes from files or objects, writing in-between meshes."""
 
+import codecs
+import io
 import math
 import os
 import weakref
@@ -131,7 +133,11 @@ def _cleaned(vertices, faces, name, corners, metadata, unchanged=None, unreferen
     if bad.all():
         raise InputError(f"{name}: every triangle is degenerate (zero area); nothing to sample")
     if not changed and not bad.any() and unchanged is not None:
-        return unchanged
+        if unchanged.is_winding_consistent or not unchanged.is_watertight:
+            return unchanged
+        return _rewound(trimesh.Trimesh(unchanged.vertices.copy(), unchanged.faces.copy(), process=False,
+                                        metadata={**{k: v for k, v in metadata.items() if not k.startswith("morph_")},
+                                                  **{k: np.array(v) for k, v in corners.items()}}))
     keep = ~bad
     faces = faces[keep]
     if unreferenced:
@@ -143,7 +149,29 @@ def _cleaned(vertices, faces, name, corners, metadata, unchanged=None, unreferen
     meta.update({key: value[keep] for key, value in corners.items()})
     if bad.any():
         meta["morph_dropped_faces"] = int(bad.sum())
-    return trimesh.Trimesh(vertices, faces, process=False, metadata=meta)
+    return _rewound(trimesh.Trimesh(vertices, faces, process=False, metadata=meta))
+
+
+def _rewound(mesh):
+    """``mesh`` with its faces wound consistently, where that is unambiguous: a closed
+    manifold surface (every edge shared by two faces) whose faces disagree is rewound to
+    agree with each part's first face, then turned outward; the count of faces turned is
+    kept in ``metadata["morph_rewound_faces"]``, the per-corner data turned with them.
+    Elsewhere (an open or non-manifold surface) the faces stay as they are, and the
+    sampling report says "inconsistent winding"."""
+    if mesh.is_winding_consistent or not mesh.is_watertight:
+        return mesh
+    before = mesh.faces.copy()
+    trimesh.repair.fix_winding(mesh)
+    if mesh.is_winding_consistent and mesh.volume < 0.0:
+        mesh.invert()
+    turned = np.any(mesh.faces != before, axis=1)
+    for key, value in mesh.metadata.items():
+        if key.startswith("morph_corner_"):
+            value[turned] = value[turned][:, ::-1]
+            # a turned face lists the same corners in the other order
+    mesh.metadata["morph_rewound_faces"] = int(turned.sum())
+    return mesh
 
 
 def _merged(vertices, faces, tolerance=0.0):
@@ -181,6 +209,28 @@ def _corners(mesh):
     return corners
 
 
+#: Formats read from their bytes (:func:`_as_read`); the text ones are decoded first.
+BYTE_FORMATS = ("obj", "off", "ply", "stl")
+TEXT_FORMATS = ("obj", "off")
+
+
+def _as_read(path, ext):
+    """The file's bytes as trimesh's readers take them: without a UTF-8 byte-order mark, and
+    for the text formats decoded as UTF-8, or as Latin-1 where that fails (a comment in
+    another encoding: every byte is a Latin-1 character, and numbers and keywords are
+    ASCII in both), then given back as UTF-8."""
+    with open(path, "rb") as fh:
+        data = fh.read()
+    if data.startswith(codecs.BOM_UTF8):
+        data = data[len(codecs.BOM_UTF8):]
+    if ext in TEXT_FORMATS:
+        try:
+            data.decode("utf-8")
+        except UnicodeDecodeError:
+            data = data.decode("latin-1").encode("utf-8")
+    return io.BytesIO(data)
+
+
 def _read(path):
     """``(vertices, faces, corners)`` of a file's meshes as stored, joined in the order of
     their scene nodes' names; corners as :func:`_corners` gives them."""
@@ -195,7 +245,12 @@ def _read(path):
     # the glTF reader drops the UVs too where told to skip them.
     options = {"skip_materials": True} if ext in ("obj", "ply") else {}
     try:
-        scene = trimesh.load_scene(path, process=False, **options)
+        if ext in BYTE_FORMATS:
+            scene = trimesh.load_scene(file_obj=_as_read(path, ext), file_type=ext, process=False, **options)
+        else:  # glTF may name buffers beside it: read from the path
+            scene = trimesh.load_scene(path, process=False, **options)
+    except OSError as exc:
+        raise InputError(f"cannot read mesh file {path}: {exc.strerror or exc}") from None
     except Exception as exc:  # trimesh raises many types for malformed files
         raise InputError(f"cannot read mesh file {path}: {exc}") from None
     parts = []

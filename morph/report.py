@@ -39,6 +39,10 @@ class SamplingReport:
         crossed faces (adjusted samplings)
     features : how ``features="auto"`` decided (:meth:`morph.features.Selection.summary`),
         "" where it did not decide
+    input_rewound_faces : input faces turned when it was read, to agree with their
+        neighbours (a closed surface wound inconsistently, :func:`morph.io.load_mesh`)
+    input_winding_consistent : whether the input's faces agree in winding (False where it
+        is open or non-manifold and could not be rewound unambiguously)
     """
 
     half_lines: int
@@ -54,6 +58,8 @@ class SamplingReport:
     input_boundary_edges: int
     undone_moves: int = 0
     features: str = ""
+    input_rewound_faces: int = 0
+    input_winding_consistent: bool = True
 
     @property
     def problems(self):
@@ -64,6 +70,8 @@ class SamplingReport:
                             (self.conflicts, "feature conflicts")):
             if count:
                 found.append(f"{count} {what}")
+        if not self.input_winding_consistent:
+            found.append("inconsistent winding (an open or non-manifold input, not rewound)")
         if self.reached_area < 0.999:
             found.append(f"{1 - self.reached_area:.1%} of the surface not reached")
         return found
@@ -89,7 +97,8 @@ class SamplingReport:
             ("surface reached", f"{self.reached_area:.1%}"),
             ("fidelity (/ diagonal)", f"Hausdorff {fid.hausdorff:.3g}, mean {fid.mean:.3g}, RMS {fid.rms:.3g}"),
             ("input", f"{self.input_parts} part(s), {self.input_boundary_edges} boundary edges, "
-                      f"{self.input_faces_dropped} degenerate faces dropped"),
+                      f"{self.input_faces_dropped} degenerate faces dropped, {self.input_rewound_faces} faces rewound"
+                      + ("" if self.input_winding_consistent else ", inconsistent winding")),
         ]
 
 
@@ -151,6 +160,8 @@ def sampling_report(sampling):
         input_parts=int(mesh.body_count),
         input_boundary_edges=int((edge_uses == 1).sum()),
         undone_moves=0 if sampling.adjustment is None else int(len(sampling.adjustment.undone)),
+        input_rewound_faces=int(mesh.metadata.get("morph_rewound_faces", 0)),
+        input_winding_consistent=bool(mesh.is_winding_consistent),
         features=_selection_summary(sampling.features),
     )
 

@@ -11,6 +11,7 @@ import morph
 from morph import Grid, InputError
 from morph.cli import main
 from morph.edges import unique_edges
+from morph.io import load_mesh
 
 AXIS = np.array([[0.0, 0.0, -0.5], [0.0, 0.0, 0.5]])
 
@@ -267,3 +268,34 @@ def test_checked_meshes_are_not_kept_alive(ball):
     del mesh
     gc.collect()
     assert ref() is None
+
+
+def test_an_obj_with_a_latin1_comment_and_a_byte_order_mark_loads(tmp_path):
+    text = "# café, été\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"
+    for name, data in (("latin1.obj", text.encode("latin-1")), ("bom.obj", b"\xef\xbb\xbf" + text.encode("utf-8")),
+                       ("both.obj", b"\xef\xbb\xbf" + text.encode("latin-1"))):
+        (tmp_path / name).write_bytes(data)
+        mesh = load_mesh(tmp_path / name)
+        assert mesh.vertices.shape == (4, 3) and mesh.is_watertight and mesh.metadata["file_name"] == name
+    off = "\ufeffOFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n"
+    (tmp_path / "bom.off").write_bytes(off.encode("utf-8"))
+    assert load_mesh(tmp_path / "bom.off").is_watertight
+
+
+def test_a_closed_mesh_wound_inconsistently_is_rewound_and_an_open_one_reported():
+    ball = trimesh.creation.icosphere(2)
+    faces = ball.faces.copy()
+    faces[::7] = faces[::7, ::-1]
+    mesh = load_mesh((ball.vertices, faces))
+    assert mesh.is_winding_consistent and mesh.volume > 0
+    assert mesh.metadata["morph_rewound_faces"] == len(faces[::7])
+    report = morph.sample(mesh, [[0, 0, -0.3], [0, 0, 0.3]], morph.Grid(6, 12, 2)).report
+    assert report.input_rewound_faces == len(faces[::7]) and report.flipped_faces == 0
+    assert report.input_winding_consistent and "faces rewound" in dict(report.rows())["input"]
+    # Open: which way a face should turn is not decided by its neighbours alone; reported.
+    open_faces = faces[ball.triangles_center[:, 2] < 0.8]
+    open_mesh = load_mesh((ball.vertices, open_faces))
+    assert "morph_rewound_faces" not in open_mesh.metadata
+    report = morph.sample(open_mesh, [[0, 0, -0.3], [0, 0, 0.3]], morph.Grid(6, 12, 2), on_miss="fill").report
+    assert not report.input_winding_consistent
+    assert any(p.startswith("inconsistent winding") for p in report.problems)
