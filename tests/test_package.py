@@ -44,6 +44,15 @@ def test_licence_file_and_metadata_agree():
     assert project["keywords"]
 
 
+def test_every_package_in_the_tree_is_installed():
+    """A folder of code left out of pyproject's package list installs without it: a plain
+    ``pip install .`` then fails on import."""
+    listed = set(pyproject()["tool"]["setuptools"]["packages"])
+    found = {".".join(path.parent.relative_to(ROOT).parts)
+             for top in ("morph", "kernels", "viewer") for path in (ROOT / top).rglob("__init__.py")}
+    assert found == listed
+
+
 def test_type_markers_are_in_the_packages_and_shipped():
     package_data = pyproject()["tool"]["setuptools"]["package-data"]
     for package in ("morph", "viewer"):
