@@ -66,14 +66,14 @@ def genus_advice(mesh) -> str:
             f"missing; fit an axis and edit it ({WRITE_AXIS}), or keep the outer surface with {HIT_LAST}")
 
 
-def outside_advice(bvh, mesh, origins: np.ndarray, hit: str) -> str:
-    """What to say of half-lines from ``origins (K, 3)`` that miss a closed mesh or meet it
-    entering: from points inside it, the input self-intersects or holds inner shells;
-    otherwise the axis leaves the object."""
+def outside_advice(bvh, mesh, origins: np.ndarray, hit: str) -> tuple[bool, str]:
+    """``(inner, advice)`` for half-lines from ``origins (K, 3)`` that miss a closed mesh or
+    meet it entering: ``inner`` where they all start inside it (the input self-intersects or
+    holds inner shells), otherwise the axis leaves the object; and what to say."""
     if hit == "first" and np.all(inside(bvh, mesh, origins)):
-        return ("the input self-intersects or has inner shells: from inside it, these half-lines meet an "
-                f"inward-facing surface first; {HIT_LAST} keeps each half-line's outermost crossing")
-    return f"move the axis inside the object ({WRITE_AXIS})" + genus_advice(mesh)
+        return True, ("the input self-intersects or has inner shells: from inside it, these half-lines meet an "
+                      f"inward-facing surface first; {HIT_LAST} keeps each half-line's outermost crossing")
+    return False, f"move the axis inside the object ({WRITE_AXIS})" + genus_advice(mesh)
 
 
 def miss_advice(mesh) -> str:

@@ -374,8 +374,8 @@ def _raise_on_outside(mesh, bvh, hits, points, grid, hit):
         return
     sections = np.unique(grid.attachment[outside])
     where, rows = _describe(np.flatnonzero(outside), grid)
-    advice = diagnosis.outside_advice(bvh, mesh, points[sections], hit)
-    if advice.startswith("the input"):
+    inner, advice = diagnosis.outside_advice(bvh, mesh, points[sections], hit)
+    if inner:
         raise SamplingError(f"{int(outside.sum())} of {grid.vertex_count} half-lines start inside the object but "
                             f"meet its surface entering it ({where}): {advice}", misses=rows)
     raise SamplingError(
