@@ -90,3 +90,28 @@ def interpolate_vertex_blocks(
         target = local_target[v]
         out_vertices[i, v] = frame_composed(point0, frame0, t0, source, target)
         out_vertices[k, v] = frame_composed(point1, frame1, t1, source, target)
+
+
+@wp.kernel
+def interpolate_keyed_vertices(
+    segment: wp.array(dtype=wp.int32),
+    weights: wp.array(dtype=wp.vec4d),
+    axis_points: wp.array2d(dtype=wp.vec3d),
+    axis_frames: wp.array2d(dtype=wp.mat33d),
+    attachment: wp.array(dtype=wp.int32),
+    key_local: wp.array2d(dtype=wp.vec3d),
+    key_tangent: wp.array2d(dtype=wp.vec3d),
+    first_vertex: int,
+    out_vertices: wp.array2d(dtype=wp.vec3d),
+):
+    """Time i, vertex ``first_vertex + j`` of a sequence through several keys: the local
+    coordinates on the cubic Hermite segment ``segment[i]`` between two keys (values
+    ``key_local[s]``, ``key_local[s + 1]``, tangents ``key_tangent[s]``, ``key_tangent[s + 1]``,
+    weighted by ``weights[i]``), then placed in the vertex's in-between frame."""
+    i, j = wp.tid()
+    v = first_vertex + j
+    f = attachment[v]
+    s = segment[i]
+    w = weights[i]
+    local = w[0] * key_local[s, v] + w[1] * key_tangent[s, v] + w[2] * key_local[s + 1, v] + w[3] * key_tangent[s + 1, v]
+    out_vertices[i, v] = axis_points[i, f] + axis_frames[i, f] * local

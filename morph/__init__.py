@@ -26,6 +26,7 @@ from .grid import Grid
 from .interpolation import interpolate_axis, interpolate_vertices
 from .report import SamplingReport
 from .sampling import Sampling, default_axis, sample
+from .sequence import Sequence
 
 __all__ = [
     "__version__",
@@ -41,6 +42,7 @@ __all__ = [
     "SamplingReport",
     "SamplingError",
     "SamplingWarning",
+    "Sequence",
     "check",
     "default_axis",
     "detect_features",

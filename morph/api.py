@@ -119,6 +119,52 @@ def _warn_if_unfaithful(role, sampling):
         SamplingWarning, stacklevel=3)
 
 
+def prepared(mesh, axis, role, normalize):
+    """One object's mesh, loaded, its axis (None where it is to be fitted), both moved and
+    scaled where ``normalize``, and the ``(4, 4)`` matrix applied (the identity without it);
+    errors prefixed with the object's ``role``."""
+    with _prefixed(role), timed(f"loading the {role}"):
+        mesh = load_mesh(mesh)
+        axis = None if axis is None else as_axis(axis)
+        transform = normalizing_transform(mesh) if normalize else np.eye(4)
+        if normalize:
+            mesh = mesh.copy()
+            mesh.apply_transform(transform)
+            axis = None if axis is None else axis.transformed(transform)
+        return mesh, axis, transform
+
+
+def sampled(mesh, axis, role, grid, device, features, on_miss, hit):
+    """One object sampled (:func:`morph.sample`); errors prefixed with its ``role``."""
+    with _prefixed(role), timed(f"sampling the {role}", grid=grid, device=device, faces=len(mesh.faces)):
+        return sample(mesh, axis, grid, device, features=features, on_miss=on_miss, hit=hit)
+
+
+def fitted_axes(meshes, axes, roles, sample_one, device):
+    """The axes of objects morphed one into the next: those given kept, the others fitted and
+    turned to their neighbour's (:func:`morph.match_axes` on each consecutive pair, so each
+    fitted axis is turned to the one before it, the first to the second).
+
+    ``sample_one(mesh, axis, role, features)`` samples one object: where fitting fails, the
+    given axes are sampled first, so that one that cannot be sampled says why.
+    """
+    axes = list(axes)
+    if all(axis is not None for axis in axes):
+        return axes
+    with timed("fitting the axes"):
+        try:
+            for i in range(1, len(meshes)):
+                if axes[i - 1] is None or axes[i] is None:
+                    axes[i - 1], axes[i] = match_axes(meshes[i - 1], axes[i - 1], meshes[i], axes[i],
+                                                      device=device)
+        except InputError:
+            for role, mesh, axis in zip(roles, meshes, axes):
+                if axis is not None:
+                    sample_one(mesh, axis, role, None)
+            raise
+    return axes
+
+
 class Morph:
     """The shape transformation between two objects star-shaped around their axes.
 
@@ -197,19 +243,11 @@ class Morph:
         self.transforms = {}
         self.attributes = bool(attributes)
         textures = (texture_of(source_mesh), texture_of(target_mesh)) if attributes else (None, None)
-        source_mesh, source_axis = self._prepared(source_mesh, source_axis, "source", normalize)
-        target_mesh, target_axis = self._prepared(target_mesh, target_axis, "target", normalize)
-        if source_axis is None or target_axis is None:
-            with timed("fitting the axes"):
-                try:
-                    source_axis, target_axis = match_axes(source_mesh, source_axis, target_mesh, target_axis,
-                                                          device=self.device)
-                except InputError:
-                    # A given axis that cannot be sampled: its own sampling says why.
-                    for role, mesh, axis in (("source", source_mesh, source_axis), ("target", target_mesh, target_axis)):
-                        if axis is not None:
-                            self._sample(mesh, axis, role, None)
-                    raise
+        source_mesh, source_axis, self.transforms["source"] = prepared(source_mesh, source_axis, "source", normalize)
+        target_mesh, target_axis, self.transforms["target"] = prepared(target_mesh, target_axis, "target", normalize)
+        source_axis, target_axis = fitted_axes([source_mesh, target_mesh], [source_axis, target_axis],
+                                               ["source", "target"], self._sample,
+                                               self.device)
         source = self._sample(source_mesh, source_axis, "source", source_features)
         target = self._sample(target_mesh, target_axis, "target", target_features)
         with timed("sampling reports"):
@@ -223,23 +261,17 @@ class Morph:
             with timed("surface attributes"):
                 self._attributes = carried_pair(source, target, textures)
 
-    def _prepared(self, mesh, axis, role, normalize):
-        """One object's mesh, loaded, and its axis (None where it is to be fitted), both moved
-        and scaled where ``normalize`` (the matrix kept in :attr:`transforms`)."""
-        with _prefixed(role), timed(f"loading the {role}"):
-            mesh = load_mesh(mesh)
-            axis = None if axis is None else as_axis(axis)
-            self.transforms[role] = normalizing_transform(mesh) if normalize else np.eye(4)
-            if normalize:
-                mesh = mesh.copy()
-                mesh.apply_transform(self.transforms[role])
-                axis = None if axis is None else axis.transformed(self.transforms[role])
-            return mesh, axis
-
     def _sample(self, mesh, axis, role, features):
         """Sample one object; errors are prefixed with its role ("source" or "target")."""
-        with _prefixed(role), timed(f"sampling the {role}", grid=self.grid, device=self.device, faces=len(mesh.faces)):
-            return sample(mesh, axis, self.grid, self.device, features=features, on_miss=self.on_miss, hit=self.hit)
+        return sampled(mesh, axis, role, self.grid, self.device, features, self.on_miss, self.hit)
+
+    #: The names of the two objects, as keys of :attr:`reports` and :attr:`transforms`.
+    roles = ("source", "target")
+
+    @property
+    def samplings(self) -> list[Sampling]:
+        """``[source, target]``: the samplings in key order, as :attr:`morph.Sequence.samplings`."""
+        return [self.source, self.target]
 
     @property
     def faces(self) -> np.ndarray:

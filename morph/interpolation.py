@@ -5,7 +5,7 @@ import warp as wp
 
 from kernels import interpolate
 
-from . import quaternions
+from . import quaternions, splines
 from .device import cpu_threads, launch, launch_split, resolve
 from .errors import InputError
 
@@ -66,10 +66,24 @@ def interpolate_axis(source_points, source_frames, target_points, target_frames,
     anchor_b = quaternions.shorter_arc(anchor_a, quaternions.from_matrix(target_frames[a]))
     if turn == "long":
         anchor_b = -anchor_b
-    points = np.empty((len(times), n, 3))
-    frames = np.empty((len(times), n, 3, 3))
-    points[:, a] = (1.0 - times[:, None]) * source_points[a] + times[:, None] * target_points[a]
-    frames[:, a] = quaternions.to_matrix(quaternions.slerp(anchor_a, anchor_b, times))
+    anchor_points = (1.0 - times[:, None]) * source_points[a] + times[:, None] * target_points[a]
+    anchor_frames = quaternions.to_matrix(quaternions.slerp(anchor_a, anchor_b, times))
+    return rebuilt_axis(anchor_points, anchor_frames, offsets, relative, a)
+
+
+def rebuilt_axis(anchor_points, anchor_frames, offsets, relative, a):
+    """The axes rebuilt outward from section ``a``: ``γ_i = γ_{i-1} + R_{i-1} X_i``,
+    ``R_i = R_{i-1} r_i`` after it and the inverse steps before it.
+
+    anchor_points : (T, 3), anchor_frames : (T, 3, 3), the anchor section's point and frame
+    offsets : (T, n-1, 3) the X_i; relative : (T, n-1, 3, 3) the r_i as matrices
+    Returns ``(points (T, n, 3), frames (T, n, 3, 3))``.
+    """
+    count, n = len(anchor_points), offsets.shape[1] + 1
+    points = np.empty((count, n, 3))
+    frames = np.empty((count, n, 3, 3))
+    points[:, a] = anchor_points
+    frames[:, a] = anchor_frames
     for i in range(a + 1, n):
         points[:, i] = points[:, i - 1] + np.einsum("tij,tj->ti", frames[:, i - 1], offsets[:, i - 1])
         frames[:, i] = frames[:, i - 1] @ relative[:, i - 1]
@@ -179,3 +193,100 @@ def _launch_blocks(by_time, by_vertex, target, device):
         launch_split(kernel, pairs, pairs_range, device, items_per_unit=2 * count)
     else:
         launch_split(kernel, blocks, blocks_range, device, items_per_unit=frames * block)
+
+
+def chained_quaternions(matrices, turn="short"):
+    """``(K, ..., 4)`` unit quaternions of rotation matrices ``(K, ..., 3, 3)``, each key's
+    sign chosen so that it turns from the previous key on the shorter arc (``turn="short"``)
+    or the longer one (``"long"``): what :func:`interpolate_axis` does for two keys."""
+    raw = quaternions.from_matrix(matrices)
+    out = np.empty_like(raw)
+    out[0] = raw[0]
+    for k in range(1, len(raw)):
+        out[k] = quaternions.shorter_arc(out[k - 1], raw[k]) * (-1.0 if turn == "long" else 1.0)
+    return out
+
+
+def interpolate_axis_keys(key_points, key_frames, keys, times, anchor="start", turn="short"):
+    """The in-between axes at ``times`` of a sequence through K keyed axes, as moving frames.
+
+    As :func:`interpolate_axis`, with the two-key lerps and slerps replaced by C1 splines
+    through all keys (:mod:`morph.splines`): Catmull-Rom on the offsets ``X_i`` and the anchor
+    section's point, the spherical spline on the relative rotations ``r_i`` (each on the
+    shorter arc from the previous key) and on the anchor frame (shorter or longer arc from
+    key to key, as ``turn`` says); the polyline is then rebuilt from the anchor
+    (:func:`rebuilt_axis`).
+
+    Parameters
+    ----------
+    key_points : (K, n, 3) float64; key_frames : (K, n, 3, 3) float64, tangent in column 0
+    keys : (K,) strictly increasing times of the keys; times : (T,) float in [keys[0], keys[-1]]
+    anchor : "start", "middle" or "end"; turn : "short" or "long"
+
+    Returns ``points (T, n, 3)`` and ``frames (T, n, 3, 3)`` float64.
+    """
+    if turn not in TURNS:
+        raise InputError(f"turn must be 'short' or 'long', got {turn!r}")
+    key_points = np.asarray(key_points, dtype=np.float64)
+    key_frames = np.asarray(key_frames, dtype=np.float64)
+    times = np.asarray(times, dtype=np.float64).reshape(-1)
+    a = anchor_section(anchor, key_points.shape[1])
+    pairs = [axis_offsets(p, f) for p, f in zip(key_points, key_frames)]
+    offsets = np.stack([x for x, _ in pairs])
+    relative = np.stack([q for _, q in pairs])
+    for k in range(1, len(relative)):
+        relative[k] = quaternions.shorter_arc(relative[k - 1], relative[k])
+    anchor_frames = quaternions.to_matrix(splines.quaternion_spline(chained_quaternions(key_frames[:, a], turn),
+                                                                    keys, times))
+    return rebuilt_axis(splines.catmull_rom(key_points[:, a], keys, times), anchor_frames,
+                        splines.catmull_rom(offsets, keys, times),
+                        quaternions.to_matrix(splines.quaternion_spline(relative, keys, times)), a)
+
+
+def interpolate_vertices_keys(axis_points, axis_frames, attachment, key_local, key_tangents, keys, times, device=None,
+                              out=None):
+    """Every vertex at every time of a sequence through K keys: ``p(t) = γ_f(t) + R_f(t) l(t)``,
+    ``l(t)`` the Catmull-Rom spline through the vertex's local coordinates at the keys.
+
+    One Warp launch over the batch, one thread per (time, vertex) (on the CPU split over the
+    cores by vertices).
+
+    Parameters
+    ----------
+    axis_points : (T, n, 3) and axis_frames : (T, n, 3, 3), from :func:`interpolate_axis_keys`
+    attachment : (V,) int; key_local : (K, V, 3) float64 the local coordinates at each key;
+    key_tangents : (K, V, 3) their Catmull-Rom tangents (:func:`morph.splines.catmull_rom_tangents`)
+    keys : (K,) strictly increasing; times : (T,) float64
+    out : (T, V, 3) float64 C-contiguous array, optional, written in place and returned
+
+    Returns ``(T, V, 3) float64``. Raises InputError for an ``out`` that does not fit.
+    """
+    device = resolve(device)
+    times = np.asarray(times, dtype=np.float64).reshape(-1)
+    count, frames = len(attachment), len(times)
+    result = _output(out, (frames, count, 3))
+    segment, u, span = splines.segments(keys, times)
+    weights = splines.hermite_weights(u, span)
+    copy = not device.is_cpu
+    inputs = [
+        wp.array(segment.astype(np.int32), dtype=wp.int32, device=device),
+        wp.array(np.ascontiguousarray(weights), dtype=wp.vec4d, device=device),
+        wp.array(np.ascontiguousarray(axis_points, dtype=np.float64), dtype=wp.vec3d, device=device),
+        wp.array(np.ascontiguousarray(axis_frames, dtype=np.float64), dtype=wp.mat33d, device=device),
+        wp.array(np.ascontiguousarray(attachment, dtype=np.int32), dtype=wp.int32, device=device),
+        wp.array(np.ascontiguousarray(key_local, dtype=np.float64), dtype=wp.vec3d, device=device, copy=copy),
+        wp.array(np.ascontiguousarray(key_tangents, dtype=np.float64), dtype=wp.vec3d, device=device, copy=copy),
+    ]
+    if device.is_cpu:
+        target = wp.array(result, dtype=wp.vec3d, device=device, copy=False)
+    else:
+        target = wp.empty((frames, count), dtype=wp.vec3d, device=device)
+    kernel = interpolate.interpolate_keyed_vertices
+
+    def vertex_range(a, b):
+        launch(kernel, (frames, b - a), [*inputs, a], [target], device)
+
+    launch_split(kernel, count, vertex_range, device, items_per_unit=frames)
+    if device.is_cuda:
+        wp.copy(wp.array(result, dtype=wp.vec3d, device="cpu", copy=False), target)
+    return result

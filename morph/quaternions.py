@@ -81,3 +81,56 @@ def shorter_arc(q0, q1):
     """``q1`` with its sign chosen so that ``q0 · q1 >= 0`` (the shorter rotation)."""
     sign = np.where(np.sum(q0 * q1, axis=-1, keepdims=True) < 0.0, -1.0, 1.0)
     return q1 * sign
+
+
+def multiply(p, q):
+    """Hamilton products ``p q`` of quaternions ``(..., 4)`` (broadcast)."""
+    p = np.asarray(p, dtype=np.float64)
+    q = np.asarray(q, dtype=np.float64)
+    pw, px, py, pz = np.moveaxis(p, -1, 0)
+    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
+    return np.stack([pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
+                     pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw], axis=-1)
+
+
+def conjugate(q):
+    """``q*`` (the inverse of a unit quaternion), ``(..., 4)``."""
+    return np.asarray(q, dtype=np.float64) * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def log(q):
+    """``(..., 3)`` vectors ``v`` with ``exp(v) = q`` for unit quaternions ``(..., 4)``:
+    ``|v|`` is half the rotation angle, in [0, π] (a quaternion with ``w < 0`` has ``|v| >
+    π/2``: the longer way round, as its sign asks)."""
+    q = np.asarray(q, dtype=np.float64)
+    vector = q[..., 1:]
+    sine = np.linalg.norm(vector, axis=-1, keepdims=True)
+    angle = np.arctan2(sine, q[..., :1])
+    # angle / sin(angle) tends to 1 as the rotation vanishes (and sine to 0 with it).
+    scale = np.where(sine > 1e-300, angle / np.where(sine > 1e-300, sine, 1.0), 1.0)
+    return vector * scale
+
+
+def exp(v):
+    """Unit quaternions ``(..., 4)`` ``(cos |v|, sin |v| v / |v|)`` of vectors ``(..., 3)``."""
+    v = np.asarray(v, dtype=np.float64)
+    angle = np.linalg.norm(v, axis=-1, keepdims=True)
+    # sin(x)/x, which np.sinc gives as sinc(x/π), is 1 at 0 without a division by zero.
+    return np.concatenate([np.cos(angle), np.sinc(angle / np.pi) * v], axis=-1)
+
+
+def slerp_each(q0, q1, u):
+    """Spherical interpolation with one parameter per pair: ``q0, q1 : (..., 4)`` and
+    ``u : (...)`` broadcast together, returning ``(..., 4)``; as :func:`slerp`, along the arc
+    from q0 to q1 as given, nearly equal quaternions interpolated linearly and renormalised."""
+    q0 = np.asarray(q0, dtype=np.float64)
+    q1 = np.asarray(q1, dtype=np.float64)
+    u = np.asarray(u, dtype=np.float64)[..., None]
+    cos = np.clip(np.sum(q0 * q1, axis=-1, keepdims=True), -1.0, 1.0)
+    omega = np.arccos(cos)
+    near = cos > constants.SLERP_LINEAR
+    safe = np.where(near, 1.0, np.sin(omega))
+    w0 = np.where(near, 1.0 - u, np.sin((1.0 - u) * omega) / safe)
+    w1 = np.where(near, u, np.sin(u * omega) / safe)
+    out = w0 * q0 + w1 * q1
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)

@@ -88,3 +88,33 @@ def common_topology(source, target):
     split, centred = reconcile(source.diagonals, target.diagonals)
     faces = common_faces(source.grid, split, centred)
     return _extended(source, split, centred, faces), _extended(target, split, centred, faces)
+
+
+def reconcile_all(diagonals):
+    """:func:`reconcile` for any number of objects: ``diagonals`` a list of ``(Q,)`` arrays.
+
+    A quad whose objects all agree on one diagonal (those with none aside) is split along
+    it in all; a quad given both diagonals by different objects gets a centre vertex; the
+    rest are split along diagonal 1. For two objects the faces are those of :func:`reconcile`.
+    """
+    stacked = np.stack([np.asarray(d, dtype=np.int8) for d in diagonals])
+    first, second = np.any(stacked == 1, axis=0), np.any(stacked == 2, axis=0)
+    split = np.where(second & ~first, 2, 1).astype(np.int8)
+    return split, np.flatnonzero(first & second)
+
+
+def common_topology_all(samplings):
+    """Any number of samplings (the keys of a :class:`morph.Sequence`) in one triangulation:
+    every diagonal of every object reported in all (:func:`reconcile_all`); a centre vertex
+    lies at the midpoint of each object's own diagonal there, or of diagonal 1 in an object
+    that has none. Returns the list of samplings with equal ``faces``.
+
+    Raises ValueError when they are not all on one grid.
+    """
+    samplings = list(samplings)
+    grids = {s.grid for s in samplings}
+    if len(grids) != 1:
+        raise ValueError(f"samplings on different grids: {sorted(map(str, grids))}")
+    split, centred = reconcile_all([s.diagonals for s in samplings])
+    faces = common_faces(samplings[0].grid, split, centred)
+    return [_extended(s, split, centred, faces) for s in samplings]
