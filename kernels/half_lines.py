@@ -41,7 +41,9 @@ def half_line_direction(
 
     ``angle_cos_sin[j]`` is (cos θ_j, sin θ_j); ``level_cos_sin[l]`` is (cos α_l, sin α_l) for
     the cap levels l = 0..k+1 (the host's own values, so host and kernel directions agree
-    to the bit, and no thread evaluates a trigonometric function).
+    to the bit, and no thread evaluates a trigonometric function). A lattice warp
+    (:mod:`morph.lattice_warp`) passes tables of one entry per grid vertex instead, longer
+    than ``angles`` and ``cap_rings + 2``: each vertex then reads its own angle and level.
     """
     rings = sections + 2 * cap_rings
     ring = rings  # the end pole
@@ -52,6 +54,8 @@ def half_line_direction(
         ring = (vertex - 1) / angles
         j = (vertex - 1) - ring * angles
     theta = angle_cos_sin[j]
+    if angle_cos_sin.shape[0] > angles:
+        theta = angle_cos_sin[vertex]
     if ring >= cap_rings and ring < cap_rings + sections:
         frame = frames[ring - cap_rings]
         return theta[0] * frame_column(frame, 1) + theta[1] * frame_column(frame, 2)
@@ -67,6 +71,8 @@ def half_line_direction(
         if ring < rings:
             level = ring - cap_rings - sections + 1
     alpha = level_cos_sin[level]
+    if level_cos_sin.shape[0] > cap_rings + 2:
+        alpha = level_cos_sin[vertex]
     radial = theta[0] * frame_column(frame, 1) + theta[1] * frame_column(frame, 2)
     return alpha[0] * outward + alpha[1] * radial
 

@@ -15,6 +15,7 @@ from .search import SurfaceBVH, hits_to_numpy, ray_plane_distance
 if TYPE_CHECKING:
     from .adjustment import Adjustment
     from .features import Features
+    from .lattice_warp import LatticeWarp
     from .report import SamplingReport
 from .device import ensure_fits
 from .edges import unique_edges
@@ -26,26 +27,30 @@ from .log import timed
 from .types import AxisLike, DeviceLike, MeshLike
 
 
-def half_lines(points, frames, grid, vertex=None):
+def half_lines(points, frames, grid, vertex=None, warp=None):
     """Origins and unit directions ``(K, 3) float64`` of the half-lines of grid vertices
     ``vertex (K,)`` (default: every vertex, in grid order).
 
     The same construction the sampling kernel runs: cylinder ring i starts at ``γ_i`` with
     direction ``cos θ_j e2 + sin θ_j e3``; cap rings start at an extremity with
     ``cos α o + sin α (cos θ_j e2 + sin θ_j e3)``, ``o = -e1`` at the start, ``+e1`` at the
-    end, and α the ring's polar angle (0 at the pole).
+    end, and α the ring's polar angle (0 at the pole). A lattice ``warp``
+    (:class:`morph.lattice_warp.LatticeWarp`) gives each vertex its own θ and α.
     """
     vertex = np.arange(grid.vertex_count) if vertex is None else np.asarray(vertex, dtype=np.int64)
     ring, section = grid.vertex_ring[vertex], grid.attachment[vertex]
     theta, alpha = grid.half_line_angles
     j = grid.vertex_angle[vertex]
     frame = frames[section]
-    radial = np.cos(theta)[j, None] * frame[:, :, 1] + np.sin(theta)[j, None] * frame[:, :, 2]
     k = grid.cap_rings
     start, end = ring < k, ring >= k + grid.sections
     level = np.where(start, k - ring, np.clip(ring - k - grid.sections + 1, 0, k + 1))  # 1..k, k+1 at a pole
+    (cos_t, sin_t), (cos_a, sin_a) = ((np.cos(theta)[j], np.sin(theta)[j]), (np.cos(alpha)[level], np.sin(alpha)[level]))
+    if warp is not None:
+        (cos_t, sin_t), (cos_a, sin_a) = ((c[vertex], s[vertex]) for c, s in warp.cos_sin())
+    radial = cos_t[:, None] * frame[:, :, 1] + sin_t[:, None] * frame[:, :, 2]
     outward = np.where(start[:, None], -frame[:, :, 0], frame[:, :, 0])
-    cap = np.cos(alpha)[level, None] * outward + np.sin(alpha)[level, None] * radial
+    cap = cos_a[:, None] * outward + sin_a[:, None] * radial
     directions = np.where((start | end)[:, None], cap, radial)
     return points[section], directions
 
@@ -76,6 +81,8 @@ class Sampling:
     mesh : trimesh.Trimesh, the input that was sampled
     hit : "first", "last" or "auto", which crossing each half-line kept (see :func:`sample`)
     report : SamplingReport, see :func:`morph.report.sampling_report`
+    warp : LatticeWarp or None, how the half-lines' angles and rings were moved so that
+        features matched with another object's lie on grid vertices (:mod:`morph.correspondence`)
     """
 
     vertices: np.ndarray
@@ -96,6 +103,7 @@ class Sampling:
     filled: np.ndarray | None = None
     mesh: trimesh.Trimesh | None = field(default=None, repr=False)
     hit: str = "first"
+    warp: LatticeWarp | None = field(default=None, repr=False)
 
     def __post_init__(self):
         if self.diagonals is None:
@@ -132,7 +140,7 @@ HITS = ("first", "last", "auto")
 
 def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = None, device: DeviceLike = None,
            bvh: SurfaceBVH | None = None, features: Features | bool | str | None = None, on_miss: str = "raise",
-           hit: str = "first", method: str = "auto") -> Sampling:
+           hit: str = "first", method: str = "auto", warp: LatticeWarp | None = None) -> Sampling:
     """Sample ``mesh`` with the half-lines of ``grid`` around ``axis``.
 
     Every half-line of the three sheets is cast at once, in Warp kernels, one thread per
@@ -168,6 +176,8 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
     method : "auto" (default), "bvh" or "wide": the search (:data:`morph.search.METHODS`):
         Warp's BVH, or the wide tree made for the CPU; "auto" takes the wide tree on the
         CPU and the BVH on a GPU. Both give the same points.
+    warp : a :class:`morph.lattice_warp.LatticeWarp` of ``grid``: the sections placed along the
+        axis and each half-line's angle and polar angle as it says (None: the grid's own)
 
     Raises
     ------
@@ -191,13 +201,13 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
     bvh = SurfaceBVH(mesh.vertices, mesh.faces, device) if bvh is None else bvh
     search = bvh.search(method)
     axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
-    points = axis.resample(grid.sections)
+    points = axis.resample(grid.sections) if warp is None else warp.section_points(axis)
     frames = rotation_minimizing_frames(points, axis.up)
     with timed("casting the half-lines", search=search.name, device=bvh.device.alias, half_lines=grid.vertex_count,
                faces=len(mesh.faces)):
-        hits = hits_to_numpy(search.hits(points, frames, grid, last=hit == "last"))
+        hits = hits_to_numpy(search.hits(points, frames, grid, last=hit == "last", warp=warp))
         if hit == "auto":
-            _last_where_entering(mesh, search, hits, points, frames, grid)
+            _last_where_entering(mesh, search, hits, points, frames, grid, warp)
     _raise_on_outside(mesh, bvh, hits, points, grid, hit)
     missed = hits["face"] < 0
     if on_miss == "auto":
@@ -205,7 +215,7 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
     if on_miss == "raise":
         _raise_on_misses(mesh, missed, grid)
     elif np.any(missed):
-        _fill_misses(hits, missed, points, frames, grid)
+        _fill_misses(hits, missed, points, frames, grid, warp)
     plain = Sampling(
         vertices=hits["vertices"],
         faces=grid.faces,  # read-only arrays shared with the grid, not copied per sampling
@@ -221,6 +231,7 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
         filled=missed,
         mesh=mesh,
         hit=hit,
+        warp=warp,
     )
     if features is None or features is False:
         return plain
@@ -295,7 +306,7 @@ def _describe(vertices, grid, limit=6):
     return "; ".join(groups[:limit]) + more, rows
 
 
-def _fill_misses(hits, missed, points, frames, grid):
+def _fill_misses(hits, missed, points, frames, grid, warp=None):
     """Missed vertices on their own half-lines, at distances that are harmonic in the grid
     (each the mean of its neighbours'), solved in one sparse system; in place.
 
@@ -320,7 +331,7 @@ def _fill_misses(hits, missed, points, frames, grid):
     if np.any(~np.isfinite(distance)) or _unreachable(block, isolated):
         raise SamplingError(f"{len(m)} half-lines missed and some groups of them have no neighbour that hit: "
                             "nothing to interpolate from; move the axis inside the object", misses=grid.locate(m))
-    origins, directions = half_lines(points, frames, grid)
+    origins, directions = half_lines(points, frames, grid, warp=warp)
     hits["distance"][m] = distance
     hits["vertices"][m] = origins[m] + distance[:, None] * directions[m]
     hits["local"][m] = local_coordinates(hits["vertices"][m], grid.attachment[m], points, frames)
@@ -348,7 +359,7 @@ def _raise_on_misses(mesh, missed, grid):
     )
 
 
-def _last_where_entering(mesh, search, hits, points, frames, grid):
+def _last_where_entering(mesh, search, hits, points, frames, grid, warp=None):
     """``hit="auto"``: on a closed mesh, the half-lines whose first crossing enters the
     surface take their last crossing instead (in place); elsewhere the first is kept."""
     if not diagnosis.is_closed(mesh):
@@ -356,7 +367,7 @@ def _last_where_entering(mesh, search, hits, points, frames, grid):
     entering = (hits["face"] >= 0) & (hits["facing"] * (np.sign(mesh.volume) or 1.0) < 0.0)
     if not np.any(entering):
         return
-    outermost = hits_to_numpy(search.hits(points, frames, grid, last=True))
+    outermost = hits_to_numpy(search.hits(points, frames, grid, last=True, warp=warp))
     for name, values in hits.items():
         values[entering] = outermost[name][entering]
 

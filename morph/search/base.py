@@ -36,13 +36,15 @@ class GridHalfLines(NamedTuple):
     cap_rings: int
 
 
-def grid_half_lines(points: np.ndarray, frames: np.ndarray, grid, device) -> GridHalfLines:
+def grid_half_lines(points: np.ndarray, frames: np.ndarray, grid, device, warp=None) -> GridHalfLines:
     """The half-lines of ``grid`` around the sections ``points (n, 3)`` and ``frames (n, 3, 3)``
-    (float64, world coordinates) on ``device``."""
+    (float64, world coordinates) on ``device``; with a :class:`morph.lattice_warp.LatticeWarp`,
+    each vertex's own angle and polar angle (tables of one entry per grid vertex)."""
+    tables = _angle_tables(grid, device.alias) if warp is None else warp.tables(device)
     return GridHalfLines(
         wp.array(np.ascontiguousarray(points, dtype=np.float64), dtype=wp.vec3d, device=device),
         wp.array(np.ascontiguousarray(frames, dtype=np.float64), dtype=wp.mat33d, device=device),
-        *_angle_tables(grid, device.alias),
+        *tables,
         grid.sections,
         grid.angles,
         grid.cap_rings,
@@ -88,7 +90,8 @@ class Search:
     def __init__(self, surface):
         self.surface = surface
 
-    def hits(self, points: np.ndarray, frames: np.ndarray, grid, last: bool = False) -> dict[str, wp.array]:
+    def hits(self, points: np.ndarray, frames: np.ndarray, grid, last: bool = False,
+             warp=None) -> dict[str, wp.array]:
         """Sample every half-line of ``grid`` around the axis sections ``points (n, 3)`` and
         ``frames (n, 3, 3)`` (float64, world coordinates): with ``last``, each half-line's
         last crossing of the surface instead of its first.
@@ -98,10 +101,12 @@ class Search:
         ``face (V,) int32`` (-1 for a miss), ``distance (V,) float64`` from the half-line's
         origin, ``barycentric (V,) vec3d`` on the face's corners, ``vertices (V,) vec3d``,
         ``local (V,) vec3d`` (coordinates in the attached frame) and ``facing (V,) float64``
-        (positive where the half-line leaves the surface).
+        (positive where the half-line leaves the surface). ``warp``, a
+        :class:`morph.lattice_warp.LatticeWarp`, moves each half-line's angle and polar angle.
         """
         out = hit_arrays(grid.vertex_count, self.surface.device)
-        self._cast(grid_half_lines(points, frames, grid, self.surface.device), grid.vertex_count, bool(last), out)
+        half_lines = grid_half_lines(points, frames, grid, self.surface.device, warp)
+        self._cast(half_lines, grid.vertex_count, bool(last), out)
         return out
 
     def _cast(self, half_lines: GridHalfLines, count: int, last: bool, out: dict[str, wp.array]) -> None:

@@ -89,11 +89,12 @@ class SurfaceBVH:
         """Host float64 values as a float32 Warp array of ``dtype`` on the mesh's device."""
         return wp.array(np.ascontiguousarray(values, dtype=np.float32), dtype=dtype, device=self.device)
 
-    def crossings(self, points, frames, grid):
+    def crossings(self, points, frames, grid, warp=None):
         """How many times each half-line of ``grid`` around the sections ``points (n, 3)``,
-        ``frames (n, 3, 3)`` crosses the surface: ``(V,) int64``."""
+        ``frames (n, 3, 3)`` (moved by a lattice ``warp`` where given) crosses the surface:
+        ``(V,) int64``."""
         count = wp.empty(grid.vertex_count, dtype=wp.int32, device=self.device)
-        half_lines = grid_half_lines(points, frames, grid, self.device)
+        half_lines = grid_half_lines(points, frames, grid, self.device, warp)
         wp.launch(raycast.count_crossings, dim=grid.vertex_count,
                   inputs=[self.mesh.id, wp.vec3d(*self.center), *half_lines, self.offset], outputs=[count],
                   device=self.device)
