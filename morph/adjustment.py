@@ -130,8 +130,10 @@ def _half_line_metric(p, half_line):
 
 
 def _half_lines_of(axis, grid, vertex):
-    """The half-lines of grid vertices ``vertex (K,)``, as :func:`_half_line_metric` takes them."""
-    origins, directions = half_lines(*axis, grid, vertex)
+    """The half-lines of grid vertices ``vertex (K,)``, as :func:`_half_line_metric` takes them;
+    ``axis`` is ``(points, frames)`` or ``(points, frames, lattice warp or None)``."""
+    points, frames, *warp = axis
+    origins, directions = half_lines(points, frames, grid, vertex, *warp)
     return origins, directions, grid.sheet[vertex] == CYLINDER
 
 
@@ -455,7 +457,7 @@ def adjust(sampling, features, bvh, device=None, guard=True):
     grid = sampling.grid
     pmap = ParameterMap(sampling.vertices, sampling.axis_points, sampling.axis_frames, grid, device)
     segments = _chain_segments(features)
-    axis = (sampling.axis_points, sampling.axis_frames)
+    axis = (sampling.axis_points, sampling.axis_frames, sampling.warp)  # the half-lines as sampled
     vertex, position, item, seg, t = chain_claims(pmap, features, axis, segments)
     runs = vertex, position, item
     chains = len(features.chains)

@@ -18,6 +18,8 @@ from .grid import Grid, as_grid
 from .interpolation import TURNS, anchor_section, interpolate_axis, interpolate_vertices
 from .io import load_mesh
 from .log import timed
+from .correspondence import as_correspond, features_of
+from .correspondence import correspond as match_features
 from .fitting import match_axes
 from .sampling import sample
 from .search import bounding_box
@@ -134,10 +136,11 @@ def prepared(mesh, axis, role, normalize):
         return mesh, axis, transform
 
 
-def sampled(mesh, axis, role, grid, device, features, on_miss, hit):
-    """One object sampled (:func:`morph.sample`); errors prefixed with its ``role``."""
+def sampled(mesh, axis, role, grid, device, features, on_miss, hit, warp=None):
+    """One object sampled (:func:`morph.sample`, its half-lines moved by a lattice ``warp``
+    where given); errors prefixed with its ``role``."""
     with _prefixed(role), timed(f"sampling the {role}", grid=grid, device=device, faces=len(mesh.faces)):
-        return sample(mesh, axis, grid, device, features=features, on_miss=on_miss, hit=hit)
+        return sample(mesh, axis, grid, device, features=features, on_miss=on_miss, hit=hit, warp=warp)
 
 
 def fitted_axes(meshes, axes, roles, sample_one, device):
@@ -186,6 +189,13 @@ class Morph:
         feature), True to every feature detected, False samples plainly, or a pair
         ``(Features, Features)`` for the source and the target; the two are then put in one
         common topology (:mod:`morph.topology`)
+    correspond : "auto" (default) matches the two objects' features (rims by their order
+        along the axes, edges by their order around them) and warps each sampling's lattice
+        so that matched features lie on the same grid vertices, edges and rings in both
+        (:mod:`morph.correspondence`); "none" samples each on the grid's own half-lines (the
+        report's method); or a list of ``(source feature, target feature)`` pairs, feature
+        numbers counting the chains of :func:`morph.detect_features` first, then its conic
+        points. :attr:`correspondence` says what was matched
     on_miss, hit : how half-lines that miss, or cross the surface several times, are
         treated (see :func:`morph.sample`); the default "auto" fills misses through the
         holes of an open mesh, and keeps the outermost crossing where an input that
@@ -231,8 +241,10 @@ class Morph:
                  device: DeviceLike = None,
                  features: bool | str | tuple[Features | None, Features | None] = "auto",
                  on_miss: Literal["raise", "fill", "auto"] = "auto", hit: Literal["first", "last", "auto"] = "auto",
-                 extrapolate: bool = False, normalize: bool = False, attributes: bool = False) -> None:
+                 extrapolate: bool = False, normalize: bool = False, attributes: bool = False,
+                 correspond: str | list[tuple[int, int]] = "auto") -> None:
         self.grid = as_grid(grid)
+        correspond = as_correspond(correspond)
         if turn not in TURNS:
             raise InputError(f"turn must be 'short' or 'long', got {turn!r}")
         anchor_section(anchor, self.grid.sections)
@@ -248,8 +260,18 @@ class Morph:
         source_axis, target_axis = fitted_axes([source_mesh, target_mesh], [source_axis, target_axis],
                                                ["source", "target"], self._sample,
                                                self.device)
-        source = self._sample(source_mesh, source_axis, "source", source_features)
-        target = self._sample(target_mesh, target_axis, "target", target_features)
+        #: The features matched between the two objects (None with ``correspond="none"``).
+        self.correspondence = None
+        warps = {"source": None, "target": None}
+        if correspond != "none":
+            source_features, target_features = (features_of(mesh, f) for mesh, f in
+                                                ((source_mesh, source_features), (target_mesh, target_features)))
+            with timed("matching features"):
+                self.correspondence = match_features(source_mesh, source_axis, source_features, target_mesh,
+                                                     target_axis, target_features, self.grid, correspond, self.device)
+            warps = self.correspondence.warps
+        source = self._sample(source_mesh, source_axis, "source", source_features, warps["source"])
+        target = self._sample(target_mesh, target_axis, "target", target_features, warps["target"])
         with timed("sampling reports"):
             self.reports = {"source": source.report, "target": target.report}
         for role, sampling in (("source", source), ("target", target)):
@@ -261,9 +283,9 @@ class Morph:
             with timed("surface attributes"):
                 self._attributes = carried_pair(source, target, textures)
 
-    def _sample(self, mesh, axis, role, features):
+    def _sample(self, mesh, axis, role, features, warp=None):
         """Sample one object; errors are prefixed with its role ("source" or "target")."""
-        return sampled(mesh, axis, role, self.grid, self.device, features, self.on_miss, self.hit)
+        return sampled(mesh, axis, role, self.grid, self.device, features, self.on_miss, self.hit, warp)
 
     #: The names of the two objects, as keys of :attr:`reports` and :attr:`transforms`.
     roles = ("source", "target")

@@ -1,0 +1,592 @@
+"""Corresponding features: two objects' sharp edges and corners matched and put on the same grid vertices.
+
+Adjustment (:mod:`morph.adjustment`) fits each sampling to its own features, but the two
+objects' features then fall on different grid vertices, and the in-betweens tear along
+them. Before sampling, :func:`correspond` therefore
+
+1. *locates* every feature of both objects in its lattice (ρ, θ; :mod:`morph.lattice_warp`)
+   around its axis, and sorts the chains into **rims**, loops of chains that go once around
+   the axis (a box's top edges, a cone's base), and **edges**, chains that keep one angle
+   around the axis (a prism's vertical edges); chains that are neither are left to
+   adjustment alone;
+2. *matches* them: rims by their order along the axis, edges by their order around it
+   (each an order-keeping alignment of least total distance; a feature with no partner
+   closer than :data:`RIM_SKIP` rings or :data:`EDGE_SKIP` radians is left to vanish or
+   appear, as the report allows), or as the user pairs them;
+3. *warps* both lattices (:class:`morph.lattice_warp.LatticeWarp`) so that each matched
+   edge lies on one grid angle and each matched rim on one grid ring in both objects: the
+   angles of all rings move together (an edge keeps its angle along the axis), spread
+   between the edges in proportion to the arc length of the object's middle cross-section;
+   a rim on a cap is put on its ring angle by angle (each half-line's polar angle through
+   the rim's point at that angle), a rim on the cylinder moves its ring's section along the
+   axis; rings between are spread evenly in between.
+
+Corners, where a matched rim meets a matched edge, then lie on one grid vertex in both.
+User pairs may also name conic points: a matched pair puts both on one grid vertex (its
+angle for all rings, its ring only on its own angle).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+from .frames import rotation_minimizing_frames
+from .lattice_warp import LatticeWarp, rho_to_alpha
+from .parameters import closest_on_polyline
+
+#: What ``correspond`` accepts besides a list of pairs.
+MODES = ("auto", "none")
+#: A rim matched with one more than this many rings away from it is left unmatched instead.
+RIM_SKIP = 2.0
+#: An edge matched with one more than this many radians around the axis from it is left unmatched.
+EDGE_SKIP = np.pi / 4
+#: A chain is an edge where its angle around the axis varies by at most this many angle cells.
+EDGE_SPREAD = 0.05
+#: A loop of chains is a rim where its turn around the axis is within this share of a full turn.
+RIM_TURN = 0.02
+#: Rays per angle cell of the middle cross-section whose arc length spreads the angles.
+ARC_SAMPLES = 32
+#: Points this close to the axis (times the object's size) have no angle around it.
+ON_AXIS = 1e-9
+#: Kinds of a feature group.
+RIM, EDGE, CONIC = "rim", "edge", "conic"
+#: Regions a rim lies in.
+START_CAP, CYLINDER, END_CAP = "start cap", "cylinder", "end cap"
+
+
+@dataclass(frozen=True)
+class Group:
+    """One feature of an object as correspondence sees it.
+
+    Attributes
+    ----------
+    kind : "rim", "edge" or "conic"
+    items : tuple of int, the feature items it is made of (chains 0..C-1, then conic points
+        C..C+P-1, as :class:`morph.adjustment.Adjustment` numbers them)
+    rho : float, mean ring coordinate; theta : float, mean angle (radians; edges and conic points)
+    region : "start cap", "cylinder", "end cap" or "" where a rim crosses from one to another
+    points : (L, 3) float64, its points in order (a rim: its loop, closed)
+    """
+
+    kind: str
+    items: tuple
+    rho: float
+    theta: float
+    region: str
+    points: np.ndarray = field(repr=False)
+
+
+@dataclass
+class Correspondence:
+    """Which features of two objects were matched, and each object's lattice warp.
+
+    Attributes
+    ----------
+    pairs : list of (kind, source items, target items, grid place): matched and placed; the
+        place is the grid angle j of an edge, the grid ring r of a rim, (r, j) of a conic point
+    unmatched : dict ``{"source": [items], "target": [items]}``: grouped features with no
+        partner (left to vanish or appear)
+    dropped : list of (kind, source items, target items, why): matched, but the grid has no
+        place for both (too coarse, or on a cap in one object and the cylinder in the other)
+    warps : dict ``{"source": LatticeWarp or None, "target": LatticeWarp or None}`` (None:
+        the grid's own half-lines)
+    """
+
+    pairs: list
+    unmatched: dict
+    dropped: list
+    warps: dict
+
+
+def as_correspond(value):
+    """``"auto"``, ``"none"`` or a list of ``(source item, target item)`` pairs of whole numbers;
+    raises InputError naming what is wrong otherwise."""
+    if isinstance(value, str):
+        if value not in MODES:
+            raise InputError(f"correspond must be 'auto', 'none' or a list of (source feature, target feature) pairs, "
+                             f"got {value!r}")
+        return value
+    try:
+        pairs = [tuple(p) for p in value]
+    except TypeError:
+        raise InputError(f"correspond must be 'auto', 'none' or a list of (source feature, target feature) pairs, "
+                         f"got {type(value).__name__}") from None
+    out = []
+    for p in pairs:
+        if len(p) != 2 or not all(isinstance(x, (int, np.integer)) and not isinstance(x, bool) for x in p):
+            raise InputError(f"each correspond pair must be two feature numbers (chains first, then conic points), "
+                             f"got {p!r}")
+        if min(p) < 0:
+            raise InputError(f"feature numbers are 0 or more, got the pair {p!r}")
+        out.append((int(p[0]), int(p[1])))
+    return out
+
+
+class _Object:
+    """One object's axis sections and frames on the unwarped grid, and its features located there."""
+
+    def __init__(self, mesh, axis, features, grid, device):
+        self.mesh, self.axis, self.features, self.grid, self.device = mesh, axis, features, grid, device
+        self.points = axis.resample(grid.sections)
+        self.frames = rotation_minimizing_frames(self.points, axis.up)
+        lo, hi = mesh.bounds
+        self.size = float(np.linalg.norm(hi - lo))
+
+    def locate(self, p):
+        """``(rho (K,), theta (K,), off_axis (K,) bool)`` of points ``p (K, 3)`` in the unwarped
+        lattice (θ in radians in [0, 2π); ``off_axis`` False where θ means nothing)."""
+        g = self.grid
+        k, n = g.cap_rings, g.sections
+        p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
+        foot, coordinate = closest_on_polyline(p, self.points, self.device, coordinate=True)
+        frame = self.frames[np.clip(np.rint(coordinate).astype(np.int64), 0, n - 1)]
+        w = p - foot
+        along = np.einsum("kd,kd->k", w, frame[:, :, 0])
+        x, y = np.einsum("kd,kd->k", w, frame[:, :, 1]), np.einsum("kd,kd->k", w, frame[:, :, 2])
+        across = np.hypot(x, y)
+        rho = k + coordinate
+        start = (coordinate <= 0.0) & (along < 0.0)
+        end = (coordinate >= n - 1) & (along > 0.0)
+        rho = np.where(start, (k + 1) * 2.0 * np.arctan2(across, -along) / np.pi - 1.0, rho)
+        rho = np.where(end, (k + n - 1) + (k + 1) * (1.0 - 2.0 * np.arctan2(across, along) / np.pi), rho)
+        theta = np.mod(np.arctan2(y, x), 2.0 * np.pi)
+        return rho, theta, across > ON_AXIS * self.size
+
+    def groups(self):
+        """The object's rims, edges and conic points, as :class:`Group` s."""
+        f, g = self.features, self.grid
+        chains = [np.asarray(c, dtype=np.int64) for c in f.chains]
+        out, rim_candidates = [], []
+        cell = 2.0 * np.pi / g.angles
+        for index, chain in enumerate(chains):
+            rho, theta, off = self.locate(f.points[chain])
+            if off.sum() >= 2:
+                mean = _circular_mean(theta[off])
+                spread = np.abs(_wrapped(theta[off] - mean)).max()
+                if spread <= EDGE_SPREAD * cell and np.ptp(rho) > 0.0:
+                    out.append(Group(EDGE, (index,), float(rho.mean()), float(mean), "", f.points[chain]))
+                    continue
+            if off.all():
+                rim_candidates.append(index)
+        out.extend(self._rims(chains, rim_candidates))
+        for p, vertex in enumerate(np.asarray(f.conic_points, dtype=np.int64)):
+            rho, theta, off = self.locate(f.points[vertex][None])
+            out.append(Group(CONIC, (len(chains) + p,), float(rho[0]), float(theta[0]) if off[0] else np.nan,
+                             self._region(rho), f.points[vertex][None]))
+        return out
+
+    def _rims(self, chains, candidates):
+        """Loops of the ``candidates`` chains (joined at shared ends, each vertex in exactly two)
+        that turn once around the axis."""
+        ends = {}
+        for index in candidates:
+            for v in (chains[index][0], chains[index][-1]):
+                ends.setdefault(int(v), []).append(index)
+        used, out = set(), []
+        for first in candidates:
+            if first in used:
+                continue
+            loop, points, vertex, index = [], [], int(chains[first][0]), first
+            while index is not None and index not in used:
+                used.add(index)
+                loop.append(index)
+                chain = chains[index] if int(chains[index][0]) == vertex else chains[index][::-1]
+                points.append(chain if not points else chain[1:])
+                vertex = int(chain[-1])
+                following = [c for c in ends.get(vertex, []) if c not in used]
+                index = following[0] if len(ends.get(vertex, [])) == 2 and following else None
+            joined = np.concatenate(points)
+            if joined[0] != joined[-1] or len(joined) < 4:
+                continue
+            p = self.features.points[joined]
+            rho, theta, _ = self.locate(p)
+            turn = np.sum(_wrapped(np.diff(theta))) / (2.0 * np.pi)
+            if abs(abs(turn) - 1.0) <= RIM_TURN:
+                out.append(Group(RIM, tuple(loop), float(rho.mean()), float("nan"), self._region(rho), p))
+        return out
+
+    def _region(self, rho):
+        g = self.grid
+        k, n = g.cap_rings, g.sections
+        rho = np.asarray(rho)
+        if np.all(rho < k):
+            return START_CAP
+        if np.all(rho > k + n - 1):
+            return END_CAP
+        if np.all((rho >= k) & (rho <= k + n - 1)):
+            return CYLINDER
+        return ""
+
+    def rim_rho(self, group, theta):
+        """``(m,)`` ring coordinate where the rim ``group`` crosses the half-plane of each angle
+        ``theta (m,)`` around the axis (NaN where it does not): on a cap, around the extremity
+        (so that the half-line of that angle through the crossing is found exactly)."""
+        g = self.grid
+        index = {START_CAP: 0, END_CAP: g.sections - 1}.get(group.region, g.sections // 2)
+        centre, frame = self.points[index], self.frames[index]
+        w = group.points - centre
+        x, y = w @ frame[:, 1], w @ frame[:, 2]
+        out = np.full(len(theta), np.nan)
+        for j, angle in enumerate(theta):
+            f = -x * np.sin(angle) + y * np.cos(angle)
+            radial = x * np.cos(angle) + y * np.sin(angle)
+            a, b = f[:-1], f[1:]
+            hit = np.flatnonzero(((a <= 0.0) & (b > 0.0)) | ((a >= 0.0) & (b < 0.0)) | (a == 0.0))
+            if not len(hit):
+                continue
+            u = np.where(a[hit] == b[hit], 0.0, a[hit] / np.where(a[hit] == b[hit], 1.0, a[hit] - b[hit]))
+            r = radial[hit] + u * (radial[hit + 1] - radial[hit])
+            good = np.flatnonzero(r > 0.0)
+            if not len(good):
+                continue
+            s = hit[good[0]]
+            point = group.points[s] + u[good[0]] * (group.points[s + 1] - group.points[s])
+            out[j] = self.locate(point[None])[0][0]
+        return out
+
+    def arc_angles(self, knots_theta, knots_column, m, bvh):
+        """``(m,)`` the angle of every grid column: the knots' angles at their columns, and
+        between them the angles whose points on the middle cross-section are spread evenly
+        in arc length (evenly in angle where that cross-section is not whole)."""
+        from .search import ray_plane_distance
+
+        order = np.argsort(knots_column)
+        cols, thetas = np.asarray(knots_column)[order], np.unwrap(np.asarray(knots_theta)[order])
+        while np.any(np.diff(thetas) <= 0.0):
+            bad = np.flatnonzero(np.diff(thetas) <= 0.0)[0] + 1
+            thetas[bad:] += 2.0 * np.pi
+        cols = np.concatenate([cols, [cols[0] + m]])
+        thetas = np.concatenate([thetas, [thetas[0] + 2.0 * np.pi]])
+        j = np.arange(cols[0], cols[0] + m)
+        linear = np.interp(j, cols, thetas)
+        section = self.grid.sections // 2
+        centre, frame = self.points[section], self.frames[section]
+        dense = np.sort(np.mod(np.concatenate([np.linspace(thetas[0], thetas[0] + 2.0 * np.pi, ARC_SAMPLES * m,
+                                                           endpoint=False), thetas[:-1]]) - thetas[0], 2.0 * np.pi))
+        dense = np.unique(dense) + thetas[0]
+        directions = np.cos(dense)[:, None] * frame[:, 1] + np.sin(dense)[:, None] * frame[:, 2]
+        origins = np.broadcast_to(centre, directions.shape).copy()
+        face = bvh.cast(origins, directions)
+        if np.any(face < 0):
+            return np.mod(linear, 2.0 * np.pi)[np.argsort(np.mod(j, m))]
+        dist = ray_plane_distance(origins, directions, bvh.vertices[bvh.faces[face]])
+        ring = origins + dist[:, None] * directions
+        ring = np.concatenate([ring, ring[:1]])
+        length = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(ring, axis=0), axis=1))])
+        angle = np.concatenate([dense, [dense[0] + 2.0 * np.pi]])
+        at_knots = np.interp(thetas, angle, length)
+        wanted = np.interp(j, cols, at_knots)
+        # The point of the cross-section's polyline at that arc length, and its angle: exact
+        # on a straight side, where the dense points lie on the side itself.
+        point = np.stack([np.interp(wanted, length, ring[:, d]) for d in range(3)], axis=1) - centre
+        out = np.arctan2(point @ frame[:, 2], point @ frame[:, 1])
+        out = thetas[0] + np.mod(out - thetas[0], 2.0 * np.pi)
+        knot = np.isin(j, cols)
+        out[knot] = np.interp(j[knot], cols, thetas)
+        if np.any(np.diff(out) <= 0.0):
+            out = linear
+        return np.mod(out, 2.0 * np.pi)[np.argsort(np.mod(j, m))]
+
+
+def _wrapped(angle):
+    return np.mod(np.asarray(angle) + np.pi, 2.0 * np.pi) - np.pi
+
+
+def _circular_mean(theta):
+    return float(np.mod(np.arctan2(np.sin(theta).mean(), np.cos(theta).mean()), 2.0 * np.pi))
+
+
+def _align(costs, skip):
+    """Order-keeping alignment of least cost: pairs ``(i, j)`` of rows and columns of
+    ``costs (p, q)`` (inf: may not pair), each row and column at most once, increasing in
+    both, every unpaired row or column costing ``skip``."""
+    p, q = costs.shape
+    best = np.zeros((p + 1, q + 1))
+    best[:, 0] = skip * np.arange(p + 1)
+    best[0, :] = skip * np.arange(q + 1)
+    for i in range(1, p + 1):
+        for j in range(1, q + 1):
+            best[i, j] = min(best[i - 1, j] + skip, best[i, j - 1] + skip, best[i - 1, j - 1] + costs[i - 1, j - 1])
+    pairs, i, j = [], p, q
+    while i > 0 and j > 0:
+        if np.isfinite(costs[i - 1, j - 1]) and best[i, j] == best[i - 1, j - 1] + costs[i - 1, j - 1]:
+            pairs.append((i - 1, j - 1))
+            i, j = i - 1, j - 1
+        elif best[i, j] == best[i - 1, j] + skip:
+            i -= 1
+        else:
+            j -= 1
+    return best[p, q], pairs[::-1]
+
+
+def match_rims(source, target):
+    """Pairs ``(i, j)`` of the rims ``source`` and ``target`` (lists of :class:`Group`), by
+    their order along the axis."""
+    a = sorted(range(len(source)), key=lambda i: source[i].rho)
+    b = sorted(range(len(target)), key=lambda j: target[j].rho)
+    if not a or not b:
+        return []
+    costs = np.array([[abs(source[i].rho - target[j].rho) for j in b] for i in a])
+    _, pairs = _align(costs, RIM_SKIP / 2)
+    return [(a[i], b[j]) for i, j in pairs]
+
+
+def match_edges(source, target):
+    """Pairs ``(i, j)`` of the edges ``source`` and ``target`` (lists of :class:`Group`), by
+    their order around the axis (cyclic: every turn of the target's order is tried)."""
+    a = sorted(range(len(source)), key=lambda i: source[i].theta)
+    b = sorted(range(len(target)), key=lambda j: target[j].theta)
+    if not a or not b:
+        return []
+    ta, tb = np.array([source[i].theta for i in a]), np.array([target[j].theta for j in b])
+    distance = np.abs(_wrapped(ta[:, None] - tb[None, :]))
+    best, chosen = np.inf, []
+    for shift in range(len(b)):
+        cost, pairs = _align(np.roll(distance, -shift, axis=1), EDGE_SKIP / 2)
+        if cost < best - 1e-12:
+            best, chosen = cost, [(i, (j + shift) % len(b)) for i, j in pairs]
+    return [(a[i], b[j]) for i, j in chosen]
+
+
+def _by_items(groups, items, role, total):
+    """The group holding each of ``items``: rims and edges by any chain of theirs."""
+    out = []
+    for item in items:
+        if item >= total:
+            raise InputError(f"correspond: the {role} has {total} features (chains, then conic points), "
+                             f"there is no feature {item}")
+        found = [g for g in groups if item in g.items]
+        if not found:
+            raise InputError(f"correspond: {role} feature {item} is a chain neither around the axis (a rim) nor "
+                             "along it at one angle (an edge): it cannot be matched; leave it out of the pairs")
+        out.append(found[0])
+    return out
+
+
+def _columns(wanted, m):
+    """Grid angles (whole, strictly increasing around the circle, fewer than m apart in all)
+    for the wanted angle cells ``wanted`` (in cyclic order); None where no place is left."""
+    if not len(wanted):
+        return []
+    unwrapped = np.asarray(wanted, dtype=np.float64).copy()
+    for i in range(1, len(unwrapped)):
+        while unwrapped[i] < unwrapped[i - 1]:
+            unwrapped[i] += m
+    out, last = [], None
+    first = int(np.rint(unwrapped[0]))
+    for u in unwrapped:
+        column = int(np.rint(u)) if last is None else max(int(np.rint(u)), last + 1)
+        if column > first + m - 1:
+            out.append(None)
+            continue
+        out.append(column)
+        last = column
+    return [None if c is None else c % m for c in out]
+
+
+def _rings(grid, region, wanted):
+    """The grid rings a rim of ``region`` may take, and the one nearest ``wanted``."""
+    k, n, rings = grid.cap_rings, grid.sections, grid.rings
+    low, high = {START_CAP: (0, k - 1), CYLINDER: (k + 1, k + n - 2), END_CAP: (k + n, rings - 1)}[region]
+    if low > high:
+        return None
+    return int(np.clip(np.rint(wanted), low, high))
+
+
+def correspond(source_mesh, source_axis, source_features, target_mesh, target_axis, target_features, grid,
+               pairs="auto", device=None, bvhs=(None, None)):
+    """Match two objects' features and build each one's :class:`LatticeWarp`.
+
+    Parameters
+    ----------
+    source_mesh, target_mesh : trimesh.Trimesh
+    source_axis, target_axis : morph.Axis
+    source_features, target_features : morph.Features or None (no feature: nothing to match)
+    grid : morph.Grid
+    pairs : "auto" (match by place around and along the axes) or a list of
+        ``(source item, target item)`` (chains 0..C-1, then conic points C..C+P-1); "none"
+        matches nothing
+    bvhs : the two meshes' :class:`morph.search.SurfaceBVH` where already built
+
+    Returns
+    -------
+    Correspondence; a warp is None where its object has nothing matched.
+
+    Raises InputError for pairs naming features that do not exist, chains that are neither
+    rims nor edges, or a pair of two kinds (a rim with an edge).
+    """
+    from .search import SurfaceBVH
+
+    pairs = as_correspond(pairs)
+    empty = Correspondence([], {"source": [], "target": []}, [], {"source": None, "target": None})
+    if pairs == "none" or source_features is None or target_features is None:
+        if isinstance(pairs, list) and pairs:
+            raise InputError("correspond pairs need features in both objects (features='auto' or True)")
+        return empty
+    objects = [_Object(source_mesh, source_axis, source_features, grid, device),
+               _Object(target_mesh, target_axis, target_features, grid, device)]
+    groups = [o.groups() for o in objects]
+    matched = _matched(groups, objects, pairs)
+    if not matched:
+        empty.unmatched = _unmatched(groups, [])
+        return empty
+    bvhs = [b if b is not None else SurfaceBVH(o.mesh.vertices, o.mesh.faces, device) for o, b in zip(objects, bvhs)]
+    return _placed(objects, groups, matched, bvhs)
+
+
+def _matched(groups, objects, pairs):
+    """Matched pairs of groups ``[(source group, target group), ...]``."""
+    if pairs == "auto":
+        out = []
+        for kind, match in ((RIM, match_rims), (EDGE, match_edges)):
+            a, b = ([x for x in gs if x.kind == kind] for gs in groups)
+            out += [(a[i], b[j]) for i, j in match(a, b)]
+        return out
+    totals = [len(o.features.chains) + len(o.features.conic_points) for o in objects]
+    a = _by_items(groups[0], [p[0] for p in pairs], "source", totals[0])
+    b = _by_items(groups[1], [p[1] for p in pairs], "target", totals[1])
+    out = []
+    for x, y, pair in zip(a, b, pairs):
+        if x.kind != y.kind:
+            raise InputError(f"correspond pair {pair}: a {x.kind} cannot be matched with a {y.kind}")
+        if (x, y) not in out:
+            out.append((x, y))
+    return out
+
+
+def _unmatched(groups, matched):
+    used = [{id(p[0]) for p in matched}, {id(p[1]) for p in matched}]
+    return {role: [g.items for g in gs if g.kind != CONIC and id(g) not in u]
+            for role, gs, u in zip(("source", "target"), groups, used)}
+
+
+def _placed(objects, groups, matched, bvhs):
+    """The grid places of the matched pairs and both objects' warps."""
+    grid = objects[0].grid
+    m = grid.angles
+    cell = m / (2.0 * np.pi)
+    pairs, dropped = [], []
+    # Angles: edges and conic points (with an angle) in the source's order around the axis.
+    angular = [(x, y) for x, y in matched if x.kind in (EDGE, CONIC) and np.isfinite(x.theta) and np.isfinite(y.theta)]
+    angular.sort(key=lambda p: p[0].theta)
+    wanted = [np.mod(_circular_mean(np.array([x.theta, y.theta])) * cell, m) for x, y in angular]
+    columns = _columns(wanted, m)
+    knots = {}
+    for (x, y), column in zip(angular, columns):
+        if column is None:
+            dropped.append((x.kind, x.items, y.items, "no grid angle left between its neighbours"))
+            continue
+        if any(c == column for c in knots.values()):
+            dropped.append((x.kind, x.items, y.items, "its grid angle is taken"))
+            continue
+        knots[(id(x), id(y))] = column
+        if x.kind == EDGE:
+            pairs.append((EDGE, x.items, y.items, column))
+    kept = [p for p in angular if (id(p[0]), id(p[1])) in knots]
+    theta_columns = []
+    for side, obj in enumerate(objects):
+        if kept:
+            theta_columns.append(obj.arc_angles([p[side].theta for p in kept], [knots[(id(p[0]), id(p[1]))]
+                                                                                  for p in kept], m, bvhs[side]))
+        else:
+            theta_columns.append(2.0 * np.pi * np.arange(m) / m)
+    ring_knots = _ring_knots(objects, matched, knots, theta_columns, pairs, dropped)
+    warps = {role: _warp(grid, theta_columns[side], [(r, v[side], mask) for r, v, mask in ring_knots])
+             for side, role in enumerate(("source", "target"))}
+    return Correspondence(pairs, _unmatched(groups, matched), dropped, warps)
+
+
+def _ring_knots(objects, matched, knots, theta_columns, pairs, dropped):
+    """``[(ring, (source ρ (m,), target ρ (m,)), mask (m,) bool), ...]``: the rings of the
+    matched rims and conic points and their ring coordinates per grid angle in each object."""
+    grid = objects[0].grid
+    m = grid.angles
+    out = []
+    candidates = [(x, y) for x, y in matched if x.kind == RIM or (x.kind == CONIC and (id(x), id(y)) in knots)]
+    candidates.sort(key=lambda p: p[0].rho + p[1].rho)
+    for x, y in candidates:
+        if not x.region or x.region != y.region:
+            dropped.append((x.kind, x.items, y.items, "not in the same part of the grid (a cap, or the cylinder) in "
+                            "both objects"))
+            continue
+        ring = _rings(grid, x.region, 0.5 * (x.rho + y.rho))
+        if ring is None:
+            dropped.append((x.kind, x.items, y.items, "the grid has no free ring there"))
+            continue
+        mask = np.ones(m, dtype=bool)
+        if x.kind == RIM:
+            values = [objects[s].rim_rho(g, theta_columns[s]) for s, g in enumerate((x, y))]
+            if x.region == CYLINDER:
+                values = [np.full(m, np.nanmean(v)) for v in values]
+        else:  # a conic point: its own angle only, except on the cylinder, whose rings share a section
+            mask[:] = x.region == CYLINDER
+            mask[knots[(id(x), id(y))]] = True
+            values = [np.full(m, g.rho) for g in (x, y)]
+        if any(np.any(~np.isfinite(v[mask])) for v in values):
+            dropped.append((x.kind, x.items, y.items, "it does not go once around the axis"))
+            continue
+        if not _fits(out, ring, values, mask, grid):
+            dropped.append((x.kind, x.items, y.items, "its ring would cross another matched feature's"))
+            continue
+        out.append((ring, values, mask))
+        pairs.append((x.kind, x.items, y.items, ring if x.kind == RIM else (ring, int(np.flatnonzero(mask)[0]))))
+    return out
+
+
+def _fits(knots, ring, values, mask, grid):
+    """Whether a ring knot keeps every column's knots (and the fixed ones) in order in both objects."""
+    k, n = grid.cap_rings, grid.sections
+    for side in range(2):
+        for j in np.flatnonzero(mask):
+            rows = [(-1, -1.0), (k, float(k)), (k + n - 1, float(k + n - 1)), (grid.rings, float(grid.rings))]
+            rows += [(r, v[side][j]) for r, v, mk in knots if mk[j]]
+            if any(r == ring for r, _ in rows):
+                return False
+            rows.append((ring, values[side][j]))
+            rows.sort()
+            if np.any(np.diff([v for _, v in rows]) <= 0.0):
+                return False
+    return True
+
+
+def _warp(grid, theta_columns, knots):
+    """One object's :class:`LatticeWarp` from its column angles ``(m,)`` and ring knots
+    ``[(ring, ρ (m,), mask (m,)), ...]``."""
+    k, n, m, rings = grid.cap_rings, grid.sections, grid.angles, grid.rings
+    fixed = [(-1, -1.0), (k, float(k)), (k + n - 1, float(k + n - 1)), (rings, float(rings))]
+    rho = np.empty((rings, m))
+    r = np.arange(rings)
+    for j in range(m):
+        rows = sorted(fixed + [(ring, v[j]) for ring, v, mask in knots if mask[j]])
+        rho[:, j] = np.interp(r, [a for a, _ in rows], [b for _, b in rows])
+    # The cylinder's rings share their section: its knots hold for every angle.
+    cylinder = rho[k:k + n, 0]
+    sections = (cylinder - k) / (n - 1)
+    sections[0], sections[-1] = 0.0, 1.0
+    ring = grid.vertex_ring
+    on_ring = (ring >= 0) & (ring < rings)
+    theta = np.where(on_ring, theta_columns[grid.vertex_angle], 0.0)
+    alpha = np.zeros(grid.vertex_count)
+    alpha[on_ring] = rho_to_alpha(rho[ring[on_ring], grid.vertex_angle[on_ring]], grid)
+    alpha[on_ring & (ring >= k) & (ring < k + n)] = 0.5 * np.pi
+    return LatticeWarp(grid, sections, theta, np.clip(alpha, 0.0, 0.5 * np.pi))
+
+
+def features_of(mesh, features):
+    """The :class:`morph.Features` a sampling of ``mesh`` adjusts to, as :func:`morph.sample`
+    reads its ``features``: None or False none, True every one detected, "auto" those of a
+    CAD-like object, or the Features given."""
+    from .features import Features, detect_features
+
+    if features is None or features is False:
+        return None
+    if features is True:
+        return detect_features(mesh)
+    if isinstance(features, str) and features == "auto":
+        return detect_features(mesh, mode="auto")
+    if isinstance(features, Features):
+        return features
+    raise InputError(f"features must be None, True, 'auto' or a morph.Features, got {type(features).__name__}")
