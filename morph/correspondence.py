@@ -464,85 +464,126 @@ def _unmatched(groups, matched):
 
 
 def _placed(objects, groups, matched, bvhs):
-    """The grid places of the matched pairs and both objects' warps."""
+    """The grid places of the matched pairs and both objects' warps.
+
+    Features with no partner are placed too, in their own object only (the other's lattice
+    is interpolated across the place): a cube's edges that vanish into a cone's smooth side
+    then lie on one grid angle in the cube, and its rim on one ring, so that they fade
+    straight and whole rather than notched."""
     grid = objects[0].grid
     m = grid.angles
     cell = m / (2.0 * np.pi)
     pairs, dropped = [], []
-    # Angles: edges and conic points (with an angle) in the source's order around the axis.
+    used = [{id(p[0]) for p in matched}, {id(p[1]) for p in matched}]
+    solos = [[g for g in gs if g.kind != CONIC and id(g) not in u] for gs, u in zip(groups, used)]
+    # Angles: matched edges and conic points first, in the source's order around the axis.
     angular = [(x, y) for x, y in matched if x.kind in (EDGE, CONIC) and np.isfinite(x.theta) and np.isfinite(y.theta)]
     angular.sort(key=lambda p: p[0].theta)
     wanted = [np.mod(_circular_mean(np.array([x.theta, y.theta])) * cell, m) for x, y in angular]
     columns = _columns(wanted, m)
-    knots = {}
+    knots = {}  # (id of the source group or None, id of the target group or None) -> grid angle
+    angles = [[], []]  # per object: (grid angle, angle)
     for (x, y), column in zip(angular, columns):
-        if column is None:
+        if column is None or column in knots.values():
             dropped.append((x.kind, x.items, y.items, "no grid angle left between its neighbours"))
             continue
-        if any(c == column for c in knots.values()):
-            dropped.append((x.kind, x.items, y.items, "its grid angle is taken"))
-            continue
         knots[(id(x), id(y))] = column
+        angles[0].append((column, x.theta))
+        angles[1].append((column, y.theta))
         if x.kind == EDGE:
             pairs.append((EDGE, x.items, y.items, column))
-    kept = [p for p in angular if (id(p[0]), id(p[1])) in knots]
+    for side in range(2):
+        for g in sorted((g for g in solos[side] if g.kind == EDGE), key=lambda g: g.theta):
+            column = int(np.rint(g.theta * cell)) % m
+            if column not in knots.values() and _in_order(angles[side] + [(column, g.theta)]):
+                knots[(id(g), None) if side == 0 else (None, id(g))] = column
+                angles[side].append((column, g.theta))
     theta_columns = []
     for side, obj in enumerate(objects):
-        if kept:
-            theta_columns.append(obj.arc_angles([p[side].theta for p in kept], [knots[(id(p[0]), id(p[1]))]
-                                                                                  for p in kept], m, bvhs[side]))
+        if angles[side]:
+            theta_columns.append(obj.arc_angles([a for _, a in angles[side]], [c for c, _ in angles[side]], m,
+                                                bvhs[side]))
         else:
             theta_columns.append(2.0 * np.pi * np.arange(m) / m)
-    ring_knots = _ring_knots(objects, matched, knots, theta_columns, pairs, dropped)
-    warps = {role: _warp(grid, theta_columns[side], [(r, v[side], mask) for r, v, mask in ring_knots])
+    ring_knots = _ring_knots(objects, matched, solos, knots, theta_columns, pairs, dropped)
+    warps = {role: _warp(grid, theta_columns[side], [(r, v[side], mask) for r, v, mask in ring_knots
+                                                     if v[side] is not None])
              for side, role in enumerate(("source", "target"))}
     return Correspondence(pairs, _unmatched(groups, matched), dropped, warps)
 
 
-def _ring_knots(objects, matched, knots, theta_columns, pairs, dropped):
-    """``[(ring, (source ρ (m,), target ρ (m,)), mask (m,) bool), ...]``: the rings of the
-    matched rims and conic points and their ring coordinates per grid angle in each object."""
+def _in_order(knots):
+    """Whether knots ``[(grid angle, angle), ...]`` keep their order around the axis (angles
+    increase with the grid angles, over less than a turn)."""
+    if len(knots) < 2:
+        return True
+    knots = sorted(knots)
+    theta = np.array([a for _, a in knots])
+    steps = np.mod(np.diff(np.concatenate([theta, theta[:1]])), 2.0 * np.pi)
+    return bool(np.all(steps > 0.0) and abs(steps.sum() - 2.0 * np.pi) < 1e-9)
+
+
+def _ring_knots(objects, matched, solos, knots, theta_columns, pairs, dropped):
+    """``[(ring, (source ρ (m,) or None, target ρ (m,) or None), mask (m,) bool), ...]``: the
+    rings of the matched rims and conic points, then of the rims with no partner (in their
+    own object only), and their ring coordinates per grid angle in each object."""
     grid = objects[0].grid
     m = grid.angles
     out = []
     candidates = [(x, y) for x, y in matched if x.kind == RIM or (x.kind == CONIC and (id(x), id(y)) in knots)]
     candidates.sort(key=lambda p: p[0].rho + p[1].rho)
-    for x, y in candidates:
-        if not x.region or x.region != y.region:
-            dropped.append((x.kind, x.items, y.items, "not in the same part of the grid (a cap, or the cylinder) in "
-                            "both objects"))
+    for side in range(2):
+        candidates += [(g, None) if side == 0 else (None, g) for g in solos[side] if g.kind == RIM]
+    for pair in candidates:
+        x, y = pair
+        both = [g for g in pair if g is not None]
+        if any(not g.region for g in both) or len({g.region for g in both}) > 1:
+            if len(both) == 2:
+                dropped.append((x.kind, x.items, y.items, "not in the same part of the grid (a cap, or the "
+                                "cylinder) in both objects"))
             continue
-        ring = _rings(grid, x.region, 0.5 * (x.rho + y.rho))
+        region = both[0].region
+        ring = _rings(grid, region, np.mean([g.rho for g in both]))
         if ring is None:
-            dropped.append((x.kind, x.items, y.items, "the grid has no free ring there"))
+            if len(both) == 2:
+                dropped.append((x.kind, x.items, y.items, "the grid has no free ring there"))
             continue
         mask = np.ones(m, dtype=bool)
-        if x.kind == RIM:
-            values = [objects[s].rim_rho(g, theta_columns[s]) for s, g in enumerate((x, y))]
-            if x.region == CYLINDER:
-                values = [np.full(m, np.nanmean(v)) for v in values]
+        if both[0].kind == RIM:
+            values = [None if g is None else objects[s].rim_rho(g, theta_columns[s]) for s, g in enumerate(pair)]
+            if region == CYLINDER:
+                values = [None if v is None else np.full(m, np.nanmean(v)) for v in values]
         else:  # a conic point: its own angle only, except on the cylinder, whose rings share a section
-            mask[:] = x.region == CYLINDER
+            mask[:] = region == CYLINDER
             mask[knots[(id(x), id(y))]] = True
-            values = [np.full(m, g.rho) for g in (x, y)]
-        if any(np.any(~np.isfinite(v[mask])) for v in values):
-            dropped.append((x.kind, x.items, y.items, "it does not go once around the axis"))
+            values = [np.full(m, g.rho) for g in pair]
+        if any(v is not None and np.any(~np.isfinite(v[mask])) for v in values):
+            if len(both) == 2:
+                dropped.append((x.kind, x.items, y.items, "it does not go once around the axis"))
             continue
         if not _fits(out, ring, values, mask, grid):
-            dropped.append((x.kind, x.items, y.items, "its ring would cross another matched feature's"))
+            if len(both) == 2:
+                dropped.append((x.kind, x.items, y.items, "its ring would cross another matched feature's"))
             continue
         out.append((ring, values, mask))
-        pairs.append((x.kind, x.items, y.items, ring if x.kind == RIM else (ring, int(np.flatnonzero(mask)[0]))))
+        if len(both) == 2:
+            pairs.append((x.kind, x.items, y.items, ring if x.kind == RIM else (ring, int(np.flatnonzero(mask)[0]))))
     return out
 
 
 def _fits(knots, ring, values, mask, grid):
-    """Whether a ring knot keeps every column's knots (and the fixed ones) in order in both objects."""
+    """Whether a ring knot keeps every angle's knots (and the fixed ones) in order in both
+    objects, on a ring no other knot of that angle takes."""
     k, n = grid.cap_rings, grid.sections
+    for j in np.flatnonzero(mask):
+        if any(r == ring and mk[j] for r, _, mk in knots):
+            return False
     for side in range(2):
+        if values[side] is None:
+            continue
         for j in np.flatnonzero(mask):
             rows = [(-1, -1.0), (k, float(k)), (k + n - 1, float(k + n - 1)), (grid.rings, float(grid.rings))]
-            rows += [(r, v[side][j]) for r, v, mk in knots if mk[j]]
+            rows += [(r, v[side][j]) for r, v, mk in knots if mk[j] and v[side] is not None]
             if any(r == ring for r, _ in rows):
                 return False
             rows.append((ring, values[side][j]))
