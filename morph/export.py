@@ -1,9 +1,14 @@
 """One animated file of a morph's in-betweens: glTF morph targets (``.glb``, ``.gltf``),
 USD time samples (``.usd``, ``.usda``, ``.usdc``) or a PC2 point cache (``.pc2``).
 
-Every format keeps the morph's coordinates as :meth:`Morph.vertices` gives them (glTF's
-convention is +y up, USD's default too: a z-up morph lies on its side there until its
-node or prim is rotated). Frame ``k`` of ``times`` is at ``k / fps`` seconds; the morph
+The morph is written standing in every tool: ``up`` names the morph's up direction (``"z"``
+by default, as the library's shapes and renders have it). glTF is +y up by its
+specification, so glTF positions and normals are turned (exactly: a signed permutation of
+the coordinates, no rounding) to put ``up`` on +y; USD records the up axis in the stage
+(``upAxis``, with a rotation on ``/Morph`` for an up other than y or z) and keeps the morph's
+coordinates; PC2 keeps them as they are (Blender's Mesh Cache modifier has its own axis
+settings). A :class:`morph.Sequence` is written as a Morph is. Frame ``k`` of ``times`` is at
+``k / fps`` seconds; the morph
 time ``t`` of each frame is recorded beside it (glTF's ``mesh.extras.times``, USD's
 ``customData``). In-betweens are computed :data:`morph.output.FRAME_CHUNK` at a time and
 written out, so memory holds one chunk of frames whatever their number, and every file is
@@ -50,8 +55,40 @@ _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER, _FLOAT, _UNSIGNED_INT = 34962, 34963, 5126
 _PLACEHOLDER = -1.2345678901234567e+300
 
 
-def export(m: Morph, path: str | os.PathLike, times: Times, fps: float = 24, overwrite: bool = True) -> str:
-    """Write the in-betweens of ``m`` at ``times`` into one animated file at ``path``.
+#: Each up direction as the signed permutation ``(axes, signs)`` that turns it onto +y,
+#: right-handed: ``p'[:, i] = signs[i] * p[:, axes[i]]``.
+UP_TO_Y = {
+    "y": ((0, 1, 2), (1.0, 1.0, 1.0)),
+    "z": ((0, 2, 1), (1.0, 1.0, -1.0)),
+    "-z": ((0, 2, 1), (1.0, -1.0, 1.0)),
+    "-y": ((0, 1, 2), (1.0, -1.0, -1.0)),
+    "x": ((1, 0, 2), (-1.0, 1.0, 1.0)),
+    "-x": ((1, 0, 2), (1.0, -1.0, 1.0)),
+}
+
+
+def check_up(up: str) -> str:
+    """``up`` if it names an axis (``"x"``, ``"-y"``, ...), else InputError."""
+    if up not in UP_TO_Y:
+        raise InputError(f"up must be one of {', '.join(UP_TO_Y)}, got {up!r}")
+    return up
+
+
+def turned_to_y(points: np.ndarray, up: str) -> np.ndarray:
+    """``points (..., 3)`` turned so that ``up`` becomes +y (exact: coordinates are permuted and
+    signs flipped)."""
+    axes, signs = UP_TO_Y[up]
+    out = np.asarray(points)[..., list(axes)]
+    for i, sign in enumerate(signs):
+        if sign < 0:
+            out[..., i] = -out[..., i]
+    return out
+
+
+def export(m: Morph, path: str | os.PathLike, times: Times, fps: float = 24, overwrite: bool = True,
+           ease: str = "linear", hold: int = 0, up: str = "z") -> str:
+    """Write the in-betweens of ``m`` (a :class:`morph.Morph` or :class:`morph.Sequence`) at
+    ``times`` into one animated file at ``path``.
 
     The format follows the extension:
 
@@ -64,7 +101,8 @@ def export(m: Morph, path: str | os.PathLike, times: Times, fps: float = 24, ove
       ``mesh.extras.targetNames``. Vertices are split along sharp edges so that normals
       keep them: an edge is sharp where the two faces' normals differ by more than
       :data:`morph.constants.SHARP_ANGLE` degrees in the source or the target sampling
-      (the morph's two ends, in its common topology), the rest smooth (area-weighted).
+      (the morph's two ends, in its common topology; every key of a Sequence), the rest
+      smooth (area-weighted). Positions and normals are turned so that ``up`` is +y.
       One vertex set serves every frame, so an edge sharp at one end stays split all
       along: where it is smooth (a cube's edge become part of a cone's side) its two sides'
       normals differ by about the angle between neighbouring faces, a faint line at most.
@@ -72,7 +110,9 @@ def export(m: Morph, path: str | os.PathLike, times: Times, fps: float = 24, ove
     - ``.usd`` / ``.usdc`` (binary) / ``.usda`` (text), with usd-core: a ``UsdGeom.Mesh``
       ``/Morph/Mesh`` (the morph's vertices one for one, faces ``m.faces``) whose points,
       extent and per-vertex normals (area-weighted, smooth) are sampled at time codes
-      ``0 .. K-1``, ``timeCodesPerSecond`` = ``framesPerSecond`` = ``fps``.
+      ``0 .. K-1``, ``timeCodesPerSecond`` = ``framesPerSecond`` = ``fps``; the stage's
+      ``upAxis`` is ``up`` (y or z; another up is turned onto y by ``/Morph``'s transform).
+      ``primvars:displayColor`` is time-sampled too where the colours change over time.
     - ``.pc2``: a point cache (Blender's Mesh Cache modifier, 3ds Max): header
       ``b"POINTCACHE2\\0"``, int32 version 1, int32 points V, float32 start frame 0,
       float32 sample rate 1 (one sample a frame), int32 samples K, then float32 ``(K, V, 3)``;
@@ -94,25 +134,27 @@ def export(m: Morph, path: str | os.PathLike, times: Times, fps: float = 24, ove
     times : (K,) float, morph times of the frames (in [0, 1] unless the morph extrapolates)
     fps : float > 0, frames per second of the animation
     overwrite : replace an existing file (the command line passes its ``--overwrite``)
+    ease : "linear" (default), "smooth", "in" or "out": the frames' times are ``ease(times)``
+        (:data:`morph.timing.EASES`)
+    hold : frames added at each key (t = 0 and 1 of a Morph, every key of a Sequence) where
+        the animation rests; ``times`` must then be increasing (:func:`morph.timing.held`)
+    up : the morph's up direction, ``"z"`` (default), ``"y"``, ``"-x"``, ...
 
     Returns the path written. Raises InputError for an unknown extension, a missing optional
     dependency (naming the extra to install), bad times or fps, an existing file without
     ``overwrite``, or a glTF buffer beyond 4 GiB.
     """
     from .api import check_times
+    from .timing import check_fps, eased, held
 
     path = os.fspath(path)
     fmt = _format(path)
-    times = check_times(times, m.extrapolate)
-    try:
-        fps = float(fps)
-    except (TypeError, ValueError):
-        raise InputError(f"fps must be a positive number, got {fps!r}") from None
-    if not (np.isfinite(fps) and fps > 0.0):
-        raise InputError(f"fps must be a positive, finite number, got {fps}")
+    times = held(eased(check_times(times, m.extrapolate), ease), hold, getattr(m, "keys", (0.0, 1.0)))
+    fps = check_fps(fps)
+    check_up(up)
     check_destination(path, overwrite)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    {"gltf": _write_gltf, "usd": _write_usd, "pc2": _write_pc2}[fmt](m, path, times, fps)
+    {"gltf": _write_gltf, "usd": _write_usd, "pc2": _write_pc2}[fmt](m, path, times, fps, up)
     return path
 
 
@@ -167,7 +209,7 @@ def _chunks(m, times):
     """``(start, (c, V, 3) float64)`` for every chunk of FRAME_CHUNK times, in order, all
     computed into one reused buffer (so a chunk is valid until the next is asked for)."""
     size = max(1, int(output.FRAME_CHUNK))
-    buffer = np.empty((min(size, len(times)), len(m.source.vertices), 3))
+    buffer = np.empty((min(size, len(times)), len(m.samplings[0].vertices), 3))
     for start in range(0, len(times), size):
         block = times[start:start + size]
         yield start, m.vertices(block, out=buffer[:len(block)])
@@ -180,8 +222,8 @@ def _vertex_attributes(m):
     Only a morph made with ``attributes=True`` has them. ``"color"`` is the in-between's
     colour at t = 0, the source's (glTF ``COLOR_0`` is one colour per vertex for every
     morph target, so a morph whose colours change keeps the source's; USD
-    ``primvars:displayColor`` holds the same, not time-sampled), left out where neither
-    object has colours or a texture; ``"uv"`` the source's texture coordinates, else the
+    ``primvars:displayColor`` is time-sampled instead where they change, :func:`_changing_colors`),
+    left out where no object has colours or a texture; ``"uv"`` the source's texture coordinates, else the
     target's, left out where neither has any, with v up the image as in OBJ and USD. The
     writers add what it returns: glTF ``COLOR_0`` and ``TEXCOORD_0`` (v turned to run down
     the image, glTF's way), USD ``primvars:displayColor`` and ``primvars:st``.
@@ -189,13 +231,20 @@ def _vertex_attributes(m):
     if not getattr(m, "attributes", False):
         return {}
     extra = {}
-    source, target = m._carried()
-    if source.kind != "none" or target.kind != "none":
+    if any(carried.kind != "none" for carried in m._carried()):
         extra["color"] = m.colors(0.0)[:, :3]
     uvs = [uv for uv in m.uvs if uv is not None]
     if uvs:
         extra["uv"] = uvs[0]
     return extra
+
+
+def _changing_colors(m):
+    """Whether the in-betweens' colours change over time: the objects (keys) carry different ones."""
+    if not getattr(m, "attributes", False):
+        return False
+    carried = m._carried()
+    return any(not np.array_equal(c.colors, carried[0].colors) for c in carried[1:])
 
 
 class _Normals:
@@ -284,15 +333,15 @@ def _frame_names(count):
     return [f"frame_{i:0{digits}d}" for i in range(count)]
 
 
-def _write_pc2(m, path, times, fps):
-    count = len(m.source.vertices)
+def _write_pc2(m, path, times, fps, up):
+    count = len(m.samplings[0].vertices)
     with _atomic(path) as tmp, open(tmp, "wb") as fh:
         fh.write(PC2_MAGIC + struct.pack("<iiffi", 1, count, 0.0, 1.0, len(times)))
         for _, block in _chunks(m, times):
             fh.write(np.ascontiguousarray(block, dtype="<f4").tobytes())
 
 
-def _write_usd(m, path, times, fps):
+def _write_usd(m, path, times, fps, up):
     from pxr import Sdf
 
     text = path.lower().endswith(".usda")
@@ -303,7 +352,7 @@ def _write_usd(m, path, times, fps):
     with _atomic(path, part + os.path.splitext(path)[1]) as tmp:
         crate = f"{path}{part}.usdc" if text else tmp
         try:
-            _write_usd_layer(m, crate, times, fps)
+            _write_usd_layer(m, crate, times, fps, up)
             if text:
                 Sdf.Layer.FindOrOpen(crate).Export(tmp)
         finally:
@@ -311,17 +360,23 @@ def _write_usd(m, path, times, fps):
                 os.remove(crate)
 
 
-def _write_usd_layer(m, crate, times, fps):
+def _write_usd_layer(m, crate, times, fps, up):
     """Write the stage into the binary layer ``crate``, saved after every chunk of frames,
     so that the samples already written live in the file, not in memory."""
-    from pxr import Sdf, Usd, UsdGeom, Vt
+    from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
     stage = Usd.Stage.CreateNew(crate)
     stage.SetStartTimeCode(0)
     stage.SetEndTimeCode(len(times) - 1)
     stage.SetTimeCodesPerSecond(fps)
     stage.SetFramesPerSecond(fps)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if up == "z" else UsdGeom.Tokens.y)
     root = UsdGeom.Xform.Define(stage, "/Morph")
+    if up not in ("y", "z"):
+        # USD's up axis is y or z: the others are turned onto y (its matrices act on row vectors).
+        matrix = np.eye(4)
+        matrix[:3, :3] = turned_to_y(np.eye(3), up)
+        root.AddTransformOp().Set(Gf.Matrix4d(matrix.tolist()))
     stage.SetDefaultPrim(root.GetPrim())
     root.GetPrim().SetCustomDataByKey("axismorph:times", Vt.DoubleArray.FromNumpy(times))
     mesh = UsdGeom.Mesh.Define(stage, "/Morph/Mesh")
@@ -334,19 +389,24 @@ def _write_usd_layer(m, crate, times, fps):
     mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
     extra = _vertex_attributes(m)
     api = UsdGeom.PrimvarsAPI(mesh)
+    changing = "color" in extra and _changing_colors(m)
     if "color" in extra:
-        api.CreatePrimvar("displayColor", Sdf.ValueTypeNames.Color3fArray, UsdGeom.Tokens.vertex).Set(
-            Vt.Vec3fArray.FromNumpy(np.asarray(extra["color"], np.float32)))
+        display = api.CreatePrimvar("displayColor", Sdf.ValueTypeNames.Color3fArray, UsdGeom.Tokens.vertex)
+        if not changing:
+            display.Set(Vt.Vec3fArray.FromNumpy(np.asarray(extra["color"], np.float32)))
     if "uv" in extra:
         api.CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.vertex).Set(
             Vt.Vec2fArray.FromNumpy(np.asarray(extra["uv"], np.float32)))
-    smooth = _Normals(faces, faces, len(m.source.vertices))
+    smooth = _Normals(faces, faces, len(m.samplings[0].vertices))
     for start, block in _chunks(m, times):
+        colors = m.colors(times[start:start + len(block)])[:, :, :3].astype(np.float32) if changing else None
         for k, vertices in enumerate(block, start):
             p = vertices.astype(np.float32)
             points.Set(Vt.Vec3fArray.FromNumpy(p), k)
             extent.Set(Vt.Vec3fArray.FromNumpy(np.array(_box(p), np.float32)), k)
             normals.Set(Vt.Vec3fArray.FromNumpy(smooth(vertices)), k)
+            if changing:
+                display.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(colors[k - start])), k)
         stage.GetRootLayer().Save()
 
 
@@ -463,10 +523,10 @@ def _json(doc):
     return json.dumps(doc, separators=(",", ":")).encode("utf-8")
 
 
-def _write_gltf(m, path, times, fps):
+def _write_gltf(m, path, times, fps, up):
     binary = path.lower().endswith(".glb")
     faces = np.asarray(m.faces)
-    groups, origin = sharp_corners(faces, (m.source.vertices, m.target.vertices))
+    groups, origin = sharp_corners(faces, [s.vertices for s in m.samplings])
     extra = {k: np.asarray(v, np.float32)[origin] for k, v in _vertex_attributes(m).items()}
     doc, views = _gltf_document(m, times, fps, len(origin), extra)
     length = doc["buffers"][0]["byteLength"]
@@ -485,7 +545,7 @@ def _write_gltf(m, path, times, fps):
             def write(view, data, at=0):
                 writer.write(base + doc["bufferViews"][views[view]]["byteOffset"] + at, data)
 
-            _write_gltf_buffer(m, times, fps, doc, write, groups, origin, extra)
+            _write_gltf_buffer(m, times, fps, doc, write, groups, origin, extra, up)
         if binary:
             document = _json(doc)
             fh.seek(0)
@@ -498,9 +558,9 @@ def _write_gltf(m, path, times, fps):
                 text.write(_json(doc))
 
 
-def _write_gltf_buffer(m, times, fps, doc, write, groups, origin, extra):
-    """Write the binary buffer through ``write(view, data, at)``, frame by frame, and the
-    positions' min and max into ``doc``."""
+def _write_gltf_buffer(m, times, fps, doc, write, groups, origin, extra, up):
+    """Write the binary buffer through ``write(view, data, at)``, frame by frame, turned so
+    that ``up`` is +y, and the positions' min and max into ``doc``."""
     frames = len(times)
     normals = _Normals(np.asarray(m.faces), groups, len(origin))
     write("indices", groups.astype("<u4"))
@@ -514,6 +574,7 @@ def _write_gltf_buffer(m, times, fps, doc, write, groups, origin, extra):
     accessors = doc["accessors"]
     for start, block in _chunks(m, times):
         for k, vertices in enumerate(block, start):
+            vertices = turned_to_y(vertices, up)
             p, n = np.take(vertices, origin, axis=0).astype(np.float32), normals(vertices)
             if k == 0:
                 base_p, base_n = p, n

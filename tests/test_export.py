@@ -19,6 +19,7 @@ import morph
 from morph import output, shapes
 from morph.cli import main
 from morph.errors import InputError
+from morph.export import turned_to_y
 
 from conftest import devices
 
@@ -106,7 +107,7 @@ def test_gltf_base_plus_each_target_is_its_frame(m, tmp_path, ext):
     origin = origin_of(np.asarray(m.faces), glb_faces, len(base))
     assert len(g.primitive.targets) == len(TIMES)
     for k, t in enumerate(TIMES):
-        float32_close(base + g.target(k), m.vertices(t)[origin])
+        float32_close(base + g.target(k), turned_to_y(m.vertices(t), "z")[origin])
     assert np.all(g.target(0) == 0.0)  # the base is the first frame
     # min and max of every position accessor are those of its data.
     for index in [g.primitive.attributes.POSITION] + [t["POSITION"] for t in g.primitive.targets]:
@@ -140,7 +141,7 @@ def test_gltf_weights_are_one_hot_at_the_keys_and_two_at_most_between(m, tmp_pat
     base = g.array(g.primitive.attributes.POSITION)
     middle = base + 0.5 * (g.target(2) + g.target(3))
     origin = origin_of(np.asarray(m.faces), g.faces(), len(base))
-    float32_close(middle, 0.5 * (m.vertices(TIMES[2]) + m.vertices(TIMES[3]))[origin])
+    float32_close(middle, turned_to_y(0.5 * (m.vertices(TIMES[2]) + m.vertices(TIMES[3])), "z")[origin])
 
 
 def test_gltf_normals_are_unit_and_keep_the_cube_sharp(m, tmp_path):
@@ -278,8 +279,10 @@ bpy.ops.wm.read_factory_settings(use_empty=True)
 bpy.ops.import_scene.gltf(filepath={str(path)!r})
 mesh = [o for o in bpy.data.objects if o.type == "MESH"][0]
 keys = mesh.data.shape_keys
+last = [list(mesh.matrix_world @ p.co) for p in keys.key_blocks[-1].data]
 print("RESULT" + json.dumps({{"keys": [k.name for k in keys.key_blocks], "actions": len(bpy.data.actions),
-                             "animated": keys.animation_data is not None and keys.animation_data.action is not None}}))
+                             "animated": keys.animation_data is not None and keys.animation_data.action is not None,
+                             "last": last}}))
 """
     # Blender's own Python takes its standard library from the first python3.x on PATH: keep
     # this interpreter's (a pyenv or a venv) off it, so that Blender finds the system's.
@@ -298,6 +301,12 @@ print("RESULT" + json.dumps({{"keys": [k.name for k in keys.key_blocks], "action
     # Blender adds its "Basis" key before the targets.
     assert result["keys"][-len(TIMES):] == [f"frame_{k:04d}" for k in range(len(TIMES))]
     assert result["actions"] >= 1 and result["animated"]
+    # Standing: Blender is z-up, like the morph, so the last key in Blender's world is the
+    # cone as the morph has it (its apex up), not lying on its side.
+    from scipy.spatial import cKDTree
+
+    distance, _ = cKDTree(m.vertices(TIMES[-1])).query(np.asarray(result["last"]))
+    assert distance.max() < 1e-5
 
 
 @pytest.mark.parametrize("ext", ["usd", "usda", "usdc"])
@@ -326,6 +335,36 @@ def test_usd_points_are_sampled_at_every_frame(m, tmp_path, ext):
         np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-5)
     assert list(stage.GetDefaultPrim().GetCustomDataByKey("axismorph:times")) == TIMES.tolist()
     assert not UsdGeom.PrimvarsAPI(mesh).GetPrimvar("displayColor").HasAuthoredValue()
+    assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z
+
+
+@pytest.mark.parametrize("up", ["y", "z", "x", "-z"])
+def test_every_format_is_written_standing(m, tmp_path, up):
+    """glTF (+y up by its specification) gets the morph's up on +y; USD names it as the stage's
+    up axis, turning an up other than y or z onto y by /Morph's transform."""
+    needs("glb")
+    vertices = m.vertices(TIMES[-1])
+    axis = {"x": 0, "y": 1, "z": 2}[up[-1]]
+    sign = -1.0 if up.startswith("-") else 1.0
+    g = Gltf(morph.export(m, tmp_path / "morph.glb", TIMES, fps=FPS, up=up))
+    base = g.array(g.primitive.attributes.POSITION)
+    top = base + g.target(len(TIMES) - 1)
+    # The height along the morph's up is glTF's y, and the turn is a proper rotation.
+    origin = origin_of(np.asarray(m.faces), g.faces(), len(base))
+    float32_close(top[:, 1], sign * vertices[origin, axis])
+    assert np.isclose(np.linalg.det(turned_to_y(np.eye(3), up)), 1.0)
+    needs("usd")
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(morph.export(m, tmp_path / "morph.usda", TIMES, fps=FPS, up=up))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Morph/Mesh"))
+    world = np.array(mesh.ComputeLocalToWorldTransform(len(TIMES) - 1))
+    points = np.array(mesh.GetPointsAttr().Get(len(TIMES) - 1), dtype=np.float64)
+    placed = points @ world[:3, :3] + world[3, :3]
+    stage_up = UsdGeom.GetStageUpAxis(stage)
+    assert stage_up == (UsdGeom.Tokens.z if up == "z" else UsdGeom.Tokens.y)
+    height = placed[:, {"Y": 1, "Z": 2}[str(stage_up)]]
+    np.testing.assert_allclose(height, sign * vertices[:, axis], atol=1e-5)
 
 
 def read_pc2(path):
