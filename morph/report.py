@@ -43,6 +43,9 @@ class SamplingReport:
         neighbours (a closed surface wound inconsistently, :func:`morph.io.load_mesh`)
     input_winding_consistent : whether the input's faces agree in winding (False where it
         is open or non-manifold and could not be rewound unambiguously)
+    self_intersections : pairs of sampled triangles sharing no vertex that cross (float64,
+        :func:`crossing_pairs`)
+    crossing_faces : up to :data:`NAMED_CROSSINGS` of those pairs, ``((face, face), ...)``
     """
 
     half_lines: int
@@ -60,6 +63,8 @@ class SamplingReport:
     features: str = ""
     input_rewound_faces: int = 0
     input_winding_consistent: bool = True
+    self_intersections: int = 0
+    crossing_faces: tuple = ()
 
     @property
     def problems(self):
@@ -70,6 +75,10 @@ class SamplingReport:
                             (self.conflicts, "feature conflicts")):
             if count:
                 found.append(f"{count} {what}")
+        if self.self_intersections:
+            named = ", ".join(f"{a}-{b}" for a, b in self.crossing_faces)
+            more = ", ..." if self.self_intersections > len(self.crossing_faces) else ""
+            found.append(f"{self.self_intersections} self-intersecting triangle pairs (faces {named}{more})")
         if not self.input_winding_consistent:
             found.append("inconsistent winding (an open or non-manifold input, not rewound)")
         if self.reached_area < 0.999:
@@ -91,6 +100,7 @@ class SamplingReport:
             ("multi-hit half-lines", str(self.multi_hits)),
             ("degenerate faces", str(self.degenerate_faces)),
             ("flipped faces", str(self.flipped_faces)),
+            ("self-intersecting triangle pairs", str(self.self_intersections)),
             ("feature conflicts", str(self.conflicts)),
             ("feature moves undone", str(self.undone_moves)),
             *([("features", self.features)] if self.features else []),
@@ -147,6 +157,7 @@ def sampling_report(sampling):
     crossings = bvh.crossings(sampling.axis_points, sampling.axis_frames, grid)
     degenerate, flipped = face_problems(sampling.vertices, sampling.faces, sampling.axis_points, sampling.attachment)
     _, edge_uses = unique_edges(mesh.faces)
+    pairs = crossing_pairs(sampling.vertices, sampling.faces, bvh.device)
     return SamplingReport(
         half_lines=grid.vertex_count,
         misses=int(sampling.filled.sum()),
@@ -163,7 +174,61 @@ def sampling_report(sampling):
         input_rewound_faces=int(mesh.metadata.get("morph_rewound_faces", 0)),
         input_winding_consistent=bool(mesh.is_winding_consistent),
         features=_selection_summary(sampling.features),
+        self_intersections=len(pairs),
+        crossing_faces=tuple((int(a), int(b)) for a, b in pairs[:NAMED_CROSSINGS]),
     )
+
+
+#: Crossing pairs a report names (it counts them all).
+NAMED_CROSSINGS = 4
+
+
+def crossing_pairs(vertices, faces, device=None):
+    """``(P, 2) int64`` pairs ``(i, j)``, i < j, of triangles ``faces (F, 3)`` over ``vertices
+    (V, 3)`` that share no vertex and cross, in increasing order; tested exactly in float64
+    (:mod:`kernels.sampled_crossings`) over candidates from a Warp BVH. Where one triangle
+    crosses more than four others, only its first four partners are listed (the count of
+    :func:`crossing_count` has them all)."""
+    count, partner = _crossings(vertices, faces, device)
+    rows = np.flatnonzero(count)
+    listed = partner[rows]
+    i = np.repeat(rows, (listed >= 0).sum(axis=1))
+    j = listed[listed >= 0]
+    return np.stack([i, j], axis=1).astype(np.int64).reshape(-1, 2)
+
+
+def _crossings(vertices, faces, device):
+    """Per triangle, ``(count (F,), first partners (F, 4))`` of :func:`crossing_pairs`."""
+    import warp as wp
+
+    from kernels import sampled_crossings
+
+    from .device import BVH_QUERY_ITEMS, launch, launch_split, resolve
+
+    device = resolve(device)
+    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+    faces = np.ascontiguousarray(faces, dtype=np.int32)
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    centre, diagonal = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))
+    points = wp.array((vertices - centre).astype(np.float32), dtype=wp.vec3, device=device)
+    mesh = wp.Mesh(points=points, indices=wp.array(faces.ravel(), dtype=wp.int32, device=device))
+    exact = wp.array(vertices, dtype=wp.vec3d, device=device)
+    triangles = wp.array(faces, dtype=wp.vec3i, device=device)
+    count = wp.zeros(len(faces), dtype=wp.int32, device=device)
+    partner = wp.zeros((len(faces), sampled_crossings.PARTNERS), dtype=wp.int32, device=device)
+    margin = 1e-5 * diagonal  # far above float32 rounding of the boxes
+    kernel = sampled_crossings.crossing_partners
+
+    def launch_range(a, b):
+        launch(kernel, b - a, [mesh.id, points, exact, triangles, margin, a], [count, partner], device)
+
+    launch_split(kernel, len(faces), launch_range, device, items_per_unit=BVH_QUERY_ITEMS)
+    return count.numpy().astype(np.int64), partner.numpy().astype(np.int64)
+
+
+def crossing_count(vertices, faces, device=None):
+    """How many pairs of triangles of ``faces`` over ``vertices`` share no vertex and cross."""
+    return int(_crossings(vertices, faces, device)[0].sum())
 
 
 def _selection_summary(features):
