@@ -37,7 +37,18 @@ def _grid_options(parser, sections, angles, cap_rings):
 
 
 def _output_options(parser, frames, out):
-    parser.add_argument("--frames", type=int, default=frames, help=f"in-betweens written, t from 0 to 1 (default {frames})")
+    parser.add_argument("--frames", type=int, default=None,
+                        help=f"in-betweens written, t from 0 to 1 (default {frames}; or --seconds)")
+    timing = parser.add_argument_group("timing")
+    timing.add_argument("--seconds", type=float, default=None,
+                        help="the morph's length in seconds instead of --frames: seconds x fps + 1 frames")
+    timing.add_argument("--fps", type=float, default=24.0, help="frames per second of --animation and --seconds "
+                        "(default 24)")
+    timing.add_argument("--ease", default="linear", choices=("linear", "smooth", "in", "out"),
+                        help="how the morph's time runs over the frames: smooth starts and stops at rest, in starts, "
+                             "out stops (default linear)")
+    timing.add_argument("--hold", type=int, default=0, metavar="N",
+                        help="N more frames resting at each key: the inputs (default 0)")
     parser.add_argument("--format", default="ply", choices=("ply", "obj", "glb", "stl", "off", "none"),
                         help="mesh file format of the frames (none: no frames, only --animation)")
     parser.add_argument("--animation", metavar="PATH",
@@ -91,6 +102,13 @@ def _size(text):
     return width, height
 
 
+def _keys(text):
+    try:
+        return [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected times like 0,0.4,1, got {text!r}") from None
+
+
 def build_parser():
     parser = _Parser(prog="morph", description="Morph one triangle mesh into another around two axes (Lazarus & Verroust).")
     parser.add_argument("--version", action="version", version=f"morph {__version__}")
@@ -103,11 +121,16 @@ def build_parser():
     _morph_options(demo)
     demo.add_argument("--no-render", action="store_true", help="write the meshes only, no images or video")
 
-    run = sub.add_parser("run", help="morph SOURCE into TARGET and write the in-between meshes")
-    run.add_argument("source", help="source mesh file (OBJ, PLY, STL, GLB, OFF)")
-    run.add_argument("target", help="target mesh file")
+    run = sub.add_parser("run", help="morph SOURCE into TARGET (or through A B C ...) and write the in-between meshes")
+    run.add_argument("meshes", nargs="+", metavar="MESH",
+                     help="mesh files (OBJ, PLY, STL, GLB, OFF): SOURCE TARGET, or three or more to morph through "
+                          "them in turn")
     run.add_argument("--source-axis", help='axis file: JSON {"points": [[x, y, z], ...], "up": [x, y, z]}')
     run.add_argument("--target-axis", help="axis file of the target")
+    run.add_argument("--axis", action="append", metavar="FILE",
+                     help="axis file of each mesh in turn, once per mesh ('fit' fits that one)")
+    run.add_argument("--keys", type=_keys, default=None, metavar="T0,T1,...",
+                     help="times at which each mesh is reached, increasing from 0 to 1 (default evenly spaced)")
     _grid_options(run, 32, 64, 8)
     _output_options(run, 11, None)
     _morph_options(run)
@@ -156,14 +179,6 @@ def _grid(args):
     return Grid(args.sections, args.angles, args.cap_rings)
 
 
-def _frame_times(count):
-    from .errors import InputError
-
-    if count < 1:
-        raise InputError(f"--frames must be at least 1, got {count}")
-    return np.linspace(0.0, 1.0, count) if count > 1 else np.zeros(1)
-
-
 def _summary(morph, paths, out):
     g = morph.grid
     return (f"wrote {len(paths)} in-betweens ({g.vertex_count} vertices, {len(morph.faces)} triangles each) "
@@ -196,12 +211,16 @@ def _write(morph, args, render, inputs=None):
         raise InputError("--overwrite and --resume exclude each other: pick one")
     if args.format == "none" and not args.animation:
         raise InputError("--format none writes no frames: pass --animation PATH to write one animated file")
+    from .timing import frame_count, frame_times
+
     frames = args.format != "none"
     if frames or render:
         output.check_folder(args.out)
-    if frames and not args.resume and args.frames >= 1:
-        output.check_room(morph, args.frames, args.out, args.format)  # before the times are even made
-    times = _frame_times(args.frames)
+    keys = getattr(morph, "keys", (0.0, 1.0))
+    count = frame_count(args.frames, args.seconds, args.fps, args.hold, keys)
+    if frames and not args.resume:
+        output.check_room(morph, count, args.out, args.format)  # before the times are even made
+    times = frame_times(args.frames, args.seconds, args.fps, args.ease, args.hold, keys)
     # A resumed run writes again the animation that the run it resumes wrote.
     replace = args.overwrite or bool(args.resume and args.animation and output.recorded(args.out, args.animation))
     if args.animation:
@@ -214,14 +233,14 @@ def _write(morph, args, render, inputs=None):
             print(_summary(morph, paths, args.out))
         if args.animation:
             with _user_os_errors(f"cannot write {args.animation}"):
-                export(morph, args.animation, times, overwrite=replace)
+                export(morph, args.animation, times, fps=args.fps, overwrite=replace, up=_up(morph, args))
                 if frames:
                     output.record_written(args.out, [args.animation])
             if not args.quiet:
-                print(f"wrote {args.animation} ({len(times)} frames at 24 fps)")
+                print(f"wrote {args.animation} ({len(times)} frames at {args.fps:g} fps)")
         if render:
             with _user_os_errors(f"cannot write the renders in {args.out}"):
-                done = _render(morph, args)
+                done = _render(morph, args, times)
                 if frames:
                     output.record_written(args.out, [*done.frames, done.contact_sheet, done.video])
     if not args.no_check:
@@ -277,19 +296,24 @@ def _viewer():
 
 
 def _guessed_up(morph):
-    """``"y"`` where the two objects together are taller in y than in z (most OBJ files are
+    """``"y"`` where the objects together are taller in y than in z (most OBJ files are
     y-up), else ``"z"``."""
-    extent = np.ptp(np.concatenate([morph.source.vertices, morph.target.vertices]), axis=0)
+    extent = np.ptp(np.concatenate([s.vertices for s in morph.samplings]), axis=0)
     return "y" if extent[1] > extent[2] else "z"
 
 
-def _render(morph, args):
+def _up(morph, args):
+    """The world's up of renders and exports: ``--up``, else :func:`_guessed_up`."""
+    return getattr(args, "up", None) or _guessed_up(morph)
+
+
+def _render(morph, args, times):
     from .errors import MorphWarning
 
-    up = getattr(args, "up", None) or _guessed_up(morph)
+    up = _up(morph, args)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", MorphWarning)
-        done = _viewer().demo_render(morph, os.path.join(args.out, "render"), size=args.size, frames=args.frames,
+        done = _viewer().demo_render(morph, os.path.join(args.out, "render"), size=args.size, times=times,
                                      progress=not args.quiet, up=up)
     _print_warnings(caught)
     if not args.quiet:
@@ -298,9 +322,17 @@ def _render(morph, args):
     return done
 
 
+def _check_timing(args):
+    """Refuse bad timing options before anything is sampled."""
+    from .timing import frame_count
+
+    frame_count(args.frames, args.seconds, args.fps, args.hold)
+
+
 def cmd_demo(args):
     from . import shapes
 
+    _check_timing(args)
     cube, cone = shapes.box(), shapes.cone()
     # In-memory inputs: the resume fingerprint takes their arrays' bytes.
     inputs = {"source": cube.mesh, "target": cone.mesh,
@@ -308,15 +340,62 @@ def cmd_demo(args):
     return _write(_morph(cube.mesh, cone.mesh, cube.axis, cone.axis, args), args, not args.no_render, inputs)
 
 
+def _run_axes(args):
+    """The axis file of each mesh (None: fitted), from ``--axis`` or ``--source-axis`` and
+    ``--target-axis``; InputError where they do not fit the meshes."""
+    from .errors import InputError
+
+    count = len(args.meshes)
+    if args.axis is None:
+        if count > 2 and (args.source_axis or args.target_axis):
+            raise InputError("--source-axis and --target-axis name the axes of two meshes: with "
+                             f"{count} give --axis once per mesh")
+        return [args.source_axis, args.target_axis] + [None] * (count - 2)
+    if args.source_axis or args.target_axis:
+        raise InputError("give the axes by --axis or by --source-axis and --target-axis, not both")
+    if len(args.axis) != count:
+        raise InputError(f"--axis given {len(args.axis)} times for {count} meshes: give it once per mesh, "
+                         "'fit' for one to fit")
+    return [None if a == "fit" else a for a in args.axis]
+
+
 def cmd_run(args):
     import pathlib
 
-    # The files, by their bytes: --resume after an input changed must not mix two morphs.
-    inputs = {role: None if path is None else pathlib.Path(path) for role, path in
-              (("source", args.source), ("target", args.target), ("source_axis", args.source_axis),
-               ("target_axis", args.target_axis))}
-    morph = _morph(args.source, args.target, args.source_axis, args.target_axis, args)
+    from .errors import InputError
+
+    if len(args.meshes) < 2:
+        raise InputError(f"morph run needs two or more meshes, got {len(args.meshes)}")
+    _check_timing(args)
+    if args.keys is not None and len(args.meshes) == 2 and args.keys != [0.0, 1.0]:
+        raise InputError("--keys of two meshes are 0,1: the source at t = 0, the target at t = 1")
+    axes = _run_axes(args)
+    if len(args.meshes) == 2:
+        source, target = args.meshes
+        # The files, by their bytes: --resume after an input changed must not mix two morphs.
+        inputs = {role: None if path is None else pathlib.Path(path) for role, path in
+                  (("source", source), ("target", target), ("source_axis", axes[0]), ("target_axis", axes[1]))}
+        morph = _morph(source, target, axes[0], axes[1], args)
+    else:
+        inputs = {f"shape_{i}": pathlib.Path(path) for i, path in enumerate(args.meshes)}
+        inputs.update({f"axis_{i}": None if a is None else pathlib.Path(a) for i, a in enumerate(axes)})
+        inputs["keys"] = args.keys
+        morph = _sequence(args.meshes, axes, args)
     return _write(morph, args, args.render, inputs)
+
+
+def _sequence(meshes, axes, args):
+    """The Sequence of the options; its warnings printed one line each."""
+    from .errors import MorphWarning
+    from .sequence import Sequence
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", MorphWarning)
+        sequence = Sequence(meshes, axes, keys=args.keys, grid=_grid(args), anchor=args.anchor, turn=args.turn,
+                            device=args.device, features=FEATURES[args.features], on_miss=args.on_miss, hit=args.hit,
+                            normalize=args.normalize, attributes=args.attributes)
+    _print_warnings(caught)
+    return sequence
 
 
 def cmd_gallery(args):

@@ -158,8 +158,10 @@ def fingerprint(morph, times, fmt, inputs=None):
     grid, the options and the format and times. Two runs with equal fingerprints write the same
     files."""
     axes = {role: (np.asarray(s.axis.points), None if s.axis.up is None else np.asarray(s.axis.up))
-            for role, s in (("source", morph.source), ("target", morph.target))}
+            for role, s in zip(morph.roles, morph.samplings)}
     options = {k: getattr(morph, k, None) for k in ("anchor", "turn", "on_miss", "hit", "extrapolate")}
+    if getattr(morph, "keys", None) is not None:  # a Sequence's key times
+        options["keys"] = np.asarray(morph.keys, dtype=np.float64)
     parts = {"inputs": inputs or {}, "axes": axes,
              "grid": (morph.grid.sections, morph.grid.angles, morph.grid.cap_rings), "options": options,
              "transforms": {r: np.asarray(m, dtype=np.float64) for r, m in morph.transforms.items()},

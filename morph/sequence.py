@@ -20,6 +20,8 @@ import trimesh
 
 from .api import _warn_if_unfaithful, check_times, fitted_axes, prepared, sampled
 from .attributes import carried, texture_of
+from .correspondence import as_correspond, features_of
+from .correspondence import correspond as match_features
 from .device import ensure_fits, resolve
 from .errors import InputError
 from .grid import Grid, as_grid
@@ -106,6 +108,10 @@ class Sequence:
         consecutive keys
     features : "auto" (default), True or False for every object, or a list of Features (or
         None), one per mesh
+    correspond : as for :class:`morph.Morph` with two meshes; through three or more, "auto"
+        (default) and "none" both sample each object on the grid's own half-lines (features
+        are not matched across keys: a lattice warp matched to both neighbours of a middle
+        object is not defined), and pairs are refused
 
     With two meshes the in-betweens are :class:`morph.Morph`'s (the splines through two keys
     are its lines and arcs), to rounding.
@@ -133,7 +139,8 @@ class Sequence:
                  anchor: Literal["start", "middle", "end"] = "start", turn: Literal["short", "long"] = "short",
                  device: DeviceLike = None, features: bool | str | list[Features | None] = "auto",
                  on_miss: Literal["raise", "fill", "auto"] = "auto", hit: Literal["first", "last", "auto"] = "auto",
-                 normalize: bool = False, attributes: bool = False) -> None:
+                 normalize: bool = False, attributes: bool = False,
+                 correspond: str | list[tuple[int, int]] = "auto") -> None:
         if isinstance(meshes, (str, bytes, trimesh.Trimesh)) or not isinstance(meshes, _Sequence):
             raise InputError(f"meshes must be a list of two or more meshes, got {type(meshes).__name__}")
         count = len(meshes)
@@ -157,8 +164,10 @@ class Sequence:
             mesh, axes[i], self.transforms[self.roles[i]] = prepared(mesh, axis, names[i], normalize)
             loaded.append(mesh)
         axes = fitted_axes(loaded, axes, names, self._sample, self.device)
-        plain = [self._sample(m, a, name, f) for m, a, name, f in zip(loaded, axes, names,
-                                                                                          per_features)]
+        warps = self._corresponded(loaded, axes, per_features, correspond)
+        if self.correspondence is not None:
+            per_features = [features_of(mesh, f) for mesh, f in zip(loaded, per_features)]
+        plain = [self._sample(m, a, name, f, w) for m, a, name, f, w in zip(loaded, axes, names, per_features, warps)]
         self.reports = {role: s.report for role, s in zip(self.roles, plain)}
         for name, sampling in zip(names, plain):
             _warn_if_unfaithful(name, sampling)
@@ -174,8 +183,28 @@ class Sequence:
                 _, centred = reconcile_all([s.diagonals for s in plain])
                 self._attributes = tuple(carried(s, centred, t) for s, t in zip(plain, textures))
 
-    def _sample(self, mesh, axis, role, features):
-        return sampled(mesh, axis, role, self.grid, self.device, features, self.on_miss, self.hit)
+    def _corresponded(self, meshes, axes, features, correspond):
+        """Each object's lattice warp (None: the grid's own half-lines), and
+        :attr:`correspondence`: the features of two objects matched as :class:`morph.Morph`
+        matches them; through three or more objects, none (a warp matched to both
+        neighbours of a middle object is not defined)."""
+        correspond = as_correspond(correspond)
+        #: The features matched between two objects (None through three or more, or with
+        #: ``correspond="none"``).
+        self.correspondence = None
+        if correspond == "none" or (correspond == "auto" and len(meshes) > 2):
+            return [None] * len(meshes)
+        if len(meshes) > 2:
+            raise InputError(f"correspond pairs match the features of two objects; a sequence through {len(meshes)} "
+                             "takes correspond='auto' or 'none'")
+        found = [features_of(mesh, f) for mesh, f in zip(meshes, features)]
+        with timed("matching features"):
+            self.correspondence = match_features(meshes[0], axes[0], found[0], meshes[1], axes[1], found[1], self.grid,
+                                                 correspond, self.device)
+        return [self.correspondence.warps["source"], self.correspondence.warps["target"]]
+
+    def _sample(self, mesh, axis, role, features, warp=None):
+        return sampled(mesh, axis, role, self.grid, self.device, features, self.on_miss, self.hit, warp)
 
     @property
     def faces(self) -> np.ndarray:

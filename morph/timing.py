@@ -69,6 +69,33 @@ def _whole(value, name):
     return int(value)
 
 
+def _run_frames(frames, seconds, fps):
+    """Frames of the run from t = 0 to 1 (before holds), checked."""
+    if frames is not None and seconds is not None:
+        raise InputError("give the number of frames or the seconds, not both (--frames or --seconds)")
+    if seconds is not None:
+        try:
+            seconds = float(seconds)
+        except (TypeError, ValueError):
+            raise InputError(f"seconds must be a positive number, got {seconds!r}") from None
+        if not (np.isfinite(seconds) and seconds > 0.0):
+            raise InputError(f"seconds must be a positive, finite number, got {seconds}")
+        return int(round(seconds * check_fps(fps))) + 1
+    count = DEFAULT_FRAMES if frames is None else frames
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
+        raise InputError(f"frames must be a whole number, got {count!r}")
+    if count < 1:
+        raise InputError(f"--frames must be at least 1, got {count}")
+    return int(count)
+
+
+def frame_count(frames: int | None = None, seconds: float | None = None, fps: float = DEFAULT_FPS, hold: int = 0,
+                keys=(0.0, 1.0)) -> int:
+    """How many frames :func:`frame_times` makes, without making them (to refuse a run
+    that will not fit before anything is allocated); raises as it does."""
+    return _run_frames(frames, seconds, fps) + _whole(hold, "hold") * len(keys)
+
+
 def frame_times(frames: int | None = None, seconds: float | None = None, fps: float = DEFAULT_FPS,
                 ease: str = "linear", hold: int = 0, keys=(0.0, 1.0)) -> np.ndarray:
     """``(T,) float64`` morph times of an animation's frames, in [0, 1].
@@ -87,22 +114,7 @@ def frame_times(frames: int | None = None, seconds: float | None = None, fps: fl
     A single frame is t = 0. Raises InputError for frames below 1, seconds that are not
     positive, both frames and seconds, a bad fps, ease or hold.
     """
-    if frames is not None and seconds is not None:
-        raise InputError("give the number of frames or the seconds, not both (--frames or --seconds)")
-    if seconds is not None:
-        try:
-            seconds = float(seconds)
-        except (TypeError, ValueError):
-            raise InputError(f"seconds must be a positive number, got {seconds!r}") from None
-        if not (np.isfinite(seconds) and seconds > 0.0):
-            raise InputError(f"seconds must be a positive, finite number, got {seconds}")
-        count = int(round(seconds * check_fps(fps))) + 1
-    else:
-        count = DEFAULT_FRAMES if frames is None else frames
-        if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
-            raise InputError(f"frames must be a whole number, got {count!r}")
-        if count < 1:
-            raise InputError(f"--frames must be at least 1, got {count}")
+    count = _run_frames(frames, seconds, fps)
     check_fps(fps)
     u = np.linspace(0.0, 1.0, count) if count > 1 else np.zeros(1)
     return held(eased(u, ease), hold, keys)

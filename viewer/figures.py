@@ -231,15 +231,17 @@ def demo_morph():
 
 
 def demo_render(m, out_dir, size=(960, 540), frames=11, samples=4, style=None, fps=8, progress=True,
-                backend="egl", up="z"):
-    """Render ``frames`` in-betweens of morph ``m`` (evenly spaced over [0, 1]) into ``out_dir``:
+                backend="egl", up="z", times=None):
+    """Render ``frames`` in-betweens of morph ``m`` (evenly spaced over [0, 1]), or those at
+    ``times`` where given (a Morph or a Sequence), into ``out_dir``:
     ``frame_0000.png``, ..., ``contact_sheet.png`` (cells at most 320 px wide, labelled with
     their times) and ``morph.mp4`` (``morph.gif`` without imageio-ffmpeg), the world's ``up`` as
     :func:`viewer.render_sequence` takes it. Returns a :class:`DemoRender`."""
-    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 1:
-        raise ValueError(f"frames must be a whole number of at least 1, got {frames!r}")
     out_dir = pathlib.Path(out_dir)
-    times = np.linspace(0.0, 1.0, frames) if frames > 1 else np.zeros(1)
+    if times is None:
+        if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 1:
+            raise ValueError(f"frames must be a whole number of at least 1, got {frames!r}")
+        times = np.linspace(0.0, 1.0, frames) if frames > 1 else np.zeros(1)
     paths = render_sequence(m, times, out_dir, size=size, samples=samples, style=style, progress=progress,
                             backend=backend, up=up)
     cell_w = min(int(size[0]), 320)

@@ -263,13 +263,16 @@ def morph_model(m, style=None):
     ``attributes=True``, its colours at t = 0. In-betweens change only ``vertices``, the
     axis and the colours."""
     style = style or Style()
-    source, target = m.source, m.target
+    samplings = list(m.samplings)  # a Sequence's keys, a Morph's source and target
+    source = samplings[0]
     grid = source.grid
     model = Model(source.vertices, m.faces, axis_points=source.axis_points, axis_frames=source.axis_frames,
                   colors=m.colors(0.0) if getattr(m, "attributes", False) else None, closed=True)
-    a, b = own_diagonals(source), own_diagonals(target)
-    union = np.where(a > 0, a, b)
-    union[(a > 0) & (b > 0) & (a != b)] = 0
+    owns = np.stack([own_diagonals(s) for s in samplings])
+    first, second = np.any(owns == 1, axis=0), np.any(owns == 2, axis=0)
+    union = np.zeros_like(owns[0])
+    union[first & ~second] = 1
+    union[second & ~first] = 2
     wire = grid_edges(grid)
     diagonals = np.concatenate([diagonal_edges(grid, union), centre_spokes(model.faces, grid.vertex_count)])
     if style.wireframe:
@@ -277,10 +280,10 @@ def morph_model(m, style=None):
         model.diagonals = diagonals if style.diagonals else None
     if style.features:
         edges = np.concatenate([wire, diagonals])
-        paths = [_sampling_features(s, s.vertices, edges) for s in (source, target)]
+        paths = [_sampling_features(s, s.vertices, edges) for s in samplings]
         model.feature_edges = np.unique(np.concatenate(paths), axis=0)
     if style.points:
-        model.points = np.flatnonzero(np.asarray(source.moved) | np.asarray(target.moved))
+        model.points = np.flatnonzero(np.any([np.asarray(s.moved) for s in samplings], axis=0))
     return model
 
 
@@ -291,6 +294,6 @@ def as_model(obj, style=None):
         return obj
     if isinstance(obj, morph.Sampling):
         return sampling_model(obj, style)
-    if isinstance(obj, morph.Morph):
+    if isinstance(obj, (morph.Morph, morph.Sequence)):
         return morph_model(obj, style)
     return mesh_model(obj, style)

@@ -89,11 +89,13 @@ def _warn_if_sizes_differ(m):
     """A MorphWarning where the two objects' sizes differ by more than
     :data:`viewer.constants.SIZE_RATIO_WARNING`: one camera frames both, so the smaller is
     a speck at one end of the sequence."""
-    sizes = [float(np.linalg.norm(np.ptp(s.vertices, axis=0))) for s in (m.source, m.target)]
+    sizes = [float(np.linalg.norm(np.ptp(s.vertices, axis=0))) for s in m.samplings]
     ratio = max(sizes) / max(min(sizes), 1e-300)
     if ratio > constants.SIZE_RATIO_WARNING:
-        smaller = "source" if sizes[0] < sizes[1] else "target"
-        warnings.warn(f"the source and target differ in size by {ratio:.0f}x: one camera frames the whole sequence, "
+        names = ["source", "target"] if len(sizes) == 2 else [f"shape {i}" for i in range(len(sizes))]
+        smaller = names[int(np.argmin(sizes))]
+        objects = "the source and target" if len(sizes) == 2 else "the objects"
+        warnings.warn(f"{objects} differ in size by {ratio:.0f}x: one camera frames the whole sequence, "
                       f"so the {smaller} is a speck in its frames; morph.Morph(..., normalize=True) (--normalize) "
                       "scales both to one size", MorphWarning, stacklevel=3)
 
