@@ -240,11 +240,12 @@ def _vertex_attributes(m):
 
 
 def _changing_colors(m):
-    """Whether the in-betweens' colours change over time: the objects (keys) carry different ones."""
+    """Whether the in-betweens' colours change over time: the objects (keys) carry different
+    ones (by more than rounding: barycentric weights of one colour need not sum to 1 exactly)."""
     if not getattr(m, "attributes", False):
         return False
     carried = m._carried()
-    return any(not np.array_equal(c.colors, carried[0].colors) for c in carried[1:])
+    return any(not np.allclose(c.colors, carried[0].colors, rtol=0.0, atol=1e-6) for c in carried[1:])
 
 
 class _Normals:

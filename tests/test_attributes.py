@@ -292,5 +292,9 @@ def test_usd_export_writes_display_colour_and_st(shared_mesh, tmp_path):
     morph.export(m, tmp_path / "morph.usda", [0.0, 1.0])
     stage = Usd.Stage.Open(str(tmp_path / "morph.usda"))
     api = UsdGeom.PrimvarsAPI(stage.GetPrimAtPath("/Morph/Mesh"))
-    np.testing.assert_allclose(np.array(api.GetPrimvar("displayColor").Get()), m.colors(0.0)[:, :3], atol=1e-6)
+    # The two objects' colours differ, so displayColor is sampled at every frame.
+    display = api.GetPrimvar("displayColor")
+    assert display.GetAttr().GetTimeSamples() == [0.0, 1.0]
+    for k, t in enumerate([0.0, 1.0]):
+        np.testing.assert_allclose(np.array(display.Get(k)), m.colors(t)[:, :3], atol=1e-6)
     np.testing.assert_allclose(np.array(api.GetPrimvar("st").Get()), m.uvs[0], atol=1e-6)

@@ -533,3 +533,78 @@ def test_cli_refuses_an_existing_animation_without_overwrite(tmp_path, capsys):
     assert "pass --animation" in capsys.readouterr().err
     assert main([*DEMO, "--out", str(tmp_path / "x"), "--animation", str(tmp_path / "a.fbx")]) == 2
     assert ".glb" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def sequence():
+    """The cube, the cone and a ball, each in its own colour, on a small grid."""
+    import warnings
+
+    shapes_ = [shapes.box(), shapes.cone(), shapes.sphere()]
+    meshes = []
+    for i, shape in enumerate(shapes_):
+        mesh = shape.mesh.copy()
+        rgba = np.full((len(mesh.vertices), 4), 255, np.uint8)
+        rgba[:, [j for j in range(3) if j != i]] = 0
+        mesh.visual.vertex_colors = rgba
+        meshes.append(mesh)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", morph.SamplingWarning)
+        return morph.Sequence(meshes, [s.axis for s in shapes_], keys=[0.0, 0.4, 1.0], grid=morph.Grid(6, 16, 2),
+                              attributes=True)
+
+
+SEQUENCE_TIMES = np.linspace(0.0, 1.0, 7)
+
+
+def test_sequence_round_trips_through_every_format(sequence, tmp_path):
+    """A Sequence exports as a Morph: glTF (valid, every frame base + target, y up), USD (every
+    point sample and its colours, time-sampled because the keys' colours differ) and PC2."""
+    expected = sequence.vertices(SEQUENCE_TIMES)
+    _, _, _, samples, frames = read_pc2(morph.export(sequence, tmp_path / "s.pc2", SEQUENCE_TIMES))
+    assert samples == len(SEQUENCE_TIMES)
+    float32_close(frames, expected)
+    needs("glb")
+    g = Gltf(morph.export(sequence, tmp_path / "s.glb", SEQUENCE_TIMES))
+    base = g.array(g.primitive.attributes.POSITION)
+    origin = origin_of(np.asarray(sequence.faces), g.faces(), len(base))
+    for k in range(len(SEQUENCE_TIMES)):
+        float32_close(base + g.target(k), turned_to_y(expected[k], "z")[origin])
+    np.testing.assert_array_equal(g.array(g.primitive.attributes.COLOR_0),
+                                  sequence.colors(0.0)[:, :3].astype(np.float32)[origin])
+    if shutil.which("node") and VALIDATOR.exists():
+        issues = node_validate(tmp_path / "s.glb")
+        assert issues["numErrors"] == 0, issues["messages"]
+    needs("usd")
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(morph.export(sequence, tmp_path / "s.usdc", SEQUENCE_TIMES))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Morph/Mesh"))
+    display = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("displayColor")
+    assert display.GetAttr().GetTimeSamples() == list(range(len(SEQUENCE_TIMES)))
+    colors = sequence.colors(SEQUENCE_TIMES)[:, :, :3]
+    for k in range(len(SEQUENCE_TIMES)):
+        float32_close(np.array(mesh.GetPointsAttr().Get(k)), expected[k])
+        np.testing.assert_array_equal(np.array(display.Get(k)), colors[k].astype(np.float32))
+    # The key in the middle is the cone, all green.
+    assert np.allclose(np.array(display.Get(int(np.argmin(np.abs(SEQUENCE_TIMES - 0.4))))).mean(axis=0)[1], 1.0,
+                       atol=0.3)
+
+
+def test_usd_colors_that_do_not_change_are_one_value(tmp_path):
+    """displayColor is sampled over time only where the colours change."""
+    needs("usd")
+    from pxr import Usd, UsdGeom
+
+    cube, cone = shapes.box(), shapes.cone()
+    meshes = []
+    for shape in (cube, cone):
+        mesh = shape.mesh.copy()
+        mesh.visual.vertex_colors = np.tile([200, 30, 30, 255], (len(mesh.vertices), 1)).astype(np.uint8)
+        meshes.append(mesh)
+    m = morph.Morph(*meshes, cube.axis, cone.axis, grid=morph.Grid(6, 16, 2), attributes=True, correspond="none")
+    stage = Usd.Stage.Open(morph.export(m, tmp_path / "m.usda", TIMES))
+    display = UsdGeom.PrimvarsAPI(stage.GetPrimAtPath("/Morph/Mesh")).GetPrimvar("displayColor")
+    assert display.GetAttr().GetTimeSamples() == []
+    np.testing.assert_allclose(np.array(display.Get()), np.tile([200 / 255, 30 / 255, 30 / 255], (len(m.source.vertices), 1)),
+                               atol=1e-6)
