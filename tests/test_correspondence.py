@@ -1,0 +1,262 @@
+"""Corresponding features (morph.correspondence, morph.lattice_warp): matched features on the
+same grid vertices in both objects, exact in-betweens of boxes and prisms, valid morphs."""
+
+import numpy as np
+import pytest
+import trimesh
+
+import morph
+from morph import Grid, shapes
+from morph.correspondence import correspond, features_of
+from morph.errors import InputError
+from morph.io import load_mesh
+from morph.lattice_warp import LatticeWarp
+from morph.report import crossing_count
+from morph.topology import common_topology
+
+TIMES = np.linspace(0.0, 1.0, 9)
+
+
+def prism(sides, radius, height, turn=0.0):
+    """A regular prism around z (a corner at angle ``turn``) and the vertical axis of shapes.cylinder."""
+    shape = shapes.cylinder(radius, height, sides)
+    mesh = shape.mesh.copy()
+    mesh.apply_transform(trimesh.transformations.rotation_matrix(turn, [0.0, 0.0, 1.0]))
+    return mesh, shape.axis
+
+
+def box_distance(points, extents):
+    """Distance of ``points (K, 3)`` from the surface of the centred box of ``extents``."""
+    return np.abs(np.max(np.abs(points) - 0.5 * np.asarray(extents), axis=1))
+
+
+def prism_distance(points, sides, radius, height, z0):
+    """Distance of ``points`` from the surface of a prism of shapes.cylinder (its base at z0)."""
+    phi = 2.0 * np.pi * (np.arange(sides) + 0.5) / sides
+    normals = np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    apothem = radius * np.cos(np.pi / sides)
+    side = points[:, :2] @ normals.T - apothem
+    cap = np.abs(points[:, 2] - (z0 + 0.5 * height)) - 0.5 * height
+    return np.abs(np.maximum(side.max(axis=1), cap))
+
+
+def assert_on_surface(m, t, distance, area, volume):
+    """Every vertex and face centre of the in-between at t on the surface ``distance`` measures
+    (to 1e-9 of its diagonal), its area and volume those of that solid: it is that solid."""
+    v = m.vertices(t)
+    diagonal = float(np.linalg.norm(np.ptp(v, axis=0)))
+    assert distance(v).max() <= 1e-9 * diagonal
+    assert distance(v[m.faces].mean(axis=1)).max() <= 1e-9 * diagonal
+    mesh = trimesh.Trimesh(v, m.faces, process=False)
+    assert mesh.area == pytest.approx(area, rel=1e-9)
+    assert mesh.volume == pytest.approx(volume, rel=1e-9)
+
+
+def never_reverses(m, times):
+    """Whether no triangle's normal reverses between any two of ``times``."""
+    tri = m.vertices(times)[:, m.faces]
+    normal = np.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0])
+    unit = normal / np.linalg.norm(normal, axis=2, keepdims=True)
+    return bool(np.all(np.einsum("sfk,tfk->stf", unit, unit) > 0.0))
+
+
+@pytest.mark.parametrize("grid", [Grid(7, 16, 3), Grid(16, 32, 4), Grid(64, 128, 6)])
+def test_box_into_box_is_the_box_of_interpolated_extents(grid):
+    a, b = (2.0, 2.0, 2.0), (1.0, 2.0, 3.0)
+    source, target = shapes.box(a), shapes.box(b)
+    m = morph.Morph(source.mesh, target.mesh, source.axis, target.axis, grid=grid)
+    kinds = sorted(p[0] for p in m.correspondence.pairs)
+    assert kinds == ["edge"] * 4 + ["rim"] * 2
+    for t in (0.25, 0.5, 0.75):
+        e = (1.0 - t) * np.array(a) + t * np.array(b)
+        assert_on_surface(m, t, lambda p: box_distance(p, e), 2.0 * (e[0] * e[1] + e[1] * e[2] + e[0] * e[2]), e.prod())
+
+
+def test_without_correspondence_the_box_is_chamfered():
+    """What the correspondence fixes (the report's method): the same morph with correspond="none"."""
+    source, target = shapes.box((2.0, 2.0, 2.0)), shapes.box((1.0, 2.0, 3.0))
+    m = morph.Morph(source.mesh, target.mesh, source.axis, target.axis, grid=Grid(16, 32, 4), correspond="none")
+    e = np.array([1.5, 2.0, 2.5])
+    v = m.vertices(0.5)
+    assert m.correspondence is None
+    assert box_distance(v[m.faces].mean(axis=1), e).max() > 1e-3
+
+
+@pytest.mark.parametrize("sides", [3, 4, 6, 8])
+def test_prisms_of_one_orientation_morph_through_prisms(sides):
+    (ma, aa), (mb, ab) = prism(sides, 1.0, 2.0), prism(sides, 1.6, 1.2)
+    m = morph.Morph(ma, mb, aa, ab, grid=Grid(16, 32, 4))
+    assert sum(p[0] == "edge" for p in m.correspondence.pairs) == sides
+    for t in (0.25, 0.5, 0.75):
+        r, h = 1.0 + 0.6 * t, 2.0 - 0.8 * t
+        z0 = -0.5 * h  # shapes.cylinder is centred
+        apothem = r * np.cos(np.pi / sides)
+        area = 2.0 * sides * apothem * r * np.sin(np.pi / sides) + sides * 2.0 * r * np.sin(np.pi / sides) * h
+        volume = sides * apothem * r * np.sin(np.pi / sides) * h
+        assert_on_surface(m, t, lambda p: prism_distance(p, sides, r, h, z0), area, volume)
+    assert never_reverses(m, TIMES)
+
+
+@pytest.mark.parametrize("sides", [3, 4, 6, 8])
+@pytest.mark.parametrize("turned", [False, True])
+def test_prism_morphs_are_valid(sides, turned):
+    """No self-intersecting triangle in the samplings or any in-between, none reverses."""
+    (ma, aa), (mb, ab) = prism(sides, 1.0, 2.0), prism(sides, 1.6, 1.2, np.pi / sides / 2 if turned else 0.0)
+    m = morph.Morph(ma, mb, aa, ab, grid=Grid(32, 64, 6))
+    assert m.reports["source"].self_intersections == m.reports["target"].self_intersections == 0
+    assert all(crossing_count(v, m.faces) == 0 for v in m.vertices(TIMES))
+    assert never_reverses(m, TIMES)
+
+
+def test_turned_prism_corners_meet_on_grid_angles():
+    """A prism turned against the other: its edges are matched with the nearest in angle order,
+    each pair on one grid angle in both objects (so the corners travel, not tear)."""
+    (ma, aa), (mb, ab) = prism(6, 1.0, 2.0), prism(6, 1.6, 1.2, np.radians(20.0))
+    m = morph.Morph(ma, mb, aa, ab, grid=Grid(16, 32, 4))
+    edges = [p for p in m.correspondence.pairs if p[0] == "edge"]
+    assert len(edges) == 6
+    for sampling, mesh in ((m.source, ma), (m.target, mb)):
+        corners = mesh.vertices[np.abs(mesh.vertices[:, :2]).sum(axis=1) > 0.1]
+        for _, _, _, column in edges:
+            ring = sampling.grid.ring_vertex(np.arange(sampling.grid.rings), column)
+            near = np.min(np.linalg.norm(sampling.vertices[ring][:, None] - corners[None], axis=2), axis=0)
+            assert np.sum(near < 1e-9) >= 2  # the edge's two corners are vertices of that grid angle
+
+
+def test_cube_to_cone_keeps_the_bottom_rim_one_crisp_ring_and_the_bottom_planar():
+    cube, cone = shapes.box(), shapes.cone()
+    for grid in (Grid(7, 16, 3), Grid(32, 64, 6)):
+        m = morph.Morph(cube.mesh, cone.mesh, cube.axis, cone.axis, grid=grid)
+        rims = [p for p in m.correspondence.pairs if p[0] == "rim"]
+        assert len(rims) == 1
+        ring = rims[0][3]
+        g = m.grid
+        inside = np.concatenate([[0], g.ring_vertex(np.repeat(np.arange(ring + 1), g.angles),
+                                                     np.tile(np.arange(g.angles), ring + 1))])
+        above = g.ring_vertex(ring + 1, np.arange(g.angles))
+        bottom = np.zeros(len(m.vertices(0.0)), dtype=bool)
+        bottom[inside] = True
+        for t in (0.0, 0.25, 0.5, 0.75, 1.0):
+            v = m.vertices(t)
+            z = v[inside, 2]
+            assert np.ptp(z) <= 1e-12  # the bottom face (pole to rim) is planar at every time
+            assert np.all(v[above, 2] > z.max() + 1e-3)  # the ring above is off it: the rim is a crease
+            faces = m.faces[bottom[m.faces].all(axis=1)]
+            assert len(faces) >= g.angles * (ring + 1)  # the whole bottom, up to the rim, is faces of that plane
+
+
+@pytest.mark.filterwarnings("ignore::morph.errors.SamplingWarning")  # the default axis does not see it all
+def test_fandisk_into_a_scaled_copy_is_the_scaled_fandisk(shared_mesh):
+    mesh = load_mesh(shared_mesh("fandisk.obj"))
+    axis = morph.default_axis(mesh)
+    scaled = mesh.copy()
+    scaled.apply_scale(1.5)
+    m = morph.Morph(mesh, scaled, axis, axis.transformed(np.diag([1.5, 1.5, 1.5, 1.0])), grid=Grid(16, 32, 4))
+    warps = m.correspondence.warps
+    if warps["source"] is not None:
+        np.testing.assert_allclose(warps["source"].theta, warps["target"].theta, atol=1e-9)
+    v0 = m.vertices(0.0)
+    diagonal = float(np.linalg.norm(np.ptp(v0, axis=0)))
+    # Each feature is matched with its own copy, at the same place in both lattices.
+    assert all(p[1] == p[2] for p in m.correspondence.pairs)
+    # The adjustment's zone searches stop within 1e-8 of a cell, not at a scale-free point.
+    for t in (0.25, 0.5):
+        assert np.abs(m.vertices(t) - (1.0 + 0.5 * t) * v0).max() <= 1e-7 * diagonal
+
+
+def test_correspond_none_is_the_reports_method():
+    cube, cone = shapes.box(), shapes.cone()
+    grid = Grid(7, 16, 3)
+    m = morph.Morph(cube.mesh, cone.mesh, cube.axis, cone.axis, grid=grid, correspond="none")
+    plain = [morph.sample(mesh, axis, grid, features="auto", on_miss="auto", hit="auto")
+             for mesh, axis in ((cube.mesh, cube.axis), (cone.mesh, cone.axis))]
+    source, target = common_topology(*plain)
+    for mine, theirs in ((m.source, source), (m.target, target)):
+        assert mine.warp is None
+        np.testing.assert_array_equal(mine.vertices, theirs.vertices)
+        np.testing.assert_array_equal(mine.faces, theirs.faces)
+
+
+def test_user_pairs_place_only_what_they_name():
+    source, target = shapes.box((2.0, 2.0, 2.0)), shapes.box((1.0, 2.0, 3.0))
+    fa, fb = (features_of(s.mesh, "auto") for s in (source, target))
+    auto = correspond(source.mesh, source.axis, fa, target.mesh, target.axis, fb, Grid(7, 16, 3))
+    rim = next(p for p in auto.pairs if p[0] == "rim")
+    pair = (rim[1][0], rim[2][0])  # one chain of each rim names the whole rim
+    m = morph.Morph(source.mesh, target.mesh, source.axis, target.axis, grid=Grid(7, 16, 3), correspond=[pair])
+    assert [(p[0], p[1], p[2]) for p in m.correspondence.pairs] == [rim[:3]]
+
+
+@pytest.mark.parametrize("value, message", [
+    ("sometimes", "correspond must be"),
+    ([(0, 1, 2)], "two feature numbers"),
+    ([(0, -1)], "0 or more"),
+    ([(0, 999)], "there is no feature 999"),
+    (3, "correspond must be"),
+])
+def test_bad_correspond_says_what_is_wrong(value, message):
+    source, target = shapes.box((2.0, 2.0, 2.0)), shapes.box((1.0, 2.0, 3.0))
+    with pytest.raises(InputError, match=message):
+        morph.Morph(source.mesh, target.mesh, source.axis, target.axis, grid=Grid(7, 16, 3), correspond=value)
+
+
+def test_a_rim_cannot_pair_with_an_edge():
+    source, target = shapes.box((2.0, 2.0, 2.0)), shapes.box((1.0, 2.0, 3.0))
+    fa, fb = (features_of(s.mesh, "auto") for s in (source, target))
+    auto = correspond(source.mesh, source.axis, fa, target.mesh, target.axis, fb, Grid(7, 16, 3))
+    rim = next(p for p in auto.pairs if p[0] == "rim")
+    edge = next(p for p in auto.pairs if p[0] == "edge")
+    with pytest.raises(InputError, match="rim cannot be matched with a edge|rim cannot be matched with an edge"):
+        correspond(source.mesh, source.axis, fa, target.mesh, target.axis, fb, Grid(7, 16, 3),
+                   [(rim[1][0], edge[2][0])])
+
+
+def test_faces_between_edges_spread_evenly_in_arc_length():
+    """Along a side of a box, the middle ring's vertices are evenly spaced (not evenly in angle)."""
+    source, target = shapes.box((2.0, 2.0, 2.0)), shapes.box((1.0, 2.0, 3.0))
+    m = morph.Morph(source.mesh, target.mesh, source.axis, target.axis, grid=Grid(7, 32, 3))
+    g = m.grid
+    columns = sorted(p[3] for p in m.correspondence.pairs if p[0] == "edge")
+    ring = g.cap_rings + g.sections // 2
+    for sampling in (m.source, m.target):
+        v = sampling.vertices[g.ring_vertex(ring, np.arange(columns[0], columns[1] + 1))]
+        steps = np.linalg.norm(np.diff(v, axis=0), axis=1)
+        np.testing.assert_allclose(steps, steps.mean(), rtol=1e-9)
+
+
+def test_lattice_warp_refuses_what_is_not_a_net():
+    g = Grid(7, 16, 3)
+    warp = LatticeWarp.identity(g)
+    with pytest.raises(InputError, match="sections must increase"):
+        LatticeWarp(g, warp.sections[::-1], warp.theta, warp.alpha)
+    with pytest.raises(InputError, match="theta must be"):
+        LatticeWarp(g, warp.sections, warp.theta[:-1], warp.alpha)
+    with pytest.raises(InputError, match="polar angles"):
+        LatticeWarp(g, warp.sections, warp.theta, warp.alpha + 2.0)
+
+
+def test_identity_warp_samples_as_the_grid():
+    box = shapes.box((1.0, 2.0, 3.0))
+    g = Grid(7, 16, 3)
+    for method in ("bvh", "wide"):
+        plain = morph.sample(box.mesh, box.axis, g, method=method)
+        warped = morph.sample(box.mesh, box.axis, g, method=method, warp=LatticeWarp.identity(g))
+        np.testing.assert_allclose(warped.vertices, plain.vertices, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(warped.face_index, plain.face_index)
+
+
+def test_report_counts_crossing_triangles():
+    """A sampling whose vertices are pushed through each other: the report counts and names it."""
+    box = shapes.box()
+    s = morph.sample(box.mesh, box.axis, Grid(7, 16, 3))
+    assert s.report.self_intersections == 0
+    v = s.vertices.copy()
+    g = s.grid
+    v[g.ring_vertex(6, 4)] = -1.5 * v[g.ring_vertex(6, 4)]  # through the far side of the box
+    from dataclasses import replace
+
+    bent = replace(s, vertices=v)
+    bent.__dict__.pop("_report", None)
+    report = bent.report
+    assert report.self_intersections > 0
+    assert any("self-intersecting triangle pairs" in p for p in report.problems)
