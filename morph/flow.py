@@ -1,0 +1,530 @@
+"""Sampling through a flow: objects that are not star-shaped around their axis.
+
+The report's sampling needs every half-line to cross the surface once. Legs, ears and
+handles break that. Here the *object* is deformed instead of the half-lines:
+
+1. conformalized mean curvature flow (Kazhdan, Solomon and Ben-Chen, SGP 2012) rounds the
+   surface, with its connectivity, step by step; the axis rides along, each of its points a
+   fixed mean value combination of the input's vertices (Ju, Schaefer and Warren 2005);
+2. at the first step where the flowed surface is star-shaped around the flowed axis (every
+   input triangle keeps its orientation when seen in the axis' parameter lattice (ρ, θ)),
+   each input vertex gets the lattice coordinates of its flowed position;
+3. the flow shrinks thin parts, so a leg would get few half-lines: a flow-based cartogram
+   (Gastner, Seguy and More, PNAS 2018) moves the lattice coordinates, without folding,
+   until every grid cell holds about the same input area;
+4. each grid vertex is located among the input triangles in the lattice, and its sampled
+   point is the same barycentric combination of that triangle's corners on the *input*.
+
+So every sampled vertex lies on the input, the map is one to one, and the rest of the
+method (features, adjustment, common topology, interpolation) is unchanged.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.fft as fft
+import scipy.sparse as sp
+import scipy.sparse.csgraph as csgraph
+import scipy.sparse.linalg as spla
+
+from . import constants
+from .axis import Axis
+from .edges import unique_edges
+from .errors import SamplingError
+from .search import SurfaceBVH, barycentric_of, ray_plane_distance
+
+
+def cotangent_laplacian(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
+    """The cotangent Laplacian ``(V, V)``, negative semi-definite: ``L_ij = (cot α + cot β) / 2``
+    for each edge, ``L_ii = -sum_j L_ij``. Cotangents of nearly flat angles are clamped so
+    that slivers do not make the matrix indefinite."""
+    tri = vertices[faces]
+    count = len(vertices)
+    rows, cols, vals = [], [], []
+    for k in range(3):
+        i, j, o = faces[:, (k + 1) % 3], faces[:, (k + 2) % 3], k
+        a = tri[:, (k + 1) % 3] - tri[:, o]
+        b = tri[:, (k + 2) % 3] - tri[:, o]
+        cot = np.einsum("fd,fd->f", a, b) / np.maximum(np.linalg.norm(np.cross(a, b), axis=1), 1e-300)
+        cot = np.clip(cot, -1e3, 1e3) * 0.5
+        rows += [i, j]
+        cols += [j, i]
+        vals += [cot, cot]
+    rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+    off = sp.coo_matrix((vals, (rows, cols)), shape=(count, count)).tocsr()
+    return (off - sp.diags(np.asarray(off.sum(axis=1)).ravel())).tocsr()
+
+
+def mass_diagonal(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Barycentric vertex areas ``(V,)``: a third of each incident triangle's area."""
+    tri = vertices[faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    return np.bincount(faces.ravel(), np.repeat(area / 3.0, 3), minlength=len(vertices))
+
+
+def mean_value_weights(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Mean value coordinates ``(P, V)`` of ``points (P, 3)`` inside the closed triangle mesh
+    (Ju, Schaefer and Warren, 2005), rows summing to 1: each point is the same combination of
+    the vertices wherever they move, so an axis stays inside a surface that flows."""
+    out = np.zeros((len(points), len(vertices)))
+    for row, x in enumerate(points):
+        d = vertices - x
+        dist = np.linalg.norm(d, axis=1)
+        if np.min(dist) < 1e-12:
+            out[row, np.argmin(dist)] = 1.0
+            continue
+        u = (d / dist[:, None])[faces]  # (F, 3, 3)
+        lengths = np.linalg.norm(u[:, [1, 2, 0]] - u[:, [2, 0, 1]], axis=2)
+        theta = 2.0 * np.arcsin(np.clip(lengths / 2.0, 0.0, 1.0))
+        h = theta.sum(axis=1) / 2.0
+        sin_t = np.sin(theta)
+        nxt, prv = [1, 2, 0], [2, 0, 1]
+        c = 2.0 * np.sin(h)[:, None] * np.sin(h[:, None] - theta) / np.maximum(sin_t[:, nxt] * sin_t[:, prv], 1e-300) - 1.0
+        sign = np.sign(np.einsum("fd,fd->f", u[:, 0], np.cross(u[:, 1], u[:, 2])))
+        s = sign[:, None] * np.sqrt(np.maximum(1.0 - np.clip(c, -1.0, 1.0) ** 2, 0.0))
+        usable = np.all(np.abs(s) > 1e-12, axis=1)
+        denominator = dist[faces] * sin_t[:, nxt] * s[:, prv]
+        w = (theta - c[:, nxt] * theta[:, prv] - c[:, prv] * theta[:, nxt]) / np.where(usable[:, None], denominator, 1.0)
+        w[~usable] = 0.0
+        out[row] = np.bincount(faces.ravel(), w.ravel(), minlength=len(vertices))
+        out[row] /= out[row].sum()
+    return out
+
+
+def lift(u: np.ndarray, v: np.ndarray, rings: int, angles: int) -> np.ndarray:
+    """Lattice coordinates to the unit sphere, ``(K, 3)``: ``u`` in [0, R] from the start pole
+    (``u = ρ + 1``, ``R = rings + 1``) to the end pole, ``v`` in angle cells (period
+    ``angles``). The lattice wraps and closes at the poles there, as the grid does."""
+    phi = np.pi * np.asarray(u) / (rings + 1)
+    lam = 2.0 * np.pi * np.asarray(v) / angles
+    return np.stack([np.sin(phi) * np.cos(lam), np.sin(phi) * np.sin(lam), -np.cos(phi)], axis=-1)
+
+
+def unlift(p: np.ndarray, rings: int, angles: int) -> tuple[np.ndarray, np.ndarray]:
+    """The inverse of :func:`lift` for points on (or near) the unit sphere: ``(u, v)``, v in [0, angles)."""
+    r = np.linalg.norm(p, axis=-1)
+    phi = np.arccos(np.clip(-p[..., 2] / np.maximum(r, 1e-300), -1.0, 1.0))
+    lam = np.mod(np.arctan2(p[..., 1], p[..., 0]), 2.0 * np.pi)
+    return phi * (rings + 1) / np.pi, lam * angles / (2.0 * np.pi)
+
+
+def reversed_faces(sphere: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``(F,) bool``: faces whose lifted triangle turns the wrong way (or is flat) seen from
+    the sphere's centre: there the lattice map folds."""
+    tri = sphere[faces]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    return np.einsum("fd,fd->f", normal, tri.sum(axis=1)) <= 0.0
+
+
+def split_pinches(faces: np.ndarray) -> np.ndarray:
+    """``(V',) int64``: for each corner fan of the surface, the input vertex it belongs to.
+
+    A vertex where two sheets touch (a pinch: its faces form two or more fans that share no
+    edge) is split into one vertex per fan, so that a closed surface pinched at a point is a
+    sphere again. Returns the input vertex of each new vertex; the new faces are
+    ``fans[corner]`` as :func:`fan_faces` gives them.
+    """
+    return fan_faces(faces)[1]
+
+
+def fan_faces(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(faces (F, 3), source (V',))``: ``faces`` renumbered with one vertex per corner fan
+    (see :func:`split_pinches`) and, per new vertex, the input vertex it copies."""
+    count = len(faces)
+    corners = np.arange(3 * count).reshape(count, 3)
+    links = []
+    for k in range(3):  # edge (k, k+1) of each face, with its two corners
+        a, b = faces[:, k], faces[:, (k + 1) % 3]
+        key = np.minimum(a, b) * (faces.max() + 1) + np.maximum(a, b)
+        order = np.argsort(key, kind="stable")
+        links.append((key[order], order, k))
+    keys = np.concatenate([x[0] for x in links])
+    face_of = np.concatenate([x[1] for x in links])
+    first = np.concatenate([faces[x[1], x[2]] for x in links])
+    second = np.concatenate([faces[x[1], (x[2] + 1) % 3] for x in links])
+    slot_a = np.concatenate([np.full(len(x[0]), x[2]) for x in links])
+    order = np.argsort(keys, kind="stable")
+    keys, face_of, first, second, slot_a = keys[order], face_of[order], first[order], second[order], slot_a[order]
+    pair = np.flatnonzero(keys[1:] == keys[:-1])  # the two faces of a manifold edge
+    rows, cols = [], []
+    for i, j in ((pair, pair + 1),):
+        for end in (first, second):
+            vertex = end[i]
+            ci = corners[face_of[i], np.argmax(faces[face_of[i]] == vertex[:, None], axis=1)]
+            cj = corners[face_of[j], np.argmax(faces[face_of[j]] == vertex[:, None], axis=1)]
+            rows.append(ci)
+            cols.append(cj)
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    graph = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * count, 3 * count))
+    _, label = csgraph.connected_components(graph, directed=False)
+    # A vertex's first fan keeps its index; further fans (pinches) are numbered after the
+    # input's vertices, in order of their first corner, so the result does not depend on labels.
+    _, first_corner, fan = np.unique(label, return_index=True, return_inverse=True)
+    owner = faces.ravel()[first_corner]
+    order = np.lexsort((first_corner, owner))
+    leading = np.ones(len(order), dtype=bool)
+    leading[1:] = owner[order][1:] != owner[order][:-1]
+    index = np.empty(len(order), dtype=np.int64)
+    extra = order[~leading]
+    index[order[leading]] = owner[order[leading]]
+    index[extra] = faces.max() + 1 + np.arange(len(extra))
+    new_faces = index[fan].reshape(count, 3)
+    source = np.arange(faces.max() + 1 + len(extra))
+    source[index[extra]] = owner[extra]
+    return new_faces, source
+
+
+def filled_holes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """The surface with each hole closed by a fan around a new vertex at its boundary's
+    centroid: ``(vertices (V', 3), faces (F', 3), holes)``; the first F faces and V vertices
+    are the input's. Expects one fan per vertex (:func:`fan_faces`), so that every boundary
+    vertex starts one boundary edge."""
+    edges, uses = unique_edges(faces)
+    once = {tuple(e) for e in edges[uses == 1]}
+    following = {}
+    for a, b in np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2):
+        if (min(a, b), max(a, b)) in once:
+            following[int(b)] = int(a)  # the hole runs against the faces' own boundary edges
+    new_vertices, new_faces = [vertices], [faces]
+    holes = 0
+    while following:
+        start = min(following)
+        loop = [start]
+        while following.get(loop[-1], start) != start:
+            loop.append(following.pop(loop[-1]))
+        following.pop(loop[-1], None)
+        centre = len(vertices) + holes
+        new_vertices.append(vertices[loop].mean(axis=0, keepdims=True))
+        ring = np.array(loop)
+        new_faces.append(np.stack([ring, np.roll(ring, -1), np.full(len(ring), centre)], axis=1))
+        holes += 1
+    return np.concatenate(new_vertices), np.concatenate(new_faces), holes
+
+
+#: Flow steps, each of ``FLOW_STEP`` times the surface's area, tried before giving up.
+FLOW_MAX_STEPS = 40
+#: The time step of the flow, relative to the surface's area (scale-free: the cotangent
+#: Laplacian has no units, the mass matrix has those of area).
+FLOW_STEP = 1e-3
+#: Faces added to close an open surface for the flow count with this share of their area
+#: in the sampling density, so that few half-lines land on what is not the input.
+FILL_WEIGHT = 1e-3
+#: Largest error, in lattice cells, of one step of the cartogram's integration.
+CARTOGRAM_TOLERANCE = 0.25
+#: The density is flattened until its remaining contrast decays below this factor.
+CARTOGRAM_DECAY = 1e-4
+#: A floor under the density, relative to its mean, so that the velocity -∇ρ/ρ is finite.
+DENSITY_FLOOR = 1e-3
+#: Near the poles the lattice has no angle: within this many rings, motion along the angle
+#: fades out so that the fans around the poles keep their order.
+POLE_TAPER = 2.0
+
+
+@dataclass(frozen=True)
+class FlowInfo:
+    """How a sampling through the flow was made.
+
+    Attributes
+    ----------
+    steps : flow steps until the surface was star-shaped around its axis
+    seconds : time of the flow and the cartogram, wall clock
+    holes : holes of an open input closed for the flow (the sampled points stay on the input)
+    pinches : vertices where two sheets touch, split for the flow
+    """
+
+    steps: int
+    seconds: float
+    holes: int = 0
+    pinches: int = 0
+
+
+def obstacle(mesh) -> str:
+    """Why ``mesh`` cannot be flowed to a star shape, ``""`` where it can: the flow needs one
+    connected surface of genus 0 (holes are closed for it, pinches split)."""
+    faces, source = fan_faces(np.asarray(mesh.faces))
+    _, uses = unique_edges(faces)
+    if np.any(uses > 2):
+        return f"{int((uses > 2).sum())} of its edges have more than two faces"
+    vertices, faces, _ = filled_holes(np.asarray(mesh.vertices)[source], faces)
+    edges = unique_edges(faces)[0]
+    count = len(vertices)
+    graph = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(count, count))
+    parts = csgraph.connected_components(graph, directed=False)[0]
+    if parts > 1:
+        return f"it has {parts} separate parts"
+    genus = (2 - (count - len(edges) + len(faces))) // 2
+    if genus:
+        return f"it has genus {genus} (a through-hole) and cannot be flowed to a star shape"
+    return ""
+
+
+@dataclass
+class _Surface:
+    """The input made ready for the flow: one fan per vertex, holes closed."""
+
+    vertices: np.ndarray  # (V', 3), the input's vertices (copied per fan), then the holes' centres
+    faces: np.ndarray  # (F', 3), the input's faces in order, then the holes' fans
+    source: np.ndarray  # (V',) input vertex of each vertex (-1 for a hole's centre)
+    input_faces: int
+    holes: int
+    pinches: int
+
+
+def _prepared(mesh) -> _Surface:
+    faces, source = fan_faces(np.asarray(mesh.faces))
+    vertices, closed, holes = filled_holes(np.asarray(mesh.vertices, dtype=np.float64)[source], faces)
+    pinches = len(source) - len(np.unique(source))
+    return _Surface(vertices, closed, np.concatenate([source, np.full(holes, -1)]), len(faces), holes, pinches)
+
+
+def _lattice(x, faces, axis, weights, grid, device):
+    """Lattice coordinates ``(u (V,), v (V,))`` of the flowed surface ``x`` around the flowed
+    axis, and the number of faces the lattice folds (None where the axis left the surface)."""
+    from .parameters import ParameterMap
+    from .sampling import sample
+
+    moved = Axis(weights @ x, up=axis.up)
+    try:
+        plain = sample((x, faces), moved, grid, device, through="rays")
+    except SamplingError:
+        return None, None, None
+    located = ParameterMap(plain.vertices, plain.axis_points, plain.axis_frames, grid, device)
+    rho, theta = located.locate(x)
+    u, v = rho + 1.0, theta * grid.angles / (2.0 * np.pi)
+    folds = int(reversed_faces(lift(u, v, grid.rings, grid.angles), faces).sum())
+    return u, v, folds
+
+
+def flowed_lattice(surface: _Surface, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS):
+    """Flow ``surface`` by conformalized mean curvature until the axis' lattice holds it
+    without a fold; returns ``(u (V,), v (V,), steps)``, its vertices' lattice coordinates.
+
+    Each step solves ``(M(t) - dt L0) x(t + dt) = M(t) x(t)`` (``L0`` the cotangent Laplacian
+    of the input, ``M`` the lumped mass of the current surface), then restores the centre
+    and area (the flow shrinks; the lattice does not care, the solver's conditioning does).
+
+    Raises SamplingError naming the steps taken and the folds left when ``max_steps`` do
+    not make it star-shaped.
+    """
+    x = surface.vertices.copy()
+    faces = surface.faces
+    area = float(mass_diagonal(x, faces).sum())
+    laplacian = cotangent_laplacian(x, faces)
+    weights = mean_value_weights(axis.points, x, faces)
+    folds = None
+    for step in range(1, max_steps + 1):
+        mass = mass_diagonal(x, faces)
+        system = (sp.diags(mass) - FLOW_STEP * area * laplacian).tocsc()
+        x = spla.splu(system).solve(mass[:, None] * x)
+        mass = mass_diagonal(x, faces)
+        x = (x - mass @ x / mass.sum()) * np.sqrt(area / mass.sum())
+        u, v, folds = _lattice(x, faces, axis, weights, grid, device)
+        if folds == 0:
+            return u, v, step
+    left = "the axis left the flowed surface" if folds is None else f"the lattice still folds {folds} faces"
+    raise SamplingError(f"the flow did not make the object star-shaped around its axis in {max_steps} steps ({left}); "
+                        "fit another axis (morph.fit_axis) or sample through rays (through=\"rays\", --through rays)")
+
+
+def density_shape(grid) -> tuple[int, int]:
+    """The density's cells ``(rows, cols)``: about one per lattice cell, ``R = rings + 1`` from
+    pole to pole and m around, rounded up to lengths the FFT is fast for."""
+    return fft.next_fast_len(grid.rings + 1, real=True), fft.next_fast_len(grid.angles, real=True)
+
+
+def lattice_density(sphere: np.ndarray, faces: np.ndarray, weight: np.ndarray, grid) -> np.ndarray:
+    """``(rows, cols)`` (:func:`density_shape`) input area per density cell, from ``weight
+    (F,)`` (each face's area) spread over each face's lattice image by seeded points: at least
+    one per face, four per lattice cell it covers."""
+    rings, angles = grid.rings, grid.angles
+    rows, cols = density_shape(grid)
+    tri = sphere[faces]
+    spherical = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    u = unlift(tri.mean(axis=1), rings, angles)[0]
+    cell = (np.pi / (rings + 1)) * (2.0 * np.pi / angles) * np.maximum(np.sin(np.pi * u / (rings + 1)), 1e-3)
+    count = np.clip(np.ceil(4.0 * spherical / cell), 1, 4096).astype(np.int64)
+    face = np.repeat(np.arange(len(faces)), count)
+    rng = np.random.default_rng(0)
+    r1, r2 = rng.random(len(face)), rng.random(len(face))
+    s = np.sqrt(r1)
+    points = np.einsum("kc,kcd->kd", np.stack([1.0 - s, s * (1.0 - r2), s * r2], axis=1), tri[face])
+    u, v = unlift(points, rings, angles)
+    row = np.clip((u * (rows / (rings + 1))).astype(np.int64), 0, rows - 1)
+    col = np.clip((v * (cols / angles)).astype(np.int64), 0, cols - 1)
+    cells = np.bincount(row * cols + col, (weight / count)[face], minlength=rows * cols)
+    return cells.reshape(rows, cols)
+
+
+class _Diffusion:
+    """The density's diffusion ρ(t) on the lattice (Neumann across the poles' rows, periodic
+    in the angle), solved spectrally, and the cartogram's velocity ``-∇ρ/ρ`` at time t, in
+    lattice units (one ring, one angle step).
+
+    ``density (rows, cols)`` covers u in [0, R] and v in [0, m); its size is the lattice's
+    rounded up to lengths the FFT is fast for (193 rings is prime: 10x slower)."""
+
+    def __init__(self, density, extent):
+        rows, cols = density.shape
+        self.extent = extent  # (R, m), lattice units covered by the rows and columns
+        rho = density / density.mean() + DENSITY_FLOOR
+        # Transposed so that both transforms run along contiguous rows.
+        self.coefficients = fft.rfft(fft.dct(rho, axis=0), axis=1)
+        self.kp = np.pi * np.arange(rows) / extent[0]
+        self.kq = 2.0 * np.pi * np.arange(cols // 2 + 1) / extent[1]
+        self.k2 = self.kp[:, None] ** 2 + self.kq[None, :] ** 2
+        self.cols = cols
+        ring = (np.arange(rows) + 0.5) * extent[0] / rows
+        taper = np.clip(np.minimum(ring, extent[0] - ring) / POLE_TAPER, 0.0, 1.0)[:, None]
+        self.taper = np.broadcast_to(taper, (rows, cols))
+        self.end = np.log(1.0 / CARTOGRAM_DECAY) / min(self.kp[1], self.kq[1]) ** 2
+
+    def velocity(self, t):
+        """``(rows, cols, 2)``: (du/dt, dv/dt) at the cells' centres."""
+        at = self.coefficients * np.exp(-self.k2 * t)
+        n = self.cols
+        rho = fft.idct(fft.irfft(at, n, axis=1, workers=-1), axis=0, workers=-1)
+        shifted = np.zeros_like(at)
+        shifted[:-1] = -self.kp[1:, None] * at[1:]
+        d_u = fft.idst(fft.irfft(shifted, n, axis=1, workers=-1), axis=0, workers=-1)
+        d_v = fft.idct(fft.irfft(at * (1j * self.kq[None, :]), n, axis=1, workers=-1), axis=0, workers=-1)
+        return np.stack([-d_u / rho, -d_v / rho * self.taper], axis=2)
+
+
+def _bilinear(field, u, v, extent):
+    """``field (rows, cols, 2)`` at lattice points ``(u, v)`` (cell-centred samples covering
+    ``extent``), periodic in v: ``(K, 2)``."""
+    rows, cols = field.shape[:2]
+    x = np.clip(u * (rows / extent[0]) - 0.5, 0.0, rows - 1.0)
+    i = np.minimum(x.astype(np.int64), rows - 2)
+    fx = x - i
+    y = v * (cols / extent[1]) - 0.5
+    j = np.floor(y).astype(np.int64)
+    fy = y - j
+    j0, j1 = j % cols, (j + 1) % cols
+    flat = field.reshape(-1, 2)
+    top, bottom = i * cols, (i + 1) * cols
+    weights = ((1 - fx) * (1 - fy), (1 - fx) * fy, fx * (1 - fy), fx * fy)
+    out = np.zeros((len(u), 2))
+    for w, index in zip(weights, (top + j0, top + j1, bottom + j0, bottom + j1)):
+        out += w[:, None] * np.take(flat, index, axis=0)
+    return out
+
+
+def equalized(density: np.ndarray, u: np.ndarray, v: np.ndarray, extent) -> tuple[np.ndarray, np.ndarray, int]:
+    """Where lattice points ``(u, v)`` of the equal-density lattice come from in the flowed one.
+
+    The flow-based cartogram (Gastner, Seguy and More, 2018) moves every point with the
+    velocity ``-∇ρ/ρ`` of the diffusing density until it is flat; a flow of a smooth field
+    never folds. Integrated backwards, from flat to the input's density, it carries the grid's
+    vertices to where they must sample the flowed surface so that each grid cell gets about
+    the same input area. Midpoint steps, with the step size set by the gap between the
+    Euler and midpoint displacements (at most :data:`CARTOGRAM_TOLERANCE` lattice cells).
+
+    ``density (rows, cols)`` covers ``extent = (R, m)``. Returns ``(u, v, steps)``, u in
+    [0, R], v in [0, m).
+    """
+    diffusion = _Diffusion(density, extent)
+    t = diffusion.end
+    dt = t / 8.0
+    p = np.stack([u, v], axis=1).astype(np.float64)
+    steps = 0
+    field = diffusion.velocity(t)
+    while t > 0.0:
+        dt = min(dt, t)
+        euler = _bilinear(field, p[:, 0], p[:, 1], extent)
+        mid = p - 0.5 * dt * euler
+        move = -dt * _bilinear(diffusion.velocity(t - 0.5 * dt), mid[:, 0], mid[:, 1], extent)
+        error = float(np.sqrt(np.max(np.sum((move + dt * euler) ** 2, axis=1))))
+        if error > CARTOGRAM_TOLERANCE and dt > 1e-9 * diffusion.end:
+            dt *= max(0.9 * np.sqrt(CARTOGRAM_TOLERANCE / error), 0.2)
+            continue
+        p += move
+        p[:, 0] = np.clip(p[:, 0], 0.0, extent[0])
+        p[:, 1] = np.mod(p[:, 1], extent[1])
+        t -= dt
+        steps += 1
+        dt *= min(0.9 * np.sqrt(CARTOGRAM_TOLERANCE / max(error, 1e-12)), 2.0)
+        if t > 0.0:
+            field = diffusion.velocity(t)
+    return p[:, 0], p[:, 1], steps
+
+
+def grid_lattice(grid) -> tuple[np.ndarray, np.ndarray]:
+    """``(u (V,), v (V,))``: the grid's own vertices in the lattice (ring r at u = r + 1)."""
+    u = np.concatenate([[0.0], grid.vertex_ring[1:-1] + 1.0, [grid.rings + 1.0]])
+    return u, grid.vertex_angle.astype(np.float64)
+
+
+def _carried_back(surface, sphere, u, v, grid, device):
+    """The input triangle and barycentric weights ``(face (K,), weights (K, 3))`` under
+    lattice points ``(u, v)``: rays from the sphere's centre through their lifts, against the
+    lifted surface. A point on a hole's fan moves to that hole's rim, on the input."""
+    directions = lift(u, v, grid.rings, grid.angles)
+    origins = np.zeros_like(directions)
+    bvh = SurfaceBVH(sphere, surface.faces, device)
+    face = bvh.cast(origins, directions)
+    if np.any(face < 0):  # rounding between two lifted triangles: take the nearest
+        lost = face < 0
+        face[lost] = bvh.closest_faces(directions[lost])
+    tri = sphere[surface.faces[face]]
+    distance = ray_plane_distance(origins, directions, tri)
+    weights = barycentric_of(directions * distance[:, None], tri[:, 0], tri[:, 1], tri[:, 2])
+    fan = face >= surface.input_faces
+    if np.any(fan):
+        face[fan], weights[fan] = _on_rim(surface, face[fan], weights[fan])
+    return face, weights
+
+
+def _on_rim(surface, face, weights):
+    """Points on holes' fans ``(face, weights)`` moved to the rim edge they face, expressed on
+    the input face of that edge. A fan ``(a, b, centre)`` keeps ``(w_a, w_b)`` renormalised."""
+    rim = surface.faces[face][:, :2]
+    share = weights[:, :2].sum(axis=1, keepdims=True)
+    kept = np.where(share > 0.0, weights[:, :2] / np.where(share > 0.0, share, 1.0), 0.5)
+    inner = surface.faces[: surface.input_faces]
+    owner = {}
+    for k in range(3):
+        a, b = inner[:, k], inner[:, (k + 1) % 3]
+        for f, x, y in zip(np.arange(len(inner)), a, b):
+            owner.setdefault((int(x), int(y)), (f, k))
+    out_face = np.empty(len(face), dtype=np.int64)
+    out_weights = np.zeros((len(face), 3))
+    for i, (a, b) in enumerate(rim):
+        f, k = owner[(int(b), int(a))]  # the fan runs against the input's boundary edge
+        out_face[i] = f
+        out_weights[i, k] = kept[i, 1]
+        out_weights[i, (k + 1) % 3] = kept[i, 0]
+    return out_face, out_weights
+
+
+def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS):
+    """Sample ``mesh`` through the flow: ``(face (V,), weights (V, 3), FlowInfo)`` for every
+    grid vertex, the input triangle and barycentric weights of its sampled point.
+
+    Raises SamplingError where the mesh cannot be flowed (:func:`obstacle`) or the flow does
+    not make it star-shaped within ``max_steps``.
+    """
+    start = time.perf_counter()
+    why = obstacle(mesh)
+    if why:
+        raise SamplingError(f"cannot sample through the flow: {why}; sample through rays (through=\"rays\", "
+                            "--through rays)")
+    surface = _prepared(mesh)
+    u, v, steps = flowed_lattice(surface, axis, grid, device, max_steps)
+    sphere = lift(u, v, grid.rings, grid.angles)
+    area = mass_face_areas(surface.vertices, surface.faces)
+    area[surface.input_faces:] *= FILL_WEIGHT
+    density = lattice_density(sphere, surface.faces, area, grid)
+    gu, gv, _ = equalized(density, *grid_lattice(grid), (grid.rings + 1, grid.angles))
+    face, weights = _carried_back(surface, sphere, gu, gv, grid, device)
+    info = FlowInfo(steps=steps, seconds=time.perf_counter() - start, holes=surface.holes, pinches=surface.pinches)
+    return face, weights, info
+
+
+def mass_face_areas(vertices, faces):
+    """``(F,)`` triangle areas."""
+    tri = vertices[faces]
+    return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
