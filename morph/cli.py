@@ -90,6 +90,9 @@ def _morph_options(parser):
     parser.add_argument("--device", default=None, help="Warp device, e.g. cpu or cuda:0 (default: CUDA if present)")
     parser.add_argument("--normalize", action="store_true",
                         help="move both inputs to the origin and scale them to a unit diagonal before the morph")
+    parser.add_argument("--correspond", default="auto", choices=("auto", "none"),
+                        help="auto: match the two objects' rims and edges and put them on the same grid vertices, so "
+                             "they stay sharp and whole through the morph; none: the report's sampling (default auto)")
 
 
 def _size(text):
@@ -268,7 +271,8 @@ def _morph(source, target, source_axis, target_axis, args):
         warnings.simplefilter("always", MorphWarning)
         morph = Morph(source, target, source_axis, target_axis, grid=_grid(args), anchor=args.anchor,
                       turn=args.turn, device=args.device, features=FEATURES[args.features], on_miss=args.on_miss,
-                      hit=args.hit, normalize=args.normalize, attributes=getattr(args, "attributes", False))
+                      hit=args.hit, normalize=args.normalize, attributes=getattr(args, "attributes", False),
+                      correspond=getattr(args, "correspond", "auto"))
     _print_warnings(caught)
     return morph
 
