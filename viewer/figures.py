@@ -5,6 +5,8 @@ after adjustment; 7, cube and cone around one vertical axis; 8 and 9, with an ob
 curved axis for the cube, the anchor frame turning one way (``turn="short"``) and the
 other (``turn="long"``); 10, three objects and the three morphs between them; 11, two
 generalized cylinders around different curves, front and top views; 12, fish and sickle.
+Figure 13 is the extension the report's conclusion names: one sequence through three
+objects (fish, cube, cone) with spline interpolation (:class:`morph.Sequence`).
 """
 
 import pathlib
@@ -176,10 +178,28 @@ def figure_12(renderer):
     return _shaded_and_wire(renderer, m, "Fig. 12: fish -> sickle", FINE_WIRE)
 
 
+#: Times of figure 13's columns: the three keys (0, 0.5, 1) and two in-betweens between each.
+SEQUENCE_TIMES = tuple(np.linspace(0.0, 1.0, 7))
+
+
+def figure_13(renderer):
+    """One sequence through the fish, the cube and the cone (keys at t = 0, 0.5, 1), C1 at the
+    cube: shaded, then wireframe with the axis."""
+    objects = [shapes.fish(), shapes.box(), shapes.cone()]
+    m = morph.Sequence([o.mesh for o in objects], [o.axis for o in objects], grid=FINE_GRID)
+    times = SEQUENCE_TIMES
+    camera = _fitted(renderer, sequence_bounds(m, times, axis=True))
+    images = _row(renderer, m, times, SHADED, camera) + _row(renderer, m, times, FINE_WIRE, camera)
+    keys = {0.0: "fish", 0.5: "cube", 1.0: "cone"}
+    labels = [f"t = {t:.2f}" + (f" ({keys[round(t, 2)]})" if round(t, 2) in keys else "") for t in times] * 2
+    return images, labels, len(times), "Fig. 13: one sequence fish -> cube -> cone, splines through the keys"
+
+
 #: Figure number -> function of a Renderer returning (images, labels, columns, title).
-FIGURES = {3: figure_3, 7: figure_7, 8: figure_8, 9: figure_9, 10: figure_10, 11: figure_11, 12: figure_12}
+FIGURES = {3: figure_3, 7: figure_7, 8: figure_8, 9: figure_9, 10: figure_10, 11: figure_11, 12: figure_12,
+           13: figure_13}
 #: Columns of each figure's sheet (to size cells for a given sheet width).
-COLUMNS = {3: 4, 7: 5, 8: 5, 9: 5, 10: 3, 11: 5, 12: 5}
+COLUMNS = {3: 4, 7: 5, 8: 5, 9: 5, 10: 3, 11: 5, 12: 5, 13: 7}
 #: Pixels around and between the cells of a sheet.
 PAD = 8
 
