@@ -5,9 +5,11 @@ ends the command with one line and exit status 130 (143 for SIGTERM).
 Only the standard library here: this module must load in milliseconds.
 """
 
+import contextlib
 import os
 import signal
 import sys
+import threading
 
 #: Exit status of a command ended by a signal: 128 + the signal's number.
 EXIT_SIGINT, EXIT_SIGTERM = 128 + signal.SIGINT, 128 + signal.SIGTERM
@@ -65,6 +67,31 @@ def arm():
     """From now on SIGINT and SIGTERM raise KeyboardInterrupt, remembering which came."""
     signal.signal(signal.SIGINT, _raise)
     signal.signal(signal.SIGTERM, _raise)
+
+
+@contextlib.contextmanager
+def deferred():
+    """Hold SIGINT and SIGTERM for the block (a write that must not be cut in half, such as
+    the manifest's rename into place): a signal that comes meanwhile is handled as it would
+    have been once the block ends. Only Python-level handlers are held (the default
+    KeyboardInterrupt one, or :func:`arm`'s), and only in the main thread, where Python runs
+    them; elsewhere the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    held = [s for s, handler in previous.items() if callable(handler)]
+    pending = []
+    for s in held:
+        signal.signal(s, lambda signum, frame: pending.append((signum, frame)))
+    try:
+        yield
+    finally:
+        for s in held:
+            signal.signal(s, previous[s])
+        if pending:
+            signum, frame = pending[0]
+            previous[signum](signum, frame)
 
 
 def received():

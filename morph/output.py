@@ -226,14 +226,21 @@ def _manifest(morph, times, fmt, files, complete, fingerprint=None):
 
 
 def _write_json(path, data):
+    """Write ``data`` as JSON to ``path`` atomically: under ``<path>.part``, then renamed, with
+    SIGINT and SIGTERM held until the file is in place (or the part removed), so that a
+    signal never leaves a half-written manifest or its ``.part`` behind; it is handled when
+    the write is done."""
+    from ._entry import deferred
+
     tmp = f"{path}.part"
-    try:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(data, fh, indent=1)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    with deferred():
+        try:
+            with open(tmp, "w", encoding="utf-8") as fh:
+                json.dump(data, fh, indent=1)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
 
 
 def read_manifest(out):

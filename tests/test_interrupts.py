@@ -109,3 +109,38 @@ def test_handlers_are_installed_only_for_the_morph_command(argv, expected):
     from morph._entry import is_command_line
 
     assert is_command_line(argv) is expected
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_during_the_manifest_write_leaves_it_whole(tmp_path, monkeypatch, signum):
+    """A signal that comes while the manifest is written (here: in the middle of json.dump)
+    is handled once it is in place: the manifest is complete and no ``.part`` is left."""
+    import json
+
+    from morph import _entry, output
+
+    real_dump = json.dump
+    sent = []
+
+    def dump_with_a_signal(data, fh, **kwargs):
+        fh.write("{")  # half a file on disk, then the signal
+        fh.flush()
+        os.kill(os.getpid(), signum)
+        sent.append(signum)
+        fh.seek(0)
+        real_dump(data, fh, **kwargs)
+
+    monkeypatch.setattr(output.json, "dump", dump_with_a_signal)
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    _entry.arm()  # the morph command's handlers: a signal raises KeyboardInterrupt
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            output._write_json(str(tmp_path / "manifest.json"), {"frames": [{"file": "frame_0000.ply"}] * 100})
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        _entry._received["signal"] = None
+    assert sent == [signum]
+    monkeypatch.setattr(output.json, "dump", real_dump)
+    assert json.loads((tmp_path / "manifest.json").read_text())["frames"][99] == {"file": "frame_0000.ply"}
+    assert leftovers(tmp_path) == []
