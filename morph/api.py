@@ -21,7 +21,7 @@ from .log import timed
 from .correspondence import as_correspond, features_of
 from .correspondence import correspond as match_features
 from .fitting import match_axes
-from .sampling import sample
+from .sampling import THROUGH, sample
 from .search import bounding_box
 from .topology import common_topology
 
@@ -136,11 +136,13 @@ def prepared(mesh, axis, role, normalize):
         return mesh, axis, transform
 
 
-def sampled(mesh, axis, role, grid, device, features, on_miss, hit, warp=None):
+def sampled(mesh, axis, role, grid, device, features, on_miss, hit, warp=None, through="auto"):
     """One object sampled (:func:`morph.sample`, its half-lines moved by a lattice ``warp``
-    where given); errors prefixed with its ``role``."""
+    where given, through rays or the flow as ``through`` says); errors prefixed with its
+    ``role``."""
     with _prefixed(role), timed(f"sampling the {role}", grid=grid, device=device, faces=len(mesh.faces)):
-        return sample(mesh, axis, grid, device, features=features, on_miss=on_miss, hit=hit, warp=warp)
+        return sample(mesh, axis, grid, device, features=features, on_miss=on_miss, hit=hit, warp=warp,
+                      through=through)
 
 
 def fitted_axes(meshes, axes, roles, sample_one, device):
@@ -200,6 +202,10 @@ class Morph:
         treated (see :func:`morph.sample`); the default "auto" fills misses through the
         holes of an open mesh, and keeps the outermost crossing where an input that
         self-intersects or holds inner shells is met entering first
+    through : "rays" (the report's sampling), "flow" (each object flowed to a star shape
+        and its points carried back: legs and ears get half-lines of their own) or "auto"
+        (default): the flow only for an object that plain rays do not see whole and that
+        can be flowed (see :func:`morph.sample`); :attr:`reports` say which was used
     extrapolate : accept times outside [0, 1] (the equations extend beyond the two objects)
     normalize : move each object (and its axis) to the origin and scale it to a unit
         bounding-box diagonal before the morph, so that objects of any size and place morph
@@ -242,8 +248,12 @@ class Morph:
                  features: bool | str | tuple[Features | None, Features | None] = "auto",
                  on_miss: Literal["raise", "fill", "auto"] = "auto", hit: Literal["first", "last", "auto"] = "auto",
                  extrapolate: bool = False, normalize: bool = False, attributes: bool = False,
-                 correspond: str | list[tuple[int, int]] = "auto") -> None:
+                 correspond: str | list[tuple[int, int]] = "auto",
+                 through: Literal["rays", "flow", "auto"] = "auto") -> None:
         self.grid = as_grid(grid)
+        if through not in THROUGH:
+            raise InputError(f"through must be 'rays', 'flow' or 'auto', got {through!r}")
+        self.through = through
         correspond = as_correspond(correspond)
         if turn not in TURNS:
             raise InputError(f"turn must be 'short' or 'long', got {turn!r}")
@@ -285,7 +295,8 @@ class Morph:
 
     def _sample(self, mesh, axis, role, features, warp=None):
         """Sample one object; errors are prefixed with its role ("source" or "target")."""
-        return sampled(mesh, axis, role, self.grid, self.device, features, self.on_miss, self.hit, warp)
+        return sampled(mesh, axis, role, self.grid, self.device, features, self.on_miss, self.hit, warp,
+                       self.through)
 
     #: The names of the two objects, as keys of :attr:`reports` and :attr:`transforms`.
     roles = ("source", "target")

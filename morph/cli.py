@@ -77,6 +77,10 @@ def _sampling_options(parser, on_miss):
     parser.add_argument("--hit", default="auto", choices=("first", "last", "auto"),
                         help="which crossing of the surface each half-line keeps; auto: the first, or the last where "
                              "the first enters a closed surface (inner shells, self-intersections) (default auto)")
+    parser.add_argument("--through", default="auto", choices=("rays", "flow", "auto"),
+                        help="rays: half-lines against the object (the report's method); flow: against the object "
+                             "flowed to a star shape, each point carried back onto it (legs and ears represented); "
+                             "auto: the flow only where rays cross the surface more than once (default auto)")
     parser.add_argument("--features", default="auto", choices=("auto", "all", "none"),
                         help="sharp-edge adjustment: auto (CAD-like objects only), all detected, or none (default auto)")
     parser.add_argument("--no-features", action="store_const", const="none", dest="features",
@@ -272,7 +276,7 @@ def _morph(source, target, source_axis, target_axis, args):
         morph = Morph(source, target, source_axis, target_axis, grid=_grid(args), anchor=args.anchor,
                       turn=args.turn, device=args.device, features=FEATURES[args.features], on_miss=args.on_miss,
                       hit=args.hit, normalize=args.normalize, attributes=getattr(args, "attributes", False),
-                      correspond=getattr(args, "correspond", "auto"))
+                      correspond=getattr(args, "correspond", "auto"), through=getattr(args, "through", "auto"))
     _print_warnings(caught)
     return morph
 
@@ -456,7 +460,7 @@ def cmd_info(args):
         with _user_os_errors(f"cannot write {args.write_axis}"):
             axis.save(args.write_axis)  # first: a user whose sampling fails still gets the axis to edit
     sampling = sample(mesh, axis, grid, args.device, features=FEATURES[args.features], on_miss=args.on_miss,
-                      hit=args.hit)
+                      hit=args.hit, through=args.through)
     report = sampling.report
     rows = [("mesh", f"{args.mesh}: {len(mesh.vertices)} vertices, {len(mesh.faces)} triangles"),
             ("grid", f"{grid.sections} sections x {grid.angles} angles, {grid.cap_rings} cap rings"),
@@ -482,12 +486,16 @@ PROBLEM_COLOURS = {"flipped or degenerate faces": (0.90, 0.15, 0.10), "missed ha
 def _problem_image(sampling, path):
     """A PNG of the sampled mesh (grey, with its grid), each kind of problem in its colour:
     flipped and degenerate faces red, filled (missed) vertices blue, vertices whose
-    half-lines cross the surface more than once orange."""
-    from .report import face_problems
+    half-lines cross the surface more than once orange (not through the flow, which sees
+    past them)."""
+    from .report import against_input, face_problems
 
     viewer = _viewer()
     colours = list(PROBLEM_COLOURS.values())
     degenerate, flipped = face_problems(sampling.vertices, sampling.faces, sampling.axis_points, sampling.attachment)
+    flowed = sampling.through == "flow"
+    if flowed:
+        flipped = ~degenerate & against_input(sampling)
     bad = sampling.faces[degenerate | flipped]
     base_style = viewer.WIREFRAME.replace(points=False, features=False, diagonals=False, color=(0.80, 0.80, 0.80))
     models = [viewer.sampling_model(sampling, base_style)]
@@ -495,7 +503,8 @@ def _problem_image(sampling, path):
     if len(bad):
         models.append(viewer.Model(sampling.vertices, bad))
         styles.append(viewer.Style(color=colours[0], cull_back_faces=False))
-    for mask, colour in ((sampling.filled, colours[1]), (_crossings(sampling) > 1, colours[2])):
+    hidden = np.zeros(len(sampling.vertices), dtype=bool) if flowed else _crossings(sampling) > 1
+    for mask, colour in ((sampling.filled, colours[1]), (hidden, colours[2])):
         if np.any(mask):
             models.append(viewer.Model(sampling.vertices, sampling.faces, points=np.flatnonzero(mask)))
             styles.append(viewer.Style(shading="none", points=True, point_color=colour, point_size=6.0))

@@ -566,11 +566,13 @@ def _probe(mesh, axis, grid, bvh):
     from .sampling import sample
 
     try:
-        return sample(mesh, axis, grid, bvh=bvh, on_miss="fill", hit="first", features=None, method="auto"), False
+        return sample(mesh, axis, grid, bvh=bvh, on_miss="fill", hit="first", features=None, method="auto",
+                      through="rays"), False
     except SamplingError:
         pass
     try:
-        return sample(mesh, axis, grid, bvh=bvh, on_miss="fill", hit="last", features=None, method="auto"), True
+        return sample(mesh, axis, grid, bvh=bvh, on_miss="fill", hit="last", features=None, method="auto",
+                      through="rays"), True
     except SamplingError:
         return None, True
 

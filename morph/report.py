@@ -26,11 +26,14 @@ class SamplingReport:
     half_lines : V
     misses : half-lines that met no surface (filled, with ``on_miss="fill"``)
     multi_hits : half-lines that cross the surface more than once: there the object is not
-        star-shaped around the axis, and part of it is hidden from the sampling
+        star-shaped around the axis, and part of it is hidden from rays (a sampling through
+        the flow is made because of them, and is not blind there)
     degenerate_faces : sampled triangles of (nearly) zero area
-    flipped_faces : sampled triangles facing the axis (wound inside out)
+    flipped_faces : sampled triangles facing the axis (wound inside out); through the flow,
+        facing against the input's surface where their corners lie
     fidelity : Fidelity to the input (Hausdorff, mean, RMS over its diagonal)
-    reached_area : share of the input's surface area seen first from the axis
+    reached_area : share of the input's surface area seen first from the axis; through the
+        flow, within :data:`REACHED_DISTANCE` of the sampled surface
     conflicts : vertices two features claimed (adjusted samplings)
     input_faces_dropped : degenerate input triangles dropped when the mesh was read
     input_parts : connected parts of the input
@@ -46,6 +49,9 @@ class SamplingReport:
     self_intersections : pairs of sampled triangles sharing no vertex that cross (float64,
         :func:`crossing_pairs`)
     crossing_faces : up to :data:`NAMED_CROSSINGS` of those pairs, ``((face, face), ...)``
+    through : "rays" or "flow", how the sampling was made (:func:`morph.sample`)
+    flow_steps, flow_seconds : the flow's steps and time (through the flow)
+    flow_refused : why ``through="auto"`` kept the rays of an object they do not see whole
     """
 
     half_lines: int
@@ -65,12 +71,17 @@ class SamplingReport:
     input_winding_consistent: bool = True
     self_intersections: int = 0
     crossing_faces: tuple = ()
+    through: str = "rays"
+    flow_steps: int = 0
+    flow_seconds: float = 0.0
+    flow_refused: str = ""
 
     @property
     def problems(self):
         """One short phrase per kind of problem found (empty when the sampling is clean)."""
         found = []
-        for count, what in ((self.misses, "missed half-lines"), (self.multi_hits, "multi-hit half-lines"),
+        multi_hits = self.multi_hits if self.through == "rays" else 0
+        for count, what in ((self.misses, "missed half-lines"), (multi_hits, "multi-hit half-lines"),
                             (self.degenerate_faces, "degenerate faces"), (self.flipped_faces, "flipped faces"),
                             (self.conflicts, "feature conflicts")):
             if count:
@@ -91,11 +102,17 @@ class SamplingReport:
         values["problems"] = self.problems
         return values
 
+    def _through_row(self):
+        if self.through == "flow":
+            return f"flow ({self.flow_steps} steps, {self.flow_seconds:.2f} s)"
+        return "rays" + (f" ({self.flow_refused})" if self.flow_refused else "")
+
     def rows(self):
         """``(label, value)`` rows for a table."""
         fid = self.fidelity
         return [
             ("half-lines", str(self.half_lines)),
+            ("sampled through", self._through_row()),
             ("misses", str(self.misses)),
             ("multi-hit half-lines", str(self.multi_hits)),
             ("degenerate faces", str(self.degenerate_faces)),
@@ -156,6 +173,9 @@ def sampling_report(sampling):
     bvh = SurfaceBVH(mesh.vertices, mesh.faces)
     crossings = bvh.crossings(sampling.axis_points, sampling.axis_frames, grid)
     degenerate, flipped = face_problems(sampling.vertices, sampling.faces, sampling.axis_points, sampling.attachment)
+    flowed = getattr(sampling, "through", "rays") == "flow"
+    if flowed:
+        flipped = ~degenerate & against_input(sampling)
     _, edge_uses = unique_edges(mesh.faces)
     pairs = crossing_pairs(sampling.vertices, sampling.faces, bvh.device)
     return SamplingReport(
@@ -165,7 +185,7 @@ def sampling_report(sampling):
         degenerate_faces=int(degenerate.sum()),
         flipped_faces=int(flipped.sum()),
         fidelity=fidelity(sampling, mesh),
-        reached_area=reached_share(mesh, sampling.axis_points),
+        reached_area=represented_share(mesh, sampling) if flowed else reached_share(mesh, sampling.axis_points),
         conflicts=0 if sampling.adjustment is None else int(len(sampling.adjustment.conflicts)),
         input_faces_dropped=int(mesh.metadata.get("morph_dropped_faces", 0)),
         input_parts=int(mesh.body_count),
@@ -176,7 +196,41 @@ def sampling_report(sampling):
         features=_selection_summary(sampling.features),
         self_intersections=len(pairs),
         crossing_faces=tuple((int(a), int(b)) for a, b in pairs[:NAMED_CROSSINGS]),
+        **_flow_fields(sampling),
     )
+
+
+def _flow_fields(sampling):
+    info = getattr(sampling, "flow", None)
+    return {"through": getattr(sampling, "through", "rays"), "flow_steps": 0 if info is None else info.steps,
+            "flow_seconds": 0.0 if info is None else round(info.seconds, 3),
+            "flow_refused": getattr(sampling, "flow_refused", "")}
+
+
+#: A sampling through the flow reaches the part of its input within this share of the
+#: input's diagonal of the sampled surface.
+REACHED_DISTANCE = 0.005
+
+
+def against_input(sampling):
+    """``(F,) bool``: sampled triangles whose normal points against the input's outward
+    normals at their corners (the sum of the unit normals of the input faces they lie on)."""
+    mesh = sampling.mesh
+    outward = (np.sign(mesh.volume) or 1.0) if mesh.is_watertight else 1.0
+    normals = np.asarray(mesh.face_normals) * outward
+    tri = sampling.vertices[sampling.faces]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    beneath = normals[sampling.face_index[sampling.faces]].sum(axis=1)
+    return np.einsum("fd,fd->f", normal, beneath) < 0.0
+
+
+def represented_share(mesh, sampling, count=AREA_SAMPLES, seed=0):
+    """Share of ``mesh``'s area within :data:`REACHED_DISTANCE` of its diagonal of the sampled
+    surface: seeded area samples' distances to it."""
+    points = surface_samples(mesh, count, seed)
+    sampled = SurfaceBVH(sampling.vertices, sampling.faces)
+    diagonal = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
+    return float(np.mean(sampled.distances(points) <= REACHED_DISTANCE * diagonal))
 
 
 #: Crossing pairs a report names (it counts them all).

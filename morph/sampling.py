@@ -15,6 +15,7 @@ from .search import SurfaceBVH, hits_to_numpy, ray_plane_distance
 if TYPE_CHECKING:
     from .adjustment import Adjustment
     from .features import Features
+    from .flow import FlowInfo
     from .lattice_warp import LatticeWarp
     from .report import SamplingReport
 from .device import ensure_fits
@@ -79,6 +80,11 @@ class Sampling:
     adjustment : Adjustment or None, what adjustment did and could not do (conflicts)
     filled : (V,) bool, missed half-lines whose vertices were interpolated (``on_miss="fill"``)
     mesh : trimesh.Trimesh, the input that was sampled
+    through : "rays" (the half-lines met the input itself) or "flow" (they met the input
+        flowed to a star shape, and each point was carried back: :mod:`morph.flow`)
+    flow : FlowInfo or None, the flow's steps and time (``through="flow"``)
+    flow_refused : why ``through="auto"`` kept the rays of an object they do not see whole
+        ("" where it did not have to choose)
     hit : "first", "last" or "auto", which crossing each half-line kept (see :func:`sample`)
     report : SamplingReport, see :func:`morph.report.sampling_report`
     warp : LatticeWarp or None, how the half-lines' angles and rings were moved so that
@@ -104,6 +110,9 @@ class Sampling:
     mesh: trimesh.Trimesh | None = field(default=None, repr=False)
     hit: str = "first"
     warp: LatticeWarp | None = field(default=None, repr=False)
+    through: str = "rays"
+    flow: FlowInfo | None = None
+    flow_refused: str = ""
 
     def __post_init__(self):
         if self.diagonals is None:
@@ -136,11 +145,13 @@ def local_coordinates(vertices, attachment, points, frames):
 
 ON_MISS = ("raise", "fill", "auto")
 HITS = ("first", "last", "auto")
+THROUGH = ("rays", "flow", "auto")
 
 
 def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = None, device: DeviceLike = None,
            bvh: SurfaceBVH | None = None, features: Features | bool | str | None = None, on_miss: str = "raise",
-           hit: str = "first", method: str = "auto", warp: LatticeWarp | None = None) -> Sampling:
+           hit: str = "first", method: str = "auto", warp: LatticeWarp | None = None,
+           through: str = "auto") -> Sampling:
     """Sample ``mesh`` with the half-lines of ``grid`` around ``axis``.
 
     Every half-line of the three sheets is cast at once, in Warp kernels, one thread per
@@ -176,6 +187,14 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
     method : "auto" (default), "bvh" or "wide": the search (:data:`morph.search.METHODS`):
         Warp's BVH, or the wide tree made for the CPU; "auto" takes the wide tree on the
         CPU and the BVH on a GPU. Both give the same points.
+    through : "rays" casts the half-lines against the input (the report's method); "flow"
+        casts them against the input flowed until it is star-shaped around the axis, with
+        the grid spread to equal area, and carries each point back onto the input
+        (:mod:`morph.flow`: legs, ears and horns get half-lines of their own); "auto"
+        (default) flows only where plain rays cross the surface more than once and the
+        object can be flowed (one part of genus 0; holes are closed for the flow), and
+        otherwise keeps the rays, saying why in ``Sampling.flow_refused``. ``hit`` and
+        ``on_miss`` apply to rays; a flowed sampling is not adjusted to features.
     warp : a :class:`morph.lattice_warp.LatticeWarp` of ``grid``: the sections placed along the
         axis and each half-line's angle and polar angle as it says (None: the grid's own)
 
@@ -185,8 +204,11 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
         for a malformed mesh or axis, or an unknown ``method``.
     SamplingError
         when half-lines miss the surface, or start outside a closed mesh: the message says
-        how many and where (sheet, ring, angle).
+        how many and where (sheet, ring, angle); with ``through="flow"``, when the object
+        cannot be flowed or the flow does not make it star-shaped in its step budget.
     """
+    if through not in THROUGH:
+        raise InputError(f"through must be 'rays', 'flow' or 'auto', got {through!r}")
     if on_miss not in ON_MISS:
         raise InputError(f"on_miss must be 'raise', 'fill' or 'auto', got {on_miss!r}")
     if hit not in HITS:
@@ -203,6 +225,8 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
     axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
     points = axis.resample(grid.sections) if warp is None else warp.section_points(axis)
     frames = rotation_minimizing_frames(points, axis.up)
+    if through == "flow":
+        return _through_flow(mesh, axis, points, frames, grid, bvh, features)
     with timed("casting the half-lines", search=search.name, device=bvh.device.alias, half_lines=grid.vertex_count,
                faces=len(mesh.faces)):
         hits = hits_to_numpy(search.hits(points, frames, grid, last=hit == "last", warp=warp))
@@ -233,10 +257,82 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
         hit=hit,
         warp=warp,
     )
+    if through == "auto" and warp is None:
+        features = _resolved(mesh, features)
+        refused = _flow_refusal(mesh, bvh, points, frames, grid, features)
+        if refused is None:
+            try:
+                return _through_flow(mesh, axis, points, frames, grid, bvh, features)
+            except SamplingError as error:  # the rays' sampling stands, with its report's figures
+                refused = f"the half-lines cross the surface more than once, and {error}"
+        plain.flow_refused = refused
     if features is None or features is False:
         return plain
     with timed("feature adjustment", half_lines=grid.vertex_count):
         return adjusted(plain, mesh, features, bvh)
+
+
+def _resolved(mesh, features):
+    """``features`` as :func:`adjusted` takes them, with True and "auto" detected once."""
+    from .features import detect_features
+
+    if features is True:
+        return detect_features(mesh)
+    if isinstance(features, str) and features == "auto":
+        return detect_features(mesh, mode="auto")
+    return features
+
+
+def _flow_refusal(mesh, bvh, points, frames, grid, features):
+    """``through="auto"``: None where the object is to be flowed (some half-line crosses its
+    surface more than once, it can be flowed and has no sharp features to follow), else why
+    not (``""``: star-shaped)."""
+    from .features import Features
+    from .flow import obstacle
+
+    crossings = bvh.crossings(points, frames, grid)
+    # From inside a closed surface a half-line crosses it an odd number of times: two is one
+    # crossing through a shared edge counted twice in float32, not a hidden part.
+    several = crossings >= (3 if diagnosis.is_closed(mesh) else 2)
+    if not np.any(several):
+        return ""
+    if isinstance(features, Features) and (len(features.chains) or len(features.conic_points)):
+        return ("the half-lines cross the surface more than once, but it has sharp features to follow, which only "
+                "rays do")
+    why = obstacle(mesh)
+    return f"the half-lines cross the surface more than once, but it cannot be flowed: {why}" if why else None
+
+
+def _through_flow(mesh, axis, points, frames, grid, bvh, features):
+    """The sampling through the flow (:func:`morph.flow.sample_hits`), with its local
+    coordinates around the input's own axis."""
+    from .flow import sample_hits
+
+    with timed("sampling through the flow", half_lines=grid.vertex_count, faces=len(mesh.faces)) as step:
+        face, weights, info = sample_hits(mesh, axis, grid, bvh.device)
+        step["steps"] = info.steps
+    vertices = np.einsum("kc,kcd->kd", weights, np.asarray(mesh.vertices, dtype=np.float64)[mesh.faces[face]])
+    local = local_coordinates(vertices, grid.attachment, points, frames)
+    flowed = Sampling(vertices=vertices, faces=grid.faces, local=local, attachment=grid.attachment, face_index=face,
+                      barycentric=weights, distance=np.linalg.norm(vertices - points[grid.attachment], axis=1),
+                      axis_points=points, axis_frames=frames, grid=grid, axis=axis, mesh=mesh, through="flow",
+                      flow=info)
+    if features is None or features is False:
+        return flowed
+    from .adjustment import Adjustment
+    from .features import Features, detect_features
+
+    if features is True or isinstance(features, str):
+        features = detect_features(mesh, mode="auto" if features == "auto" else "all")
+    if len(features.chains) or len(features.conic_points):
+        import warnings
+
+        from .errors import SamplingWarning
+
+        warnings.warn(f"a sampling through the flow is not adjusted to features: {len(features.chains)} sharp "
+                      "chains are not followed; sample through rays (through=\"rays\") to follow them",
+                      SamplingWarning, stacklevel=3)
+    return replace(flowed, features=features, adjustment=Adjustment.none(grid))
 
 
 def adjusted(plain, mesh, features, bvh):

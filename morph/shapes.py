@@ -9,6 +9,11 @@ into the half-spaces beyond them, DESIGN.md) meets the surface once, so
 
 All lengths are in the mesh's units (the defaults give objects about 2 units across);
 angles are in radians unless a parameter says degrees.
+
+The exceptions, made to be *not* star-shaped (for sampling through the flow,
+:mod:`morph.flow`), are :func:`quadruped`, :func:`elbow` and :func:`mushroom`: closed,
+genus-0 blocks of voxels, rounded, with a straight axis through their bodies that some
+half-lines leave and re-enter.
 """
 
 from typing import NamedTuple
@@ -473,3 +478,80 @@ SHAPES = {
     "fish": fish,
     "sickle": sickle,
 }
+
+
+def voxel_surface(occupied: np.ndarray, pitch: float = 1.0, smoothing: int = 10) -> trimesh.Trimesh:
+    """The closed surface around the occupied voxels of ``occupied (X, Y, Z) bool``, two
+    triangles per exposed voxel face, outward-wound, rounded by ``smoothing`` Taubin passes
+    (which keep its volume). The voxels must meet face to face, never only along an edge or
+    at a corner, for the surface to be a manifold."""
+    grid = np.pad(np.asarray(occupied, dtype=bool), 1)
+    quads = []
+    corner = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
+    for axis in range(3):
+        for side in (0, 1):
+            step = np.zeros(3, dtype=int)
+            step[axis] = 1
+            neighbour = np.roll(grid, -1 if side else 1, axis=axis)
+            cells = np.argwhere(grid & ~neighbour)
+            # The face's four corners, counter-clockwise seen from outside.
+            local = np.roll(corner, axis + 1, axis=1) if axis != 2 else corner
+            local = local[:, [(axis + 1) % 3, (axis + 2) % 3, axis]] if False else np.roll(corner, (axis + 1) % 3, axis=1)
+            local = local + step * side
+            if side == 0:
+                local = local[::-1]
+            quads.append(cells[:, None, :] + local[None])
+    quads = np.concatenate(quads).reshape(-1, 3)
+    vertices, index = np.unique(quads, axis=0, return_inverse=True)
+    index = index.reshape(-1, 4)
+    faces = np.concatenate([index[:, [0, 1, 2]], index[:, [0, 2, 3]]])
+    mesh = trimesh.Trimesh(vertices * float(pitch), faces, process=False)
+    if mesh.volume < 0:
+        mesh.invert()
+    if smoothing:
+        trimesh.smoothing.filter_taubin(mesh, iterations=smoothing)
+    return mesh
+
+
+def _blocks(shape, boxes):
+    occupied = np.zeros(shape, dtype=bool)
+    for (x0, x1), (y0, y1), (z0, z1) in boxes:
+        occupied[x0:x1, y0:y1, z0:z1] = True
+    return occupied
+
+
+def _voxel_shape(shape, boxes, axis_cells, size):
+    """A :func:`voxel_surface` of boxes of cells, scaled to ``size`` across its longest side,
+    centred, with a straight axis between two cell positions."""
+    pitch = size / max(shape)
+    mesh = voxel_surface(_blocks(shape, boxes), pitch)
+    centre = np.asarray(shape, dtype=np.float64) * pitch / 2.0 + pitch
+    mesh.apply_translation(-centre)
+    axis = (np.asarray(axis_cells, dtype=np.float64) + 1.0) * pitch - centre
+    return _shape(mesh, axis)
+
+
+def quadruped(size: float = 2.0) -> Shape:
+    """A body on four legs with a neck and head: not star-shaped around the axis along its
+    body (the legs hang below it), genus 0."""
+    boxes = [((4, 28), (6, 14), (12, 20)),  # body
+             ((5, 8), (6, 9), (0, 12)), ((5, 8), (11, 14), (0, 12)),  # hind legs
+             ((24, 27), (6, 9), (0, 12)), ((24, 27), (11, 14), (0, 12)),  # fore legs
+             ((26, 30), (8, 12), (18, 24)), ((28, 34), (7, 13), (22, 27))]  # neck, head
+    return _voxel_shape((34, 20, 28), boxes, [[5.5, 10, 16], [30.5, 10, 24.5]], size)
+
+
+def elbow(size: float = 2.0) -> Shape:
+    """An L-shaped tube, sampled around a straight axis along one arm: the other arm is not
+    star-shaped around it."""
+    boxes = [((0, 24), (0, 6), (0, 6)), ((18, 24), (0, 6), (0, 24))]
+    return _voxel_shape((24, 6, 24), boxes, [[2, 3, 3], [21, 3, 3]], size)
+
+
+def mushroom(size: float = 2.0) -> Shape:
+    """A stem under a wide cap whose rim curls down: half-lines from the stem's axis meet the
+    rim, leave it and meet the cap again."""
+    boxes = [((10, 16), (10, 16), (0, 18)), ((2, 24), (2, 24), (18, 22)),
+             ((2, 4), (2, 24), (13, 18)), ((22, 24), (2, 24), (13, 18)),
+             ((4, 22), (2, 4), (13, 18)), ((4, 22), (22, 24), (13, 18))]
+    return _voxel_shape((26, 26, 22), boxes, [[13, 13, 2], [13, 13, 20]], size)
