@@ -8,7 +8,11 @@ computed beforehand:
 - ``sampling``: ``morph.sample(mesh, axis, grid, bvh=bvh)``, the plain sampling;
 - ``adjusted``: ``morph.sample(..., features=features)``, the same sampling adjusted;
 - ``adjustment`` is their difference, the time the adjustment adds; ``ratio`` is
-  adjustment / sampling.
+  adjustment / sampling;
+- ``matching``: ``morph.correspondence.correspond`` of the mesh with a copy of itself
+  scaled by 1.5 (its features found beforehand too), the time matching the two objects'
+  features and building both lattice warps takes; ``matching/sampling`` is its ratio to
+  the plain sampling (the goal: at most 1, one more sampling's time).
 
 The two are timed in turn (plain, adjusted, plain, ...) and the best of each is kept, so a
 slow spell of the machine falls on both; the plain sampling is also timed alone, back to
@@ -41,6 +45,9 @@ COLUMNS = [
     ("adjusted_s", "adjusted s", ".4f"),
     ("adjustment_s", "adjustment s", ".4f"),
     ("ratio", "adjustment/sampling", ".1f"),
+    ("matching_s", "matching s", ".4f"),
+    ("matching_ratio", "matching/sampling", ".2f"),
+    ("matched", "matched", "d"),
     ("moved", "moved vertices", "d"),
     ("conflicts", "conflicts", "d"),
     ("coverage", "covered", ".3f"),
@@ -85,6 +92,7 @@ def run_case(name, mesh, axis, grid, repeat, device):
     sampling = adjusted["result"]
     coverage = morph.metrics.feature_coverage(sampling, features, mesh, device=device)
     extra = max(adjusted["best"] - plain["best"], 0.0)
+    matching = time_matching(mesh, axis, features, grid, repeat, device)
     return {
         "mesh": name,
         "faces": len(mesh.faces),
@@ -98,7 +106,24 @@ def run_case(name, mesh, axis, grid, repeat, device):
         "moved": int(sampling.moved.sum()),
         "conflicts": int(len(sampling.adjustment.conflicts)),
         "coverage": coverage.fraction,
+        "matching_s": matching["best"],
+        "matching_ratio": matching["best"] / plain["best"],
+        "matched": len(matching["result"].pairs),
     }
+
+
+def time_matching(mesh, axis, features, grid, repeat, device):
+    """:func:`common.measure` of matching ``mesh``'s features with those of a copy scaled by
+    1.5 and warping both lattices (``morph.correspondence.correspond``)."""
+    from morph.correspondence import correspond
+
+    copy = mesh.copy()
+    copy.apply_scale(1.5)
+    copy_axis = axis.transformed(np.diag([1.5, 1.5, 1.5, 1.0]))
+    copy_features = morph.detect_features(copy)
+    bvhs = (SurfaceBVH(mesh.vertices, mesh.faces, device), SurfaceBVH(copy.vertices, copy.faces, device))
+    return common.measure(lambda: correspond(mesh, axis, features, copy, copy_axis, copy_features, grid,
+                                             device=device, bvhs=bvhs), repeat=repeat, device=device)
 
 
 def parse_args(argv):
@@ -116,7 +141,8 @@ def main(argv=None):
             record = run_case(name, mesh, axis, morph.Grid(sections, angles, cap_rings), args.repeat, device)
             records.append(record)
             print(f"  {name} {record['grid']}: sampling {record['sampling_s']:.4f} s, "
-                  f"adjustment {record['adjustment_s']:.4f} s", file=sys.stderr, flush=True)
+                  f"adjustment {record['adjustment_s']:.4f} s, matching {record['matching_s']:.4f} s",
+                  file=sys.stderr, flush=True)
     return common.finish(info, records, COLUMNS, args.json)
 
 

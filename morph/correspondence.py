@@ -47,6 +47,8 @@ EDGE_SKIP = np.pi / 4
 EDGE_SPREAD = 0.05
 #: A loop of chains is a rim where its turn around the axis is within this share of a full turn.
 RIM_TURN = 0.02
+#: Turns of one object's edges against the other's aligned in full, at most (see match_edges).
+SHIFTS_ALIGNED = 8
 #: Rays per angle cell of the middle cross-section whose arc length spreads the angles.
 ARC_SAMPLES = 32
 #: Points this close to the axis (times the object's size) have no angle around it.
@@ -155,28 +157,57 @@ class _Object:
         theta = np.mod(np.arctan2(y, x), 2.0 * np.pi)
         return rho, theta, across > ON_AXIS * self.size
 
+    def _places(self):
+        """``(rho, theta, off_axis)`` of every point of the features (each ``(N,)``; located
+        where a chain (at :func:`_spaced` points) or a conic point uses it, in one search)."""
+        f = self.features
+        used = np.zeros(len(f.points), dtype=bool)
+        if f.chains:
+            used[_spaced_all(f.chains)[0]] = True
+        used[np.asarray(f.conic_points, dtype=np.int64)] = True
+        rho, theta, off = np.zeros(len(used)), np.zeros(len(used)), np.zeros(len(used), dtype=bool)
+        index = np.flatnonzero(used)
+        if len(index):
+            rho[index], theta[index], off[index] = self.locate(f.points[index])
+        return rho, theta, off
+
     def groups(self):
         """The object's rims, edges and conic points, as :class:`Group` s."""
         f, g = self.features, self.grid
         chains = [np.asarray(c, dtype=np.int64) for c in f.chains]
-        out, rim_candidates = [], []
-        cell = 2.0 * np.pi / g.angles
-        for index, chain in enumerate(chains):
-            rho, theta, off = self.locate(f.points[chain])
-            if off.sum() >= 2:
-                mean = _circular_mean(theta[off])
-                spread = np.abs(_wrapped(theta[off] - mean)).max()
-                if spread <= EDGE_SPREAD * cell and np.ptp(rho) > 0.0:
-                    out.append(Group(EDGE, (index,), float(rho.mean()), float(mean), "", f.points[chain]))
-                    continue
-            if off.all():
-                rim_candidates.append(index)
-        out.extend(self._rims(chains, rim_candidates))
+        out = []
+        self.places = self._places()
+        if chains:
+            edge, rim_candidates, rho_mean, theta_mean = self._kinds(chains)
+            out += [Group(EDGE, (int(c),), float(rho_mean[c]), float(theta_mean[c]), "", f.points[chains[c]])
+                    for c in np.flatnonzero(edge)]
+            out.extend(self._rims(chains, [int(c) for c in np.flatnonzero(rim_candidates)]))
         for p, vertex in enumerate(np.asarray(f.conic_points, dtype=np.int64)):
-            rho, theta, off = self.locate(f.points[vertex][None])
+            rho, theta, off = (x[[vertex]] for x in self.places)
             out.append(Group(CONIC, (len(chains) + p,), float(rho[0]), float(theta[0]) if off[0] else np.nan,
                              self._region(rho), f.points[vertex][None]))
         return out
+
+    def _kinds(self, chains):
+        """Per chain, from its :func:`_spaced` points, all chains at once: ``(edge (C,) bool,
+        rim candidate (C,) bool, mean ρ (C,), mean θ (C,))``. An edge keeps one angle
+        (within :data:`EDGE_SPREAD` of a cell) over a stretch of ρ; a rim candidate has every
+        point off the axis."""
+        count = len(chains)
+        index, chain = _spaced_all(chains)
+        rho, theta, off = (x[index] for x in self.places)
+        size = np.bincount(chain, minlength=count)
+        sin = np.bincount(chain, np.sin(theta) * off, count)
+        cos = np.bincount(chain, np.cos(theta) * off, count)
+        mean = np.mod(np.arctan2(sin, cos), 2.0 * np.pi)
+        spread = np.zeros(count)
+        np.maximum.at(spread, chain, np.where(off, np.abs(_wrapped(theta - mean[chain])), 0.0))
+        low, high = np.full(count, np.inf), np.full(count, -np.inf)
+        np.minimum.at(low, chain, rho)
+        np.maximum.at(high, chain, rho)
+        off_count = np.bincount(chain, off, count)
+        edge = (off_count >= 2) & (spread <= EDGE_SPREAD * 2.0 * np.pi / self.grid.angles) & (high > low)
+        return edge, ~edge & (off_count == size), np.bincount(chain, rho, count) / size, mean
 
     def _rims(self, chains, candidates):
         """Loops of the ``candidates`` chains (joined at shared ends, each vertex in exactly two)
@@ -202,7 +233,8 @@ class _Object:
             if joined[0] != joined[-1] or len(joined) < 4:
                 continue
             p = self.features.points[joined]
-            rho, theta, _ = self.locate(p)
+            spaced = _spaced_all(points)[0]
+            rho, theta = self.places[0][spaced], self.places[1][spaced]
             turn = np.sum(_wrapped(np.diff(theta))) / (2.0 * np.pi)
             if abs(abs(turn) - 1.0) <= RIM_TURN:
                 out.append(Group(RIM, tuple(loop), float(rho.mean()), float("nan"), self._region(rho), p))
@@ -229,22 +261,24 @@ class _Object:
         centre, frame = self.points[index], self.frames[index]
         w = group.points - centre
         x, y = w @ frame[:, 1], w @ frame[:, 2]
+        cos, sin = np.cos(theta)[:, None], np.sin(theta)[:, None]
+        f = -x[None] * sin + y[None] * cos  # (m, L): signed distance to each angle's plane
+        radial = x[None] * cos + y[None] * sin
+        a, b = f[:, :-1], f[:, 1:]
+        cross = ((a <= 0.0) & (b > 0.0)) | ((a >= 0.0) & (b < 0.0))
+        same = a == b
+        u = np.where(same, 0.0, a / np.where(same, 1.0, a - b))
+        r = radial[:, :-1] + u * (radial[:, 1:] - radial[:, :-1])
+        cross &= r > 0.0  # the half-plane, not the whole plane
         out = np.full(len(theta), np.nan)
-        for j, angle in enumerate(theta):
-            f = -x * np.sin(angle) + y * np.cos(angle)
-            radial = x * np.cos(angle) + y * np.sin(angle)
-            a, b = f[:-1], f[1:]
-            hit = np.flatnonzero(((a <= 0.0) & (b > 0.0)) | ((a >= 0.0) & (b < 0.0)) | (a == 0.0))
-            if not len(hit):
-                continue
-            u = np.where(a[hit] == b[hit], 0.0, a[hit] / np.where(a[hit] == b[hit], 1.0, a[hit] - b[hit]))
-            r = radial[hit] + u * (radial[hit + 1] - radial[hit])
-            good = np.flatnonzero(r > 0.0)
-            if not len(good):
-                continue
-            s = hit[good[0]]
-            point = group.points[s] + u[good[0]] * (group.points[s + 1] - group.points[s])
-            out[j] = self.locate(point[None])[0][0]
+        found = cross.any(axis=1)
+        if not found.any():
+            return out
+        rows = np.flatnonzero(found)
+        segment = np.argmax(cross[rows], axis=1)
+        t = u[rows, segment][:, None]
+        point = group.points[segment] + t * (group.points[segment + 1] - group.points[segment])
+        out[rows] = self.locate(point)[0]
         return out
 
     def arc_angles(self, knots_theta, knots_column, m, bvh):
@@ -291,6 +325,24 @@ class _Object:
         return np.mod(out, 2.0 * np.pi)[np.argsort(np.mod(j, m))]
 
 
+#: Points of a chain located to tell what it is, at most: evenly spaced along it, its ends
+#: included (a straight edge keeps one angle at any of its points).
+CHAIN_SAMPLES = 17
+
+
+def _spaced_all(chains):
+    """``(vertices (K,), chain (K,))``: of each of ``chains`` at most :data:`CHAIN_SAMPLES`
+    vertices, evenly spaced in index, both ends kept, in order; with the chain each is of."""
+    lengths = np.array([len(c) for c in chains], dtype=np.int64)
+    joined = np.concatenate([np.asarray(c, dtype=np.int64) for c in chains])
+    samples = np.minimum(lengths, CHAIN_SAMPLES)
+    chain = np.repeat(np.arange(len(chains)), samples)
+    k = np.arange(len(chain)) - np.repeat(np.cumsum(samples) - samples, samples)
+    step = (lengths - 1) / np.maximum(samples - 1, 1)
+    offset = np.rint(k * step[chain]).astype(np.int64)
+    return joined[np.repeat(np.cumsum(lengths) - lengths, samples) + offset], chain
+
+
 def _wrapped(angle):
     return np.mod(np.asarray(angle) + np.pi, 2.0 * np.pi) - np.pi
 
@@ -299,23 +351,34 @@ def _circular_mean(theta):
     return float(np.mod(np.arctan2(np.sin(theta).mean(), np.cos(theta).mean()), 2.0 * np.pi))
 
 
+def _align_table(costs, skip):
+    """The table of least costs of :func:`_align`, ``(p + 1, q + 1)``, a row at a time: in a
+    row, reaching column j from column k < j by skipping costs ``skip (j - k)``, so the row
+    is a running minimum of ``cand[k] - skip k``, plus ``skip j``."""
+    p, q = costs.shape
+    best = np.empty((p + 1, q + 1))
+    steps = skip * np.arange(q + 1)
+    best[0] = steps
+    for i in range(1, p + 1):
+        cand = best[i - 1] + skip
+        cand[1:] = np.minimum(cand[1:], best[i - 1, :-1] + costs[i - 1])
+        best[i] = np.minimum.accumulate(cand - steps) + steps
+    return best
+
+
 def _align(costs, skip):
     """Order-keeping alignment of least cost: pairs ``(i, j)`` of rows and columns of
     ``costs (p, q)`` (inf: may not pair), each row and column at most once, increasing in
-    both, every unpaired row or column costing ``skip``."""
+    both, every unpaired row or column costing ``skip``. Returns ``(cost, pairs)``."""
     p, q = costs.shape
-    best = np.zeros((p + 1, q + 1))
-    best[:, 0] = skip * np.arange(p + 1)
-    best[0, :] = skip * np.arange(q + 1)
-    for i in range(1, p + 1):
-        for j in range(1, q + 1):
-            best[i, j] = min(best[i - 1, j] + skip, best[i, j - 1] + skip, best[i - 1, j - 1] + costs[i - 1, j - 1])
+    best = _align_table(costs, skip)
     pairs, i, j = [], p, q
     while i > 0 and j > 0:
-        if np.isfinite(costs[i - 1, j - 1]) and best[i, j] == best[i - 1, j - 1] + costs[i - 1, j - 1]:
+        if np.isfinite(costs[i - 1, j - 1]) and np.isclose(best[i, j], best[i - 1, j - 1] + costs[i - 1, j - 1],
+                                                           rtol=0.0, atol=1e-12):
             pairs.append((i - 1, j - 1))
             i, j = i - 1, j - 1
-        elif best[i, j] == best[i - 1, j] + skip:
+        elif np.isclose(best[i, j], best[i - 1, j] + skip, rtol=0.0, atol=1e-12):
             i -= 1
         else:
             j -= 1
@@ -343,12 +406,17 @@ def match_edges(source, target):
         return []
     ta, tb = np.array([source[i].theta for i in a]), np.array([target[j].theta for j in b])
     distance = np.abs(_wrapped(ta[:, None] - tb[None, :]))
-    best, chosen = np.inf, []
-    for shift in range(len(b)):
-        cost, pairs = _align(np.roll(distance, -shift, axis=1), EDGE_SKIP / 2)
-        if cost < best - 1e-12:
-            best, chosen = cost, [(i, (j + shift) % len(b)) for i, j in pairs]
-    return [(a[i], b[j]) for i, j in chosen]
+    shifts = np.arange(len(b))
+    if len(a) * len(b) ** 2 > SHIFTS_ALIGNED * len(b):
+        # Many edges: align only the turns whose pairs (i, i + shift), each costing at most
+        # its two skips, add up least; the others are far from the best.
+        rows = np.arange(len(a))
+        proxy = np.minimum(distance[rows[:, None], (rows[:, None] + shifts[None]) % len(b)], EDGE_SKIP).sum(axis=0)
+        shifts = np.sort(np.argsort(np.round(proxy, 12), kind="stable")[:SHIFTS_ALIGNED])
+    totals = [_align_table(np.roll(distance, -shift, axis=1), EDGE_SKIP / 2)[-1, -1] for shift in shifts]
+    shift = int(shifts[np.argmin(np.round(totals, 12))])  # the first of equal ones, whatever the rounding
+    _, pairs = _align(np.roll(distance, -shift, axis=1), EDGE_SKIP / 2)
+    return [(a[i], b[(j + shift) % len(b)]) for i, j in pairs]
 
 
 def _by_items(groups, items, role, total):

@@ -83,9 +83,10 @@ def test_bench_interpolation_quick(tmp_path):
 def test_bench_adjustment_quick(tmp_path):
     stdout, data = run_quick("bench_adjustment.py", tmp_path)
     keys = {"mesh", "faces", "grid", "sampling_s", "adjusted_s", "adjustment_s", "ratio", "moved", "conflicts",
-            "coverage"}
+            "coverage", "matching_s", "matching_ratio", "matched"}
     record = check_common(stdout, data, keys)
     assert record["moved"] > 0
+    assert record["matching_s"] > 0.0 and record["matched"] >= 0
     assert 0.9 <= record["coverage"] <= 1.0
 
 
