@@ -1,0 +1,144 @@
+"""Sampling through the flow (morph.flow): objects that are not star-shaped around their axis."""
+
+import numpy as np
+import pytest
+import trimesh
+
+import morph
+from morph import flow, shapes
+from morph.grid import Grid
+
+GRID = Grid(32, 64, 8)
+
+
+def _diagonal(mesh):
+    return float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
+
+
+def test_flowed_points_lie_on_the_input_triangles_they_name():
+    shape = shapes.mushroom()
+    s = morph.sample(shape.mesh, shape.axis, Grid(16, 32, 4), through="flow")
+    assert s.through == "flow" and s.flow.steps >= 1
+    corners = shape.mesh.vertices[shape.mesh.faces[s.face_index]]
+    np.testing.assert_allclose(s.vertices, np.einsum("kc,kcd->kd", s.barycentric, corners),
+                               rtol=0, atol=1e-12 * _diagonal(shape.mesh))
+    assert s.barycentric.min() >= -1e-12
+    np.testing.assert_allclose(s.barycentric.sum(axis=1), 1.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("make", [shapes.mushroom, shapes.elbow])
+def test_the_flow_reaches_what_rays_hide(make):
+    shape = make()
+    rays = morph.sample(shape.mesh, shape.axis, GRID, through="rays", hit="last").report
+    flowed = morph.sample(shape.mesh, shape.axis, GRID, through="flow").report
+    assert rays.multi_hits > 0
+    assert flowed.reached_area > max(rays.reached_area + 0.05, 0.94)
+    assert flowed.fidelity.hausdorff < 0.75 * rays.fidelity.hausdorff
+
+
+def test_auto_flows_only_an_object_that_rays_do_not_see_whole():
+    ball = shapes.sphere()
+    kept = morph.sample(ball.mesh, ball.axis, GRID)
+    assert kept.through == "rays" and kept.flow_refused == "" and kept.flow is None
+    shape = shapes.mushroom()
+    flowed = morph.sample(shape.mesh, shape.axis, GRID)
+    assert flowed.through == "flow"
+    assert flowed.report.through == "flow" and flowed.report.flow_steps == flowed.flow.steps
+    assert ("sampled through", f"flow ({flowed.flow.steps} steps, {flowed.report.flow_seconds:.2f} s)") in \
+        flowed.report.rows()
+    assert "multi-hit" not in " ".join(flowed.report.problems)
+
+
+def _torus():
+    mesh = trimesh.creation.torus(1.0, 0.45, major_sections=48, minor_sections=24)
+    return mesh, [[1.0, -0.05, 0.0], [1.0, 0.05, 0.0]]
+
+
+def test_a_torus_cannot_be_flowed_and_auto_says_why():
+    mesh, axis = _torus()
+    with pytest.raises(morph.SamplingError, match="genus 1"):
+        morph.sample(mesh, axis, Grid(8, 16, 3), through="flow")
+    kept = morph.sample(mesh, axis, Grid(8, 16, 3), on_miss="fill")
+    assert kept.through == "rays" and "genus 1" in kept.flow_refused
+    assert "genus 1" in dict(kept.report.rows())["sampled through"]
+
+
+def test_an_open_mesh_is_closed_for_the_flow_only():
+    shape = shapes.mushroom()
+    mesh = shape.mesh.copy()
+    top = np.argsort(mesh.triangles_center[:, 2])[-1:]  # a face on the cap's top: one hole
+    mesh.update_faces(np.setdiff1d(np.arange(len(mesh.faces)), top))
+    s = morph.sample(mesh, shape.axis, Grid(16, 32, 4), through="flow")
+    assert s.flow.holes == 1
+    assert s.face_index.max() < len(mesh.faces)
+    corners = mesh.vertices[mesh.faces[s.face_index]]
+    np.testing.assert_allclose(s.vertices, np.einsum("kc,kcd->kd", s.barycentric, corners), rtol=0,
+                               atol=1e-12 * _diagonal(mesh))
+
+
+def _two_tetrahedra():
+    tet = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=float)
+    faces = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    other = -tet[1:]  # shares vertex 0 (the origin) only
+    vertices = np.concatenate([tet, other])
+    faces2 = np.where(faces == 0, 0, faces + 3)
+    return vertices, np.concatenate([faces, faces2[:, [0, 2, 1]]])
+
+
+def test_a_pinch_is_split_and_two_parts_are_refused():
+    vertices, faces = _two_tetrahedra()
+    split, source = flow.fan_faces(faces)
+    assert len(source) == len(vertices) + 1
+    np.testing.assert_array_equal(source[split], faces)
+    assert "2 separate parts" in flow.obstacle(trimesh.Trimesh(vertices, faces, process=False))
+
+
+def test_mean_value_coordinates_reproduce_points_inside():
+    shape = shapes.elbow()
+    points = shape.axis.points
+    weights = flow.mean_value_weights(points, shape.mesh.vertices, shape.mesh.faces)
+    np.testing.assert_allclose(weights.sum(axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(weights @ shape.mesh.vertices, points, atol=1e-9 * _diagonal(shape.mesh))
+
+
+def test_a_flow_out_of_steps_says_what_it_reached():
+    shape = shapes.mushroom()  # needs several steps
+    with pytest.raises(morph.SamplingError, match=r"in 1 steps \(the lattice still folds \d+ faces"):
+        flow.sample_hits(shape.mesh, shape.axis, GRID, max_steps=1)
+
+
+def test_the_cartogram_moves_points_to_equal_area_without_folding():
+    grid = Grid(8, 16, 3)
+    rows, cols = flow.density_shape(grid)
+    density = np.ones((rows, cols))
+    density[: rows // 3] = 20.0  # the start pole's third holds most of the area
+    u, v = flow.grid_lattice(grid)
+    moved_u, moved_v, steps = flow.equalized(density, u, v, (grid.rings + 1, grid.angles))
+    assert steps > 0
+    ring_u = moved_u[1:-1].reshape(grid.rings, grid.angles)
+    # More rings go where the area is, and rings stay in order (no fold).
+    assert np.all(np.diff(ring_u.mean(axis=1)) > 0)
+    extent = (grid.rings + 1) / 3
+    assert (ring_u.mean(axis=1) < extent).sum() > grid.rings * 0.6
+
+
+def test_bad_through_values_are_refused():
+    ball = shapes.sphere()
+    with pytest.raises(morph.InputError, match="through must be"):
+        morph.sample(ball.mesh, ball.axis, Grid(4, 8, 2), through="flows")
+    with pytest.raises(morph.InputError, match="through must be"):
+        morph.Morph(ball.mesh, ball.mesh, ball.axis, ball.axis, grid=Grid(4, 8, 2), through="ray")
+
+
+def test_morph_info_says_how_it_sampled(tmp_path, capsys):
+    from morph.cli import main
+
+    shape = shapes.mushroom()
+    path = tmp_path / "mushroom.obj"
+    shape.mesh.export(path)
+    axis = tmp_path / "axis.json"
+    shape.axis.save(axis)
+    assert main(["info", str(path), "--axis", str(axis), "--sections", "16", "--angles", "32", "--cap-rings", "4",
+                 "--through", "flow", "--quiet"]) == 0
+    rows = capsys.readouterr().out
+    assert "sampled through" in rows and "flow (" in rows
