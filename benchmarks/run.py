@@ -28,7 +28,7 @@ import sys
 HERE = pathlib.Path(__file__).resolve().parent
 ROOT = HERE.parent
 SCRIPTS = ["bench_sampling.py", "bench_interpolation.py", "bench_adjustment.py", "bench_fit_axis.py",
-           "bench_export.py", "bench_render.py", "bench_end_to_end.py", "bench_scaling.py", "bench_device.py"]
+           "bench_export.py", "bench_check.py", "bench_render.py", "bench_end_to_end.py", "bench_scaling.py", "bench_device.py"]
 #: Each run: its name (its key in the results and its section), its script, the script's
 #: own options, and the name of its record's file.
 RUNS = [(script, script, [], script[:-3]) for script in SCRIPTS]
@@ -46,6 +46,7 @@ RENDER_CASE = ("3840x2160", 4)
 END_TO_END_SHARE = 0.05  # "a small share": the in-betweens' part of the whole job
 FIT_AXIS_RATIO = 10.0  # fit_axis against one sampling (and report) of its probe grid, on every mesh
 EXPORT_SECONDS, EXPORT_CASE = 1.0, (49154, 120)  # a glb of 120 frames of 50k vertices, written in under 1 s
+CHECK_RATIO, CHECK_CASE = 0.25, ("128x256+8", 300)  # morph.check over the rest of a morph run without rendering
 
 #: RESULTS.md's sections: title, the runs whose records fill its tables, what is measured,
 #: and its columns ``(key, header, format)``. Only record keys the scripts keep are used.
@@ -81,6 +82,14 @@ SECTIONS = [
      [("vertices", "vertices", "d"), ("frames", "frames", "d"), ("compute_s", "in-betweens s", ".4f"),
       ("glb_s", "glb s", ".4f"), ("usd_s", "usd s", ".4f"), ("pc2_s", "pc2 s", ".4f"), ("glb_mb", "glb MB", ".1f"),
       ("usd_mb", "usd MB", ".1f"), ("pc2_mb", "pc2 MB", ".1f")]),
+    ("Validity check", ["bench_check.py"],
+     "`morph.check` of a cube-to-cone morph against the rest of `morph run --no-check` (reading, sampling, "
+     "adjustment, PLY frames) on the same grid and frames, by stage; `exhaustive` is the check testing every "
+     "time afresh, as it was; speed-up = exhaustive / check.",
+     [("grid", "grid", "s"), ("triangles", "triangles", "d"), ("frames", "frames", "d"),
+      ("run_s", "run --no-check s", ".2f"), ("check_s", "check s", ".2f"), ("between_s", "in-betweens s", ".3f"),
+      ("sums_s", "sums s", ".3f"), ("crossings_s", "self-intersections s", ".2f"),
+      ("exhaustive_s", "exhaustive s", ".2f"), ("ratio", "check / run", ".2f"), ("speedup", "speed-up", ".1f")]),
     ("Rendering", ["bench_render.py"],
      "`viewer.render_sequence` of a 100k-triangle morph, PNG files included, against pyrender's "
      "`OffscreenRenderer` (always 4x MSAA) on the same frames and camera; ratio = viewer fps / pyrender fps.",
@@ -220,6 +229,19 @@ def export_standing(results, failed):
     if not rows:
         return f"no row of {vertices} vertices x {frames} frames in this run"
     return f"{rows[0]['glb_s']:.2f} s: {_verdict(rows[0]['glb_s'] < EXPORT_SECONDS)}"
+
+
+def check_standing(results, failed):
+    why = _absent(["bench_check.py"], results, failed)
+    if why:
+        return why
+    grid, frames = CHECK_CASE
+    rows = [r for r in results["bench_check.py"]["records"] if r["grid"] == grid and r["frames"] == frames]
+    if not rows:
+        return f"no row at {grid} with {frames} frames in this run"
+    r = rows[0]
+    return (f"{r['ratio']:.2f}x ({r['check_s']:.2f} s against {r['run_s']:.2f} s), {r['speedup']:.1f}x the "
+            f"exhaustive check: {_verdict(r['ratio'] <= CHECK_RATIO)}")
 
 
 def standing(results, failed=()):

@@ -222,3 +222,13 @@ def test_bench_export_quick(tmp_path):
     assert record["pc2_mb"] == pytest.approx((32 + 120 * record["vertices"] * 12) / 1e6, abs=1e-9)
     assert record["glb_mb"] > 2 * record["pc2_mb"] and record["usd_mb"] > 1.5 * record["pc2_mb"]
     assert [p.name for p in tmp_path.iterdir()] == ["records.json"]  # its files removed
+
+
+def test_bench_check_quick(tmp_path):
+    stdout, data = run_quick("bench_check.py", tmp_path)
+    keys = {"grid", "triangles", "frames", "run_s", "check_s", "between_s", "sums_s", "crossings_s", "exhaustive_s",
+            "ratio", "speedup"}
+    record = check_common(stdout, data, keys)
+    assert record["grid"] == "16x32+4" and record["frames"] == 20
+    assert record["ratio"] == pytest.approx(record["check_s"] / record["run_s"])
+    assert [p.name for p in tmp_path.iterdir()] == ["records.json"]  # its inputs and frames removed

@@ -1,0 +1,123 @@
+"""The validity check (``morph.check``) against the rest of a ``morph run`` without rendering.
+
+    python benchmarks/bench_check.py [--quick] [--json PATH] [--repeat K] [--device D] [--frames T]
+
+The paper's cube into its cone (``morph.shapes.box`` and ``cone``, their PLY files and axis
+files written to a temporary folder) on ``morph run``'s default grid at 128 x 256 (8 cap
+rings: 36866 vertices, 73728 triangles) over T frames (300 by default). Timed:
+
+- ``run``: ``morph run SOURCE TARGET ... --frames T --no-check`` in this process: reading,
+  sampling, adjustment, the in-betweens and their PLY files (the rest of the run);
+- ``check``: ``morph.check(m, times)`` of the same morph, split into its stages: the
+  in-betweens it computes (``in-betweens``), the per-time sums (``sums``: areas, volume,
+  degenerate and reversing triangles) and the incremental self-intersection test
+  (``self-intersections``);
+- ``exhaustive``: the check as it was, every time tested afresh (numpy sums and a refitted
+  BVH per time), run once.
+
+``check / run`` is the goal's ratio (at most 0.25); ``speed-up`` is exhaustive over check.
+"""
+
+import importlib
+import json
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+import common
+import morph
+from morph import cli
+
+checking = importlib.import_module("morph.check")  # the module; morph.check is the function
+
+GRID, QUICK_GRID = (128, 256, 8), (16, 32, 4)
+GOAL = 0.25
+
+COLUMNS = [("grid", "grid", "s"), ("triangles", "triangles", "d"), ("frames", "frames", "d"),
+           ("run_s", "run --no-check s", ".2f"), ("check_s", "check s", ".2f"),
+           ("between_s", "in-betweens s", ".3f"), ("sums_s", "sums s", ".3f"),
+           ("crossings_s", "self-intersections s", ".2f"), ("exhaustive_s", "exhaustive s", ".2f"),
+           ("ratio", "check / run", ".2f"), ("speedup", "speed-up", ".1f")]
+
+
+def write_inputs(folder):
+    """The cube and the cone as PLY files with their axis files; returns the four paths."""
+    cube, cone = morph.shapes.box(), morph.shapes.cone()
+    paths = []
+    for name, shape in (("cube", cube), ("cone", cone)):
+        mesh_path, axis_path = os.path.join(folder, f"{name}.ply"), os.path.join(folder, f"{name}_axis.json")
+        shape.mesh.export(mesh_path)
+        with open(axis_path, "w", encoding="utf-8") as fh:
+            json.dump({"points": np.asarray(shape.axis.points).tolist()}, fh)
+        paths += [mesh_path, axis_path]
+    return paths
+
+
+def clock(fn):
+    start = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - start
+
+
+def stages(m, times, device):
+    """Seconds of the check's stages, run as :func:`morph.check` runs them."""
+    import warp as wp
+
+    vertices, t_between = clock(lambda: np.ascontiguousarray(m.vertices(times)))
+    finite = np.isfinite(vertices).all(axis=2)
+    start = time.perf_counter()
+    points = wp.array(vertices, dtype=wp.vec3d, device=device, copy=not device.is_cpu)
+    checking.triangle_sums(points, np.asarray(m.faces), checking._diagonal(vertices, finite), device)
+    t_sums = time.perf_counter() - start
+    counter = checking.SelfIntersectionsOverTime(np.asarray(m.faces), device)
+    _, t_crossings = clock(lambda: counter.count(vertices, finite.all(axis=1), False, points))
+    return t_between, t_sums, t_crossings
+
+
+def run(grid, frames, repeat, device, quick):
+    times = np.linspace(0.0, 1.0, frames)
+    with tempfile.TemporaryDirectory(dir=os.getcwd()) as folder:
+        source, source_axis, target, target_axis = write_inputs(folder)
+        argv = ["--quiet", "run", source, target, "--source-axis", source_axis, "--target-axis", target_axis,
+                "--sections", str(grid[0]), "--angles", str(grid[1]), "--cap-rings", str(grid[2]),
+                "--frames", str(frames), "--no-check", "--overwrite", "--out", os.path.join(folder, "out"),
+                *(["--device", device.alias] if device.is_cuda else [])]
+        status = cli.main(argv)  # a warm-up: kernels compiled, files cached
+        if status != 0:
+            raise RuntimeError(f"morph run failed with exit status {status}")
+        t_run = common.measure(lambda: cli.main(argv), repeat=repeat, warmup=0)["best"]
+        m = morph.Morph(source, target, source_axis, target_axis, grid=morph.Grid(*grid), device=device)
+    t_check = common.measure(lambda: morph.check(m, times), repeat=repeat, warmup=1, device=device)
+    report = t_check["result"]
+    between, sums, crossings = stages(m, times, device)
+    exhaustive, t_exhaustive = clock(lambda: checking._exhaustive_check(m, times))
+    if not np.array_equal(report.self_intersections, exhaustive.self_intersections):
+        raise RuntimeError("the incremental check counted other self-intersections than the exhaustive one")
+    return {"grid": common.grid_label(morph.Grid(*grid)), "triangles": int(len(m.faces)), "frames": frames,
+            "run_s": t_run, "check_s": t_check["best"], "between_s": between, "sums_s": sums,
+            "crossings_s": crossings, "exhaustive_s": t_exhaustive, "ratio": t_check["best"] / t_run,
+            "speedup": t_exhaustive / t_check["best"], "self_intersections": int(report.self_intersections.sum())}
+
+
+def parse_args(argv):
+    parser = common.base_parser(__doc__, "a 16 x 32 grid and 20 frames", repeat=2)
+    parser.add_argument("--frames", type=int, default=None, help="frames (default 300, 20 with --quick)")
+    return parser.parse_args(argv)
+
+
+def main(argv=None):
+    """Run the benchmark, print the machine line and a Markdown table; return the records."""
+    args = parse_args(argv)
+    device, info = common.begin(args.device)
+    record = run(QUICK_GRID if args.quick else GRID, args.frames or (20 if args.quick else 300), args.repeat,
+                 device, args.quick)
+    print(f"  check {record['ratio']:.2f}x the rest of the run (goal: at most {GOAL:g}x), "
+          f"{record['speedup']:.1f}x faster than the exhaustive check", file=sys.stderr)
+    return common.finish(info, [record], COLUMNS, args.json)
+
+
+if __name__ == "__main__":
+    main()
