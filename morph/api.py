@@ -12,7 +12,7 @@ import trimesh
 from . import constants
 from .attributes import carried_pair, interpolated, texture_of
 from .axis import as_axis
-from .device import ensure_fits, resolve
+from .device import ensure_fits, ensure_morph_fits, resolve
 from .errors import InputError, SamplingError, SamplingWarning
 from .grid import Grid, as_grid
 from .interpolation import TURNS, anchor_section, interpolate_axis, interpolate_vertices
@@ -251,6 +251,7 @@ class Morph:
                  correspond: str | list[tuple[int, int]] = "auto",
                  through: Literal["rays", "flow", "auto"] = "auto") -> None:
         self.grid = as_grid(grid)
+        ensure_morph_fits(self.grid, 2)
         if through not in THROUGH:
             raise InputError(f"through must be 'rays', 'flow' or 'auto', got {through!r}")
         self.through = through

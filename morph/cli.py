@@ -401,7 +401,8 @@ def _sequence(meshes, axes, args):
         warnings.simplefilter("always", MorphWarning)
         sequence = Sequence(meshes, axes, keys=args.keys, grid=_grid(args), anchor=args.anchor, turn=args.turn,
                             device=args.device, features=FEATURES[args.features], on_miss=args.on_miss, hit=args.hit,
-                            normalize=args.normalize, attributes=args.attributes)
+                            normalize=args.normalize, attributes=args.attributes,
+                            correspond=getattr(args, "correspond", "auto"), through=getattr(args, "through", "auto"))
     _print_warnings(caught)
     return sequence
 

@@ -257,6 +257,37 @@ def ensure_fits(nbytes, what, advice):
                          f"{advice}")
 
 
+#: Peak bytes per half-line of a whole morph, measured as the process's anonymous resident
+#: memory (tests/test_memory.py): one object sampled, features, adjustment and its report
+#: (the samplings are made one after the other, so this counts once) ...
+SAMPLING_BYTES = 1024
+#: ... each object's sampling kept, before and in the common topology, with its attributes ...
+KEPT_BYTES = 400
+#: ... one float64 in-between position ...
+FRAME_BYTES = 24
+#: ... and an export's float32 frames, split vertices and normals on their way to the file.
+EXPORT_BYTES = 288
+
+
+def morph_bytes(half_lines: int, objects: int = 2, chunk: int = 32) -> int:
+    """Estimated peak memory of a whole morph of ``objects`` objects on a grid of
+    ``half_lines`` vertices: sampling (with adjustment and its report), the samplings kept,
+    a chunk of ``chunk`` in-betweens (the command line's and the exports' frames per launch,
+    :data:`morph.output.FRAME_CHUNK`) and their export or render. Within 1.5x of the measured
+    peak (tests/test_memory.py)."""
+    return int(half_lines) * (SAMPLING_BYTES + int(objects) * KEPT_BYTES + int(chunk) * FRAME_BYTES + EXPORT_BYTES)
+
+
+def ensure_morph_fits(grid, objects: int) -> None:
+    """InputError, with the estimate (:func:`morph_bytes`), where a morph of ``objects``
+    objects on ``grid`` would not fit in the memory left; checked before anything is made."""
+    from .output import FRAME_CHUNK
+
+    ensure_fits(morph_bytes(grid.vertex_count, objects, FRAME_CHUNK),
+                f"a morph of {objects} objects on a grid of {grid.vertex_count} half-lines (sampling, adjustment, "
+                f"{FRAME_CHUNK} in-betweens at a time and their export)", "use a coarser grid")
+
+
 def cpu_threads():
     """How many CPU threads a CPU launch is split over (default: the cores this process may use)."""
     if _threads["count"] is None:

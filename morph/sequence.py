@@ -22,11 +22,12 @@ from .api import _warn_if_unfaithful, check_times, fitted_axes, prepared, sample
 from .attributes import carried, texture_of
 from .correspondence import as_correspond, features_of
 from .correspondence import correspond as match_features
-from .device import ensure_fits, resolve
+from .device import ensure_fits, ensure_morph_fits, resolve
 from .errors import InputError
 from .grid import Grid, as_grid
 from .interpolation import TURNS, anchor_section, interpolate_axis_keys, interpolate_vertices_keys
 from .log import timed
+from .sampling import THROUGH
 from .splines import catmull_rom_tangents, segments
 from .topology import common_topology_all, reconcile_all
 
@@ -103,7 +104,7 @@ class Sequence:
         one before it, the first to the second)
     keys : (K,) times at which each mesh is reached, strictly increasing from 0 to 1
         (default evenly spaced)
-    grid, anchor, turn, device, on_miss, hit, normalize, attributes : as for
+    grid, anchor, turn, device, on_miss, hit, normalize, attributes, through : as for
         :class:`morph.Morph`; ``turn`` applies to the anchor frame's turn between each pair of
         consecutive keys
     features : "auto" (default), True or False for every object, or a list of Features (or
@@ -140,7 +141,8 @@ class Sequence:
                  device: DeviceLike = None, features: bool | str | list[Features | None] = "auto",
                  on_miss: Literal["raise", "fill", "auto"] = "auto", hit: Literal["first", "last", "auto"] = "auto",
                  normalize: bool = False, attributes: bool = False,
-                 correspond: str | list[tuple[int, int]] = "auto") -> None:
+                 correspond: str | list[tuple[int, int]] = "auto",
+                 through: Literal["rays", "flow", "auto"] = "auto") -> None:
         if isinstance(meshes, (str, bytes, trimesh.Trimesh)) or not isinstance(meshes, _Sequence):
             raise InputError(f"meshes must be a list of two or more meshes, got {type(meshes).__name__}")
         count = len(meshes)
@@ -150,10 +152,14 @@ class Sequence:
         axes = _per_object(axes, count, "axes")
         per_features = _features_per_object(features, count)
         self.grid = as_grid(grid)
+        ensure_morph_fits(self.grid, count)
         if turn not in TURNS:
             raise InputError(f"turn must be 'short' or 'long', got {turn!r}")
         anchor_section(anchor, self.grid.sections)
         self.anchor, self.turn, self.on_miss, self.hit = anchor, turn, on_miss, hit
+        if through not in THROUGH:
+            raise InputError(f"through must be 'rays', 'flow' or 'auto', got {through!r}")
+        self.through = through
         self.device = resolve(device)
         self.attributes = bool(attributes)
         self.roles = [f"shape_{i}" for i in range(count)]
@@ -204,7 +210,8 @@ class Sequence:
         return [self.correspondence.warps["source"], self.correspondence.warps["target"]]
 
     def _sample(self, mesh, axis, role, features, warp=None):
-        return sampled(mesh, axis, role, self.grid, self.device, features, self.on_miss, self.hit, warp)
+        return sampled(mesh, axis, role, self.grid, self.device, features, self.on_miss, self.hit, warp,
+                       self.through)
 
     @property
     def faces(self) -> np.ndarray:

@@ -56,6 +56,67 @@ def test_the_sampling_estimate_is_within_1_5x_of_the_measured_peak():
     assert found["peak"] / 1.5 <= found["estimate"] <= 1.5 * found["peak"], found
 
 
+#: The peak of a whole morph, measured as MEASURE does: both objects sampled with their
+#: features, a chunk of in-betweens and a glb export of two chunks.
+MEASURE_MORPH = """
+import json, sys, threading, time, warnings
+import numpy as np, trimesh
+import morph
+from morph import device, output
+
+def anon():
+    with open("/proc/self/status") as fh:
+        return next(int(line.split()[1]) * 1024 for line in fh if line.startswith("RssAnon:"))
+
+warnings.simplefilter("ignore")
+a, b = trimesh.creation.icosphere(3), trimesh.creation.box((1.2, 1.2, 1.6))
+axis, out = [[0, 0, -0.3], [0, 0, 0.3]], sys.argv[4]
+small = morph.Morph(a, b, axis, axis, grid=(4, 8, 1), device="cpu", features=True)  # kernels loaded
+morph.export(small, out, np.linspace(0, 1, 3))
+before, peak, done = anon(), [0], threading.Event()
+
+def watch():
+    while not done.is_set():
+        peak[0] = max(peak[0], anon())
+        time.sleep(0.0005)
+
+watcher = threading.Thread(target=watch)
+watcher.start()
+grid = morph.Grid(*map(int, sys.argv[1:4]))
+m = morph.Morph(a, b, axis, axis, grid=grid, device="cpu", features=True)
+m.vertices(np.linspace(0, 1, output.FRAME_CHUNK))
+morph.export(m, out, np.linspace(0, 1, 2 * output.FRAME_CHUNK))
+done.set()
+watcher.join()
+print(json.dumps({"estimate": device.morph_bytes(grid.vertex_count, 2, output.FRAME_CHUNK), "peak": peak[0] - before}))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc")
+def test_the_whole_morph_estimate_is_within_1_5x_of_its_measured_peak(tmp_path):
+    """Sampling, adjustment, the in-betweens and their export together (43202 vertices)."""
+    pytest.importorskip("pygltflib")
+    proc = subprocess.run([sys.executable, "-c", MEASURE_MORPH, "100", "400", "4", str(tmp_path / "m.glb")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    found = json.loads(proc.stdout.splitlines()[-1])
+    assert found["peak"] / 1.5 <= found["estimate"] <= 1.5 * found["peak"], found
+
+
+def test_a_morph_that_cannot_fit_is_refused_before_sampling(monkeypatch):
+    import morph
+
+    monkeypatch.setattr(device, "available_memory", lambda: 1 << 30)
+    sampled = []
+    monkeypatch.setattr(morph.api, "sampled", lambda *args, **kwargs: sampled.append(args))
+    with pytest.raises(morph.InputError, match=r"a morph of 2 objects on a grid of 2000002 half-lines .* needs about"):
+        morph.Morph(trimesh.creation.icosphere(2), trimesh.creation.box(), [[0, 0, -0.3], [0, 0, 0.3]],
+                    [[0, 0, -0.3], [0, 0, 0.3]], grid=(1000, 2000, 0))
+    with pytest.raises(morph.InputError, match=r"a morph of 3 objects"):
+        morph.Sequence([trimesh.creation.icosphere(2)] * 3, grid=(1000, 2000, 0))
+    assert sampled == []
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="RLIMIT_AS, /proc")
 def test_a_lowered_address_space_limit_refuses_before_allocating(tmp_path):
     mesh, axis = tmp_path / "ball.ply", tmp_path / "axis.json"
