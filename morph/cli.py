@@ -253,7 +253,7 @@ def _write(morph, args, render, inputs=None):
     if not args.no_check:
         from .check import check
 
-        report = check(morph, times)
+        report = check(morph, times, progress=not args.quiet)
         if not args.quiet or not report.ok:
             print(("" if report.ok else "warning: ") + report.summary(), file=sys.stdout if report.ok else sys.stderr)
     return EXIT_OK
