@@ -12,7 +12,10 @@ A :class:`morph.Morph` of the paper's cube into its cone (``morph.shapes.box`` a
   vertices split along sharp edges, the one-hot weights animation);
 - ``usd``: ``morph.export(m, "x.usd", times)`` (binary layer: points, extent and normals
   sampled at every frame, saved every chunk);
-- ``pc2``: ``morph.export(m, "x.pc2", times)`` (float32 positions).
+- ``pc2``: ``morph.export(m, "x.pc2", times)`` (float32 positions);
+- ``sequence``: the in-betweens of a :class:`morph.Sequence` through the cube, the cone and
+  a ball on the same grid (keyed splines, one launch a chunk), and ``sequence glb`` its
+  glb, beside the Morph's in-betweens and glb of the same run (their ratios).
 
 Each run writes a new file in a temporary folder beside the script's working folder
 (removed at the end), so the times do not include deleting the previous run's file. The
@@ -47,6 +50,9 @@ COLUMNS = [
     ("usd_mb", "usd MB", ".1f"),
     ("pc2_mb", "pc2 MB", ".1f"),
     ("glb_rate", "glb MB/s", ".0f"),
+    ("sequence_s", "sequence in-betweens s", ".4f"),
+    ("sequence_ratio", "sequence / morph", ".2f"),
+    ("sequence_glb_s", "sequence glb s", ".4f"),
 ]
 
 
@@ -56,6 +62,14 @@ def build_morph(grid, device):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", morph.SamplingWarning)  # the coarsest grid is a little coarse for the cone
         return morph.Morph(cube.mesh, cone.mesh, cube.axis, cone.axis, grid=grid, device=device)
+
+
+def build_sequence(grid, device):
+    shapes = morph.shapes
+    objects = [shapes.box(), shapes.cone(), shapes.sphere()]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", morph.SamplingWarning)
+        return morph.Sequence([o.mesh for o in objects], [o.axis for o in objects], grid=grid, device=device)
 
 
 def in_betweens(m, times):
@@ -85,6 +99,14 @@ def run_grid(grid, frames, repeat, device, folder):
         for name in os.listdir(folder):
             os.remove(os.path.join(folder, name))
     record["glb_rate"] = record["glb_mb"] / record["glb_s"]
+    s = build_sequence(grid, device)
+    record["sequence_s"] = common.measure(lambda: in_betweens(s, times), repeat, device=device)["best"]
+    record["sequence_ratio"] = record["sequence_s"] / record["compute_s"]
+    runs = iter(range(10**6))
+    record["sequence_glb_s"] = common.measure(
+        lambda: morph.export(s, os.path.join(folder, f"sequence_{next(runs)}.glb"), times), repeat, device=device)["best"]
+    for name in os.listdir(folder):
+        os.remove(os.path.join(folder, name))
     if grid.vertex_count > 40000 and frames == 120:
         record["goal_s"] = GOAL_S
         record["goal_met"] = record["glb_s"] < GOAL_S

@@ -224,3 +224,20 @@ def test_an_object_that_fails_is_named():
     far = morph.Axis([[10.0, 10.0, 10.0], [10.0, 10.0, 11.0]])
     with pytest.raises(morph.MorphError, match="shape 1"):
         Sequence(meshes, [axes[0], far, axes[2]], grid=GRID, on_miss="raise", features=False)
+
+
+def test_keyed_kernel_matches_numpy_on_every_device(device):
+    """The Warp launch against its numpy twin: p = γ_f(t) + R_f(t) l(t), l the Catmull-Rom
+    spline of the local coordinates through the keys."""
+    meshes, axes = _three()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", morph.SamplingWarning)
+        s = Sequence(meshes, axes, keys=[0.0, 0.3, 1.0], grid=GRID, features=False, device=device)
+    times = np.linspace(0.0, 1.0, 9)
+    points, frames = s.axis_at(times)
+    local = splines.catmull_rom(np.stack([k.local for k in s.samplings]), s.keys, times)
+    f = s.samplings[0].attachment
+    expected = points[:, f] + np.einsum("tvij,tvj->tvi", frames[:, f], local)
+    np.testing.assert_allclose(s.vertices(times), expected, rtol=0, atol=1e-12)
+    out = np.empty((len(times), len(s.samplings[0].vertices), 3))
+    assert s.vertices(times, out=out) is out
