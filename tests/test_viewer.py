@@ -4,6 +4,7 @@ the golden harness itself, frame sequences, the gallery and the demo renders.
 GL tests skip, with the reason, only where no EGL context can be created. Goldens are
 written only by ``pytest --update-golden`` (tests/goldens, MSAA off, fixed cameras)."""
 
+import dataclasses
 import pathlib
 
 import numpy as np
@@ -239,6 +240,11 @@ def test_renderer_life_cycle(egl):
         r.render((np.eye(3), [[0, 1, 2]]), viewer.Camera.look_at((0, 0, 5), (0, 0, 0), up=(0, 1, 0)))
 
 
+def _morph_at(m, t):
+    """The Model of morph ``m`` (its creases, its overlays) with the in-between at t as vertices."""
+    return dataclasses.replace(viewer.model.morph_model(m), vertices=m.vertices(t))
+
+
 def test_scene_updates_positions_only(make_renderer, cube_cone):
     r = make_renderer(64, 48)
     camera = viewer.sequence_camera(cube_cone, [0.0, 1.0], (64, 48))
@@ -246,7 +252,7 @@ def test_scene_updates_positions_only(make_renderer, cube_cone):
     first = r.render_color(scene, camera)
     scene.set_vertices(cube_cone.vertices(1.0))
     last = r.render_color(scene, camera)
-    np.testing.assert_array_equal(last, r.render_color((cube_cone.vertices(1.0), cube_cone.faces), camera))
+    np.testing.assert_array_equal(last, r.render_color(_morph_at(cube_cone, 1.0), camera))
     assert np.any(first != last)
     with pytest.raises(ValueError, match="vertices must be"):
         scene.set_vertices(np.zeros((3, 3)))
@@ -365,7 +371,7 @@ def test_render_sequence_writes_frames_with_one_camera(egl, tmp_path, cube_cone,
     frames = [viewer.read_png(p) for p in paths]
     with viewer.Renderer(*size, samples=0) as r:
         for t, frame in zip(times, frames):
-            np.testing.assert_array_equal(frame, r.render_color((cube_cone.vertices(t), cube_cone.faces), camera))
+            np.testing.assert_array_equal(frame, r.render_color(_morph_at(cube_cone, t), camera))
     assert np.any(frames[0] != frames[-1])
 
 

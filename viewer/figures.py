@@ -6,7 +6,8 @@ curved axis for the cube, the anchor frame turning one way (``turn="short"``) an
 other (``turn="long"``); 10, three objects and the three morphs between them; 11, two
 generalized cylinders around different curves, front and top views; 12, fish and sickle.
 Figure 13 is the extension the report's conclusion names: one sequence through three
-objects (fish, cube, cone) with spline interpolation (:class:`morph.Sequence`).
+objects (fish, cube, cone) with spline interpolation (:class:`morph.Sequence`); figure 14
+shows corresponding features (:mod:`morph.correspondence`) off and on.
 """
 
 import pathlib
@@ -196,10 +197,27 @@ def figure_13(renderer):
 
 
 #: Figure number -> function of a Renderer returning (images, labels, columns, title).
+def figure_14(renderer):
+    """Corresponding features off and on: a cube into a box of other proportions, and the
+    cube into the cone, each with ``correspond="none"`` (the report's sampling: the two
+    objects' features on different grid vertices, so the in-betweens tear and chamfer)
+    then ``correspond="auto"``; shaded, sharp edges drawn bold."""
+    cube, box, cone = shapes.box(), shapes.box((1.0, 2.0, 3.0)), shapes.cone()
+    style = SHADED.replace(features=True, feature_width=2.0)
+    images, labels = [], []
+    for name, target in (("box", box), ("cone", cone)):
+        for correspond in ("none", "auto"):
+            m = morph.Morph(cube.mesh, target.mesh, cube.axis, target.axis, grid=PAPER_GRID, correspond=correspond)
+            camera = _fitted(renderer, sequence_bounds(m, TIMES))
+            images += _row(renderer, m, TIMES, style, camera)
+            labels += [f"cube->{name}, {'off' if correspond == 'none' else 'on'}, t={t:.2f}" for t in TIMES]
+    return images, labels, len(TIMES), "Fig. 14: corresponding features off and on (cube -> box, cube -> cone)"
+
+
 FIGURES = {3: figure_3, 7: figure_7, 8: figure_8, 9: figure_9, 10: figure_10, 11: figure_11, 12: figure_12,
-           13: figure_13}
+           13: figure_13, 14: figure_14}
 #: Columns of each figure's sheet (to size cells for a given sheet width).
-COLUMNS = {3: 4, 7: 5, 8: 5, 9: 5, 10: 3, 11: 5, 12: 5, 13: 7}
+COLUMNS = {3: 4, 7: 5, 8: 5, 9: 5, 10: 3, 11: 5, 12: 5, 13: 7, 14: 5}
 #: Pixels around and between the cells of a sheet.
 PAD = 8
 

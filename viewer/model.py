@@ -34,6 +34,8 @@ class Model:
         style's surface colour (alpha ignored)
     closed : bool, the faces bound a volume and wind counter-clockwise seen from outside
         (so back faces may be culled)
+    creases : (K, 2) int64 or None, edges across which ``shading="creased"`` does not
+        smooth the normals (a sampling's feature edges, a mesh's sharp edges)
     """
 
     vertices: np.ndarray
@@ -46,11 +48,12 @@ class Model:
     axis_frames: np.ndarray = None
     colors: np.ndarray = None
     closed: bool = False
+    creases: np.ndarray = None
 
     def __post_init__(self):
         self.vertices, self.faces = _mesh_arrays(self.vertices, self.faces)
         count = len(self.vertices)
-        for name in ("edges", "diagonals", "feature_edges"):
+        for name in ("edges", "diagonals", "feature_edges", "creases"):
             value = getattr(self, name)
             if value is not None:
                 setattr(self, name, _indices(name, np.asarray(value).reshape(-1, 2), count))
@@ -220,9 +223,11 @@ def mesh_model(mesh, style=None):
     if style.wireframe:
         model.edges = triangle_edges(model.faces)
     tm = None
-    if style.features and len(model.faces):
+    if (style.features or style.shading == "creased") and len(model.faces):
         tm = trimesh.Trimesh(model.vertices, model.faces, process=False)
-        model.feature_edges = morph.detect_features(tm).sharp_edges
+        sharp = morph.detect_features(tm).sharp_edges
+        model.feature_edges = sharp if style.features else None
+        model.creases = sharp
     if style.cull_back_faces is None and style.shading != "none" and len(model.faces):
         tm = tm or trimesh.Trimesh(model.vertices, model.faces, process=False)
         model.closed = bool(tm.is_watertight and tm.is_winding_consistent and tm.volume > 0.0)
@@ -243,8 +248,10 @@ def sampling_model(sampling, style=None):
     if style.wireframe:
         model.edges = wire
         model.diagonals = diagonals if style.diagonals else None
-    if style.features:
-        model.feature_edges = _sampling_features(sampling, model.vertices, np.concatenate([wire, diagonals]))
+    if style.features or style.shading == "creased":
+        paths = _sampling_features(sampling, model.vertices, np.concatenate([wire, diagonals]))
+        model.feature_edges = paths if style.features else None
+        model.creases = paths
     if style.points:
         model.points = np.flatnonzero(np.asarray(sampling.moved))
     return model
@@ -278,13 +285,62 @@ def morph_model(m, style=None):
     if style.wireframe:
         model.edges = wire
         model.diagonals = diagonals if style.diagonals else None
-    if style.features:
+    if style.features or style.shading == "creased":
         edges = np.concatenate([wire, diagonals])
-        paths = [_sampling_features(s, s.vertices, edges) for s in samplings]
-        model.feature_edges = np.unique(np.concatenate(paths), axis=0)
+        paths = np.unique(np.concatenate([_sampling_features(s, s.vertices, edges) for s in samplings]), axis=0)
+        model.feature_edges = paths if style.features else None
+        model.creases = paths
     if style.points:
         model.points = np.flatnonzero(np.any([np.asarray(s.moved) for s in samplings], axis=0))
     return model
+
+
+def crease_corners(faces, creases):
+    """Split the vertices of a triangulation at its creases: the corners around a vertex
+    that edges of exactly two faces, not in ``creases (K, 2)``, join are one split vertex.
+
+    Returns ``(groups (F, 3) int64, origin (S,) int64)``: each corner's split vertex, and
+    each split vertex's original vertex (split vertices ordered by original vertex, so a
+    vertex no crease touches keeps one, and the first copy of every vertex comes first).
+    """
+    import scipy.sparse
+    from scipy.sparse.csgraph import connected_components
+
+    faces = np.asarray(faces, dtype=np.int64)
+    count = len(faces)
+    if count == 0:
+        return np.zeros((0, 3), np.int64), np.zeros(0, np.int64)
+    width = int(faces.max()) + 1
+    start, end = faces, np.roll(faces, -1, axis=1)
+    key = (np.minimum(start, end) * width + np.maximum(start, end)).ravel()
+    order = np.argsort(key, kind="stable")
+    sorted_key = key[order]
+    shared = np.flatnonzero(sorted_key[1:] == sorted_key[:-1])
+    lone = np.ones(len(shared), bool)  # only edges of exactly two faces join corners
+    lone[1:] &= shared[1:] != shared[:-1] + 1
+    lone[:-1] &= shared[:-1] + 1 != shared[1:]
+    shared = shared[lone]
+    if creases is not None and len(creases):
+        c = np.sort(np.asarray(creases, dtype=np.int64).reshape(-1, 2), axis=1)
+        shared = shared[~np.isin(sorted_key[shared], c[:, 0] * width + c[:, 1])]
+    h1, h2 = order[shared], order[shared + 1]  # half-edges, as flat corner indices 3f + i
+    f1, f2 = h1 // 3, h2 // 3
+    corner = np.arange(3 * count).reshape(count, 3)
+    b1 = corner[f1, (h1 % 3 + 1) % 3]
+    flat = faces.ravel()
+    next2 = corner[f2, (h2 % 3 + 1) % 3]
+    same = flat[h2] == flat[h1]  # the second face walks the edge the same way
+    a2, b2 = np.where(same, h2, next2), np.where(same, next2, h2)
+    joins = scipy.sparse.coo_matrix((np.ones(2 * len(h1)), (np.concatenate([h1, b1]), np.concatenate([a2, b2]))),
+                                    shape=(3 * count, 3 * count))
+    ncomp, labels = connected_components(joins, directed=False)
+    origin = np.empty(ncomp, np.int64)
+    origin[labels] = flat
+    rank = np.empty(ncomp, np.int64)
+    rank[np.lexsort((np.arange(ncomp), origin))] = np.arange(ncomp)
+    split = np.empty(ncomp, np.int64)
+    split[rank] = origin
+    return rank[labels].reshape(count, 3), split
 
 
 def as_model(obj, style=None):

@@ -14,7 +14,7 @@ from morph.search import bounding_box
 
 from . import constants
 from .context import check_gl, create_context
-from .model import as_model, vertex_colors
+from .model import as_model, crease_corners, vertex_colors
 from .style import AMBIENT, LIGHTS, SPECULAR, Style
 
 if TYPE_CHECKING:
@@ -47,12 +47,15 @@ class VertexNormals:
     before the float32 cross products, so no size of mesh overflows or underflows them.
     """
 
-    def __init__(self, faces, count):
+    def __init__(self, faces, count, groups=None):
         faces = np.asarray(faces, dtype=np.int64)
         self.faces = faces
         cols = np.repeat(np.arange(len(faces)), 3)
         ones = np.ones(faces.size, dtype=np.float32)
-        self.incidence = scipy.sparse.csr_matrix((ones, (faces.ravel(), cols)), shape=(count, len(faces)))
+        # With ``groups (F, 3)``, the normal of each of ``count`` split vertices (a crease
+        # split, :func:`viewer.model.crease_corners`) sums the faces of its own corners only.
+        rows = (faces if groups is None else np.asarray(groups, dtype=np.int64)).ravel()
+        self.incidence = scipy.sparse.csr_matrix((ones, (rows, cols)), shape=(count, len(faces)))
 
     def __call__(self, vertices):
         """``(V, 3) float32`` unit normals (+z where a vertex has no area around it)."""
@@ -90,12 +93,27 @@ class _Item:
         self.count = len(model.vertices)
         self._buffers, self._arrays = [], []
         self._vertex_bounds, self._axis_bounds = model.bounds(axis=False), None
-        self.positions = self._buffer(model.vertices.astype(np.float32), dynamic=True)
-        self.smooth = style.shading == "smooth"
+        self.smooth = style.shading in ("smooth", "creased")
+        # Creased shading draws split vertices (one per smooth fan of corners around a
+        # vertex); overlays index the first copy of each vertex, in the same buffer.
+        self.origin, faces, overlay = None, model.faces, None
+        if style.shading == "creased" and len(model.faces):
+            faces, origin = crease_corners(model.faces, model.creases)
+            unused = np.setdiff1d(np.arange(self.count), origin)  # drawn by overlays only
+            self.origin = np.concatenate([origin, unused])
+            overlay = np.empty(self.count, dtype=np.int64)
+            overlay[unused] = len(origin) + np.arange(len(unused))
+            used = np.ones(self.count, dtype=bool)
+            used[unused] = False
+            overlay[used] = np.searchsorted(origin, np.flatnonzero(used))  # the first copy (origin is sorted)
+        self.positions = self._buffer(self._split(model.vertices).astype(np.float32), dynamic=True)
         self.cull = model.closed if style.cull_back_faces is None else style.cull_back_faces
-        self.normals_of = VertexNormals(model.faces, self.count) if self.smooth else None
+        self.normals_of = None
+        if self.smooth:
+            self.normals_of = (VertexNormals(model.faces, self.count) if self.origin is None
+                               else VertexNormals(model.faces, len(self.origin), faces))  # unused copies: +z
         self.normals = self._buffer(self.normals_of(model.vertices), dynamic=True) if self.smooth else None
-        self.colors = None if model.colors is None else self._buffer(model.colors, dynamic=True)
+        self.colors = None if model.colors is None else self._buffer(self._split(model.colors), dynamic=True)
         self.surface = None
         if style.shading != "none" and len(model.faces):
             content = [(self.positions, "3f", "position")]
@@ -103,7 +121,7 @@ class _Item:
                 content.append((self.normals, "3f", "normal"))
             if self.colors is not None:
                 content.append((self.colors, "3f", "vertex_color"))
-            self.surface = self._array(programs["surface"], content, model.faces)
+            self.surface = self._array(programs["surface"], content, faces)
         self.lines = []
         for wanted, indices, color, width, offset in (
             (style.wireframe, model.edges, style.wire_color, style.wire_width, constants.WIRE_DEPTH_OFFSET),
@@ -113,11 +131,13 @@ class _Item:
              constants.FEATURE_DEPTH_OFFSET),
         ):
             if wanted and indices is not None and len(indices):
+                indices = indices if overlay is None else overlay[indices]
                 vao = self._array(programs["lines"], [(self.positions, "3f", "position")], indices)
                 self.lines.append((vao, color, width, offset))
         self.points = None
         if style.points and model.points is not None and len(model.points):
-            self.points = self._array(programs["points"], [(self.positions, "3f", "position")], model.points)
+            points = model.points if overlay is None else overlay[model.points]
+            self.points = self._array(programs["points"], [(self.positions, "3f", "position")], points)
         widths = [width for _, _, width, _ in self.lines] + ([style.point_size] if self.points is not None else [])
         self.overlaid = bool(widths)
         self.overlay_width = max(widths, default=0.0)
@@ -161,7 +181,7 @@ class _Item:
         v = np.asarray(vertices)
         if v.shape != (self.count, 3):
             raise ValueError(f"vertices must be ({self.count}, 3) for this object, got {v.shape}")
-        self.positions.write(np.ascontiguousarray(v, dtype=np.float32).tobytes())
+        self.positions.write(np.ascontiguousarray(self._split(v), dtype=np.float32).tobytes())
         if self.smooth:
             normals = self.normals_of(v) if normals is None else normals
             self.normals.write(np.ascontiguousarray(normals, dtype=np.float32).tobytes())
@@ -170,7 +190,12 @@ class _Item:
     def set_colors(self, colors):
         if self.colors is None:
             raise ValueError("this object was uploaded without vertex colours: give its Model colors")
-        self.colors.write(vertex_colors(colors, self.count).tobytes())
+        self.colors.write(self._split(vertex_colors(colors, self.count)).tobytes())
+
+    def _split(self, values):
+        """Per-vertex ``values`` for the drawn vertices (the split copies under creased shading)."""
+        values = np.asarray(values)
+        return values if self.origin is None else values[self.origin]
 
     def set_axis(self, points, frames):
         if self.axis is None:

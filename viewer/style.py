@@ -4,19 +4,24 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-#: Surface shadings: faceted (per-face normals from screen-space derivatives), smooth
-#: (vertex normals, area-weighted), or no surface at all (overlays only).
-SHADINGS = ("flat", "smooth", "none")
+#: Surface shadings: creased (area-weighted vertex normals split at the object's creases:
+#: a sampling's feature edges, a mesh's sharp edges, so faces between them shade smoothly
+#: and the edges read crisp), faceted (per-face normals from screen-space derivatives),
+#: smooth (vertex normals, area-weighted, never split), or no surface at all (overlays only).
+SHADINGS = ("creased", "flat", "smooth", "none")
 
 #: The fixed light rig, in eye space (x right, y up, z towards the viewer): (direction
 #: towards the light, intensity). A key light above left, a fill from the right, a top light.
+#: A face turned up towards the key light gets about 0.9 in all (ambient included), so that
+#: the surface colour stays a colour there rather than white; the top light is faint, to
+#: tell upward faces from those facing the viewer, not to wash them out.
 LIGHTS = (
-    ((-0.45, 0.55, 0.70), 0.60),
-    ((0.70, 0.05, 0.55), 0.28),
-    ((0.00, 0.95, 0.15), 0.15),
+    ((-0.45, 0.55, 0.70), 0.55),
+    ((0.70, 0.05, 0.55), 0.26),
+    ((0.00, 0.95, 0.15), 0.07),
 )
 #: Light reaching every surface, whatever its orientation.
-AMBIENT = 0.30
+AMBIENT = 0.26
 #: Strength and exponent of the key light's highlight.
 SPECULAR = (0.12, 40.0)
 
@@ -37,7 +42,7 @@ class Style:
 
     Attributes
     ----------
-    shading : "flat" (default), "smooth" or "none", see :data:`SHADINGS`
+    shading : "creased" (default), "flat", "smooth" or "none", see :data:`SHADINGS`
     color : surface colour
     background : image background (of the first object's style, when several are drawn);
         it is rounded to whole 8-bit levels, so background pixels are exactly
@@ -62,7 +67,7 @@ class Style:
         show in open or inside-out meshes); False never
     """
 
-    shading: str = "flat"
+    shading: str = "creased"
     color: tuple = (0.72, 0.77, 0.86)
     background: tuple = (1.0, 1.0, 1.0)
     wireframe: bool = False
@@ -110,5 +115,5 @@ class Style:
 
 #: Shaded surface only.
 SHADED = Style()
-#: Flat-shaded surface with the grid's quads, diagonals, sharp edges bold and moved vertices.
+#: Shaded surface with the grid's quads, diagonals, sharp edges bold and moved vertices.
 WIREFRAME = Style(wireframe=True, features=True, points=True)
