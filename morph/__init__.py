@@ -13,7 +13,7 @@ except PackageNotFoundError:  # imported from a source tree that was never insta
     __version__ = "0+unknown"
 
 from . import device  # noqa: F401  (configures Warp before any kernel module loads)
-from . import metrics, shapes
+from . import metrics, shapes, timing
 from .api import Morph
 from .axis import Axis
 from .check import CheckReport, check
@@ -55,4 +55,5 @@ __all__ = [
     "rotation_minimizing_frames",
     "sample",
     "shapes",
+    "timing",
 ]
