@@ -146,7 +146,8 @@ def build_parser():
                      help="carry the inputs' vertex colours, textures (an OBJ's map_Kd image) and UVs through the "
                           "morph: written to .glb/.usd exports and drawn in renders")
     run.add_argument("--up", choices=("x", "y", "z", "-x", "-y", "-z"), default=None,
-                     help="the world's up in renders (default: y where the objects are taller in y than in z, else z)")
+                     help="the world's up in renders and --animation files (default: y where the objects are taller in y than "
+                          "in z, else z)")
 
     info = sub.add_parser("info", help="sample a mesh and report vertex count, misses and fidelity")
     info.add_argument("mesh", help="mesh file")
