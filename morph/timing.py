@@ -80,7 +80,7 @@ def _run_frames(frames, seconds, fps):
             raise InputError(f"seconds must be a positive number, got {seconds!r}") from None
         if not (np.isfinite(seconds) and seconds > 0.0):
             raise InputError(f"seconds must be a positive, finite number, got {seconds}")
-        return int(round(seconds * check_fps(fps))) + 1
+        return round(seconds * check_fps(fps)) + 1
     count = DEFAULT_FRAMES if frames is None else frames
     if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
         raise InputError(f"frames must be a whole number, got {count!r}")

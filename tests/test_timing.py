@@ -1,6 +1,7 @@
 """Frame times (easing, holds, fps, seconds) and ``morph run`` through several meshes."""
 
 import json
+import pathlib
 
 import numpy as np
 import pytest
@@ -66,7 +67,7 @@ def test_export_eases_and_holds_as_frame_times_do(tmp_path):
     cube, cone = morph.shapes.box(), morph.shapes.cone()
     m = morph.Morph(cube.mesh, cone.mesh, cube.axis, cone.axis, grid=(5, 8, 2), features=False, correspond="none")
     path = morph.export(m, tmp_path / "m.pc2", np.linspace(0.0, 1.0, 5), ease="smooth", hold=1)
-    data = np.frombuffer(open(path, "rb").read()[32:], "<f4").reshape(-1, len(m.source.vertices), 3)
+    data = np.frombuffer(pathlib.Path(path).read_bytes()[32:], "<f4").reshape(-1, len(m.source.vertices), 3)
     expected = m.vertices(timing.frame_times(5, ease="smooth", hold=1)).astype(np.float32)
     np.testing.assert_array_equal(data, expected)
 
