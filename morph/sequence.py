@@ -8,6 +8,13 @@ object reported in all). Key ``i`` is the ``i``-th object, reached at time ``key
 between keys the axes' anchor point, offsets and relative rotations and every vertex's
 local coordinates follow C1 splines through all keys (:mod:`morph.splines`), so the motion
 has no kink at a key.
+
+A Sequence offers what exports, renders, checks and the command line's output read from a
+:class:`morph.Morph`, so each takes either: ``samplings`` (the keys' samplings in the common
+topology; a Morph's source and target) and ``roles`` (their names in ``reports`` and
+``transforms``), ``faces``, ``vertices(t, out=)``, ``axis_at(t)``, ``attributes``,
+``colors(t)`` and ``uvs``, ``grid``, ``device``, ``anchor``, ``turn`` and ``extrapolate``;
+``keys`` where holds and fingerprints need a sequence's key times.
 """
 
 from __future__ import annotations

@@ -241,3 +241,18 @@ def test_keyed_kernel_matches_numpy_on_every_device(device):
     np.testing.assert_allclose(s.vertices(times), expected, rtol=0, atol=1e-12)
     out = np.empty((len(times), len(s.samplings[0].vertices), 3))
     assert s.vertices(times, out=out) is out
+
+
+def test_render_sequence_draws_a_sequence(sequence, tmp_path):
+    """viewer.render_sequence takes a Sequence as it takes a Morph: one camera, every key drawn
+    (the cube's frame and the ball's differ)."""
+    import viewer
+
+    ok, reason = viewer.context_available("egl")
+    if not ok:
+        pytest.skip(f"no EGL context: {reason}")
+    paths = viewer.render_sequence(sequence, [0.0, 0.3, 1.0], tmp_path, size=(64, 48), samples=0, progress=False)
+    images = [viewer.read_png(p) for p in paths]
+    assert all(image.shape == (48, 64, 3) for image in images)
+    assert all((image < 250).any() for image in images)  # something drawn on the white background
+    assert not np.array_equal(images[0], images[2])
