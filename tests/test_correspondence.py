@@ -260,3 +260,17 @@ def test_report_counts_crossing_triangles():
     report = bent.report
     assert report.self_intersections > 0
     assert any("self-intersecting triangle pairs" in p for p in report.problems)
+
+
+CONVEX = {"cube": shapes.box(), "box": shapes.box((1.0, 2.0, 3.0)), "cone": shapes.cone(),
+          "cylinder": shapes.cylinder(), "sphere": shapes.sphere()}
+
+
+@pytest.mark.parametrize("source, target", [("cube", "cone"), ("box", "cylinder"), ("cube", "sphere"),
+                                            ("cone", "cylinder"), ("box", "cone")])
+def test_convex_objects_never_self_intersect(source, target):
+    """No sampling of a convex object, and no in-between of two, has crossing triangles."""
+    a, b = CONVEX[source], CONVEX[target]
+    m = morph.Morph(a.mesh, b.mesh, a.axis, b.axis, grid=Grid(16, 32, 4))
+    assert m.reports["source"].self_intersections == m.reports["target"].self_intersections == 0
+    assert all(crossing_count(v, m.faces) == 0 for v in m.vertices(TIMES))
