@@ -130,8 +130,11 @@ def test_demo_renders_frames_a_contact_sheet_and_a_video(tmp_path, capsys):
 @needs_egl
 def test_gallery_and_info_image(tmp_path, capsys):
     code, stdout, _ = run(capsys, "gallery", "--out", str(tmp_path / "g"), "--size", "96x72")
-    assert code == 0 and "wrote 8 figures" in stdout
-    assert len(list((tmp_path / "g").glob("figure_*.png"))) == 8  # the report's seven and the sequence (13)
+    import viewer
+
+    count = len(viewer.FIGURES)  # the report's figures and the project's own (13, 14)
+    assert code == 0 and f"wrote {count} figures" in stdout
+    assert len(list((tmp_path / "g").glob("figure_*.png"))) == count
     trimesh.creation.icosphere(3).export(tmp_path / "ball.ply")
     code, stdout, _ = run(capsys, "info", str(tmp_path / "ball.ply"), "--sections", "6", "--angles", "12",
                           "--cap-rings", "2", "--image", str(tmp_path / "ball.png"))
