@@ -1,4 +1,5 @@
-"""The ``morph`` command line: ``morph demo``, ``morph run``, ``morph info``, ``morph gallery``.
+"""The ``morph`` command line: ``morph demo``, ``morph run``, ``morph info``, ``morph gallery``,
+``morph batch`` (:mod:`morph.batch`).
 
 Errors the library raises on purpose become one line on stderr and exit status 2; any
 other failure is exit status 1 (with the traceback under ``--verbose``); Ctrl-C is 130 and
@@ -166,6 +167,9 @@ def build_parser():
                          "the figures of the same names")
     for command in (demo, run, info, gallery):
         _common_options(command, argparse.SUPPRESS)
+    from .batch import add_parser as add_batch  # after run: a batch's jobs take run's options
+
+    add_batch(sub, _common_options)
     return parser
 
 
@@ -532,7 +536,13 @@ def _print_table(rows):
         print(f"{key:<{width}}  {value}")
 
 
-COMMANDS = {"demo": cmd_demo, "run": cmd_run, "info": cmd_info, "gallery": cmd_gallery}
+def cmd_batch(args):
+    from .batch import cmd_batch as batch
+
+    return batch(args)
+
+
+COMMANDS = {"demo": cmd_demo, "run": cmd_run, "info": cmd_info, "gallery": cmd_gallery, "batch": cmd_batch}
 
 
 def _interrupted(exc, command):
