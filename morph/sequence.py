@@ -158,6 +158,10 @@ class Sequence:
         self.keys = check_keys(keys, count)
         axes = _per_object(axes, count, "axes")
         per_features = _features_per_object(features, count)
+        correspond = as_correspond(correspond)
+        if not isinstance(correspond, str) and count > 2:
+            raise InputError(f"correspond pairs match the features of two objects; a sequence through {count} "
+                             "takes correspond='auto' or 'none'")
         self.grid = as_grid(grid)
         ensure_morph_fits(self.grid, count)
         if turn not in TURNS:
@@ -177,9 +181,7 @@ class Sequence:
             mesh, axes[i], self.transforms[self.roles[i]] = prepared(mesh, axis, names[i], normalize)
             loaded.append(mesh)
         axes = fitted_axes(loaded, axes, names, self._sample, self.device)
-        warps = self._corresponded(loaded, axes, per_features, correspond)
-        if self.correspondence is not None:
-            per_features = [features_of(mesh, f) for mesh, f in zip(loaded, per_features)]
+        warps, per_features = self._corresponded(loaded, axes, per_features, correspond)
         plain = [self._sample(m, a, name, f, w) for m, a, name, f, w in zip(loaded, axes, names, per_features, warps)]
         self.reports = {role: s.report for role, s in zip(self.roles, plain)}
         for name, sampling in zip(names, plain):
@@ -197,24 +199,21 @@ class Sequence:
                 self._attributes = tuple(carried(s, centred, t) for s, t in zip(plain, textures))
 
     def _corresponded(self, meshes, axes, features, correspond):
-        """Each object's lattice warp (None: the grid's own half-lines), and
-        :attr:`correspondence`: the features of two objects matched as :class:`morph.Morph`
-        matches them; through three or more objects, none (a warp matched to both
-        neighbours of a middle object is not defined)."""
-        correspond = as_correspond(correspond)
+        """``(warps, features)``: each object's lattice warp (None: the grid's own half-lines)
+        and what its sampling adjusts to, and :attr:`correspondence`: the features of two
+        objects matched as :class:`morph.Morph` matches them (``correspond`` checked by
+        :func:`morph.correspondence.as_correspond`); through three or more objects, none (a
+        warp matched to both neighbours of a middle object is not defined)."""
         #: The features matched between two objects (None through three or more, or with
         #: ``correspond="none"``).
         self.correspondence = None
-        if correspond == "none" or (correspond == "auto" and len(meshes) > 2):
-            return [None] * len(meshes)
-        if len(meshes) > 2:
-            raise InputError(f"correspond pairs match the features of two objects; a sequence through {len(meshes)} "
-                             "takes correspond='auto' or 'none'")
+        if correspond == "none" or len(meshes) > 2:
+            return [None] * len(meshes), features
         found = [features_of(mesh, f) for mesh, f in zip(meshes, features)]
         with timed("matching features"):
             self.correspondence = match_features(meshes[0], axes[0], found[0], meshes[1], axes[1], found[1], self.grid,
                                                  correspond, self.device)
-        return [self.correspondence.warps["source"], self.correspondence.warps["target"]]
+        return [self.correspondence.warps["source"], self.correspondence.warps["target"]], found
 
     def _sample(self, mesh, axis, role, features, warp=None):
         return sampled(mesh, axis, role, self.grid, self.device, features, self.on_miss, self.hit, warp,

@@ -256,3 +256,11 @@ def test_render_sequence_draws_a_sequence(sequence, tmp_path):
     assert all(image.shape == (48, 64, 3) for image in images)
     assert all((image < 250).any() for image in images)  # something drawn on the white background
     assert not np.array_equal(images[0], images[2])
+
+
+def test_correspond_pairs_are_for_two_objects():
+    meshes, axes = _three()
+    with pytest.raises(InputError, match="correspond pairs match the features of two objects"):
+        Sequence(meshes, axes, grid=GRID, correspond=[(0, 0)])
+    with pytest.raises(InputError, match="correspond must be"):
+        Sequence(meshes, axes, grid=GRID, correspond="sometimes")
