@@ -195,14 +195,20 @@ def check_destination(path: str | os.PathLike, overwrite: bool) -> None:
 
 @contextlib.contextmanager
 def _atomic(path, suffix=".part"):
-    """A temporary name beside ``path``, renamed to it when the block ends, removed if it fails."""
+    """A temporary name beside ``path``, renamed to it when the block ends, removed if it fails;
+    SIGINT and SIGTERM are held while it is renamed or removed, so that a signal then leaves
+    no part behind (:func:`morph._entry.deferred`)."""
+    from ._entry import deferred
+
     tmp = f"{path}{suffix}"
     try:
         yield tmp
-        os.replace(tmp, path)
+        with deferred():
+            os.replace(tmp, path)
     finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+        with deferred():
+            if os.path.exists(tmp):
+                os.remove(tmp)
 
 
 def _chunks(m, times):
