@@ -43,8 +43,8 @@ def _output_options(parser, frames, out):
     timing = parser.add_argument_group("timing")
     timing.add_argument("--seconds", type=float, default=None,
                         help="the morph's length in seconds instead of --frames: seconds x fps + 1 frames")
-    timing.add_argument("--fps", type=float, default=24.0, help="frames per second of --animation and --seconds "
-                        "(default 24)")
+    timing.add_argument("--fps", type=float, default=None, help="frames per second of --animation and --seconds "
+                        "(default 24) and of --render's video (default 8)")
     timing.add_argument("--ease", default="linear", choices=("linear", "smooth", "in", "out"),
                         help="how the morph's time runs over the frames: smooth starts and stops at rest, in starts, "
                              "out stops (default linear)")
@@ -229,10 +229,11 @@ def _write(morph, args, render, inputs=None):
     if frames or render:
         output.check_folder(args.out)
     keys = getattr(morph, "keys", (0.0, 1.0))
-    count = frame_count(args.frames, args.seconds, args.fps, args.hold, keys)
+    fps = _fps(args)
+    count = frame_count(args.frames, args.seconds, fps, args.hold, keys)
     if frames and not args.resume:
         output.check_room(morph, count, args.out, args.format)  # before the times are even made
-    times = frame_times(args.frames, args.seconds, args.fps, args.ease, args.hold, keys)
+    times = frame_times(args.frames, args.seconds, fps, args.ease, args.hold, keys)
     # A resumed run writes again the animation that the run it resumes wrote.
     replace = args.overwrite or bool(args.resume and args.animation and output.recorded(args.out, args.animation))
     if args.animation:
@@ -245,11 +246,11 @@ def _write(morph, args, render, inputs=None):
             print(_summary(morph, paths, args.out))
         if args.animation:
             with _user_os_errors(f"cannot write {args.animation}"):
-                export(morph, args.animation, times, fps=args.fps, overwrite=replace, up=_up(morph, args))
+                export(morph, args.animation, times, fps=fps, overwrite=replace, up=_up(morph, args))
                 if frames:
                     output.record_written(args.out, [args.animation])
             if not args.quiet:
-                print(f"wrote {args.animation} ({len(times)} frames at {args.fps:g} fps)")
+                print(f"wrote {args.animation} ({len(times)} frames at {fps:g} fps)")
         if render:
             with _user_os_errors(f"cannot write the renders in {args.out}"):
                 done = _render(morph, args, times)
@@ -324,10 +325,11 @@ def _render(morph, args, times):
     from .errors import MorphWarning
 
     up = _up(morph, args)
+    video = {} if args.fps is None else {"fps": args.fps}  # else the video's own default
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", MorphWarning)
         done = _viewer().demo_render(morph, os.path.join(args.out, "render"), size=args.size, times=times,
-                                     progress=not args.quiet, up=up)
+                                     progress=not args.quiet, up=up, **video)
     _print_warnings(caught)
     if not args.quiet:
         print(f"rendered {len(done.frames)} frames at {args.size[0]}x{args.size[1]}, {done.contact_sheet} "
@@ -339,7 +341,14 @@ def _check_timing(args):
     """Refuse bad timing options before anything is sampled."""
     from .timing import frame_count
 
-    frame_count(args.frames, args.seconds, args.fps, args.hold)
+    frame_count(args.frames, args.seconds, _fps(args), args.hold)
+
+
+def _fps(args):
+    """``--fps``, else the animations' 24."""
+    from .timing import DEFAULT_FPS
+
+    return DEFAULT_FPS if args.fps is None else args.fps
 
 
 def cmd_demo(args):
