@@ -216,6 +216,14 @@ FILL_WEIGHT = 1e-3
 CARTOGRAM_TOLERANCE = 0.25
 #: The density is flattened until its remaining contrast decays below this factor.
 CARTOGRAM_DECAY = 1e-4
+#: The cartogram stops this long (in squared lattice cells) before the input's density: it
+#: equalizes the density blurred over about a cell, as a grid of cells can only follow it,
+#: and the sharpest, slowest part of the integration is skipped.
+CARTOGRAM_BLUR = 1.0
+#: Cartograms composed at most, each equalizing what the ones before left (:func:`equalizing_maps`).
+CARTOGRAM_PASSES = 3
+#: A density whose largest cell holds less than this many times the mean needs no pass.
+CARTOGRAM_FLAT = 8.0
 #: A floor under the density, relative to its mean, so that the velocity -∇ρ/ρ is finite.
 DENSITY_FLOOR = 1e-3
 #: Near the poles the lattice has no angle: within this many rings, motion along the angle
@@ -390,7 +398,7 @@ class _Diffusion:
         shifted[:-1] = -self.kp[1:, None] * at[1:]
         d_u = fft.idst(fft.irfft(shifted, n, axis=1, workers=-1), axis=0, workers=-1)
         d_v = fft.idct(fft.irfft(at * (1j * self.kq[None, :]), n, axis=1, workers=-1), axis=0, workers=-1)
-        return np.stack([-d_u / rho, -d_v / rho * self.taper], axis=2)
+        return np.stack([-d_u / rho * self.taper, -d_v / rho * self.taper], axis=2)
 
 
 def _bilinear(field, u, v, extent):
@@ -413,42 +421,131 @@ def _bilinear(field, u, v, extent):
     return out
 
 
-def equalized(density: np.ndarray, u: np.ndarray, v: np.ndarray, extent) -> tuple[np.ndarray, np.ndarray, int]:
-    """Where lattice points ``(u, v)`` of the equal-density lattice come from in the flowed one.
-
-    The flow-based cartogram (Gastner, Seguy and More, 2018) moves every point with the
-    velocity ``-∇ρ/ρ`` of the diffusing density until it is flat; a flow of a smooth field
-    never folds. Integrated backwards, from flat to the input's density, it carries the grid's
-    vertices to where they must sample the flowed surface so that each grid cell gets about
-    the same input area. Midpoint steps, with the step size set by the gap between the
-    Euler and midpoint displacements (at most :data:`CARTOGRAM_TOLERANCE` lattice cells).
-
-    ``density (rows, cols)`` covers ``extent = (R, m)``. Returns ``(u, v, steps)``, u in
-    [0, R], v in [0, m).
-    """
-    diffusion = _Diffusion(density, extent)
-    t = diffusion.end
-    dt = t / 8.0
-    p = np.stack([u, v], axis=1).astype(np.float64)
+def _advected(diffusion, p, start, stop, extent):
+    """Points ``p (K, 2)`` carried by the cartogram's velocity from time ``start`` to ``stop``
+    (either way): midpoint steps, each as long as the gap between its Euler and midpoint
+    displacements allows (at most :data:`CARTOGRAM_TOLERANCE` lattice cells). Returns the
+    points and the steps taken."""
+    sign = 1.0 if stop > start else -1.0
+    t, dt = start, abs(stop - start) / 8.0
+    p = p.astype(np.float64).copy()
     steps = 0
     field = diffusion.velocity(t)
-    while t > 0.0:
-        dt = min(dt, t)
-        euler = _bilinear(field, p[:, 0], p[:, 1], extent)
-        mid = p - 0.5 * dt * euler
-        move = -dt * _bilinear(diffusion.velocity(t - 0.5 * dt), mid[:, 0], mid[:, 1], extent)
-        error = float(np.sqrt(np.max(np.sum((move + dt * euler) ** 2, axis=1))))
+    while sign * (stop - t) > 0.0:
+        dt = min(dt, sign * (stop - t))
+        euler = sign * _bilinear(field, p[:, 0], p[:, 1], extent)
+        mid = p + 0.5 * dt * euler
+        move = sign * dt * _bilinear(diffusion.velocity(t + sign * 0.5 * dt), mid[:, 0], mid[:, 1], extent)
+        error = float(np.sqrt(np.max(np.sum((move - dt * euler) ** 2, axis=1))))
         if error > CARTOGRAM_TOLERANCE and dt > 1e-9 * diffusion.end:
             dt *= max(0.9 * np.sqrt(CARTOGRAM_TOLERANCE / error), 0.2)
             continue
         p += move
         p[:, 0] = np.clip(p[:, 0], 0.0, extent[0])
         p[:, 1] = np.mod(p[:, 1], extent[1])
-        t -= dt
+        t += sign * dt
         steps += 1
         dt *= min(0.9 * np.sqrt(CARTOGRAM_TOLERANCE / max(error, 1e-12)), 2.0)
-        if t > 0.0:
+        if sign * (stop - t) > 0.0:
             field = diffusion.velocity(t)
+    return p, steps
+
+
+def equalized(density: np.ndarray, u: np.ndarray, v: np.ndarray, extent) -> tuple[np.ndarray, np.ndarray, int]:
+    """Where lattice points ``(u, v)`` of the equal-density lattice come from in the flowed one.
+
+    The flow-based cartogram (Gastner, Seguy and More, 2018) moves every point with the
+    velocity ``-∇ρ/ρ`` of the diffusing density until it is flat; a flow of a smooth field
+    never folds. Integrated backwards, from flat to the input's density (blurred over
+    :data:`CARTOGRAM_BLUR`), it carries the grid's vertices to where they must sample the
+    flowed surface so that each grid cell gets about the same input area.
+
+    ``density (rows, cols)`` covers ``extent = (R, m)``. Returns ``(u, v, steps)``, u in
+    [0, R], v in [0, m).
+    """
+    diffusion = _Diffusion(density, extent)
+    p, steps = _advected(diffusion, np.stack([u, v], axis=1), diffusion.end, CARTOGRAM_BLUR, extent)
+    return p[:, 0], p[:, 1], steps
+
+
+def _face_density(sphere, faces, weight, grid):
+    """``(F,)`` input weight per lattice area of each face of the lifted surface: the area
+    of its corners' (u, v) triangle, angles unwrapped across the seam; a face around a pole,
+    whose angles span the whole turn, from its spherical area instead."""
+    u, v = unlift(sphere, grid.rings, grid.angles)
+    fu, fv = u[faces], v[faces]
+    half = grid.angles / 2.0
+    fv = fv[:, [0]] + (fv - fv[:, [0]] + half) % grid.angles - half
+    lattice = 0.5 * np.abs((fu[:, 1] - fu[:, 0]) * (fv[:, 2] - fv[:, 0]) - (fu[:, 2] - fu[:, 0]) * (fv[:, 1] - fv[:, 0]))
+    polar = np.ptp(fv, axis=1) > half / 2.0
+    if np.any(polar):
+        cell = (np.pi / (grid.rings + 1)) * (2.0 * np.pi / grid.angles)
+        top = np.sin(np.pi * fu[polar].max(axis=1) / (grid.rings + 1))
+        lattice[polar] = mass_face_areas(sphere, faces[polar]) / (cell * np.maximum(top, 1e-6))
+    return weight / np.maximum(lattice, 1e-300)
+
+
+def _pulled_density(maps, locate, face_density, shape, extent):
+    """``(rows, cols)`` density of the input over the lattice that ``maps`` (backward
+    cartograms, applied last to first) carry onto the flowed one: the cells' centres carried
+    back, the face under each read, times the area the cell covers there (from the carried
+    neighbours' differences: periodic around, one-sided at the poles' rows)."""
+    rows, cols = shape
+    cu = (np.arange(rows) + 0.5) * extent[0] / rows
+    cv = (np.arange(cols) + 0.5) * extent[1] / cols
+    points = np.stack(np.meshgrid(cu, cv, indexing="ij"), axis=-1).reshape(-1, 2)
+    for diffusion in reversed(maps):
+        points = _advected(diffusion, points, diffusion.end, CARTOGRAM_BLUR, extent)[0]
+    density = face_density[locate(points[:, 0], points[:, 1])].reshape(rows, cols)
+    p = points.reshape(rows, cols, 2)
+
+    def unwrapped(d):  # differences of angles taken across the seam the short way
+        d[..., 1] = (d[..., 1] + extent[1] / 2) % extent[1] - extent[1] / 2
+        return d
+
+    ahead, behind = unwrapped(np.roll(p, -1, axis=1) - p), unwrapped(p - np.roll(p, 1, axis=1))
+    along_v = (ahead + behind) / 2.0
+    up = unwrapped(np.diff(p, axis=0))
+    along_u = np.concatenate([up[:1], (up[1:] + up[:-1]) / 2.0, up[-1:]])
+    area = np.abs(along_u[..., 0] * along_v[..., 1] - along_u[..., 1] * along_v[..., 0])
+    return density * area
+
+
+def equalizing_maps(sphere, faces, weight, grid, device=None):
+    """The backward cartograms that take the equal-area lattice to the flowed one: the first
+    equalizes the flowed density at the resolution of a cell; each next one the density
+    that remains, read through the maps before it, so that parts the flow shrank below a cell
+    (a leg's tip) are resolved once the first maps have grown them. Applied last to first
+    (:func:`carried`), they never fold: each is the flow of a smooth field."""
+    extent = (grid.rings + 1, grid.angles)
+    shape = density_shape(grid)
+    bvh = SurfaceBVH(sphere, faces, device)
+    face_density = _face_density(sphere, faces, weight, grid)
+
+    def locate(u, v):
+        directions = lift(u, v, grid.rings, grid.angles)
+        face = bvh.cast(np.zeros_like(directions), directions)
+        lost = face < 0
+        if np.any(lost):
+            face[lost] = bvh.closest_faces(directions[lost])
+        return face
+
+    maps = []
+    density = lattice_density(sphere, faces, weight, grid)
+    while density.max() >= CARTOGRAM_FLAT * density.mean():
+        maps.append(_Diffusion(density, extent))
+        if len(maps) == CARTOGRAM_PASSES:
+            break
+        density = _pulled_density(maps, locate, face_density, shape, extent)
+    return maps
+
+
+def carried(maps, u, v, extent):
+    """Lattice points ``(u, v)`` carried back through ``maps`` (last to first): ``(u, v, steps)``."""
+    p, steps = np.stack([u, v], axis=1), 0
+    for diffusion in reversed(maps):
+        p, made = _advected(diffusion, p, diffusion.end, CARTOGRAM_BLUR, extent)
+        steps += made
     return p[:, 0], p[:, 1], steps
 
 
@@ -514,11 +611,11 @@ def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS):
                             "--through rays)")
     surface = _prepared(mesh)
     u, v, steps = flowed_lattice(surface, axis, grid, device, max_steps)
-    sphere = lift(u, v, grid.rings, grid.angles)
     area = mass_face_areas(surface.vertices, surface.faces)
     area[surface.input_faces:] *= FILL_WEIGHT
-    density = lattice_density(sphere, surface.faces, area, grid)
-    gu, gv, _ = equalized(density, *grid_lattice(grid), (grid.rings + 1, grid.angles))
+    sphere = lift(u, v, grid.rings, grid.angles)
+    maps = equalizing_maps(sphere, surface.faces, area, grid, device)
+    gu, gv, _ = carried(maps, *grid_lattice(grid), (grid.rings + 1, grid.angles))
     face, weights = _carried_back(surface, sphere, gu, gv, grid, device)
     info = FlowInfo(steps=steps, seconds=time.perf_counter() - start, holes=surface.holes, pinches=surface.pinches)
     return face, weights, info
