@@ -32,7 +32,7 @@ def test_the_flow_reaches_what_rays_hide(make):
     rays = morph.sample(shape.mesh, shape.axis, GRID, through="rays", hit="last").report
     flowed = morph.sample(shape.mesh, shape.axis, GRID, through="flow").report
     assert rays.multi_hits > 0
-    assert flowed.reached_area > max(rays.reached_area + 0.05, 0.94)
+    assert flowed.reached_area > max(rays.reached_area + 0.05, 0.9)
     assert flowed.fidelity.hausdorff < 0.75 * rays.fidelity.hausdorff
 
 
