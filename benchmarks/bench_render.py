@@ -17,7 +17,13 @@ whole sequence), smooth-shaded, and write each frame as a PNG with the same enco
   with 4x MSAA and reads depth back too) and the PNG write.
 
 Each side's time covers creating its renderer and everything after, best of K runs after a
-one-frame warm-up. ``ratio`` is viewer fps / pyrender fps; at MSAA 1 it compares against
+one-frame warm-up. Then the viewer's frame is taken apart, each stage alone and waited for
+(``ctx.finish``), median over the frames: the in-between with its normals, upload, draw,
+MSAA resolve, read-back, PNG encoding (:func:`viewer.encode_png`: the "up" filter, zlib
+level ``viewer.constants.PNG_LEVEL`` with the run-length strategy) and the file write; and
+the PNG's size and encoding time beside Pillow's default PNG writer (adaptive filters,
+level 6). In ``render_sequence`` the in-betweens (a thread), drawing and encoding (a pool)
+overlap, so its frame time is less than the stages' sum where there are cores to spare. ``ratio`` is viewer fps / pyrender fps; at MSAA 1 it compares against
 pyrender's only setting, 4x. ``overlap`` is the intersection over union of the two sides'
 silhouettes on the last frame (1 when they draw the same thing). Where pyrender is not
 importable its columns are left out, with a note.
@@ -107,6 +113,65 @@ def pyrender_run(pyrender, m, times, size, camera, out_dir):
         renderer.delete()
 
 
+#: The stages of one frame, as :func:`stage_times` records them (milliseconds).
+STAGES = ("between", "upload", "draw", "resolve", "readback", "encode", "write")
+STAGE_COLUMNS = [("size", "size", "s"), ("samples", "MSAA", "d")] + [
+    (f"{name}_ms", f"{label} ms", ".1f") for name, label in zip(
+        STAGES, ("in-between + normals", "upload", "draw", "resolve", "read-back", "PNG encode", "write"))] + [
+    ("stages_ms", "sum ms", ".1f"), ("frame_ms", "pipelined frame ms", ".1f"), ("png_kb", "PNG kB", ".0f"),
+    ("pillow_ms", "Pillow PNG ms", ".1f"), ("pillow_kb", "Pillow kB", ".0f")]
+
+
+def stage_times(m, times, size, samples, camera):
+    """Median milliseconds of each stage of a frame (:data:`STAGES`), each run alone and
+    waited for, and the PNG's size beside Pillow's; a dict of ``<stage>_ms``, ``png_kb``,
+    ``pillow_ms``, ``pillow_kb``."""
+    import io
+
+    from PIL import Image
+
+    from viewer.sequence import _frame_data
+
+    model = viewer.morph_model(m, STYLE)
+    runs = {name: [] for name in (*STAGES, "pillow")}
+    sizes = {"png": [], "pillow": []}
+
+    def timed(name, fn):
+        start = time.perf_counter()
+        out = fn()
+        runs[name].append(time.perf_counter() - start)
+        return out
+
+    width, height = size
+    buffer = bytearray(width * height * 3)
+    with viewer.Renderer(width, height, samples) as renderer, tempfile.TemporaryDirectory() as tmp:
+        scene = renderer.upload(model, STYLE)
+        normals_of = scene._items[0].normals_of
+        with renderer._current():
+            for k in range(len(times)):
+                vertices, normals, _, _ = timed("between", lambda: _frame_data(m, times[k:k + 1], normals_of, False))
+                ctx = renderer.ctx
+                timed("upload", lambda: (scene.set_vertices(vertices[0], normals=None if normals is None else normals[0]),
+                                         ctx.finish()))
+                timed("draw", lambda: (renderer._draw(scene, camera), ctx.finish()))
+                timed("resolve", lambda: (renderer._resolve(False), ctx.finish()))
+                timed("readback", lambda: renderer._resolved_color.read_into(buffer, components=3, alignment=1))
+                pixels = np.frombuffer(buffer, dtype=np.uint8).reshape(height, width, 3)[::-1]
+                data = timed("encode", lambda: viewer.encode_png(pixels))
+                timed("write", lambda: viewer.png.write_atomic(os.path.join(tmp, f"f{k}.png"), data))
+                sizes["png"].append(len(data))
+                image = Image.fromarray(np.ascontiguousarray(pixels))
+                out = io.BytesIO()
+                timed("pillow", lambda: image.save(out, "PNG"))
+                sizes["pillow"].append(out.tell())
+    skip = 1 if len(times) > 1 else 0  # the first frame warms the caches
+    record = {f"{name}_ms": 1e3 * float(np.median(runs[name][skip:])) for name in STAGES}
+    record["stages_ms"] = sum(record[f"{name}_ms"] for name in STAGES)
+    record.update(png_kb=float(np.median(sizes["png"])) / 1e3, pillow_kb=float(np.median(sizes["pillow"])) / 1e3,
+                  pillow_ms=1e3 * float(np.median(runs["pillow"][skip:])))
+    return record
+
+
 def best_time(fn, repeat):
     runs = []
     for _ in range(max(1, repeat)):
@@ -141,7 +206,9 @@ def run_size(m, size, samples_list, frames, repeat, pyrender):
                 "ratio": None if py_s is None else py_s / ours,
                 "overlap": None if depth is None else overlap(os.path.join(tmp, viewer.sequence.frame_names(frames)[-1]),
                                                              depth),
+                **stage_times(m, times, size, samples, camera),
             }
+            record["frame_ms"] = 1e3 * ours / frames
             records.append(record)
             print(f"  {record['size']} MSAA {samples}: viewer {record['viewer_fps']:.2f} fps"
                   + ("" if py_s is None else f", pyrender {record['pyrender_fps']:.2f} fps"),
@@ -193,6 +260,8 @@ def main(argv=None):
             records += run_size(m, size, args.samples or SAMPLES, frames, args.repeat, pyrender)
     print()
     print(common.markdown_table(records, COLUMNS + (PYRENDER_COLUMNS if pyrender is not None else [])))
+    print()
+    print(common.markdown_table(records, STAGE_COLUMNS))
     if pyrender is None:
         print(f"\npyrender columns left out: pyrender is not importable ({missing}); pip install pyrender")
     if args.json:

@@ -95,6 +95,15 @@ SECTIONS = [
      "`OffscreenRenderer` (always 4x MSAA) on the same frames and camera; ratio = viewer fps / pyrender fps.",
      [("size", "size", "s"), ("samples", "MSAA", "d"), ("viewer_fps", "viewer fps", ".2f"),
       ("pyrender_fps", "pyrender fps", ".2f"), ("ratio", "ratio", ".2f")]),
+    ("Rendering by stage", ["bench_render.py"],
+     "one frame of the viewer's, each stage alone and waited for (median milliseconds): the in-between and its "
+     "normals, upload, draw, MSAA resolve, read-back, PNG encoding (the up filter, zlib level 1, run-length "
+     "strategy) and the write, beside the pipelined frame of `render_sequence` and Pillow's default PNG writer.",
+     [("size", "size", "s"), ("samples", "MSAA", "d"), ("between_ms", "in-between + normals ms", ".1f"),
+      ("upload_ms", "upload ms", ".1f"), ("draw_ms", "draw ms", ".1f"), ("resolve_ms", "resolve ms", ".1f"),
+      ("readback_ms", "read-back ms", ".1f"), ("encode_ms", "PNG encode ms", ".1f"), ("write_ms", "write ms", ".1f"),
+      ("stages_ms", "sum ms", ".1f"), ("frame_ms", "pipelined frame ms", ".1f"), ("png_kb", "PNG kB", ".0f"),
+      ("pillow_ms", "Pillow PNG ms", ".1f"), ("pillow_kb", "Pillow kB", ".0f")]),
     ("End to end", ["bench_end_to_end.py"],
      "a whole morph of two ~100k-face meshes by stage, rendered with 4x MSAA and written as PNGs; the share "
      "is the in-betweens' time over the whole job's.",
