@@ -135,8 +135,8 @@ def test_bunny_raises_with_raise_and_fills_with_fill(shared_mesh):
     bunny = trimesh.load(shared_mesh("stanford-bunny.obj"), process=True)
     axis = morph.default_axis(bunny)
     with pytest.raises(SamplingError, match="missed the surface"):
-        morph.sample(bunny, axis, Grid(32, 64, 8))
-    s = morph.sample(bunny, axis, Grid(32, 64, 8), on_miss="fill")
+        morph.sample(bunny, axis, Grid(32, 64, 8), through="rays")
+    s = morph.sample(bunny, axis, Grid(32, 64, 8), on_miss="fill", through="rays")
     assert s.report.misses > 0 and np.all(np.isfinite(s.vertices))
     assert s.report.input_boundary_edges > 0
 

@@ -132,7 +132,7 @@ def test_fandisk(shared_mesh):
     axis = morph.default_axis(mesh)
     features = morph.detect_features(mesh)
     grid = Grid(64, 128, 16)
-    plain = morph.sample(mesh, axis, grid)
+    plain = morph.sample(mesh, axis, grid, through="rays")
     adjusted = morph.sample(mesh, axis, grid, features=features)
     coverage = feature_coverage(adjusted, features, mesh)
     print(f"fandisk: {coverage.fraction:.1%} of the {coverage.reached.sum():.2f} reached sharp-edge length "
