@@ -574,7 +574,8 @@ def cmd_batch(args):
 def main(argv=None):
     """``python -m morph.batch``: start a local Dask cluster to try ``morph batch
     --scheduler`` with, print its address and the command, and keep it up until Ctrl-C."""
-    parser = argparse.ArgumentParser(prog="python -m morph.batch", description=main.__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m morph.batch",
+                                     description="Start a local Dask cluster to try 'morph batch --scheduler' with.")
     parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     parser.add_argument("--port", type=int, default=8786, help="scheduler port (default 8786)")
     args = parser.parse_args(argv)

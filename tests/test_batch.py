@@ -137,3 +137,28 @@ def test_no_scheduler_there_is_an_input_error(inputs, tmp_path, capsys, monkeypa
     jobs = write_jobs(inputs, [good_job("a")])
     assert cli.main(["batch", str(jobs), "--out", str(tmp_path / "out"), "--scheduler", "tcp://127.0.0.1:9"]) == 2
     assert "cannot reach the Dask scheduler" in capsys.readouterr().err
+
+
+def test_ctrl_c_stops_the_jobs_and_leaves_only_complete_files(inputs, tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    jobs = write_jobs(inputs, [good_job("a", sections=48, angles=96, frames=400), good_job("b")])
+    out = tmp_path / "out"
+    root = pathlib.Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.Popen([sys.executable, "-m", "morph", "--quiet", "batch", str(jobs), "--out", str(out),
+                             "--workers", "1"], stderr=subprocess.PIPE, text=True, env=env)
+    deadline = time.monotonic() + 60
+    while not (out / "a" / "frame_0000.ply").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "run the same command with --resume" in err
+    assert not [p for p in out.rglob("*") if p.name.endswith((".part", ".tmp"))]
+    done = record(out)
+    assert done["a"]["status"] == "interrupted" and done["b"]["status"] == "not run"
+    assert len(list((out / "a").glob("frame_*.ply"))) < 400
