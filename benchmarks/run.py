@@ -28,7 +28,7 @@ import sys
 HERE = pathlib.Path(__file__).resolve().parent
 ROOT = HERE.parent
 SCRIPTS = ["bench_sampling.py", "bench_interpolation.py", "bench_adjustment.py", "bench_fit_axis.py",
-           "bench_export.py", "bench_check.py", "bench_render.py", "bench_end_to_end.py", "bench_scaling.py", "bench_device.py"]
+           "bench_export.py", "bench_check.py", "bench_flow.py", "bench_render.py", "bench_end_to_end.py", "bench_scaling.py", "bench_device.py"]
 #: Each run: its name (its key in the results and its section), its script, the script's
 #: own options, and the name of its record's file.
 RUNS = [(script, script, [], script[:-3]) for script in SCRIPTS]
@@ -76,6 +76,15 @@ SECTIONS = [
       ("probe_s", "probe + report s", ".3f"), ("ratio", "fit/probe", ".1f"), ("misses", "misses", "d"),
       ("multi_hits", "multi-hits", "d"), ("hausdorff", "Hausdorff", ".3f"), ("reached", "reached", ".3f"),
       ("default_hausdorff", "default Hausdorff", "s"), ("default_reached", "default reached", "s")]),
+    ("Sampling through the flow", ["bench_flow.py"],
+     "`morph.sample(..., through=\"rays\")` (the report's method) against `through=\"flow\"` (the object flowed to "
+     "a star shape, the grid spread to equal area, every point carried back onto the input) at 128 x 256 + 32 "
+     "around each mesh's fitted axis; `off input` is the largest distance of a sampled vertex from its barycentric "
+     "point on its input triangle; the spot rows subdivided show the flow's time against faces.",
+     [("mesh", "mesh", "s"), ("faces", "faces", "d"), ("through", "through", "s"), ("time_s", "time s", ".2f"),
+      ("steps", "flow steps", "d"), ("misses", "misses", "d"), ("multi_hits", "rays' multi-hits", "d"),
+      ("reached", "reached", ".3f"), ("hausdorff", "Hausdorff", ".4f"), ("flipped", "flipped", "d"),
+      ("crossing", "self-intersections", "d"), ("off_input", "off input", ".1e"), ("note", "note", "s")]),
     ("Export", ["bench_export.py"],
      "`morph.export` of a morph's in-betweens as one animated file: glTF morph targets (glb), USD time samples "
      "and a PC2 point cache, the in-betweens' own computation beside them.",

@@ -232,3 +232,13 @@ def test_bench_check_quick(tmp_path):
     assert record["grid"] == "16x32+4" and record["frames"] == 20
     assert record["ratio"] == pytest.approx(record["check_s"] / record["run_s"])
     assert [p.name for p in tmp_path.iterdir()] == ["records.json"]  # its inputs and frames removed
+
+
+def test_bench_flow_quick(tmp_path):
+    stdout, data = run_quick("bench_flow.py", tmp_path)
+    assert "| mushroom | 5104 | flow |" in stdout
+    rays, flowed = data["records"]
+    assert rays["through"] == "rays" and flowed["through"] == "flow" and flowed["steps"] > 0
+    # The mushroom's cap hides its underside from rays; the flow reaches it, on the input.
+    assert rays["multi_hits"] > 0 and flowed["reached"] > rays["reached"] + 0.2
+    assert flowed["hausdorff"] < rays["hausdorff"] / 2 and flowed["off_input"] < 1e-12
