@@ -49,8 +49,9 @@ EDGE_SPREAD = 0.05
 RIM_TURN = 0.02
 #: Turns of one object's edges against the other's aligned in full, at most (see match_edges).
 SHIFTS_ALIGNED = 8
-#: Rays per angle cell of the middle cross-section whose arc length spreads the angles.
-ARC_SAMPLES = 32
+#: Rays per angle cell of the middle cross-section whose arc length spreads the angles (on a
+#: straight side the spread is exact with any number: the rays' points lie on the side).
+ARC_SAMPLES = 8
 #: Points this close to the axis (times the object's size) have no angle around it.
 ON_AXIS = 1e-9
 #: Kinds of a feature group.
@@ -352,17 +353,19 @@ def _circular_mean(theta):
 
 
 def _align_table(costs, skip):
-    """The table of least costs of :func:`_align`, ``(p + 1, q + 1)``, a row at a time: in a
-    row, reaching column j from column k < j by skipping costs ``skip (j - k)``, so the row
-    is a running minimum of ``cand[k] - skip k``, plus ``skip j``."""
-    p, q = costs.shape
-    best = np.empty((p + 1, q + 1))
+    """The table of least costs of :func:`_align`, ``(p + 1, q + 1)`` (or ``(S, p + 1, q + 1)``
+    for a stack of S cost tables ``(S, p, q)``, all at once), a row at a time: in a row,
+    reaching column j from column k < j by skipping costs ``skip (j - k)``, so the row is a
+    running minimum of ``cand[k] - skip k``, plus ``skip j``."""
+    costs = np.asarray(costs, dtype=np.float64)
+    p, q = costs.shape[-2:]
+    best = np.empty(costs.shape[:-2] + (p + 1, q + 1))
     steps = skip * np.arange(q + 1)
-    best[0] = steps
+    best[..., 0, :] = steps
     for i in range(1, p + 1):
-        cand = best[i - 1] + skip
-        cand[1:] = np.minimum(cand[1:], best[i - 1, :-1] + costs[i - 1])
-        best[i] = np.minimum.accumulate(cand - steps) + steps
+        cand = best[..., i - 1, :] + skip
+        cand[..., 1:] = np.minimum(cand[..., 1:], best[..., i - 1, :-1] + costs[..., i - 1, :])
+        best[..., i, :] = np.minimum.accumulate(cand - steps, axis=-1) + steps
     return best
 
 
@@ -371,18 +374,19 @@ def _align(costs, skip):
     ``costs (p, q)`` (inf: may not pair), each row and column at most once, increasing in
     both, every unpaired row or column costing ``skip``. Returns ``(cost, pairs)``."""
     p, q = costs.shape
-    best = _align_table(costs, skip)
+    best = _align_table(costs, skip).tolist()
+    cost = costs.tolist()
     pairs, i, j = [], p, q
     while i > 0 and j > 0:
-        if np.isfinite(costs[i - 1, j - 1]) and np.isclose(best[i, j], best[i - 1, j - 1] + costs[i - 1, j - 1],
-                                                           rtol=0.0, atol=1e-12):
+        here = best[i][j]
+        if abs(here - (best[i - 1][j - 1] + cost[i - 1][j - 1])) <= 1e-12:
             pairs.append((i - 1, j - 1))
             i, j = i - 1, j - 1
-        elif np.isclose(best[i, j], best[i - 1, j] + skip, rtol=0.0, atol=1e-12):
+        elif abs(here - (best[i - 1][j] + skip)) <= 1e-12:
             i -= 1
         else:
             j -= 1
-    return best[p, q], pairs[::-1]
+    return best[p][q], pairs[::-1]
 
 
 def match_rims(source, target):
@@ -413,7 +417,8 @@ def match_edges(source, target):
         rows = np.arange(len(a))
         proxy = np.minimum(distance[rows[:, None], (rows[:, None] + shifts[None]) % len(b)], EDGE_SKIP).sum(axis=0)
         shifts = np.sort(np.argsort(np.round(proxy, 12), kind="stable")[:SHIFTS_ALIGNED])
-    totals = [_align_table(np.roll(distance, -shift, axis=1), EDGE_SKIP / 2)[-1, -1] for shift in shifts]
+    columns = (np.arange(len(b))[None, :] + shifts[:, None]) % len(b)  # each turn of the target's order
+    totals = _align_table(distance[:, columns].transpose(1, 0, 2), EDGE_SKIP / 2)[:, -1, -1]
     shift = int(shifts[np.argmin(np.round(totals, 12))])  # the first of equal ones, whatever the rounding
     _, pairs = _align(np.roll(distance, -shift, axis=1), EDGE_SKIP / 2)
     return [(a[i], b[(j + shift) % len(b)]) for i, j in pairs]
@@ -547,7 +552,9 @@ def _placed(objects, groups, matched, bvhs):
     # Angles: matched edges and conic points first, in the source's order around the axis.
     angular = [(x, y) for x, y in matched if x.kind in (EDGE, CONIC) and np.isfinite(x.theta) and np.isfinite(y.theta)]
     angular.sort(key=lambda p: p[0].theta)
-    wanted = [np.mod(_circular_mean(np.array([x.theta, y.theta])) * cell, m) for x, y in angular]
+    both = np.array([[x.theta, y.theta] for x, y in angular]).reshape(-1, 2)
+    mean = np.arctan2(np.sin(both).sum(axis=1), np.cos(both).sum(axis=1))
+    wanted = list(np.mod(np.mod(mean, 2.0 * np.pi) * cell, m))
     columns = _columns(wanted, m)
     knots = {}  # (id of the source group or None, id of the target group or None) -> grid angle
     angles = [[], []]  # per object: (grid angle, angle)
@@ -642,22 +649,22 @@ def _ring_knots(objects, matched, solos, knots, theta_columns, pairs, dropped):
 def _fits(knots, ring, values, mask, grid):
     """Whether a ring knot keeps every angle's knots (and the fixed ones) in order in both
     objects, on a ring no other knot of that angle takes."""
-    k, n = grid.cap_rings, grid.sections
-    for j in np.flatnonzero(mask):
-        if any(r == ring and mk[j] for r, _, mk in knots):
-            return False
+    k, n, m = grid.cap_rings, grid.sections, grid.angles
+    fixed = [-1, k, k + n - 1, grid.rings]
+    if ring in fixed or any(r == ring and np.any(mk & mask) for r, _, mk in knots):
+        return False
     for side in range(2):
         if values[side] is None:
             continue
-        for j in np.flatnonzero(mask):
-            rows = [(-1, -1.0), (k, float(k)), (k + n - 1, float(k + n - 1)), (grid.rings, float(grid.rings))]
-            rows += [(r, v[side][j]) for r, v, mk in knots if mk[j] and v[side] is not None]
-            if any(r == ring for r, _ in rows):
-                return False
-            rows.append((ring, values[side][j]))
-            rows.sort()
-            if np.any(np.diff([v for _, v in rows]) <= 0.0):
-                return False
+        # Per angle, the knots' values in ring order (NaN where a knot does not hold).
+        rows = [(r, np.full(m, float(r))) for r in fixed]
+        rows += [(r, np.where(mk, v[side], np.nan)) for r, v, mk in knots if v[side] is not None]
+        rows.append((ring, np.where(mask, values[side], np.nan)))
+        rows.sort(key=lambda row: row[0])
+        table = np.array([v for _, v in rows])
+        below = np.fmax.accumulate(np.vstack([np.full(m, -np.inf), table[:-1]]), axis=0)
+        if np.any(table <= below):  # NaN compares False: only the knots that hold
+            return False
     return True
 
 
