@@ -551,6 +551,9 @@ def _placed(objects, groups, matched, bvhs):
     solos = [[g for g in gs if g.kind != CONIC and id(g) not in u] for gs, u in zip(groups, used)]
     # Angles: matched edges and conic points first, in the source's order around the axis.
     angular = [(x, y) for x, y in matched if x.kind in (EDGE, CONIC) and np.isfinite(x.theta) and np.isfinite(y.theta)]
+    dropped += [(x.kind, x.items, y.items, "it lies on the axis in one object: no angle to place it at (a pole "
+                 "holds what lies beyond an extremity)")
+                for x, y in matched if x.kind == CONIC and not (np.isfinite(x.theta) and np.isfinite(y.theta))]
     angular.sort(key=lambda p: p[0].theta)
     both = np.array([[x.theta, y.theta] for x, y in angular]).reshape(-1, 2)
     mean = np.arctan2(np.sin(both).sum(axis=1), np.cos(both).sum(axis=1))

@@ -274,3 +274,23 @@ def test_convex_objects_never_self_intersect(source, target):
     m = morph.Morph(a.mesh, b.mesh, a.axis, b.axis, grid=Grid(16, 32, 4))
     assert m.reports["source"].self_intersections == m.reports["target"].self_intersections == 0
     assert all(crossing_count(v, m.faces) == 0 for v in m.vertices(TIMES))
+
+
+def test_user_pairs_of_conic_points_share_a_grid_vertex():
+    source, target = shapes.box((2.0, 2.0, 2.0)), shapes.box((1.0, 2.0, 3.0))
+    fa, fb = (features_of(s.mesh, "auto") for s in (source, target))
+    ia = int(np.argmax(fa.points[fa.conic_points] @ [1.0, 1.0, 1.0]))  # the corner at +x +y +z
+    ib = int(np.argmax(fb.points[fb.conic_points] @ [1.0, 1.0, 1.0]))
+    pair = (len(fa.chains) + ia, len(fb.chains) + ib)
+    m = morph.Morph(source.mesh, target.mesh, source.axis, target.axis, grid=Grid(7, 16, 3), correspond=[pair])
+    (kind, _, _, (ring, angle)), = m.correspondence.pairs
+    vertex = m.grid.ring_vertex(ring, angle)
+    np.testing.assert_allclose(m.source.vertices[vertex], fa.points[fa.conic_points[ia]], atol=1e-12)
+    np.testing.assert_allclose(m.target.vertices[vertex], fb.points[fb.conic_points[ib]], atol=1e-12)
+    # The cone's apex lies on the axis: no angle to put it at, and the report says so.
+    cube, cone = shapes.box(), shapes.cone()
+    fc, fk = (features_of(s.mesh, "auto") for s in (cube, cone))
+    apex = len(fk.chains) + int(np.argmax(fk.points[fk.conic_points][:, 2]))
+    c = correspond(cube.mesh, cube.axis, fc, cone.mesh, cone.axis, fk, Grid(7, 16, 3),
+                   [(len(fc.chains) + ia, apex)])
+    assert c.pairs == [] and "on the axis" in c.dropped[0][3]
