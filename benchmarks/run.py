@@ -276,6 +276,8 @@ def standing(results, failed=()):
         f"{fit_axis_standing(results, failed)}.",
         f"Export (target: a glb of {EXPORT_CASE[1]} frames of {EXPORT_CASE[0]} vertices in under "
         f"{EXPORT_SECONDS:g} s): {export_standing(results, failed)}.",
+        f"Validity check (target: at most {CHECK_RATIO:g}x the rest of a morph run without rendering, "
+        f"{CHECK_CASE[0]}, {CHECK_CASE[1]} frames): {check_standing(results, failed)}.",
         f"Rendering (target: at least {RENDER_RATIO:g}x pyrender and {RENDER_FPS:g} fps at {RENDER_CASE[0]}, "
         f"{RENDER_CASE[1]}x MSAA): {render_standing(results, failed)}.",
         f"End to end (target: computing the in-betweens under {END_TO_END_SHARE:.0%} of the whole job): "
