@@ -135,10 +135,15 @@ def measure_interleaved(fns, repeat=3, warmup=1, device=None, min_time=0.0):
 
 
 def markdown_table(records, columns):
-    """A Markdown table of ``records`` (dicts); ``columns`` is a list of ``(key, header, format)``."""
+    """A Markdown table of ``records`` (dicts); ``columns`` is a list of ``(key, header, format)``.
+    A missing key or a None value is shown as a dash (a case that was refused)."""
+    def cell(record, key, fmt):
+        value = record.get(key)
+        return "-" if value is None else format(value, fmt)
+
     head = "| " + " | ".join(h for _, h, _ in columns) + " |"
     rule = "| " + " | ".join("---:" for _ in columns) + " |"
-    rows = ["| " + " | ".join(format(r[key], fmt) for key, _, fmt in columns) + " |" for r in records]
+    rows = ["| " + " | ".join(cell(r, key, fmt) for key, _, fmt in columns) + " |" for r in records]
     return "\n".join([head, rule, *rows])
 
 
