@@ -688,10 +688,35 @@ def _warp(grid, theta_columns, knots):
     ring = grid.vertex_ring
     on_ring = (ring >= 0) & (ring < rings)
     theta = np.where(on_ring, theta_columns[grid.vertex_angle], 0.0)
+    polar = rho_to_alpha(rho, grid)
+    for j in range(m):
+        for side in (0, 1):
+            placed = [ring for ring, v, mask in knots if mask[j] and ((ring < k) if side == 0 else (ring >= k + n))]
+            if len(placed) == 1:
+                _spread_cap(polar[:, j], placed[0], grid, side == 1)
     alpha = np.zeros(grid.vertex_count)
-    alpha[on_ring] = rho_to_alpha(rho[ring[on_ring], grid.vertex_angle[on_ring]], grid)
+    alpha[on_ring] = polar[ring[on_ring], grid.vertex_angle[on_ring]]
     alpha[on_ring & (ring >= k) & (ring < k + n)] = 0.5 * np.pi
     return LatticeWarp(grid, sections, theta, np.clip(alpha, 0.0, 0.5 * np.pi))
+
+
+def _spread_cap(polar, knot, grid, end):
+    """Respread, in place, the polar angles ``polar (rings,)`` of one angle's cap rings around
+    the one rim ``knot`` (a ring) on that cap, evenly in length on the faces a CAD part has
+    there: between the pole and the rim a face across the axis (the hit's distance from the
+    axis grows as ``tan α``), between the rim and the cylinder a face along it (the hit's
+    height above the extremity shrinks as ``cot α``). On such faces (a box's, a prism's,
+    a cone's base) the points then lie evenly along them; elsewhere the rings still keep
+    their order."""
+    k, n = grid.cap_rings, grid.sections
+    # Rings from the pole outwards: the start cap's are 0..k-1, the end cap's rings-1 .. k+n.
+    order = np.arange(k) if not end else np.arange(grid.rings - 1, k + n - 1, -1)
+    place = int(np.flatnonzero(order == knot)[0])
+    rim = np.tan(polar[knot])
+    inner = (np.arange(place) + 1.0) / (place + 1.0)  # from the pole (0) to the rim (1)
+    polar[order[:place]] = np.arctan(inner * rim)
+    outer = (np.arange(place + 1, len(order)) - place) / (len(order) - place)  # from the rim (0) to the cylinder (1)
+    polar[order[place + 1:]] = np.arctan2(rim, 1.0 - outer)
 
 
 def features_of(mesh, features):

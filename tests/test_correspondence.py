@@ -294,3 +294,13 @@ def test_user_pairs_of_conic_points_share_a_grid_vertex():
     c = correspond(cube.mesh, cube.axis, fc, cone.mesh, cone.axis, fk, Grid(7, 16, 3),
                    [(len(fc.chains) + ia, apex)])
     assert c.pairs == [] and "on the axis" in c.dropped[0][3]
+
+
+@pytest.mark.parametrize("grid", [Grid(7, 16, 3), Grid(16, 32, 4)])
+def test_box_vertices_spread_evenly_so_each_moves_with_the_scaling(grid):
+    """Faces between matched features are spread in proportion to their length (sides by the
+    cross-section's arc length, tops between the pole and the rim, rings along the axis), so
+    each vertex of the taller box is its cube vertex scaled: points move evenly."""
+    source, target = shapes.box((2.0, 2.0, 2.0)), shapes.box((1.0, 2.0, 3.0))
+    m = morph.Morph(source.mesh, target.mesh, source.axis, target.axis, grid=grid)
+    np.testing.assert_allclose(m.target.vertices, m.source.vertices * [0.5, 1.0, 1.5], rtol=0, atol=1e-12)
