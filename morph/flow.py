@@ -182,12 +182,11 @@ def filled_holes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
     centroid: ``(vertices (V', 3), faces (F', 3), holes)``; the first F faces and V vertices
     are the input's. Expects one fan per vertex (:func:`fan_faces`), so that every boundary
     vertex starts one boundary edge."""
-    edges, uses = unique_edges(faces)
-    once = {tuple(e) for e in edges[uses == 1]}
-    following = {}
-    for a, b in np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2):
-        if (min(a, b), max(a, b)) in once:
-            following[int(b)] = int(a)  # the hole runs against the faces' own boundary edges
+    directed = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)
+    key = np.sort(directed, axis=1)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    rim = directed[counts[inverse.ravel()] == 1]
+    following = dict(zip(rim[:, 1].tolist(), rim[:, 0].tolist()))  # holes run against the faces' edges
     new_vertices, new_faces = [vertices], [faces]
     holes = 0
     while following:
@@ -204,6 +203,9 @@ def filled_holes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
     return np.concatenate(new_vertices), np.concatenate(new_faces), holes
 
 
+#: The axis rides the flow by this many of its points at most (mean value coordinates cost
+#: a pass over the faces each); it serves only to place the lattice on the flowed surface.
+FLOW_AXIS_POINTS = 12
 #: Flow steps, each of ``FLOW_STEP`` times the surface's area, tried before giving up.
 FLOW_MAX_STEPS = 40
 #: The time step of the flow, relative to the surface's area (scale-free: the cotangent
@@ -252,11 +254,11 @@ class FlowInfo:
 def obstacle(mesh) -> str:
     """Why ``mesh`` cannot be flowed to a star shape, ``""`` where it can: the flow needs one
     connected surface of genus 0 (holes are closed for it, pinches split)."""
-    faces, source = fan_faces(np.asarray(mesh.faces))
-    _, uses = unique_edges(faces)
-    if np.any(uses > 2):
-        return f"{int((uses > 2).sum())} of its edges have more than two faces"
-    vertices, faces, _ = filled_holes(np.asarray(mesh.vertices)[source], faces)
+    surface = prepared(mesh)
+    if surface.crowded_edges:
+        count = surface.crowded_edges
+        return f"{count} of its edges {'has' if count == 1 else 'have'} more than two faces"
+    vertices, faces = surface.vertices, surface.faces
     edges = unique_edges(faces)[0]
     count = len(vertices)
     graph = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(count, count))
@@ -279,13 +281,30 @@ class _Surface:
     input_faces: int
     holes: int
     pinches: int
+    crowded_edges: int  # edges of more than two faces: no surface to flow (holes not closed then)
 
 
-def _prepared(mesh) -> _Surface:
-    faces, source = fan_faces(np.asarray(mesh.faces))
-    vertices, closed, holes = filled_holes(np.asarray(mesh.vertices, dtype=np.float64)[source], faces)
+#: The last surface :func:`prepared` made, for the mesh object it was made of: the choice of
+#: ``through="auto"`` and the flow read the same one.
+_LAST_PREPARED: list = []
+
+
+def prepared(mesh) -> _Surface:
+    """``mesh`` made ready for the flow: one vertex per corner fan, holes closed by fans."""
+    faces_in = np.asarray(mesh.faces)
+    key = (id(mesh), hash(mesh))  # trimesh hashes its arrays' contents, kept up to date as they change
+    if _LAST_PREPARED and _LAST_PREPARED[0] == key:
+        return _LAST_PREPARED[1]
+    faces, source = fan_faces(faces_in)
     pinches = len(source) - len(np.unique(source))
-    return _Surface(vertices, closed, np.concatenate([source, np.full(holes, -1)]), len(faces), holes, pinches)
+    crowded = int((unique_edges(faces)[1] > 2).sum())
+    vertices, closed, holes = np.asarray(mesh.vertices, dtype=np.float64)[source], faces, 0
+    if not crowded:
+        vertices, closed, holes = filled_holes(vertices, faces)
+    surface = _Surface(vertices, closed, np.concatenate([source, np.full(holes, -1)]), len(faces), holes, pinches,
+                       crowded)
+    _LAST_PREPARED[:] = [key, surface]
+    return surface
 
 
 def _lattice(x, faces, axis, weights, grid, device):
@@ -321,7 +340,8 @@ def flowed_lattice(surface: _Surface, axis, grid, device=None, max_steps: int = 
     faces = surface.faces
     area = float(mass_diagonal(x, faces).sum())
     laplacian = cotangent_laplacian(x, faces)
-    weights = mean_value_weights(axis.points, x, faces)
+    carried_axis = Axis(axis.resample(min(len(axis.points), FLOW_AXIS_POINTS)), up=axis.up)
+    weights = mean_value_weights(carried_axis.points, x, faces)
     folds = None
     for step in range(1, max_steps + 1):
         mass = mass_diagonal(x, faces)
@@ -329,7 +349,7 @@ def flowed_lattice(surface: _Surface, axis, grid, device=None, max_steps: int = 
         x = spla.splu(system).solve(mass[:, None] * x)
         mass = mass_diagonal(x, faces)
         x = (x - mass @ x / mass.sum()) * np.sqrt(area / mass.sum())
-        u, v, folds = _lattice(x, faces, axis, weights, grid, device)
+        u, v, folds = _lattice(x, faces, carried_axis, weights, grid, device)
         if folds == 0:
             return u, v, step
     left = "the axis left the flowed surface" if folds is None else f"the lattice still folds {folds} faces"
@@ -609,7 +629,7 @@ def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS):
     if why:
         raise SamplingError(f"cannot sample through the flow: {why}; sample through rays (through=\"rays\", "
                             "--through rays)")
-    surface = _prepared(mesh)
+    surface = prepared(mesh)
     u, v, steps = flowed_lattice(surface, axis, grid, device, max_steps)
     area = mass_face_areas(surface.vertices, surface.faces)
     area[surface.input_faces:] *= FILL_WEIGHT
