@@ -239,7 +239,7 @@ def _write(morph, args, render, inputs=None):
     if args.animation:
         check_destination(args.animation, replace)  # refused before any frame is written
     inputs = {**(inputs or {}), "features": args.features, "normalize": args.normalize,
-              "attributes": getattr(args, "attributes", False)}
+              "attributes": getattr(args, "attributes", False), "correspond": getattr(args, "correspond", "auto")}
     with output.locked(args.out) if frames or render else contextlib.nullcontext():
         paths = [] if not frames else _write_frames(morph, times, args, inputs)
         if not args.quiet and paths:
