@@ -78,9 +78,11 @@ SUM_BLOCK = 4096
 #: best in benchmarks/bench_check.py among 0.1 to 2).
 WINDOW_EDGES = 0.5
 WINDOW_FRAMES = 64
-#: Pairs whose boxes are within this fraction of the bounding-box diagonal are tested
-#: exactly: far more than float32 rounding, so no pair the exhaustive test counts is skipped.
+#: Pairs whose boxes are within this fraction of the bounding-box diagonal (of the first
+#: time), or FLOAT32_MARGIN of the farthest coordinate from its centre, are tested exactly:
+#: far more than float32 rounding, so no pair the exhaustive test counts is skipped.
 GAP_MARGIN = 1e-5
+FLOAT32_MARGIN = 1e-6
 
 
 @timed("checking the in-betweens")
@@ -138,8 +140,9 @@ class SelfIntersectionsOverTime:
     vertices' summed motions. The times are cut into windows in which no vertex moves more
     than WINDOW_EDGES median edge lengths. In each, a Warp BVH of the triangles' boxes at
     the window's first time, each grown by how far the triangle can move in the window
-    (built once, refitted for the next windows), gives the candidate pairs; a pair whose bounding boxes are ``gap`` apart at one time is
-    not looked at again until the two triangles' motions since then reach the gap. Pairs are
+    (built once, refitted for the next windows), gives the candidate pairs; a pair whose
+    bounding boxes (or, where those overlap, a separating axis) are ``gap`` apart at one time
+    is not looked at again until the two triangles' motions since then reach the gap. Pairs are
     tested exactly as the exhaustive test does (float32 positions centred on the first
     finite time, :func:`kernels.intersect.triangles_cross`), so the counts are the same.
     """
@@ -161,7 +164,11 @@ class SelfIntersectionsOverTime:
             return out
         start = int(np.flatnonzero(finite)[0])
         lo, hi = bounding_box(vertices[start])
-        self.centre, self.margin = 0.5 * (lo + hi), GAP_MARGIN * max(float(np.linalg.norm(hi - lo)), 1e-30)
+        self.centre = 0.5 * (lo + hi)
+        # Beyond float32 rounding of the points, however far from the centre they go.
+        reach_lo, reach_hi = bounding_box(vertices[finite])
+        extent = float(np.abs(np.concatenate([reach_lo, reach_hi]) - np.concatenate([self.centre, self.centre])).max())
+        self.margin = max(GAP_MARGIN * float(np.linalg.norm(hi - lo)), FLOAT32_MARGIN * extent, 1e-30)
         edges = vertices[start][self.faces[:, 1]] - vertices[start][self.faces[:, 0]]
         delta = WINDOW_EDGES * float(np.median(np.linalg.norm(edges, axis=1)))
         summed = self._summed_motion(vertices, points)
@@ -205,7 +212,7 @@ class SelfIntersectionsOverTime:
         corners = points[0][self.faces]
         grow = (motion[:, -1][self.faces].max(axis=1) + self.margin).astype(np.float32)[:, None]
         lower, upper = corners.min(axis=1) - grow, corners.max(axis=1) + grow
-        if getattr(self, "bvh", None) is None:
+        if self.bvh is None:
             self.lower = wp.array(lower, dtype=wp.vec3, device=device)
             self.upper = wp.array(upper, dtype=wp.vec3, device=device)
             self.bvh = wp.Bvh(self.lower, self.upper)

@@ -147,3 +147,14 @@ def test_progress_bar_only_when_asked(capsys):
     moving = passing_spheres()
     morph.check(moving, np.linspace(0, 1, 5), progress=False)
     assert "checking" not in capsys.readouterr().err
+
+
+def test_far_from_the_origin_the_counts_are_the_same():
+    """Float32 rounding grows with the coordinates: the margin follows them."""
+    moving = passing_spheres()
+    inner = moving._at
+    moving._at = lambda t: inner(t) + [1500.0, -800.0, 300.0 * t]
+    times = np.linspace(0.0, 1.0, 21)
+    new, old = morph.check(moving, times), checking._exhaustive_check(moving, times)
+    assert old.self_intersections.sum() > 0
+    assert np.array_equal(new.self_intersections, old.self_intersections)
