@@ -304,3 +304,26 @@ def test_box_vertices_spread_evenly_so_each_moves_with_the_scaling(grid):
     source, target = shapes.box((2.0, 2.0, 2.0)), shapes.box((1.0, 2.0, 3.0))
     m = morph.Morph(source.mesh, target.mesh, source.axis, target.axis, grid=grid)
     np.testing.assert_allclose(m.target.vertices, m.source.vertices * [0.5, 1.0, 1.5], rtol=0, atol=1e-12)
+
+
+def test_command_line_correspond(tmp_path, capsys):
+    from morph.cli import main
+
+    source, target = shapes.box((2.0, 2.0, 2.0)), shapes.box((1.0, 2.0, 3.0))
+    paths = []
+    for name, shape in (("a", source), ("b", target)):
+        shape.mesh.export(tmp_path / f"{name}.obj")
+        shape.axis.save(tmp_path / f"{name}.json")
+        paths += [str(tmp_path / f"{name}.obj")]
+    common = [*paths, "--source-axis", str(tmp_path / "a.json"), "--target-axis", str(tmp_path / "b.json"),
+              "--sections", "7", "--angles", "16", "--cap-rings", "3", "--frames", "3", "--quiet", "--format", "obj"]
+    frames = {}
+    for choice in ("auto", "none"):
+        out = tmp_path / choice
+        assert main(["run", *common, "--correspond", choice, "--out", str(out)]) == 0
+        middle = trimesh.load(out / "frame_0001.obj", process=False)
+        frames[choice] = box_distance(middle.triangles_center, [1.5, 2.0, 2.5]).max()
+    assert frames["auto"] < 1e-9 < frames["none"]
+    capsys.readouterr()
+    assert main(["run", *common, "--correspond", "sometimes", "--out", str(tmp_path / "bad")]) == 2
+    assert "--correspond" in capsys.readouterr().err
