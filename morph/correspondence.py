@@ -675,12 +675,25 @@ def _warp(grid, theta_columns, knots):
     """One object's :class:`LatticeWarp` from its column angles ``(m,)`` and ring knots
     ``[(ring, ρ (m,), mask (m,)), ...]``."""
     k, n, m, rings = grid.cap_rings, grid.sections, grid.angles, grid.rings
-    fixed = [(-1, -1.0), (k, float(k)), (k + n - 1, float(k + n - 1)), (rings, float(rings))]
-    rho = np.empty((rings, m))
-    r = np.arange(rings)
-    for j in range(m):
-        rows = sorted(fixed + [(ring, v[j]) for ring, v, mask in knots if mask[j]])
-        rho[:, j] = np.interp(r, [a for a, _ in rows], [b for _, b in rows])
+    fixed = [(-1, np.full(m, -1.0)), (k, np.full(m, float(k))), (k + n - 1, np.full(m, float(k + n - 1))),
+             (rings, np.full(m, float(rings)))]
+    rho, polar = np.empty((rings, m)), np.empty((rings, m))
+    masks = np.array([mask for _, _, mask in knots], dtype=bool).reshape(len(knots), m)
+    # Angles whose knots are the same (most are: a conic point holds at its angle only) at once.
+    patterns, column_pattern = np.unique(masks.T, axis=0, return_inverse=True)
+    for p, pattern in enumerate(patterns):
+        columns = np.flatnonzero(column_pattern.ravel() == p)
+        rows = sorted(fixed + [(ring, v) for (ring, v, _), on in zip(knots, pattern) if on], key=lambda row: row[0])
+        at = np.array([r for r, _ in rows], dtype=np.float64)
+        values = np.array([v[columns] for _, v in rows])  # (knots, columns)
+        segment = np.clip(np.searchsorted(at, np.arange(rings), side="right") - 1, 0, len(at) - 2)
+        w = ((np.arange(rings) - at[segment]) / (at[segment + 1] - at[segment]))[:, None]
+        rho[:, columns] = (1.0 - w) * values[segment] + w * values[segment + 1]
+        polar[:, columns] = rho_to_alpha(rho[:, columns], grid)
+        for cap in (0, 1):
+            placed = [r for r, _ in rows if (r < k if cap == 0 else k + n <= r < rings) and r >= 0]
+            if len(placed) == 1:
+                polar[:, columns] = _spread_cap(polar[:, columns], placed[0], grid, cap == 1)
     # The cylinder's rings share their section: its knots hold for every angle.
     cylinder = rho[k:k + n, 0]
     sections = (cylinder - k) / (n - 1)
@@ -688,12 +701,6 @@ def _warp(grid, theta_columns, knots):
     ring = grid.vertex_ring
     on_ring = (ring >= 0) & (ring < rings)
     theta = np.where(on_ring, theta_columns[grid.vertex_angle], 0.0)
-    polar = rho_to_alpha(rho, grid)
-    for j in range(m):
-        for side in (0, 1):
-            placed = [ring for ring, v, mask in knots if mask[j] and ((ring < k) if side == 0 else (ring >= k + n))]
-            if len(placed) == 1:
-                _spread_cap(polar[:, j], placed[0], grid, side == 1)
     alpha = np.zeros(grid.vertex_count)
     alpha[on_ring] = polar[ring[on_ring], grid.vertex_angle[on_ring]]
     alpha[on_ring & (ring >= k) & (ring < k + n)] = 0.5 * np.pi
@@ -701,22 +708,23 @@ def _warp(grid, theta_columns, knots):
 
 
 def _spread_cap(polar, knot, grid, end):
-    """Respread, in place, the polar angles ``polar (rings,)`` of one angle's cap rings around
-    the one rim ``knot`` (a ring) on that cap, evenly in length on the faces a CAD part has
-    there: between the pole and the rim a face across the axis (the hit's distance from the
-    axis grows as ``tan α``), between the rim and the cylinder a face along it (the hit's
-    height above the extremity shrinks as ``cot α``). On such faces (a box's, a prism's,
-    a cone's base) the points then lie evenly along them; elsewhere the rings still keep
-    their order."""
+    """``polar (rings, K)``, the polar angles of K angles' rings, with the cap rings around the
+    one rim ``knot`` (a ring) on that cap respread evenly in length on the faces a CAD part
+    has there: between the pole and the rim a face across the axis (the hit's distance from
+    the axis grows as ``tan α``), between the rim and the cylinder a face along it (the hit's
+    height above the extremity shrinks as ``cot α``). On such faces (a box's, a prism's, a
+    cone's base) the points then lie evenly along them; elsewhere the rings keep their order."""
     k, n = grid.cap_rings, grid.sections
+    polar = polar.copy()
     # Rings from the pole outwards: the start cap's are 0..k-1, the end cap's rings-1 .. k+n.
     order = np.arange(k) if not end else np.arange(grid.rings - 1, k + n - 1, -1)
     place = int(np.flatnonzero(order == knot)[0])
-    rim = np.tan(polar[knot])
-    inner = (np.arange(place) + 1.0) / (place + 1.0)  # from the pole (0) to the rim (1)
+    rim = np.tan(polar[knot])[None, :]
+    inner = ((np.arange(place) + 1.0) / (place + 1.0))[:, None]  # from the pole (0) to the rim (1)
     polar[order[:place]] = np.arctan(inner * rim)
-    outer = (np.arange(place + 1, len(order)) - place) / (len(order) - place)  # from the rim (0) to the cylinder (1)
-    polar[order[place + 1:]] = np.arctan2(rim, 1.0 - outer)
+    outer = ((np.arange(place + 1, len(order)) - place) / (len(order) - place))[:, None]  # rim (0) to cylinder (1)
+    polar[order[place + 1:]] = np.arctan2(np.broadcast_to(rim, outer.shape[:1] + rim.shape[1:]), 1.0 - outer)
+    return polar
 
 
 def features_of(mesh, features):
