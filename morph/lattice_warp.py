@@ -81,6 +81,17 @@ class LatticeWarp:
             raise InputError("a lattice warp's sections must increase strictly from 0 to 1")
         if np.any(self.alpha < 0.0) or np.any(self.alpha > 0.5 * np.pi):
             raise InputError("a lattice warp's polar angles must lie in [0, π/2]")
+        rings = self.theta[1:-1].reshape(g.rings, g.angles)
+        steps = np.mod(np.diff(np.concatenate([rings, rings[:, :1]], axis=1), axis=1), 2.0 * np.pi)
+        if np.any(steps <= 0.0) or np.any(np.abs(steps.sum(axis=1) - 2.0 * np.pi) > 1e-9):
+            raise InputError("a lattice warp's angles must go once around every ring, increasing")
+        k, n = g.cap_rings, g.sections
+        polar = self.alpha[1:-1].reshape(g.rings, g.angles)
+        start, end = polar[:k], polar[k + n:]
+        if (np.any(np.diff(np.vstack([np.zeros((1, g.angles)), start, np.full((1, g.angles), 0.5 * np.pi)]), axis=0) <= 0.0)
+                or np.any(np.diff(np.vstack([np.full((1, g.angles), 0.5 * np.pi), end, np.zeros((1, g.angles))]),
+                                  axis=0) >= 0.0)):
+            raise InputError("a lattice warp's cap rings must keep their order from the cylinder to the pole")
 
     @classmethod
     def identity(cls, grid):

@@ -233,6 +233,14 @@ def test_lattice_warp_refuses_what_is_not_a_net():
         LatticeWarp(g, warp.sections, warp.theta[:-1], warp.alpha)
     with pytest.raises(InputError, match="polar angles"):
         LatticeWarp(g, warp.sections, warp.theta, warp.alpha + 2.0)
+    backwards = warp.theta.copy()
+    backwards[1:17] = backwards[1:17][::-1]  # the first ring's angles the wrong way round
+    with pytest.raises(InputError, match="once around every ring"):
+        LatticeWarp(g, warp.sections, backwards, warp.alpha)
+    crossed = warp.alpha.copy()
+    crossed[1:17], crossed[17:33] = warp.alpha[17:33], warp.alpha[1:17]  # two cap rings swapped
+    with pytest.raises(InputError, match="keep their order"):
+        LatticeWarp(g, warp.sections, warp.theta, crossed)
 
 
 def test_identity_warp_samples_as_the_grid():
