@@ -196,8 +196,10 @@ class Morph:
         so that matched features lie on the same grid vertices, edges and rings in both
         (:mod:`morph.correspondence`); "none" samples each on the grid's own half-lines (the
         report's method); or a list of ``(source feature, target feature)`` pairs, feature
-        numbers counting the chains of :func:`morph.detect_features` first, then its conic
-        points. :attr:`correspondence` says what was matched
+        numbers counting the chains of the Features each object is adjusted to first, then
+        their conic points (with ``features="auto"``, those of
+        ``morph.detect_features(mesh, mode="auto")``). :attr:`correspondence` says what was
+        matched and placed
     on_miss, hit : how half-lines that miss, or cross the surface several times, are
         treated (see :func:`morph.sample`); the default "auto" fills misses through the
         holes of an open mesh, and keeps the outermost crossing where an input that
