@@ -5,7 +5,7 @@
 For each mesh and grid, with the mesh's BVH and its features (``morph.detect_features``)
 computed beforehand:
 
-- ``sampling``: ``morph.sample(mesh, axis, grid, bvh=bvh)``, the plain sampling;
+- ``sampling``: ``morph.sample(mesh, axis, grid, bvh=bvh, through="rays")``, the plain sampling;
 - ``adjusted``: ``morph.sample(..., features=features)``, the same sampling adjusted;
 - ``adjustment`` is their difference, the time the adjustment adds; ``ratio`` is
   adjustment / sampling;
@@ -79,12 +79,14 @@ def meshes(quick):
 def run_case(name, mesh, axis, grid, repeat, device):
     bvh = SurfaceBVH(mesh.vertices, mesh.faces, device)
     features = morph.detect_features(mesh)
+    # Through rays (the report's sampling, and the one adjustment follows), whatever "auto"
+    # would choose for a mesh its half-lines cross more than once.
     def plain_sampling():
-        return morph.sample(mesh, axis, grid, bvh=bvh)
+        return morph.sample(mesh, axis, grid, bvh=bvh, through="rays")
 
     alone = common.measure(plain_sampling, repeat=repeat, device=device)
     plain, adjusted = common.measure_interleaved(
-        [plain_sampling, lambda: morph.sample(mesh, axis, grid, bvh=bvh, features=features)],
+        [plain_sampling, lambda: morph.sample(mesh, axis, grid, bvh=bvh, features=features, through="rays")],
         repeat=repeat, device=device)
     # After an adjustment the plain sampling runs on colder caches; the faster of the two
     # plain timings is the one the ratio is taken against (the larger ratio).
