@@ -677,19 +677,26 @@ def _warp(grid, theta_columns, knots):
     k, n, m, rings = grid.cap_rings, grid.sections, grid.angles, grid.rings
     fixed = [(-1, np.full(m, -1.0)), (k, np.full(m, float(k))), (k + n - 1, np.full(m, float(k + n - 1))),
              (rings, np.full(m, float(rings)))]
-    rho, polar = np.empty((rings, m)), np.empty((rings, m))
+    rho, polar = np.zeros((rings, m)), np.full((rings, m), 0.5 * np.pi)
     masks = np.array([mask for _, _, mask in knots], dtype=bool).reshape(len(knots), m)
     # Angles whose knots are the same (most are: a conic point holds at its angle only) at once.
-    patterns, column_pattern = np.unique(masks.T, axis=0, return_inverse=True)
+    if masks.all():
+        patterns, column_pattern = np.ones((1, len(knots)), dtype=bool), np.zeros(m, dtype=np.int64)
+    else:
+        patterns, column_pattern = np.unique(masks.T, axis=0, return_inverse=True)
     for p, pattern in enumerate(patterns):
         columns = np.flatnonzero(column_pattern.ravel() == p)
         rows = sorted(fixed + [(ring, v) for (ring, v, _), on in zip(knots, pattern) if on], key=lambda row: row[0])
         at = np.array([r for r, _ in rows], dtype=np.float64)
         values = np.array([v[columns] for _, v in rows])  # (knots, columns)
-        segment = np.clip(np.searchsorted(at, np.arange(rings), side="right") - 1, 0, len(at) - 2)
-        w = ((np.arange(rings) - at[segment]) / (at[segment + 1] - at[segment]))[:, None]
-        rho[:, columns] = (1.0 - w) * values[segment] + w * values[segment + 1]
-        polar[:, columns] = rho_to_alpha(rho[:, columns], grid)
+        for part, cap in ((np.arange(k), True), (np.arange(k, k + n), False), (np.arange(k + n, rings), True)):
+            if not len(part) or (not cap and columns[0] != 0):
+                continue  # the cylinder's rings share their section: it is read at angle 0 only
+            segment = np.clip(np.searchsorted(at, part, side="right") - 1, 0, len(at) - 2)
+            w = ((part - at[segment]) / (at[segment + 1] - at[segment]))[:, None]
+            rho[part[:, None], columns] = (1.0 - w) * values[segment] + w * values[segment + 1]
+            if cap:
+                polar[part[:, None], columns] = rho_to_alpha(rho[part[:, None], columns], grid)
         for cap in (0, 1):
             placed = [r for r, _ in rows if (r < k if cap == 0 else k + n <= r < rings) and r >= 0]
             if len(placed) == 1:
