@@ -223,7 +223,7 @@ CARTOGRAM_DECAY = 1e-4
 #: and the sharpest, slowest part of the integration is skipped.
 CARTOGRAM_BLUR = 1.0
 #: Cartograms composed at most, each equalizing what the ones before left (:func:`equalizing_maps`).
-CARTOGRAM_PASSES = 3
+CARTOGRAM_PASSES = 8
 #: A density whose largest cell holds less than this many times the mean needs no pass.
 CARTOGRAM_FLAT = 8.0
 #: A floor under the density, relative to its mean, so that the velocity -∇ρ/ρ is finite.
@@ -505,68 +505,115 @@ def _face_density(sphere, faces, weight, grid):
     return weight / np.maximum(lattice, 1e-300)
 
 
-def _pulled_density(maps, locate, face_density, shape, extent):
-    """``(rows, cols)`` density of the input over the lattice that ``maps`` (backward
-    cartograms, applied last to first) carry onto the flowed one: the cells' centres carried
-    back, the face under each read, times the area the cell covers there (from the carried
-    neighbours' differences: periodic around, one-sided at the poles' rows)."""
-    rows, cols = shape
-    cu = (np.arange(rows) + 0.5) * extent[0] / rows
-    cv = (np.arange(cols) + 0.5) * extent[1] / cols
-    points = np.stack(np.meshgrid(cu, cv, indexing="ij"), axis=-1).reshape(-1, 2)
-    for diffusion in reversed(maps):
-        points = _advected(diffusion, points, diffusion.end, CARTOGRAM_BLUR, extent)[0]
-    density = face_density[locate(points[:, 0], points[:, 1])].reshape(rows, cols)
-    p = points.reshape(rows, cols, 2)
+class _Composite:
+    """The backward cartograms made so far, carrying points of the latest equal-area lattice
+    onto the flowed one: through the latest map exactly, then through all the ones before it
+    at once, by interpolating where they took the centres of the density's cells (so that
+    each pass costs one map, not all of them)."""
 
-    def unwrapped(d):  # differences of angles taken across the seam the short way
-        d[..., 1] = (d[..., 1] + extent[1] / 2) % extent[1] - extent[1] / 2
+    def __init__(self, shape, extent):
+        self.shape, self.extent = shape, extent
+        rows, cols = shape
+        cu = (np.arange(rows) + 0.5) * extent[0] / rows
+        cv = (np.arange(cols) + 0.5) * extent[1] / cols
+        self.centres = np.stack(np.meshgrid(cu, cv, indexing="ij"), axis=-1).reshape(-1, 2)
+        self.maps = []
+        self.before = None  # (rows, cols, 2) displacement the maps before the latest give each centre
+
+    def add(self, diffusion):
+        """Take one more map: the one that carries the next lattice onto the latest."""
+        if self.maps:
+            self.before = self._unwrapped(self.carry(self.centres) - self.centres).reshape(*self.shape, 2)
+        self.maps.append(diffusion)
+
+    def carry(self, points):
+        """``points (K, 2)`` of the latest lattice, where they lie in the flowed one: ``(K, 2)``."""
+        latest = self.maps[-1]
+        p = _advected(latest, points, latest.end, CARTOGRAM_BLUR, self.extent)[0]
+        if self.before is not None:
+            p = p + _bilinear(self.before, p[:, 0], p[:, 1], self.extent)
+            p[:, 0] = np.clip(p[:, 0], 0.0, self.extent[0])
+            p[:, 1] = np.mod(p[:, 1], self.extent[1])
+        return p
+
+    def _unwrapped(self, d):
+        d[:, 1] = (d[:, 1] + self.extent[1] / 2) % self.extent[1] - self.extent[1] / 2
         return d
 
-    ahead, behind = unwrapped(np.roll(p, -1, axis=1) - p), unwrapped(p - np.roll(p, 1, axis=1))
-    along_v = (ahead + behind) / 2.0
-    up = unwrapped(np.diff(p, axis=0))
-    along_u = np.concatenate([up[:1], (up[1:] + up[:-1]) / 2.0, up[-1:]])
-    area = np.abs(along_u[..., 0] * along_v[..., 1] - along_u[..., 1] * along_v[..., 0])
-    return density * area
+    def density(self, locate, face_density):
+        """``(rows, cols)`` input density over the latest lattice: the cells' centres carried
+        onto the flowed one, the face under each read, times the area the cell covers there
+        (from the carried neighbours' differences: periodic around, one-sided at the poles)."""
+        rows, cols = self.shape
+        points = self.carry(self.centres)
+        density = face_density[locate(points[:, 0], points[:, 1])].reshape(rows, cols)
+        p = points.reshape(rows, cols, 2)
+
+        def unwrapped(d):  # differences of angles taken across the seam the short way
+            d[..., 1] = (d[..., 1] + self.extent[1] / 2) % self.extent[1] - self.extent[1] / 2
+            return d
+
+        ahead, behind = unwrapped(np.roll(p, -1, axis=1) - p), unwrapped(p - np.roll(p, 1, axis=1))
+        along_v = (ahead + behind) / 2.0
+        up = unwrapped(np.diff(p, axis=0))
+        along_u = np.concatenate([up[:1], (up[1:] + up[:-1]) / 2.0, up[-1:]])
+        area = np.abs(along_u[..., 0] * along_v[..., 1] - along_u[..., 1] * along_v[..., 0])
+        return density * area
 
 
-def equalizing_maps(sphere, faces, weight, grid, device=None):
+def equalizing_maps(flowed_object, grid, device=None):
     """The backward cartograms that take the equal-area lattice to the flowed one: the first
     equalizes the flowed density at the resolution of a cell; each next one the density
     that remains, read through the maps before it, so that parts the flow shrank below a cell
     (a leg's tip) are resolved once the first maps have grown them. Applied last to first
-    (:func:`carried`), they never fold: each is the flow of a smooth field."""
+    (:func:`carried`), they never fold: each is the flow of a smooth field.
+
+    ``flowed_object`` is a :class:`Flowed`. (One map for two objects' summed densities spreads
+    neither well where their parts lie apart in the lattice: each object gets its own.)
+    """
     extent = (grid.rings + 1, grid.angles)
     shape = density_shape(grid)
-    bvh = SurfaceBVH(sphere, faces, device)
-    face_density = _face_density(sphere, faces, weight, grid)
+    reader = _DensityReader(flowed_object, grid, device)
+    composite = _Composite(shape, extent)
+    density = reader.lattice()
+    while density.max() >= CARTOGRAM_FLAT * density.mean():
+        composite.add(_Diffusion(density, extent))
+        if len(composite.maps) == CARTOGRAM_PASSES:
+            break
+        density = composite.density(reader.locate, reader.face_density)
+    return composite
 
-    def locate(u, v):
-        directions = lift(u, v, grid.rings, grid.angles)
-        face = bvh.cast(np.zeros_like(directions), directions)
+
+class _DensityReader:
+    """A flowed object's density on the lattice, over its own area, and the faces under
+    lattice points."""
+
+    def __init__(self, flowed, grid, device):
+        self.flowed, self.grid = flowed, grid
+        total = float(flowed.weight.sum())
+        self.weight = flowed.weight / total
+        self.bvh = SurfaceBVH(flowed.sphere, flowed.surface.faces, device)
+        self.face_density = _face_density(flowed.sphere, flowed.surface.faces, self.weight, grid)
+
+    def lattice(self):
+        return lattice_density(self.flowed.sphere, self.flowed.surface.faces, self.weight, self.grid)
+
+    def locate(self, u, v):
+        directions = lift(u, v, self.grid.rings, self.grid.angles)
+        face = self.bvh.cast(np.zeros_like(directions), directions)
         lost = face < 0
         if np.any(lost):
-            face[lost] = bvh.closest_faces(directions[lost])
+            face[lost] = self.bvh.closest_faces(directions[lost])
         return face
 
-    maps = []
-    density = lattice_density(sphere, faces, weight, grid)
-    while density.max() >= CARTOGRAM_FLAT * density.mean():
-        maps.append(_Diffusion(density, extent))
-        if len(maps) == CARTOGRAM_PASSES:
-            break
-        density = _pulled_density(maps, locate, face_density, shape, extent)
-    return maps
 
-
-def carried(maps, u, v, extent):
-    """Lattice points ``(u, v)`` carried back through ``maps`` (last to first): ``(u, v, steps)``."""
-    p, steps = np.stack([u, v], axis=1), 0
-    for diffusion in reversed(maps):
-        p, made = _advected(diffusion, p, diffusion.end, CARTOGRAM_BLUR, extent)
-        steps += made
-    return p[:, 0], p[:, 1], steps
+def carried(composite, u, v):
+    """Lattice points ``(u, v)`` of the equal-area lattice carried onto the flowed one by the
+    maps of :func:`equalizing_maps` (none: where they are): ``(u, v)``."""
+    if not composite.maps:
+        return u, v
+    p = composite.carry(np.stack([u, v], axis=1))
+    return p[:, 0], p[:, 1]
 
 
 def grid_lattice(grid) -> tuple[np.ndarray, np.ndarray]:
@@ -617,9 +664,21 @@ def _on_rim(surface, face, weights):
     return out_face, out_weights
 
 
-def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS):
-    """Sample ``mesh`` through the flow: ``(face (V,), weights (V, 3), FlowInfo)`` for every
-    grid vertex, the input triangle and barycentric weights of its sampled point.
+@dataclass
+class Flowed:
+    """One object flowed to a star shape: its surface for the flow, the lattice coordinates of
+    its vertices lifted to the sphere ``(V', 3)``, each face's weight in the density (its
+    area; a hole's fan a :data:`FILL_WEIGHT` of it) and how the flow went."""
+
+    surface: _Surface
+    sphere: np.ndarray
+    weight: np.ndarray
+    steps: int
+    seconds: float
+
+
+def flowed(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS) -> Flowed:
+    """``mesh`` flowed until star-shaped around ``axis`` in ``grid``'s lattice.
 
     Raises SamplingError where the mesh cannot be flowed (:func:`obstacle`) or the flow does
     not make it star-shaped within ``max_steps``.
@@ -631,14 +690,25 @@ def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS):
                             "--through rays)")
     surface = prepared(mesh)
     u, v, steps = flowed_lattice(surface, axis, grid, device, max_steps)
-    area = mass_face_areas(surface.vertices, surface.faces)
-    area[surface.input_faces:] *= FILL_WEIGHT
-    sphere = lift(u, v, grid.rings, grid.angles)
-    maps = equalizing_maps(sphere, surface.faces, area, grid, device)
-    gu, gv, _ = carried(maps, *grid_lattice(grid), (grid.rings + 1, grid.angles))
-    face, weights = _carried_back(surface, sphere, gu, gv, grid, device)
-    info = FlowInfo(steps=steps, seconds=time.perf_counter() - start, holes=surface.holes, pinches=surface.pinches)
-    return face, weights, info
+    weight = mass_face_areas(surface.vertices, surface.faces)
+    weight[surface.input_faces:] *= FILL_WEIGHT
+    return Flowed(surface, lift(u, v, grid.rings, grid.angles), weight, steps, time.perf_counter() - start)
+
+
+def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS):
+    """Sample ``mesh`` through the flow: ``(face (V,), weights (V, 3), FlowInfo)`` for every
+    grid vertex, the input triangle and barycentric weights of its sampled point.
+
+    Raises SamplingError where the mesh cannot be flowed (:func:`obstacle`) or the flow does
+    not make it star-shaped within ``max_steps``.
+    """
+    state = flowed(mesh, axis, grid, device, max_steps)
+    start = time.perf_counter()
+    gu, gv = carried(equalizing_maps(state, grid, device), *grid_lattice(grid))
+    face, weights = _carried_back(state.surface, state.sphere, gu, gv, grid, device)
+    seconds = state.seconds + time.perf_counter() - start
+    return face, weights, FlowInfo(steps=state.steps, seconds=seconds, holes=state.surface.holes,
+                                   pinches=state.surface.pinches)
 
 
 def mass_face_areas(vertices, faces):

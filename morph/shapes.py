@@ -531,14 +531,20 @@ def _voxel_shape(shape, boxes, axis_cells, size):
     return _shape(mesh, axis)
 
 
-def quadruped(size: float = 2.0) -> Shape:
+def quadruped(size: float = 2.0, legs: int = 12, neck: int = 6) -> Shape:
     """A body on four legs with a neck and head: not star-shaped around the axis along its
-    body (the legs hang below it), genus 0."""
-    boxes = [((4, 28), (6, 14), (12, 20)),  # body
-             ((5, 8), (6, 9), (0, 12)), ((5, 8), (11, 14), (0, 12)),  # hind legs
-             ((24, 27), (6, 9), (0, 12)), ((24, 27), (11, 14), (0, 12)),  # fore legs
-             ((26, 30), (8, 12), (18, 24)), ((28, 34), (7, 13), (22, 27))]  # neck, head
-    return _voxel_shape((34, 20, 28), boxes, [[5.5, 10, 16], [24, 10, 16], [28, 10, 21], [31, 10, 24.5]], size)
+    body and up its neck (the legs hang below it), genus 0. ``legs`` and ``neck`` are
+    lengths in voxels (the body is 24 x 8 x 8, the head 6 x 6 x 5)."""
+    legs, neck = _count("legs", legs, 1), _count("neck", neck, 1)
+    top = legs + 8  # the body's top
+    crown = top - 2 + neck  # the neck's top
+    boxes = [((4, 28), (6, 14), (legs, top)),  # body
+             ((5, 8), (6, 9), (0, legs)), ((5, 8), (11, 14), (0, legs)),  # hind legs
+             ((24, 27), (6, 9), (0, legs)), ((24, 27), (11, 14), (0, legs)),  # fore legs
+             ((26, 30), (8, 12), (top - 2, crown)), ((28, 34), (7, 13), (crown - 2, crown + 3))]  # neck, head
+    middle = legs + 4
+    axis = [[5.5, 10, middle], [24, 10, middle], [28, 10, middle + 5], [28, 10, crown - 1], [31, 10, crown + 0.5]]
+    return _voxel_shape((34, 20, crown + 4), boxes, axis, size)
 
 
 def elbow(size: float = 2.0) -> Shape:

@@ -214,10 +214,29 @@ def figure_14(renderer):
     return images, labels, len(TIMES), "Fig. 14: corresponding features off and on (cube -> box, cube -> cone)"
 
 
+#: The grid of figure 15: fine enough for legs, coarse enough to render in seconds.
+FLOW_GRID = morph.Grid(64, 128, 16)
+
+
+def figure_15(renderer):
+    """A four-legged animal into a longer-legged, longer-necked one, sampled through rays (the
+    report's method: legs hidden from the axis come out as blades) then through the flow
+    (each object flowed to a star shape first: legs stay legs); shaded."""
+    short, tall = shapes.quadruped(), shapes.quadruped(legs=18, neck=12)
+    images, labels = [], []
+    for through in ("rays", "flow"):
+        m = morph.Morph(short.mesh, tall.mesh, short.axis, tall.axis, grid=FLOW_GRID, through=through,
+                        features=False, on_miss="fill", hit="last" if through == "rays" else "auto")
+        camera = _fitted(renderer, sequence_bounds(m, TIMES))
+        images += _row(renderer, m, TIMES, SHADED, camera)
+        labels += [f"through {through}, t={t:.2f}" for t in TIMES]
+    return images, labels, len(TIMES), "Fig. 15: legs through rays and through the flow (quadruped -> quadruped)"
+
+
 FIGURES = {3: figure_3, 7: figure_7, 8: figure_8, 9: figure_9, 10: figure_10, 11: figure_11, 12: figure_12,
-           13: figure_13, 14: figure_14}
+           13: figure_13, 14: figure_14, 15: figure_15}
 #: Columns of each figure's sheet (to size cells for a given sheet width).
-COLUMNS = {3: 4, 7: 5, 8: 5, 9: 5, 10: 3, 11: 5, 12: 5, 13: 7, 14: 5}
+COLUMNS = {3: 4, 7: 5, 8: 5, 9: 5, 10: 3, 11: 5, 12: 5, 13: 7, 14: 5, 15: 5}
 #: Pixels around and between the cells of a sheet.
 PAD = 8
 
