@@ -226,6 +226,8 @@ CARTOGRAM_BLUR = 1.0
 CARTOGRAM_PASSES = 8
 #: A density whose largest cell holds less than this many times the mean needs no pass.
 CARTOGRAM_FLAT = 8.0
+#: The least share of a cylinder cell's area a cell next to a pole is to get (:func:`polar_target`).
+POLAR_FLOOR = 0.05
 #: A floor under the density, relative to its mean, so that the velocity -∇ρ/ρ is finite.
 DENSITY_FLOOR = 1e-3
 #: Near the poles the lattice has no angle: within this many rings, motion along the angle
@@ -575,13 +577,26 @@ def equalizing_maps(flowed_object, grid, device=None):
     shape = density_shape(grid)
     reader = _DensityReader(flowed_object, grid, device)
     composite = _Composite(shape, extent)
-    density = reader.lattice()
+    target = polar_target(shape, grid)
+    density = reader.lattice() / target
     while density.max() >= CARTOGRAM_FLAT * density.mean():
         composite.add(_Diffusion(density, extent))
         if len(composite.maps) == CARTOGRAM_PASSES:
             break
-        density = composite.density(reader.locate, reader.face_density)
+        density = composite.density(reader.locate, reader.face_density) / target
     return composite
+
+
+def polar_target(shape, grid) -> np.ndarray:
+    """``(rows, cols)`` the share of input area each density cell is to get, relative to the
+    cylinder's: 1 on the cylinder, shrinking on the caps as a sphere's bands do towards its
+    poles (``sin`` of the polar angle), so that the rings around a pole stay close to it and
+    its fan's triangles short, as on the report's own caps. Not below :data:`POLAR_FLOOR`."""
+    rows, cols = shape
+    u = (np.arange(rows) + 0.5) * (grid.rings + 1) / rows
+    polar = np.pi / 2.0 * np.minimum(u, grid.rings + 1 - u) / (grid.cap_rings + 1)
+    share = np.clip(np.sin(np.minimum(polar, np.pi / 2.0)), POLAR_FLOOR, 1.0)
+    return np.broadcast_to(share[:, None], (rows, cols))
 
 
 class _DensityReader:
