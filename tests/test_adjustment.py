@@ -232,7 +232,7 @@ def test_moved_vertices_stay_in_their_zones(shared_mesh, monkeypatch):
     monkeypatch.setattr(adjustment, "_pull_inside", recording)
     s = morph.sample(mesh, None, grid, features=True)
     moved = np.flatnonzero(s.moved)
-    pmap = ParameterMap(morph.sample(mesh, None, grid).vertices, s.axis_points, s.axis_frames, grid)
+    pmap = ParameterMap(morph.sample(mesh, None, grid, through="rays").vertices, s.axis_points, s.axis_frames, grid)
     np.testing.assert_array_equal(pmap.zone(s.vertices[moved]), moved)
     (a, b, seg, t_in, t, changed, zone), = pulled
     assert changed.sum() >= 10  # the case arises on this mesh at this grid
@@ -313,7 +313,7 @@ def test_forced_on_a_sculpted_mesh_no_face_flips_that_did_not_in_the_plain_sampl
 
 def test_what_the_guard_undid_is_in_the_report():
     mesh, axis, grid = bumpy_ball(amplitude=0.08, seed=3), [[0.0, 0.0, -0.5], [0.0, 0.0, 0.5]], Grid(24, 48, 6)
-    plain = morph.sample(mesh, axis, grid)
+    plain = morph.sample(mesh, axis, grid, through="rays")
     s = morph.sample(mesh, axis, grid, features=True)
     report = s.adjustment
     assert len(report.undone) > 0 and np.all(np.diff(report.undone) > 0)
