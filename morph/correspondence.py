@@ -174,7 +174,7 @@ class _Object:
 
     def groups(self):
         """The object's rims, edges and conic points, as :class:`Group` s."""
-        f, g = self.features, self.grid
+        f = self.features
         chains = [np.asarray(c, dtype=np.int64) for c in f.chains]
         out = []
         self.places = self._places()
@@ -551,8 +551,8 @@ def _placed(objects, groups, matched, bvhs):
     solos = [[g for g in gs if g.kind != CONIC and id(g) not in u] for gs, u in zip(groups, used)]
     # Angles: matched edges and conic points first, in the source's order around the axis.
     angular = [(x, y) for x, y in matched if x.kind in (EDGE, CONIC) and np.isfinite(x.theta) and np.isfinite(y.theta)]
-    dropped += [(x.kind, x.items, y.items, "it lies on the axis in one object: no angle to place it at (a pole "
-                 "holds what lies beyond an extremity)")
+    dropped += [(x.kind, x.items, y.items, ("it lies on the axis in one object: no angle to place it at (a pole "
+                                            "holds what lies beyond an extremity)"))
                 for x, y in matched if x.kind == CONIC and not (np.isfinite(x.theta) and np.isfinite(y.theta))]
     angular.sort(key=lambda p: p[0].theta)
     both = np.array([[x.theta, y.theta] for x, y in angular]).reshape(-1, 2)
@@ -617,8 +617,8 @@ def _ring_knots(objects, matched, solos, knots, theta_columns, pairs, dropped):
         both = [g for g in pair if g is not None]
         if any(not g.region for g in both) or len({g.region for g in both}) > 1:
             if len(both) == 2:
-                dropped.append((x.kind, x.items, y.items, "not in the same part of the grid (a cap, or the "
-                                "cylinder) in both objects"))
+                dropped.append((x.kind, x.items, y.items, ("not in the same part of the grid (a cap, or the "
+                                                           "cylinder) in both objects")))
             continue
         region = both[0].region
         ring = _rings(grid, region, np.mean([g.rho for g in both]))

@@ -69,7 +69,8 @@ def test_box_into_box_is_the_box_of_interpolated_extents(grid):
     assert kinds == ["edge"] * 4 + ["rim"] * 2
     for t in (0.25, 0.5, 0.75):
         e = (1.0 - t) * np.array(a) + t * np.array(b)
-        assert_on_surface(m, t, lambda p: box_distance(p, e), 2.0 * (e[0] * e[1] + e[1] * e[2] + e[0] * e[2]), e.prod())
+        assert_on_surface(m, t, lambda p, e=e: box_distance(p, e), 2.0 * (e[0] * e[1] + e[1] * e[2] + e[0] * e[2]),
+                          e.prod())
 
 
 def test_without_correspondence_the_box_is_chamfered():
@@ -93,7 +94,7 @@ def test_prisms_of_one_orientation_morph_through_prisms(sides):
         apothem = r * np.cos(np.pi / sides)
         area = 2.0 * sides * apothem * r * np.sin(np.pi / sides) + sides * 2.0 * r * np.sin(np.pi / sides) * h
         volume = sides * apothem * r * np.sin(np.pi / sides) * h
-        assert_on_surface(m, t, lambda p: prism_distance(p, sides, r, h, z0), area, volume)
+        assert_on_surface(m, t, lambda p, r=r, h=h, z0=z0: prism_distance(p, sides, r, h, z0), area, volume)
     assert never_reverses(m, TIMES)
 
 
@@ -291,7 +292,7 @@ def test_user_pairs_of_conic_points_share_a_grid_vertex():
     ib = int(np.argmax(fb.points[fb.conic_points] @ [1.0, 1.0, 1.0]))
     pair = (len(fa.chains) + ia, len(fb.chains) + ib)
     m = morph.Morph(source.mesh, target.mesh, source.axis, target.axis, grid=Grid(7, 16, 3), correspond=[pair])
-    (kind, _, _, (ring, angle)), = m.correspondence.pairs
+    (_, _, _, (ring, angle)), = m.correspondence.pairs
     vertex = m.grid.ring_vertex(ring, angle)
     np.testing.assert_allclose(m.source.vertices[vertex], fa.points[fa.conic_points[ia]], atol=1e-12)
     np.testing.assert_allclose(m.target.vertices[vertex], fb.points[fb.conic_points[ib]], atol=1e-12)
