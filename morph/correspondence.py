@@ -19,7 +19,9 @@ them. Before sampling, :func:`correspond` therefore
    between the edges in proportion to the arc length of the object's middle cross-section;
    a rim on a cap is put on its ring angle by angle (each half-line's polar angle through
    the rim's point at that angle), a rim on the cylinder moves its ring's section along the
-   axis; rings between are spread evenly in between.
+   axis; the cap rings around a rim are spread evenly along a face across the axis (pole to
+   rim) and one along it (rim to cylinder), other rings evenly in ring coordinate between
+   their neighbours.
 
 Corners, where a matched rim meets a matched edge, then lie on one grid vertex in both.
 User pairs may also name conic points: a matched pair puts both on one grid vertex (its
