@@ -80,7 +80,8 @@ SECTIONS = [
      "`morph.sample(..., through=\"rays\")` (the report's method) against `through=\"flow\"` (the object flowed to "
      "a star shape, the grid spread to equal area, every point carried back onto the input) at 128 x 256 + 32 "
      "around each mesh's fitted axis; `off input` is the largest distance of a sampled vertex from its barycentric "
-     "point on its input triangle; the spot rows subdivided show the flow's time against faces.",
+     "point on its input triangle; the spot rows subdivided show the flow's time against faces. Pictures of "
+     "inputs beside both samplings: `docs/flow_*.png` (`viewer.figures.flow_pictures`).",
      [("mesh", "mesh", "s"), ("faces", "faces", "d"), ("through", "through", "s"), ("time_s", "time s", ".2f"),
       ("steps", "flow steps", "d"), ("misses", "misses", "d"), ("multi_hits", "rays' multi-hits", "d"),
       ("reached", "reached", ".3f"), ("hausdorff", "Hausdorff", ".4f"), ("flipped", "flipped", "d"),

@@ -307,3 +307,37 @@ def demo_render(m, out_dir, size=(960, 540), frames=11, samples=4, style=None, f
     sheet_path = save_image(sheet, out_dir / "contact_sheet.png")
     video = write_video(paths, out_dir / "morph.mp4", fps=fps)
     return DemoRender(paths, sheet_path, video)
+
+
+def flow_pictures(objects, out_dir, grid=FLOW_GRID, size=(320, 320), samples=4, backend="egl"):
+    """For each ``(name, mesh, axis)``: the input beside its sampling through rays (the
+    report's method) and through the flow (:mod:`morph.flow`), shaded, one sheet per object
+    ``out_dir/flow_<name>.png`` with the samplings' Hausdorff distances and reached areas in
+    the labels; returns the paths. ``axis`` None is fitted."""
+    import warnings
+
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, mesh, axis in objects:
+        mesh = morph.io.load_mesh(mesh)
+        axis = morph.fit_axis(mesh) if axis is None else axis
+        shown, labels = [mesh], ["input"]
+        for through in ("rays", "flow"):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", morph.MorphWarning)
+                try:
+                    s = morph.sample(mesh, axis, grid, through=through, on_miss="fill")
+                except morph.SamplingError:
+                    s = morph.sample(mesh, axis, grid, through=through, on_miss="fill", hit="last")
+            report = s.report
+            shown.append(s.to_trimesh())
+            labels.append(f"{through}: Hausdorff {report.fidelity.hausdorff:.1%}, reached {report.reached_area:.1%}")
+        bounds = np.stack([mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)])
+        with Renderer(*size, samples, backend) as renderer:
+            camera = _fitted(renderer, bounds)
+            images = [_draw(renderer, as_model(m, SHADED), camera, SHADED) for m in shown]
+        sheet = contact_sheet(images, 3, labels, pad=PAD, title=f"{name}: the input, through rays, through the flow "
+                                                                 f"({grid.sections} x {grid.angles})")
+        paths.append(save_image(sheet, out_dir / f"flow_{name}.png"))
+    return paths
