@@ -5,8 +5,8 @@
 For each mesh, at ``Grid(128, 256, 32)`` around its fitted axis (the shapes' own axes for
 ``morph.shapes``' quadruped, elbow and mushroom), two samplings:
 
-- ``rays``: ``morph.sample(..., through="rays", on_miss="fill", hit=...)``, the report's
-  method (``hit="last"`` where ``"first"`` is refused);
+- ``rays``: ``morph.sample(..., through="rays", on_miss="fill", hit="auto")``, the report's
+  method (the last crossing where the first enters a closed surface);
 - ``flow``: ``morph.sample(..., through="flow")``, the object flowed to a star shape and
   every point carried back (:mod:`morph.flow`).
 
@@ -88,10 +88,7 @@ def off_input(sampling):
 def sampled(mesh, axis, grid, through, device):
     if through == "flow":
         return morph.sample(mesh, axis, grid, device, through="flow")
-    try:
-        return morph.sample(mesh, axis, grid, device, through="rays", on_miss="fill", hit="first")
-    except morph.SamplingError:
-        return morph.sample(mesh, axis, grid, device, through="rays", on_miss="fill", hit="last")
+    return morph.sample(mesh, axis, grid, device, through="rays", on_miss="fill", hit="auto")
 
 
 def run_case(name, mesh, axis, grid, through, repeat, device):

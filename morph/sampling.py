@@ -264,7 +264,8 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
             try:
                 return _through_flow(mesh, axis, points, frames, grid, bvh, features)
             except SamplingError as error:  # the rays' sampling stands, with its report's figures
-                refused = f"the half-lines cross the surface more than once, and {error}"
+                reason = str(error).split("; ")[0]  # its advice is to do what is done here: rays
+                refused = f"the half-lines cross the surface more than once, and {reason}"
         plain.flow_refused = refused
     if features is None or features is False:
         return plain
