@@ -7,9 +7,10 @@ around a straight axis along z (``--axis bent``: a polyline bent in two directio
 ``common.bent_axis``). For every mesh and grid, both sides start from the same axis and
 grid:
 
-- Warp: ``morph.sample(mesh, axis, grid, bvh=bvh)`` with the mesh's ``SurfaceBVH`` made
-  beforehand, i.e. resampling, frames, the casting kernel and the float64 work on the hit
-  triangles. The column ``path`` is the search ``method="auto"`` takes
+- Warp: ``morph.sample(mesh, axis, grid, bvh=bvh, through="rays")`` with the mesh's
+  ``SurfaceBVH`` made beforehand, i.e. resampling, frames, the casting kernel and the float64
+  work on the hit triangles: the one search embree is set against (``through="auto"``, the
+  default, casts once more for the last crossings, to see whether the object needs the flow). The column ``path`` is the search ``method="auto"`` takes
   (``SurfaceBVH.search``): on the CPU the wide tree, half-lines descending it four at a
   time. ``warp BVH path s`` times ``method="bvh"`` beside it: every half-line through
   Warp's BVH (``wp.mesh_query_ray``).
@@ -162,8 +163,8 @@ def run_mesh(subdivisions, grids, repeat, device, axis_name="straight", min_time
         repeat_block = -(-repeat // ROUNDS)
         warp, bvh_path, embree = merged_rounds([
             lambda: common.measure_interleaved(
-                [lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh),
-                 lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh, method="bvh")],
+                [lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh, through="rays"),
+                 lambda: morph.sample(mesh, axis, grid, device=device, bvh=bvh, method="bvh", through="rays")],
                 repeat_block, warmup=2, device=device, min_time=min_time / ROUNDS),
             lambda: [common.measure(lambda: embree_first_hits(intersector, axis, grid), repeat_block,
                                     min_time=min_time / ROUNDS)],

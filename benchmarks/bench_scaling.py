@@ -37,7 +37,7 @@ def sampling_by_rays(repeat, device, quick):
     for n, m, k in grids:
         grid = morph.Grid(n, m, k)
         x.append(grid.vertex_count)
-        y.append(common.measure(lambda: morph.sample(mesh, axis, grid, bvh=bvh), repeat=repeat, device=device)["best"])
+        y.append(common.measure(lambda: morph.sample(mesh, axis, grid, bvh=bvh, through="rays"), repeat=repeat, device=device)["best"])
     return x, y
 
 
@@ -49,7 +49,7 @@ def sampling_by_faces(repeat, device, quick):
         mesh = common.deformed_icosphere(s)
         bvh = SurfaceBVH(mesh.vertices, mesh.faces, device)
         x.append(len(mesh.faces))
-        y.append(common.measure(lambda: morph.sample(mesh, axis, grid, bvh=bvh), repeat=repeat, device=device)["best"])
+        y.append(common.measure(lambda: morph.sample(mesh, axis, grid, bvh=bvh, through="rays"), repeat=repeat, device=device)["best"])
     return x, y
 
 

@@ -52,7 +52,8 @@ CHECK_RATIO, CHECK_CASE = 0.25, ("128x256+8", 300)  # morph.check over the rest 
 #: and its columns ``(key, header, format)``. Only record keys the scripts keep are used.
 SECTIONS = [
     ("Sampling", list(SAMPLING_RUNS),
-     "`morph.sample` against trimesh + embreex `intersects_location(..., multiple_hits=False)` on the same "
+     "`morph.sample(..., through=\"rays\")` (one search; `\"auto\"` casts once more for the last crossings) against "
+     "trimesh + embreex `intersects_location(..., multiple_hits=False)` on the same "
      "half-lines, ray construction included, on bumpy icospheres; ratio = embree time / `morph.sample` time.",
      [("faces", "faces", "d"), ("grid", "grid n x m + k", "s"), ("half_lines", "half-lines", "d"),
       ("warp_s", "morph.sample s", ".4f"), ("embree_s", "embree s", ".4f"), ("ratio", "ratio", ".2f")]),

@@ -49,3 +49,7 @@ FAITHFUL_HAUSDORFF = 0.01
 
 #: A sampling that reaches less than this share of its object's surface misrepresents it.
 FAITHFUL_REACHED = 0.98
+
+#: Two crossings of one half-line this close (times the mesh's diagonal) are one: a half-line
+#: through an edge or a vertex meets its triangles at the same distance.
+CROSSING_GAP = 1e-9

@@ -230,6 +230,7 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
     with timed("casting the half-lines", search=search.name, device=bvh.device.alias, half_lines=grid.vertex_count,
                faces=len(mesh.faces)):
         hits = hits_to_numpy(search.hits(points, frames, grid, last=hit == "last", warp=warp))
+        cast = {key: hits[key].copy() for key in ("face", "distance")} if through == "auto" else None
         if hit == "auto":
             _last_where_entering(mesh, search, hits, points, frames, grid, warp)
     _raise_on_outside(mesh, bvh, hits, points, grid, hit)
@@ -259,7 +260,7 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
     )
     if through == "auto" and warp is None:
         features = _resolved(mesh, features)
-        refused = _flow_refusal(mesh, bvh, points, frames, grid, features)
+        refused = _flow_refusal(mesh, search, cast, hit == "last", points, frames, grid, features)
         if refused is None:
             try:
                 return _through_flow(mesh, axis, points, frames, grid, bvh, features)
@@ -284,24 +285,32 @@ def _resolved(mesh, features):
     return features
 
 
-def _flow_refusal(mesh, bvh, points, frames, grid, features):
+def _flow_refusal(mesh, search, cast, last, points, frames, grid, features):
     """``through="auto"``: None where the object is to be flowed (some half-line crosses its
     surface more than once, it can be flowed and has no sharp features to follow), else why
-    not (``""``: star-shaped)."""
+    not (``""``: star-shaped). ``cast`` holds the faces and distances of the half-lines'
+    first crossings (their last where ``last``)."""
     from .features import Features
     from .flow import obstacle
 
-    crossings = bvh.crossings(points, frames, grid)
-    # From inside a closed surface a half-line crosses it an odd number of times: two is one
-    # crossing through a shared edge counted twice in float32, not a hidden part.
-    several = crossings >= (3 if diagnosis.is_closed(mesh) else 2)
-    if not np.any(several):
+    if not np.any(_crossing_again(mesh, search, cast, last, points, frames, grid)):
         return ""
     if isinstance(features, Features) and (len(features.chains) or len(features.conic_points)):
         return ("the half-lines cross the surface more than once, but it has sharp features to follow, which only "
                 "rays do")
     why = obstacle(mesh)
     return f"the half-lines cross the surface more than once, but it cannot be flowed: {why}" if why else None
+
+
+def _crossing_again(mesh, search, cast, last, points, frames, grid):
+    """``(V,) bool``: half-lines whose first and last crossings of the surface differ, by one
+    more pass of the same search for the other end. A half-line through an edge shared by
+    two triangles meets both at one distance: that is one crossing, not two."""
+    other = hits_to_numpy(search.hits(points, frames, grid, last=not last))
+    first, final = (other, cast) if last else (cast, other)
+    diagonal = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
+    met = (first["face"] >= 0) & (final["face"] >= 0)
+    return met & (final["distance"] - first["distance"] > constants.CROSSING_GAP * diagonal)
 
 
 def _through_flow(mesh, axis, points, frames, grid, bvh, features):

@@ -231,8 +231,7 @@ def test_auto_takes_the_wide_tree_on_the_cpu_and_the_bvh_on_a_gpu(monkeypatch):
 def test_a_mesh_sampled_down_the_wide_tree_needs_no_warp_bvh():
     mesh = bumpy(4)
     bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
-    # "auto": the wide tree on the CPU (through rays: through="auto" counts crossings on the BVH)
-    morph.sample(mesh, BENT, Grid(8, 16, 2), bvh=bvh, through="rays")
+    morph.sample(mesh, BENT, Grid(8, 16, 2), bvh=bvh)  # "auto": the wide tree on the CPU, for through="auto" too
     assert bvh._mesh is None and bvh.search("wide")._tree is not None
     morph.sample(mesh, BENT, Grid(8, 16, 2), bvh=bvh, method="bvh")
     assert bvh._mesh is not None
