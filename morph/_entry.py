@@ -67,6 +67,22 @@ def arm():
     """From now on SIGINT and SIGTERM raise KeyboardInterrupt, remembering which came."""
     signal.signal(signal.SIGINT, _raise)
     signal.signal(signal.SIGTERM, _raise)
+    if sys.unraisablehook is not _quiet_unraisable:
+        _hooks["previous"] = sys.unraisablehook
+        sys.unraisablehook = _quiet_unraisable
+
+
+_hooks = {"previous": sys.unraisablehook}
+
+
+def _quiet_unraisable(unraisable):
+    # A signal that lands in a destructor (Warp's Mesh.__del__, run by the collector) raises
+    # its KeyboardInterrupt where Python cannot pass it on and prints it as ignored. It is
+    # recorded, and the library's next step raises it again (morph.log.timed), so the one
+    # line the command ends with is all the user sees.
+    if isinstance(unraisable.exc_value, KeyboardInterrupt) and _received["signal"] is not None:
+        return
+    _hooks["previous"](unraisable)
 
 
 @contextlib.contextmanager

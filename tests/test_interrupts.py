@@ -144,3 +144,24 @@ def test_a_signal_during_the_manifest_write_leaves_it_whole(tmp_path, monkeypatc
     monkeypatch.setattr(output.json, "dump", real_dump)
     assert json.loads((tmp_path / "manifest.json").read_text())["frames"][99] == {"file": "frame_0000.ply"}
     assert leftovers(tmp_path) == []
+
+
+def test_a_signal_in_a_destructor_is_not_printed_as_ignored(monkeypatch):
+    """A KeyboardInterrupt raised by the signal handler inside a destructor (Warp's Mesh.__del__
+    when the collector runs) cannot propagate; it is recorded and raised again by the next
+    step, so it is not printed; any other unraisable exception still is."""
+    import types
+
+    from morph import _entry
+
+    seen = []
+    monkeypatch.setitem(_entry._hooks, "previous", seen.append)
+    monkeypatch.setitem(_entry._received, "signal", signal.SIGINT)
+    interrupt = types.SimpleNamespace(exc_value=KeyboardInterrupt())
+    other = types.SimpleNamespace(exc_value=ValueError("a real fault"))
+    _entry._quiet_unraisable(interrupt)
+    _entry._quiet_unraisable(other)
+    assert seen == [other]
+    monkeypatch.setitem(_entry._received, "signal", None)
+    _entry._quiet_unraisable(interrupt)  # no signal came: a KeyboardInterrupt of its own is shown
+    assert seen == [other, interrupt]
