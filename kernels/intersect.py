@@ -36,21 +36,19 @@ def segment_crosses(p: wp.vec3d, q: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.ve
 
 
 @wp.func
-def triangles_cross(a0: wp.vec3, a1: wp.vec3, a2: wp.vec3, b0: wp.vec3, b1: wp.vec3, b2: wp.vec3):
-    """Two non-coplanar triangles intersect iff an edge of one crosses the other.
+def triangles_cross64(a0: wp.vec3d, a1: wp.vec3d, a2: wp.vec3d, b0: wp.vec3d, b1: wp.vec3d, b2: wp.vec3d):
+    """Two non-coplanar triangles intersect iff an edge of one crosses the other (float64)."""
+    return (segment_crosses(a0, a1, b0, b1, b2) or segment_crosses(a1, a2, b0, b1, b2)
+            or segment_crosses(a2, a0, b0, b1, b2) or segment_crosses(b0, b1, a0, a1, a2)
+            or segment_crosses(b1, b2, a0, a1, a2) or segment_crosses(b2, b0, a0, a1, a2))
 
-    The points are float32 (the BVH's); the test runs in float64 on them: in float32 the
-    parallel test cannot tell nearly coplanar neighbours of a flat region apart from a
-    crossing, and such pairs were counted."""
-    p0 = wp.vec3d(a0)
-    p1 = wp.vec3d(a1)
-    p2 = wp.vec3d(a2)
-    q0 = wp.vec3d(b0)
-    q1 = wp.vec3d(b1)
-    q2 = wp.vec3d(b2)
-    return (segment_crosses(p0, p1, q0, q1, q2) or segment_crosses(p1, p2, q0, q1, q2)
-            or segment_crosses(p2, p0, q0, q1, q2) or segment_crosses(q0, q1, p0, p1, p2)
-            or segment_crosses(q1, q2, p0, p1, p2) or segment_crosses(q2, q0, p0, p1, p2))
+
+@wp.func
+def triangles_cross(a0: wp.vec3, a1: wp.vec3, a2: wp.vec3, b0: wp.vec3, b1: wp.vec3, b2: wp.vec3):
+    """:func:`triangles_cross64` of float32 points (the BVH's): in float32 the parallel test
+    cannot tell nearly coplanar neighbours of a flat region apart from a crossing, and such
+    pairs were counted."""
+    return triangles_cross64(wp.vec3d(a0), wp.vec3d(a1), wp.vec3d(a2), wp.vec3d(b0), wp.vec3d(b1), wp.vec3d(b2))
 
 
 @wp.kernel

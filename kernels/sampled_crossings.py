@@ -9,44 +9,12 @@ adjustment leaves along sharp edges do not read as crossings.
 
 import warp as wp
 
+from .intersect import triangles_cross64
+
 wp.set_module_options({"enable_backward": False})
 
-#: Hits this close to a triangle's border or a segment's ends do not count (as kernels.intersect).
-EPS = wp.constant(wp.float64(1.0e-6))
 #: Partners of a triangle recorded at most (the count goes on beyond them).
 PARTNERS = wp.constant(4)
-
-
-@wp.func
-def segment_crosses64(p: wp.vec3d, q: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d):
-    """Whether segment pq passes through the interior of triangle abc (Möller–Trumbore, float64)."""
-    d = q - p
-    e1 = b - a
-    e2 = c - a
-    h = wp.cross(d, e2)
-    det = wp.dot(e1, h)
-    scale = wp.length(e1) * wp.length(e2) * wp.length(d)
-    if wp.abs(det) <= wp.float64(1.0e-12) * scale:
-        return False
-    inv = wp.float64(1.0) / det
-    s = p - a
-    u = wp.dot(s, h) * inv
-    if u <= EPS or u >= wp.float64(1.0) - EPS:
-        return False
-    k = wp.cross(s, e1)
-    v = wp.dot(d, k) * inv
-    if v <= EPS or u + v >= wp.float64(1.0) - EPS:
-        return False
-    t = wp.dot(e2, k) * inv
-    return t > EPS and t < wp.float64(1.0) - EPS
-
-
-@wp.func
-def triangles_cross64(a0: wp.vec3d, a1: wp.vec3d, a2: wp.vec3d, b0: wp.vec3d, b1: wp.vec3d, b2: wp.vec3d):
-    """Two non-coplanar triangles cross iff an edge of one crosses the other."""
-    return (segment_crosses64(a0, a1, b0, b1, b2) or segment_crosses64(a1, a2, b0, b1, b2)
-            or segment_crosses64(a2, a0, b0, b1, b2) or segment_crosses64(b0, b1, a0, a1, a2)
-            or segment_crosses64(b1, b2, a0, a1, a2) or segment_crosses64(b2, b0, a0, a1, a2))
 
 
 @wp.kernel
