@@ -104,14 +104,19 @@ def _warn_if_unfaithful(role, sampling):
     far, blind = hausdorff > constants.FAITHFUL_HAUSDORFF, reached < constants.FAITHFUL_REACHED
     if not (far or blind or flipped):
         return
-    if blind:
+    flowed = sampling.through == "flow"
+    if blind and not flowed:
         advice = ("the half-lines from its axis do not see all of it, so parts of it (legs, ears, handles) come "
                   "out as blades; a finer grid does not bring them back, a better axis (morph.fit_axis) or "
                   'hit="last" (--hit last) may')
-    elif far:
-        advice = "the grid is coarse for its shape: a finer grid, or features=True, follows it more closely"
+        if sampling.flow_refused:
+            advice += f"; it was not flowed to a star shape: {sampling.flow_refused.split(', but ')[-1]}"
+    elif far or blind:
+        advice = ("the grid is coarse for its shape: a finer grid follows it more closely" if flowed else
+                  "the grid is coarse for its shape: a finer grid, or features=True, follows it more closely")
     else:
-        advice = "triangles wound inside out where the surface folds back as seen from the axis"
+        advice = ("triangles facing against its surface where the grid spans its folds" if flowed else
+                  "triangles wound inside out where the surface folds back as seen from the axis")
     name = sampling.mesh.metadata.get("file_name") if sampling.mesh is not None else None
     warnings.warn(
         f"{role}{f' ({name})' if name else ''}: its sampling misrepresents the object: Hausdorff distance "

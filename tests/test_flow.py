@@ -142,3 +142,16 @@ def test_morph_info_says_how_it_sampled(tmp_path, capsys):
                  "--through", "flow", "--quiet"]) == 0
     rows = capsys.readouterr().out
     assert "sampled through" in rows and "flow (" in rows
+
+
+def test_the_warning_says_why_an_object_rays_do_not_see_was_not_flowed(shared_mesh):
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", morph.MorphWarning)
+        m = morph.Morph(shared_mesh("spot.obj"), shared_mesh("cow.obj"), grid=Grid(16, 32, 4))
+    assert m.reports["source"].through == "flow" and m.reports["target"].through == "rays"
+    said = {str(w.message).split(":")[0]: str(w.message) for w in caught if issubclass(w.category, morph.SamplingWarning)}
+    cow = said["target (cow.obj)"]
+    assert "it was not flowed to a star shape" in cow and "the flow did not make the object star-shaped" in cow
+    assert "features=True" not in said.get("source (spot.obj)", "")  # no features advice where it flowed
