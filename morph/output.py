@@ -159,7 +159,7 @@ def fingerprint(morph, times, fmt, inputs=None):
     files."""
     axes = {role: (np.asarray(s.axis.points), None if s.axis.up is None else np.asarray(s.axis.up))
             for role, s in zip(morph.roles, morph.samplings)}
-    options = {k: getattr(morph, k, None) for k in ("anchor", "turn", "on_miss", "hit", "extrapolate")}
+    options = {k: getattr(morph, k, None) for k in ("anchor", "turn", "on_miss", "hit", "extrapolate", "through")}
     if getattr(morph, "keys", None) is not None:  # a Sequence's key times
         options["keys"] = np.asarray(morph.keys, dtype=np.float64)
     parts = {"inputs": inputs or {}, "axes": axes,

@@ -73,7 +73,7 @@ def inputs(tmp_path):
 # --- 1. --resume continues only the same sequence ---------------------------------------------
 
 
-@pytest.mark.parametrize("change", ["target file", "axis file", "anchor", "features"])
+@pytest.mark.parametrize("change", ["target file", "axis file", "anchor", "features", "through"])
 def test_resume_refuses_a_sequence_whose_inputs_or_options_changed(tmp_path, capsys, monkeypatch, inputs, change):
     out = tmp_path / "out"
     real = stop_after(monkeypatch, 2, KeyboardInterrupt)
@@ -86,7 +86,8 @@ def test_resume_refuses_a_sequence_whose_inputs_or_options_changed(tmp_path, cap
     elif change == "axis file":
         (tmp_path / "axis.json").write_text('{"points": [[0, 0, -0.2], [0, 0, 0.3]]}')
     else:
-        extra = ("--anchor", "middle") if change == "anchor" else ("--features", "none")
+        extra = {"anchor": ("--anchor", "middle"), "features": ("--features", "none"),
+                 "through": ("--through", "flow")}[change]
     code, _, err = run(capsys, *inputs(out, "--resume", *extra))
     one_line_error(code, err, "different sequence", "--overwrite")
     assert digests(out) == before
