@@ -9,14 +9,16 @@ handles break that. Here the *object* is deformed instead of the half-lines:
 2. at the first step where the flowed surface is star-shaped around the flowed axis (every
    input triangle keeps its orientation when seen in the axis' parameter lattice (ρ, θ)),
    each input vertex gets the lattice coordinates of its flowed position;
-3. the flow shrinks thin parts, so a leg would get few half-lines: a flow-based cartogram
-   (Gastner, Seguy and More, PNAS 2018) moves the lattice coordinates, without folding,
-   until every grid cell holds about the same input area;
+3. the flow shrinks thin parts, so a leg would get few half-lines: flow-based cartograms
+   (Gastner, Seguy and More, PNAS 2018), integrated backwards and composed, carry the grid's
+   vertices, without folding, to where every cell holds about the same input area (less
+   towards the poles, as a sphere's bands do);
 4. each grid vertex is located among the input triangles in the lattice, and its sampled
    point is the same barycentric combination of that triangle's corners on the *input*.
 
 So every sampled vertex lies on the input, the map is one to one, and the rest of the
-method (features, adjustment, common topology, interpolation) is unchanged.
+method (common topology, interpolation) is unchanged; sharp features are not followed (an
+object with features keeps the rays under ``through="auto"``).
 """
 
 from __future__ import annotations
