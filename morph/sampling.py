@@ -275,14 +275,20 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
 
 
 def _resolved(mesh, features):
-    """``features`` as :func:`adjusted` takes them, with True and "auto" detected once."""
-    from .features import detect_features
+    """``features`` with True and "auto" detected on ``mesh`` (once: the choice of the flow and
+    the adjustment read the same); None and False are left as they are.
 
+    Raises InputError for anything else than those or a :class:`morph.Features`."""
+    from .features import Features, detect_features
+
+    if features is None or features is False or isinstance(features, Features):
+        return features
     if features is True:
         return detect_features(mesh)
     if isinstance(features, str) and features == "auto":
         return detect_features(mesh, mode="auto")
-    return features
+    what = repr(features) if isinstance(features, str) else type(features).__name__
+    raise InputError(f"features must be None, True, 'auto' or a morph.Features, got {what}")
 
 
 def _flow_refusal(mesh, search, cast, last, points, frames, grid, features):
@@ -330,10 +336,8 @@ def _through_flow(mesh, axis, points, frames, grid, bvh, features):
     if features is None or features is False:
         return flowed
     from .adjustment import Adjustment
-    from .features import Features, detect_features
 
-    if features is True or isinstance(features, str):
-        features = detect_features(mesh, mode="auto" if features == "auto" else "all")
+    features = _resolved(mesh, features)
     if len(features.chains) or len(features.conic_points):
         import warnings
 
@@ -356,15 +360,8 @@ def adjusted(plain, mesh, features, bvh):
     sampling itself, with an empty Adjustment.
     """
     from .adjustment import Adjustment, adjust
-    from .features import Features, detect_features
 
-    if features is True:
-        features = detect_features(mesh)
-    elif isinstance(features, str) and features == "auto":
-        features = detect_features(mesh, mode="auto")
-    if not isinstance(features, Features):
-        what = repr(features) if isinstance(features, str) else type(features).__name__
-        raise InputError(f"features must be None, True, 'auto' or a morph.Features, got {what}")
+    features = _resolved(mesh, features)
     if len(features.points) != len(mesh.vertices):
         raise InputError(f"features index {len(features.points)} points but the mesh has {len(mesh.vertices)} vertices: "
                          "detect them on the same mesh")
