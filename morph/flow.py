@@ -665,19 +665,17 @@ def _on_rim(surface, face, weights):
     rim = surface.faces[face][:, :2]
     share = weights[:, :2].sum(axis=1, keepdims=True)
     kept = np.where(share > 0.0, weights[:, :2] / np.where(share > 0.0, share, 1.0), 0.5)
+    # The input face whose directed edge (b, a) the fan's rim edge (a, b) runs against.
     inner = surface.faces[: surface.input_faces]
-    owner = {}
-    for k in range(3):
-        a, b = inner[:, k], inner[:, (k + 1) % 3]
-        for f, x, y in zip(np.arange(len(inner)), a, b):
-            owner.setdefault((int(x), int(y)), (f, k))
-    out_face = np.empty(len(face), dtype=np.int64)
+    count = int(surface.faces.max()) + 1
+    keys = (inner * count + np.roll(inner, -1, axis=1)).ravel()  # face f, slot k: edge (k, k+1)
+    order = np.argsort(keys, kind="stable")
+    at = order[np.searchsorted(keys[order], rim[:, 1] * count + rim[:, 0])]
+    out_face, slot = np.divmod(at, 3)
     out_weights = np.zeros((len(face), 3))
-    for i, (a, b) in enumerate(rim):
-        f, k = owner[(int(b), int(a))]  # the fan runs against the input's boundary edge
-        out_face[i] = f
-        out_weights[i, k] = kept[i, 1]
-        out_weights[i, (k + 1) % 3] = kept[i, 0]
+    rows = np.arange(len(face))
+    out_weights[rows, slot] = kept[:, 1]
+    out_weights[rows, (slot + 1) % 3] = kept[:, 0]
     return out_face, out_weights
 
 
