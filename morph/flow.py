@@ -523,12 +523,19 @@ class _Composite:
         self.centres = np.stack(np.meshgrid(cu, cv, indexing="ij"), axis=-1).reshape(-1, 2)
         self.maps = []
         self.before = None  # (rows, cols, 2) displacement the maps before the latest give each centre
+        self._centres_carried = None  # the centres carried by the maps so far, once computed
 
     def add(self, diffusion):
         """Take one more map: the one that carries the next lattice onto the latest."""
         if self.maps:
-            self.before = self._unwrapped(self.carry(self.centres) - self.centres).reshape(*self.shape, 2)
+            self.before = self._unwrapped(self._carried_centres() - self.centres).reshape(*self.shape, 2)
         self.maps.append(diffusion)
+        self._centres_carried = None
+
+    def _carried_centres(self):
+        if self._centres_carried is None:
+            self._centres_carried = self.carry(self.centres)
+        return self._centres_carried
 
     def carry(self, points):
         """``points (K, 2)`` of the latest lattice, where they lie in the flowed one: ``(K, 2)``."""
@@ -541,7 +548,9 @@ class _Composite:
         return p
 
     def _unwrapped(self, d):
-        d[:, 1] = (d[:, 1] + self.extent[1] / 2) % self.extent[1] - self.extent[1] / 2
+        """``d (..., 2)`` differences of lattice points, their angles taken across the seam the
+        short way (in place)."""
+        d[..., 1] = (d[..., 1] + self.extent[1] / 2) % self.extent[1] - self.extent[1] / 2
         return d
 
     def density(self, locate, face_density):
@@ -549,14 +558,10 @@ class _Composite:
         onto the flowed one, the face under each read, times the area the cell covers there
         (from the carried neighbours' differences: periodic around, one-sided at the poles)."""
         rows, cols = self.shape
-        points = self.carry(self.centres)
+        points = self._carried_centres()
         density = face_density[locate(points[:, 0], points[:, 1])].reshape(rows, cols)
         p = points.reshape(rows, cols, 2)
-
-        def unwrapped(d):  # differences of angles taken across the seam the short way
-            d[..., 1] = (d[..., 1] + self.extent[1] / 2) % self.extent[1] - self.extent[1] / 2
-            return d
-
+        unwrapped = self._unwrapped
         ahead, behind = unwrapped(np.roll(p, -1, axis=1) - p), unwrapped(p - np.roll(p, 1, axis=1))
         along_v = (ahead + behind) / 2.0
         up = unwrapped(np.diff(p, axis=0))
