@@ -51,6 +51,15 @@ def triangles_cross(a0: wp.vec3, a1: wp.vec3, a2: wp.vec3, b0: wp.vec3, b1: wp.v
     return triangles_cross64(wp.vec3d(a0), wp.vec3d(a1), wp.vec3d(a2), wp.vec3d(b0), wp.vec3d(b1), wp.vec3d(b2))
 
 
+@wp.func
+def shares_vertex(ti: wp.vec3i, tj: wp.vec3i):
+    """Whether two triangles have a corner in common (neighbours touch; they do not cross)."""
+    for m in range(3):
+        if tj[m] == ti[0] or tj[m] == ti[1] or tj[m] == ti[2]:
+            return True
+    return False
+
+
 @wp.kernel
 def count_self_intersections(
     mesh: wp.uint64,
@@ -74,11 +83,7 @@ def count_self_intersections(
         if j <= i:
             continue
         tj = triangles[j]
-        shared = False
-        for m in range(3):
-            if tj[m] == ti[0] or tj[m] == ti[1] or tj[m] == ti[2]:
-                shared = True
-        if shared:
+        if shares_vertex(ti, tj):
             continue
         if triangles_cross(a0, a1, a2, points[tj[0]], points[tj[1]], points[tj[2]]):
             count += 1
@@ -195,11 +200,7 @@ def count_self_intersections_over_frames(
         if j <= i:
             continue
         tj = triangles[j]
-        shared = False
-        for m in range(3):
-            if tj[m] == ti[0] or tj[m] == ti[1] or tj[m] == ti[2]:
-                shared = True
-        if shared:
+        if shares_vertex(ti, tj):
             continue
         k = int(0)
         while k < frames:

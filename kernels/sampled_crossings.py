@@ -9,7 +9,7 @@ adjustment leaves along sharp edges do not read as crossings.
 
 import warp as wp
 
-from .intersect import triangles_cross64
+from .intersect import shares_vertex, triangles_cross64
 
 wp.set_module_options({"enable_backward": False})
 
@@ -47,11 +47,7 @@ def crossing_partners(
         if j <= i:
             continue
         tj = triangles[j]
-        shared = False
-        for m in range(3):
-            if tj[m] == ti[0] or tj[m] == ti[1] or tj[m] == ti[2]:
-                shared = True
-        if shared:
+        if shares_vertex(ti, tj):
             continue
         if triangles_cross64(a0, a1, a2, vertices[tj[0]], vertices[tj[1]], vertices[tj[2]]):
             if count < PARTNERS:
