@@ -142,103 +142,230 @@ def separation(a0: wp.vec3, a1: wp.vec3, a2: wp.vec3, b0: wp.vec3, b1: wp.vec3, 
 
 
 @wp.func
-def reach(motion: wp.array2d(dtype=wp.float64), t: wp.vec3i, a: int, b: int):
-    """How far triangle t can have moved from frame a to frame b: its vertices' largest
-    summed motion between them (``motion[v, k]``: vertex v's summed motion up to frame k)."""
-    r = motion[t[0], b] - motion[t[0], a]
-    r = wp.max(r, motion[t[1], b] - motion[t[1], a])
-    return wp.max(r, motion[t[2], b] - motion[t[2], a])
-
-
-@wp.func
-def next_reachable(motion: wp.array2d(dtype=wp.float64), ti: wp.vec3i, tj: wp.vec3i, k: int, frames: int,
-                   gap: float):
-    """The first frame after k at which triangles ti and tj, ``gap`` apart at frame k, can
-    have moved far enough to meet (``frames`` if none of the window's frames can): a binary
-    search, the summed motions growing with the frame."""
-    need = wp.float64(gap)
+def next_reachable(bound: wp.array2d(dtype=wp.float64), group: int, k: int, frames: int, gap: float):
+    """The first frame after k at which two triangles of cluster pair ``group``, ``gap`` apart
+    at frame k, can have come close enough to meet (``frames`` if none of the window's frames
+    can): a binary search, ``bound[group, m]`` growing with m. Each of the pair's vertices
+    moves within ``bound[group, m] - bound[group, k]`` of one shared motion from k to m, so
+    the gap closes by at most twice that."""
+    need = wp.float64(0.5) * wp.float64(gap)
     lo = k  # frames in (k, lo] cannot meet
     hi = frames  # the answer lies in (lo, hi]
+    base = bound[group, k]
     while hi - lo > 1:
         mid = (lo + hi) / 2
-        if reach(motion, ti, k, mid) + reach(motion, tj, k, mid) >= need:
+        if bound[group, mid] - base >= need:
             hi = mid
         else:
             lo = mid
     return hi
 
 
+@wp.func
+def follow_pair(
+    points: wp.array2d(dtype=wp.vec3),
+    start: int,
+    bound: wp.array2d(dtype=wp.float64),
+    group: int,
+    ti: wp.vec3i,
+    tj: wp.vec3i,
+    margin: float,
+    out_count: wp.array(dtype=wp.int32),
+):
+    """Follow triangles ti and tj through the W frames of a window (``points[start + k, v]``,
+    W the width of ``bound``), adding 1 to ``out_count[k]`` at each frame k where they cross
+    (:func:`triangles_cross`, as in :func:`count_self_intersections`). They are tested only at
+    frames where their bounding boxes are within ``margin``; a pair ``gap`` apart at frame k
+    (by their boxes or, where the boxes' gap may close in the window, by :func:`separation`)
+    is next looked at once the relative motion of their pair of clusters ``group`` since k
+    can close the gap (:func:`next_reachable`)."""
+    frames = bound.shape[1]
+    k = int(0)
+    while k < frames:
+        a0 = points[start + k, ti[0]]
+        a1 = points[start + k, ti[1]]
+        a2 = points[start + k, ti[2]]
+        b0 = points[start + k, tj[0]]
+        b1 = points[start + k, tj[1]]
+        b2 = points[start + k, tj[2]]
+        gap = box_gap(a0, a1, a2, b0, b1, b2) - margin
+        if wp.float64(0.5) * wp.float64(gap) <= bound[group, frames - 1] - bound[group, k]:
+            # The separating axes part nearby triangles of one smooth surface by more than
+            # their boxes do, and are what tells a crossing apart.
+            gap = wp.max(gap, separation(a0, a1, a2, b0, b1, b2) - margin)
+            if gap <= 0.0 and triangles_cross(a0, a1, a2, b0, b1, b2):
+                wp.atomic_add(out_count, k, 1)
+        if gap > 0.0:
+            k = next_reachable(bound, group, k, frames, gap)
+        else:
+            k += 1
+
+
 @wp.kernel
 def count_self_intersections_over_frames(
-    bvh: wp.uint64,
-    reach_lower: wp.array(dtype=wp.vec3),
-    reach_upper: wp.array(dtype=wp.vec3),
     points: wp.array2d(dtype=wp.vec3),
-    motion: wp.array2d(dtype=wp.float64),
+    start: int,
+    bound: wp.array2d(dtype=wp.float64),
+    groups: wp.array(dtype=wp.vec2i),
+    item_group: wp.array(dtype=wp.int32),
+    item_start: wp.array(dtype=wp.int32),
+    cluster_start: wp.array(dtype=wp.int32),
     triangles: wp.array(dtype=wp.vec3i),
+    lower: wp.array(dtype=wp.vec3),
+    upper: wp.array(dtype=wp.vec3),
     margin: float,
     first: int,
     out_count: wp.array(dtype=wp.int32),
 ):
-    """For triangle ``i = first + tid`` and each frame k of a window (``points[v, k]``: vertex v at the window's time k), how
-    many triangles j > i sharing no vertex with it cross it, added to ``out_count[k]``.
+    """For item ``first + tid`` = (pair of clusters g = (p, q), triangle i of cluster p), the
+    crossings of i with the triangles j of cluster q (j after i where q = p) sharing no vertex
+    with it, at each frame of a window, added to ``out_count`` (:func:`follow_pair`).
 
-    Candidates j are those whose boxes over the window (``reach_lower/upper``: the box at the
-    window's first frame grown by how far the triangle can move in it, kept in ``bvh``) meet
-    i's. A pair is tested (:func:`triangles_cross`, as in :func:`count_self_intersections`)
-    only at frames where its bounding boxes are within ``margin``; a pair ``gap`` apart at
-    frame k (by their boxes, or where they overlap and the pair does not cross, by
-    :func:`separation`) is next looked at once the two triangles' summed motions since k
-    reach the gap.
+    ``triangles`` and their boxes at the window's first frame (``lower, upper``) are ordered
+    by cluster, cluster c's from ``cluster_start[c]``; ``item_group[item]`` is g and
+    ``item_start[g]`` g's first item. A pair is followed only where the two boxes, each grown
+    by how far the two clusters can move relative to each other in the window
+    (``bound[g, W - 1]``), meet.
     """
-    i = first + wp.tid()
+    item = first + wp.tid()
+    g = item_group[item]
+    pq = groups[g]
+    i = cluster_start[pq[0]] + item - item_start[g]
     ti = triangles[i]
-    frames = points.shape[1]
-    query = wp.bvh_query_aabb(bvh, reach_lower[i], reach_upper[i])
-    j = int(0)
-    while wp.bvh_query_next(query, j):
-        if j <= i:
+    grow = wp.float32(wp.float64(2.0) * bound[g, bound.shape[1] - 1]) + margin
+    lo = lower[i] - wp.vec3(grow, grow, grow)
+    hi = upper[i] + wp.vec3(grow, grow, grow)
+    j0 = cluster_start[pq[1]]
+    if pq[1] == pq[0]:
+        j0 = i + 1
+    for j in range(j0, cluster_start[pq[1] + 1]):
+        lj = lower[j]
+        uj = upper[j]
+        if lj[0] > hi[0] or lj[1] > hi[1] or lj[2] > hi[2] or uj[0] < lo[0] or uj[1] < lo[1] or uj[2] < lo[2]:
             continue
         tj = triangles[j]
         if shares_vertex(ti, tj):
             continue
-        k = int(0)
-        while k < frames:
-            a0 = points[ti[0], k]
-            a1 = points[ti[1], k]
-            a2 = points[ti[2], k]
-            b0 = points[tj[0], k]
-            b1 = points[tj[1], k]
-            b2 = points[tj[2], k]
-            gap = box_gap(a0, a1, a2, b0, b1, b2) - margin
-            if gap <= 0.0:
-                if triangles_cross(a0, a1, a2, b0, b1, b2):
-                    wp.atomic_add(out_count, k, 1)
-                    gap = float(0.0)
-                else:
-                    gap = separation(a0, a1, a2, b0, b1, b2) - margin
-            if gap > 0.0:
-                k = next_reachable(motion, ti, tj, k, frames, gap)
-            else:
-                k += 1
+        follow_pair(points, start, bound, g, ti, tj, margin, out_count)
 
 
 @wp.kernel
-def summed_motion(
-    points: wp.array2d(dtype=wp.vec3d),
-    shared: wp.array(dtype=wp.vec3d),
+def meeting_boxes(
+    bvh: wp.uint64,
+    swept_lower: wp.array(dtype=wp.vec3),
+    swept_upper: wp.array(dtype=wp.vec3),
+    lower: wp.array2d(dtype=wp.vec3d),
+    upper: wp.array2d(dtype=wp.vec3d),
+    margin: float,
+    start: wp.array(dtype=wp.int32),
     first: int,
-    out_summed: wp.array2d(dtype=wp.float64),
+    out_count: wp.array(dtype=wp.int32),
+    out_partner: wp.array(dtype=wp.int32),
 ):
-    """``out_summed[v, k]``: vertex v's motion summed over the times up to k (0 at k = 0),
-    each step's displacement taken less the translation ``shared[k]`` (any translation
-    leaves the triangles' distances as they are). A step from or to a time with a
-    non-finite vertex counts as 0: no window of the test spans one. Vertex ``v = first + tid``."""
-    v = first + wp.tid()
+    """For box ``i = first + tid``: how many boxes j >= i meet it, within ``margin``, at one of
+    the W times of ``lower, upper [k, i]`` (``out_count[i]``) and, where ``start`` is not
+    empty, those j from ``out_partner[start[i]]`` on, in the order ``bvh`` gives them. The
+    candidates are those whose boxes over all W times (``swept_lower/upper``, in ``bvh``, at
+    least as large) meet."""
+    i = first + wp.tid()
+    query = wp.bvh_query_aabb(bvh, swept_lower[i], swept_upper[i])
+    gap = wp.float64(margin)
+    j = int(0)
+    count = int(0)
+    while wp.bvh_query_next(query, j):
+        if j < i:
+            continue
+        meet = bool(False)
+        for k in range(lower.shape[0]):
+            a_lo = lower[k, i]
+            a_hi = upper[k, i]
+            b_lo = lower[k, j]
+            b_hi = upper[k, j]
+            if (a_lo[0] <= b_hi[0] + gap and b_lo[0] <= a_hi[0] + gap and a_lo[1] <= b_hi[1] + gap
+                    and b_lo[1] <= a_hi[1] + gap and a_lo[2] <= b_hi[2] + gap and b_lo[2] <= a_hi[2] + gap):
+                meet = True
+                break
+        if meet:
+            if start.shape[0] > 0:
+                out_partner[start[i] + count] = j
+            count += 1
+    out_count[i] = count
+
+
+@wp.kernel
+def cluster_boxes(
+    points: wp.array2d(dtype=wp.vec3d),
+    members: wp.array(dtype=wp.int32),
+    member_start: wp.array(dtype=wp.int32),
+    first: int,
+    out_lower: wp.array2d(dtype=wp.vec3d),
+    out_upper: wp.array2d(dtype=wp.vec3d),
+    out_step_lower: wp.array2d(dtype=wp.vec3d),
+    out_step_upper: wp.array2d(dtype=wp.vec3d),
+):
+    """For item ``first + tid`` = (time k, cluster c) of ``points[k, v]``: the box of cluster c's
+    vertices (``members[member_start[c] .. member_start[c + 1] - 1]``) at time k,
+    and for k > 0 the box of their displacements from time k - 1 (row k - 1 of the step boxes)."""
+    item = first + wp.tid()
+    clusters = member_start.shape[0] - 1
+    k = item / clusters
+    c = item - k * clusters
+    big = wp.float64(1.0e300)
+    lo = wp.vec3d(big, big, big)
+    hi = -lo
+    step_lo = lo
+    step_hi = hi
+    for m in range(member_start[c], member_start[c + 1]):
+        v = members[m]
+        p = points[k, v]
+        lo = wp.min(lo, p)
+        hi = wp.max(hi, p)
+        if k > 0:
+            d = p - points[k - 1, v]
+            step_lo = wp.min(step_lo, d)
+            step_hi = wp.max(step_hi, d)
+    out_lower[k, c] = lo
+    out_upper[k, c] = hi
+    if k > 0:
+        out_step_lower[k - 1, c] = step_lo
+        out_step_upper[k - 1, c] = step_hi
+
+
+@wp.kernel
+def cluster_pair_bounds(
+    step_lower: wp.array2d(dtype=wp.vec3d),
+    step_upper: wp.array2d(dtype=wp.vec3d),
+    groups: wp.array(dtype=wp.vec2i),
+    start: int,
+    first: int,
+    out_bound: wp.array2d(dtype=wp.float64),
+):
+    """For pair of clusters ``g = first + tid`` = (p, q) and a window of W frames (W the width
+    of ``out_bound``), steps ``start .. start + W - 2`` of ``step_lower/upper[step, c]``:
+    ``out_bound[g, k]``, the half-diagonals of the boxes holding both clusters' steps, summed
+    over the window's first k steps (0 at k = 0). Every vertex of p and q moves within it of
+    the sum of those boxes' centres: a bound on how far the two move relative to each other."""
+    g = first + wp.tid()
+    p = groups[g][0]
+    q = groups[g][1]
     total = wp.float64(0.0)
-    out_summed[v, 0] = total
-    for k in range(1, points.shape[0]):
-        step = wp.length(points[k, v] - points[k - 1, v] - shared[k])
-        if wp.isfinite(step):
-            total += step
-        out_summed[v, k] = total
+    out_bound[g, 0] = total
+    for k in range(1, out_bound.shape[1]):
+        s = start + k - 1
+        spread = wp.max(step_upper[s, p], step_upper[s, q]) - wp.min(step_lower[s, p], step_lower[s, q])
+        total += wp.float64(0.5) * wp.length(spread)
+        out_bound[g, k] = total
+
+
+@wp.kernel
+def centred_float32(
+    points: wp.array2d(dtype=wp.vec3d),
+    centre: wp.vec3d,
+    first: int,
+    out_points: wp.array2d(dtype=wp.vec3),
+):
+    """``out_points[k, v] = points[k, v] - centre`` in float32, for vertex ``v = first + tid``
+    at every time k."""
+    v = first + wp.tid()
+    for k in range(points.shape[0]):
+        out_points[k, v] = wp.vec3(points[k, v] - centre)

@@ -1,9 +1,10 @@
 """Validity of in-betweens: :func:`check` (NaNs, degenerate and reversing triangles,
 self-intersections, volume and area over time).
 
-Self-intersections are found incrementally over time: between two times every vertex's
-motion is bounded, and a pair of triangles whose bounding boxes are farther apart than the
-two triangles can have moved since is not tested again (:class:`SelfIntersectionsOverTime`).
+Self-intersections are found incrementally over time: how far nearby triangles can move
+relative to each other between two times is bounded cluster by cluster, and a pair of
+triangles farther apart than that is not tested again until the bound has grown as large
+(:class:`SelfIntersectionsOverTime`).
 The result is the same as testing every time afresh (:func:`_exhaustive_check`, kept as
 the reference the tests compare with).
 """
@@ -21,7 +22,7 @@ from kernels import intersect, validity
 from .api import check_times
 from .search import bounding_box
 from .log import timed
-from .device import BVH_QUERY_ITEMS, cpu_parts, launch, launch_items, launch_split, resolve, run_parts
+from .device import BVH_QUERY_ITEMS, cpu_parts, launch, launch_items, launch_split, resolve, run_parts, zeros
 
 if TYPE_CHECKING:
     from .api import Morph
@@ -72,12 +73,18 @@ class CheckReport:
 
 #: Triangles per thread of the per-time sums (one fixed order of summation per block).
 SUM_BLOCK = 4096
-#: A window of the incremental self-intersection test ends once a vertex may have moved this
-#: many median edge lengths (of the first finite time) since it began, or after WINDOW_FRAMES
-#: times: longer windows query the tree less often but find more candidate pairs (measured
-#: best in benchmarks/bench_check.py among 0.1 to 2).
-WINDOW_EDGES = 0.5
+#: The incremental self-intersection test bounds how triangles move relative to each other
+#: by clusters: cubes of CLUSTER_EDGES median edge lengths (of the first finite time), each
+#: triangle in the one holding its centroid. Smaller clusters bound the motion of nearby
+#: triangles more tightly but list more pairs of clusters (measured in benchmarks/bench_check.py).
+CLUSTER_EDGES = 2.0
+#: A window of the test spans at most WINDOW_FRAMES times, and ends sooner once the triangles
+#: of most clusters (WINDOW_SHARE of them) may have moved WINDOW_EDGES median edge lengths
+#: relative to a cluster they may meet: longer windows query the tree less often, but each
+#: query finds more candidate pairs.
 WINDOW_FRAMES = 64
+WINDOW_EDGES = 2.0
+WINDOW_SHARE = 0.9
 #: Pairs whose boxes are within this fraction of the bounding-box diagonal (of the first
 #: time), or FLOAT32_MARGIN of the farthest coordinate from its centre, are tested exactly:
 #: far more than float32 rounding, so no pair the exhaustive test counts is skipped.
@@ -101,7 +108,7 @@ def check(morph: Morph, times: Times, device: DeviceLike = None, progress: bool 
     finite = np.isfinite(vertices).all(axis=2)
     points = wp.array(vertices, dtype=wp.vec3d, device=device, copy=not device.is_cpu)  # on the CPU, shared
     degenerate, flips, volume, area = triangle_sums(points, faces, _diagonal(vertices, finite), device)
-    crossings = SelfIntersectionsOverTime(faces, device).count(vertices, finite.all(axis=1), progress, points)
+    crossings = SelfIntersectionsOverTime(faces, device).count(vertices, finite.all(axis=1), progress)
     return CheckReport(times, (~finite).sum(axis=1), degenerate, flips, crossings, volume, area)
 
 
@@ -134,29 +141,32 @@ class SelfIntersectionsOverTime:
     """Counts crossing triangle pairs of one topology at a sequence of vertex positions,
     incrementally.
 
-    Each vertex's motion from one time to the next is bounded by its displacement less a
-    translation shared by all vertices (one translation of everything moves no triangle
-    towards another), and summed over the times; a triangle can move no farther than its
-    vertices' summed motions. The times are cut into windows in which no vertex moves more
-    than WINDOW_EDGES median edge lengths. In each, a Warp BVH of the triangles' boxes at
-    the window's first time, each grown by how far the triangle can move in the window
-    (built once, refitted for the next windows), gives the candidate pairs; a pair whose
-    bounding boxes (or, where those overlap, a separating axis) are ``gap`` apart at one time
-    is not looked at again until the two triangles' motions since then reach the gap. Pairs are
-    tested exactly as the exhaustive test does (float32 positions centred on the first
-    finite time, :func:`kernels.intersect.triangles_cross`), so the counts are the same.
+    Two nearby triangles of one in-between move almost alike from one time to the next:
+    what can bring them together is how they move relative to each other, a small fraction
+    of how far they move. The triangles are grouped in clusters (cubes of CLUSTER_EDGES
+    median edge lengths at the first finite time). Within a window of times, two triangles
+    can only meet where their clusters' boxes meet at one of its times; for such a pair of
+    clusters, each step's displacements of all their vertices lie within a box, and every
+    vertex moves within that box's half-diagonal of its centre: summed over the steps, a
+    bound on how far any two triangles of the two clusters can move relative to each other.
+
+    In each window the pairs of clusters that meet come from a Warp BVH of the clusters'
+    boxes over the window; within each such pair of clusters, the candidate pairs of
+    triangles are those whose boxes at the window's first time, grown by twice the bound,
+    meet. A pair whose bounding boxes (or a separating axis) are ``gap`` apart at one time is
+    not looked at again until the bound has grown by half the gap. Pairs are tested exactly as the exhaustive test does (float32 positions centred
+    on the first finite time, :func:`kernels.intersect.triangles_cross`), so the counts are
+    the same.
     """
 
     def __init__(self, faces, device):
         self.device = resolve(device)
         self.faces = np.ascontiguousarray(faces, dtype=np.int32)
-        self.triangles = wp.array(self.faces, dtype=wp.vec3i, device=self.device)
-        self.bvh = None
+        self.cluster_bvh = None
 
-    def count(self, vertices, finite, progress=False, points=None):
+    def count(self, vertices, finite, progress=False):
         """``(T,) int64``: pairs of triangles sharing no vertex that cross at each time of
-        ``vertices (T, V, 3) float64``; 0 at times whose ``finite (T,) bool`` is False.
-        ``points`` is ``vertices`` as a Warp ``vec3d`` array on the device, if made already."""
+        ``vertices (T, V, 3) float64``; 0 at times whose ``finite (T,) bool`` is False."""
         from tqdm import tqdm
 
         out = np.zeros(len(vertices), dtype=np.int64)
@@ -164,75 +174,155 @@ class SelfIntersectionsOverTime:
             return out
         start = int(np.flatnonzero(finite)[0])
         lo, hi = bounding_box(vertices[start])
+        edges = vertices[start][self.faces[:, 1]] - vertices[start][self.faces[:, 0]]
+        edge = float(np.median(np.linalg.norm(edges, axis=1)))
+        size = CLUSTER_EDGES * edge if edge > 0 else float(np.linalg.norm(hi - lo))
+        self._cluster(vertices[start], size if size > 0 else 1.0)
+        device = self.device
+        # Every time at once, on the CPU without a copy.
+        self.points = wp.array(np.ascontiguousarray(vertices, dtype=np.float64), dtype=wp.vec3d, device=device,
+                               copy=not device.is_cpu)
+        self.boxes = self._cluster_boxes()
         self.centre = 0.5 * (lo + hi)
         # Beyond float32 rounding of the points, however far from the centre they go.
-        reach_lo, reach_hi = bounding_box(vertices[finite])
-        extent = float(np.abs(np.concatenate([reach_lo, reach_hi]) - np.concatenate([self.centre, self.centre])).max())
+        reach = np.stack([box.numpy()[finite] for box in self.boxes[:2]]) - self.centre
+        extent = float(np.abs(reach).max())
         self.margin = max(GAP_MARGIN * float(np.linalg.norm(hi - lo)), FLOAT32_MARGIN * extent, 1e-30)
-        edges = vertices[start][self.faces[:, 1]] - vertices[start][self.faces[:, 0]]
-        delta = WINDOW_EDGES * float(np.median(np.linalg.norm(edges, axis=1)))
-        summed = self._summed_motion(vertices, points)
-        # Summed, each step's largest motion bounds any vertex's motion over the steps.
-        largest = np.concatenate([[0.0], np.cumsum(np.diff(summed, axis=1).max(axis=0))])
+        # Read at random (a pair at the times it is looked at): in large pages where the system offers them.
+        self.points32 = zeros(vertices.shape[:2], wp.vec3, device)
+        launch_items(intersect.centred_float32, vertices.shape[1], [self.points, wp.vec3d(*self.centre)],
+                     [self.points32], device, items_per_unit=len(vertices))
+        self.host32 = self.points32.numpy()
         with tqdm(total=len(vertices), desc="checking", unit="frame", disable=None if progress else True,
                   delay=1.0, leave=False) as bar:
             for a, b in _runs(finite):
                 first = a
                 while first < b:
-                    reached = largest[first + 1:min(first + WINDOW_FRAMES, b)] - largest[first]
-                    stop = first + 1 + int(np.searchsorted(reached, delta, side="right"))
-                    out[first:stop] = self._window(vertices[first:stop], summed[:, first:stop])
+                    stop, groups, bound = self._relative_motion(first, min(first + WINDOW_FRAMES, b),
+                                                                WINDOW_EDGES * edge)
+                    out[first:stop] = self._window(first, groups, bound)
                     bar.update(stop - first)
                     first = stop
             bar.update(len(vertices) - bar.n)
         return out
 
-    def _summed_motion(self, vertices, points):
-        """``(V, T) float64``: each vertex's motion summed up to each time (kernels.intersect.summed_motion)."""
+    def _cluster(self, vertices, size):
+        """Each triangle's cluster by its centroid in ``vertices (V, 3)`` in cubes of ``size``
+        (clusters numbered 0 .. C-1): the triangles ordered by cluster (``self.sorted``, Warp
+        ``vec3i``, cluster c's from ``self.cluster_start[c]``, ``(C + 1,)`` with the end), and
+        each cluster's vertices (``self.members``, Warp int32, one cluster after the other,
+        cluster c's from ``self.member_start[c]``, ``(C + 1,)``)."""
         device = self.device
-        if points is None:
-            points = wp.array(vertices, dtype=wp.vec3d, device=device)
-        # The translation nearest (in the max norm) to the displacements of a sample of the vertices.
-        sample = vertices[:, ::max(1, vertices.shape[1] // 512)]
-        steps = np.diff(sample, axis=0)
-        shared = np.zeros((len(vertices), 3))
-        shared[1:] = 0.5 * (steps.min(axis=1) + steps.max(axis=1))
-        out = wp.empty((vertices.shape[1], len(vertices)), dtype=wp.float64, device=device)
-        launch_items(intersect.summed_motion, vertices.shape[1],
-                     [points, wp.array(shared, dtype=wp.vec3d, device=device)], [out], device,
-                     items_per_unit=len(vertices))
-        return out.numpy()
+        centroids = vertices[self.faces].mean(axis=1)
+        cells = np.floor((centroids - centroids.min(axis=0)) / size).astype(np.int64)
+        span = cells.max(axis=0) + 1
+        _, cluster = np.unique((cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2], return_inverse=True)
+        self.clusters = int(cluster.max()) + 1
+        self.order = np.argsort(cluster, kind="stable")
+        self.cluster_start = np.searchsorted(cluster[self.order], np.arange(self.clusters + 1)).astype(np.int32)
+        self.sorted_faces = self.faces[self.order]
+        self.sorted = wp.array(self.sorted_faces, dtype=wp.vec3i, device=device)
+        self.cluster_start_wp = wp.array(self.cluster_start, dtype=wp.int32, device=device)
+        count = len(vertices)
+        pairs = np.unique(np.repeat(cluster.ravel().astype(np.int64), 3) * count + self.faces.ravel())
+        self.members = wp.array((pairs % count).astype(np.int32), dtype=wp.int32, device=device)
+        self.member_start = wp.array(np.searchsorted(pairs // count, np.arange(self.clusters + 1)).astype(np.int32),
+                                     dtype=wp.int32, device=device)
 
-    def _window(self, vertices, summed):
-        """``(W,) int64`` crossing pairs at each time of one window, its ``vertices (W, V, 3)``
-        and its vertices' ``summed (V, W)`` motions (from any origin)."""
+    def _cluster_boxes(self):
+        """Warp ``vec3d`` arrays ``(lower, upper)`` of shape (T, C), the box of each cluster's
+        vertices at each time, and ``(step_lower, step_upper)`` of shape (T - 1, C), the box
+        of their displacements from each time to the next (NaN at non-finite times)."""
         device = self.device
-        points = (vertices - self.centre).astype(np.float32)
-        motion = np.ascontiguousarray(summed - summed[:, :1])
-        corners = points[0][self.faces]
-        grow = (motion[:, -1][self.faces].max(axis=1) + self.margin).astype(np.float32)[:, None]
-        lower, upper = corners.min(axis=1) - grow, corners.max(axis=1) + grow
-        if self.bvh is None:
-            self.lower = wp.array(lower, dtype=wp.vec3, device=device)
-            self.upper = wp.array(upper, dtype=wp.vec3, device=device)
-            self.bvh = wp.Bvh(self.lower, self.upper)
-        else:  # the triangles stay near their neighbours: refitting keeps the tree good
-            self.lower.assign(lower)
-            self.upper.assign(upper)
-            self.bvh.refit()
-        bvh, lower, upper = self.bvh, self.lower, self.upper
-        # Vertex-major: a pair is followed through the window's times, each vertex's in a row.
-        points = wp.array(np.ascontiguousarray(points.transpose(1, 0, 2)), dtype=wp.vec3, device=device)
-        motion = wp.array(motion, dtype=wp.float64, device=device)
+        count = self.points.shape[0]
+        outs = [wp.zeros((count, self.clusters), dtype=wp.vec3d, device=device) for _ in range(2)]
+        outs += [wp.zeros((max(count - 1, 0), self.clusters), dtype=wp.vec3d, device=device) for _ in range(2)]
+        launch_items(intersect.cluster_boxes, count * self.clusters, [self.points, self.members, self.member_start],
+                     outs, device, items_per_unit=len(self.faces) / self.clusters)
+        return outs
+
+    def _relative_motion(self, first, last, limit):
+        """The window from time ``first``: ``(stop, groups, bound)``. ``stop`` (at most
+        ``last``) ends it; ``groups (G, 2) int64`` are the pairs of clusters (p <= q) whose
+        boxes meet (within the margin) at one of its times, sorted; ``bound (G, W) float64``
+        (W = stop - first) bounds how far the vertices of a pair of clusters can move, from
+        the window's first time to each, from one motion shared by all of them."""
+        device = self.device
+        lower, upper, step_lower, step_upper = self.boxes
+        groups = self._meeting_clusters(lower[first:last], upper[first:last])
+        bound = wp.empty((len(groups), last - first), dtype=wp.float64, device=device)
+        launch_items(intersect.cluster_pair_bounds, len(groups),
+                     [step_lower, step_upper, wp.array(groups.astype(np.int32), dtype=wp.vec2i, device=device), first],
+                     [bound], device, items_per_unit=last - first)
+        bound = bound.numpy()
+        # The window ends once most clusters' triangles may have moved ``limit`` relative
+        # to a cluster they may meet (the first step always counts).
+        typical = np.quantile(self._reach(groups, bound), WINDOW_SHARE, axis=0)
+        stop = max(2, int(np.searchsorted(typical, limit, side="right"))) if last - first > 1 else 1
+        return first + stop, groups, np.ascontiguousarray(bound[:, :stop])
+
+    def _reach(self, groups, bound):
+        """``(C, W)``: for each cluster, the largest ``bound`` of the pairs of clusters it is
+        in (every cluster is, with itself: a box meets itself)."""
+        by_p = np.searchsorted(groups[:, 0], np.arange(self.clusters))
+        order = np.argsort(groups[:, 1], kind="stable")
+        by_q = np.searchsorted(groups[order, 1], np.arange(self.clusters))
+        return np.maximum(np.maximum.reduceat(bound, by_p, axis=0), np.maximum.reduceat(bound[order], by_q, axis=0))
+
+    def _meeting_clusters(self, lower, upper):
+        """``(G, 2) int64``, sorted: the pairs of clusters (p <= q) whose boxes ``lower, upper``
+        (Warp ``vec3d``, (W, C)) meet within the margin at one of the W times (a tree of the
+        boxes over all W times finds the candidates; each is then checked time by time)."""
+        device = self.device
+        # Grown by the margin once more: the float32 boxes hold the float64 ones.
+        swept_lower = wp.array((lower.numpy().min(axis=0) - 2 * self.margin).astype(np.float32), dtype=wp.vec3,
+                               device=device)
+        swept_upper = wp.array((upper.numpy().max(axis=0) + 2 * self.margin).astype(np.float32), dtype=wp.vec3,
+                               device=device)
+        if self.cluster_bvh is None:
+            self.cluster_bvh = wp.Bvh(swept_lower, swept_upper)
+        else:
+            self.cluster_bvh.lowers.assign(swept_lower)
+            self.cluster_bvh.uppers.assign(swept_upper)
+            self.cluster_bvh.refit()
+        bvh = self.cluster_bvh
+        counts = wp.zeros(self.clusters, dtype=wp.int32, device=device)
+        none = wp.empty(0, dtype=wp.int32, device=device)
+        inputs = [bvh.id, bvh.lowers, bvh.uppers, lower, upper, self.margin]
+        kernel, per_item = intersect.meeting_boxes, BVH_QUERY_ITEMS * lower.shape[0]
+        launch_items(kernel, self.clusters, [*inputs, none], [counts, none], device, items_per_unit=per_item)
+        count = counts.numpy()
+        start = np.concatenate([[0], np.cumsum(count)[:-1]]).astype(np.int32)
+        partner = wp.zeros(int(count.sum()), dtype=wp.int32, device=device)
+        launch_items(kernel, self.clusters, [*inputs, wp.array(start, dtype=wp.int32, device=device)],
+                     [counts, partner], device, items_per_unit=per_item)
+        keys = np.sort(np.repeat(np.arange(self.clusters, dtype=np.int64), count) * self.clusters + partner.numpy())
+        return np.stack([keys // self.clusters, keys % self.clusters], axis=1)
+
+    def _window(self, first, groups, bound):
+        """``(W,) int64`` crossing pairs at each time of the window from time ``first``, with
+        the pairs of clusters that may meet in it and their ``bound (G, W)`` (as
+        :meth:`_relative_motion` gives them): one kernel item per pair of clusters and
+        triangle of the first (:func:`kernels.intersect.count_self_intersections_over_frames`)."""
+        device = self.device
+        corners = self.host32[first][self.sorted_faces]
+        sizes = np.diff(self.cluster_start)[groups[:, 0]]
+        item_start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int32)
+        items = int(item_start[-1])
+        arrays = [self.points32, first, wp.array(bound, dtype=wp.float64, device=device),
+                  wp.array(groups.astype(np.int32), dtype=wp.vec2i, device=device),
+                  wp.array(np.repeat(np.arange(len(groups), dtype=np.int32), sizes), dtype=wp.int32, device=device),
+                  wp.array(item_start[:-1], dtype=wp.int32, device=device), self.cluster_start_wp, self.sorted,
+                  wp.array(corners.min(axis=1), dtype=wp.vec3, device=device),
+                  wp.array(corners.max(axis=1), dtype=wp.vec3, device=device), self.margin]
         kernel = intersect.count_self_intersections_over_frames
-        parts = cpu_parts(len(self.faces), device, items_per_unit=BVH_QUERY_ITEMS)
-        # One row of counts per range of triangles: CPU ranges run at once, and their
-        # atomic adds would race on one row.
-        counts = wp.zeros((len(parts), points.shape[1]), dtype=wp.int32, device=device)
+        parts = cpu_parts(items, device, items_per_unit=BVH_QUERY_ITEMS)
+        # One row of counts per range of items: CPU ranges run at once, and their atomic
+        # adds would race on one row.
+        counts = wp.zeros((len(parts), bound.shape[1]), dtype=wp.int32, device=device)
 
         def launch_part(index, a, b):
-            launch(kernel, b - a, [bvh.id, lower, upper, points, motion, self.triangles, self.margin, a],
-                   [counts[index]], device)
+            launch(kernel, b - a, [*arrays, a], [counts[index]], device)
 
         run_parts(kernel, parts, launch_part, device)
         return counts.numpy().sum(axis=0, dtype=np.int64)
@@ -241,7 +331,7 @@ class SelfIntersectionsOverTime:
 def _runs(finite):
     """``[(a, b), ...]``: the runs of consecutive True in ``finite (T,) bool``."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], finite.astype(np.int8), [0]])))
-    return list(zip(edges[::2], edges[1::2]))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
 
 
 def _exhaustive_check(morph: Morph, times: Times, device: DeviceLike = None) -> CheckReport:
