@@ -125,20 +125,42 @@ def axis_gap(axis: wp.vec3, a0: wp.vec3, a1: wp.vec3, a2: wp.vec3, b0: wp.vec3, 
 
 
 @wp.func
+def separation_reaching(a0: wp.vec3, a1: wp.vec3, a2: wp.vec3, b0: wp.vec3, b1: wp.vec3, b2: wp.vec3,
+                        enough: float):
+    """:func:`separation`, stopping at the first axis whose gap reaches ``enough``: the six
+    directions in a triangle's plane across one of its edges first (the axes that part
+    nearby triangles of one smooth surface), then the two normals."""
+    na = wp.cross(a1 - a0, a2 - a0)
+    nb = wp.cross(b1 - b0, b2 - b0)
+    gap = axis_gap(wp.cross(na, a1 - a0), a0, a1, a2, b0, b1, b2)
+    if gap >= enough:
+        return gap
+    gap = wp.max(gap, axis_gap(wp.cross(na, a2 - a1), a0, a1, a2, b0, b1, b2))
+    if gap >= enough:
+        return gap
+    gap = wp.max(gap, axis_gap(wp.cross(na, a0 - a2), a0, a1, a2, b0, b1, b2))
+    if gap >= enough:
+        return gap
+    gap = wp.max(gap, axis_gap(wp.cross(nb, b1 - b0), a0, a1, a2, b0, b1, b2))
+    if gap >= enough:
+        return gap
+    gap = wp.max(gap, axis_gap(wp.cross(nb, b2 - b1), a0, a1, a2, b0, b1, b2))
+    if gap >= enough:
+        return gap
+    gap = wp.max(gap, axis_gap(wp.cross(nb, b0 - b2), a0, a1, a2, b0, b1, b2))
+    if gap >= enough:
+        return gap
+    gap = wp.max(gap, axis_gap(na, a0, a1, a2, b0, b1, b2))
+    return wp.max(gap, axis_gap(nb, a0, a1, a2, b0, b1, b2))
+
+
+@wp.func
 def separation(a0: wp.vec3, a1: wp.vec3, a2: wp.vec3, b0: wp.vec3, b1: wp.vec3, b2: wp.vec3):
     """A lower bound on the distance between two triangles (<= 0 when none is found): the
     widest gap between their shadows on the two normals and on the six directions in a
     triangle's plane across one of its edges, the axes that part nearby triangles of one
     smooth surface."""
-    na = wp.cross(a1 - a0, a2 - a0)
-    nb = wp.cross(b1 - b0, b2 - b0)
-    gap = wp.max(axis_gap(na, a0, a1, a2, b0, b1, b2), axis_gap(nb, a0, a1, a2, b0, b1, b2))
-    gap = wp.max(gap, axis_gap(wp.cross(na, a1 - a0), a0, a1, a2, b0, b1, b2))
-    gap = wp.max(gap, axis_gap(wp.cross(na, a2 - a1), a0, a1, a2, b0, b1, b2))
-    gap = wp.max(gap, axis_gap(wp.cross(na, a0 - a2), a0, a1, a2, b0, b1, b2))
-    gap = wp.max(gap, axis_gap(wp.cross(nb, b1 - b0), a0, a1, a2, b0, b1, b2))
-    gap = wp.max(gap, axis_gap(wp.cross(nb, b2 - b1), a0, a1, a2, b0, b1, b2))
-    return wp.max(gap, axis_gap(wp.cross(nb, b0 - b2), a0, a1, a2, b0, b1, b2))
+    return separation_reaching(a0, a1, a2, b0, b1, b2, float(1.0e30))
 
 
 @wp.func
@@ -189,10 +211,12 @@ def follow_pair(
         b1 = points[start + k, tj[1]]
         b2 = points[start + k, tj[2]]
         gap = box_gap(a0, a1, a2, b0, b1, b2) - margin
-        if wp.float64(0.5) * wp.float64(gap) <= bound[group, frames - 1] - bound[group, k]:
+        # A gap of ``enough`` cannot close in what is left of the window.
+        enough = float(wp.float64(2.0) * (bound[group, frames - 1] - bound[group, k]))
+        if gap <= enough:
             # The separating axes part nearby triangles of one smooth surface by more than
             # their boxes do, and are what tells a crossing apart.
-            gap = wp.max(gap, separation(a0, a1, a2, b0, b1, b2) - margin)
+            gap = wp.max(gap, separation_reaching(a0, a1, a2, b0, b1, b2, enough + margin) - margin)
             if gap <= 0.0 and triangles_cross(a0, a1, a2, b0, b1, b2):
                 wp.atomic_add(out_count, k, 1)
         if gap > 0.0:

@@ -79,9 +79,9 @@ SUM_BLOCK = 4096
 #: triangles more tightly but list more pairs of clusters (measured in benchmarks/bench_check.py).
 CLUSTER_EDGES = 2.0
 #: A window of the test spans at most WINDOW_FRAMES times, and ends sooner once the triangles
-#: of most clusters (WINDOW_SHARE of them) may have moved WINDOW_EDGES median edge lengths
-#: relative to a cluster they may meet: longer windows query the tree less often, but each
-#: query finds more candidate pairs.
+#: of most pairs of clusters that meet (WINDOW_SHARE of them) may have moved WINDOW_EDGES
+#: median edge lengths relative to each other: longer windows look at each nearby pair of
+#: triangles less often, but find more candidate pairs.
 WINDOW_FRAMES = 64
 WINDOW_EDGES = 2.0
 WINDOW_SHARE = 0.9
@@ -185,8 +185,8 @@ class SelfIntersectionsOverTime:
         self.boxes = self._cluster_boxes()
         self.centre = 0.5 * (lo + hi)
         # Beyond float32 rounding of the points, however far from the centre they go.
-        reach = np.stack([box.numpy()[finite] for box in self.boxes[:2]]) - self.centre
-        extent = float(np.abs(reach).max())
+        lowest, highest = self.boxes[0].numpy().min(axis=1)[finite], self.boxes[1].numpy().max(axis=1)[finite]
+        extent = float(np.abs(np.concatenate([lowest, highest]) - self.centre).max())
         self.margin = max(GAP_MARGIN * float(np.linalg.norm(hi - lo)), FLOAT32_MARGIN * extent, 1e-30)
         # Read at random (a pair at the times it is looked at): in large pages where the system offers them.
         self.points32 = zeros(vertices.shape[:2], wp.vec3, device)
@@ -235,8 +235,8 @@ class SelfIntersectionsOverTime:
         of their displacements from each time to the next (NaN at non-finite times)."""
         device = self.device
         count = self.points.shape[0]
-        outs = [wp.zeros((count, self.clusters), dtype=wp.vec3d, device=device) for _ in range(2)]
-        outs += [wp.zeros((max(count - 1, 0), self.clusters), dtype=wp.vec3d, device=device) for _ in range(2)]
+        outs = [wp.empty((count, self.clusters), dtype=wp.vec3d, device=device) for _ in range(2)]
+        outs += [wp.empty((max(count - 1, 0), self.clusters), dtype=wp.vec3d, device=device) for _ in range(2)]
         launch_items(intersect.cluster_boxes, count * self.clusters, [self.points, self.members, self.member_start],
                      outs, device, items_per_unit=len(self.faces) / self.clusters)
         return outs
@@ -255,19 +255,11 @@ class SelfIntersectionsOverTime:
                      [step_lower, step_upper, wp.array(groups.astype(np.int32), dtype=wp.vec2i, device=device), first],
                      [bound], device, items_per_unit=last - first)
         bound = bound.numpy()
-        # The window ends once most clusters' triangles may have moved ``limit`` relative
-        # to a cluster they may meet (the first step always counts).
-        typical = np.quantile(self._reach(groups, bound), WINDOW_SHARE, axis=0)
+        # The window ends once the triangles of most pairs of clusters may have moved
+        # ``limit`` relative to each other (the first step always counts).
+        typical = np.quantile(np.ascontiguousarray(bound.T), WINDOW_SHARE, axis=1)
         stop = max(2, int(np.searchsorted(typical, limit, side="right"))) if last - first > 1 else 1
         return first + stop, groups, np.ascontiguousarray(bound[:, :stop])
-
-    def _reach(self, groups, bound):
-        """``(C, W)``: for each cluster, the largest ``bound`` of the pairs of clusters it is
-        in (every cluster is, with itself: a box meets itself)."""
-        by_p = np.searchsorted(groups[:, 0], np.arange(self.clusters))
-        order = np.argsort(groups[:, 1], kind="stable")
-        by_q = np.searchsorted(groups[order, 1], np.arange(self.clusters))
-        return np.maximum(np.maximum.reduceat(bound, by_p, axis=0), np.maximum.reduceat(bound[order], by_q, axis=0))
 
     def _meeting_clusters(self, lower, upper):
         """``(G, 2) int64``, sorted: the pairs of clusters (p <= q) whose boxes ``lower, upper``
