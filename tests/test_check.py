@@ -55,6 +55,21 @@ def rolling_strip():
     return Moving(faces, at)
 
 
+def crumpling_sphere():
+    """An icosphere sheared by waves that grow and travel with time: once the shear's slope
+    passes 1 the map folds and the surface crosses itself. Nearby triangles move unlike
+    each other, and the relative motion cuts the windows short."""
+    a = trimesh.creation.icosphere(3)
+    p = a.vertices
+
+    def at(t):
+        phase = 4.0 * t
+        wave = np.stack([np.sin(6.0 * p[:, 1] + phase), np.sin(6.0 * p[:, 2] - phase), np.sin(6.0 * p[:, 0])], axis=1)
+        return p + 0.4 * t * wave
+
+    return Moving(a.faces, at)
+
+
 def assert_same(new, old):
     for name in ("nonfinite", "degenerate", "reversed", "self_intersections"):
         assert np.array_equal(getattr(new, name), getattr(old, name)), name
@@ -62,7 +77,7 @@ def assert_same(new, old):
     np.testing.assert_allclose(new.area, old.area, rtol=1e-12)
 
 
-@pytest.mark.parametrize("make", [passing_spheres, rolling_strip])
+@pytest.mark.parametrize("make", [passing_spheres, rolling_strip, crumpling_sphere])
 def test_incremental_check_equals_the_exhaustive_one(make):
     moving = make()
     times = np.linspace(0.0, 1.0, 41)
@@ -158,3 +173,12 @@ def test_far_from_the_origin_the_counts_are_the_same():
     new, old = morph.check(moving, times), checking._exhaustive_check(moving, times)
     assert old.self_intersections.sum() > 0
     assert np.array_equal(new.self_intersections, old.self_intersections)
+
+
+def test_windows_longer_than_the_longest_agree_with_the_exhaustive_check():
+    """More times than one window holds (WINDOW_FRAMES): the windows follow each other."""
+    moving = crumpling_sphere()
+    times = np.linspace(0.0, 1.0, checking.WINDOW_FRAMES + 37)
+    new, old = morph.check(moving, times), checking._exhaustive_check(moving, times)
+    assert old.self_intersections.sum() > 0
+    assert_same(new, old)
