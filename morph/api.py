@@ -111,6 +111,10 @@ def _warn_if_unfaithful(role, sampling):
                   'hit="last" (--hit last) may')
         if sampling.flow_refused:
             advice += f"; it was not flowed to a star shape: {sampling.flow_refused.split(', but ')[-1]}"
+    elif (far or blind) and flowed and report.flow_collapsed:
+        advice = (f"the flow collapsed thin parts holding {report.flow_collapsed:.1%} of its surface (a tail, a "
+                  "thin horn) below what the grid can tell apart, so few or no half-lines reach them; a finer grid "
+                  "does not bring them back")
     elif far or blind:
         advice = ("the grid is coarse for its shape: a finer grid follows it more closely" if flowed else
                   "the grid is coarse for its shape: a finer grid, or features=True, follows it more closely")

@@ -208,6 +208,9 @@ def filled_holes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
 #: The axis rides the flow by this many of its points at most (mean value coordinates cost
 #: a pass over the faces each); it serves only to place the lattice on the flowed surface.
 FLOW_AXIS_POINTS = 12
+#: A face of the flowed surface whose lattice image holds at most this share of the sphere's
+#: area per face has collapsed (:func:`collapsed_faces`).
+FLOW_COLLAPSED = 1e-12
 #: Flow steps, each of ``FLOW_STEP`` times the surface's area, tried before giving up.
 FLOW_MAX_STEPS = 40
 #: The time step of the flow, relative to the surface's area (scale-free: the cotangent
@@ -247,12 +250,15 @@ class FlowInfo:
     seconds : time of the flow and the cartogram, wall clock
     holes : holes of an open input closed for the flow (the sampled points stay on the input)
     pinches : vertices where two sheets touch, split for the flow
+    collapsed : share of the input's area in thin parts the flow collapsed below floating
+        point (:func:`collapsed_faces`): few or no half-lines reach them
     """
 
     steps: int
     seconds: float
     holes: int = 0
     pinches: int = 0
+    collapsed: float = 0.0
 
 
 def obstacle(mesh) -> str:
@@ -313,7 +319,8 @@ def prepared(mesh) -> _Surface:
 
 def _lattice(x, faces, axis, weights, grid, device):
     """Lattice coordinates ``(u (V,), v (V,))`` of the flowed surface ``x`` around the flowed
-    axis, and the number of faces the lattice folds (None where the axis left the surface)."""
+    axis, the number of faces the lattice folds (None where the axis left the surface) and
+    the faces it collapses ``(F,) bool`` (:func:`collapsed_faces`; not counted as folds)."""
     from .parameters import ParameterMap
     from .sampling import sample
 
@@ -321,17 +328,30 @@ def _lattice(x, faces, axis, weights, grid, device):
     try:
         plain = sample((x, faces), moved, grid, device, through="rays")
     except SamplingError:
-        return None, None, None
+        return None, None, None, None
     located = ParameterMap(plain.vertices, plain.axis_points, plain.axis_frames, grid, device)
     rho, theta = located.locate(x)
     u, v = rho + 1.0, theta * grid.angles / (2.0 * np.pi)
-    folds = int(reversed_faces(lift(u, v, grid.rings, grid.angles), faces).sum())
-    return u, v, folds
+    sphere = lift(u, v, grid.rings, grid.angles)
+    collapsed = collapsed_faces(sphere, faces)
+    return u, v, int((reversed_faces(sphere, faces) & ~collapsed).sum()), collapsed
+
+
+def collapsed_faces(sphere: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """``(F,) bool``: faces whose lifted triangle's area is at most :data:`FLOW_COLLAPSED` of
+    the sphere's area per face. A conformal flow shrinks a long thin part (a tail) by a
+    factor exponential in its length over its width, so that its triangles fall below
+    floating point: their orientation is rounding, no longer a fold the flow can undo; they
+    get no share of the grid they could be told apart in."""
+    tri = sphere[faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    return area <= FLOW_COLLAPSED * 4.0 * np.pi / len(faces)
 
 
 def flowed_lattice(surface: _Surface, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS):
     """Flow ``surface`` by conformalized mean curvature until the axis' lattice holds it
-    without a fold; returns ``(u (V,), v (V,), steps)``, its vertices' lattice coordinates.
+    without a fold (:func:`collapsed_faces` aside); returns ``(u (V,), v (V,), steps,
+    collapsed (F,) bool)``, its vertices' lattice coordinates and the faces it collapsed.
 
     Each step solves ``(M(t) - dt L0) x(t + dt) = M(t) x(t)`` (``L0`` the cotangent Laplacian
     of the input, ``M`` the lumped mass of the current surface), then restores the centre
@@ -353,9 +373,9 @@ def flowed_lattice(surface: _Surface, axis, grid, device=None, max_steps: int = 
         x = spla.splu(system).solve(mass[:, None] * x)
         mass = mass_diagonal(x, faces)
         x = (x - mass @ x / mass.sum()) * np.sqrt(area / mass.sum())
-        u, v, folds = _lattice(x, faces, carried_axis, weights, grid, device)
+        u, v, folds, collapsed = _lattice(x, faces, carried_axis, weights, grid, device)
         if folds == 0:
-            return u, v, step
+            return u, v, step, collapsed
     left = "the axis left the flowed surface" if folds is None else f"the lattice still folds {folds} faces"
     raise SamplingError(f"the flow did not make the object star-shaped around its axis in {max_steps} steps ({left}); "
                         "fit another axis (morph.fit_axis) or sample through rays (through=\"rays\", --through rays)")
@@ -695,6 +715,7 @@ class Flowed:
     weight: np.ndarray
     steps: int
     seconds: float
+    collapsed: float = 0.0
 
 
 def flowed(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS) -> Flowed:
@@ -709,10 +730,12 @@ def flowed(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS) -> Fl
         raise SamplingError(f"cannot sample through the flow: {why}; sample through rays (through=\"rays\", "
                             "--through rays)")
     surface = prepared(mesh)
-    u, v, steps = flowed_lattice(surface, axis, grid, device, max_steps)
+    u, v, steps, collapsed = flowed_lattice(surface, axis, grid, device, max_steps)
     weight = mass_face_areas(surface.vertices, surface.faces)
+    share = float(weight[:surface.input_faces][collapsed[:surface.input_faces]].sum()
+                  / max(weight[:surface.input_faces].sum(), 1e-300))
     weight[surface.input_faces:] *= FILL_WEIGHT
-    return Flowed(surface, lift(u, v, grid.rings, grid.angles), weight, steps, time.perf_counter() - start)
+    return Flowed(surface, lift(u, v, grid.rings, grid.angles), weight, steps, time.perf_counter() - start, share)
 
 
 def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS):
@@ -728,7 +751,7 @@ def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS):
     face, weights = _carried_back(state.surface, state.sphere, gu, gv, grid, device)
     seconds = state.seconds + time.perf_counter() - start
     return face, weights, FlowInfo(steps=state.steps, seconds=seconds, holes=state.surface.holes,
-                                   pinches=state.surface.pinches)
+                                   pinches=state.surface.pinches, collapsed=state.collapsed)
 
 
 def mass_face_areas(vertices, faces):

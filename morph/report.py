@@ -52,6 +52,8 @@ class SamplingReport:
     through : "rays" or "flow", how the sampling was made (:func:`morph.sample`)
     flow_steps, flow_seconds : the flow's steps and time (through the flow)
     flow_refused : why ``through="auto"`` kept the rays of an object they do not see whole
+    flow_collapsed : share of the input's area in thin parts the flow collapsed (few or no
+        half-lines reach them: a tail; :func:`morph.flow.collapsed_faces`)
     """
 
     half_lines: int
@@ -75,6 +77,7 @@ class SamplingReport:
     flow_steps: int = 0
     flow_seconds: float = 0.0
     flow_refused: str = ""
+    flow_collapsed: float = 0.0
 
     @property
     def problems(self):
@@ -104,7 +107,8 @@ class SamplingReport:
 
     def _through_row(self):
         if self.through == "flow":
-            return f"flow ({self.flow_steps} steps, {self.flow_seconds:.2f} s)"
+            lost = f"; thin parts holding {self.flow_collapsed:.1%} of the surface collapsed" if self.flow_collapsed else ""
+            return f"flow ({self.flow_steps} steps, {self.flow_seconds:.2f} s{lost})"
         return "rays" + (f" ({self.flow_refused})" if self.flow_refused else "")
 
     def rows(self):
@@ -204,7 +208,8 @@ def _flow_fields(sampling):
     info = getattr(sampling, "flow", None)
     return {"through": getattr(sampling, "through", "rays"), "flow_steps": 0 if info is None else info.steps,
             "flow_seconds": 0.0 if info is None else round(info.seconds, 3),
-            "flow_refused": getattr(sampling, "flow_refused", "")}
+            "flow_refused": getattr(sampling, "flow_refused", ""),
+            "flow_collapsed": 0.0 if info is None else round(info.collapsed, 4)}
 
 
 #: A sampling through the flow reaches the part of its input within this share of the

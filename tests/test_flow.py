@@ -149,9 +149,36 @@ def test_the_warning_says_why_an_object_rays_do_not_see_was_not_flowed(shared_me
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", morph.MorphWarning)
-        m = morph.Morph(shared_mesh("spot.obj"), shared_mesh("cow.obj"), grid=Grid(16, 32, 4))
+        m = morph.Morph(shared_mesh("spot.obj"), shared_mesh("suzanne.obj"), grid=Grid(16, 32, 4))
     assert m.reports["source"].through == "flow" and m.reports["target"].through == "rays"
     said = {str(w.message).split(":")[0]: str(w.message) for w in caught if issubclass(w.category, morph.SamplingWarning)}
-    cow = said["target (cow.obj)"]
-    assert "it was not flowed to a star shape" in cow and "the flow did not make the object star-shaped" in cow
+    suzanne = said["target (suzanne.obj)"]
+    assert "it was not flowed to a star shape" in suzanne and "more than two faces" in suzanne
     assert "features=True" not in said.get("source (spot.obj)", "")  # no features advice where it flowed
+
+
+def test_collapsed_faces_are_those_below_floating_point_on_the_sphere():
+    sphere = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1e-9, 0.0, 1.0], [0.0, 1e-9, 1.0]])
+    faces = np.array([[1, 2, 0], [0, 3, 4]])
+    assert flow.collapsed_faces(sphere, faces).tolist() == [False, True]
+
+
+def test_a_thin_tail_the_flow_collapses_is_reported_not_a_failure(shared_mesh):
+    """The cow's tail is a long thin tube: the conformal flow shrinks it below floating point
+    before the rest is star-shaped. Its triangles' turns are rounding, not folds: the cow is
+    sampled through the flow, every vertex on the input, and the report and the warning say
+    how much of the surface collapsed."""
+    import warnings
+
+    cow = morph.io.load_mesh(shared_mesh("cow.obj"))
+    s = morph.sample(cow, morph.fit_axis(cow), Grid(32, 64, 8), through="flow")
+    report = s.report
+    assert report.through == "flow" and 0.005 < report.flow_collapsed < 0.1
+    assert "of the surface collapsed" in dict(report.rows())["sampled through"]
+    from morph.search import SurfaceBVH
+
+    assert SurfaceBVH(cow.vertices, cow.faces).distances(s.vertices).max() <= 1e-9 * _diagonal(cow)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", morph.MorphWarning)
+        morph.Morph(cow, cow, grid=Grid(32, 64, 8), through="flow")
+    assert any("the flow collapsed thin parts" in str(w.message) for w in caught)
