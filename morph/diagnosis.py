@@ -36,13 +36,24 @@ def boundary_edges(mesh) -> int:
 
 def genus(mesh) -> int | None:
     """The genus of a closed ``mesh`` (through-holes, summed over its parts: a torus has 1),
-    from its Euler characteristic ``V - E + F = 2 (parts - genus)``; None for an open mesh."""
+    from its Euler characteristic ``V - E + F = 2 (parts - genus)``; None for an open mesh.
+
+    Counted with one vertex per fan of faces around it: a vertex where two sheets touch (a
+    pinch, the cow's tail against its back) is no through-hole."""
+    import scipy.sparse as sp
+    import scipy.sparse.csgraph as csgraph
+
+    from .flow import fan_faces
+
     if not is_closed(mesh):
         return None
-    edges = len(unique_edges(mesh.faces)[0])
-    used = len(np.unique(mesh.faces))
-    chi = used - edges + len(mesh.faces)
-    return max(int(mesh.body_count) - chi // 2, 0)
+    faces, source = fan_faces(np.asarray(mesh.faces))
+    edges = unique_edges(faces)[0]
+    count = len(source)
+    graph = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(count, count))
+    parts = csgraph.connected_components(graph, directed=False)[0] - (count - len(np.unique(faces)))
+    chi = len(np.unique(faces)) - len(edges) + len(faces)
+    return max(int(parts) - chi // 2, 0)
 
 
 def inside(bvh, mesh, points: np.ndarray) -> np.ndarray:

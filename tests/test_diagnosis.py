@@ -97,3 +97,12 @@ def test_the_cow_is_told_to_keep_the_last_hit(shared_mesh, capsys):
     assert code == 2 and len(err) == 1 and "--hit last" in err[0] and "inner shells" in err[0]
     assert main(["info", str(shared_mesh("cow.obj")), "--hit", "last", *grid]) == 0
     assert main(["info", str(shared_mesh("cow.obj")), *grid]) == 0  # hit="auto", the default
+
+
+def test_a_pinch_is_not_a_through_hole(shared_mesh):
+    """The cow's tail touches its back at one vertex: V - E + F is 1, as for a through-hole,
+    but counted with one vertex per fan of faces the cow has genus 0."""
+    cow = morph.io.load_mesh(shared_mesh("cow.obj"))
+    assert len(np.unique(cow.faces)) - len(cow.edges_unique) + len(cow.faces) == 1
+    assert diagnosis.genus(cow) == 0
+    assert diagnosis.genus(trimesh.creation.torus(1.0, 0.3)) == 1
