@@ -82,7 +82,8 @@ SECTIONS = [
      "a star shape, the grid spread to equal area, every point carried back onto the input) at 128 x 256 + 32 "
      "around each mesh's fitted axis; `off input` is the largest distance of a sampled vertex from its barycentric "
      "point on its input triangle; the spot rows subdivided show the flow's time against faces. Pictures of "
-     "inputs beside both samplings: `docs/flow_*.png` (`viewer.figures.flow_pictures`).",
+     "inputs beside both samplings: `docs/flow_*.png` (`viewer.figures.flow_pictures`); spot morphed into the "
+     "cow through rays and through the flow: `docs/flow_spot_to_cow.png` (`viewer.figures.flow_morph_picture`).",
      [("mesh", "mesh", "s"), ("faces", "faces", "d"), ("through", "through", "s"), ("time_s", "time s", ".2f"),
       ("steps", "flow steps", "d"), ("misses", "misses", "d"), ("multi_hits", "rays' multi-hits", "d"),
       ("reached", "reached", ".3f"), ("hausdorff", "Hausdorff", ".4f"), ("flipped", "flipped", "d"),

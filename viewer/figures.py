@@ -223,14 +223,39 @@ def figure_15(renderer):
     report's method: legs hidden from the axis come out as blades) then through the flow
     (each object flowed to a star shape first: legs stay legs); shaded."""
     short, tall = shapes.quadruped(), shapes.quadruped(legs=18, neck=12)
+    images, labels = _rays_and_flow(renderer, short.mesh, tall.mesh, short.axis, tall.axis, FLOW_GRID)
+    return images, labels, len(TIMES), "Fig. 15: legs through rays and through the flow (quadruped -> quadruped)"
+
+
+def _rays_and_flow(renderer, source, target, source_axis, target_axis, grid, normalize=False):
+    """Two rows of in-betweens at :data:`TIMES`, shaded: the morph sampled through rays (the
+    last crossing of each half-line, misses filled) then through the flow; their labels.
+    ``normalize`` is Morph's (objects of other sizes scaled alike)."""
+    import warnings
+
     images, labels = [], []
     for through in ("rays", "flow"):
-        m = morph.Morph(short.mesh, tall.mesh, short.axis, tall.axis, grid=FLOW_GRID, through=through,
-                        features=False, on_miss="fill", hit="last" if through == "rays" else "auto")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", morph.MorphWarning)  # the figure shows what they warn of
+            m = morph.Morph(source, target, source_axis, target_axis, grid=grid, through=through, features=False,
+                            on_miss="fill", hit="last" if through == "rays" else "auto", normalize=normalize)
         camera = _fitted(renderer, sequence_bounds(m, TIMES))
         images += _row(renderer, m, TIMES, SHADED, camera)
         labels += [f"through {through}, t={t:.2f}" for t in TIMES]
-    return images, labels, len(TIMES), "Fig. 15: legs through rays and through the flow (quadruped -> quadruped)"
+    return images, labels
+
+
+def flow_morph_picture(source, target, path, grid=FLOW_GRID, size=(320, 240), samples=4, backend="egl"):
+    """Two mesh files (or meshes) morphed through rays and through the flow, their axes
+    fitted and both scaled to one size, as one sheet at ``path`` (rows as in figure 15);
+    returns the path. For meshes a user brings, as figure 15 is for shapes the package
+    makes (spot -> cow in the docs)."""
+    source, target = morph.io.load_mesh(source), morph.io.load_mesh(target)
+    names = [m.metadata.get("file_name", "mesh") for m in (source, target)]
+    with Renderer(*size, samples, backend) as renderer:
+        images, labels = _rays_and_flow(renderer, source, target, None, None, grid, normalize=True)
+    title = f"{names[0]} -> {names[1]} through rays and through the flow ({grid.sections} x {grid.angles})"
+    return save_image(contact_sheet(images, len(TIMES), labels, pad=PAD, title=title), pathlib.Path(path))
 
 
 FIGURES = {3: figure_3, 7: figure_7, 8: figure_8, 9: figure_9, 10: figure_10, 11: figure_11, 12: figure_12,
