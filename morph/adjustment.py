@@ -30,7 +30,7 @@ from kernels import intersect
 from .search import closest_point_barycentric
 from .grid import CYLINDER
 from .parameters import ParameterMap, diagonal_of, neighbours
-from .report import face_problems
+from .report import face_problems, facing_against
 from .sampling import half_lines
 
 #: Initial samples per zone width along a sharp edge, before refinement.
@@ -131,7 +131,11 @@ def _half_line_metric(p, half_line):
 
 def _half_lines_of(axis, grid, vertex):
     """The half-lines of grid vertices ``vertex (K,)``, as :func:`_half_line_metric` takes them;
-    ``axis`` is ``(points, frames)`` or ``(points, frames, lattice warp or None)``."""
+    ``axis`` is ``(points, frames)``, ``(points, frames, lattice warp or None)`` or, for a
+    sampling through the flow, a function of ``(grid, vertex)`` that gives them
+    (:meth:`morph.flow.FlowMap.half_lines`)."""
+    if callable(axis):
+        return axis(grid, vertex)
     points, frames, *warp = axis
     origins, directions = half_lines(points, frames, grid, vertex, *warp)
     return origins, directions, grid.sheet[vertex] == CYLINDER
@@ -438,7 +442,7 @@ def _resolve(vertex, position, item, diag):
     return np.sort(winners), np.unique(conflicts, axis=0).astype(np.int64).reshape(-1, 3)
 
 
-def adjust(sampling, features, bvh, device=None, guard=True):
+def adjust(sampling, features, bvh, device=None, guard=True, flow_map=None):
     """Move ``sampling``'s vertices onto ``features`` and add diagonals.
 
     Parameters
@@ -449,15 +453,20 @@ def adjust(sampling, features, bvh, device=None, guard=True):
     guard : bool, undo the moves that would make a face flipped or degenerate or make two
         faces cross where the plain sampling's do not (:func:`_guard`); recorded in
         ``Adjustment.undone`` and ``Adjustment.resplit``
+    flow_map : for a sampling through the flow, its :class:`morph.flow.FlowMap`: features
+        are located in the grid through the flow, not by rays from the axis
 
     Returns
     -------
     (vertices (V, 3), face_index (V,), barycentric (V, 3), Adjustment)
     """
     grid = sampling.grid
-    pmap = ParameterMap(sampling.vertices, sampling.axis_points, sampling.axis_frames, grid, device)
+    if flow_map is None:
+        pmap = ParameterMap(sampling.vertices, sampling.axis_points, sampling.axis_frames, grid, device)
+        axis = (sampling.axis_points, sampling.axis_frames, sampling.warp)  # the half-lines as sampled
+    else:
+        pmap, axis = flow_map, flow_map.half_lines
     segments = _chain_segments(features)
-    axis = (sampling.axis_points, sampling.axis_frames, sampling.warp)  # the half-lines as sampled
     vertex, position, item, seg, t = chain_claims(pmap, features, axis, segments)
     runs = vertex, position, item
     chains = len(features.chains)
@@ -526,7 +535,7 @@ def _guard(sampling, pmap, vertices, face_index, barycentric, moved, runs, tol):
         chained, _, _ = _diagonals(grid, _chain_steps(*runs, vertices, tol, undone))
         diagonals = np.where((chained == 0) & resplit, np.int8(2), chained)
         bad, line = _new_problems(sampling, vertices, lattice, _faces_around(grid, around), moved, diagonals,
-                                  pmap.diagonal)
+                                  pmap.diagonal, face_index)
         # A chain turning through three corners of a quad makes a degenerate face there, in
         # line along the feature; split the other way, the quad holds two faces of area.
         line = line[(line < 2 * grid.quad_count) & ~tried[np.minimum(line // 2, grid.quad_count - 1)]]
@@ -648,14 +657,16 @@ def _footprint(grid, lattice, corners):
     return np.where(pole, np.nan, -area)  # the grid's faces run (ρ, θ) clockwise
 
 
-def _new_problems(sampling, vertices, lattice, candidates, moved, diagonals, diagonal):
+def _new_problems(sampling, vertices, lattice, candidates, moved, diagonals, diagonal, face_index):
     """Of the faces ``candidates`` (indices into the triangulation of ``diagonals``), those
     touching a moved vertex whose moves the guard undoes: flipped or degenerate where the
     plain sampling's face is not; and of each pair of faces that cross where the plain
     sampling's do not, one: the face in more such pairs, else the one whose vertices moved
     farther. A face the plain sampling does not have (across a quad split the other way)
     counts as clean there. ``diagonal`` is the size degenerate faces are measured against
-    (the plain sampling's: a move onto the surface hardly changes it).
+    (the plain sampling's: a move onto the surface hardly changes it). Through the flow a
+    face is flipped where it faces against the input beneath its corners (their input faces
+    ``face_index``, as the report counts them), not towards the axis.
 
     Crossings are looked for beside the faces folded or thin (:data:`GUARD_FOOTPRINT`) in
     the lattice (``lattice``, the vertices' (ρ, θ)), a pole's fan faces, and the faces
@@ -670,11 +681,16 @@ def _new_problems(sampling, vertices, lattice, candidates, moved, diagonals, dia
     candidates, corners = candidates[touched], corners[touched]
     if len(candidates) == 0:
         return candidates, candidates
+    flowed = sampling.through == "flow"
     degenerate, flipped = face_problems(vertices, corners, points, attachment, diagonal=diagonal)
+    if flowed:
+        flipped = ~degenerate & facing_against(sampling.mesh, vertices, corners, face_index)
     # The plain sampling's faces, where the adjusted ones have a problem: did it have it too?
     was_degenerate, was_flipped = np.zeros_like(degenerate), np.zeros_like(flipped)
     ill = np.flatnonzero((degenerate | flipped) & ~_not_plain(grid, candidates, diagonals))
     was_degenerate[ill], was_flipped[ill] = face_problems(plain, corners[ill], points, attachment, diagonal=diagonal)
+    if flowed:
+        was_flipped[ill] = ~was_degenerate[ill] & facing_against(sampling.mesh, plain, corners[ill], sampling.face_index)
     in_line = moved[corners].all(axis=1)
     bad = (flipped & ~was_flipped) | (degenerate & ~was_degenerate & ~in_line)
     line = candidates[degenerate & ~was_degenerate & in_line]

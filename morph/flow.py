@@ -17,8 +17,8 @@ handles break that. Here the *object* is deformed instead of the half-lines:
    point is the same barycentric combination of that triangle's corners on the *input*.
 
 So every sampled vertex lies on the input, the map is one to one, and the rest of the
-method (common topology, interpolation) is unchanged; sharp features are not followed (an
-object with features keeps the rays under ``through="auto"``).
+method (features, common topology, interpolation) is unchanged: the adjustment locates
+sharp edges in the grid through the same map backwards (:class:`FlowMap`).
 """
 
 from __future__ import annotations
@@ -739,8 +739,9 @@ def flowed(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS) -> Fl
 
 
 def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS):
-    """Sample ``mesh`` through the flow: ``(face (V,), weights (V, 3), FlowInfo)`` for every
-    grid vertex, the input triangle and barycentric weights of its sampled point.
+    """Sample ``mesh`` through the flow: ``(face (V,), weights (V, 3), FlowInfo, FlowMap)``
+    for every grid vertex, the input triangle and barycentric weights of its sampled point;
+    the map locates points of the input in the grid as the sampling does (features).
 
     Raises SamplingError where the mesh cannot be flowed (:func:`obstacle`) or the flow does
     not make it star-shaped within ``max_steps``.
@@ -750,8 +751,94 @@ def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS):
     gu, gv = carried(equalizing_maps(state, grid, device), *grid_lattice(grid))
     face, weights = _carried_back(state.surface, state.sphere, gu, gv, grid, device)
     seconds = state.seconds + time.perf_counter() - start
-    return face, weights, FlowInfo(steps=state.steps, seconds=seconds, holes=state.surface.holes,
-                                   pinches=state.surface.pinches, collapsed=state.collapsed)
+    info = FlowInfo(steps=state.steps, seconds=seconds, holes=state.surface.holes, pinches=state.surface.pinches,
+                    collapsed=state.collapsed)
+    return face, weights, info, FlowMap(mesh, state, lift(gu, gv, grid.rings, grid.angles), grid, face, weights,
+                                        device)
+
+
+class FlowMap:
+    """Locates points of the input in the grid's lattice (ρ, θ) through the flow, as
+    :class:`morph.parameters.ParameterMap` does through rays, for the feature adjustment of a
+    sampling through the flow: a point's input triangle and barycentric weights give its
+    place on the flowed sphere (the triangle's corners' lifts, so combined), and a ray from
+    the sphere's centre through it meets the grid as the cartograms carried it there (its
+    vertices' lifts, :data:`morph.parameters.corner_lattice` at that triangle's corners).
+
+    Only the methods the adjustment reads: ``grid``, ``diagonal``, :meth:`locate`,
+    :meth:`zone`, :meth:`feet` and :meth:`crossings` (none settled here: the adjustment
+    brackets crossings by :meth:`locate`), and :meth:`half_lines`, what a grid vertex's
+    half-line is to the adjustment through rays.
+
+    ``face (V,)`` and ``weights (V, 3)`` are the sampling's own points on the input.
+    """
+
+    def __init__(self, mesh, state, grid_sphere, grid, face, weights, device=None):
+        from .parameters import corner_lattice
+
+        self.grid = grid
+        self.device = device
+        self._surface, self._sphere = state.surface, state.sphere
+        vertices, faces = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces)
+        self._input = SurfaceBVH(vertices, faces, device)
+        self._net = SurfaceBVH(grid_sphere, grid.faces, device)
+        self._corners = corner_lattice(grid)
+        self.diagonal = self._input.diagonal
+        tri = vertices[faces[face]]
+        self._sampled = np.einsum("kc,kcd->kd", weights, tri)
+        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        self._normal = normal / np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+
+    def half_lines(self, grid, vertex):
+        """``(origins, directions, cylinder)`` of grid vertices ``vertex (K,)`` as the
+        adjustment's half-line metric reads them: the line along the input's normal through
+        each sampled point, so that a feature moves its vertex the least distance along the
+        surface (through the flow there is no half-line from the axis to be near)."""
+        vertex = np.asarray(vertex, dtype=np.int64)
+        return self._sampled[vertex], self._normal[vertex], np.ones(len(vertex), dtype=bool)
+
+    def _lattice_of(self, p):
+        """``(K, 2)`` lattice coordinates (ρ, θ in angle cells) of points ``p (K, 3)`` of the input."""
+        from .search import closest_point_barycentric
+
+        p = np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 3)
+        face = self._input.closest_faces(p)
+        weights = closest_point_barycentric(p, self._input.vertices[self._input.faces[face]])[1]
+        direction = np.einsum("kc,kcd->kd", weights, self._sphere[self._surface.faces[face]])
+        direction /= np.maximum(np.linalg.norm(direction, axis=1), 1e-300)[:, None]
+        origins = np.zeros_like(direction)
+        net = self._net.cast(origins, direction)
+        if np.any(net < 0):  # rounding between two of the net's triangles: the nearest
+            lost = net < 0
+            net[lost] = self._net.closest_faces(direction[lost])
+        tri = self._net.vertices[self._net.faces[net]]
+        distance = ray_plane_distance(origins, direction, tri)
+        at_net = barycentric_of(direction * distance[:, None], tri[:, 0], tri[:, 1], tri[:, 2])
+        return np.einsum("kc,kcl->kl", at_net, self._corners[net])
+
+    def locate(self, p, foot=None, zone=False):
+        """``(rho (K,), theta (K,))`` of points ``p (K, 3)`` of the input, θ in radians in
+        [0, 2π); with ``zone``, also the grid vertex ``(K,) int64`` whose zone holds each.
+        ``foot`` is not needed here (the rays start at the sphere's centre)."""
+        from .parameters import lattice_cells, lattice_vertex
+
+        at = self._lattice_of(p)
+        theta = np.mod(at[:, 1], self.grid.angles) * (2.0 * np.pi / self.grid.angles)
+        if not zone:
+            return at[:, 0], theta
+        return at[:, 0], theta, lattice_vertex(self.grid, *lattice_cells(self.grid, at[:, 0], theta))
+
+    def zone(self, p, foot=None):
+        """Grid vertex ``(K,) int64`` whose deformation zone holds each point of ``p (K, 3)``."""
+        return self.locate(p, zone=True)[2]
+
+    def feet(self, p):
+        """Placeholders for the rays' origins of :class:`ParameterMap` (unused here)."""
+        return np.zeros((len(p), 3)), np.zeros(len(p))
+
+    def crossings(self, start, step, t_out, t_in, zone, foot, iterations):
+        """None settled: the adjustment finds where segments enter zones by :meth:`locate`."""
+        return np.asarray(t_in, dtype=np.float64).copy(), np.zeros(len(start), dtype=bool)
 
 
 def mass_face_areas(vertices, faces):

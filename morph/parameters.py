@@ -228,12 +228,7 @@ class ParameterMap:
     def cells(self, rho, theta):
         """Integer lattice cells ``(ring (K,), angle (K,))``: ring -1 / ``rings`` are the poles
         (their angle is 0)."""
-        g = self.grid
-        ring = np.floor(np.asarray(rho) + 0.5 + BOUNDARY_BIAS).astype(np.int64)
-        ring = np.clip(ring, -1, g.rings)
-        angle = np.mod(np.floor(np.asarray(theta) * g.angles / (2.0 * np.pi) + 0.5 + BOUNDARY_BIAS), g.angles)
-        angle = np.where((ring < 0) | (ring >= g.rings), 0, angle).astype(np.int64)
-        return ring, angle
+        return lattice_cells(self.grid, rho, theta)
 
     def zone(self, p, foot=None):
         """Grid vertex ``(K,) int64`` whose deformation zone holds each point of ``p (K, 3)``."""
@@ -241,8 +236,22 @@ class ParameterMap:
 
     def vertex_of(self, ring, angle):
         """Grid vertex index of lattice cells (poles included)."""
-        g = self.grid
-        return np.where(ring < 0, 0, np.where(ring >= g.rings, g.vertex_count - 1, 1 + ring * g.angles + angle))
+        return lattice_vertex(self.grid, ring, angle)
+
+
+def lattice_cells(grid, rho, theta):
+    """Integer lattice cells ``(ring (K,), angle (K,))`` of ``grid`` holding (ρ, θ radians):
+    ring -1 / ``rings`` are the poles (their angle is 0)."""
+    ring = np.floor(np.asarray(rho) + 0.5 + BOUNDARY_BIAS).astype(np.int64)
+    ring = np.clip(ring, -1, grid.rings)
+    angle = np.mod(np.floor(np.asarray(theta) * grid.angles / (2.0 * np.pi) + 0.5 + BOUNDARY_BIAS), grid.angles)
+    angle = np.where((ring < 0) | (ring >= grid.rings), 0, angle).astype(np.int64)
+    return ring, angle
+
+
+def lattice_vertex(grid, ring, angle):
+    """Grid vertex index of lattice cells ``(ring, angle)`` (poles included)."""
+    return np.where(ring < 0, 0, np.where(ring >= grid.rings, grid.vertex_count - 1, 1 + ring * grid.angles + angle))
 
 
 #: Axis segments per bounding box in the closest-point search.

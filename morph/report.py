@@ -220,12 +220,17 @@ REACHED_DISTANCE = 0.005
 def against_input(sampling):
     """``(F,) bool``: sampled triangles whose normal points against the input's outward
     normals at their corners (the sum of the unit normals of the input faces they lie on)."""
-    mesh = sampling.mesh
+    return facing_against(sampling.mesh, sampling.vertices, sampling.faces, sampling.face_index)
+
+
+def facing_against(mesh, vertices, faces, face_index):
+    """:func:`against_input` of triangles ``faces (K, 3)`` of ``vertices (V, 3)``, each vertex
+    on input face ``face_index (V,)`` of ``mesh``: ``(K,) bool``."""
     outward = (np.sign(mesh.volume) or 1.0) if mesh.is_watertight else 1.0
     normals = np.asarray(mesh.face_normals) * outward
-    tri = sampling.vertices[sampling.faces]
+    tri = vertices[faces]
     normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    beneath = normals[sampling.face_index[sampling.faces]].sum(axis=1)
+    beneath = normals[face_index[faces]].sum(axis=1)
     return np.einsum("fd,fd->f", normal, beneath) < 0.0
 
 

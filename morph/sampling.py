@@ -194,7 +194,8 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
         (default) flows only where plain rays cross the surface more than once and the
         object can be flowed (one part of genus 0; holes are closed for the flow), and
         otherwise keeps the rays, saying why in ``Sampling.flow_refused``. ``hit`` and
-        ``on_miss`` apply to rays; a flowed sampling is not adjusted to features.
+        ``on_miss`` apply to rays; ``features`` to both (through the flow, located in the
+        grid through the flow's map: :class:`morph.flow.FlowMap`).
     warp : a :class:`morph.lattice_warp.LatticeWarp` of ``grid``: the sections placed along the
         axis and each half-line's angle and polar angle as it says (None: the grid's own)
 
@@ -260,7 +261,7 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
     )
     if through == "auto" and warp is None:
         features = _resolved(mesh, features)
-        refused = _flow_refusal(mesh, search, cast, hit == "last", points, frames, grid, features)
+        refused = _flow_refusal(mesh, search, cast, hit == "last", points, frames, grid)
         if refused is None:
             try:
                 return _through_flow(mesh, axis, points, frames, grid, bvh, features)
@@ -291,19 +292,15 @@ def _resolved(mesh, features):
     raise InputError(f"features must be None, True, 'auto' or a morph.Features, got {what}")
 
 
-def _flow_refusal(mesh, search, cast, last, points, frames, grid, features):
+def _flow_refusal(mesh, search, cast, last, points, frames, grid):
     """``through="auto"``: None where the object is to be flowed (some half-line crosses its
-    surface more than once, it can be flowed and has no sharp features to follow), else why
-    not (``""``: star-shaped). ``cast`` holds the faces and distances of the half-lines'
-    first crossings (their last where ``last``)."""
-    from .features import Features
+    surface more than once and it can be flowed), else why not (``""``: star-shaped).
+    ``cast`` holds the faces and distances of the half-lines' first crossings (their last
+    where ``last``)."""
     from .flow import obstacle
 
     if not np.any(_crossing_again(mesh, search, cast, last, points, frames, grid)):
         return ""
-    if isinstance(features, Features) and (len(features.chains) or len(features.conic_points)):
-        return ("the half-lines cross the surface more than once, but it has sharp features to follow, which only "
-                "rays do")
     why = obstacle(mesh)
     return f"the half-lines cross the surface more than once, but it cannot be flowed: {why}" if why else None
 
@@ -325,7 +322,7 @@ def _through_flow(mesh, axis, points, frames, grid, bvh, features):
     from .flow import sample_hits
 
     with timed("sampling through the flow", half_lines=grid.vertex_count, faces=len(mesh.faces)) as step:
-        face, weights, info = sample_hits(mesh, axis, grid, bvh.device)
+        face, weights, info, flow_map = sample_hits(mesh, axis, grid, bvh.device)
         step["steps"] = info.steps
     vertices = np.einsum("kc,kcd->kd", weights, np.asarray(mesh.vertices, dtype=np.float64)[mesh.faces[face]])
     local = local_coordinates(vertices, grid.attachment, points, frames)
@@ -335,21 +332,11 @@ def _through_flow(mesh, axis, points, frames, grid, bvh, features):
                       flow=info)
     if features is None or features is False:
         return flowed
-    from .adjustment import Adjustment
-
-    features = _resolved(mesh, features)
-    if len(features.chains) or len(features.conic_points):
-        import warnings
-
-        from .errors import SamplingWarning
-
-        warnings.warn(f"a sampling through the flow is not adjusted to features: {len(features.chains)} sharp "
-                      "chains are not followed; sample through rays (through=\"rays\") to follow them",
-                      SamplingWarning, stacklevel=3)
-    return replace(flowed, features=features, adjustment=Adjustment.none(grid))
+    with timed("feature adjustment", half_lines=grid.vertex_count):
+        return adjusted(flowed, mesh, features, bvh, flow_map)
 
 
-def adjusted(plain, mesh, features, bvh):
+def adjusted(plain, mesh, features, bvh, flow_map=None):
     """``plain`` with its vertices moved onto ``features`` and diagonals added.
 
     ``features`` is True (every detected sharp edge and conic point), "auto" (those of a
@@ -368,7 +355,7 @@ def adjusted(plain, mesh, features, bvh):
     if not len(features.chains) and not len(features.conic_points):
         # Nothing to adjust to (an organic object under "auto"): the plain sampling, reported.
         return replace(plain, features=features, adjustment=Adjustment.none(plain.grid))
-    vertices, face_index, barycentric, report = adjust(plain, features, bvh, bvh.device)
+    vertices, face_index, barycentric, report = adjust(plain, features, bvh, bvh.device, flow_map=flow_map)
     local = plain.local.copy()  # only the moved vertices have new local coordinates
     moved = report.moved
     local[moved] = local_coordinates(vertices[moved], plain.attachment[moved], plain.axis_points, plain.axis_frames)

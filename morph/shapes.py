@@ -11,9 +11,9 @@ All lengths are in the mesh's units (the defaults give objects about 2 units acr
 angles are in radians unless a parameter says degrees.
 
 The exceptions, made to be *not* star-shaped (for sampling through the flow,
-:mod:`morph.flow`), are :func:`quadruped`, :func:`elbow` and :func:`mushroom`: closed,
-genus-0 blocks of voxels, rounded, with a straight axis through their bodies that some
-half-lines leave and re-enter.
+:mod:`morph.flow`), are :func:`quadruped`, :func:`elbow`, :func:`bracket` and
+:func:`mushroom`: closed, genus-0 blocks of voxels (rounded, but for the bracket's sharp
+edges), with a straight axis through their bodies that some half-lines leave and re-enter.
 """
 
 from typing import NamedTuple
@@ -520,11 +520,11 @@ def _blocks(shape, boxes):
     return occupied
 
 
-def _voxel_shape(shape, boxes, axis_cells, size):
+def _voxel_shape(shape, boxes, axis_cells, size, smoothing=10):
     """A :func:`voxel_surface` of boxes of cells, scaled to ``size`` across its longest side,
     centred, with a straight axis between two cell positions."""
     pitch = size / max(shape)
-    mesh = voxel_surface(_blocks(shape, boxes), pitch)
+    mesh = voxel_surface(_blocks(shape, boxes), pitch, smoothing)
     centre = np.asarray(shape, dtype=np.float64) * pitch / 2.0 + pitch
     mesh.apply_translation(-centre)
     axis = (np.asarray(axis_cells, dtype=np.float64) + 1.0) * pitch - centre
@@ -554,10 +554,18 @@ def elbow(size: float = 2.0) -> Shape:
     return _voxel_shape((24, 6, 24), boxes, [[2, 3, 3], [21, 3, 3]], size)
 
 
-def mushroom(size: float = 2.0) -> Shape:
+def bracket(size: float = 2.0) -> Shape:
+    """The :func:`elbow` unrounded: an L-shaped bar with sharp edges and corners, as a
+    machined bracket has, sampled around a straight axis along one arm (the other arm is not
+    star-shaped around it)."""
+    boxes = [((0, 24), (0, 6), (0, 6)), ((18, 24), (0, 6), (0, 24))]
+    return _voxel_shape((24, 6, 24), boxes, [[2, 3, 3], [21, 3, 3]], size, smoothing=0)
+
+
+def mushroom(size: float = 2.0, rounded: bool = True) -> Shape:
     """A stem under a wide cap whose rim curls down: half-lines from the stem's axis meet the
-    rim, leave it and meet the cap again."""
+    rim, leave it and meet the cap again. Not ``rounded``, its edges and corners are sharp."""
     boxes = [((10, 16), (10, 16), (0, 18)), ((2, 24), (2, 24), (18, 22)),
              ((2, 4), (2, 24), (13, 18)), ((22, 24), (2, 24), (13, 18)),
              ((4, 22), (2, 4), (13, 18)), ((4, 22), (22, 24), (13, 18))]
-    return _voxel_shape((26, 26, 22), boxes, [[13, 13, 2], [13, 13, 20]], size)
+    return _voxel_shape((26, 26, 22), boxes, [[13, 13, 2], [13, 13, 20]], size, smoothing=10 if rounded else 0)

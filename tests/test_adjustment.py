@@ -230,7 +230,7 @@ def test_moved_vertices_stay_in_their_zones(shared_mesh, monkeypatch):
         return out
 
     monkeypatch.setattr(adjustment, "_pull_inside", recording)
-    s = morph.sample(mesh, None, grid, features=True)
+    s = morph.sample(mesh, None, grid, features=True, through="rays")
     moved = np.flatnonzero(s.moved)
     pmap = ParameterMap(morph.sample(mesh, None, grid, through="rays").vertices, s.axis_points, s.axis_frames, grid)
     np.testing.assert_array_equal(pmap.zone(s.vertices[moved]), moved)
@@ -302,8 +302,8 @@ def test_forced_on_a_noisy_surface_the_guard_keeps_the_plain_samplings_quality()
 def test_forced_on_a_sculpted_mesh_no_face_flips_that_did_not_in_the_plain_sampling(shared_mesh, name):
     mesh = morph.io.load_mesh(shared_mesh(name))
     grid = Grid(32, 64, 8)
-    plain = morph.sample(mesh, None, grid, on_miss="fill", hit="last")
-    s = morph.sample(mesh, None, grid, features=True, on_miss="fill", hit="last")
+    plain = morph.sample(mesh, None, grid, on_miss="fill", hit="last", through="rays")
+    s = morph.sample(mesh, None, grid, features=True, on_miss="fill", hit="last", through="rays")
     assert s.moved.sum() > 200
     flipped, degenerate, crossing = sampling_problems(s)
     plain_flipped, _, plain_crossing = sampling_problems(plain)
@@ -311,10 +311,25 @@ def test_forced_on_a_sculpted_mesh_no_face_flips_that_did_not_in_the_plain_sampl
     assert degenerate <= 10  # in line along a chain, in quads a chain's diagonal holds
 
 
+@pytest.mark.parametrize("name", ["cow.obj", "fandisk.obj"])
+def test_through_the_flow_the_guard_adds_no_face_facing_against_the_input(shared_mesh, name):
+    """Forced features on the cow, the fandisk's own: adjusted through the flow, the sampling
+    has no more faces facing against the input than the plain flowed one (the guard reads
+    the flow's flips, not the rays')."""
+    from morph.report import against_input
+
+    mesh = morph.io.load_mesh(shared_mesh(name))
+    grid = Grid(32, 64, 8)
+    plain = morph.sample(mesh, None, grid, through="flow")
+    s = morph.sample(mesh, None, grid, features=True, through="flow")
+    assert s.through == "flow" and s.moved.sum() > 100
+    assert against_input(s).sum() <= against_input(plain).sum()
+
+
 def test_what_the_guard_undid_is_in_the_report():
     mesh, axis, grid = bumpy_ball(amplitude=0.08, seed=3), [[0.0, 0.0, -0.5], [0.0, 0.0, 0.5]], Grid(24, 48, 6)
     plain = morph.sample(mesh, axis, grid, through="rays")
-    s = morph.sample(mesh, axis, grid, features=True)
+    s = morph.sample(mesh, axis, grid, features=True, through="rays")
     report = s.adjustment
     assert len(report.undone) > 0 and np.all(np.diff(report.undone) > 0)
     assert len(report.undone_owner) == len(report.undone) and np.all(report.undone_owner >= 0)

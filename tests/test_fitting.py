@@ -127,9 +127,9 @@ SHARED = {"cow.obj": "last", "spot.obj": "first", "teapot.obj": "first", "fandis
 def test_a_shared_mesh_samples_around_its_fitted_axis_at_least_as_well_as_around_the_default(shared_mesh, name):
     hit = SHARED[name]
     mesh, axis = fitted(shared_mesh(name))
-    report = morph.sample(mesh, axis, FINE, on_miss="fill", hit=hit).report
+    report = morph.sample(mesh, axis, FINE, on_miss="fill", hit=hit, through="rays").report
     try:
-        default = morph.sample(mesh, morph.default_axis(mesh), FINE, on_miss="fill", hit=hit).report
+        default = morph.sample(mesh, morph.default_axis(mesh), FINE, on_miss="fill", hit=hit, through="rays").report
     except (morph.InputError, morph.SamplingError):
         return
     # Within the noise of where a grid's angles fall (the two axes' ups differ).

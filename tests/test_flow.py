@@ -182,3 +182,46 @@ def test_a_thin_tail_the_flow_collapses_is_reported_not_a_failure(shared_mesh):
         warnings.simplefilter("always", morph.MorphWarning)
         morph.Morph(cow, cow, grid=Grid(32, 64, 8), through="flow")
     assert any("the flow collapsed thin parts" in str(w.message) for w in caught)
+
+
+@pytest.mark.parametrize("make", [shapes.mushroom, shapes.elbow])
+def test_the_flow_map_puts_each_sampled_point_back_on_its_own_grid_vertex(make):
+    """FlowMap locates a point of the input through the flow: each sampled point, carried
+    back from its grid vertex, is located at that vertex (the map and the sampling agree),
+    but where the carried grid folds (a vertex inside a neighbour's cell on the sphere)."""
+    shape = make()
+    face, weights, _, flow_map = flow.sample_hits(shape.mesh, shape.axis, GRID)
+    points = np.einsum("kc,kcd->kd", weights, shape.mesh.vertices[shape.mesh.faces[face]])
+    rho, theta, zone = flow_map.locate(points, zone=True)
+    folds = GRID.faces[flow.reversed_faces(flow_map._net.vertices, GRID.faces)]
+    clear = np.ones(GRID.vertex_count, dtype=bool)
+    clear[folds.ravel()] = False
+    assert clear.mean() > 0.99
+    np.testing.assert_array_equal(zone[clear], np.arange(GRID.vertex_count)[clear])
+    inner = clear & (GRID.vertex_ring >= 0) & (GRID.vertex_ring < GRID.rings)  # the poles have no angle
+    np.testing.assert_allclose(rho[inner], GRID.vertex_ring[inner], atol=1e-6)
+    gap = np.abs(theta[inner] * GRID.angles / (2 * np.pi) - GRID.vertex_angle[inner])
+    assert np.minimum(gap, GRID.angles - gap).max() < 1e-6
+
+
+@pytest.mark.parametrize("make, through", [(shapes.bracket, "flow"), (lambda: shapes.mushroom(rounded=False), "auto")])
+def test_sharp_edges_are_followed_through_the_flow(make, through):
+    """A machined bracket and a mushroom with sharp rims: sampled through the flow with
+    features, the sampled mesh runs along their sharp edges (rays reach only part of them,
+    a flow without features none), every vertex still on the input."""
+    from feature_checks import chain_coverage
+
+    from morph.search import SurfaceBVH
+
+    shape = make()
+    features = morph.detect_features(shape.mesh)
+    grid, tol = Grid(32, 64, 8), 1e-6 * _diagonal(shape.mesh)
+    adjusted = morph.sample(shape.mesh, shape.axis, grid, features=features, through=through)
+    assert adjusted.through == "flow" and adjusted.adjustment.moved.any()
+    plain = morph.sample(shape.mesh, shape.axis, grid, through="flow")
+    rays = morph.sample(shape.mesh, shape.axis, grid, features=features, through="rays", on_miss="fill")
+    covered = chain_coverage(adjusted, features, tol).mean()
+    assert covered > 0.8 and chain_coverage(plain, features, tol).mean() < 0.1
+    assert covered >= chain_coverage(rays, features, tol).mean() - 0.01
+    assert adjusted.report.fidelity.hausdorff <= plain.report.fidelity.hausdorff + 1e-9
+    assert SurfaceBVH(shape.mesh.vertices, shape.mesh.faces).distances(adjusted.vertices).max() <= 1e-9 * _diagonal(shape.mesh)
