@@ -3,7 +3,8 @@
     python benchmarks/bench_flow.py [--quick] [--json PATH] [--repeat K] [--device D]
 
 For each mesh, at ``Grid(128, 256, 32)`` around its fitted axis (the shapes' own axes for
-``morph.shapes``' quadruped, elbow and mushroom), two samplings:
+``morph.shapes``' quadruped, elbow, mushroom, bracket and sharp-rimmed mushroom), two
+samplings (both with ``features=True`` for the bracket, the sharp mushroom and the fandisk):
 
 - ``rays``: ``morph.sample(..., through="rays", on_miss="fill", hit="auto")``, the report's
   method (the last crossing where the first enters a closed surface);
@@ -14,7 +15,8 @@ Beside each: its time (the flow's, best of ``--repeat``), flow steps, misses, th
 multi-hit half-lines, the share of the surface reached, the Hausdorff distance over the
 diagonal, flipped faces, self-intersecting triangle pairs and the largest distance of a
 sampled vertex from its input triangle (over the diagonal: 0 up to rounding, as every
-point is a barycentric combination of an input triangle's corners).
+point is a barycentric combination of an input triangle's corners); with features, the share
+of the sharp-edge length the sampled mesh runs along (``morph.metrics.feature_coverage``).
 
 The flow's time against faces: spot, subdivided once and twice (about 23k and 94k faces),
 and the Stanford bunny (69k faces, holes closed for the flow). ``--quick`` runs the
@@ -34,7 +36,7 @@ from morph import shapes
 from morph.grid import Grid
 
 SHARED = pathlib.Path(__file__).resolve().parents[2] / "shared" / "meshes"
-SHARED_MESHES = ("spot", "cow", "stanford-bunny", "suzanne")
+SHARED_MESHES = ("spot", "cow", "stanford-bunny", "suzanne", "fandisk")
 
 COLUMNS = [
     ("mesh", "mesh", "s"),
@@ -49,28 +51,33 @@ COLUMNS = [
     ("flipped", "flipped", "d"),
     ("crossing", "self-intersections", "d"),
     ("off_input", "off input", ".1e"),
+    ("covered", "edges covered", ".3f"),
     ("note", "note", "s"),
 ]
+#: Made shapes with sharp edges, sampled with features=True both ways.
+SHARP = (("bracket", shapes.bracket), ("sharp mushroom", lambda: shapes.mushroom(rounded=False)))
 
 
 def cases(quick):
-    """``(name, mesh, axis or None)``: None is fitted."""
+    """``(name, mesh, axis or None, features)``: axis None is fitted; features True for the
+    sharp shapes and the fandisk (adjusted both ways), None for the others."""
     if quick:
         shape = shapes.mushroom()
-        return [("mushroom", shape.mesh, shape.axis)]
-    out = [(name, make().mesh, make().axis) for name, make in
+        return [("mushroom", shape.mesh, shape.axis, None)]
+    out = [(name, make().mesh, make().axis, None) for name, make in
            (("quadruped", shapes.quadruped), ("elbow", shapes.elbow), ("mushroom", shapes.mushroom))]
+    out += [(name, make().mesh, make().axis, True) for name, make in SHARP]
     for name in SHARED_MESHES:
         path = SHARED / f"{name}.obj"
         if not path.exists():
             print(f"  {path} is absent: {name} skipped", file=sys.stderr)
             continue
         mesh = morph.io.load_mesh(path)
-        out.append((name, mesh, None))
+        out.append((name, mesh, None, True if name == "fandisk" else None))
         if name == "spot":
             for times in (1, 2):
                 vertices, faces = trimesh.remesh.subdivide_loop(mesh.vertices, mesh.faces, iterations=times)
-                out.append((f"spot x{4 ** times}", trimesh.Trimesh(vertices, faces, process=False), None))
+                out.append((f"spot x{4 ** times}", trimesh.Trimesh(vertices, faces, process=False), None, None))
     return out
 
 
@@ -85,20 +92,24 @@ def off_input(sampling):
     return float(gap.max() / diagonal) if len(gap) else 0.0
 
 
-def sampled(mesh, axis, grid, through, device):
+def sampled(mesh, axis, grid, through, device, features=None):
     if through == "flow":
-        return morph.sample(mesh, axis, grid, device, through="flow")
-    return morph.sample(mesh, axis, grid, device, through="rays", on_miss="fill", hit="auto")
+        return morph.sample(mesh, axis, grid, device, through="flow", features=features)
+    return morph.sample(mesh, axis, grid, device, through="rays", on_miss="fill", hit="auto", features=features)
 
 
-def run_case(name, mesh, axis, grid, through, repeat, device):
+def run_case(name, mesh, axis, grid, through, repeat, device, features=None):
     try:
-        timing = common.measure(lambda: sampled(mesh, axis, grid, through, device), repeat=repeat, warmup=0,
-                                device=device)
+        timing = common.measure(lambda: sampled(mesh, axis, grid, through, device, features), repeat=repeat,
+                                warmup=0, device=device)
     except morph.MorphError as error:
         return {"mesh": name, "faces": len(mesh.faces), "through": through, "note": str(error).split(";")[0][:120]}
     sampling = timing["result"]
     report = sampling.report
+    covered = None
+    if features:
+        coverage = morph.metrics.feature_coverage(sampling, sampling.features, mesh, device=device)
+        covered = float(coverage.covered.sum() / max(coverage.length.sum(), 1e-300))
     return {
         "mesh": name,
         "faces": len(mesh.faces),
@@ -113,7 +124,8 @@ def run_case(name, mesh, axis, grid, through, repeat, device):
         "flipped": report.flipped_faces,
         "crossing": report.self_intersections,
         "off_input": off_input(sampling),
-        "note": "",
+        "covered": covered,
+        "note": "with features" if features else "",
     }
 
 
@@ -130,10 +142,10 @@ def main(argv=None):
     records = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", morph.MorphWarning)
-        for name, mesh, axis in cases(args.quick):
+        for name, mesh, axis, features in cases(args.quick):
             axis = morph.fit_axis(mesh, device=device) if axis is None else axis
             for through in ("rays", "flow"):
-                record = run_case(name, mesh, axis, grid, through, args.repeat, device)
+                record = run_case(name, mesh, axis, grid, through, args.repeat, device, features)
                 records.append(record)
                 print(f"  {name} {through}: {record.get('time_s', float('nan')):.2f} s, Hausdorff "
                       f"{record.get('hausdorff', float('nan')):.4f} {record['note']}", file=sys.stderr, flush=True)

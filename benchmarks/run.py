@@ -83,11 +83,13 @@ SECTIONS = [
      "around each mesh's fitted axis; `off input` is the largest distance of a sampled vertex from its barycentric "
      "point on its input triangle; the spot rows subdivided show the flow's time against faces. Pictures of "
      "inputs beside both samplings: `docs/flow_*.png` (`viewer.figures.flow_pictures`); spot morphed into the "
-     "cow through rays and through the flow: `docs/flow_spot_to_cow.png` (`viewer.figures.flow_morph_picture`).",
+     "cow through rays and through the flow: `docs/flow_spot_to_cow.png` (`viewer.figures.flow_morph_picture`). Rows noted `with features` are "
+     "adjusted to every sharp edge both ways; `edges covered` is the share of their length the sampled mesh runs along.",
      [("mesh", "mesh", "s"), ("faces", "faces", "d"), ("through", "through", "s"), ("time_s", "time s", ".2f"),
       ("steps", "flow steps", "d"), ("misses", "misses", "d"), ("multi_hits", "rays' multi-hits", "d"),
       ("reached", "reached", ".3f"), ("hausdorff", "Hausdorff", ".4f"), ("flipped", "flipped", "d"),
-      ("crossing", "self-intersections", "d"), ("off_input", "off input", ".1e"), ("note", "note", "s")]),
+      ("crossing", "self-intersections", "d"), ("off_input", "off input", ".1e"), ("covered", "edges covered", ".3f"),
+      ("note", "note", "s")]),
     ("Export", ["bench_export.py"],
      "`morph.export` of a morph's in-betweens as one animated file: glTF morph targets (glb), USD time samples "
      "and a PC2 point cache, the in-betweens' own computation beside them.",

@@ -131,7 +131,8 @@ def feature_coverage(sampling, features, mesh, tol=1e-6, spacing=None, device=No
     lie on the chain (within ``tol`` times the mesh's bounding-box diagonal) and the edge is
     as long as that stretch (it follows the chain instead of cutting across). A chain point
     is reached when the ray from its closest point on the axis meets the surface first
-    there. Chains are measured at points ``spacing`` apart (default diagonal / 4000).
+    there; through the flow every point is (its half-lines are not the axis' rays). Chains
+    are measured at points ``spacing`` apart (default diagonal / 4000).
     """
     from .search import ray_plane_distance
     from .parameters import closest_on_polyline
@@ -162,7 +163,7 @@ def feature_coverage(sampling, features, mesh, tol=1e-6, spacing=None, device=No
         first = np.full(len(probe), np.inf)
         ok = hit >= 0
         first[ok] = ray_plane_distance(foot[ok], direction[ok], bvh.vertices[bvh.faces[hit[ok]]])
-        seen = first >= dist - tol * diag
+        seen = (first >= dist - tol * diag) | (getattr(sampling, "through", "rays") == "flow")
         on = _on_chain(sampling.vertices, pts, tol * diag)
         e = edges[on[edges[:, 0]] & on[edges[:, 1]]]
         inside = np.zeros(len(probe), dtype=bool)
