@@ -31,9 +31,11 @@ import scipy.fft as fft
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
+import warp as wp
 
 from . import constants
 from .axis import Axis
+from .device import launch_items, resolve
 from .edges import unique_edges
 from .errors import SamplingError
 from .search import SurfaceBVH, barycentric_of, ray_plane_distance
@@ -67,31 +69,30 @@ def mass_diagonal(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.bincount(faces.ravel(), np.repeat(area / 3.0, 3), minlength=len(vertices))
 
 
-def mean_value_weights(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+def mean_value_weights(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray, device=None) -> np.ndarray:
     """Mean value coordinates ``(P, V)`` of ``points (P, 3)`` inside the closed triangle mesh
     (Ju, Schaefer and Warren, 2005), rows summing to 1: each point is the same combination of
-    the vertices wherever they move, so an axis stays inside a surface that flows."""
+    the vertices wherever they move, so an axis stays inside a surface that flows. Each
+    face's share is a kernel item (:func:`kernels.flow.mean_value_face_weights`); the shares
+    are summed per vertex in one fixed order (``np.bincount``)."""
+    from kernels import flow as flow_kernels
+
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    vertices = np.asarray(vertices, dtype=np.float64)
+    device = resolve(device)
+    shares = wp.empty((len(points), len(faces)), dtype=wp.vec3d, device=device)
+    launch_items(flow_kernels.mean_value_face_weights, len(points) * len(faces),
+                 [wp.array(points, dtype=wp.vec3d, device=device), wp.array(vertices, dtype=wp.vec3d, device=device),
+                  wp.array(np.ascontiguousarray(faces, dtype=np.int32), dtype=wp.vec3i, device=device)],
+                 [shares], device)
+    shares = shares.numpy()
     out = np.zeros((len(points), len(vertices)))
     for row, x in enumerate(points):
-        d = vertices - x
-        dist = np.linalg.norm(d, axis=1)
+        dist = np.linalg.norm(vertices - x, axis=1)
         if np.min(dist) < 1e-12:
             out[row, np.argmin(dist)] = 1.0
             continue
-        u = (d / dist[:, None])[faces]  # (F, 3, 3)
-        lengths = np.linalg.norm(u[:, [1, 2, 0]] - u[:, [2, 0, 1]], axis=2)
-        theta = 2.0 * np.arcsin(np.clip(lengths / 2.0, 0.0, 1.0))
-        h = theta.sum(axis=1) / 2.0
-        sin_t = np.sin(theta)
-        nxt, prv = [1, 2, 0], [2, 0, 1]
-        c = 2.0 * np.sin(h)[:, None] * np.sin(h[:, None] - theta) / np.maximum(sin_t[:, nxt] * sin_t[:, prv], 1e-300) - 1.0
-        sign = np.sign(np.einsum("fd,fd->f", u[:, 0], np.cross(u[:, 1], u[:, 2])))
-        s = sign[:, None] * np.sqrt(np.maximum(1.0 - np.clip(c, -1.0, 1.0) ** 2, 0.0))
-        usable = np.all(np.abs(s) > 1e-12, axis=1)
-        denominator = dist[faces] * sin_t[:, nxt] * s[:, prv]
-        w = (theta - c[:, nxt] * theta[:, prv] - c[:, prv] * theta[:, nxt]) / np.where(usable[:, None], denominator, 1.0)
-        w[~usable] = 0.0
-        out[row] = np.bincount(faces.ravel(), w.ravel(), minlength=len(vertices))
+        out[row] = np.bincount(faces.ravel(), shares[row].ravel(), minlength=len(vertices))
         out[row] /= out[row].sum()
     return out
 
@@ -365,7 +366,7 @@ def flowed_lattice(surface: _Surface, axis, grid, device=None, max_steps: int = 
     area = float(mass_diagonal(x, faces).sum())
     laplacian = cotangent_laplacian(x, faces)
     carried_axis = Axis(axis.resample(min(len(axis.points), FLOW_AXIS_POINTS)), up=axis.up)
-    weights = mean_value_weights(carried_axis.points, x, faces)
+    weights = mean_value_weights(carried_axis.points, x, faces, device)
     folds = None
     for step in range(1, max_steps + 1):
         mass = mass_diagonal(x, faces)
@@ -447,22 +448,19 @@ class _Diffusion:
 
 def _bilinear(field, u, v, extent):
     """``field (rows, cols, 2)`` at lattice points ``(u, v)`` (cell-centred samples covering
-    ``extent``), periodic in v: ``(K, 2)``."""
+    ``extent``), periodic in v: ``(K, 2)`` (:func:`kernels.flow.bilinear_periodic`, on the CPU:
+    it is called some hundred times per cartogram on a few ten thousand points)."""
+    from kernels import flow as flow_kernels
+
     rows, cols = field.shape[:2]
-    x = np.clip(u * (rows / extent[0]) - 0.5, 0.0, rows - 1.0)
-    i = np.minimum(x.astype(np.int64), rows - 2)
-    fx = x - i
-    y = v * (cols / extent[1]) - 0.5
-    j = np.floor(y).astype(np.int64)
-    fy = y - j
-    j0, j1 = j % cols, (j + 1) % cols
-    flat = field.reshape(-1, 2)
-    top, bottom = i * cols, (i + 1) * cols
-    weights = ((1 - fx) * (1 - fy), (1 - fx) * fy, fx * (1 - fy), fx * fy)
-    out = np.zeros((len(u), 2))
-    for w, index in zip(weights, (top + j0, top + j1, bottom + j0, bottom + j1)):
-        out += w[:, None] * np.take(flat, index, axis=0)
-    return out
+    device = resolve("cpu")
+    out = wp.empty(len(u), dtype=wp.vec2d, device=device)
+    launch_items(flow_kernels.bilinear_periodic, len(u),
+                 [wp.array(np.ascontiguousarray(field, dtype=np.float64), dtype=wp.vec2d, device=device),
+                  wp.array(np.ascontiguousarray(u, dtype=np.float64), dtype=wp.float64, device=device),
+                  wp.array(np.ascontiguousarray(v, dtype=np.float64), dtype=wp.float64, device=device),
+                  float(rows / extent[0]), float(cols / extent[1])], [out], device)
+    return out.numpy()
 
 
 def _advected(diffusion, p, start, stop, extent):

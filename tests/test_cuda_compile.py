@@ -10,7 +10,7 @@ import warp as wp
 
 from morph.device import resolve
 
-MODULES = ["kernels.interpolate", "kernels.intersect", "kernels.lattice", "kernels.proximity", "kernels.raycast",
+MODULES = ["kernels.flow", "kernels.interpolate", "kernels.intersect", "kernels.lattice", "kernels.proximity", "kernels.raycast",
            "kernels.wide", "kernels.wide_build"]
 #: Compute capability of the H100 and H200.
 HOPPER = 90
