@@ -115,6 +115,8 @@ def _warn_if_unfaithful(role, sampling):
         advice = (f"the flow collapsed thin parts holding {report.flow_collapsed:.1%} of its surface (a tail, a "
                   "thin horn) below what the grid can tell apart, so few or no half-lines reach them; a finer grid "
                   "does not bring them back")
+        if 1.0 - reached > report.flow_collapsed + 0.01:
+            advice += "; the rest of what is not reached needs a finer grid"
     elif far or blind:
         advice = ("the grid is coarse for its shape: a finer grid follows it more closely" if flowed else
                   "the grid is coarse for its shape: a finer grid, or features=True, follows it more closely")

@@ -181,7 +181,10 @@ def test_a_thin_tail_the_flow_collapses_is_reported_not_a_failure(shared_mesh):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", morph.MorphWarning)
         morph.Morph(cow, cow, grid=Grid(32, 64, 8), through="flow")
-    assert any("the flow collapsed thin parts" in str(w.message) for w in caught)
+    said = [str(w.message) for w in caught if "the flow collapsed thin parts" in str(w.message)]
+    assert said
+    # At 32 x 64 much more than the tail is missed: the warning says a finer grid helps there.
+    assert 1.0 - report.reached_area > report.flow_collapsed + 0.01 and "needs a finer grid" in said[0]
 
 
 @pytest.mark.parametrize("make", [shapes.mushroom, shapes.elbow])
