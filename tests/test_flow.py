@@ -170,19 +170,18 @@ def test_a_thin_tail_the_flow_collapses_is_reported_not_a_failure(shared_mesh):
     how much of the surface collapsed."""
     import warnings
 
-    cow = morph.io.load_mesh(shared_mesh("cow.obj"))
-    s = morph.sample(cow, morph.fit_axis(cow), Grid(32, 64, 8), through="flow")
-    report = s.report
-    assert report.through == "flow" and 0.005 < report.flow_collapsed < 0.1
-    assert "of the surface collapsed" in dict(report.rows())["sampled through"]
     from morph.search import SurfaceBVH
 
-    assert SurfaceBVH(cow.vertices, cow.faces).distances(s.vertices).max() <= 1e-9 * _diagonal(cow)
+    cow = morph.io.load_mesh(shared_mesh("cow.obj"))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", morph.MorphWarning)
-        morph.Morph(cow, cow, grid=Grid(32, 64, 8), through="flow")
+        m = morph.Morph(cow, shapes.elbow().mesh, grid=Grid(32, 64, 8), through="flow")
+    report, s = m.reports["source"], m.samplings[0]
+    assert report.through == "flow" and 0.005 < report.flow_collapsed < 0.1
+    assert "of the surface collapsed" in dict(report.rows())["sampled through"]
+    assert SurfaceBVH(cow.vertices, cow.faces).distances(s.vertices).max() <= 1e-9 * _diagonal(cow)
     said = [str(w.message) for w in caught if "the flow collapsed thin parts" in str(w.message)]
-    assert said
+    assert len(said) == 1 and said[0].startswith("source")
     # At 32 x 64 much more than the tail is missed: the warning says a finer grid helps there.
     assert 1.0 - report.reached_area > report.flow_collapsed + 0.01 and "needs a finer grid" in said[0]
 

@@ -423,10 +423,10 @@ def test_write_video_falls_back_to_gif(tmp_path, monkeypatch):
         viewer.write_video([frames[0], np.zeros((10, 10, 3), np.uint8)], tmp_path / "bad.gif")
 
 
-def test_flow_morph_picture_shows_both_samplings_of_meshes_a_user_brings(egl, tmp_path, shared_mesh):
+def test_flow_morph_picture_shows_both_samplings_of_meshes_a_user_brings(egl, tmp_path):
     from viewer.figures import flow_morph_picture
 
-    path = flow_morph_picture(shared_mesh("spot.obj"), shared_mesh("cow.obj"), tmp_path / "spot_cow.png",
+    path = flow_morph_picture(shapes.elbow().mesh, shapes.mushroom().mesh, tmp_path / "elbow_mushroom.png",
                               grid=morph.Grid(16, 32, 4), size=(48, 36), samples=0)
     image = viewer.read_png(path)
     assert image.shape[1] == 5 * 48 + 6 * 8
