@@ -73,7 +73,7 @@ def stages(m, times, device):
     checking.triangle_sums(points, np.asarray(m.faces), checking._diagonal(vertices, finite), device)
     t_sums = time.perf_counter() - start
     counter = checking.SelfIntersectionsOverTime(np.asarray(m.faces), device)
-    _, t_crossings = clock(lambda: counter.count(vertices, finite.all(axis=1)))
+    _, t_crossings = clock(lambda: counter.count(vertices, finite.all(axis=1), False, points))
     return t_between, t_sums, t_crossings
 
 

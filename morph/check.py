@@ -108,7 +108,7 @@ def check(morph: Morph, times: Times, device: DeviceLike = None, progress: bool 
     finite = np.isfinite(vertices).all(axis=2)
     points = wp.array(vertices, dtype=wp.vec3d, device=device, copy=not device.is_cpu)  # on the CPU, shared
     degenerate, flips, volume, area = triangle_sums(points, faces, _diagonal(vertices, finite), device)
-    crossings = SelfIntersectionsOverTime(faces, device).count(vertices, finite.all(axis=1), progress)
+    crossings = SelfIntersectionsOverTime(faces, device).count(vertices, finite.all(axis=1), progress, points)
     return CheckReport(times, (~finite).sum(axis=1), degenerate, flips, crossings, volume, area)
 
 
@@ -164,9 +164,11 @@ class SelfIntersectionsOverTime:
         self.faces = np.ascontiguousarray(faces, dtype=np.int32)
         self.cluster_bvh = None
 
-    def count(self, vertices, finite, progress=False):
+    def count(self, vertices, finite, progress=False, points=None):
         """``(T,) int64``: pairs of triangles sharing no vertex that cross at each time of
-        ``vertices (T, V, 3) float64``; 0 at times whose ``finite (T,) bool`` is False."""
+        ``vertices (T, V, 3) float64``; 0 at times whose ``finite (T,) bool`` is False.
+        ``points`` is ``vertices`` as a Warp ``vec3d`` array on the device, where the caller
+        has made it already (on a GPU, one copy of every time fewer)."""
         from tqdm import tqdm
 
         out = np.zeros(len(vertices), dtype=np.int64)
@@ -179,9 +181,10 @@ class SelfIntersectionsOverTime:
         size = CLUSTER_EDGES * edge if edge > 0 else float(np.linalg.norm(hi - lo))
         self._cluster(vertices[start], size if size > 0 else 1.0)
         device = self.device
+        self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
         # Every time at once, on the CPU without a copy.
-        self.points = wp.array(np.ascontiguousarray(vertices, dtype=np.float64), dtype=wp.vec3d, device=device,
-                               copy=not device.is_cpu)
+        self.points = points if points is not None else wp.array(self.vertices, dtype=wp.vec3d, device=device,
+                                                                  copy=not device.is_cpu)
         self.boxes = self._cluster_boxes()
         self.centre = 0.5 * (lo + hi)
         # Beyond float32 rounding of the points, however far from the centre they go.
@@ -192,7 +195,6 @@ class SelfIntersectionsOverTime:
         self.points32 = zeros(vertices.shape[:2], wp.vec3, device)
         launch_items(intersect.centred_float32, vertices.shape[1], [self.points, wp.vec3d(*self.centre)],
                      [self.points32], device, items_per_unit=len(vertices))
-        self.host32 = self.points32.numpy()
         with tqdm(total=len(vertices), desc="checking", unit="frame", disable=None if progress else True,
                   delay=1.0, leave=False) as bar:
             for a, b in _runs(finite):
@@ -218,9 +220,9 @@ class SelfIntersectionsOverTime:
         span = cells.max(axis=0) + 1
         _, cluster = np.unique((cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2], return_inverse=True)
         self.clusters = int(cluster.max()) + 1
-        self.order = np.argsort(cluster, kind="stable")
-        self.cluster_start = np.searchsorted(cluster[self.order], np.arange(self.clusters + 1)).astype(np.int32)
-        self.sorted_faces = self.faces[self.order]
+        order = np.argsort(cluster, kind="stable")
+        self.cluster_start = np.searchsorted(cluster[order], np.arange(self.clusters + 1)).astype(np.int32)
+        self.sorted_faces = self.faces[order]
         self.sorted = wp.array(self.sorted_faces, dtype=wp.vec3i, device=device)
         self.cluster_start_wp = wp.array(self.cluster_start, dtype=wp.int32, device=device)
         count = len(vertices)
@@ -297,7 +299,8 @@ class SelfIntersectionsOverTime:
         :meth:`_relative_motion` gives them): one kernel item per pair of clusters and
         triangle of the first (:func:`kernels.intersect.count_self_intersections_over_frames`)."""
         device = self.device
-        corners = self.host32[first][self.sorted_faces]
+        # The float32 positions the kernel reads, made on the host as centred_float32 makes them.
+        corners = (self.vertices[first] - self.centre).astype(np.float32)[self.sorted_faces]
         sizes = np.diff(self.cluster_start)[groups[:, 0]]
         item_start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int32)
         items = int(item_start[-1])
