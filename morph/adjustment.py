@@ -22,6 +22,7 @@ corners, where the grid is too coarse for the features meeting there.
 """
 
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
@@ -465,7 +466,7 @@ def adjust(sampling, features, bvh, device=None, guard=True, flow_map=None):
         pmap = ParameterMap(sampling.vertices, sampling.axis_points, sampling.axis_frames, grid, device)
         axis = (sampling.axis_points, sampling.axis_frames, sampling.warp)  # the half-lines as sampled
     else:
-        pmap, axis = flow_map, flow_map.half_lines
+        pmap, axis = flow_map, partial(flow_map.half_lines, sampling.vertices, sampling.face_index)
     segments = _chain_segments(features)
     vertex, position, item, seg, t = chain_claims(pmap, features, axis, segments)
     runs = vertex, position, item

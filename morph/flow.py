@@ -736,10 +736,11 @@ def flowed(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS) -> Fl
     return Flowed(surface, lift(u, v, grid.rings, grid.angles), weight, steps, time.perf_counter() - start, share)
 
 
-def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS):
+def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS, bvh=None):
     """Sample ``mesh`` through the flow: ``(face (V,), weights (V, 3), FlowInfo, FlowMap)``
     for every grid vertex, the input triangle and barycentric weights of its sampled point;
     the map locates points of the input in the grid as the sampling does (features).
+    ``bvh`` is the input's SurfaceBVH where the caller has one.
 
     Raises SamplingError where the mesh cannot be flowed (:func:`obstacle`) or the flow does
     not make it star-shaped within ``max_steps``.
@@ -751,8 +752,8 @@ def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS):
     seconds = state.seconds + time.perf_counter() - start
     info = FlowInfo(steps=state.steps, seconds=seconds, holes=state.surface.holes, pinches=state.surface.pinches,
                     collapsed=state.collapsed)
-    return face, weights, info, FlowMap(mesh, state, lift(gu, gv, grid.rings, grid.angles), grid, face, weights,
-                                        device)
+    bvh = SurfaceBVH(mesh.vertices, mesh.faces, device) if bvh is None else bvh
+    return face, weights, info, FlowMap(bvh, state, lift(gu, gv, grid.rings, grid.angles), grid)
 
 
 class FlowMap:
@@ -768,32 +769,32 @@ class FlowMap:
     brackets crossings by :meth:`locate`), and :meth:`half_lines`, what a grid vertex's
     half-line is to the adjustment through rays.
 
-    ``face (V,)`` and ``weights (V, 3)`` are the sampling's own points on the input.
+    ``bvh`` is the input's SurfaceBVH, ``state`` its :class:`Flowed`, ``grid_sphere (V, 3)``
+    the grid's vertices where the cartograms carried them, lifted.
     """
 
-    def __init__(self, mesh, state, grid_sphere, grid, face, weights, device=None):
+    def __init__(self, bvh, state, grid_sphere, grid):
         from .parameters import corner_lattice
 
         self.grid = grid
-        self.device = device
+        self.device = bvh.device
         self._surface, self._sphere = state.surface, state.sphere
-        vertices, faces = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces)
-        self._input = SurfaceBVH(vertices, faces, device)
-        self._net = SurfaceBVH(grid_sphere, grid.faces, device)
+        self._input = bvh
+        self._net = SurfaceBVH(grid_sphere, grid.faces, bvh.device)
         self._corners = corner_lattice(grid)
-        self.diagonal = self._input.diagonal
-        tri = vertices[faces[face]]
-        self._sampled = np.einsum("kc,kcd->kd", weights, tri)
-        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        self._normal = normal / np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+        self.diagonal = bvh.diagonal
 
-    def half_lines(self, grid, vertex):
-        """``(origins, directions, cylinder)`` of grid vertices ``vertex (K,)`` as the
-        adjustment's half-line metric reads them: the line along the input's normal through
-        each sampled point, so that a feature moves its vertex the least distance along the
-        surface (through the flow there is no half-line from the axis to be near)."""
+    def half_lines(self, points, face_index, grid, vertex):
+        """``(origins, directions, cylinder)`` of grid vertices ``vertex (K,)`` of a sampling
+        (its ``points (V, 3)`` on input faces ``face_index (V,)``) as the adjustment's
+        half-line metric reads them: the line along the input's normal through each sampled
+        point, so that a feature moves its vertex the least distance along the surface
+        (through the flow there is no half-line from the axis to be near)."""
         vertex = np.asarray(vertex, dtype=np.int64)
-        return self._sampled[vertex], self._normal[vertex], np.ones(len(vertex), dtype=bool)
+        tri = self._input.vertices[self._input.faces[face_index[vertex]]]
+        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        normal /= np.maximum(np.linalg.norm(normal, axis=1), 1e-300)[:, None]
+        return points[vertex], normal, np.ones(len(vertex), dtype=bool)
 
     def _lattice_of(self, p):
         """``(K, 2)`` lattice coordinates (ρ, θ in angle cells) of points ``p (K, 3)`` of the input."""

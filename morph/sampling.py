@@ -322,7 +322,7 @@ def _through_flow(mesh, axis, points, frames, grid, bvh, features):
     from .flow import sample_hits
 
     with timed("sampling through the flow", half_lines=grid.vertex_count, faces=len(mesh.faces)) as step:
-        face, weights, info, flow_map = sample_hits(mesh, axis, grid, bvh.device)
+        face, weights, info, flow_map = sample_hits(mesh, axis, grid, bvh.device, bvh=bvh)
         step["steps"] = info.steps
     vertices = np.einsum("kc,kcd->kd", weights, np.asarray(mesh.vertices, dtype=np.float64)[mesh.faces[face]])
     local = local_coordinates(vertices, grid.attachment, points, frames)
