@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .edges import unique_edges
+from .edges import parts_and_euler, unique_edges
 
 #: Directions along which a point's winding number is counted; the majority decides, so
 #: that one ray grazing an edge does not.
@@ -40,20 +40,12 @@ def genus(mesh) -> int | None:
 
     Counted with one vertex per fan of faces around it: a vertex where two sheets touch (a
     pinch, the cow's tail against its back) is no through-hole."""
-    import scipy.sparse as sp
-    import scipy.sparse.csgraph as csgraph
-
     from .flow import fan_faces
 
     if not is_closed(mesh):
         return None
-    faces, source = fan_faces(np.asarray(mesh.faces))
-    edges = unique_edges(faces)[0]
-    count = len(source)
-    graph = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(count, count))
-    parts = csgraph.connected_components(graph, directed=False)[0] - (count - len(np.unique(faces)))
-    chi = len(np.unique(faces)) - len(edges) + len(faces)
-    return max(int(parts) - chi // 2, 0)
+    parts, chi = parts_and_euler(fan_faces(np.asarray(mesh.faces))[0])
+    return max(parts - chi // 2, 0)
 
 
 def inside(bvh, mesh, points: np.ndarray) -> np.ndarray:

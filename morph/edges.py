@@ -20,3 +20,20 @@ def boundary_vertices(faces, count):
     out = np.zeros(count, dtype=bool)
     out[edges[uses == 1].ravel()] = True
     return out
+
+
+def parts_and_euler(faces):
+    """``(parts, chi)`` of the surface ``faces (F, 3)``: its connected parts (through shared
+    edges and vertices; vertices no face uses do not count) and its Euler characteristic
+    ``V - E + F`` over the vertices the faces use. A closed surface of genus g in p parts
+    has ``chi = 2 (p - g)``."""
+    import scipy.sparse as sp
+    import scipy.sparse.csgraph as csgraph
+
+    faces = np.asarray(faces, dtype=np.int64)
+    edges = unique_edges(faces)[0]
+    count = int(faces.max()) + 1 if faces.size else 0
+    used = len(np.unique(faces))
+    graph = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(count, count))
+    parts = csgraph.connected_components(graph, directed=False)[0] - (count - used)
+    return int(parts), used - len(edges) + len(faces)

@@ -36,7 +36,7 @@ import warp as wp
 from . import constants
 from .axis import Axis
 from .device import launch_items, resolve
-from .edges import unique_edges
+from .edges import parts_and_euler, unique_edges
 from .errors import SamplingError
 from .search import SurfaceBVH, barycentric_of, ray_plane_distance
 
@@ -269,14 +269,10 @@ def obstacle(mesh) -> str:
     if surface.crowded_edges:
         count = surface.crowded_edges
         return f"{count} of its edges {'has' if count == 1 else 'have'} more than two faces"
-    vertices, faces = surface.vertices, surface.faces
-    edges = unique_edges(faces)[0]
-    count = len(vertices)
-    graph = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(count, count))
-    parts = csgraph.connected_components(graph, directed=False)[0]
+    parts, chi = parts_and_euler(surface.faces)
     if parts > 1:
         return f"it has {parts} separate parts"
-    genus = (2 - (count - len(edges) + len(faces))) // 2
+    genus = (2 - chi) // 2
     if genus:
         return f"it has genus {genus} (a through-hole) and cannot be flowed to a star shape"
     return ""
