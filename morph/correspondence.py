@@ -37,7 +37,8 @@ import numpy as np
 from .errors import InputError
 from .frames import rotation_minimizing_frames
 from .lattice_warp import LatticeWarp, rho_to_alpha
-from .parameters import closest_on_polyline
+from .device import resolve
+from .parameters import closest_on_polyline, polyline_blocks
 
 #: What ``correspond`` accepts besides a list of pairs.
 MODES = ("auto", "none")
@@ -73,7 +74,8 @@ class Group:
         C..C+P-1, as :class:`morph.adjustment.Adjustment` numbers them)
     rho : float, mean ring coordinate; theta : float, mean angle (radians; edges and conic points)
     region : "start cap", "cylinder", "end cap" or "" where a rim crosses from one to another
-    points : (L, 3) float64, its points in order (a rim: its loop, closed)
+    vertices : (L,) int64, its points in order, as indices into the features' points (a rim:
+        its loop, closed)
     """
 
     kind: str
@@ -81,7 +83,7 @@ class Group:
     rho: float
     theta: float
     region: str
-    points: np.ndarray = field(repr=False)
+    vertices: np.ndarray = field(repr=False)
 
 
 @dataclass
@@ -137,6 +139,7 @@ class _Object:
         self.mesh, self.axis, self.features, self.grid, self.device = mesh, axis, features, grid, device
         self.points = axis.resample(grid.sections)
         self.frames = rotation_minimizing_frames(self.points, axis.up)
+        self.blocks = polyline_blocks(self.points, resolve(device))
         lo, hi = mesh.bounds
         self.size = float(np.linalg.norm(hi - lo))
 
@@ -146,7 +149,7 @@ class _Object:
         g = self.grid
         k, n = g.cap_rings, g.sections
         p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
-        foot, coordinate = closest_on_polyline(p, self.points, self.device, coordinate=True)
+        foot, coordinate = closest_on_polyline(p, self.points, self.device, coordinate=True, blocks=self.blocks)
         frame = self.frames[np.clip(np.rint(coordinate).astype(np.int64), 0, n - 1)]
         w = p - foot
         along = np.einsum("kd,kd->k", w, frame[:, :, 0])
@@ -162,16 +165,19 @@ class _Object:
 
     def _places(self):
         """``(rho, theta, off_axis)`` of every point of the features (each ``(N,)``; located
-        where a chain (at :func:`_spaced` points) or a conic point uses it, in one search)."""
+        where a chain (at its :func:`_spaced_all` points) or a conic point uses it, in one search;
+        kept as :attr:`places`, with :attr:`located`, which points these are, and :attr:`spaced`)."""
         f = self.features
         used = np.zeros(len(f.points), dtype=bool)
         if f.chains:
-            used[_spaced_all(f.chains)[0]] = True
+            self.spaced = _spaced_all(f.chains)
+            used[self.spaced[0]] = True
         used[np.asarray(f.conic_points, dtype=np.int64)] = True
         rho, theta, off = np.zeros(len(used)), np.zeros(len(used)), np.zeros(len(used), dtype=bool)
         index = np.flatnonzero(used)
         if len(index):
             rho[index], theta[index], off[index] = self.locate(f.points[index])
+        self.located = used
         return rho, theta, off
 
     def groups(self):
@@ -182,13 +188,16 @@ class _Object:
         self.places = self._places()
         if chains:
             edge, rim_candidates, rho_mean, theta_mean = self._kinds(chains)
-            out += [Group(EDGE, (int(c),), float(rho_mean[c]), float(theta_mean[c]), "", f.points[chains[c]])
-                    for c in np.flatnonzero(edge)]
-            out.extend(self._rims(chains, [int(c) for c in np.flatnonzero(rim_candidates)]))
-        for p, vertex in enumerate(np.asarray(f.conic_points, dtype=np.int64)):
-            rho, theta, off = (x[[vertex]] for x in self.places)
-            out.append(Group(CONIC, (len(chains) + p,), float(rho[0]), float(theta[0]) if off[0] else np.nan,
-                             self._region(rho), f.points[vertex][None]))
+            rho_mean, theta_mean = rho_mean.tolist(), theta_mean.tolist()
+            out += [Group(EDGE, (c,), rho_mean[c], theta_mean[c], "", chains[c])
+                    for c in np.flatnonzero(edge).tolist()]
+            out.extend(self._rims(chains, np.flatnonzero(rim_candidates).tolist()))
+        conic = np.asarray(f.conic_points, dtype=np.int64)
+        rho, theta, off = (x[conic] for x in self.places)
+        theta = np.where(off, theta, np.nan)
+        out += [Group(CONIC, (len(chains) + p,), r, t, region, conic[p:p + 1])
+                for p, (vertex, r, t, region) in enumerate(zip(conic.tolist(), rho.tolist(), theta.tolist(),
+                                                               self._regions(rho, rho)))]
         return out
 
     def _kinds(self, chains):
@@ -197,7 +206,7 @@ class _Object:
         (within :data:`EDGE_SPREAD` of a cell) over a stretch of ρ; a rim candidate has every
         point off the axis."""
         count = len(chains)
-        index, chain = _spaced_all(chains)
+        index, chain = self.spaced
         rho, theta, off = (x[index] for x in self.places)
         size = np.bincount(chain, minlength=count)
         sin = np.bincount(chain, np.sin(theta) * off, count)
@@ -214,75 +223,89 @@ class _Object:
 
     def _rims(self, chains, candidates):
         """Loops of the ``candidates`` chains (joined at shared ends, each vertex in exactly two)
-        that turn once around the axis."""
+        that turn once around the axis, told from their located points in loop order."""
+        head = {index: int(chains[index][0]) for index in candidates}
+        tail = {index: int(chains[index][-1]) for index in candidates}
         ends = {}
         for index in candidates:
-            for v in (chains[index][0], chains[index][-1]):
-                ends.setdefault(int(v), []).append(index)
+            ends.setdefault(head[index], []).append(index)
+            ends.setdefault(tail[index], []).append(index)
         used, out = set(), []
         for first in candidates:
             if first in used:
                 continue
-            loop, points, vertex, index = [], [], int(chains[first][0]), first
+            loop, pieces, vertex, index = [], [], head[first], first
             while index is not None and index not in used:
                 used.add(index)
                 loop.append(index)
-                chain = chains[index] if int(chains[index][0]) == vertex else chains[index][::-1]
-                points.append(chain if not points else chain[1:])
-                vertex = int(chain[-1])
-                following = [c for c in ends.get(vertex, []) if c not in used]
-                index = following[0] if len(ends.get(vertex, [])) == 2 and following else None
-            joined = np.concatenate(points)
+                forward = head[index] == vertex
+                chain = chains[index] if forward else chains[index][::-1]
+                pieces.append(chain if not pieces else chain[1:])
+                vertex = tail[index] if forward else head[index]
+                following = [c for c in ends[vertex] if c not in used]
+                index = following[0] if len(ends[vertex]) == 2 and following else None
+            joined = np.concatenate(pieces)
             if joined[0] != joined[-1] or len(joined) < 4:
                 continue
-            p = self.features.points[joined]
-            spaced = _spaced_all(points)[0]
-            rho, theta = self.places[0][spaced], self.places[1][spaced]
+            located = joined[self.located[joined]]
+            rho, theta = self.places[0][located], self.places[1][located]
             turn = np.sum(_wrapped(np.diff(theta))) / (2.0 * np.pi)
             if abs(abs(turn) - 1.0) <= RIM_TURN:
-                out.append(Group(RIM, tuple(loop), float(rho.mean()), float("nan"), self._region(rho), p))
+                region = self._regions(rho.min(keepdims=True), rho.max(keepdims=True))[0]
+                out.append(Group(RIM, tuple(loop), float(rho.mean()), float("nan"), region, joined))
         return out
 
-    def _region(self, rho):
-        g = self.grid
-        k, n = g.cap_rings, g.sections
-        rho = np.asarray(rho)
-        if np.all(rho < k):
-            return START_CAP
-        if np.all(rho > k + n - 1):
-            return END_CAP
-        if np.all((rho >= k) & (rho <= k + n - 1)):
-            return CYLINDER
-        return ""
+    def _regions(self, low, high):
+        """The region of each feature whose points' ring coordinates span ``[low, high]``
+        (each ``(K,)``): a list of K of START_CAP, CYLINDER, END_CAP, or "" (it crosses)."""
+        k, n = self.grid.cap_rings, self.grid.sections
+        out = np.full(len(low), "", dtype=object)
+        out[(low >= k) & (high <= k + n - 1)] = CYLINDER
+        out[high < k] = START_CAP
+        out[low > k + n - 1] = END_CAP
+        return out.tolist()
 
-    def rim_rho(self, group, theta):
-        """``(m,)`` ring coordinate where the rim ``group`` crosses the half-plane of each angle
-        ``theta (m,)`` around the axis (NaN where it does not): on a cap, around the extremity
-        (so that the half-line of that angle through the crossing is found exactly)."""
+    def rim_rhos(self, rims, theta):
+        """``[(m,), ...]`` per rim of ``rims``, the ring coordinate where it crosses the
+        half-plane of each angle ``theta (m,)`` around the axis (NaN where it does not): on a
+        cap, around the extremity (so that the half-line of that angle through the crossing
+        is found exactly). The crossings of all rims are located in one search."""
+        crossings = [self._crossings(group, theta) for group in rims]
+        found = [rows for rows, _ in crossings]
+        located = self.locate(np.concatenate([p for _, p in crossings]))[0] if any(len(r) for r in found) else []
+        out, start = [], 0
+        for rows in found:
+            rho = np.full(len(theta), np.nan)
+            rho[rows] = located[start:start + len(rows)]
+            start += len(rows)
+            out.append(rho)
+        return out
+
+    def _crossings(self, group, theta):
+        """``(rows (K,), points (K, 3))``: the angles of ``theta (m,)`` whose half-plane the rim
+        ``group`` crosses, and where (its first crossing in loop order)."""
         g = self.grid
         index = {START_CAP: 0, END_CAP: g.sections - 1}.get(group.region, g.sections // 2)
         centre, frame = self.points[index], self.frames[index]
-        w = group.points - centre
+        points = self.features.points[group.vertices]
+        w = points - centre
         x, y = w @ frame[:, 1], w @ frame[:, 2]
-        cos, sin = np.cos(theta)[:, None], np.sin(theta)[:, None]
-        f = -x[None] * sin + y[None] * cos  # (m, L): signed distance to each angle's plane
-        radial = x[None] * cos + y[None] * sin
-        a, b = f[:, :-1], f[:, 1:]
-        cross = ((a <= 0.0) & (b > 0.0)) | ((a >= 0.0) & (b < 0.0))
-        same = a == b
-        u = np.where(same, 0.0, a / np.where(same, 1.0, a - b))
-        r = radial[:, :-1] + u * (radial[:, 1:] - radial[:, :-1])
-        cross &= r > 0.0  # the half-plane, not the whole plane
-        out = np.full(len(theta), np.nan)
-        found = cross.any(axis=1)
-        if not found.any():
-            return out
-        rows = np.flatnonzero(found)
-        segment = np.argmax(cross[rows], axis=1)
-        t = u[rows, segment][:, None]
-        point = group.points[segment] + t * (group.points[segment + 1] - group.points[segment])
-        out[rows] = self.locate(point)[0]
-        return out
+        rows = np.arange(len(theta))
+        segment = _monotone_segments(x, y, theta)
+        if segment is None:
+            segment = np.zeros(len(theta), dtype=np.int64)
+            dense = rows
+        else:
+            hit, u = _crossing(x, y, theta[:, None], segment[:, None])
+            dense = rows[~hit[:, 0]]
+        if len(dense):  # every segment against the angles whose crossing is not where expected
+            hit, u = _crossing(x, y, theta[dense, None], np.arange(len(x) - 1)[None])
+            segment[dense] = np.where(hit.any(axis=1), np.argmax(hit, axis=1), -1)
+        rows = rows[segment >= 0]
+        segment = segment[rows]
+        _, u = _crossing(x, y, theta[rows, None], segment[:, None])
+        t = u[:, :1]
+        return rows, points[segment] + t * (points[segment + 1] - points[segment])
 
     def arc_angles(self, knots_theta, knots_column, m, bvh):
         """``(m,)`` the angle of every grid column: the knots' angles at their columns, and
@@ -350,6 +373,38 @@ def _wrapped(angle):
     return np.mod(np.asarray(angle) + np.pi, 2.0 * np.pi) - np.pi
 
 
+def _crossing(x, y, theta, segment):
+    """Whether segment ``segment`` of the loop of points ``(x, y)`` (each ``(L,)``, in the plane
+    across the axis) crosses the half-plane of angle ``theta``, and at which share ``u`` of it:
+    ``(hit, u)``, both of the broadcast shape of ``theta`` and ``segment``."""
+    cos, sin = np.cos(theta), np.sin(theta)
+    xa, ya, xb, yb = x[segment], y[segment], x[segment + 1], y[segment + 1]
+    a, b = -xa * sin + ya * cos, -xb * sin + yb * cos  # signed distances to the angle's plane
+    same = a == b
+    u = np.where(same, 0.0, a / np.where(same, 1.0, a - b))
+    radial_a = xa * cos + ya * sin
+    r = radial_a + u * (xb * cos + yb * sin - radial_a)
+    hit = (((a <= 0.0) & (b > 0.0)) | ((a >= 0.0) & (b < 0.0))) & (r > 0.0)  # the half-plane only
+    return hit, u
+
+
+def _monotone_segments(x, y, theta):
+    """For a loop of points ``(x, y)`` whose angle around the origin turns one way only, the
+    segment ``(m,)`` holding each angle of ``theta (m,)``; None for any other loop."""
+    angle = np.arctan2(y, x)
+    step = _wrapped(np.diff(angle))
+    if np.all(step > 0.0):
+        increasing = True
+    elif np.all(step < 0.0):
+        increasing = False
+    else:
+        return None
+    unwrapped = angle[0] + np.concatenate([[0.0], np.cumsum(step if increasing else -step)])
+    sign = 1.0 if increasing else -1.0
+    wanted = angle[0] + np.mod(sign * (np.asarray(theta) - angle[0]), 2.0 * np.pi)
+    return np.clip(np.searchsorted(unwrapped, wanted, side="right") - 1, 0, len(x) - 2)
+
+
 def _circular_mean(theta):
     return float(np.mod(np.arctan2(np.sin(theta).mean(), np.cos(theta).mean()), 2.0 * np.pi))
 
@@ -371,12 +426,13 @@ def _align_table(costs, skip):
     return best
 
 
-def _align(costs, skip):
+def _align(costs, skip, table=None):
     """Order-keeping alignment of least cost: pairs ``(i, j)`` of rows and columns of
     ``costs (p, q)`` (inf: may not pair), each row and column at most once, increasing in
-    both, every unpaired row or column costing ``skip``. Returns ``(cost, pairs)``."""
+    both, every unpaired row or column costing ``skip``. Returns ``(cost, pairs)``.
+    ``table``: its :func:`_align_table`, where already made."""
     p, q = costs.shape
-    best = _align_table(costs, skip).tolist()
+    best = (_align_table(costs, skip) if table is None else table).tolist()
     cost = costs.tolist()
     pairs, i, j = [], p, q
     while i > 0 and j > 0:
@@ -389,6 +445,25 @@ def _align(costs, skip):
         else:
             j -= 1
     return best[p][q], pairs[::-1]
+
+
+def _every_edge_paired(distance, skip):
+    """The turn of the target's order that pairs edge i with edge i + turn, when that is an
+    alignment of least cost (:func:`_align`) for the ``(p, p)`` angle ``distance`` table: where
+    every edge's nearest partner is closer than ``skip`` and some turn pairs each edge with
+    its nearest, no alignment that leaves one unpaired costs as little. The first such turn
+    (as the alignment's search takes the first of equal ones); None where there is none."""
+    p, q = distance.shape
+    if p != q:
+        return None
+    nearest = distance.min(axis=1)
+    if not np.all(nearest < skip):
+        return None
+    rows = np.arange(p)
+    totals = distance[rows[:, None], (rows[:, None] + rows[None, :]) % q].sum(axis=0)  # per turn
+    if totals.min() > nearest.sum() + 1e-12:
+        return None
+    return int(np.argmin(np.round(totals, 12)))
 
 
 def match_rims(source, target):
@@ -412,6 +487,9 @@ def match_edges(source, target):
         return []
     ta, tb = np.array([source[i].theta for i in a]), np.array([target[j].theta for j in b])
     distance = np.abs(_wrapped(ta[:, None] - tb[None, :]))
+    shift = _every_edge_paired(distance, EDGE_SKIP / 2)
+    if shift is not None:
+        return [(a[i], b[(i + shift) % len(b)]) for i in range(len(a))]
     shifts = np.arange(len(b))
     if len(a) * len(b) ** 2 > SHIFTS_ALIGNED * len(b):
         # Many edges: align only the turns whose pairs (i, i + shift), each costing at most
@@ -420,9 +498,10 @@ def match_edges(source, target):
         proxy = np.minimum(distance[rows[:, None], (rows[:, None] + shifts[None]) % len(b)], EDGE_SKIP).sum(axis=0)
         shifts = np.sort(np.argsort(np.round(proxy, 12), kind="stable")[:SHIFTS_ALIGNED])
     columns = (np.arange(len(b))[None, :] + shifts[:, None]) % len(b)  # each turn of the target's order
-    totals = _align_table(distance[:, columns].transpose(1, 0, 2), EDGE_SKIP / 2)[:, -1, -1]
-    shift = int(shifts[np.argmin(np.round(totals, 12))])  # the first of equal ones, whatever the rounding
-    _, pairs = _align(np.roll(distance, -shift, axis=1), EDGE_SKIP / 2)
+    tables = _align_table(distance[:, columns].transpose(1, 0, 2), EDGE_SKIP / 2)
+    best = int(np.argmin(np.round(tables[:, -1, -1], 12)))  # the first of equal ones, whatever the rounding
+    shift = int(shifts[best])
+    _, pairs = _align(np.roll(distance, -shift, axis=1), EDGE_SKIP / 2, tables[best])
     return [(a[i], b[(j + shift) % len(b)]) for i, j in pairs]
 
 
@@ -614,6 +693,10 @@ def _ring_knots(objects, matched, solos, knots, theta_columns, pairs, dropped):
     candidates.sort(key=lambda p: p[0].rho + p[1].rho)
     for side in range(2):
         candidates += [(g, None) if side == 0 else (None, g) for g in solos[side] if g.kind == RIM]
+    rims = [list({id(p[side]): p[side] for p in candidates if p[side] is not None and p[side].kind == RIM}.values())
+            for side in range(2)]
+    crossing = {id(g): rho for side in range(2)
+                for g, rho in zip(rims[side], objects[side].rim_rhos(rims[side], theta_columns[side]))}
     for pair in candidates:
         x, y = pair
         both = [g for g in pair if g is not None]
@@ -630,7 +713,7 @@ def _ring_knots(objects, matched, solos, knots, theta_columns, pairs, dropped):
             continue
         mask = np.ones(m, dtype=bool)
         if both[0].kind == RIM:
-            values = [None if g is None else objects[s].rim_rho(g, theta_columns[s]) for s, g in enumerate(pair)]
+            values = [None if g is None else crossing[id(g)] for g in pair]
             if region == CYLINDER:
                 values = [None if v is None else np.full(m, np.nanmean(v)) for v in values]
         else:  # a conic point: its own angle only, except on the cylinder, whose rings share a section
@@ -688,17 +771,21 @@ def _warp(grid, theta_columns, knots):
         patterns, column_pattern = np.unique(masks.T, axis=0, return_inverse=True)
     for p, pattern in enumerate(patterns):
         columns = np.flatnonzero(column_pattern.ravel() == p)
+        first = columns[0]
+        if len(columns) == m:
+            columns = slice(None)  # every angle: a view, not a gathered copy
         rows = sorted(fixed + [(ring, v) for (ring, v, _), on in zip(knots, pattern) if on], key=lambda row: row[0])
         at = np.array([r for r, _ in rows], dtype=np.float64)
         values = np.array([v[columns] for _, v in rows])  # (knots, columns)
-        for part, cap in ((np.arange(k), True), (np.arange(k, k + n), False), (np.arange(k + n, rings), True)):
-            if not len(part) or (not cap and columns[0] != 0):
+        for low, high, cap in ((0, k, True), (k, k + n, False), (k + n, rings, True)):
+            if low == high or (not cap and first != 0):
                 continue  # the cylinder's rings share their section: it is read at angle 0 only
+            part = np.arange(low, high)
             segment = np.clip(np.searchsorted(at, part, side="right") - 1, 0, len(at) - 2)
             w = ((part - at[segment]) / (at[segment + 1] - at[segment]))[:, None]
-            rho[part[:, None], columns] = (1.0 - w) * values[segment] + w * values[segment + 1]
+            rho[low:high, columns] = (1.0 - w) * values[segment] + w * values[segment + 1]
             if cap:
-                polar[part[:, None], columns] = rho_to_alpha(rho[part[:, None], columns], grid)
+                polar[low:high, columns] = rho_to_alpha(rho[low:high, columns], grid)
         for cap in (0, 1):
             placed = [r for r, _ in rows if (r < k if cap == 0 else k + n <= r < rings) and r >= 0]
             if len(placed) == 1:
@@ -707,12 +794,11 @@ def _warp(grid, theta_columns, knots):
     cylinder = rho[k:k + n, 0]
     sections = (cylinder - k) / (n - 1)
     sections[0], sections[-1] = 0.0, 1.0
-    ring = grid.vertex_ring
-    on_ring = (ring >= 0) & (ring < rings)
-    theta = np.where(on_ring, theta_columns[grid.vertex_angle], 0.0)
-    alpha = np.zeros(grid.vertex_count)
-    alpha[on_ring] = polar[ring[on_ring], grid.vertex_angle[on_ring]]
-    alpha[on_ring & (ring >= k) & (ring < k + n)] = 0.5 * np.pi
+    # Vertices are the start pole, the rings in order, each angle by angle, then the end pole.
+    theta, alpha = np.zeros(grid.vertex_count), np.zeros(grid.vertex_count)
+    theta[1:-1] = np.tile(theta_columns, rings)
+    polar[k:k + n] = 0.5 * np.pi
+    alpha[1:-1] = polar.ravel()
     return LatticeWarp(grid, sections, theta, np.clip(alpha, 0.0, 0.5 * np.pi))
 
 

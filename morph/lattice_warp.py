@@ -82,7 +82,12 @@ class LatticeWarp:
         if np.any(self.alpha < 0.0) or np.any(self.alpha > 0.5 * np.pi):
             raise InputError("a lattice warp's polar angles must lie in [0, π/2]")
         rings = self.theta[1:-1].reshape(g.rings, g.angles)
-        steps = np.mod(np.diff(np.concatenate([rings, rings[:, :1]], axis=1), axis=1), 2.0 * np.pi)
+        steps = np.empty_like(rings)
+        np.subtract(rings[:, 1:], rings[:, :-1], out=steps[:, :-1])
+        np.subtract(rings[:, 0], rings[:, -1], out=steps[:, -1])
+        np.add(steps, 2.0 * np.pi, out=steps, where=steps < 0.0)  # around the circle: np.mod, without its cost
+        if np.any((steps < 0.0) | (steps >= 2.0 * np.pi)):
+            steps = np.mod(steps, 2.0 * np.pi)  # angles beyond one turn
         if np.any(steps <= 0.0) or np.any(np.abs(steps.sum(axis=1) - 2.0 * np.pi) > 1e-9):
             raise InputError("a lattice warp's angles must go once around every ring, increasing")
         k, n = g.cap_rings, g.sections

@@ -275,19 +275,20 @@ def polyline_blocks(points, device):
             wp.array(inverse, dtype=wp.float64, device=device)]
 
 
-def closest_on_polyline(p, points, device=None, coordinate=False):
+def closest_on_polyline(p, points, device=None, coordinate=False, blocks=None):
     """Closest points ``(K, 3)`` on the polyline ``points (n, 3)`` to ``p (K, 3)`` (one Warp
     thread per point, float64; segments pruned by blocks of AXIS_BLOCK with bounding boxes).
 
     With ``coordinate``, also their coordinates ``(K,)`` along the polyline, in [0, n - 1]:
-    ``s + u`` for the point at parameter u of segment s.
+    ``s + u`` for the point at parameter u of segment s. ``blocks``: the polyline's
+    :func:`polyline_blocks` on ``device``, where a caller searching it often keeps them.
     """
     device = resolve(device)
     p = np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 3)
     out = wp.empty(len(p), dtype=wp.vec3d, device=device)
     along = wp.empty(len(p), dtype=wp.float64, device=device)
     queries = wp.array(p, dtype=wp.vec3d, device=device)
-    inputs = polyline_blocks(points, device)
+    inputs = polyline_blocks(points, device) if blocks is None else blocks
 
     def launch_range(a, b):
         launch(proximity.closest_on_polyline, b - a, [queries[a:b], *inputs], [out[a:b], along[a:b]], device)

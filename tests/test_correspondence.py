@@ -225,6 +225,63 @@ def test_faces_between_edges_spread_evenly_in_arc_length():
         np.testing.assert_allclose(steps, steps.mean(), rtol=1e-9)
 
 
+def _loop(radius, turn):
+    """Points ``(x, y)`` of a closed loop around the origin at angles ``turn`` (radians, in loop order)."""
+    return np.append(radius * np.cos(turn), radius[0] * np.cos(turn[0])), \
+        np.append(radius * np.sin(turn), radius[0] * np.sin(turn[0]))
+
+
+def test_rim_crossings_found_by_angle_order_are_the_first_crossings():
+    """A loop whose angle turns one way: the segment found by its angle order is the first
+    that crosses each half-plane, as testing every segment finds; any other loop is tested
+    segment by segment."""
+    from morph.correspondence import _crossing, _monotone_segments
+
+    rng = np.random.default_rng(3)
+    theta = np.concatenate([np.linspace(0.0, 2.0 * np.pi, 64, endpoint=False), rng.uniform(0.0, 2.0 * np.pi, 64)])
+    for sign in (1.0, -1.0):
+        turn = 0.3 + sign * np.sort(rng.uniform(0.0, 2.0 * np.pi, 40))
+        x, y = _loop(rng.uniform(0.5, 2.0, 40), turn)
+        theta_all = np.concatenate([theta, np.mod(turn[:5], 2.0 * np.pi)])  # exactly at some points too
+        segment = _monotone_segments(x, y, theta_all)
+        hit, _ = _crossing(x, y, theta_all[:, None], np.arange(len(x) - 1)[None])
+        assert hit.any(axis=1).all()
+        first = np.argmax(hit, axis=1)
+        np.testing.assert_array_equal(segment[:len(theta)], first[:len(theta)])
+        # At a point's own angle the segments on both sides of it cross there: the same point.
+        def point(s):
+            _, u = _crossing(x, y, theta_all[:, None], s[:, None])
+            return np.stack([x[s] + u[:, 0] * (x[s + 1] - x[s]), y[s] + u[:, 0] * (y[s + 1] - y[s])], axis=1)
+        np.testing.assert_allclose(point(segment), point(first), rtol=0, atol=1e-12)
+    back = np.array([0.0, 1.0, 0.8, 2.5, 4.0, 5.5])  # turns back once
+    assert _monotone_segments(*_loop(np.ones(6), back), theta) is None
+
+
+def test_edges_each_paired_with_the_nearest_match_as_the_alignment_does(monkeypatch):
+    """Where every edge's nearest partner is one turn of the order, the quick answer is the
+    full alignment's."""
+    import morph.correspondence as c
+
+    rng = np.random.default_rng(5)
+
+    def groups(theta):
+        return [c.Group(c.EDGE, (i,), 0.0, float(t), "", np.zeros(1, dtype=np.int64)) for i, t in enumerate(theta)]
+
+    cases = []
+    for count in (1, 2, 4, 6, 12, 40):
+        base = np.sort(rng.uniform(0.0, 2.0 * np.pi, count))
+        cases.append((base, np.mod(base + rng.normal(0.0, 0.02, count), 2.0 * np.pi)))  # each near its own
+        cases.append((base, np.mod(base + 2.0 * np.pi * 3 / count, 2.0 * np.pi)))  # turned by three places
+    regular = 2.0 * np.pi * np.arange(4) / 4
+    cases.append((regular, np.mod(regular + np.pi / 4, 2.0 * np.pi)))  # halfway: equal turns
+    quick = [c.match_edges(groups(a), groups(b)) for a, b in cases]
+    taken = [c._every_edge_paired(np.abs(c._wrapped(a[:, None] - b[None])), c.EDGE_SKIP / 2) is not None
+             for a, b in cases]
+    assert taken[0] and taken[2] and taken[6]  # one, two and six edges, each near its own
+    monkeypatch.setattr(c, "_every_edge_paired", lambda distance, skip: None)
+    assert quick == [c.match_edges(groups(a), groups(b)) for a, b in cases]
+
+
 def test_lattice_warp_refuses_what_is_not_a_net():
     g = Grid(7, 16, 3)
     warp = LatticeWarp.identity(g)
@@ -238,6 +295,9 @@ def test_lattice_warp_refuses_what_is_not_a_net():
     backwards[1:17] = backwards[1:17][::-1]  # the first ring's angles the wrong way round
     with pytest.raises(InputError, match="once around every ring"):
         LatticeWarp(g, warp.sections, backwards, warp.alpha)
+    turned = warp.theta.copy()
+    turned[5] += 4.0 * np.pi  # one angle a whole number of turns on: the same half-line
+    LatticeWarp(g, warp.sections, turned, warp.alpha)
     crossed = warp.alpha.copy()
     crossed[1:17], crossed[17:33] = warp.alpha[17:33], warp.alpha[1:17]  # two cap rings swapped
     with pytest.raises(InputError, match="keep their order"):
