@@ -572,10 +572,8 @@ def correspond(source_mesh, source_axis, source_features, target_mesh, target_ax
     Raises InputError for pairs naming features that do not exist, chains that are neither
     rims nor edges, or a pair of two kinds (a rim with an edge).
     """
-    from .search import SurfaceBVH
-
     pairs = as_correspond(pairs)
-    empty = Correspondence([], {"source": [], "target": []}, [], {"source": None, "target": None})
+    empty = _empty(ROLES)
     if pairs == "none" or source_features is None or target_features is None:
         if isinstance(pairs, list) and pairs:
             raise InputError("correspond pairs need features in both objects (features='auto' or True)")
@@ -583,12 +581,67 @@ def correspond(source_mesh, source_axis, source_features, target_mesh, target_ax
     objects = [_Object(source_mesh, source_axis, source_features, grid, device),
                _Object(target_mesh, target_axis, target_features, grid, device)]
     groups = [o.groups() for o in objects]
-    matched = _matched(groups, objects, pairs)
-    if not matched:
-        empty.unmatched = _unmatched(groups, [])
-        return empty
-    bvhs = [b if b is not None else SurfaceBVH(o.mesh.vertices, o.mesh.faces, device) for o, b in zip(objects, bvhs)]
-    return _placed(objects, groups, matched, bvhs)
+    tracks = [list(p) for p in _matched(groups, objects, pairs)]
+    return _corresponded(objects, groups, tracks, bvhs, ROLES)
+
+
+def correspond_all(meshes, axes, features, grid, device=None):
+    """Match the features of two or more objects, each with the next (as :func:`correspond`
+    with ``"auto"``), and build each one's :class:`LatticeWarp`: a feature matched through a
+    run of consecutive objects lies on one grid place in all of them (a **track**), and
+    vanishes or appears where the run ends.
+
+    Parameters
+    ----------
+    meshes : list of K trimesh.Trimesh; axes : list of K morph.Axis
+    features : list of K morph.Features or None (an object without features ends every track)
+    grid : morph.Grid
+
+    Returns
+    -------
+    Correspondence with roles ``"shape_0" .. "shape_{K-1}"``; each entry of ``pairs`` is
+    ``(kind, items of shape 0, ..., items of shape K-1, place)``, None for the objects a
+    track does not reach.
+    """
+    roles = tuple(f"shape_{i}" for i in range(len(meshes)))
+    objects = [None if f is None else _Object(mesh, axis, f, grid, device)
+               for mesh, axis, f in zip(meshes, axes, features)]
+    groups = [[] if o is None else o.groups() for o in objects]
+    tracks, where = [], {}  # where: (object, id of its group) -> the track holding it
+    for i in range(len(objects) - 1):
+        if objects[i] is None or objects[i + 1] is None:
+            continue
+        for x, y in _matched(groups[i:i + 2], objects[i:i + 2], "auto"):
+            t = where.get((i, id(x)))
+            if t is None:
+                t = len(tracks)
+                tracks.append([None] * len(objects))
+                tracks[t][i] = x
+                where[(i, id(x))] = t
+            tracks[t][i + 1] = y
+            where[(i + 1, id(y))] = t
+    return _corresponded(objects, groups, tracks, [None] * len(objects), roles)
+
+
+#: The roles of the two objects of :func:`correspond`.
+ROLES = ("source", "target")
+
+
+def _empty(roles):
+    return Correspondence([], {role: [] for role in roles}, [], {role: None for role in roles})
+
+
+def _corresponded(objects, groups, tracks, bvhs, roles):
+    """The Correspondence of ``tracks`` (lists of one group or None per object) of ``objects``."""
+    from .search import SurfaceBVH
+
+    if not tracks:
+        out = _empty(roles)
+        out.unmatched = _unmatched(groups, [], roles)
+        return out
+    bvhs = [None if o is None else b if b is not None else SurfaceBVH(o.mesh.vertices, o.mesh.faces, o.device)
+            for o, b in zip(objects, bvhs)]
+    return _placed(objects, groups, tracks, bvhs, roles)
 
 
 def _matched(groups, objects, pairs):
@@ -611,51 +664,70 @@ def _matched(groups, objects, pairs):
     return out
 
 
-def _unmatched(groups, matched):
-    used = [{id(p[0]) for p in matched}, {id(p[1]) for p in matched}]
+def _present(track):
+    return [g for g in track if g is not None]
+
+
+def _items(track):
+    """The feature items of each object's group of ``track`` (None where it has none)."""
+    return tuple(None if g is None else g.items for g in track)
+
+
+def _key(track):
+    return tuple(None if g is None else id(g) for g in track)
+
+
+def _unmatched(groups, tracks, roles):
+    used = [{id(t[side]) for t in tracks if t[side] is not None} for side in range(len(roles))]
     return {role: [g.items for g in gs if g.kind != CONIC and id(g) not in u]
-            for role, gs, u in zip(("source", "target"), groups, used)}
+            for role, gs, u in zip(roles, groups, used)}
 
 
-def _placed(objects, groups, matched, bvhs):
-    """The grid places of the matched pairs and both objects' warps.
+def _placed(objects, groups, tracks, bvhs, roles):
+    """The grid places of the matched tracks and every object's warp.
 
     Features with no partner are placed too, in their own object only (the other's lattice
     is interpolated across the place): a cube's edges that vanish into a cone's smooth side
     then lie on one grid angle in the cube, and its rim on one ring, so that they fade
     straight and whole rather than notched."""
-    grid = objects[0].grid
-    m = grid.angles
+    grid = next(o for o in objects if o is not None).grid
+    m, count = grid.angles, len(objects)
     cell = m / (2.0 * np.pi)
     pairs, dropped = [], []
-    used = [{id(p[0]) for p in matched}, {id(p[1]) for p in matched}]
+    used = [{id(t[side]) for t in tracks if t[side] is not None} for side in range(count)]
     solos = [[g for g in gs if g.kind != CONIC and id(g) not in u] for gs, u in zip(groups, used)]
-    # Angles: matched edges and conic points first, in the source's order around the axis.
-    angular = [(x, y) for x, y in matched if x.kind in (EDGE, CONIC) and np.isfinite(x.theta) and np.isfinite(y.theta)]
-    dropped += [(x.kind, x.items, y.items, ("it lies on the axis in one object: no angle to place it at (a pole "
-                                            "holds what lies beyond an extremity)"))
-                for x, y in matched if x.kind == CONIC and not (np.isfinite(x.theta) and np.isfinite(y.theta))]
-    angular.sort(key=lambda p: p[0].theta)
-    both = np.array([[x.theta, y.theta] for x, y in angular]).reshape(-1, 2)
-    mean = np.arctan2(np.sin(both).sum(axis=1), np.cos(both).sum(axis=1))
-    wanted = list(np.mod(np.mod(mean, 2.0 * np.pi) * cell, m))
-    columns = _columns(wanted, m)
-    knots = {}  # (id of the source group or None, id of the target group or None) -> grid angle
-    angles = [[], []]  # per object: (grid angle, angle)
-    for (x, y), column in zip(angular, columns):
+    # Angles: matched edges and conic points first, in the first object's order around the axis.
+    angular, on_axis = [], []
+    for t in tracks:
+        if _present(t)[0].kind in (EDGE, CONIC):
+            (angular if all(np.isfinite(g.theta) for g in _present(t)) else on_axis).append(t)
+    dropped += [(CONIC, *_items(t), ("it lies on the axis in one object: no angle to place it at (a pole holds what "
+                                     "lies beyond an extremity)")) for t in on_axis if _present(t)[0].kind == CONIC]
+    angular.sort(key=lambda t: _present(t)[0].theta)
+    mean = np.array([np.arctan2(np.sin(theta).sum(), np.cos(theta).sum())
+                     for theta in (np.array([g.theta for g in _present(t)]) for t in angular)])
+    columns = _columns(list(np.mod(np.mod(mean, 2.0 * np.pi) * cell, m)), m)
+    knots = {}  # the ids of a track's groups -> grid angle
+    angles = [[] for _ in range(count)]  # per object: (grid angle, angle)
+    for t, column in zip(angular, columns):
+        kind = _present(t)[0].kind
         if column is None or column in knots.values():
-            dropped.append((x.kind, x.items, y.items, "no grid angle left between its neighbours"))
+            dropped.append((kind, *_items(t), "no grid angle left between its neighbours"))
             continue
-        knots[(id(x), id(y))] = column
-        angles[0].append((column, x.theta))
-        angles[1].append((column, y.theta))
-        if x.kind == EDGE:
-            pairs.append((EDGE, x.items, y.items, column))
-    for side in range(2):
+        if not all(_in_order(angles[side] + [(column, g.theta)]) for side, g in enumerate(t) if g is not None):
+            dropped.append((kind, *_items(t), "its grid angle would cross another matched feature's"))
+            continue
+        knots[_key(t)] = column
+        for side, g in enumerate(t):
+            if g is not None:
+                angles[side].append((column, g.theta))
+        if kind == EDGE:
+            pairs.append((EDGE, *_items(t), column))
+    for side in range(count):
         for g in sorted((g for g in solos[side] if g.kind == EDGE), key=lambda g: g.theta):
             column = int(np.rint(g.theta * cell)) % m
             if column not in knots.values() and _in_order(angles[side] + [(column, g.theta)]):
-                knots[(id(g), None) if side == 0 else (None, id(g))] = column
+                knots[_key([g if s == side else None for s in range(count)])] = column
                 angles[side].append((column, g.theta))
     theta_columns = []
     for side, obj in enumerate(objects):
@@ -664,11 +736,11 @@ def _placed(objects, groups, matched, bvhs):
                                                 bvhs[side]))
         else:
             theta_columns.append(2.0 * np.pi * np.arange(m) / m)
-    ring_knots = _ring_knots(objects, matched, solos, knots, theta_columns, pairs, dropped)
-    warps = {role: _warp(grid, theta_columns[side], [(r, v[side], mask) for r, v, mask in ring_knots
-                                                     if v[side] is not None])
-             for side, role in enumerate(("source", "target"))}
-    return Correspondence(pairs, _unmatched(groups, matched), dropped, warps)
+    ring_knots = _ring_knots(objects, tracks, solos, knots, theta_columns, pairs, dropped)
+    warps = {role: None if objects[side] is None else
+             _warp(grid, theta_columns[side], [(r, v[side], mask) for r, v, mask in ring_knots if v[side] is not None])
+             for side, role in enumerate(roles)}
+    return Correspondence(pairs, _unmatched(groups, tracks, roles), dropped, warps)
 
 
 def _in_order(knots):
@@ -682,66 +754,66 @@ def _in_order(knots):
     return bool(np.all(steps > 0.0) and abs(steps.sum() - 2.0 * np.pi) < 1e-9)
 
 
-def _ring_knots(objects, matched, solos, knots, theta_columns, pairs, dropped):
-    """``[(ring, (source ρ (m,) or None, target ρ (m,) or None), mask (m,) bool), ...]``: the
-    rings of the matched rims and conic points, then of the rims with no partner (in their
-    own object only), and their ring coordinates per grid angle in each object."""
-    grid = objects[0].grid
-    m = grid.angles
+def _ring_knots(objects, tracks, solos, knots, theta_columns, pairs, dropped):
+    """``[(ring, (ρ (m,) or None per object), mask (m,) bool), ...]``: the rings of the
+    matched rims and conic points, then of the rims with no partner (in their own object
+    only), and their ring coordinates per grid angle in each object."""
+    grid = next(o for o in objects if o is not None).grid
+    m, count = grid.angles, len(objects)
     out = []
-    candidates = [(x, y) for x, y in matched if x.kind == RIM or (x.kind == CONIC and (id(x), id(y)) in knots)]
-    candidates.sort(key=lambda p: p[0].rho + p[1].rho)
-    for side in range(2):
-        candidates += [(g, None) if side == 0 else (None, g) for g in solos[side] if g.kind == RIM]
-    rims = [list({id(p[side]): p[side] for p in candidates if p[side] is not None and p[side].kind == RIM}.values())
-            for side in range(2)]
-    crossing = {id(g): rho for side in range(2)
+    candidates = [t for t in tracks if _present(t)[0].kind == RIM or (_present(t)[0].kind == CONIC and _key(t) in knots)]
+    candidates.sort(key=lambda t: sum(g.rho for g in _present(t)) / len(_present(t)))
+    for side in range(count):
+        candidates += [[g if s == side else None for s in range(count)] for g in solos[side] if g.kind == RIM]
+    rims = [list({id(t[side]): t[side] for t in candidates if t[side] is not None and t[side].kind == RIM}.values())
+            for side in range(count)]
+    crossing = {id(g): rho for side in range(count) if rims[side]
                 for g, rho in zip(rims[side], objects[side].rim_rhos(rims[side], theta_columns[side]))}
-    for pair in candidates:
-        x, y = pair
-        both = [g for g in pair if g is not None]
-        if any(not g.region for g in both) or len({g.region for g in both}) > 1:
-            if len(both) == 2:
-                dropped.append((x.kind, x.items, y.items, ("not in the same part of the grid (a cap, or the "
-                                                           "cylinder) in both objects")))
+    for track in candidates:
+        present = _present(track)
+        kind, matched = present[0].kind, len(present) >= 2
+        if any(not g.region for g in present) or len({g.region for g in present}) > 1:
+            if matched:
+                dropped.append((kind, *_items(track), ("not in the same part of the grid (a cap, or the cylinder) "
+                                                       "in every object")))
             continue
-        region = both[0].region
-        ring = _rings(grid, region, np.mean([g.rho for g in both]))
+        region = present[0].region
+        ring = _rings(grid, region, np.mean([g.rho for g in present]))
         if ring is None:
-            if len(both) == 2:
-                dropped.append((x.kind, x.items, y.items, "the grid has no free ring there"))
+            if matched:
+                dropped.append((kind, *_items(track), "the grid has no free ring there"))
             continue
         mask = np.ones(m, dtype=bool)
-        if both[0].kind == RIM:
-            values = [None if g is None else crossing[id(g)] for g in pair]
+        if kind == RIM:
+            values = [None if g is None else crossing[id(g)] for g in track]
             if region == CYLINDER:
                 values = [None if v is None else np.full(m, np.nanmean(v)) for v in values]
         else:  # a conic point: its own angle only, except on the cylinder, whose rings share a section
             mask[:] = region == CYLINDER
-            mask[knots[(id(x), id(y))]] = True
-            values = [np.full(m, g.rho) for g in pair]
+            mask[knots[_key(track)]] = True
+            values = [None if g is None else np.full(m, g.rho) for g in track]
         if any(v is not None and np.any(~np.isfinite(v[mask])) for v in values):
-            if len(both) == 2:
-                dropped.append((x.kind, x.items, y.items, "it does not go once around the axis"))
+            if matched:
+                dropped.append((kind, *_items(track), "it does not go once around the axis"))
             continue
         if not _fits(out, ring, values, mask, grid):
-            if len(both) == 2:
-                dropped.append((x.kind, x.items, y.items, "its ring would cross another matched feature's"))
+            if matched:
+                dropped.append((kind, *_items(track), "its ring would cross another matched feature's"))
             continue
         out.append((ring, values, mask))
-        if len(both) == 2:
-            pairs.append((x.kind, x.items, y.items, ring if x.kind == RIM else (ring, int(np.flatnonzero(mask)[0]))))
+        if matched:
+            pairs.append((kind, *_items(track), ring if kind == RIM else (ring, int(np.flatnonzero(mask)[0]))))
     return out
 
 
 def _fits(knots, ring, values, mask, grid):
-    """Whether a ring knot keeps every angle's knots (and the fixed ones) in order in both
-    objects, on a ring no other knot of that angle takes."""
+    """Whether a ring knot keeps every angle's knots (and the fixed ones) in order in every
+    object, on a ring no other knot of that angle takes."""
     k, n, m = grid.cap_rings, grid.sections, grid.angles
     fixed = [-1, k, k + n - 1, grid.rings]
     if ring in fixed or any(r == ring and np.any(mk & mask) for r, _, mk in knots):
         return False
-    for side in range(2):
+    for side in range(len(values)):
         if values[side] is None:
             continue
         # Per angle, the knots' values in ring order (NaN where a knot does not hold).

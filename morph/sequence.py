@@ -29,6 +29,7 @@ from .api import _warn_if_unfaithful, check_times, fitted_axes, prepared, sample
 from .attributes import carried, texture_of
 from .correspondence import as_correspond, features_of
 from .correspondence import correspond as match_features
+from .correspondence import correspond_all
 from .device import ensure_fits, ensure_morph_fits, resolve
 from .errors import InputError
 from .grid import Grid, as_grid
@@ -117,9 +118,10 @@ class Sequence:
     features : "auto" (default), True or False for every object, or a list of Features (or
         None), one per mesh
     correspond : as for :class:`morph.Morph` with two meshes; through three or more, "auto"
-        (default) and "none" both sample each object on the grid's own half-lines (features
-        are not matched across keys: a lattice warp matched to both neighbours of a middle
-        object is not defined), and pairs are refused
+        (default) matches each object's features with the next one's
+        (:func:`morph.correspondence.correspond_all`): a feature matched through consecutive
+        objects lies on one grid place in all of them, and vanishes or appears where its
+        partners end; "none" samples each on the grid's own half-lines; pairs are refused
 
     With two meshes the in-betweens are :class:`morph.Morph`'s (the splines through two keys
     are its lines and arcs), to rounding.
@@ -202,18 +204,20 @@ class Sequence:
         """``(warps, features)``: each object's lattice warp (None: the grid's own half-lines)
         and what its sampling adjusts to, and :attr:`correspondence`: the features of two
         objects matched as :class:`morph.Morph` matches them (``correspond`` checked by
-        :func:`morph.correspondence.as_correspond`); through three or more objects, none (a
-        warp matched to both neighbours of a middle object is not defined)."""
-        #: The features matched between two objects (None through three or more, or with
-        #: ``correspond="none"``).
+        :func:`morph.correspondence.as_correspond`), of three or more each with the next."""
+        #: The features matched (None with ``correspond="none"``): roles "source" and
+        #: "target" between two objects, "shape_0", "shape_1", ... through more.
         self.correspondence = None
-        if correspond == "none" or len(meshes) > 2:
+        if correspond == "none":
             return [None] * len(meshes), features
         found = [features_of(mesh, f) for mesh, f in zip(meshes, features)]
         with timed("matching features"):
-            self.correspondence = match_features(meshes[0], axes[0], found[0], meshes[1], axes[1], found[1], self.grid,
-                                                 correspond, self.device)
-        return [self.correspondence.warps["source"], self.correspondence.warps["target"]], found
+            if len(meshes) == 2:
+                self.correspondence = match_features(meshes[0], axes[0], found[0], meshes[1], axes[1], found[1],
+                                                     self.grid, correspond, self.device)
+            else:
+                self.correspondence = correspond_all(meshes, axes, found, self.grid, self.device)
+        return list(self.correspondence.warps.values()), found
 
     def _sample(self, mesh, axis, role, features, warp=None):
         return sampled(mesh, axis, role, self.grid, self.device, features, self.on_miss, self.hit, warp,

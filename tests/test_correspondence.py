@@ -396,3 +396,49 @@ def test_command_line_correspond(tmp_path, capsys):
     capsys.readouterr()
     assert main(["run", *common, "--correspond", "sometimes", "--out", str(tmp_path / "bad")]) == 2
     assert "--correspond" in capsys.readouterr().err
+
+
+def test_a_sequence_of_boxes_passes_through_boxes():
+    """Three boxes, their features matched each with the next: every in-between is a box
+    (the extents the splines give), never a chamfered one; without correspondence it is."""
+    sizes = [(2.0, 2.0, 2.0), (1.0, 2.0, 3.0), (3.0, 1.0, 1.5)]
+    boxes = [shapes.box(e) for e in sizes]
+    s = morph.Sequence([b.mesh for b in boxes], [b.axis for b in boxes], keys=[0.0, 0.4, 1.0], grid=Grid(16, 32, 4))
+    tracks = [p for p in s.correspondence.pairs if p[0] == "edge"]
+    assert len(tracks) == 4 and all(len(p) == 5 and None not in p for p in tracks)
+    assert sorted(s.correspondence.warps) == ["shape_0", "shape_1", "shape_2"]
+    for t in (0.2, 0.5, 0.7):
+        v = s.vertices(t)
+        e = v.max(axis=0) - v.min(axis=0)
+        np.testing.assert_allclose(v.max(axis=0), -v.min(axis=0), atol=1e-12)  # centred, as every key
+        assert_on_surface(s, t, lambda p, e=e: box_distance(p, e), 2.0 * (e[0] * e[1] + e[1] * e[2] + e[0] * e[2]),
+                          e.prod())
+    plain = morph.Sequence([b.mesh for b in boxes], [b.axis for b in boxes], keys=[0.0, 0.4, 1.0],
+                           grid=Grid(16, 32, 4), correspond="none")
+    v = plain.vertices(0.5)
+    assert box_distance(v, v.max(axis=0) - v.min(axis=0)).max() > 1e-3
+
+
+def test_a_sequence_keeps_a_rim_matched_through_every_key_one_crisp_ring():
+    """Cube -> cone -> hexagonal prism: the bottom rim, matched from each object to the next,
+    lies on one ring in all three, so that the bottom face stays planar and the rim a crease
+    at every time; the cube's edges, with no partner in the cone, vanish into it; every
+    in-between is valid."""
+    cube, cone = shapes.box(), shapes.cone()
+    hexagon, hexagon_axis = prism(6, 0.6, 1.0)
+    s = morph.Sequence([cube.mesh, cone.mesh, hexagon], [cube.axis, cone.axis, hexagon_axis], grid=Grid(16, 32, 4))
+    through = [p for p in s.correspondence.pairs if p[0] == "rim" and None not in p]
+    assert len(through) == 1
+    ring, g = through[0][-1], s.grid
+    inside = np.concatenate([[0], g.ring_vertex(np.repeat(np.arange(ring + 1), g.angles),
+                                                 np.tile(np.arange(g.angles), ring + 1))])
+    above = g.ring_vertex(ring + 1, np.arange(g.angles))
+    for t in np.linspace(0.0, 1.0, 11):
+        v = s.vertices(t)
+        assert np.ptp(v[inside, 2]) <= 1e-12  # the bottom face, pole to rim, is planar
+        assert np.all(v[above, 2] > v[inside, 2].max() + 1e-3)  # and the rim a crease
+    assert s.correspondence.unmatched["shape_0"]  # the cube's edges: nothing in the cone to match
+    assert all(crossing_count(v, s.faces) == 0 for v in s.vertices(TIMES))
+    plain = morph.Sequence([cube.mesh, cone.mesh, hexagon], [cube.axis, cone.axis, hexagon_axis],
+                           grid=Grid(16, 32, 4), correspond="none")
+    assert np.ptp(plain.vertices(0.25)[inside, 2]) > 1e-3
