@@ -203,12 +203,12 @@ class Morph:
         ``(Features, Features)`` for the source and the target; the two are then put in one
         common topology (:mod:`morph.topology`)
     correspond : "auto" (default) matches the two objects' features (rims by their order
-        along the axes, edges by their order around them) and warps each sampling's lattice
-        so that matched features lie on the same grid vertices, edges and rings in both
-        (:mod:`morph.correspondence`); "none" samples each on the grid's own half-lines (the
-        report's method); or a list of ``(source feature, target feature)`` pairs, feature
-        numbers counting the chains of the Features each object is adjusted to first, then
-        their conic points (with ``features="auto"``, those of
+        along the axes, edges by their order around them, tips by their nearest) and warps
+        each sampling's lattice so that matched features lie on the same grid vertices,
+        edges and rings in both (:mod:`morph.correspondence`); "none" samples each on the
+        grid's own half-lines (the report's method); or a list of ``(source feature, target
+        feature)`` pairs, feature numbers counting the chains of the Features each object is
+        adjusted to first, then their conic points (with ``features="auto"``, those of
         ``morph.detect_features(mesh, mode="auto")``). :attr:`correspondence` says what was
         matched and placed
     on_miss, hit : how half-lines that miss, or cross the surface several times, are

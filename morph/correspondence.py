@@ -12,7 +12,8 @@ them. Before sampling, :func:`correspond` therefore
 2. *matches* them: rims by their order along the axis, edges by their order around it
    (each an order-keeping alignment of least total distance; a feature with no partner
    closer than :data:`RIM_SKIP` rings or :data:`EDGE_SKIP` radians is left to vanish or
-   appear, as the report allows), or as the user pairs them;
+   appear, as the report allows), then the tips (conic points off the axis and on no sharp
+   edge: a cone's apex) each with its nearest, or as the user pairs them;
 3. *warps* both lattices (:class:`morph.lattice_warp.LatticeWarp`) so that each matched
    edge lies on one grid angle and each matched rim on one grid ring in both objects: the
    angles of all rings move together (an edge keeps its angle along the axis), spread
@@ -24,8 +25,9 @@ them. Before sampling, :func:`correspond` therefore
    their neighbours.
 
 Corners, where a matched rim meets a matched edge, then lie on one grid vertex in both.
-User pairs may also name conic points: a matched pair puts both on one grid vertex (its
-angle for all rings, its ring only on its own angle).
+A matched pair of conic points is put on one grid vertex (its angle for all rings, its ring
+only on its own angle). Through three or more objects (:func:`correspond_all`) each is
+matched with the next, and a feature matched through a run of them is placed in all.
 """
 
 from __future__ import annotations
@@ -505,6 +507,36 @@ def match_edges(source, target):
     return [(a[i], b[(j + shift) % len(b)]) for i, j in pairs]
 
 
+def _tips(obj, groups):
+    """The conic points of ``groups`` that auto matching pairs: tips, off the axis and on no
+    sharp edge (a cone's apex). Corners, where chains meet, are placed by the rims and edges
+    matched there, or left to adjustment: a corner's angle put on one grid angle for every
+    ring and its ring on its own angle kinks the lattice around it, and a CAD part's many
+    corners would fold its in-betweens."""
+    chains = obj.features.chains
+    on_chain = set(np.concatenate([np.asarray(c, dtype=np.int64) for c in chains]).tolist()) if chains else set()
+    return [g for g in groups if g.kind == CONIC and np.isfinite(g.theta) and g.region
+            and int(g.vertices[0]) not in on_chain]
+
+
+def match_conics(source, target):
+    """Pairs ``(i, j)`` of the conic points ``source`` and ``target`` (lists of :class:`Group`
+    off the axis, :func:`_tips`), each the other's nearest in the same region, fewer than
+    :data:`RIM_SKIP` rings along and :data:`EDGE_SKIP` radians around the axis apart (a
+    cone's apex that moves a little); the others are left to vanish or appear."""
+    if not source or not target:
+        return []
+    rho_a, rho_b = np.array([g.rho for g in source]), np.array([g.rho for g in target])
+    turn = np.abs(_wrapped(np.array([g.theta for g in source])[:, None] - np.array([g.theta for g in target])[None]))
+    along = np.abs(rho_a[:, None] - rho_b[None])
+    cost = np.hypot(along / RIM_SKIP, turn / EDGE_SKIP)
+    apart = ((along >= RIM_SKIP) | (turn >= EDGE_SKIP)
+             | (np.array([g.region for g in source])[:, None] != np.array([g.region for g in target])[None]))
+    cost[apart] = np.inf
+    nearest_b, nearest_a = np.argmin(cost, axis=1), np.argmin(cost, axis=0)
+    return [(i, int(j)) for i, j in enumerate(nearest_b) if np.isfinite(cost[i, j]) and nearest_a[j] == i]
+
+
 def _by_items(groups, items, role, total):
     """The group holding each of ``items``: rims and edges by any chain of theirs."""
     out = []
@@ -651,6 +683,8 @@ def _matched(groups, objects, pairs):
         for kind, match in ((RIM, match_rims), (EDGE, match_edges)):
             a, b = ([x for x in gs if x.kind == kind] for gs in groups)
             out += [(a[i], b[j]) for i, j in match(a, b)]
+        a, b = (_tips(o, gs) for o, gs in zip(objects, groups))
+        out += [(a[i], b[j]) for i, j in match_conics(a, b)]
         return out
     totals = [len(o.features.chains) + len(o.features.conic_points) for o in objects]
     a = _by_items(groups[0], [p[0] for p in pairs], "source", totals[0])

@@ -442,3 +442,37 @@ def test_a_sequence_keeps_a_rim_matched_through_every_key_one_crisp_ring():
     plain = morph.Sequence([cube.mesh, cone.mesh, hexagon], [cube.axis, cone.axis, hexagon_axis],
                            grid=Grid(16, 32, 4), correspond="none")
     assert np.ptp(plain.vertices(0.25)[inside, 2]) > 1e-3
+
+
+def oblique_cone(dx, dy):
+    """shapes.cone with its apex moved off the axis by (dx, dy): a smooth apex, a conic point
+    on no sharp edge."""
+    shape = shapes.cone(sections=64)
+    vertices = shape.mesh.vertices.copy()
+    vertices[np.argmax(vertices[:, 2]), :2] += (dx, dy)
+    return trimesh.Trimesh(vertices, shape.mesh.faces, process=False), shape.axis
+
+
+@pytest.mark.filterwarnings("ignore::morph.errors.SamplingWarning")  # the coarse grid, on the side
+def test_conic_points_off_the_axis_are_matched_and_share_a_grid_vertex():
+    """Two cones whose apices lie off the axis at other places: the apices are paired
+    automatically, lie on one grid vertex in both, and the tip travels sharp (at every time
+    the in-between's highest point, halfway the midpoint of the two); with correspondence
+    off the tip is blunted."""
+    (a, axis_a), (b, axis_b) = oblique_cone(0.4, 0.0), oblique_cone(0.3, 0.15)
+    m = morph.Morph(a, b, axis_a, axis_b, grid=Grid(16, 32, 4))
+    conics = [p for p in m.correspondence.pairs if p[0] == "conic"]
+    assert len(conics) == 1
+    vertex = m.grid.ring_vertex(*conics[0][3])
+    apex_a, apex_b = a.vertices[np.argmax(a.vertices[:, 2])], b.vertices[np.argmax(b.vertices[:, 2])]
+    np.testing.assert_allclose(m.source.vertices[vertex], apex_a, atol=1e-12)
+    np.testing.assert_allclose(m.target.vertices[vertex], apex_b, atol=1e-12)
+    np.testing.assert_allclose(m.vertices(0.5)[vertex], 0.5 * (apex_a + apex_b), atol=1e-9)
+    for t in (0.25, 0.5, 0.75):
+        assert m.vertices(t)[:, 2].max() == pytest.approx(2.0, abs=1e-9)
+    plain = morph.Morph(a, b, axis_a, axis_b, grid=Grid(16, 32, 4), correspond="none")
+    assert plain.vertices(0.5)[:, 2].max() < 2.0 - 1e-2
+    # Turned too far around the axis to be the same point: left to vanish and appear.
+    far, far_axis = oblique_cone(0.25, 0.3)
+    assert not [p for p in morph.Morph(a, far, axis_a, far_axis, grid=Grid(16, 32, 4)).correspondence.pairs
+                if p[0] == "conic"]
