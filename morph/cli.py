@@ -165,6 +165,7 @@ def build_parser():
     gallery.add_argument("--size", type=_size, default=(320, 240), metavar="WxH", help="size of each cell (default 320x240)")
     gallery.add_argument("--overwrite", action="store_true", help="write into a folder that holds files, replacing "
                          "the figures of the same names")
+    gallery.add_argument("--figures", type=int, nargs="+", metavar="N", help="only these figures (default: all)")
     for command in (demo, run, info, gallery):
         _common_options(command, argparse.SUPPRESS)
     from .batch import add_parser as add_batch  # after run: a batch's jobs take run's options
@@ -425,13 +426,18 @@ def cmd_gallery(args):
     from .errors import InputError
     from .output import check_folder
 
+    known = sorted(_viewer().FIGURES)
+    unknown = sorted(set(args.figures or ()) - set(known))
+    if unknown:
+        raise InputError(f"there is no figure {', '.join(map(str, unknown))}; the figures are "
+                         f"{', '.join(map(str, known))}")
     check_folder(args.out)
     held = os.listdir(args.out) if os.path.isdir(args.out) else []
     if held and not args.overwrite:
         raise InputError(f"output folder {args.out} already holds {len(held)} files; pass --overwrite to replace "
                          "the figures in it")
     with _user_os_errors(f"cannot write the figures in {args.out}"):
-        paths = _viewer().gallery(args.out, size=args.size)
+        paths = _viewer().gallery(args.out, size=args.size, figures=sorted(set(args.figures)) if args.figures else None)
     if not args.quiet:
         print(f"wrote {len(paths)} figures to {args.out}")
     return EXIT_OK

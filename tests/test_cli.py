@@ -129,12 +129,13 @@ def test_demo_renders_frames_a_contact_sheet_and_a_video(tmp_path, capsys):
 
 @needs_egl
 def test_gallery_and_info_image(tmp_path, capsys):
-    code, stdout, _ = run(capsys, "gallery", "--out", str(tmp_path / "g"), "--size", "96x72")
-    import viewer
-
-    count = len(viewer.FIGURES)  # the report's figures and the project's own (13, 14)
-    assert code == 0 and f"wrote {count} figures" in stdout
-    assert len(list((tmp_path / "g").glob("figure_*.png"))) == count
+    """The gallery command writes the figures asked for (every one: tests/test_viewer.py)."""
+    code, stdout, _ = run(capsys, "gallery", "--out", str(tmp_path / "g"), "--size", "96x72", "--figures", "13", "3")
+    assert code == 0 and "wrote 2 figures" in stdout
+    assert sorted(p.name for p in (tmp_path / "g").glob("figure_*.png")) == ["figure_03.png", "figure_13.png"]
+    code, _, err = run(capsys, "gallery", "--out", str(tmp_path / "h"), "--figures", "3", "4", "99")
+    assert_one_line_error(code, err, "there is no figure 4, 99; the figures are 3, 7")
+    assert not (tmp_path / "h").exists()
     trimesh.creation.icosphere(3).export(tmp_path / "ball.ply")
     code, stdout, _ = run(capsys, "info", str(tmp_path / "ball.ply"), "--sections", "6", "--angles", "12",
                           "--cap-rings", "2", "--image", str(tmp_path / "ball.png"))
