@@ -43,6 +43,8 @@ ADJUSTMENT_RATIO = 3.0  # adjustment time over its sampling's, on ADJUSTMENT_CAS
 ADJUSTMENT_CASE = ("fandisk", "256x512")
 RENDER_RATIO, RENDER_FPS = 2.5, 3.0  # viewer against pyrender, on RENDER_CASE
 RENDER_CASE = ("3840x2160", 4)
+BATCH_RENDER_RATIO, BATCH_RENDER_CASE = 5.0, ("1920x1080", 4)  # batch rendering at HD against pyrender
+MATCHING_RATIO = 1.0  # matching and warping two objects' features over one sampling, on every row
 END_TO_END_SHARE = 0.05  # "a small share": the in-betweens' part of the whole job
 FIT_AXIS_RATIO = 10.0  # fit_axis against one sampling (and report) of its probe grid, on every mesh
 EXPORT_SECONDS, EXPORT_CASE = 1.0, (49154, 120)  # a glb of 120 frames of 50k vertices, written in under 1 s
@@ -66,10 +68,12 @@ SECTIONS = [
       ("warp_kernel_s", "kernel s", ".4f"), ("bound_s", "bound s", ".4f"), ("bound_ratio", "kernel / bound", ".2f")]),
     ("Feature adjustment", ["bench_adjustment.py"],
      "the time adjustment adds to a plain sampling of the same grid; `covered` is the share of the reached "
-     "sharp-edge length the adjusted mesh follows.",
+     "sharp-edge length the adjusted mesh follows; `matching` is `morph.correspondence.correspond` of the mesh "
+     "with a copy scaled by 1.5 (features matched, both lattice warps built), `matched` the features it placed.",
      [("mesh", "mesh", "s"), ("faces", "faces", "d"), ("grid", "grid", "s"), ("sampling_s", "sampling s", ".4f"),
       ("adjustment_s", "adjustment s", ".4f"), ("ratio", "adjustment / sampling", ".1f"), ("moved", "moved", "d"),
-      ("conflicts", "conflicts", "d"), ("coverage", "covered", ".3f")]),
+      ("conflicts", "conflicts", "d"), ("coverage", "covered", ".3f"), ("matching_s", "matching s", ".4f"),
+      ("matching_ratio", "matching / sampling", ".2f"), ("matched", "matched", "d")]),
     ("Fitted axis", ["bench_fit_axis.py"],
      "`morph.fit_axis` (every candidate sampled and scored) against one sampling of its probe grid with its "
      "report, on shapes and the shared meshes; and the fitted axis's sampling beside the default axis's.",
@@ -212,6 +216,30 @@ def adjustment_standing(results, failed):
             f"{_verdict(r['ratio'] <= ADJUSTMENT_RATIO)}")
 
 
+def matching_standing(results, failed):
+    why = _absent(["bench_adjustment.py"], results, failed)
+    if why:
+        return why
+    rows = [r for r in results["bench_adjustment.py"]["records"] if "matching_ratio" in r]
+    if not rows:
+        return "no matching timed in this run"
+    worst = max(rows, key=lambda r: r["matching_ratio"])
+    return (f"at most {worst['matching_ratio']:.2f}x ({worst['mesh']} at {worst['grid']}): "
+            f"{_verdict(worst['matching_ratio'] <= MATCHING_RATIO)}")
+
+
+def batch_render_standing(results, failed):
+    why = _absent(["bench_render.py"], results, failed)
+    if why:
+        return why
+    size, samples = BATCH_RENDER_CASE
+    rows = [r for r in results["bench_render.py"]["records"] if r["size"] == size and r["samples"] == samples]
+    if not rows or rows[0].get("ratio") is None:
+        return f"no pyrender comparison at {size} with {samples}x MSAA in this run"
+    r = rows[0]
+    return f"{r['ratio']:.2f}x pyrender at {r['viewer_fps']:.2f} fps: {_verdict(r['ratio'] >= BATCH_RENDER_RATIO)}"
+
+
 def render_standing(results, failed):
     why = _absent(["bench_render.py"], results, failed)
     if why:
@@ -277,6 +305,8 @@ def standing(results, failed=()):
         f"{interpolation_standing(results, failed)}.",
         f"Adjustment (target: at most {ADJUSTMENT_RATIO:g}x its sampling, {ADJUSTMENT_CASE[0]} at "
         f"{ADJUSTMENT_CASE[1]}): {adjustment_standing(results, failed)}.",
+        f"Matching features (target: at most {MATCHING_RATIO:g}x one sampling, on every row): "
+        f"{matching_standing(results, failed)}.",
         f"Fitted axis (target: at most {FIT_AXIS_RATIO:g}x one sampling of its probe grid, on every mesh): "
         f"{fit_axis_standing(results, failed)}.",
         f"Export (target: a glb of {EXPORT_CASE[1]} frames of {EXPORT_CASE[0]} vertices in under "
@@ -285,6 +315,8 @@ def standing(results, failed=()):
         f"{CHECK_CASE[0]}, {CHECK_CASE[1]} frames): {check_standing(results, failed)}.",
         f"Rendering (target: at least {RENDER_RATIO:g}x pyrender and {RENDER_FPS:g} fps at {RENDER_CASE[0]}, "
         f"{RENDER_CASE[1]}x MSAA): {render_standing(results, failed)}.",
+        f"Batch rendering (target: at least {BATCH_RENDER_RATIO:g}x pyrender at {BATCH_RENDER_CASE[0]}, "
+        f"{BATCH_RENDER_CASE[1]}x MSAA): {batch_render_standing(results, failed)}.",
         f"End to end (target: computing the in-betweens under {END_TO_END_SHARE:.0%} of the whole job): "
         f"{end_to_end_standing(results, failed)}.",
     ])

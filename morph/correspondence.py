@@ -198,8 +198,7 @@ class _Object:
         rho, theta, off = (x[conic] for x in self.places)
         theta = np.where(off, theta, np.nan)
         out += [Group(CONIC, (len(chains) + p,), r, t, region, conic[p:p + 1])
-                for p, (vertex, r, t, region) in enumerate(zip(conic.tolist(), rho.tolist(), theta.tolist(),
-                                                               self._regions(rho, rho)))]
+                for p, (r, t, region) in enumerate(zip(rho.tolist(), theta.tolist(), self._regions(rho, rho)))]
         return out
 
     def _kinds(self, chains):
