@@ -32,6 +32,7 @@ matched with the next, and a feature matched through a run of them is placed in 
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -513,9 +514,11 @@ def _tips(obj, groups):
     ring and its ring on its own angle kinks the lattice around it, and a CAD part's many
     corners would fold its in-betweens."""
     chains = obj.features.chains
-    on_chain = set(np.concatenate([np.asarray(c, dtype=np.int64) for c in chains]).tolist()) if chains else set()
+    on_chain = np.zeros(len(obj.features.points), dtype=bool)
+    if chains:
+        on_chain[np.concatenate([np.asarray(c, dtype=np.int64) for c in chains])] = True
     return [g for g in groups if g.kind == CONIC and np.isfinite(g.theta) and g.region
-            and int(g.vertices[0]) not in on_chain]
+            and not on_chain[int(g.vertices[0])]]
 
 
 def match_conics(source, target):
@@ -747,21 +750,21 @@ def _placed(objects, groups, tracks, bvhs, roles):
         if column is None or column in knots.values():
             dropped.append((kind, *_items(t), "no grid angle left between its neighbours"))
             continue
-        if not all(_in_order(angles[side] + [(column, g.theta)]) for side, g in enumerate(t) if g is not None):
+        if not all(_keeps_order(angles[side], column, g.theta) for side, g in enumerate(t) if g is not None):
             dropped.append((kind, *_items(t), "its grid angle would cross another matched feature's"))
             continue
         knots[_key(t)] = column
         for side, g in enumerate(t):
             if g is not None:
-                angles[side].append((column, g.theta))
+                bisect.insort(angles[side], (column, g.theta))
         if kind == EDGE:
             pairs.append((EDGE, *_items(t), column))
     for side in range(count):
         for g in sorted((g for g in solos[side] if g.kind == EDGE), key=lambda g: g.theta):
             column = int(np.rint(g.theta * cell)) % m
-            if column not in knots.values() and _in_order(angles[side] + [(column, g.theta)]):
+            if column not in knots.values() and _keeps_order(angles[side], column, g.theta):
                 knots[_key([g if s == side else None for s in range(count)])] = column
-                angles[side].append((column, g.theta))
+                bisect.insort(angles[side], (column, g.theta))
     theta_columns = []
     for side, obj in enumerate(objects):
         if angles[side]:
@@ -776,15 +779,19 @@ def _placed(objects, groups, tracks, bvhs, roles):
     return Correspondence(pairs, _unmatched(groups, tracks, roles), dropped, warps)
 
 
-def _in_order(knots):
-    """Whether knots ``[(grid angle, angle), ...]`` keep their order around the axis (angles
-    increase with the grid angles, over less than a turn)."""
-    if len(knots) < 2:
+def _keeps_order(knots, column, theta):
+    """Whether a knot at grid angle ``column`` and angle ``theta`` keeps ``knots`` (``[(grid
+    angle, angle), ...]``, sorted, whose angles increase with the grid angles once around the
+    circle) in order: its angle lies strictly between those of its neighbours by grid angle,
+    around the circle."""
+    if not knots:
         return True
-    knots = sorted(knots)
-    theta = np.array([a for _, a in knots])
-    steps = np.mod(np.diff(np.concatenate([theta, theta[:1]])), 2.0 * np.pi)
-    return bool(np.all(steps > 0.0) and abs(steps.sum() - 2.0 * np.pi) < 1e-9)
+    at = bisect.bisect_left(knots, (column, -np.inf))
+    before, after = knots[at - 1][1], knots[at % len(knots)][1]
+    turn = 2.0 * np.pi
+    a, b = np.mod(theta - before, turn), np.mod(after - theta, turn)
+    span = turn if len(knots) == 1 else np.mod(after - before, turn)
+    return bool(a > 0.0 and b > 0.0 and abs(a + b - span) < 1e-9)
 
 
 def _ring_knots(objects, tracks, solos, knots, theta_columns, pairs, dropped):

@@ -476,3 +476,33 @@ def test_conic_points_off_the_axis_are_matched_and_share_a_grid_vertex():
     far, far_axis = oblique_cone(0.25, 0.3)
     assert not [p for p in morph.Morph(a, far, axis_a, far_axis, grid=Grid(16, 32, 4)).correspondence.pairs
                 if p[0] == "conic"]
+
+
+def _in_order(knots):
+    """Whether knots ``[(grid angle, angle), ...]`` keep their order around the axis: angles
+    increasing with the grid angles, once around the circle."""
+    if len(knots) < 2:
+        return True
+    theta = np.array([a for _, a in sorted(knots)])
+    steps = np.mod(np.diff(np.concatenate([theta, theta[:1]])), 2.0 * np.pi)
+    return bool(np.all(steps > 0.0) and abs(steps.sum() - 2.0 * np.pi) < 1e-9)
+
+
+def test_a_knot_keeps_the_order_where_it_falls_between_its_neighbours():
+    """The incremental test placing knots uses is the whole order's, knot after knot."""
+    from morph.correspondence import _keeps_order
+
+    rng = np.random.default_rng(11)
+    agreed = 0
+    for _ in range(300):
+        knots, count = [], int(rng.integers(0, 6))
+        start = rng.uniform(0.0, 2.0 * np.pi)
+        for column, theta in zip(sorted(rng.choice(64, count, replace=False)),
+                                 start + np.sort(rng.uniform(0.0, 2.0 * np.pi, count))):
+            knots.append((int(column), float(np.mod(theta, 2.0 * np.pi))))
+        assert _in_order(knots)
+        free = sorted(set(range(64)) - {c for c, _ in knots})
+        column, theta = int(rng.choice(free)), float(rng.uniform(0.0, 2.0 * np.pi))
+        assert _keeps_order(sorted(knots), column, theta) == _in_order(knots + [(column, theta)])
+        agreed += _keeps_order(sorted(knots), column, theta)
+    assert 30 < agreed < 270  # both answers were asked for
