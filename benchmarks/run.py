@@ -228,27 +228,27 @@ def matching_standing(results, failed):
             f"{_verdict(worst['matching_ratio'] <= MATCHING_RATIO)}")
 
 
-def batch_render_standing(results, failed):
+def _render_row(results, failed, case):
+    """``(row, why)``: the render benchmark's record at ``case`` (size, MSAA samples), or why none."""
     why = _absent(["bench_render.py"], results, failed)
     if why:
-        return why
-    size, samples = BATCH_RENDER_CASE
+        return None, why
+    size, samples = case
     rows = [r for r in results["bench_render.py"]["records"] if r["size"] == size and r["samples"] == samples]
-    if not rows or rows[0].get("ratio") is None:
-        return f"no pyrender comparison at {size} with {samples}x MSAA in this run"
-    r = rows[0]
+    return (rows[0], "") if rows else (None, f"no row at {size} with {samples}x MSAA in this run")
+
+
+def batch_render_standing(results, failed):
+    r, why = _render_row(results, failed, BATCH_RENDER_CASE)
+    if r is None or r.get("ratio") is None:
+        return why or "pyrender not run"
     return f"{r['ratio']:.2f}x pyrender at {r['viewer_fps']:.2f} fps: {_verdict(r['ratio'] >= BATCH_RENDER_RATIO)}"
 
 
 def render_standing(results, failed):
-    why = _absent(["bench_render.py"], results, failed)
-    if why:
+    r, why = _render_row(results, failed, RENDER_CASE)
+    if r is None:
         return why
-    size, samples = RENDER_CASE
-    rows = [r for r in results["bench_render.py"]["records"] if r["size"] == size and r["samples"] == samples]
-    if not rows:
-        return f"no row at {size} with {samples}x MSAA in this run"
-    r = rows[0]
     if r.get("ratio") is None:
         return f"{r['viewer_fps']:.2f} fps, pyrender not run"
     met = r["ratio"] >= RENDER_RATIO and r["viewer_fps"] >= RENDER_FPS
