@@ -295,19 +295,16 @@ class _Object:
         rows = np.arange(len(theta))
         segment = _monotone_segments(x, y, theta)
         if segment is None:
-            segment = np.zeros(len(theta), dtype=np.int64)
-            dense = rows
+            segment, dense = np.zeros(len(theta), dtype=np.int64), rows
         else:
-            hit, u = _crossing(x, y, theta[:, None], segment[:, None])
-            dense = rows[~hit[:, 0]]
+            dense = rows[~_crossing(x, y, theta[:, None], segment[:, None])[0][:, 0]]
         if len(dense):  # every segment against the angles whose crossing is not where expected
-            hit, u = _crossing(x, y, theta[dense, None], np.arange(len(x) - 1)[None])
+            hit = _crossing(x, y, theta[dense, None], np.arange(len(x) - 1)[None])[0]
             segment[dense] = np.where(hit.any(axis=1), np.argmax(hit, axis=1), -1)
         rows = rows[segment >= 0]
         segment = segment[rows]
-        _, u = _crossing(x, y, theta[rows, None], segment[:, None])
-        t = u[:, :1]
-        return rows, points[segment] + t * (points[segment + 1] - points[segment])
+        u = _crossing(x, y, theta[rows, None], segment[:, None])[1]
+        return rows, points[segment] + u * (points[segment + 1] - points[segment])
 
     def arc_angles(self, knots_theta, knots_column, m, bvh):
         """``(m,)`` the angle of every grid column: the knots' angles at their columns, and

@@ -451,10 +451,12 @@ def _bilinear(field, u, v, extent):
     rows, cols = field.shape[:2]
     device = resolve("cpu")
     out = wp.empty(len(u), dtype=wp.vec2d, device=device)
+
+    def shared(a, dtype):  # the host's arrays, read in place (the kernel only reads them)
+        return wp.array(np.ascontiguousarray(a, dtype=np.float64), dtype=dtype, device=device, copy=False)
+
     launch_items(flow_kernels.bilinear_periodic, len(u),
-                 [wp.array(np.ascontiguousarray(field, dtype=np.float64), dtype=wp.vec2d, device=device),
-                  wp.array(np.ascontiguousarray(u, dtype=np.float64), dtype=wp.float64, device=device),
-                  wp.array(np.ascontiguousarray(v, dtype=np.float64), dtype=wp.float64, device=device),
+                 [shared(field, wp.vec2d), shared(u, wp.float64), shared(v, wp.float64),
                   float(rows / extent[0]), float(cols / extent[1])], [out], device)
     return out.numpy()
 
