@@ -67,13 +67,13 @@ def stages(m, times, device):
     import warp as wp
 
     vertices, t_between = clock(lambda: np.ascontiguousarray(m.vertices(times)))
-    finite = np.isfinite(vertices).all(axis=2)
     start = time.perf_counter()
     points = wp.array(vertices, dtype=wp.vec3d, device=device, copy=not device.is_cpu)
-    checking.triangle_sums(points, np.asarray(m.faces), checking._diagonal(vertices, finite), device)
+    nonfinite, diagonal = checking.vertex_sums(points, device)
+    checking.triangle_sums(points, np.asarray(m.faces), diagonal, device)
     t_sums = time.perf_counter() - start
     counter = checking.SelfIntersectionsOverTime(np.asarray(m.faces), device)
-    _, t_crossings = clock(lambda: counter.count(vertices, finite.all(axis=1), False, points))
+    _, t_crossings = clock(lambda: counter.count(vertices, nonfinite == 0, False, points))
     return t_between, t_sums, t_crossings
 
 

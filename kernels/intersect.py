@@ -318,7 +318,7 @@ def meeting_boxes(
 
 @wp.kernel
 def cluster_boxes(
-    points: wp.array2d(dtype=wp.vec3d),
+    points: wp.array2d(dtype=wp.vec3),
     members: wp.array(dtype=wp.int32),
     member_start: wp.array(dtype=wp.int32),
     first: int,
@@ -329,27 +329,29 @@ def cluster_boxes(
 ):
     """For item ``first + tid`` = (time k, cluster c) of ``points[k, v]``: the box of cluster c's
     vertices (``members[member_start[c] .. member_start[c + 1] - 1]``) at time k,
-    and for k > 0 the box of their displacements from time k - 1 (row k - 1 of the step boxes)."""
+    and for k > 0 the box of their displacements from time k - 1 (row k - 1 of the step boxes),
+    taken in float64, where the difference of two float32 points is exact."""
     item = first + wp.tid()
     clusters = member_start.shape[0] - 1
     k = item / clusters
     c = item - k * clusters
-    big = wp.float64(1.0e300)
-    lo = wp.vec3d(big, big, big)
+    big = wp.float32(1.0e30)
+    lo = wp.vec3(big, big, big)
     hi = -lo
-    step_lo = lo
-    step_hi = hi
+    huge = wp.float64(1.0e300)
+    step_lo = wp.vec3d(huge, huge, huge)
+    step_hi = -step_lo
     for m in range(member_start[c], member_start[c + 1]):
         v = members[m]
         p = points[k, v]
         lo = wp.min(lo, p)
         hi = wp.max(hi, p)
         if k > 0:
-            d = p - points[k - 1, v]
+            d = wp.vec3d(p) - wp.vec3d(points[k - 1, v])
             step_lo = wp.min(step_lo, d)
             step_hi = wp.max(step_hi, d)
-    out_lower[k, c] = lo
-    out_upper[k, c] = hi
+    out_lower[k, c] = wp.vec3d(lo)
+    out_upper[k, c] = wp.vec3d(hi)
     if k > 0:
         out_step_lower[k - 1, c] = step_lo
         out_step_upper[k - 1, c] = step_hi

@@ -58,3 +58,35 @@ def triangle_sums(
     out_reversed[t, b] = flipped
     out_volume[t, b] = volume / wp.float64(6.0)
     out_area[t, b] = area
+
+
+@wp.kernel
+def vertex_sums(
+    points: wp.array2d(dtype=wp.vec3d),
+    block: int,
+    first: int,
+    out_nonfinite: wp.array2d(dtype=wp.int32),
+    out_lower: wp.array2d(dtype=wp.vec3d),
+    out_upper: wp.array2d(dtype=wp.vec3d),
+):
+    """For time ``t`` and block ``b`` of ``block`` vertices (``first + tid = t * blocks + b``):
+    how many have a NaN or infinite coordinate, and the box of the others (lower above upper
+    where there are none)."""
+    item = first + wp.tid()
+    blocks = out_nonfinite.shape[1]
+    t = item / blocks
+    b = item - t * blocks
+    big = wp.float64(1.0e308)
+    lo = wp.vec3d(big, big, big)
+    hi = -lo
+    nonfinite = int(0)
+    for v in range(b * block, wp.min((b + 1) * block, points.shape[1])):
+        p = points[t, v]
+        if wp.isfinite(p):
+            lo = wp.min(lo, p)
+            hi = wp.max(hi, p)
+        else:
+            nonfinite += 1
+    out_nonfinite[t, b] = nonfinite
+    out_lower[t, b] = lo
+    out_upper[t, b] = hi

@@ -105,20 +105,26 @@ def check(morph: Morph, times: Times, device: DeviceLike = None, progress: bool 
     device = resolve(morph.device if device is None else device)
     faces = np.asarray(morph.faces)
     vertices = np.ascontiguousarray(morph.vertices(times), dtype=np.float64)
-    finite = np.isfinite(vertices).all(axis=2)
     points = wp.array(vertices, dtype=wp.vec3d, device=device, copy=not device.is_cpu)  # on the CPU, shared
-    degenerate, flips, volume, area = triangle_sums(points, faces, _diagonal(vertices, finite), device)
-    crossings = SelfIntersectionsOverTime(faces, device).count(vertices, finite.all(axis=1), progress, points)
-    return CheckReport(times, (~finite).sum(axis=1), degenerate, flips, crossings, volume, area)
+    nonfinite, diagonal = vertex_sums(points, device)
+    degenerate, flips, volume, area = triangle_sums(points, faces, diagonal, device)
+    crossings = SelfIntersectionsOverTime(faces, device).count(vertices, nonfinite == 0, progress, points)
+    return CheckReport(times, nonfinite, degenerate, flips, crossings, volume, area)
 
 
-def _diagonal(vertices, finite):
-    """The bounding-box diagonal of all ``vertices (T, V, 3)`` over all times, 1.0 where any
-    is not finite (degenerate areas are then judged against a unit size)."""
-    if not finite.all():
-        return 1.0
-    lo, hi = bounding_box(vertices)
-    return float(np.linalg.norm(hi - lo))
+def vertex_sums(points, device):
+    """Of ``points``, a Warp ``vec3d`` array of shape (T, V): per time the vertices with a NaN
+    or infinite coordinate, ``(T,) int64``, and the bounding-box diagonal over all times, 1.0
+    where any is not finite (degenerate areas are then judged against a unit size). One pass
+    over the points, in place of numpy's several (a mask as large as them, then a copy)."""
+    count, blocks = points.shape[0], -(-points.shape[1] // SUM_BLOCK)
+    outs = [wp.zeros((count, blocks), dtype=dtype, device=device) for dtype in (wp.int32, wp.vec3d, wp.vec3d)]
+    launch_items(validity.vertex_sums, count * blocks, [points, SUM_BLOCK], outs, device, items_per_unit=SUM_BLOCK)
+    nonfinite, lower, upper = (out.numpy() for out in outs)
+    nonfinite = nonfinite.sum(axis=1, dtype=np.int64)
+    if nonfinite.any() or not lower.size:
+        return nonfinite, 1.0
+    return nonfinite, float(np.linalg.norm(upper.reshape(-1, 3).max(axis=0) - lower.reshape(-1, 3).min(axis=0)))
 
 
 def triangle_sums(points, faces, diagonal, device):
@@ -185,16 +191,17 @@ class SelfIntersectionsOverTime:
         # Every time at once, on the CPU without a copy.
         self.points = points if points is not None else wp.array(self.vertices, dtype=wp.vec3d, device=device,
                                                                   copy=not device.is_cpu)
-        self.boxes = self._cluster_boxes()
         self.centre = 0.5 * (lo + hi)
-        # Beyond float32 rounding of the points, however far from the centre they go.
-        lowest, highest = self.boxes[0].numpy().min(axis=1)[finite], self.boxes[1].numpy().max(axis=1)[finite]
-        extent = float(np.abs(np.concatenate([lowest, highest]) - self.centre).max())
-        self.margin = max(GAP_MARGIN * float(np.linalg.norm(hi - lo)), FLOAT32_MARGIN * extent, 1e-30)
-        # Read at random (a pair at the times it is looked at): in large pages where the system offers them.
+        # Read at random (a pair at the times it is looked at): in large pages where the system
+        # offers them. The boxes and motions of the clusters are those of these very points.
         self.points32 = zeros(vertices.shape[:2], wp.vec3, device)
         launch_items(intersect.centred_float32, vertices.shape[1], [self.points, wp.vec3d(*self.centre)],
                      [self.points32], device, items_per_unit=len(vertices))
+        self.boxes = self._cluster_boxes()
+        # Beyond float32 rounding of the points, however far from the centre they go.
+        lowest, highest = self.boxes[0].numpy().min(axis=1)[finite], self.boxes[1].numpy().max(axis=1)[finite]
+        extent = float(np.abs(np.concatenate([lowest, highest])).max())
+        self.margin = max(GAP_MARGIN * float(np.linalg.norm(hi - lo)), FLOAT32_MARGIN * extent, 1e-30)
         with tqdm(total=len(vertices), desc="checking", unit="frame", disable=None if progress else True,
                   delay=1.0, leave=False) as bar:
             for a, b in _runs(finite):
@@ -233,13 +240,13 @@ class SelfIntersectionsOverTime:
 
     def _cluster_boxes(self):
         """Warp ``vec3d`` arrays ``(lower, upper)`` of shape (T, C), the box of each cluster's
-        vertices at each time, and ``(step_lower, step_upper)`` of shape (T - 1, C), the box
+        vertices (float32, centred) at each time, and ``(step_lower, step_upper)`` of shape (T - 1, C), the box
         of their displacements from each time to the next (NaN at non-finite times)."""
         device = self.device
-        count = self.points.shape[0]
+        count = self.points32.shape[0]
         outs = [wp.empty((count, self.clusters), dtype=wp.vec3d, device=device) for _ in range(2)]
         outs += [wp.empty((max(count - 1, 0), self.clusters), dtype=wp.vec3d, device=device) for _ in range(2)]
-        launch_items(intersect.cluster_boxes, count * self.clusters, [self.points, self.members, self.member_start],
+        launch_items(intersect.cluster_boxes, count * self.clusters, [self.points32, self.members, self.member_start],
                      outs, device, items_per_unit=len(self.faces) / self.clusters)
         return outs
 
@@ -259,8 +266,7 @@ class SelfIntersectionsOverTime:
         bound = bound.numpy()
         # The window ends once the triangles of most pairs of clusters may have moved
         # ``limit`` relative to each other (the first step always counts).
-        typical = np.quantile(np.ascontiguousarray(bound.T), WINDOW_SHARE, axis=1)
-        stop = max(2, int(np.searchsorted(typical, limit, side="right"))) if last - first > 1 else 1
+        stop = max(2, _frames_within(bound, limit)) if last - first > 1 else 1
         return first + stop, groups, np.ascontiguousarray(bound[:, :stop])
 
     def _meeting_clusters(self, lower, upper):
@@ -321,6 +327,20 @@ class SelfIntersectionsOverTime:
 
         run_parts(kernel, parts, launch_part, device)
         return counts.numpy().sum(axis=0, dtype=np.int64)
+
+
+def _frames_within(bound, limit):
+    """How many frames k of ``bound (G, W)`` (each row nondecreasing in k) have the
+    WINDOW_SHARE quantile of ``bound[:, k]`` at most ``limit``: those quantiles grow with k,
+    so a binary search over the frames finds them, a column's quantile at a time."""
+    lo, hi = 0, bound.shape[1]  # frames below lo are within the limit, frames from hi on are not
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if np.quantile(bound[:, mid], WINDOW_SHARE) <= limit:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
 
 
 def _runs(finite):

@@ -182,3 +182,27 @@ def test_windows_longer_than_the_longest_agree_with_the_exhaustive_check():
     new, old = morph.check(moving, times), checking._exhaustive_check(moving, times)
     assert old.self_intersections.sum() > 0
     assert_same(new, old)
+
+
+def test_window_length_by_search_equals_every_frames_quantile():
+    """The binary search for where a window ends finds what the quantile of every frame's
+    bounds at once finds (the bounds of each pair of clusters grow over the frames)."""
+    rng = np.random.default_rng(5)
+    for trial in range(200):
+        pairs, frames = rng.integers(1, 40), rng.integers(1, 70)
+        bound = np.cumsum(rng.random((pairs, frames)) * (rng.random((pairs, frames)) < 0.7), axis=1)
+        bound[:, 0] = 0.0
+        limit = bound[rng.integers(pairs), rng.integers(frames)] if trial % 3 == 0 else rng.random() * (bound.max() + 1)
+        every = np.quantile(np.ascontiguousarray(bound.T), checking.WINDOW_SHARE, axis=1)
+        assert checking._frames_within(bound, limit) == np.searchsorted(every, limit, side="right")
+
+
+def test_vertex_sums_count_non_finite_vertices_and_give_the_diagonal():
+    rng = np.random.default_rng(2)
+    vertices = rng.normal(size=(5, 9000, 3))  # more than one block of vertices
+    points = wp.array(vertices, dtype=wp.vec3d, device="cpu")
+    nonfinite, diagonal = checking.vertex_sums(points, wp.get_device("cpu"))
+    assert np.array_equal(nonfinite, np.zeros(5)) and diagonal == np.linalg.norm(np.ptp(vertices.reshape(-1, 3), axis=0))
+    vertices[1, 8500, 2], vertices[3, [3, 4], 0] = np.inf, np.nan
+    nonfinite, diagonal = checking.vertex_sums(wp.array(vertices, dtype=wp.vec3d, device="cpu"), wp.get_device("cpu"))
+    assert np.array_equal(nonfinite, [0, 1, 0, 2, 0]) and diagonal == 1.0
