@@ -125,58 +125,56 @@ def axis_gap(axis: wp.vec3, a0: wp.vec3, a1: wp.vec3, a2: wp.vec3, b0: wp.vec3, 
 
 
 @wp.func
-def separation_reaching(a0: wp.vec3, a1: wp.vec3, a2: wp.vec3, b0: wp.vec3, b1: wp.vec3, b2: wp.vec3,
-                        enough: float):
-    """:func:`separation`, stopping at the first axis whose gap reaches ``enough``: the six
+def separating_direction(m: int, na: wp.vec3, nb: wp.vec3, a0: wp.vec3, a1: wp.vec3, a2: wp.vec3, b0: wp.vec3,
+                         b1: wp.vec3, b2: wp.vec3):
+    """The m-th (0-7) axis that may part two triangles with normals ``na``, ``nb``: the six
     directions in a triangle's plane across one of its edges first (the axes that part
-    nearby triangles of one smooth surface), then the two normals."""
-    na = wp.cross(a1 - a0, a2 - a0)
-    nb = wp.cross(b1 - b0, b2 - b0)
-    gap = axis_gap(wp.cross(na, a1 - a0), a0, a1, a2, b0, b1, b2)
-    if gap >= enough:
-        return gap
-    gap = wp.max(gap, axis_gap(wp.cross(na, a2 - a1), a0, a1, a2, b0, b1, b2))
-    if gap >= enough:
-        return gap
-    gap = wp.max(gap, axis_gap(wp.cross(na, a0 - a2), a0, a1, a2, b0, b1, b2))
-    if gap >= enough:
-        return gap
-    gap = wp.max(gap, axis_gap(wp.cross(nb, b1 - b0), a0, a1, a2, b0, b1, b2))
-    if gap >= enough:
-        return gap
-    gap = wp.max(gap, axis_gap(wp.cross(nb, b2 - b1), a0, a1, a2, b0, b1, b2))
-    if gap >= enough:
-        return gap
-    gap = wp.max(gap, axis_gap(wp.cross(nb, b0 - b2), a0, a1, a2, b0, b1, b2))
-    if gap >= enough:
-        return gap
-    gap = wp.max(gap, axis_gap(na, a0, a1, a2, b0, b1, b2))
-    return wp.max(gap, axis_gap(nb, a0, a1, a2, b0, b1, b2))
+    nearby triangles of one smooth surface), then the two normals (not unit)."""
+    if m == 0:
+        return wp.cross(na, a1 - a0)
+    if m == 1:
+        return wp.cross(na, a2 - a1)
+    if m == 2:
+        return wp.cross(na, a0 - a2)
+    if m == 3:
+        return wp.cross(nb, b1 - b0)
+    if m == 4:
+        return wp.cross(nb, b2 - b1)
+    if m == 5:
+        return wp.cross(nb, b0 - b2)
+    if m == 6:
+        return na
+    return nb
 
 
 @wp.func
 def separation(a0: wp.vec3, a1: wp.vec3, a2: wp.vec3, b0: wp.vec3, b1: wp.vec3, b2: wp.vec3):
     """A lower bound on the distance between two triangles (<= 0 when none is found): the
-    widest gap between their shadows on the two normals and on the six directions in a
-    triangle's plane across one of its edges, the axes that part nearby triangles of one
-    smooth surface."""
-    return separation_reaching(a0, a1, a2, b0, b1, b2, float(1.0e30))
+    widest gap between their shadows on the axes of :func:`separating_direction`."""
+    na = wp.cross(a1 - a0, a2 - a0)
+    nb = wp.cross(b1 - b0, b2 - b0)
+    gap = float(-1.0e30)
+    for m in range(8):
+        gap = wp.max(gap, axis_gap(separating_direction(m, na, nb, a0, a1, a2, b0, b1, b2), a0, a1, a2, b0, b1, b2))
+    return gap
 
 
 @wp.func
-def next_reachable(bound: wp.array2d(dtype=wp.float64), group: int, k: int, frames: int, gap: float):
+def next_reachable(bound: wp.array2d(dtype=wp.vec3d), group: int, k: int, frames: int, axis: wp.vec3d,
+                   gap: wp.float64):
     """The first frame after k at which two triangles of cluster pair ``group``, ``gap`` apart
-    at frame k, can have come close enough to meet (``frames`` if none of the window's frames
-    can): a binary search, ``bound[group, m]`` growing with m. Each of the pair's vertices
-    moves within ``bound[group, m] - bound[group, k]`` of one shared motion from k to m, so
-    the gap closes by at most twice that."""
-    need = wp.float64(0.5) * wp.float64(gap)
+    along the unit ``axis`` at frame k, can have come close enough to meet (``frames`` if none
+    of the window's frames can): a binary search, ``bound[group, m]`` growing with m. Along
+    each of x, y and z, the gap between the two triangles' shadows closes by at most
+    ``bound[group, m] - bound[group, k]`` from k to m, so along ``axis`` by at most the sum of
+    those weighted by the axis' absolute components."""
+    weights = wp.vec3d(wp.abs(axis[0]), wp.abs(axis[1]), wp.abs(axis[2]))
     lo = k  # frames in (k, lo] cannot meet
     hi = frames  # the answer lies in (lo, hi]
     base = bound[group, k]
     while hi - lo > 1:
         mid = (lo + hi) / 2
-        if bound[group, mid] - base >= need:
+        if wp.dot(weights, bound[group, mid] - base) >= gap:
             hi = mid
         else:
             lo = mid
@@ -184,10 +182,32 @@ def next_reachable(bound: wp.array2d(dtype=wp.float64), group: int, k: int, fram
 
 
 @wp.func
+def unit_axis_gap(axis: wp.vec3, a0: wp.vec3, a1: wp.vec3, a2: wp.vec3, b0: wp.vec3, b1: wp.vec3, b2: wp.vec3):
+    """``(gap, unit axis)``: :func:`axis_gap` and the axis it was measured along, made unit
+    (a zero vector, with a gap of -1e30, for a zero axis)."""
+    n = wp.length(axis)
+    if n <= 0.0:
+        return float(-1.0e30), wp.vec3d()
+    return axis_gap(axis, a0, a1, a2, b0, b1, b2), wp.vec3d(axis / n)
+
+
+@wp.func
+def reach(gap: float, axis: wp.vec3d, remaining: wp.vec3d):
+    """How far ``gap`` along the unit ``axis`` is from closing in what is left of a window,
+    whose motions close a gap along x, y and z by at most ``remaining``: the gap over what
+    can close it (infinite where nothing can), at least 1 where it cannot close at all."""
+    closing = wp.abs(axis[0]) * remaining[0] + wp.abs(axis[1]) * remaining[1] + wp.abs(axis[2]) * remaining[2]
+    g = wp.float64(gap)
+    if g >= closing:
+        return wp.float64(1.0e300)
+    return g / closing
+
+
+@wp.func
 def follow_pair(
     points: wp.array2d(dtype=wp.vec3),
     start: int,
-    bound: wp.array2d(dtype=wp.float64),
+    bound: wp.array2d(dtype=wp.vec3d),
     group: int,
     ti: wp.vec3i,
     tj: wp.vec3i,
@@ -197,11 +217,14 @@ def follow_pair(
     """Follow triangles ti and tj through the W frames of a window (``points[start + k, v]``,
     W the width of ``bound``), adding 1 to ``out_count[k]`` at each frame k where they cross
     (:func:`triangles_cross`, as in :func:`count_self_intersections`). They are tested only at
-    frames where their bounding boxes are within ``margin``; a pair ``gap`` apart at frame k
-    (by their boxes or, where the boxes' gap may close in the window, by :func:`separation`)
-    is next looked at once the relative motion of their pair of clusters ``group`` since k
-    can close the gap (:func:`next_reachable`)."""
+    frames where no axis parts them by more than ``margin``: the axes of their bounding boxes
+    and, where those may close in the window, those of :func:`separating_direction`. A
+    pair parted along an axis at frame k is next looked at once the relative motion of their
+    pair of clusters ``group`` since k can close that gap (:func:`next_reachable`), along the
+    axis that gap holds longest (largest over what can close it)."""
     frames = bound.shape[1]
+    last = bound[group, frames - 1]
+    zero = wp.float64(0.0)
     k = int(0)
     while k < frames:
         a0 = points[start + k, ti[0]]
@@ -210,18 +233,47 @@ def follow_pair(
         b0 = points[start + k, tj[0]]
         b1 = points[start + k, tj[1]]
         b2 = points[start + k, tj[2]]
-        gap = box_gap(a0, a1, a2, b0, b1, b2) - margin
-        # A gap of ``enough`` cannot close in what is left of the window.
-        enough = float(wp.float64(2.0) * (bound[group, frames - 1] - bound[group, k]))
-        if gap <= enough:
-            # The separating axes part nearby triangles of one smooth surface by more than
-            # their boxes do, and are what tells a crossing apart.
-            gap = wp.max(gap, separation_reaching(a0, a1, a2, b0, b1, b2, enough + margin) - margin)
-            if gap <= 0.0 and triangles_cross(a0, a1, a2, b0, b1, b2):
-                wp.atomic_add(out_count, k, 1)
-        if gap > 0.0:
-            k = next_reachable(bound, group, k, frames, gap)
+        remaining = last - bound[group, k]
+        # The bounding boxes' axes first, then the separating axes where those may close.
+        lo_a = wp.min(wp.min(a0, a1), a2)
+        hi_a = wp.max(wp.max(a0, a1), a2)
+        lo_b = wp.min(wp.min(b0, b1), b2)
+        hi_b = wp.max(wp.max(b0, b1), b2)
+        best = zero
+        best_gap = float(0.0)
+        best_axis = wp.vec3d()
+        for c in range(3):
+            gap = wp.max(lo_b[c] - hi_a[c], lo_a[c] - hi_b[c]) - margin
+            if gap > 0.0:
+                axis = wp.vec3d()
+                axis[c] = wp.float64(1.0)
+                r = reach(gap, axis, remaining)
+                if r > best:
+                    best = r
+                    best_gap = gap
+                    best_axis = axis
+        if best < wp.float64(1.0):
+            na = wp.cross(a1 - a0, a2 - a0)
+            nb = wp.cross(b1 - b0, b2 - b0)
+            for m in range(8):
+                direction = separating_direction(m, na, nb, a0, a1, a2, b0, b1, b2)
+                gap_axis = unit_axis_gap(direction, a0, a1, a2, b0, b1, b2)
+                gap = gap_axis[0] - margin
+                if gap > 0.0:
+                    r = reach(gap, gap_axis[1], remaining)
+                    if r > best:
+                        best = r
+                        best_gap = gap
+                        best_axis = gap_axis[1]
+                        if best >= wp.float64(1.0):
+                            break
+        if best >= wp.float64(1.0):
+            k = frames
+        elif best > zero:
+            k = next_reachable(bound, group, k, frames, best_axis, wp.float64(best_gap))
         else:
+            if triangles_cross(a0, a1, a2, b0, b1, b2):
+                wp.atomic_add(out_count, k, 1)
             k += 1
 
 
@@ -229,7 +281,7 @@ def follow_pair(
 def count_self_intersections_over_frames(
     points: wp.array2d(dtype=wp.vec3),
     start: int,
-    bound: wp.array2d(dtype=wp.float64),
+    bound: wp.array2d(dtype=wp.vec3d),
     groups: wp.array(dtype=wp.vec2i),
     item_group: wp.array(dtype=wp.int32),
     item_start: wp.array(dtype=wp.int32),
@@ -248,17 +300,17 @@ def count_self_intersections_over_frames(
     ``triangles`` and their boxes at the window's first frame (``lower, upper``) are ordered
     by cluster, cluster c's from ``cluster_start[c]``; ``item_group[item]`` is g and
     ``item_start[g]`` g's first item. A pair is followed only where the two boxes, each grown
-    by how far the two clusters can move relative to each other in the window
-    (``bound[g, W - 1]``), meet.
+    along x, y and z by how far the two clusters' motions can close a gap along it in the
+    window (``bound[g, W - 1]``), meet.
     """
     item = first + wp.tid()
     g = item_group[item]
     pq = groups[g]
     i = cluster_start[pq[0]] + item - item_start[g]
     ti = triangles[i]
-    grow = wp.float32(wp.float64(2.0) * bound[g, bound.shape[1] - 1]) + margin
-    lo = lower[i] - wp.vec3(grow, grow, grow)
-    hi = upper[i] + wp.vec3(grow, grow, grow)
+    grow = wp.vec3(bound[g, bound.shape[1] - 1]) + wp.vec3(margin, margin, margin)
+    lo = lower[i] - grow
+    hi = upper[i] + grow
     j0 = cluster_start[pq[1]]
     if pq[1] == pq[0]:
         j0 = i + 1
@@ -364,22 +416,23 @@ def cluster_pair_bounds(
     groups: wp.array(dtype=wp.vec2i),
     start: int,
     first: int,
-    out_bound: wp.array2d(dtype=wp.float64),
+    out_bound: wp.array2d(dtype=wp.vec3d),
 ):
     """For pair of clusters ``g = first + tid`` = (p, q) and a window of W frames (W the width
     of ``out_bound``), steps ``start .. start + W - 2`` of ``step_lower/upper[step, c]``:
-    ``out_bound[g, k]``, the half-diagonals of the boxes holding both clusters' steps, summed
-    over the window's first k steps (0 at k = 0). Every vertex of p and q moves within it of
-    the sum of those boxes' centres: a bound on how far the two move relative to each other."""
+    ``out_bound[g, k]``, the extents along x, y and z of the boxes holding both clusters'
+    steps, summed over the window's first k steps (0 at k = 0). In a step, the shadows on any
+    unit axis of two triangles of p and q move by amounts that differ by at most that box's
+    extents weighted by the axis' absolute components: a bound on how far a gap between them
+    can close."""
     g = first + wp.tid()
     p = groups[g][0]
     q = groups[g][1]
-    total = wp.float64(0.0)
+    total = wp.vec3d()
     out_bound[g, 0] = total
     for k in range(1, out_bound.shape[1]):
         s = start + k - 1
-        spread = wp.max(step_upper[s, p], step_upper[s, q]) - wp.min(step_lower[s, p], step_lower[s, q])
-        total += wp.float64(0.5) * wp.length(spread)
+        total += wp.max(step_upper[s, p], step_upper[s, q]) - wp.min(step_lower[s, p], step_lower[s, q])
         out_bound[g, k] = total
 
 

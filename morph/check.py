@@ -152,17 +152,18 @@ class SelfIntersectionsOverTime:
     of how far they move. The triangles are grouped in clusters (cubes of CLUSTER_EDGES
     median edge lengths at the first finite time). Within a window of times, two triangles
     can only meet where their clusters' boxes meet at one of its times; for such a pair of
-    clusters, each step's displacements of all their vertices lie within a box, and every
-    vertex moves within that box's half-diagonal of its centre: summed over the steps, a
-    bound on how far any two triangles of the two clusters can move relative to each other.
+    clusters, each step's displacements of all their vertices lie within a box, so along a
+    unit axis the shadows of two of their triangles move by amounts at most that box's
+    extents (weighted by the axis' absolute components) apart: summed over the steps, a
+    bound along x, y and z on how far a gap between them can close.
 
     In each window the pairs of clusters that meet come from a Warp BVH of the clusters'
     boxes over the window; within each such pair of clusters, the candidate pairs of
-    triangles are those whose boxes at the window's first time, grown by twice the bound,
-    meet. A pair whose bounding boxes (or a separating axis) are ``gap`` apart at one time is
-    not looked at again until the bound has grown by half the gap. Pairs are tested exactly as the exhaustive test does (float32 positions centred
-    on the first finite time, :func:`kernels.intersect.triangles_cross`), so the counts are
-    the same.
+    triangles are those whose boxes at the window's first time, grown by that bound, meet.
+    A pair parted along an axis (of their bounding boxes, or a separating axis) at one time
+    is not looked at again until the bound along that axis has grown as large as the gap.
+    Pairs are tested exactly as the exhaustive test does (float32 positions centred on the
+    first finite time, :func:`kernels.intersect.triangles_cross`), so the counts are the same.
     """
 
     def __init__(self, faces, device):
@@ -253,13 +254,13 @@ class SelfIntersectionsOverTime:
     def _relative_motion(self, first, last, limit):
         """The window from time ``first``: ``(stop, groups, bound)``. ``stop`` (at most
         ``last``) ends it; ``groups (G, 2) int64`` are the pairs of clusters (p <= q) whose
-        boxes meet (within the margin) at one of its times, sorted; ``bound (G, W) float64``
-        (W = stop - first) bounds how far the vertices of a pair of clusters can move, from
-        the window's first time to each, from one motion shared by all of them."""
+        boxes meet (within the margin) at one of its times, sorted; ``bound (G, W, 3) float64``
+        (W = stop - first) bounds, along x, y and z, how far the motions of a pair of clusters
+        from the window's first time to each can close a gap between two of their triangles."""
         device = self.device
         lower, upper, step_lower, step_upper = self.boxes
         groups = self._meeting_clusters(lower[first:last], upper[first:last])
-        bound = wp.empty((len(groups), last - first), dtype=wp.float64, device=device)
+        bound = wp.empty((len(groups), last - first), dtype=wp.vec3d, device=device)
         launch_items(intersect.cluster_pair_bounds, len(groups),
                      [step_lower, step_upper, wp.array(groups.astype(np.int32), dtype=wp.vec2i, device=device), first],
                      [bound], device, items_per_unit=last - first)
@@ -301,7 +302,7 @@ class SelfIntersectionsOverTime:
 
     def _window(self, first, groups, bound):
         """``(W,) int64`` crossing pairs at each time of the window from time ``first``, with
-        the pairs of clusters that may meet in it and their ``bound (G, W)`` (as
+        the pairs of clusters that may meet in it and their ``bound (G, W, 3)`` (as
         :meth:`_relative_motion` gives them): one kernel item per pair of clusters and
         triangle of the first (:func:`kernels.intersect.count_self_intersections_over_frames`)."""
         device = self.device
@@ -310,7 +311,7 @@ class SelfIntersectionsOverTime:
         sizes = np.diff(self.cluster_start)[groups[:, 0]]
         item_start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int32)
         items = int(item_start[-1])
-        arrays = [self.points32, first, wp.array(bound, dtype=wp.float64, device=device),
+        arrays = [self.points32, first, wp.array(bound, dtype=wp.vec3d, device=device),
                   wp.array(groups.astype(np.int32), dtype=wp.vec2i, device=device),
                   wp.array(np.repeat(np.arange(len(groups), dtype=np.int32), sizes), dtype=wp.int32, device=device),
                   wp.array(item_start[:-1], dtype=wp.int32, device=device), self.cluster_start_wp, self.sorted,
@@ -330,13 +331,15 @@ class SelfIntersectionsOverTime:
 
 
 def _frames_within(bound, limit):
-    """How many frames k of ``bound (G, W)`` (each row nondecreasing in k) have the
-    WINDOW_SHARE quantile of ``bound[:, k]`` at most ``limit``: those quantiles grow with k,
-    so a binary search over the frames finds them, a column's quantile at a time."""
+    """How many frames k of ``bound (G, W, 3)`` (each pair of clusters' closing along x, y
+    and z, nondecreasing in k) have the WINDOW_SHARE quantile over the pairs of how far
+    their triangles may have moved relative to each other (half the length of the closing)
+    at most ``limit``: those quantiles grow with k, so a binary search over the frames finds
+    them, a frame's quantile at a time."""
     lo, hi = 0, bound.shape[1]  # frames below lo are within the limit, frames from hi on are not
     while lo < hi:
         mid = (lo + hi) // 2
-        if np.quantile(bound[:, mid], WINDOW_SHARE) <= limit:
+        if np.quantile(0.5 * np.linalg.norm(bound[:, mid], axis=1), WINDOW_SHARE) <= limit:
             lo = mid + 1
         else:
             hi = mid

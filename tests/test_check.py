@@ -190,10 +190,11 @@ def test_window_length_by_search_equals_every_frames_quantile():
     rng = np.random.default_rng(5)
     for trial in range(200):
         pairs, frames = rng.integers(1, 40), rng.integers(1, 70)
-        bound = np.cumsum(rng.random((pairs, frames)) * (rng.random((pairs, frames)) < 0.7), axis=1)
+        bound = np.cumsum(rng.random((pairs, frames, 3)) * (rng.random((pairs, frames, 1)) < 0.7), axis=1)
         bound[:, 0] = 0.0
-        limit = bound[rng.integers(pairs), rng.integers(frames)] if trial % 3 == 0 else rng.random() * (bound.max() + 1)
-        every = np.quantile(np.ascontiguousarray(bound.T), checking.WINDOW_SHARE, axis=1)
+        moved = 0.5 * np.linalg.norm(bound, axis=2)
+        limit = moved[rng.integers(pairs), rng.integers(frames)] if trial % 3 == 0 else rng.random() * (moved.max() + 1)
+        every = np.quantile(np.ascontiguousarray(moved.T), checking.WINDOW_SHARE, axis=1)
         assert checking._frames_within(bound, limit) == np.searchsorted(every, limit, side="right")
 
 
