@@ -254,21 +254,30 @@ class SelfIntersectionsOverTime:
     def _relative_motion(self, first, last, limit):
         """The window from time ``first``: ``(stop, groups, bound)``. ``stop`` (at most
         ``last``) ends it; ``groups (G, 2) int64`` are the pairs of clusters (p <= q) whose
-        boxes meet (within the margin) at one of its times, sorted; ``bound (G, W, 3) float64``
-        (W = stop - first) bounds, along x, y and z, how far the motions of a pair of clusters
+        boxes meet (within the margin) at one of its times, sorted; ``bound``, a Warp ``vec3d``
+        array of shape (G, W) (W = stop - first), bounds, along x, y and z, how far the motions of a pair of clusters
         from the window's first time to each can close a gap between two of their triangles."""
         device = self.device
         lower, upper, step_lower, step_upper = self.boxes
         groups = self._meeting_clusters(lower[first:last], upper[first:last])
-        bound = wp.empty((len(groups), last - first), dtype=wp.vec3d, device=device)
+        bound = self._bound_rows(len(groups))[:, :last - first]
         launch_items(intersect.cluster_pair_bounds, len(groups),
                      [step_lower, step_upper, wp.array(groups.astype(np.int32), dtype=wp.vec2i, device=device), first],
                      [bound], device, items_per_unit=last - first)
-        bound = bound.numpy()
         # The window ends once the triangles of most pairs of clusters may have moved
         # ``limit`` relative to each other (the first step always counts).
-        stop = max(2, _frames_within(bound, limit)) if last - first > 1 else 1
-        return first + stop, groups, np.ascontiguousarray(bound[:, :stop])
+        stop = max(2, _frames_within(bound.numpy(), limit)) if last - first > 1 else 1
+        return first + stop, groups, bound[:, :stop]
+
+    def _bound_rows(self, count):
+        """A Warp ``vec3d`` array of ``count`` rows of WINDOW_FRAMES, a view of one kept from
+        window to window (made anew only to grow): the bounds of a window are tens of
+        megabytes, and memory fresh from the system costs a page fault a page."""
+        rows = getattr(self, "_bound_buffer", None)
+        if rows is None or rows.shape[0] < count:
+            size = max(count, int(1.25 * rows.shape[0]) if rows is not None else count)
+            self._bound_buffer = rows = wp.empty((size, WINDOW_FRAMES), dtype=wp.vec3d, device=self.device)
+        return rows[:count]
 
     def _meeting_clusters(self, lower, upper):
         """``(G, 2) int64``, sorted: the pairs of clusters (p <= q) whose boxes ``lower, upper``
@@ -302,7 +311,7 @@ class SelfIntersectionsOverTime:
 
     def _window(self, first, groups, bound):
         """``(W,) int64`` crossing pairs at each time of the window from time ``first``, with
-        the pairs of clusters that may meet in it and their ``bound (G, W, 3)`` (as
+        the pairs of clusters that may meet in it and their ``bound`` (Warp ``vec3d``, (G, W), as
         :meth:`_relative_motion` gives them): one kernel item per pair of clusters and
         triangle of the first (:func:`kernels.intersect.count_self_intersections_over_frames`)."""
         device = self.device
@@ -311,7 +320,7 @@ class SelfIntersectionsOverTime:
         sizes = np.diff(self.cluster_start)[groups[:, 0]]
         item_start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int32)
         items = int(item_start[-1])
-        arrays = [self.points32, first, wp.array(bound, dtype=wp.vec3d, device=device),
+        arrays = [self.points32, first, bound,
                   wp.array(groups.astype(np.int32), dtype=wp.vec2i, device=device),
                   wp.array(np.repeat(np.arange(len(groups), dtype=np.int32), sizes), dtype=wp.int32, device=device),
                   wp.array(item_start[:-1], dtype=wp.int32, device=device), self.cluster_start_wp, self.sorted,
