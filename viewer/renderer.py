@@ -8,7 +8,6 @@ from typing import TYPE_CHECKING
 
 import moderngl
 import numpy as np
-import scipy.sparse
 
 from morph.search import bounding_box
 
@@ -40,42 +39,53 @@ def shader_source(name):
 class VertexNormals:
     """Area-weighted vertex normals of a fixed triangulation, for any vertex positions.
 
-    The vertex-face incidence is built once; each call is two vectorised passes. Every
-    normal is a finite unit vector: a zero-area (degenerate) triangle adds nothing to its
-    corners (nor does one with a non-finite corner), and a vertex with no area around it
-    (only such triangles, or none) gets +z. The positions are centred and scaled by a power of two
-    before the float32 cross products, so no size of mesh overflows or underflows them.
+    Each vertex's faces are listed once (in the order of the faces); each call is two Warp
+    kernels on the CPU (:mod:`kernels.normals`), one thread per face and one per vertex, in
+    place of numpy's several passes over every face (most of the time of a frame of a large
+    morph). Every normal is a finite unit vector: a zero-area (degenerate) triangle adds
+    nothing to its corners (nor does one with a non-finite corner), and a vertex with no
+    area around it (only such triangles, or none) gets +z. The positions are centred and
+    scaled by a power of two before the float32 cross products, so no size of mesh
+    overflows or underflows them.
     """
 
     def __init__(self, faces, count, groups=None):
-        faces = np.asarray(faces, dtype=np.int64)
-        self.faces = faces
-        cols = np.repeat(np.arange(len(faces)), 3)
-        ones = np.ones(faces.size, dtype=np.float32)
+        import warp as wp
+
+        from morph.device import resolve
+
+        faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+        self.device = resolve("cpu")
+        self.count = int(count)
         # With ``groups (F, 3)``, the normal of each of ``count`` split vertices (a crease
         # split, :func:`viewer.model.crease_corners`) sums the faces of its own corners only.
         rows = (faces if groups is None else np.asarray(groups, dtype=np.int64)).ravel()
-        self.incidence = scipy.sparse.csr_matrix((ones, (rows, cols)), shape=(count, len(faces)))
+        order = np.argsort(rows, kind="stable")  # by vertex, then by face
+        self.start = wp.array(np.searchsorted(rows[order], np.arange(self.count + 1)).astype(np.int32),
+                              dtype=wp.int32, device=self.device)
+        self.incident = wp.array((order // 3).astype(np.int32), dtype=wp.int32, device=self.device)
+        self.faces = wp.array(faces.astype(np.int32), dtype=wp.vec3i, device=self.device)
 
     def __call__(self, vertices):
         """``(V, 3) float32`` unit normals (+z where a vertex has no area around it)."""
+        import warp as wp
+
+        from kernels import normals
+        from morph.device import launch_items
+
         v = np.asarray(vertices, dtype=np.float64)
         finite = np.isfinite(v).all(axis=1)
         if finite.any():
-            lo, hi = v[finite].min(axis=0), v[finite].max(axis=0)
+            lo, hi = bounding_box(v[finite])
             v = v - 0.5 * (lo + hi)
             v = np.ldexp(v, -np.frexp(max(float(np.abs(hi - lo).max()), np.finfo(np.float64).tiny))[1])
-        v = v.astype(np.float32)
-        a, b, c = v[self.faces[:, 0]], v[self.faces[:, 1]], v[self.faces[:, 2]]
-        with np.errstate(invalid="ignore", over="ignore"):
-            cross = np.cross(b - a, c - a)
-            cross[~np.isfinite(cross).all(axis=1)] = 0.0  # a triangle at a non-finite corner adds nothing
-            n = self.incidence @ cross
-            length = np.linalg.norm(n, axis=1, keepdims=True)
-        good = np.isfinite(length[:, 0]) & (length[:, 0] > 0.0)
-        n = np.where(good[:, None], n / np.where(good[:, None], length, 1.0), np.float32(0.0))
-        n[~good] = (0.0, 0.0, 1.0)
-        return n.astype(np.float32)
+        points = wp.array(v.astype(np.float32), dtype=wp.vec3, device=self.device)
+        cross = wp.empty(self.faces.shape[0], dtype=wp.vec3, device=self.device)
+        out = wp.empty(self.count, dtype=wp.vec3, device=self.device)
+        launch_items(normals.face_cross, self.faces.shape[0], [points, self.faces], [cross], self.device)
+        launch_items(normals.vertex_normals, self.count, [cross, self.start, self.incident], [out], self.device,
+                     items_per_unit=6)
+        return out.numpy()
 
 
 def _tripods(points, frames, size):
