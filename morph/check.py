@@ -200,8 +200,9 @@ class SelfIntersectionsOverTime:
                      [self.points32], device, items_per_unit=len(vertices))
         self.boxes = self._cluster_boxes()
         # Beyond float32 rounding of the points, however far from the centre they go.
-        lowest, highest = self.boxes[0].numpy().min(axis=1)[finite], self.boxes[1].numpy().max(axis=1)[finite]
-        extent = float(np.abs(np.concatenate([lowest, highest])).max())
+        # (The largest magnitude of each time's rows of boxes: contiguous, so quick to reduce.)
+        extent = float(max(np.abs(box.numpy().reshape(len(vertices), -1)).max(axis=1)[finite].max()
+                           for box in self.boxes[:2]))
         self.margin = max(GAP_MARGIN * float(np.linalg.norm(hi - lo)), FLOAT32_MARGIN * extent, 1e-30)
         with tqdm(total=len(vertices), desc="checking", unit="frame", disable=None if progress else True,
                   delay=1.0, leave=False) as bar:
@@ -316,7 +317,8 @@ class SelfIntersectionsOverTime:
         triangle of the first (:func:`kernels.intersect.count_self_intersections_over_frames`)."""
         device = self.device
         # The float32 positions the kernel reads, made on the host as centred_float32 makes them.
-        corners = (self.vertices[first] - self.centre).astype(np.float32)[self.sorted_faces]
+        points = (self.vertices[first] - self.centre).astype(np.float32)
+        corners = [points[self.sorted_faces[:, c]] for c in range(3)]
         sizes = np.diff(self.cluster_start)[groups[:, 0]]
         item_start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int32)
         items = int(item_start[-1])
@@ -324,8 +326,8 @@ class SelfIntersectionsOverTime:
                   wp.array(groups.astype(np.int32), dtype=wp.vec2i, device=device),
                   wp.array(np.repeat(np.arange(len(groups), dtype=np.int32), sizes), dtype=wp.int32, device=device),
                   wp.array(item_start[:-1], dtype=wp.int32, device=device), self.cluster_start_wp, self.sorted,
-                  wp.array(corners.min(axis=1), dtype=wp.vec3, device=device),
-                  wp.array(corners.max(axis=1), dtype=wp.vec3, device=device), self.margin]
+                  wp.array(np.minimum(np.minimum(*corners[:2]), corners[2]), dtype=wp.vec3, device=device),
+                  wp.array(np.maximum(np.maximum(*corners[:2]), corners[2]), dtype=wp.vec3, device=device), self.margin]
         kernel = intersect.count_self_intersections_over_frames
         parts = cpu_parts(items, device, items_per_unit=BVH_QUERY_ITEMS)
         # One row of counts per range of items: CPU ranges run at once, and their atomic
