@@ -16,6 +16,10 @@ rings: 36866 vertices, 73728 triangles) over T frames (300 by default). Timed:
   BVH per time), run once.
 
 ``check / run`` is the goal's ratio (at most 0.25); ``speed-up`` is exhaustive over check.
+``peak MB`` is the anonymous memory the check adds at its peak, in a fresh process (polled
+``RssAnon``: Warp's arrays are invisible to tracemalloc); a further row checks LONG_FRAMES
+frames, longer than ``morph.check`` holds at once (``CHUNK_BYTES``), whose peak stays that
+of a chunk.
 """
 
 import importlib
@@ -35,12 +39,50 @@ checking = importlib.import_module("morph.check")  # the module; morph.check is 
 
 GRID, QUICK_GRID = (128, 256, 8), (16, 32, 4)
 GOAL = 0.25
+#: Frames of the row that checks more in-betweens than one chunk holds (about 4 chunks).
+LONG_FRAMES, QUICK_LONG_FRAMES = 2400, 60
+
+#: The check of the cube-to-cone morph in a fresh process: its seconds and the peak of
+#: anonymous resident memory it adds, polled.
+MEASURE = """
+import json, sys, threading, time
+import numpy as np
+import morph
+
+def anon():
+    with open("/proc/self/status") as fh:
+        return next(int(line.split()[1]) * 1024 for line in fh if line.startswith("RssAnon:"))
+
+grid, frames, chunk = json.loads(sys.argv[1])
+cube, cone = morph.shapes.box(), morph.shapes.cone()
+m = morph.Morph(cube.mesh, cone.mesh, cube.axis, cone.axis, grid=morph.Grid(*grid))
+checking = sys.modules["morph.check"]
+if chunk:
+    checking.CHUNK_BYTES = chunk
+morph.check(m, np.linspace(0.0, 1.0, 3))  # kernels loaded
+before, peak, done = anon(), [0], threading.Event()
+
+def watch():
+    while not done.is_set():
+        peak[0] = max(peak[0], anon())
+        time.sleep(0.0005)
+
+watcher = threading.Thread(target=watch)
+watcher.start()
+start = time.perf_counter()
+report = morph.check(m, np.linspace(0.0, 1.0, frames))
+seconds = time.perf_counter() - start
+done.set()
+watcher.join()
+print(json.dumps({"seconds": seconds, "peak": max(peak[0], anon()) - before,
+                  "crossings": int(report.self_intersections.sum())}))
+"""
 
 COLUMNS = [("grid", "grid", "s"), ("triangles", "triangles", "d"), ("frames", "frames", "d"),
            ("run_s", "run --no-check s", ".2f"), ("check_s", "check s", ".2f"),
            ("between_s", "in-betweens s", ".3f"), ("sums_s", "sums s", ".3f"),
            ("crossings_s", "self-intersections s", ".2f"), ("exhaustive_s", "exhaustive s", ".2f"),
-           ("ratio", "check / run", ".2f"), ("speedup", "speed-up", ".1f")]
+           ("ratio", "check / run", ".2f"), ("speedup", "speed-up", ".1f"), ("peak_mb", "peak MB", ".0f")]
 
 
 def write_inputs(folder):
@@ -102,6 +144,26 @@ def run(grid, frames, repeat, device, quick):
             "speedup": t_exhaustive / t_check["best"], "self_intersections": int(report.self_intersections.sum())}
 
 
+def measured(grid, frames, chunk=None):
+    """``{"seconds", "peak", "crossings"}`` of a check in a fresh process (:data:`MEASURE`);
+    ``chunk`` overrides ``CHUNK_BYTES`` (the quick run's rows are too small to need one)."""
+    import subprocess
+
+    out = subprocess.run([sys.executable, "-c", MEASURE, json.dumps([list(grid), frames, chunk])], check=True,
+                         capture_output=True, text=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def long_record(grid, frames, quick):
+    """The row of a check longer than one chunk: its time and peak, beside the first row's."""
+    chunk = None
+    if quick:  # a few chunks of the quick grid's frames
+        chunk = 16 * morph.Grid(*grid).vertex_count * 24
+    out = measured(grid, frames, chunk)
+    return {"grid": common.grid_label(morph.Grid(*grid)), "frames": frames, "check_s": out["seconds"],
+            "peak_mb": out["peak"] / 2**20}
+
+
 def parse_args(argv):
     parser = common.base_parser(__doc__, "a 16 x 32 grid and 20 frames", repeat=2)
     parser.add_argument("--frames", type=int, default=None, help="frames (default 300, 20 with --quick)")
@@ -112,11 +174,14 @@ def main(argv=None):
     """Run the benchmark, print the machine line and a Markdown table; return the records."""
     args = parse_args(argv)
     device, info = common.begin(args.device)
-    record = run(QUICK_GRID if args.quick else GRID, args.frames or (20 if args.quick else 300), args.repeat,
-                 device, args.quick)
+    grid, frames = QUICK_GRID if args.quick else GRID, args.frames or (20 if args.quick else 300)
+    record = run(grid, frames, args.repeat, device, args.quick)
+    record["peak_mb"] = measured(grid, frames)["peak"] / 2**20
+    long = long_record(grid, QUICK_LONG_FRAMES if args.quick else LONG_FRAMES, args.quick)
     print(f"  check {record['ratio']:.2f}x the rest of the run (goal: at most {GOAL:g}x), "
-          f"{record['speedup']:.1f}x faster than the exhaustive check", file=sys.stderr)
-    return common.finish(info, [record], COLUMNS, args.json)
+          f"{record['speedup']:.1f}x faster than the exhaustive check; peak {record['peak_mb']:.0f} MB at {frames} "
+          f"frames, {long['peak_mb']:.0f} MB at {long['frames']}", file=sys.stderr)
+    return common.finish(info, [record, long], COLUMNS, args.json)
 
 
 if __name__ == "__main__":

@@ -103,11 +103,13 @@ SECTIONS = [
     ("Validity check", ["bench_check.py"],
      "`morph.check` of a cube-to-cone morph against the rest of `morph run --no-check` (reading, sampling, "
      "adjustment, PLY frames) on the same grid and frames, by stage; `exhaustive` is the check testing every "
-     "time afresh, as it was; speed-up = exhaustive / check.",
+     "time afresh, as it was; speed-up = exhaustive / check; peak MB = the memory the check adds at its peak, "
+     "in a fresh process; the longer row is checked in chunks of times.",
      [("grid", "grid", "s"), ("triangles", "triangles", "d"), ("frames", "frames", "d"),
       ("run_s", "run --no-check s", ".2f"), ("check_s", "check s", ".2f"), ("between_s", "in-betweens s", ".3f"),
       ("sums_s", "sums s", ".3f"), ("crossings_s", "self-intersections s", ".2f"),
-      ("exhaustive_s", "exhaustive s", ".2f"), ("ratio", "check / run", ".2f"), ("speedup", "speed-up", ".1f")]),
+      ("exhaustive_s", "exhaustive s", ".2f"), ("ratio", "check / run", ".2f"), ("speedup", "speed-up", ".1f"),
+      ("peak_mb", "peak MB", ".0f")]),
     ("Rendering", ["bench_render.py"],
      "`viewer.render_sequence` of a 100k-triangle morph, PNG files included, against pyrender's "
      "`OffscreenRenderer` (always 4x MSAA) on the same frames and camera; ratio = viewer fps / pyrender fps.",

@@ -92,6 +92,12 @@ GAP_MARGIN = 1e-5
 FLOAT32_MARGIN = 1e-6
 
 
+#: The in-betweens the check holds at once, in bytes of float64 positions: a longer
+#: sequence is checked in chunks of times (with the same counts), so that its memory does
+#: not grow with the number of frames.
+CHUNK_BYTES = 512 << 20
+
+
 @timed("checking the in-betweens")
 def check(morph: Morph, times: Times, device: DeviceLike = None, progress: bool = False) -> CheckReport:
     """Check the in-betweens of ``morph`` at ``times`` (in [0, 1]); returns a CheckReport.
@@ -100,31 +106,76 @@ def check(morph: Morph, times: Times, device: DeviceLike = None, progress: bool 
     are tested incrementally over the times in the order given
     (:class:`SelfIntersectionsOverTime`); the counts are those of testing every time afresh.
     ``progress`` shows a tqdm bar on stderr (over the times) when the check runs long.
+    In-betweens of more than :data:`CHUNK_BYTES` are computed and checked a chunk of times
+    at a time (twice: the box of all of them comes first).
     """
+    from tqdm import tqdm
+
     times = check_times(times, getattr(morph, "extrapolate", False))
     device = resolve(morph.device if device is None else device)
     faces = np.asarray(morph.faces)
-    vertices = np.ascontiguousarray(morph.vertices(times), dtype=np.float64)
-    points = wp.array(vertices, dtype=wp.vec3d, device=device, copy=not device.is_cpu)  # on the CPU, shared
-    nonfinite, diagonal = vertex_sums(points, device)
-    degenerate, flips, volume, area = triangle_sums(points, faces, diagonal, device)
-    crossings = SelfIntersectionsOverTime(faces, device).count(vertices, nonfinite == 0, progress, points)
+    first = np.ascontiguousarray(morph.vertices(times[:1]), dtype=np.float64)
+    chunk = max(2, CHUNK_BYTES // max(first[0].nbytes, 1))
+    spans = [(a, min(a + chunk, len(times))) for a in range(0, len(times), chunk)]
+    at = [None] * len(spans)  # the in-betweens of each span, kept where there is only one
+
+    def points_of(a, b):
+        vertices = first if b - a == 1 and a == 0 else np.ascontiguousarray(morph.vertices(times[a:b]), dtype=np.float64)
+        return vertices, wp.array(vertices, dtype=wp.vec3d, device=device, copy=not device.is_cpu)  # CPU: shared
+
+    nonfinite, lower, upper, reference = [], [], [], None
+    for index, (a, b) in enumerate(spans):
+        vertices, points = points_of(a, b)
+        counts, low, high = vertex_boxes(points, device)
+        nonfinite.append(counts)
+        lower.append(low)
+        upper.append(high)
+        if reference is None and np.any(counts == 0):
+            reference = vertices[int(np.flatnonzero(counts == 0)[0])].copy()
+        if len(spans) == 1:
+            at[index] = vertices, points
+    nonfinite = np.concatenate(nonfinite)
+    diagonal = 1.0 if nonfinite.any() else float(np.linalg.norm(np.max(upper, axis=0) - np.min(lower, axis=0)))
+    centre = None if reference is None else 0.5 * np.add(*bounding_box(reference))
+    sums = [np.zeros(len(times), dtype=dtype) for dtype in (np.int64, np.int64, np.float64, np.float64)]
+    crossings = np.zeros(len(times), dtype=np.int64)
+    with tqdm(total=len(times), desc="checking", unit="frame", disable=None if progress else True, delay=1.0,
+              leave=False) as bar:
+        for index, (a, b) in enumerate(spans):
+            # A chunk after the first starts a time early: reversing triangles compare with it.
+            lead = 1 if a > 0 else 0
+            vertices, points = at[index] if at[index] is not None else points_of(a - lead, b)
+            for total, part in zip(sums, triangle_sums(points, faces, diagonal, device)):
+                total[a:b] = part[lead:]
+            crossings[a:b] = SelfIntersectionsOverTime(faces, device).count(
+                vertices[lead:], nonfinite[a:b] == 0, points=points[lead:], centre=centre, bar=bar)
+    degenerate, flips, volume, area = sums
     return CheckReport(times, nonfinite, degenerate, flips, crossings, volume, area)
+
+
+def vertex_boxes(points, device):
+    """Of ``points``, a Warp ``vec3d`` array of shape (T, V): per time the vertices with a NaN
+    or infinite coordinate, ``(T,) int64``, and the box ``(lower (3,), upper (3,))`` of the
+    finite ones over all times (lower above upper where there are none). One pass over the
+    points, in place of numpy's several (a mask as large as them, then a copy)."""
+    count, blocks = points.shape[0], -(-points.shape[1] // SUM_BLOCK)
+    outs = [wp.zeros((count, blocks), dtype=dtype, device=device) for dtype in (wp.int32, wp.vec3d, wp.vec3d)]
+    launch_items(validity.vertex_sums, count * blocks, [points, SUM_BLOCK], outs, device, items_per_unit=SUM_BLOCK)
+    nonfinite, lower, upper = (out.numpy() for out in outs)
+    lower, upper = lower.reshape(-1, 3), upper.reshape(-1, 3)
+    if not len(lower):
+        return nonfinite.sum(axis=1, dtype=np.int64), np.full(3, 1e308), np.full(3, -1e308)
+    return nonfinite.sum(axis=1, dtype=np.int64), lower.min(axis=0), upper.max(axis=0)
 
 
 def vertex_sums(points, device):
     """Of ``points``, a Warp ``vec3d`` array of shape (T, V): per time the vertices with a NaN
     or infinite coordinate, ``(T,) int64``, and the bounding-box diagonal over all times, 1.0
-    where any is not finite (degenerate areas are then judged against a unit size). One pass
-    over the points, in place of numpy's several (a mask as large as them, then a copy)."""
-    count, blocks = points.shape[0], -(-points.shape[1] // SUM_BLOCK)
-    outs = [wp.zeros((count, blocks), dtype=dtype, device=device) for dtype in (wp.int32, wp.vec3d, wp.vec3d)]
-    launch_items(validity.vertex_sums, count * blocks, [points, SUM_BLOCK], outs, device, items_per_unit=SUM_BLOCK)
-    nonfinite, lower, upper = (out.numpy() for out in outs)
-    nonfinite = nonfinite.sum(axis=1, dtype=np.int64)
-    if nonfinite.any() or not lower.size:
+    where any is not finite (degenerate areas are then judged against a unit size)."""
+    nonfinite, lower, upper = vertex_boxes(points, device)
+    if nonfinite.any() or not points.shape[1]:
         return nonfinite, 1.0
-    return nonfinite, float(np.linalg.norm(upper.reshape(-1, 3).max(axis=0) - lower.reshape(-1, 3).min(axis=0)))
+    return nonfinite, float(np.linalg.norm(upper - lower))
 
 
 def triangle_sums(points, faces, diagonal, device):
@@ -171,15 +222,20 @@ class SelfIntersectionsOverTime:
         self.faces = np.ascontiguousarray(faces, dtype=np.int32)
         self.cluster_bvh = None
 
-    def count(self, vertices, finite, progress=False, points=None):
+    def count(self, vertices, finite, progress=False, points=None, centre=None, bar=None):
         """``(T,) int64``: pairs of triangles sharing no vertex that cross at each time of
         ``vertices (T, V, 3) float64``; 0 at times whose ``finite (T,) bool`` is False.
         ``points`` is ``vertices`` as a Warp ``vec3d`` array on the device, where the caller
-        has made it already (on a GPU, one copy of every time fewer)."""
+        has made it already (on a GPU, one copy of every time fewer). The float32 positions
+        are centred on ``centre`` (3,), by default the centre of the first finite time's box
+        (the exhaustive test's, where these are all its times). ``bar``, a tqdm bar, is
+        updated as the times are done, in place of one of its own (``progress``)."""
         from tqdm import tqdm
 
         out = np.zeros(len(vertices), dtype=np.int64)
         if not finite.any() or not len(self.faces):
+            if bar is not None:
+                bar.update(len(vertices))
             return out
         start = int(np.flatnonzero(finite)[0])
         lo, hi = bounding_box(vertices[start])
@@ -192,7 +248,8 @@ class SelfIntersectionsOverTime:
         # Every time at once, on the CPU without a copy.
         self.points = points if points is not None else wp.array(self.vertices, dtype=wp.vec3d, device=device,
                                                                   copy=not device.is_cpu)
-        self.centre = 0.5 * (lo + hi)
+        self.centre = 0.5 * (lo + hi) if centre is None else np.asarray(centre, dtype=np.float64)
+        self.cluster_bvh = None  # the clusters are this call's
         # Read at random (a pair at the times it is looked at): in large pages where the system
         # offers them. The boxes and motions of the clusters are those of these very points.
         self.points32 = zeros(vertices.shape[:2], wp.vec3, device)
@@ -204,18 +261,28 @@ class SelfIntersectionsOverTime:
         extent = float(max(np.abs(box.numpy().reshape(len(vertices), -1)).max(axis=1)[finite].max()
                            for box in self.boxes[:2]))
         self.margin = max(GAP_MARGIN * float(np.linalg.norm(hi - lo)), FLOAT32_MARGIN * extent, 1e-30)
+        if bar is not None:
+            self._windows(finite, edge, out, bar)
+            return out
         with tqdm(total=len(vertices), desc="checking", unit="frame", disable=None if progress else True,
-                  delay=1.0, leave=False) as bar:
-            for a, b in _runs(finite):
-                first = a
-                while first < b:
-                    stop, groups, bound = self._relative_motion(first, min(first + WINDOW_FRAMES, b),
-                                                                WINDOW_EDGES * edge)
-                    out[first:stop] = self._window(first, groups, bound)
-                    bar.update(stop - first)
-                    first = stop
-            bar.update(len(vertices) - bar.n)
+                  delay=1.0, leave=False) as own:
+            self._windows(finite, edge, out, own)
         return out
+
+    def _windows(self, finite, edge, out, bar):
+        """Count the crossings of every run of finite times into ``out``, a window at a time,
+        updating ``bar`` by the times done (the non-finite ones too)."""
+        done = 0
+        for a, b in _runs(finite):
+            bar.update(a - done)
+            first = a
+            while first < b:
+                stop, groups, bound = self._relative_motion(first, min(first + WINDOW_FRAMES, b), WINDOW_EDGES * edge)
+                out[first:stop] = self._window(first, groups, bound)
+                bar.update(stop - first)
+                first = stop
+            done = b
+        bar.update(len(finite) - done)
 
     def _cluster(self, vertices, size):
         """Each triangle's cluster by its centroid in ``vertices (V, 3)`` in cubes of ``size``

@@ -226,11 +226,13 @@ def test_bench_export_quick(tmp_path):
 
 def test_bench_check_quick(tmp_path):
     stdout, data = run_quick("bench_check.py", tmp_path)
+    long = data["records"].pop()  # the row checked in chunks of times
     keys = {"grid", "triangles", "frames", "run_s", "check_s", "between_s", "sums_s", "crossings_s", "exhaustive_s",
-            "ratio", "speedup"}
+            "ratio", "speedup", "peak_mb"}
     record = check_common(stdout, data, keys)
     assert record["grid"] == "16x32+4" and record["frames"] == 20
     assert record["ratio"] == pytest.approx(record["check_s"] / record["run_s"])
+    assert long["grid"] == "16x32+4" and long["frames"] == 60 and long["check_s"] > 0.0 and long["peak_mb"] >= 0.0
     assert [p.name for p in tmp_path.iterdir()] == ["records.json"]  # its inputs and frames removed
 
 

@@ -207,3 +207,21 @@ def test_vertex_sums_count_non_finite_vertices_and_give_the_diagonal():
     vertices[1, 8500, 2], vertices[3, [3, 4], 0] = np.inf, np.nan
     nonfinite, diagonal = checking.vertex_sums(wp.array(vertices, dtype=wp.vec3d, device="cpu"), wp.get_device("cpu"))
     assert np.array_equal(nonfinite, [0, 1, 0, 2, 0]) and diagonal == 1.0
+
+
+@pytest.mark.parametrize("frames_per_chunk", [2, 5])
+def test_in_chunks_of_times_the_counts_are_the_same(monkeypatch, frames_per_chunk):
+    """A sequence longer than a chunk is checked a chunk at a time, with the report of the
+    exhaustive check: reversing triangles across a chunk's first time, non-finite times
+    inside a chunk and at its border, and crossings in several chunks."""
+    moving = passing_spheres()
+    inner = moving._at
+    moving._at = lambda t: inner(t) * (np.nan if 0.45 < t < 0.55 else 1.0)
+    times = np.linspace(0.0, 1.0, 23)
+    bytes_per_time = moving.vertices(times[:1])[0].nbytes
+    monkeypatch.setattr(checking, "CHUNK_BYTES", frames_per_chunk * bytes_per_time)
+    new, old = morph.check(moving, times), checking._exhaustive_check(moving, times)
+    assert new.nonfinite.sum() > 0 and new.self_intersections.sum() > 0
+    assert_same(new, old)
+    flipping = crumpling_sphere()
+    assert_same(morph.check(flipping, times), checking._exhaustive_check(flipping, times))
