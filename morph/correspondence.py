@@ -8,7 +8,9 @@ them. Before sampling, :func:`correspond` therefore
    around its axis, and sorts the chains into **rims**, loops of chains that go once around
    the axis (a box's top edges, a cone's base), and **edges**, chains that keep one angle
    around the axis (a prism's vertical edges); chains that are neither are left to
-   adjustment alone;
+   adjustment alone. A rim that crosses from the cylinder onto a cap (a slanted top around
+   an axis that nearly reaches it) moves the start of that cap's half-lines inwards, short
+   of the rim, so that it lies wholly on the cap, and the object is located again;
 2. *matches* them: rims by their order along the axis, edges by their order around it
    (each an order-keeping alignment of least total distance; a feature with no partner
    closer than :data:`RIM_SKIP` rings or :data:`EDGE_SKIP` radians is left to vanish or
@@ -39,7 +41,7 @@ import numpy as np
 
 from .errors import InputError
 from .frames import rotation_minimizing_frames
-from .lattice_warp import LatticeWarp, rho_to_alpha
+from .lattice_warp import LatticeWarp, points_at_shares, rho_to_alpha
 from .device import resolve
 from .parameters import closest_on_polyline, polyline_blocks
 
@@ -60,6 +62,12 @@ SHIFTS_ALIGNED = 8
 ARC_SAMPLES = 8
 #: Points this close to the axis (times the object's size) have no angle around it.
 ON_AXIS = 1e-9
+#: A rim that crosses from the cylinder onto a cap moves the start of that cap's half-lines
+#: inwards, to this many section spacings short of the rim's nearest point, so that the whole
+#: rim lies on the cap (a box's tilted top around an axis that nearly reaches it)...
+END_CLEARANCE = 0.5
+#: ... by at most this share of the axis: farther, the cap would take too much of the side.
+END_MOVE = 0.25
 #: Kinds of a feature group.
 RIM, EDGE, CONIC = "rim", "edge", "conic"
 #: Regions a rim lies in.
@@ -136,11 +144,18 @@ def as_correspond(value):
 
 
 class _Object:
-    """One object's axis sections and frames on the unwarped grid, and its features located there."""
+    """One object's axis sections and frames on the unwarped grid, and its features located
+    there; ``ends``, the shares of the axis' arc length where its caps' half-lines start (its
+    extremities, unless :func:`_moved_ends` moved one inwards)."""
 
-    def __init__(self, mesh, axis, features, grid, device):
+    def __init__(self, mesh, axis, features, grid, device, ends=(0.0, 1.0)):
         self.mesh, self.axis, self.features, self.grid, self.device = mesh, axis, features, grid, device
-        self.points = axis.resample(grid.sections)
+        # The shares of the axis where the cylinder ends and the caps' half-lines start.
+        self.ends = (float(ends[0]), float(ends[1]))
+        if self.ends == (0.0, 1.0):
+            self.points = axis.resample(grid.sections)
+        else:
+            self.points = points_at_shares(axis.points, np.linspace(*self.ends, grid.sections))
         self.frames = rotation_minimizing_frames(self.points, axis.up)
         self.blocks = polyline_blocks(self.points, resolve(device))
         lo, hi = mesh.bounds
@@ -611,7 +626,7 @@ def correspond(source_mesh, source_axis, source_features, target_mesh, target_ax
         return empty
     objects = [_Object(source_mesh, source_axis, source_features, grid, device),
                _Object(target_mesh, target_axis, target_features, grid, device)]
-    groups = [o.groups() for o in objects]
+    groups = _grouped(objects)
     tracks = [list(p) for p in _matched(groups, objects, pairs)]
     return _corresponded(objects, groups, tracks, bvhs, ROLES)
 
@@ -637,7 +652,7 @@ def correspond_all(meshes, axes, features, grid, device=None):
     roles = tuple(f"shape_{i}" for i in range(len(meshes)))
     objects = [None if f is None else _Object(mesh, axis, f, grid, device)
                for mesh, axis, f in zip(meshes, axes, features)]
-    groups = [[] if o is None else o.groups() for o in objects]
+    groups = _grouped(objects)
     tracks, where = [], {}  # where: (object, id of its group) -> the track holding it
     for i in range(len(objects) - 1):
         if objects[i] is None or objects[i + 1] is None:
@@ -652,6 +667,49 @@ def correspond_all(meshes, axes, features, grid, device=None):
             tracks[t][i + 1] = y
             where[(i + 1, id(y))] = t
     return _corresponded(objects, groups, tracks, [None] * len(objects), roles)
+
+
+def _grouped(objects):
+    """Each object's groups (``[]`` for None); an object one of whose rims crosses from the
+    cylinder onto a cap is made again with that cap's start moved inwards
+    (:func:`_moved_ends`), in ``objects``, and grouped again."""
+    groups = []
+    for side, obj in enumerate(objects):
+        if obj is None:
+            groups.append([])
+            continue
+        found = obj.groups()
+        ends = _moved_ends(obj, found)
+        if ends is not None:
+            obj = objects[side] = _Object(obj.mesh, obj.axis, obj.features, obj.grid, obj.device, ends)
+            found = obj.groups()
+        groups.append(found)
+    return groups
+
+
+def _moved_ends(obj, groups):
+    """``(start, end)``, the shares of the axis where ``obj``'s caps would start for its rims
+    that cross from the cylinder onto one cap (region "") to lie wholly on that cap:
+    :data:`END_CLEARANCE` section spacings short of the rim's point nearest the middle, moved
+    by at most :data:`END_MOVE` of the axis; None where no rim crosses (or one would need more)."""
+    k, n = obj.grid.cap_rings, obj.grid.sections
+    low_end, high_end = obj.ends
+    spacing = (high_end - low_end) / (n - 1)
+    start, end = low_end, high_end
+    for g in groups:
+        if g.kind != RIM or g.region:
+            continue
+        located = g.vertices[obj.located[g.vertices]]
+        rho = obj.places[0][located]
+        low, high = float(rho.min()), float(rho.max())
+        if k <= low <= k + n - 1 < high:  # from the cylinder onto the end cap
+            end = min(end, low_end + spacing * (low - k - END_CLEARANCE))
+        elif low < k <= high <= k + n - 1:  # from the start cap onto the cylinder
+            start = max(start, low_end + spacing * (high - k + END_CLEARANCE))
+    reach = END_MOVE * (high_end - low_end)
+    if (start, end) == (low_end, high_end) or start - low_end > reach or high_end - end > reach:
+        return None
+    return start, end
 
 
 #: The roles of the two objects of :func:`correspond`.
@@ -771,7 +829,8 @@ def _placed(objects, groups, tracks, bvhs, roles):
             theta_columns.append(2.0 * np.pi * np.arange(m) / m)
     ring_knots = _ring_knots(objects, tracks, solos, knots, theta_columns, pairs, dropped)
     warps = {role: None if objects[side] is None else
-             _warp(grid, theta_columns[side], [(r, v[side], mask) for r, v, mask in ring_knots if v[side] is not None])
+             _warp(grid, theta_columns[side], [(r, v[side], mask) for r, v, mask in ring_knots if v[side] is not None],
+                   objects[side].ends)
              for side, role in enumerate(roles)}
     return Correspondence(pairs, _unmatched(groups, tracks, roles), dropped, warps)
 
@@ -865,9 +924,9 @@ def _fits(knots, ring, values, mask, grid):
     return True
 
 
-def _warp(grid, theta_columns, knots):
+def _warp(grid, theta_columns, knots, ends=(0.0, 1.0)):
     """One object's :class:`LatticeWarp` from its column angles ``(m,)`` and ring knots
-    ``[(ring, ρ (m,), mask (m,)), ...]``."""
+    ``[(ring, ρ (m,), mask (m,)), ...]``, its cylinder spanning the ``ends`` shares of the axis."""
     k, n, m, rings = grid.cap_rings, grid.sections, grid.angles, grid.rings
     fixed = [(-1, np.full(m, -1.0)), (k, np.full(m, float(k))), (k + n - 1, np.full(m, float(k + n - 1))),
              (rings, np.full(m, float(rings)))]
@@ -901,8 +960,8 @@ def _warp(grid, theta_columns, knots):
                 polar[:, columns] = _spread_cap(polar[:, columns], placed[0], grid, cap == 1)
     # The cylinder's rings share their section: its knots hold for every angle.
     cylinder = rho[k:k + n, 0]
-    sections = (cylinder - k) / (n - 1)
-    sections[0], sections[-1] = 0.0, 1.0
+    sections = ends[0] + (ends[1] - ends[0]) * ((cylinder - k) / (n - 1))
+    sections[0], sections[-1] = ends
     # Vertices are the start pole, the rings in order, each angle by angle, then the end pole.
     theta, alpha = np.zeros(grid.vertex_count), np.zeros(grid.vertex_count)
     theta[1:-1] = np.tile(theta_columns, rings)

@@ -45,6 +45,21 @@ def alpha_to_rho(alpha, grid, end):
     return (k + 1) * 2.0 * alpha / np.pi - 1.0
 
 
+def points_at_shares(points, shares):
+    """``(K, 3) float64`` points of the polyline ``points (P, 3)`` at ``shares (K,)`` of its arc
+    length (in [0, 1]), its extremities exactly at 0 and 1."""
+    points = np.asarray(points, dtype=np.float64)
+    shares = np.asarray(shares, dtype=np.float64)
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    s = shares * arc[-1]
+    idx = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(seg) - 1)
+    w = ((s - arc[idx]) / seg[idx])[:, None]
+    out = (1.0 - w) * points[idx] + w * points[idx + 1]
+    out[shares == 0.0], out[shares == 1.0] = points[0], points[-1]
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class LatticeWarp:
     """Where one object's half-lines start and point.
@@ -53,7 +68,10 @@ class LatticeWarp:
     ----------
     grid : Grid
     sections : (n,) float64, the sections' places along the axis as shares of its arc
-        length, strictly increasing from 0 to 1 (uniform: ``i / (n - 1)``)
+        length, strictly increasing within [0, 1] (uniform: ``i / (n - 1)``); the caps'
+        half-lines start at the first and the last, which are the axis' extremities unless
+        a rim crossing from the cylinder to a cap moved one inwards
+        (:mod:`morph.correspondence`)
     theta : (V,) float64, each vertex's angle around the axis, radians from ``e2`` towards
         ``e3`` (0 at the poles); along every ring strictly increasing over less than a turn
     alpha : (V,) float64, each cap vertex's polar angle from the outward tangent, radians in
@@ -77,8 +95,8 @@ class LatticeWarp:
             value.flags.writeable = False
             object.__setattr__(self, name, value)
         s = self.sections
-        if s[0] != 0.0 or s[-1] != 1.0 or np.any(np.diff(s) <= 0.0):
-            raise InputError("a lattice warp's sections must increase strictly from 0 to 1")
+        if s[0] < 0.0 or s[-1] > 1.0 or np.any(np.diff(s) <= 0.0):
+            raise InputError("a lattice warp's sections must increase strictly within [0, 1]")
         if np.any(self.alpha < 0.0) or np.any(self.alpha > 0.5 * np.pi):
             raise InputError("a lattice warp's polar angles must lie in [0, π/2]")
         rings = self.theta[1:-1].reshape(g.rings, g.angles)
@@ -111,16 +129,8 @@ class LatticeWarp:
 
     def section_points(self, axis):
         """``(n, 3) float64`` points of ``axis`` (a :class:`morph.Axis`) at :attr:`sections`
-        shares of its arc length, its extremities exactly."""
-        points = np.asarray(axis.points, dtype=np.float64)
-        seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
-        arc = np.concatenate([[0.0], np.cumsum(seg)])
-        s = self.sections * arc[-1]
-        idx = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(seg) - 1)
-        w = ((s - arc[idx]) / seg[idx])[:, None]
-        out = (1.0 - w) * points[idx] + w * points[idx + 1]
-        out[0], out[-1] = points[0], points[-1]
-        return out
+        shares of its arc length (:func:`points_at_shares`)."""
+        return points_at_shares(axis.points, self.sections)
 
     def cos_sin(self):
         """``((cos θ, sin θ), (cos α, sin α))``, each ``(V,) float64``: the values the kernels

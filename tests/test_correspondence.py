@@ -287,6 +287,9 @@ def test_lattice_warp_refuses_what_is_not_a_net():
     warp = LatticeWarp.identity(g)
     with pytest.raises(InputError, match="sections must increase"):
         LatticeWarp(g, warp.sections[::-1], warp.theta, warp.alpha)
+    with pytest.raises(InputError, match="sections must increase"):
+        LatticeWarp(g, warp.sections * 1.1, warp.theta, warp.alpha)  # past the axis' end
+    LatticeWarp(g, 0.1 + 0.8 * warp.sections, warp.theta, warp.alpha)  # caps starting inside the axis
     with pytest.raises(InputError, match="theta must be"):
         LatticeWarp(g, warp.sections, warp.theta[:-1], warp.alpha)
     with pytest.raises(InputError, match="polar angles"):
@@ -506,3 +509,51 @@ def test_a_knot_keeps_the_order_where_it_falls_between_its_neighbours():
         assert _keeps_order(sorted(knots), column, theta) == _in_order(knots + [(column, theta)])
         agreed += _keeps_order(sorted(knots), column, theta)
     assert 30 < agreed < 270  # both answers were asked for
+
+
+def slanted_prism(radius, top=0.3, bottom=0.0, sides=8, reach=0.9):
+    """A prism of shapes.cylinder (height 2) whose top face is cut by the plane z = 1 + top x
+    and bottom face by z = -1 + bottom y, with a vertical axis reaching ``reach`` from the
+    middle: past the lowest point of a slanted rim, which crosses from the cylinder onto a cap."""
+    shape = shapes.cylinder(radius, 2.0, sides)
+    v = shape.mesh.vertices.copy()
+    upper = v[:, 2] > 0.0
+    v[upper, 2] += top * v[upper, 0]
+    v[~upper, 2] += bottom * v[~upper, 1]
+    return trimesh.Trimesh(v, shape.mesh.faces, process=False), morph.Axis([[0.0, 0.0, -reach], [0.0, 0.0, reach]])
+
+
+def slanted_distance(points, radius, top, bottom, sides=8):
+    """Distance of ``points`` from the surface of :func:`slanted_prism` (exact on its faces'
+    planes, the largest of the signed distances to them)."""
+    phi = 2.0 * np.pi * (np.arange(sides) + 0.5) / sides
+    normals = np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    side = (points[:, :2] @ normals.T - radius * np.cos(np.pi / sides)).max(axis=1)
+    up = (points[:, 2] - 1.0 - top * points[:, 0]) / np.hypot(1.0, top)
+    down = (-1.0 + bottom * points[:, 1] - points[:, 2]) / np.hypot(1.0, bottom)
+    return np.abs(np.maximum(side, np.maximum(up, down)))
+
+
+@pytest.mark.parametrize("bottom", [0.0, 0.3])
+@pytest.mark.parametrize("grid", [Grid(7, 16, 3), Grid(32, 64, 8)])
+def test_a_slanted_rim_crossing_onto_a_cap_moves_the_caps_start_and_morphs_exactly(grid, bottom):
+    """Slanted tops (and bottoms) whose rims cross from the cylinder onto a cap: the cap's
+    half-lines start short of each rim, which then lies wholly on the cap and is matched; in
+    between, the prism of interpolated radius with the same slanted faces."""
+    source, target = slanted_prism(1.0, bottom=bottom), slanted_prism(0.6, bottom=bottom)
+    m = morph.Morph(*source[:1], *target[:1], source[1], target[1], grid=grid)
+    c = m.correspondence
+    assert [p[0] for p in c.pairs].count("rim") == 2 and not c.dropped
+    for warp in c.warps.values():
+        assert warp.sections[-1] < 1.0 and (warp.sections[0] > 0.0) == (bottom > 0.0)
+    for t in (0.25, 0.5, 0.75):
+        v = m.vertices(t)
+        diagonal = float(np.linalg.norm(np.ptp(v, axis=0)))
+        radius = (1.0 - t) * 1.0 + t * 0.6
+        on = slanted_distance(np.concatenate([v, v[m.faces].mean(axis=1)]), radius, 0.3, bottom)
+        assert on.max() <= 1e-9 * diagonal
+    report = morph.check(m, TIMES)
+    assert report.ok
+    plain = morph.Morph(*source[:1], *target[:1], source[1], target[1], grid=grid, correspond="none")
+    v = plain.vertices(0.5)
+    assert slanted_distance(np.concatenate([v, v[plain.faces].mean(axis=1)]), 0.8, 0.3, bottom).max() > 1e-3
