@@ -43,7 +43,9 @@ def half_line_direction(
     the cap levels l = 0..k+1 (the host's own values, so host and kernel directions agree
     to the bit, and no thread evaluates a trigonometric function). A lattice warp
     (:mod:`morph.lattice_warp`) passes tables of one entry per grid vertex instead, longer
-    than ``angles`` and ``cap_rings + 2``: each vertex then reads its own angle and level.
+    than ``angles`` and ``cap_rings + 2``: each vertex then reads its own angle and level,
+    and a cylinder vertex its angle from the forward tangent ``e1`` (square to the axis at
+    (cos, sin) = (0, 1)).
     """
     rings = sections + 2 * cap_rings
     ring = rings  # the end pole
@@ -58,7 +60,12 @@ def half_line_direction(
         theta = angle_cos_sin[vertex]
     if ring >= cap_rings and ring < cap_rings + sections:
         frame = frames[ring - cap_rings]
-        return theta[0] * frame_column(frame, 1) + theta[1] * frame_column(frame, 2)
+        radial = theta[0] * frame_column(frame, 1) + theta[1] * frame_column(frame, 2)
+        if level_cos_sin.shape[0] > cap_rings + 2:
+            # A warp's vertex angle from the forward tangent: (0, 1) square to the axis.
+            tilt = level_cos_sin[vertex]
+            return tilt[0] * frame_column(frame, 0) + tilt[1] * radial
+        return radial
     # A cap ring l = 1..k has polar angle (π/2)(1 - l/(k+1)) from the outward direction; the pole l = k+1.
     level = cap_rings + 1
     frame = frames[0]

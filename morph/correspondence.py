@@ -22,7 +22,8 @@ them. Before sampling, :func:`correspond` therefore
    between the edges in proportion to the arc length of the object's middle cross-section;
    a rim on a cap is put on its ring angle by angle (each half-line's polar angle through
    the rim's point at that angle), a rim on the cylinder moves its ring's section along the
-   axis; the cap rings around a rim are spread evenly along a face across the axis (pole to
+   axis (to its mean place, the ring's half-lines tilted through its points where it is not
+   square to the axis); the cap rings around a rim are spread evenly along a face across the axis (pole to
    rim) and one along it (rim to cylinder), other rings evenly in ring coordinate between
    their neighbours.
 
@@ -68,6 +69,9 @@ ON_AXIS = 1e-9
 END_CLEARANCE = 0.5
 #: ... by at most this share of the axis: farther, the cap would take too much of the side.
 END_MOVE = 0.25
+#: A rim on the cylinder whose crossings of the grid angles lie farther apart than this many
+#: rings along the axis is not square to it: its ring's half-lines are tilted to follow it.
+TILT_RINGS = 1e-6
 #: Kinds of a feature group.
 RIM, EDGE, CONIC = "rim", "edge", "conic"
 #: Regions a rim lies in.
@@ -157,6 +161,7 @@ class _Object:
         else:
             self.points = points_at_shares(axis.points, np.linspace(*self.ends, grid.sections))
         self.frames = rotation_minimizing_frames(self.points, axis.up)
+        self.length = float(np.linalg.norm(np.diff(np.asarray(axis.points, dtype=np.float64), axis=0), axis=1).sum())
         self.blocks = polyline_blocks(self.points, resolve(device))
         lo, hi = mesh.bounds
         self.size = float(np.linalg.norm(hi - lo))
@@ -282,21 +287,31 @@ class _Object:
         out[low > k + n - 1] = END_CAP
         return out.tolist()
 
-    def rim_rhos(self, rims, theta):
+    def rim_rhos(self, rims, theta, radii=False):
         """``[(m,), ...]`` per rim of ``rims``, the ring coordinate where it crosses the
         half-plane of each angle ``theta (m,)`` around the axis (NaN where it does not): on a
         cap, around the extremity (so that the half-line of that angle through the crossing
-        is found exactly). The crossings of all rims are located in one search."""
+        is found exactly). The crossings of all rims are located in one search. With
+        ``radii``, ``[((m,), (m,)), ...]``: each with the crossings' distances from the axis."""
         crossings = [self._crossings(group, theta) for group in rims]
         found = [rows for rows, _ in crossings]
-        located = self.locate(np.concatenate([p for _, p in crossings]))[0] if any(len(r) for r in found) else []
+        points = np.concatenate([p for _, p in crossings]) if any(len(r) for r in found) else np.zeros((0, 3))
+        located = self.locate(points)[0] if len(points) else []
+        across = self.distances(points) if radii and len(points) else []
         out, start = [], 0
         for rows in found:
-            rho = np.full(len(theta), np.nan)
+            rho, radius = np.full(len(theta), np.nan), np.full(len(theta), np.nan)
             rho[rows] = located[start:start + len(rows)]
+            if radii:
+                radius[rows] = across[start:start + len(rows)]
             start += len(rows)
-            out.append(rho)
+            out.append((rho, radius) if radii else rho)
         return out
+
+    def distances(self, p):
+        """``(K,)`` the distances of points ``p (K, 3)`` from the axis' sections polyline."""
+        foot = closest_on_polyline(p, self.points, self.device, blocks=self.blocks)
+        return np.linalg.norm(np.asarray(p, dtype=np.float64) - foot, axis=1)
 
     def _crossings(self, group, theta):
         """``(rows (K,), points (K, 3))``: the angles of ``theta (m,)`` whose half-plane the rim
@@ -829,8 +844,9 @@ def _placed(objects, groups, tracks, bvhs, roles):
             theta_columns.append(2.0 * np.pi * np.arange(m) / m)
     ring_knots = _ring_knots(objects, tracks, solos, knots, theta_columns, pairs, dropped)
     warps = {role: None if objects[side] is None else
-             _warp(grid, theta_columns[side], [(r, v[side], mask) for r, v, mask in ring_knots if v[side] is not None],
-                   objects[side].ends)
+             _warp(grid, theta_columns[side], [(r, v[side], mask) for r, v, mask, _ in ring_knots if v[side] is not None],
+                   objects[side].ends, objects[side].length,
+                   [(r, radii[side]) for r, _, _, radii in ring_knots if radii[side] is not None])
              for side, role in enumerate(roles)}
     return Correspondence(pairs, _unmatched(groups, tracks, roles), dropped, warps)
 
@@ -851,9 +867,11 @@ def _keeps_order(knots, column, theta):
 
 
 def _ring_knots(objects, tracks, solos, knots, theta_columns, pairs, dropped):
-    """``[(ring, (ρ (m,) or None per object), mask (m,) bool), ...]``: the rings of the
-    matched rims and conic points, then of the rims with no partner (in their own object
-    only), and their ring coordinates per grid angle in each object."""
+    """``[(ring, (ρ (m,) or None per object), mask (m,) bool, (radius (m,) or None per
+    object)), ...]``: the rings of the matched rims and conic points, then of the rims with
+    no partner (in their own object only), their ring coordinates per grid angle in each
+    object and, for a rim on the cylinder that is not square to the axis, its distances from
+    the axis per grid angle."""
     grid = next(o for o in objects if o is not None).grid
     m, count = grid.angles, len(objects)
     out = []
@@ -863,8 +881,8 @@ def _ring_knots(objects, tracks, solos, knots, theta_columns, pairs, dropped):
         candidates += [[g if s == side else None for s in range(count)] for g in solos[side] if g.kind == RIM]
     rims = [list({id(t[side]): t[side] for t in candidates if t[side] is not None and t[side].kind == RIM}.values())
             for side in range(count)]
-    crossing = {id(g): rho for side in range(count) if rims[side]
-                for g, rho in zip(rims[side], objects[side].rim_rhos(rims[side], theta_columns[side]))}
+    crossing = {id(g): found for side in range(count) if rims[side]
+                for g, found in zip(rims[side], objects[side].rim_rhos(rims[side], theta_columns[side], radii=True))}
     for track in candidates:
         present = _present(track)
         kind, matched = present[0].kind, len(present) >= 2
@@ -880,10 +898,15 @@ def _ring_knots(objects, tracks, solos, knots, theta_columns, pairs, dropped):
                 dropped.append((kind, *_items(track), "the grid has no free ring there"))
             continue
         mask = np.ones(m, dtype=bool)
+        radii = [None] * count
         if kind == RIM:
-            values = [None if g is None else crossing[id(g)] for g in track]
+            values = [None if g is None else crossing[id(g)][0] for g in track]
             if region == CYLINDER:
-                values = [None if v is None else np.full(m, np.nanmean(v)) for v in values]
+                # A rim square to the axis moves its ring's section; one that is not also tilts
+                # the ring's half-lines, angle by angle, through its points (at their distances).
+                square = [v is None or not np.nanmax(v) - np.nanmin(v) > TILT_RINGS for v in values]
+                radii = [None if ok else crossing[id(g)][1] for ok, g in zip(square, track)]
+                values = [v if v is None or not ok else np.full(m, np.nanmean(v)) for v, ok in zip(values, square)]
         else:  # a conic point: its own angle only, except on the cylinder, whose rings share a section
             mask[:] = region == CYLINDER
             mask[knots[_key(track)]] = True
@@ -896,7 +919,7 @@ def _ring_knots(objects, tracks, solos, knots, theta_columns, pairs, dropped):
             if matched:
                 dropped.append((kind, *_items(track), "its ring would cross another matched feature's"))
             continue
-        out.append((ring, values, mask))
+        out.append((ring, values, mask, radii))
         if matched:
             pairs.append((kind, *_items(track), ring if kind == RIM else (ring, int(np.flatnonzero(mask)[0]))))
     return out
@@ -907,14 +930,14 @@ def _fits(knots, ring, values, mask, grid):
     object, on a ring no other knot of that angle takes."""
     k, n, m = grid.cap_rings, grid.sections, grid.angles
     fixed = [-1, k, k + n - 1, grid.rings]
-    if ring in fixed or any(r == ring and np.any(mk & mask) for r, _, mk in knots):
+    if ring in fixed or any(r == ring and np.any(mk & mask) for r, _, mk, _ in knots):
         return False
     for side in range(len(values)):
         if values[side] is None:
             continue
         # Per angle, the knots' values in ring order (NaN where a knot does not hold).
         rows = [(r, np.full(m, float(r))) for r in fixed]
-        rows += [(r, np.where(mk, v[side], np.nan)) for r, v, mk in knots if v[side] is not None]
+        rows += [(r, np.where(mk, v[side], np.nan)) for r, v, mk, _ in knots if v[side] is not None]
         rows.append((ring, np.where(mask, values[side], np.nan)))
         rows.sort(key=lambda row: row[0])
         table = np.array([v for _, v in rows])
@@ -924,9 +947,13 @@ def _fits(knots, ring, values, mask, grid):
     return True
 
 
-def _warp(grid, theta_columns, knots, ends=(0.0, 1.0)):
+def _warp(grid, theta_columns, knots, ends=(0.0, 1.0), length=1.0, tilted=()):
     """One object's :class:`LatticeWarp` from its column angles ``(m,)`` and ring knots
-    ``[(ring, ρ (m,), mask (m,)), ...]``, its cylinder spanning the ``ends`` shares of the axis."""
+    ``[(ring, ρ (m,), mask (m,)), ...]``, its cylinder spanning the ``ends`` shares of the
+    axis (of arc ``length``). Where a cylinder ring's knots put it at other places along the
+    axis at other angles (``tilted``, ``[(ring, radius (m,)), ...]``: its rims not square to
+    the axis, with their distances from it), its section is their mean, and each of its
+    half-lines is tilted through its place at the distance of those rims (:func:`_tilt_radii`)."""
     k, n, m, rings = grid.cap_rings, grid.sections, grid.angles, grid.rings
     fixed = [(-1, np.full(m, -1.0)), (k, np.full(m, float(k))), (k + n - 1, np.full(m, float(k + n - 1))),
              (rings, np.full(m, float(rings)))]
@@ -946,7 +973,7 @@ def _warp(grid, theta_columns, knots, ends=(0.0, 1.0)):
         at = np.array([r for r, _ in rows], dtype=np.float64)
         values = np.array([v[columns] for _, v in rows])  # (knots, columns)
         for low, high, cap in ((0, k, True), (k, k + n, False), (k + n, rings, True)):
-            if low == high or (not cap and first != 0):
+            if low == high or (not cap and first != 0 and not tilted):
                 continue  # the cylinder's rings share their section: it is read at angle 0 only
             part = np.arange(low, high)
             segment = np.clip(np.searchsorted(at, part, side="right") - 1, 0, len(at) - 2)
@@ -959,15 +986,39 @@ def _warp(grid, theta_columns, knots, ends=(0.0, 1.0)):
             if len(placed) == 1:
                 polar[:, columns] = _spread_cap(polar[:, columns], placed[0], grid, cap == 1)
     # The cylinder's rings share their section: its knots hold for every angle.
-    cylinder = rho[k:k + n, 0]
+    cylinder = rho[k:k + n, 0].copy()
+    slanted = np.zeros(n, dtype=bool)
+    if tilted:
+        slanted = np.ptp(rho[k:k + n], axis=1) > 0.0
+        cylinder[slanted] = rho[k:k + n][slanted].mean(axis=1)
     sections = ends[0] + (ends[1] - ends[0]) * ((cylinder - k) / (n - 1))
     sections[0], sections[-1] = ends
     # Vertices are the start pole, the rings in order, each angle by angle, then the end pole.
     theta, alpha = np.zeros(grid.vertex_count), np.zeros(grid.vertex_count)
     theta[1:-1] = np.tile(theta_columns, rings)
-    polar[k:k + n] = 0.5 * np.pi
-    alpha[1:-1] = polar.ravel()
-    return LatticeWarp(grid, sections, theta, np.clip(alpha, 0.0, 0.5 * np.pi))
+    alpha[1:-1] = np.clip(polar, 0.0, 0.5 * np.pi).ravel()
+    if slanted.any():
+        # Each tilted half-line from its ring's section through its place along the axis, at
+        # the tilted rims' distance from it there.
+        ahead = (rho[k:k + n][slanted] - cylinder[slanted, None]) * ((ends[1] - ends[0]) / (n - 1) * length)
+        cylinder_alpha = np.full((n, m), 0.5 * np.pi)
+        cylinder_alpha[slanted] = np.arctan2(_tilt_radii(tilted, np.flatnonzero(slanted) + k, m), ahead)
+        alpha[1 + k * m:1 + (k + n) * m] = cylinder_alpha.ravel()
+    return LatticeWarp(grid, sections, theta, alpha)
+
+
+def _tilt_radii(tilted, rings, m):
+    """``(R, m)`` the distances from the axis at which rings ``rings (R,)`` aim their tilted
+    half-lines: per angle, those of the tilted rims ``[(ring, radius (m,)), ...]``,
+    interpolated between them in ring order (the nearest one's beyond)."""
+    at = np.array([r for r, _ in tilted], dtype=np.float64)
+    order = np.argsort(at)
+    at, radius = at[order], np.array([v for _, v in tilted])[order]
+    if len(at) == 1:
+        return np.broadcast_to(radius[0], (len(rings), m))
+    segment = np.clip(np.searchsorted(at, rings, side="right") - 1, 0, len(at) - 2)
+    w = np.clip((rings - at[segment]) / (at[segment + 1] - at[segment]), 0.0, 1.0)[:, None]
+    return (1.0 - w) * radius[segment] + w * radius[segment + 1]
 
 
 def _spread_cap(polar, knot, grid, end):

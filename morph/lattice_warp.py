@@ -75,7 +75,9 @@ class LatticeWarp:
     theta : (V,) float64, each vertex's angle around the axis, radians from ``e2`` towards
         ``e3`` (0 at the poles); along every ring strictly increasing over less than a turn
     alpha : (V,) float64, each cap vertex's polar angle from the outward tangent, radians in
-        [0, π/2) (0 at the poles; π/2 on the cylinder, where it is not read)
+        [0, π/2) (0 at the poles); on the cylinder, each vertex's angle from the axis' forward
+        tangent e1, in (0, π): π/2 square to the axis, less tilted forwards (so that a ring
+        follows a rim that is not square to the axis)
 
     Raises InputError for arrays of the wrong shape, sections that do not increase from 0
     to 1, or polar angles outside [0, π/2].
@@ -97,8 +99,13 @@ class LatticeWarp:
         s = self.sections
         if s[0] < 0.0 or s[-1] > 1.0 or np.any(np.diff(s) <= 0.0):
             raise InputError("a lattice warp's sections must increase strictly within [0, 1]")
-        if np.any(self.alpha < 0.0) or np.any(self.alpha > 0.5 * np.pi):
-            raise InputError("a lattice warp's polar angles must lie in [0, π/2]")
+        k, n = g.cap_rings, g.sections
+        polar = self.alpha[1:-1].reshape(g.rings, g.angles)
+        caps = np.concatenate([self.alpha[:1], polar[:k].ravel(), polar[k + n:].ravel(), self.alpha[-1:]])
+        if np.any(caps < 0.0) or np.any(caps > 0.5 * np.pi):
+            raise InputError("a lattice warp's polar angles must lie in [0, π/2] on the caps")
+        if np.any(polar[k:k + n] <= 0.0) or np.any(polar[k:k + n] >= np.pi):
+            raise InputError("a lattice warp's cylinder half-lines must point away from the axis (angles in (0, π))")
         rings = self.theta[1:-1].reshape(g.rings, g.angles)
         steps = np.empty_like(rings)
         np.subtract(rings[:, 1:], rings[:, :-1], out=steps[:, :-1])
@@ -108,8 +115,6 @@ class LatticeWarp:
             steps = np.mod(steps, 2.0 * np.pi)  # angles beyond one turn
         if np.any(steps <= 0.0) or np.any(np.abs(steps.sum(axis=1) - 2.0 * np.pi) > 1e-9):
             raise InputError("a lattice warp's angles must go once around every ring, increasing")
-        k, n = g.cap_rings, g.sections
-        polar = self.alpha[1:-1].reshape(g.rings, g.angles)
         start, end = polar[:k], polar[k + n:]
         if (np.any(np.diff(np.vstack([np.zeros((1, g.angles)), start, np.full((1, g.angles), 0.5 * np.pi)]), axis=0) <= 0.0)
                 or np.any(np.diff(np.vstack([np.full((1, g.angles), 0.5 * np.pi), end, np.zeros((1, g.angles))]),
@@ -134,8 +139,11 @@ class LatticeWarp:
 
     def cos_sin(self):
         """``((cos θ, sin θ), (cos α, sin α))``, each ``(V,) float64``: the values the kernels
-        read, so that host and kernels build the same directions to the bit."""
-        return (np.cos(self.theta), np.sin(self.theta)), (np.cos(self.alpha), np.sin(self.alpha))
+        read, so that host and kernels build the same directions to the bit (a half-line
+        square to the axis, α = π/2, has cos α exactly 0: its direction is the radial one)."""
+        square = self.alpha == 0.5 * np.pi
+        return ((np.cos(self.theta), np.sin(self.theta)),
+                (np.where(square, 0.0, np.cos(self.alpha)), np.where(square, 1.0, np.sin(self.alpha))))
 
     def tables(self, device):
         """The per-vertex ``(cos, sin)`` tables of θ and α as ``wp.vec2d`` arrays on ``device``."""

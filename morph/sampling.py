@@ -36,7 +36,8 @@ def half_lines(points, frames, grid, vertex=None, warp=None):
     direction ``cos θ_j e2 + sin θ_j e3``; cap rings start at an extremity with
     ``cos α o + sin α (cos θ_j e2 + sin θ_j e3)``, ``o = -e1`` at the start, ``+e1`` at the
     end, and α the ring's polar angle (0 at the pole). A lattice ``warp``
-    (:class:`morph.lattice_warp.LatticeWarp`) gives each vertex its own θ and α.
+    (:class:`morph.lattice_warp.LatticeWarp`) gives each vertex its own θ and α, and tilts
+    a cylinder vertex's half-line to ``cos α e1 + sin α (cos θ e2 + sin θ e3)``.
     """
     vertex = np.arange(grid.vertex_count) if vertex is None else np.asarray(vertex, dtype=np.int64)
     ring, section = grid.vertex_ring[vertex], grid.attachment[vertex]
@@ -52,7 +53,8 @@ def half_lines(points, frames, grid, vertex=None, warp=None):
     radial = cos_t[:, None] * frame[:, :, 1] + sin_t[:, None] * frame[:, :, 2]
     outward = np.where(start[:, None], -frame[:, :, 0], frame[:, :, 0])
     cap = cos_a[:, None] * outward + sin_a[:, None] * radial
-    directions = np.where((start | end)[:, None], cap, radial)
+    side = radial if warp is None else cos_a[:, None] * frame[:, :, 0] + sin_a[:, None] * radial  # tilted
+    directions = np.where((start | end)[:, None], cap, side)
     return points[section], directions
 
 

@@ -7,11 +7,13 @@ import trimesh
 
 import morph
 from morph import Grid, shapes
+from morph import correspondence
 from morph.correspondence import correspond, features_of
 from morph.errors import InputError
 from morph.io import load_mesh
 from morph.lattice_warp import LatticeWarp
 from morph.report import crossing_count
+from morph.search import SurfaceBVH
 from morph.topology import common_topology
 
 TIMES = np.linspace(0.0, 1.0, 9)
@@ -557,3 +559,65 @@ def test_a_slanted_rim_crossing_onto_a_cap_moves_the_caps_start_and_morphs_exact
     plain = morph.Morph(*source[:1], *target[:1], source[1], target[1], grid=grid, correspond="none")
     v = plain.vertices(0.5)
     assert slanted_distance(np.concatenate([v, v[plain.faces].mean(axis=1)]), 0.8, 0.3, bottom).max() > 1e-3
+
+
+def kinked_prism(scale=1.0, slant=0.3, sides=8):
+    """An 8-sided prism from z = -1 up to the slanted loop z = slant x (circumradius 1), then
+    the pyramid towards (0, 0, 0.8) cut at 0.7 of the way: every face planar, the sides kinked
+    along a loop that is not square to the axis and lies on the cylinder (the axis reaches
+    z = 0.36, short of the top face); scaled by ``scale`` in x and y."""
+    phi = 2.0 * np.pi * (np.arange(sides) + 0.5) / sides
+    c, s = np.cos(phi), np.sin(phi)
+    kink = np.stack([c, s, slant * c], axis=1)
+    top = 0.3 * kink + 0.7 * np.array([0.0, 0.0, 0.8])
+    v = np.concatenate([[[0.0, 0.0, -1.0]], np.stack([c, s, -np.ones(sides)], axis=1), kink, top, [top.mean(axis=0)]])
+    faces = []
+    for j in range(sides):
+        k = (j + 1) % sides
+        b, kb, kk, t = (1 + j, 1 + k), (1 + sides + j, 1 + sides + k), (1 + 2 * sides + j, 1 + 2 * sides + k), 1 + 3 * sides
+        faces += [[0, b[1], b[0]], [b[0], b[1], kb[1]], [b[0], kb[1], kb[0]], [kb[0], kb[1], kk[1]],
+                  [kb[0], kk[1], kk[0]], [kk[0], kk[1], t]]
+    v[:, :2] *= scale
+    return trimesh.Trimesh(v, np.array(faces), process=False), morph.Axis([[0.0, 0.0, -0.9], [0.0, 0.0, 0.36]])
+
+
+@pytest.mark.parametrize("grid", [Grid(7, 16, 3), Grid(32, 64, 8)])
+def test_a_rim_not_square_to_the_axis_tilts_its_rings_half_lines_and_morphs_exactly(grid, monkeypatch):
+    """A kink of the sides along a slanted loop on the cylinder: its ring's half-lines (and
+    those of the rings beside it) are tilted, angle by angle, through it, so that it is one
+    ring in both objects and the in-betweens are the prism scaled between the two."""
+    (source, axis), (target, target_axis) = kinked_prism(), kinked_prism(0.75)
+    m = morph.Morph(source, target, axis, target_axis, grid=grid, features=True)
+    assert [p[0] for p in m.correspondence.pairs].count("rim") == 3
+    k, n = grid.cap_rings, grid.sections
+    for warp in m.correspondence.warps.values():
+        side = warp.alpha[1:-1].reshape(grid.rings, grid.angles)[k:k + n]
+        assert np.any(side < 0.5 * np.pi - 0.1) and np.any(side > 0.5 * np.pi + 0.1)
+    for t in (0.25, 0.5, 0.75):
+        v = m.vertices(t)
+        ideal, _ = kinked_prism(1.0 - 0.25 * t)
+        points = np.concatenate([v, v[m.faces].mean(axis=1)])
+        diagonal = float(np.linalg.norm(np.ptp(v, axis=0)))
+        assert SurfaceBVH(ideal.vertices, ideal.faces).distances(points).max() <= 1e-9 * diagonal
+    assert morph.check(m, TIMES).ok
+    monkeypatch.setattr(correspondence, "TILT_RINGS", np.inf)  # the ring square to the axis, at its mean place
+    square = morph.Morph(source, target, axis, target_axis, grid=Grid(7, 16, 3), features=True)
+    v = square.vertices(0.5)
+    ideal, _ = kinked_prism(0.875)
+    assert SurfaceBVH(ideal.vertices, ideal.faces).distances(v[square.faces].mean(axis=1)).max() > 1e-4
+
+
+def test_tilted_half_lines_are_the_same_on_the_host_and_in_the_kernels():
+    """Each sampled vertex of a warp with tilted cylinder half-lines lies on its half-line as
+    ``morph.sampling.half_lines`` builds it, at the distance the kernel found."""
+    from morph.sampling import half_lines
+
+    (source, axis), (target, target_axis) = kinked_prism(), kinked_prism(0.75)
+    grid = Grid(16, 32, 4)
+    warp = correspond(source, axis, morph.detect_features(source), target, target_axis,
+                      morph.detect_features(target), grid).warps["source"]
+    s = morph.sample(source, axis, grid, warp=warp, through="rays")
+    origins, directions = half_lines(s.axis_points, s.axis_frames, grid, warp=warp)
+    tilted = np.abs(directions @ np.array([0.0, 0.0, 1.0])) > 0.1
+    assert tilted[1 + grid.cap_rings * grid.angles:-1 - grid.cap_rings * grid.angles].any()
+    np.testing.assert_allclose(origins + s.distance[:, None] * directions, s.vertices, rtol=0, atol=1e-12)
