@@ -287,31 +287,39 @@ class _Object:
         out[low > k + n - 1] = END_CAP
         return out.tolist()
 
-    def rim_rhos(self, rims, theta, radii=False):
+    def rim_rhos(self, rims, theta, points=False):
         """``[(m,), ...]`` per rim of ``rims``, the ring coordinate where it crosses the
         half-plane of each angle ``theta (m,)`` around the axis (NaN where it does not): on a
         cap, around the extremity (so that the half-line of that angle through the crossing
         is found exactly). The crossings of all rims are located in one search. With
-        ``radii``, ``[((m,), (m,)), ...]``: each with the crossings' distances from the axis."""
+        ``points``, ``[((m,), (m, 3)), ...]``: each with the crossings themselves (NaN rows
+        where there are none)."""
         crossings = [self._crossings(group, theta) for group in rims]
         found = [rows for rows, _ in crossings]
-        points = np.concatenate([p for _, p in crossings]) if any(len(r) for r in found) else np.zeros((0, 3))
-        located = self.locate(points)[0] if len(points) else []
-        across = self.distances(points) if radii and len(points) else []
+        located = self.locate(np.concatenate([p for _, p in crossings]))[0] if any(len(r) for r in found) else []
         out, start = [], 0
-        for rows in found:
-            rho, radius = np.full(len(theta), np.nan), np.full(len(theta), np.nan)
+        for rows, (_, where) in zip(found, crossings):
+            rho = np.full(len(theta), np.nan)
             rho[rows] = located[start:start + len(rows)]
-            if radii:
-                radius[rows] = across[start:start + len(rows)]
             start += len(rows)
-            out.append((rho, radius) if radii else rho)
+            if points:
+                at = np.full((len(theta), 3), np.nan)
+                at[rows] = where
+                out.append((rho, at))
+            else:
+                out.append(rho)
         return out
 
     def distances(self, p):
-        """``(K,)`` the distances of points ``p (K, 3)`` from the axis' sections polyline."""
-        foot = closest_on_polyline(p, self.points, self.device, blocks=self.blocks)
-        return np.linalg.norm(np.asarray(p, dtype=np.float64) - foot, axis=1)
+        """``(K,)`` the distances of points ``p (K, 3)`` from the axis' sections polyline (NaN
+        for a point with a NaN coordinate)."""
+        p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
+        out = np.full(len(p), np.nan)
+        finite = np.isfinite(p).all(axis=1)
+        if finite.any():
+            foot = closest_on_polyline(p[finite], self.points, self.device, blocks=self.blocks)
+            out[finite] = np.linalg.norm(p[finite] - foot, axis=1)
+        return out
 
     def _crossings(self, group, theta):
         """``(rows (K,), points (K, 3))``: the angles of ``theta (m,)`` whose half-plane the rim
@@ -882,7 +890,7 @@ def _ring_knots(objects, tracks, solos, knots, theta_columns, pairs, dropped):
     rims = [list({id(t[side]): t[side] for t in candidates if t[side] is not None and t[side].kind == RIM}.values())
             for side in range(count)]
     crossing = {id(g): found for side in range(count) if rims[side]
-                for g, found in zip(rims[side], objects[side].rim_rhos(rims[side], theta_columns[side], radii=True))}
+                for g, found in zip(rims[side], objects[side].rim_rhos(rims[side], theta_columns[side], points=True))}
     for track in candidates:
         present = _present(track)
         kind, matched = present[0].kind, len(present) >= 2
@@ -905,7 +913,8 @@ def _ring_knots(objects, tracks, solos, knots, theta_columns, pairs, dropped):
                 # A rim square to the axis moves its ring's section; one that is not also tilts
                 # the ring's half-lines, angle by angle, through its points (at their distances).
                 square = [v is None or not np.nanmax(v) - np.nanmin(v) > TILT_RINGS for v in values]
-                radii = [None if ok else crossing[id(g)][1] for ok, g in zip(square, track)]
+                radii = [None if ok else objects[side].distances(crossing[id(g)][1])
+                         for side, (ok, g) in enumerate(zip(square, track))]
                 values = [v if v is None or not ok else np.full(m, np.nanmean(v)) for v, ok in zip(values, square)]
         else:  # a conic point: its own angle only, except on the cylinder, whose rings share a section
             mask[:] = region == CYLINDER
