@@ -121,6 +121,61 @@ def cylinder(radius=1.0, height=2.0, sections=32):
     return _shape(mesh, _vertical(-0.25 * height, 0.25 * height))
 
 
+def _prism_faces(sides, rings):
+    """Triangles of a closed prism-like mesh: a bottom centre (vertex 0), ``rings`` rings of
+    ``sides`` vertices from the bottom up (ring i from ``1 + i sides``), a top centre last;
+    wound outwards for rings that turn counter-clockwise seen from above."""
+    faces = []
+    top = 1 + rings * sides
+    for j in range(sides):
+        k = (j + 1) % sides
+        faces.append([0, 1 + k, 1 + j])
+        for i in range(rings - 1):
+            a, b = 1 + i * sides, 1 + (i + 1) * sides
+            faces += [[a + j, a + k, b + k], [a + j, b + k, b + j]]
+        faces.append([1 + (rings - 1) * sides + j, 1 + (rings - 1) * sides + k, top])
+    return np.array(faces, dtype=np.int64)
+
+
+def slanted_prism(radius=1.0, top=0.3, bottom=0.0, sides=8, reach=0.9):
+    """A regular prism of circumradius ``radius`` about z, its top face cut by the plane
+    ``z = 1 + top x`` and its bottom by ``z = -1 + bottom y`` (flat for 0): a machined part's
+    slanted faces. The axis is vertical from ``z = -reach`` to ``z = +reach`` (below the
+    lowest point of each face): for the default reach the slanted rims cross from the
+    cylinder of a sampling onto its caps (:mod:`morph.correspondence` moves the caps' start)."""
+    radius, reach = _positive("slanted prism radius", radius), _positive("slanted prism reach", reach)
+    sides = _count("slanted prism sides", sides, 3)
+    phi = 2.0 * np.pi * np.arange(sides) / sides  # a corner on +x, as :func:`cylinder`'s
+    x, y = radius * np.cos(phi), radius * np.sin(phi)
+    low, high = -1.0 + bottom * y, 1.0 + top * x
+    if reach >= 1.0 or not np.all(high > low):
+        raise InputError(f"a slanted prism's axis must stay inside it, its faces apart: reach {reach} (below 1), "
+                         f"top {top}, bottom {bottom}")
+    v = np.concatenate([[[0.0, 0.0, -1.0]], np.stack([x, y, low], axis=1), np.stack([x, y, high], axis=1),
+                        [[0.0, 0.0, 1.0]]])
+    return _shape(trimesh.Trimesh(v, _prism_faces(sides, 2), process=False), _vertical(-reach, reach))
+
+
+def kinked_prism(scale=1.0, slant=0.3, sides=8):
+    """A regular prism of circumradius 1 about z from ``z = -1`` up to the slanted loop
+    ``z = slant x``, then the pyramid towards ``(0, 0, 0.8)`` cut at 0.7 of the way there:
+    every face planar, the sides kinked (by 35 degrees or more) along a loop that is not
+    square to the axis; scaled by ``scale`` across the axis (x and y). The axis is vertical
+    from ``z = -0.9`` to ``z = 0.36``: the kink lies on the cylinder of a sampling, the
+    slanted top on its cap."""
+    scale, slant = _positive("kinked prism scale", scale), float(slant)
+    sides = _count("kinked prism sides", sides, 3)
+    if not abs(slant) <= 0.3:
+        raise InputError(f"a kinked prism's slant must be at most 0.3 in size (its kink below the axis' end), got {slant}")
+    phi = 2.0 * np.pi * (np.arange(sides) + 0.5) / sides
+    c, s = np.cos(phi), np.sin(phi)
+    kink = np.stack([c, s, slant * c], axis=1)
+    top = 0.3 * kink + 0.7 * np.array([0.0, 0.0, 0.8])
+    v = np.concatenate([[[0.0, 0.0, -1.0]], np.stack([c, s, -np.ones(sides)], axis=1), kink, top, [top.mean(axis=0)]])
+    v[:, :2] *= scale
+    return _shape(trimesh.Trimesh(v, _prism_faces(sides, 3), process=False), _vertical(-0.9, 0.36))
+
+
 def sphere(radius=1.0, subdivisions=3):
     """An icosphere of ``radius`` centred at the origin (``subdivisions`` of the icosahedron).
 

@@ -513,16 +513,10 @@ def test_a_knot_keeps_the_order_where_it_falls_between_its_neighbours():
     assert 30 < agreed < 270  # both answers were asked for
 
 
-def slanted_prism(radius, top=0.3, bottom=0.0, sides=8, reach=0.9):
-    """A prism of shapes.cylinder (height 2) whose top face is cut by the plane z = 1 + top x
-    and bottom face by z = -1 + bottom y, with a vertical axis reaching ``reach`` from the
-    middle: past the lowest point of a slanted rim, which crosses from the cylinder onto a cap."""
-    shape = shapes.cylinder(radius, 2.0, sides)
-    v = shape.mesh.vertices.copy()
-    upper = v[:, 2] > 0.0
-    v[upper, 2] += top * v[upper, 0]
-    v[~upper, 2] += bottom * v[~upper, 1]
-    return trimesh.Trimesh(v, shape.mesh.faces, process=False), morph.Axis([[0.0, 0.0, -reach], [0.0, 0.0, reach]])
+def slanted_prism(radius, top=0.3, bottom=0.0):
+    """:func:`morph.shapes.slanted_prism` as ``(mesh, axis)``."""
+    shape = shapes.slanted_prism(radius, top, bottom)
+    return shape.mesh, shape.axis
 
 
 def slanted_distance(points, radius, top, bottom, sides=8):
@@ -561,24 +555,10 @@ def test_a_slanted_rim_crossing_onto_a_cap_moves_the_caps_start_and_morphs_exact
     assert slanted_distance(np.concatenate([v, v[plain.faces].mean(axis=1)]), 0.8, 0.3, bottom).max() > 1e-3
 
 
-def kinked_prism(scale=1.0, slant=0.3, sides=8):
-    """An 8-sided prism from z = -1 up to the slanted loop z = slant x (circumradius 1), then
-    the pyramid towards (0, 0, 0.8) cut at 0.7 of the way: every face planar, the sides kinked
-    along a loop that is not square to the axis and lies on the cylinder (the axis reaches
-    z = 0.36, short of the top face); scaled by ``scale`` in x and y."""
-    phi = 2.0 * np.pi * (np.arange(sides) + 0.5) / sides
-    c, s = np.cos(phi), np.sin(phi)
-    kink = np.stack([c, s, slant * c], axis=1)
-    top = 0.3 * kink + 0.7 * np.array([0.0, 0.0, 0.8])
-    v = np.concatenate([[[0.0, 0.0, -1.0]], np.stack([c, s, -np.ones(sides)], axis=1), kink, top, [top.mean(axis=0)]])
-    faces = []
-    for j in range(sides):
-        k = (j + 1) % sides
-        b, kb, kk, t = (1 + j, 1 + k), (1 + sides + j, 1 + sides + k), (1 + 2 * sides + j, 1 + 2 * sides + k), 1 + 3 * sides
-        faces += [[0, b[1], b[0]], [b[0], b[1], kb[1]], [b[0], kb[1], kb[0]], [kb[0], kb[1], kk[1]],
-                  [kb[0], kk[1], kk[0]], [kk[0], kk[1], t]]
-    v[:, :2] *= scale
-    return trimesh.Trimesh(v, np.array(faces), process=False), morph.Axis([[0.0, 0.0, -0.9], [0.0, 0.0, 0.36]])
+def kinked_prism(scale=1.0):
+    """:func:`morph.shapes.kinked_prism` as ``(mesh, axis)``."""
+    shape = shapes.kinked_prism(scale)
+    return shape.mesh, shape.axis
 
 
 @pytest.mark.parametrize("grid", [Grid(7, 16, 3), Grid(32, 64, 8)])

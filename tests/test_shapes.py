@@ -289,3 +289,21 @@ def test_sweep_that_folds_is_refused():
     arc = np.stack([0.5 * np.cos(phi), 0.5 * np.sin(phi), np.zeros_like(phi)], axis=1)
     with pytest.raises(morph.InputError, match="bends too tightly"):
         shapes.generalized_cylinder(arc, _circle(16, 0.6, 0.6), samples=64)
+
+
+@pytest.mark.parametrize("make", [lambda: shapes.slanted_prism(), lambda: shapes.slanted_prism(0.6, 0.4, 0.3),
+                                  lambda: shapes.kinked_prism(), lambda: shapes.kinked_prism(0.75, -0.15, 6)])
+def test_slanted_and_kinked_prisms_are_closed_with_their_axis_inside(make):
+    mesh, axis = make()
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0.0
+    assert np.all(mesh.area_faces > 0.0)
+    assert np.all(_inside(axis.points[[0, -1]], mesh))
+
+
+@pytest.mark.parametrize("make, message", [(lambda: shapes.slanted_prism(reach=1.2), "axis must stay inside"),
+                                           (lambda: shapes.slanted_prism(top=3.0), "faces apart"),
+                                           (lambda: shapes.kinked_prism(slant=0.4), "slant must be at most"),
+                                           (lambda: shapes.kinked_prism(sides=2), "at least 3")])
+def test_slanted_and_kinked_prisms_refuse_what_they_cannot_make(make, message):
+    with pytest.raises(morph.InputError, match=message):
+        make()

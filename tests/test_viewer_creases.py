@@ -78,6 +78,6 @@ def test_creased_shading_lights_an_upward_face_below_white(egl):
 def test_golden_figure_14(egl):
     with viewer.Renderer(48, 36, samples=0) as r:  # goldens are at most 256 px a side
         images, _, columns, _ = figure_14(r)
-    assert len(images) == 4 * columns
+    assert len(images) == 6 * columns
     sheet = contact_sheet(images, columns, labels=None, pad=2)
     testing.assert_matches_golden(sheet, GOLDENS / "figure_14.png")

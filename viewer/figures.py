@@ -198,20 +198,27 @@ def figure_13(renderer):
 
 #: Figure number -> function of a Renderer returning (images, labels, columns, title).
 def figure_14(renderer):
-    """Corresponding features off and on: a cube into a box of other proportions, and the
-    cube into the cone, each with ``correspond="none"`` (the report's sampling: the two
+    """Corresponding features off and on: a cube into a box of other proportions, the cube
+    into the cone, and a prism kinked along a slanted loop into a narrower one (the kink's
+    ring tilted to follow it), each with ``correspond="none"`` (the report's sampling: the two
     objects' features on different grid vertices, so the in-betweens tear and chamfer)
     then ``correspond="auto"``; shaded, sharp edges drawn bold."""
     cube, box, cone = shapes.box(), shapes.box((1.0, 2.0, 3.0)), shapes.cone()
+    kinked, narrower = shapes.kinked_prism(), shapes.kinked_prism(0.75)
     style = SHADED.replace(features=True, feature_width=2.0)
     images, labels = [], []
-    for name, target in (("box", box), ("cone", cone)):
+    # The kinked prism's kink turns by less than mode="auto" takes for a CAD part's edge: every
+    # sharp edge is its feature.
+    for name, (source, target), features in (("cube->box", (cube, box), "auto"), ("cube->cone", (cube, cone), "auto"),
+                                             ("kinked prism", (kinked, narrower), True)):
         for correspond in ("none", "auto"):
-            m = morph.Morph(cube.mesh, target.mesh, cube.axis, target.axis, grid=PAPER_GRID, correspond=correspond)
+            m = morph.Morph(source.mesh, target.mesh, source.axis, target.axis, grid=PAPER_GRID, correspond=correspond,
+                            features=features)
             camera = _fitted(renderer, sequence_bounds(m, TIMES))
             images += _row(renderer, m, TIMES, style, camera)
-            labels += [f"cube->{name}, {'off' if correspond == 'none' else 'on'}, t={t:.2f}" for t in TIMES]
-    return images, labels, len(TIMES), "Fig. 14: corresponding features off and on (cube -> box, cube -> cone)"
+            labels += [f"{name}, {'off' if correspond == 'none' else 'on'}, t={t:.2f}" for t in TIMES]
+    return images, labels, len(TIMES), ("Fig. 14: corresponding features off and on (cube -> box, cube -> cone, "
+                                        "a kinked prism)")
 
 
 #: The grid of figure 15: fine enough for legs, coarse enough to render in seconds.
