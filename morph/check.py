@@ -120,7 +120,10 @@ def check(morph: Morph, times: Times, device: DeviceLike = None, progress: bool 
     at = [None] * len(spans)  # the in-betweens of each span, kept where there is only one
 
     def points_of(a, b):
-        vertices = first if b - a == 1 and a == 0 else np.ascontiguousarray(morph.vertices(times[a:b]), dtype=np.float64)
+        if b - a == 1 and a == 0:
+            vertices = first
+        else:
+            vertices = np.ascontiguousarray(morph.vertices(times[a:b]), dtype=np.float64)
         return vertices, wp.array(vertices, dtype=wp.vec3d, device=device, copy=not device.is_cpu)  # CPU: shared
 
     nonfinite, lower, upper, reference = [], [], [], None

@@ -23,9 +23,9 @@ them. Before sampling, :func:`correspond` therefore
    a rim on a cap is put on its ring angle by angle (each half-line's polar angle through
    the rim's point at that angle), a rim on the cylinder moves its ring's section along the
    axis (to its mean place, the ring's half-lines tilted through its points where it is not
-   square to the axis); the cap rings around a rim are spread evenly along a face across the axis (pole to
-   rim) and one along it (rim to cylinder), other rings evenly in ring coordinate between
-   their neighbours.
+   square to the axis); the cap rings around a rim are spread evenly along a face across
+   the axis (pole to rim) and one along it (rim to cylinder), other rings evenly in ring
+   coordinate between their neighbours.
 
 Corners, where a matched rim meets a matched edge, then lie on one grid vertex in both.
 A matched pair of conic points is put on one grid vertex (its angle for all rings, its ring
@@ -851,11 +851,12 @@ def _placed(objects, groups, tracks, bvhs, roles):
         else:
             theta_columns.append(2.0 * np.pi * np.arange(m) / m)
     ring_knots = _ring_knots(objects, tracks, solos, knots, theta_columns, pairs, dropped)
-    warps = {role: None if objects[side] is None else
-             _warp(grid, theta_columns[side], [(r, v[side], mask) for r, v, mask, _ in ring_knots if v[side] is not None],
-                   objects[side].ends, objects[side].length,
-                   [(r, radii[side]) for r, _, _, radii in ring_knots if radii[side] is not None])
-             for side, role in enumerate(roles)}
+    warps = {}
+    for side, role in enumerate(roles):
+        obj = objects[side]
+        warps[role] = None if obj is None else _warp(
+            grid, theta_columns[side], [(r, v[side], mask) for r, v, mask, _ in ring_knots if v[side] is not None],
+            obj.ends, obj.length, [(r, radii[side]) for r, _, _, radii in ring_knots if radii[side] is not None])
     return Correspondence(pairs, _unmatched(groups, tracks, roles), dropped, warps)
 
 

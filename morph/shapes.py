@@ -166,7 +166,8 @@ def kinked_prism(scale=1.0, slant=0.3, sides=8):
     scale, slant = _positive("kinked prism scale", scale), float(slant)
     sides = _count("kinked prism sides", sides, 3)
     if not abs(slant) <= 0.3:
-        raise InputError(f"a kinked prism's slant must be at most 0.3 in size (its kink below the axis' end), got {slant}")
+        raise InputError(f"a kinked prism's slant must be at most 0.3 in size (its kink below the axis' end), "
+                         f"got {slant}")
     phi = 2.0 * np.pi * (np.arange(sides) + 0.5) / sides
     c, s = np.cos(phi), np.sin(phi)
     kink = np.stack([c, s, slant * c], axis=1)

@@ -203,7 +203,8 @@ def test_vertex_sums_count_non_finite_vertices_and_give_the_diagonal():
     vertices = rng.normal(size=(5, 9000, 3))  # more than one block of vertices
     points = wp.array(vertices, dtype=wp.vec3d, device="cpu")
     nonfinite, diagonal = checking.vertex_sums(points, wp.get_device("cpu"))
-    assert np.array_equal(nonfinite, np.zeros(5)) and diagonal == np.linalg.norm(np.ptp(vertices.reshape(-1, 3), axis=0))
+    assert np.array_equal(nonfinite, np.zeros(5))
+    assert diagonal == np.linalg.norm(np.ptp(vertices.reshape(-1, 3), axis=0))
     vertices[1, 8500, 2], vertices[3, [3, 4], 0] = np.inf, np.nan
     nonfinite, diagonal = checking.vertex_sums(wp.array(vertices, dtype=wp.vec3d, device="cpu"), wp.get_device("cpu"))
     assert np.array_equal(nonfinite, [0, 1, 0, 2, 0]) and diagonal == 1.0
