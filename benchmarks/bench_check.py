@@ -16,8 +16,8 @@ rings: 36866 vertices, 73728 triangles) over T frames (300 by default). Timed:
   BVH per time), run once.
 
 ``check / run`` is the goal's ratio (at most 0.25); ``speed-up`` is exhaustive over check.
-``peak MB`` is the anonymous memory the check adds at its peak, in a fresh process (polled
-``RssAnon``: Warp's arrays are invisible to tracemalloc); a further row checks LONG_FRAMES
+``peak MB`` is the anonymous memory the check adds at its peak, in a fresh process
+(:func:`morph.device.peak_memory`); a further row checks LONG_FRAMES
 frames, longer than ``morph.check`` holds at once (``CHUNK_BYTES``), whose peak stays that
 of a chunk.
 """
@@ -43,15 +43,12 @@ GOAL = 0.25
 LONG_FRAMES, QUICK_LONG_FRAMES = 2400, 60
 
 #: The check of the cube-to-cone morph in a fresh process: its seconds and the peak of
-#: anonymous resident memory it adds, polled.
+#: anonymous resident memory it adds.
 MEASURE = """
-import json, sys, threading, time
+import json, sys, time
 import numpy as np
 import morph
-
-def anon():
-    with open("/proc/self/status") as fh:
-        return next(int(line.split()[1]) * 1024 for line in fh if line.startswith("RssAnon:"))
+from morph.device import peak_memory
 
 grid, frames, chunk = json.loads(sys.argv[1])
 cube, cone = morph.shapes.box(), morph.shapes.cone()
@@ -60,22 +57,10 @@ checking = sys.modules["morph.check"]
 if chunk:
     checking.CHUNK_BYTES = chunk
 morph.check(m, np.linspace(0.0, 1.0, 3))  # kernels loaded
-before, peak, done = anon(), [0], threading.Event()
-
-def watch():
-    while not done.is_set():
-        peak[0] = max(peak[0], anon())
-        time.sleep(0.0005)
-
-watcher = threading.Thread(target=watch)
-watcher.start()
 start = time.perf_counter()
-report = morph.check(m, np.linspace(0.0, 1.0, frames))
+report, peak = peak_memory(lambda: morph.check(m, np.linspace(0.0, 1.0, frames)))
 seconds = time.perf_counter() - start
-done.set()
-watcher.join()
-print(json.dumps({"seconds": seconds, "peak": max(peak[0], anon()) - before,
-                  "crossings": int(report.self_intersections.sum())}))
+print(json.dumps({"seconds": seconds, "peak": peak, "crossings": int(report.self_intersections.sum())}))
 """
 
 COLUMNS = [("grid", "grid", "s"), ("triangles", "triangles", "d"), ("frames", "frames", "d"),

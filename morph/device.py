@@ -240,6 +240,43 @@ def cgroup_headroom(files=CGROUP_FILES):
     return None
 
 
+def anonymous_memory():
+    """Bytes of this process's anonymous resident memory (RssAnon of /proc/self/status: its
+    own arrays, Warp's included, without the shared libraries' pages); None where the
+    system does not say."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            return next(int(line.split()[1]) * 1024 for line in fh if line.startswith("RssAnon:"))
+    except (OSError, ValueError, IndexError, StopIteration):
+        return None
+
+
+def peak_memory(fn, interval=0.0005):
+    """``(fn(), bytes)``: what ``fn`` returns and the most anonymous memory
+    (:func:`anonymous_memory`) it added while it ran, polled every ``interval`` seconds on a
+    thread (Warp's allocations are invisible to tracemalloc, and ru_maxrss counts shared
+    pages, which a busy machine may evict meanwhile). Raises OSError where the system does
+    not say."""
+    before = anonymous_memory()
+    if before is None:
+        raise OSError("this system does not report a process's anonymous memory (/proc/self/status)")
+    peak, done = [before], threading.Event()
+
+    def watch():
+        while not done.is_set():
+            peak[0] = max(peak[0], anonymous_memory() or 0)
+            done.wait(interval)
+
+    watcher = threading.Thread(target=watch, name="morph-memory", daemon=True)
+    watcher.start()
+    try:
+        result = fn()
+    finally:
+        done.set()
+        watcher.join()
+    return result, max(peak[0], anonymous_memory() or 0) - before
+
+
 def available_memory():
     """Bytes this process can still allocate: the least of the free physical memory, the
     headroom under its address-space limit (RLIMIT_AS) and under its control group's memory

@@ -11,19 +11,14 @@ import trimesh
 
 from morph import device
 
-#: Run in a fresh process: the peak of anonymous resident memory (RssAnon, polled: Warp's
-#: allocations are invisible to tracemalloc, and ru_maxrss also counts the shared libraries'
-#: pages, which a busy machine may evict meanwhile) that a sampling and its report add, and
-#: the estimate sample() checks before it.
+#: Run in a fresh process: the peak of anonymous resident memory that a sampling and its
+#: report add (:func:`morph.device.peak_memory`), and the estimate sample() checks before it.
 MEASURE = """
-import json, sys, threading, time, warnings
+import json, sys, warnings
 import trimesh
 import morph
 import morph.sampling
-
-def anon():
-    with open("/proc/self/status") as fh:
-        return next(int(line.split()[1]) * 1024 for line in fh if line.startswith("RssAnon:"))
+from morph.device import peak_memory
 
 warnings.simplefilter("ignore")
 estimates = []
@@ -31,19 +26,9 @@ check = morph.sampling.ensure_fits
 morph.sampling.ensure_fits = lambda nbytes, *args: (estimates.append(nbytes), check(nbytes, *args))
 mesh, axis = trimesh.creation.icosphere(3), [[0, 0, -0.3], [0, 0, 0.3]]
 morph.sample(mesh, axis, morph.Grid(4, 8, 1), "cpu", on_miss="fill", hit="auto").report  # kernels loaded
-before, peak, done = anon(), [0], threading.Event()
-
-def watch():
-    while not done.is_set():
-        peak[0] = max(peak[0], anon())
-        time.sleep(0.0005)
-
-watcher = threading.Thread(target=watch)
-watcher.start()
-morph.sample(mesh, axis, morph.Grid(*map(int, sys.argv[1:4])), "cpu", on_miss="fill", hit="auto").report
-done.set()
-watcher.join()
-print(json.dumps({"estimate": estimates[-1], "peak": peak[0] - before}))
+grid = morph.Grid(*map(int, sys.argv[1:4]))
+_, peak = peak_memory(lambda: morph.sample(mesh, axis, grid, "cpu", on_miss="fill", hit="auto").report)
+print(json.dumps({"estimate": estimates[-1], "peak": peak}))
 """
 
 
@@ -170,3 +155,15 @@ def test_address_space_headroom_follows_the_soft_limit():
         assert device.address_space_headroom() <= soft
     else:
         assert device.address_space_headroom() is None
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc/self/status")
+def test_peak_memory_sees_an_array_made_and_freed():
+    import numpy as np
+
+    def make():
+        a = np.ones(64 << 20, dtype=np.uint8)  # 64 MiB, touched
+        return int(a[::4096].sum())
+
+    result, peak = device.peak_memory(make)
+    assert result == 16384 and peak >= 48 << 20
