@@ -601,3 +601,14 @@ def test_tilted_half_lines_are_the_same_on_the_host_and_in_the_kernels():
     tilted = np.abs(directions @ np.array([0.0, 0.0, 1.0])) > 0.1
     assert tilted[1 + grid.cap_rings * grid.angles:-1 - grid.cap_rings * grid.angles].any()
     np.testing.assert_allclose(origins + s.distance[:, None] * directions, s.vertices, rtol=0, atol=1e-12)
+
+
+def test_a_flat_top_into_a_slanted_one_keeps_both_rims_matched():
+    """A flat top beyond the axis' end (on the cap) and a slanted one crossing onto it (its
+    cap's start moved): both rims on the end cap, matched, and the morph valid."""
+    flat, slanted = shapes.slanted_prism(1.0, top=0.0), shapes.slanted_prism(0.6, top=0.3)
+    m = morph.Morph(flat.mesh, slanted.mesh, flat.axis, slanted.axis, grid=Grid(16, 32, 4), features=True)
+    c = m.correspondence
+    assert [p[0] for p in c.pairs].count("rim") == 2 and not c.dropped
+    assert c.warps["source"].sections[-1] == 1.0 and c.warps["target"].sections[-1] < 1.0
+    assert morph.check(m, TIMES).ok
