@@ -91,20 +91,6 @@ def count_self_intersections(
 
 
 @wp.func
-def box_gap(a0: wp.vec3, a1: wp.vec3, a2: wp.vec3, b0: wp.vec3, b1: wp.vec3, b2: wp.vec3):
-    """The widest gap, along x, y or z, between the bounding boxes of two triangles (<= 0
-    where the boxes overlap): a lower bound on the triangles' distance."""
-    lo_a = wp.min(wp.min(a0, a1), a2)
-    hi_a = wp.max(wp.max(a0, a1), a2)
-    lo_b = wp.min(wp.min(b0, b1), b2)
-    hi_b = wp.max(wp.max(b0, b1), b2)
-    gap = float(-1.0e30)
-    for k in range(3):
-        gap = wp.max(gap, wp.max(lo_b[k] - hi_a[k], lo_a[k] - hi_b[k]))
-    return gap
-
-
-@wp.func
 def axis_gap(axis: wp.vec3, a0: wp.vec3, a1: wp.vec3, a2: wp.vec3, b0: wp.vec3, b1: wp.vec3, b2: wp.vec3):
     """The gap between the two triangles' shadows on ``axis`` over its length (<= 0 where
     they overlap; -1e30 for a zero axis)."""

@@ -114,16 +114,13 @@ def check(morph: Morph, times: Times, device: DeviceLike = None, progress: bool 
     times = check_times(times, getattr(morph, "extrapolate", False))
     device = resolve(morph.device if device is None else device)
     faces = np.asarray(morph.faces)
-    first = np.ascontiguousarray(morph.vertices(times[:1]), dtype=np.float64)
-    chunk = max(2, CHUNK_BYTES // max(first[0].nbytes, 1))
+    count = int(faces.max()) + 1 if faces.size else 1  # the vertices of a time, for the size of a chunk
+    chunk = max(2, CHUNK_BYTES // (24 * count))
     spans = [(a, min(a + chunk, len(times))) for a in range(0, len(times), chunk)]
     at = [None] * len(spans)  # the in-betweens of each span, kept where there is only one
 
     def points_of(a, b):
-        if b - a == 1 and a == 0:
-            vertices = first
-        else:
-            vertices = np.ascontiguousarray(morph.vertices(times[a:b]), dtype=np.float64)
+        vertices = np.ascontiguousarray(morph.vertices(times[a:b]), dtype=np.float64)
         return vertices, wp.array(vertices, dtype=wp.vec3d, device=device, copy=not device.is_cpu)  # CPU: shared
 
     nonfinite, lower, upper, reference = [], [], [], None
@@ -138,7 +135,7 @@ def check(morph: Morph, times: Times, device: DeviceLike = None, progress: bool 
         if len(spans) == 1:
             at[index] = vertices, points
     nonfinite = np.concatenate(nonfinite)
-    diagonal = 1.0 if nonfinite.any() else float(np.linalg.norm(np.max(upper, axis=0) - np.min(lower, axis=0)))
+    diagonal = _diagonal(nonfinite, np.min(lower, axis=0), np.max(upper, axis=0))
     centre = None if reference is None else 0.5 * np.add(*bounding_box(reference))
     sums = [np.zeros(len(times), dtype=dtype) for dtype in (np.int64, np.int64, np.float64, np.float64)]
     crossings = np.zeros(len(times), dtype=np.int64)
@@ -176,9 +173,15 @@ def vertex_sums(points, device):
     or infinite coordinate, ``(T,) int64``, and the bounding-box diagonal over all times, 1.0
     where any is not finite (degenerate areas are then judged against a unit size)."""
     nonfinite, lower, upper = vertex_boxes(points, device)
-    if nonfinite.any() or not points.shape[1]:
-        return nonfinite, 1.0
-    return nonfinite, float(np.linalg.norm(upper - lower))
+    return nonfinite, _diagonal(nonfinite, lower, upper)
+
+
+def _diagonal(nonfinite, lower, upper):
+    """The diagonal of the box ``lower, upper (3,)`` of every time's vertices, 1.0 where any
+    of them is not finite (``nonfinite (T,)``) or there are none."""
+    if nonfinite.any() or np.any(upper < lower):
+        return 1.0
+    return float(np.linalg.norm(upper - lower))
 
 
 def triangle_sums(points, faces, diagonal, device):
@@ -224,6 +227,7 @@ class SelfIntersectionsOverTime:
         self.device = resolve(device)
         self.faces = np.ascontiguousarray(faces, dtype=np.int32)
         self.cluster_bvh = None
+        self._bound_buffer = None  # see _bound_rows
 
     def count(self, vertices, finite, progress=False, points=None, centre=None, bar=None):
         """``(T,) int64``: pairs of triangles sharing no vertex that cross at each time of
@@ -344,7 +348,7 @@ class SelfIntersectionsOverTime:
         """A Warp ``vec3d`` array of ``count`` rows of WINDOW_FRAMES, a view of one kept from
         window to window (made anew only to grow): the bounds of a window are tens of
         megabytes, and memory fresh from the system costs a page fault a page."""
-        rows = getattr(self, "_bound_buffer", None)
+        rows = self._bound_buffer
         if rows is None or rows.shape[0] < count:
             size = max(count, int(1.25 * rows.shape[0]) if rows is not None else count)
             self._bound_buffer = rows = wp.empty((size, WINDOW_FRAMES), dtype=wp.vec3d, device=self.device)

@@ -8,7 +8,10 @@ from typing import TYPE_CHECKING
 
 import moderngl
 import numpy as np
+import warp as wp
 
+from kernels import normals
+from morph.device import launch_items, resolve
 from morph.search import bounding_box
 
 from . import constants
@@ -50,10 +53,6 @@ class VertexNormals:
     """
 
     def __init__(self, faces, count, groups=None):
-        import warp as wp
-
-        from morph.device import resolve
-
         faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
         self.device = resolve("cpu")
         self.count = int(count)
@@ -68,18 +67,13 @@ class VertexNormals:
 
     def __call__(self, vertices):
         """``(V, 3) float32`` unit normals (+z where a vertex has no area around it)."""
-        import warp as wp
-
-        from kernels import normals
-        from morph.device import launch_items
-
         v = np.asarray(vertices, dtype=np.float64)
         finite = np.isfinite(v).all(axis=1)
         if finite.any():
             lo, hi = bounding_box(v[finite])
             v = v - 0.5 * (lo + hi)
             v = np.ldexp(v, -np.frexp(max(float(np.abs(hi - lo).max()), np.finfo(np.float64).tiny))[1])
-        points = wp.array(v.astype(np.float32), dtype=wp.vec3, device=self.device)
+        points = wp.array(v.astype(np.float32), dtype=wp.vec3, device=self.device, copy=False)  # a fresh copy already
         cross = wp.empty(self.faces.shape[0], dtype=wp.vec3, device=self.device)
         out = wp.empty(self.count, dtype=wp.vec3, device=self.device)
         launch_items(normals.face_cross, self.faces.shape[0], [points, self.faces], [cross], self.device)
