@@ -236,6 +236,18 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
         cast = {key: hits[key].copy() for key in ("face", "distance")} if through == "auto" else None
         if hit == "auto":
             _last_where_entering(mesh, search, hits, points, frames, grid, warp)
+    refused = None
+    if through == "auto" and warp is None:
+        # Decided before the rays' own checks: an object the half-lines cross more than once
+        # is sampled through the flow, whatever its rays' crossings and misses would say.
+        features = _resolved(mesh, features)
+        refused = _flow_refusal(mesh, search, cast, hit == "last", points, frames, grid)
+        if refused is None:
+            try:
+                return _through_flow(mesh, axis, points, frames, grid, bvh, features)
+            except SamplingError as error:  # the rays' sampling stands, with its report's figures
+                reason = str(error).split("; ")[0]  # its advice is to do what is done here: rays
+                refused = f"the half-lines cross the surface more than once, and {reason}"
     _raise_on_outside(mesh, bvh, hits, points, grid, hit)
     missed = hits["face"] < 0
     if on_miss == "auto":
@@ -261,15 +273,7 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
         hit=hit,
         warp=warp,
     )
-    if through == "auto" and warp is None:
-        features = _resolved(mesh, features)
-        refused = _flow_refusal(mesh, search, cast, hit == "last", points, frames, grid)
-        if refused is None:
-            try:
-                return _through_flow(mesh, axis, points, frames, grid, bvh, features)
-            except SamplingError as error:  # the rays' sampling stands, with its report's figures
-                reason = str(error).split("; ")[0]  # its advice is to do what is done here: rays
-                refused = f"the half-lines cross the surface more than once, and {reason}"
+    if refused is not None:
         plain.flow_refused = refused
     if features is None or features is False:
         return plain

@@ -186,6 +186,19 @@ def test_a_thin_tail_the_flow_collapses_is_reported_not_a_failure(shared_mesh):
     assert 1.0 - report.reached_area > report.flow_collapsed + 0.01 and "needs a finer grid" in said[0]
 
 
+def test_sample_with_defaults_flows_an_object_whose_rays_it_would_refuse(shared_mesh):
+    """The cow's surface crosses itself where its tail meets its rump: around its fitted axis
+    some half-lines meet it entering first, which the rays refuse. Its half-lines cross the
+    surface more than once, so the default ``through="auto"`` samples it through the flow
+    before the rays' checks could refuse it."""
+    cow = morph.io.load_mesh(shared_mesh("cow.obj"))
+    axis = morph.fit_axis(cow)
+    with pytest.raises(morph.SamplingError, match="entering it"):
+        morph.sample(cow, axis, Grid(32, 64, 8), through="rays")
+    s = morph.sample(cow, axis, Grid(32, 64, 8))
+    assert s.through == "flow" and s.flow.steps > 0 and s.flow_refused == ""
+
+
 @pytest.mark.parametrize("make", [shapes.mushroom, shapes.elbow])
 def test_the_flow_map_puts_each_sampled_point_back_on_its_own_grid_vertex(make):
     """FlowMap locates a point of the input through the flow: each sampled point, carried
