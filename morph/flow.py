@@ -12,9 +12,14 @@ handles break that. Here the *object* is deformed instead of the half-lines:
 3. the flow shrinks thin parts, so a leg would get few half-lines: flow-based cartograms
    (Gastner, Seguy and More, PNAS 2018), integrated backwards and composed, carry the grid's
    vertices, without folding, to where every cell holds about the same input area (less
-   towards the poles, as a sphere's bands do);
+   towards the poles, as a sphere's bands do); where that leaves flipped faces, a spread
+   of the density raised to :data:`RELAXED_EXPONENT` is kept instead if it flips fewer and
+   reaches as much of the surface (:func:`spread_grid`), so that a leg's cells keep their
+   shape too;
 4. each grid vertex is located among the input triangles in the lattice, and its sampled
-   point is the same barycentric combination of that triangle's corners on the *input*.
+   point is the same barycentric combination of that triangle's corners on the *input*;
+   a quad whose usual split gives a face facing against the input, and whose other split
+   does not, is split the other way (:func:`unflipping_diagonals`).
 
 So every sampled vertex lies on the input, the map is one to one, and the rest of the
 method (features, common topology, interpolation) is unchanged: the adjustment locates
@@ -232,6 +237,20 @@ CARTOGRAM_BLUR = 1.0
 CARTOGRAM_PASSES = 8
 #: A density whose largest cell holds less than this many times the mean needs no pass.
 CARTOGRAM_FLAT = 8.0
+#: The power of the input's density the cartograms equalize where equal area (power 1)
+#: leaves flipped faces (:func:`spread_grid`). Power 0 would keep the flow's conformal
+#: lattice (a leg gets a handful of half-lines: a spike); 1 gives every cell the same input
+#: area, but not the same shape: a tube the lattice sees as a disk gets few half-lines
+#: around its girth near its tip and crowded ones at its base, and grid triangles across
+#: much of its girth come out as chords through it, facing inwards. Between the two, area
+#: distortion is traded against angle distortion, as spherical parametrizations that
+#: balance them do (measured on the quadruped at 128 x 256: 347 flipped faces at 1, 6 at
+#: 0.8, Hausdorff 0.8% and 1.1% of its diagonal; at 64 x 128, 51 and none, but 1.7% and
+#: 3.1%, and 5% less of its surface reached: there equal area is kept).
+RELAXED_EXPONENT = 0.8
+#: The relaxed spread is kept only where it reaches at least this much less of the
+#: surface than equal area does (a share of its area).
+RELAXED_REACH = 0.005
 #: The least share of a cylinder cell's area a cell next to a pole is to get (:func:`polar_target`).
 POLAR_FLOOR = 0.05
 #: A floor under the density, relative to its mean, so that the velocity -∇ρ/ρ is finite.
@@ -253,6 +272,8 @@ class FlowInfo:
     pinches : vertices where two sheets touch, split for the flow
     collapsed : share of the input's area in thin parts the flow collapsed below floating
         point (:func:`collapsed_faces`): few or no half-lines reach them
+    exponent : the power of the input's density the grid was spread to equal: 1 (equal
+        area), or :data:`RELAXED_EXPONENT` where that flipped fewer faces (:func:`spread_grid`)
     """
 
     steps: int
@@ -260,6 +281,7 @@ class FlowInfo:
     holes: int = 0
     pinches: int = 0
     collapsed: float = 0.0
+    exponent: float = 1.0
 
 
 def obstacle(mesh) -> str:
@@ -586,19 +608,20 @@ class _Composite:
         return density * area
 
 
-def equalizing_maps(flowed_object, grid, device=None):
+def equalizing_maps(flowed_object, grid, device=None, exponent=1.0):
     """The backward cartograms that take the equal-area lattice to the flowed one: the first
     equalizes the flowed density at the resolution of a cell; each next one the density
     that remains, read through the maps before it, so that parts the flow shrank below a cell
     (a leg's tip) are resolved once the first maps have grown them. Applied last to first
     (:func:`carried`), they never fold: each is the flow of a smooth field.
 
-    ``flowed_object`` is a :class:`Flowed`. (One map for two objects' summed densities spreads
+    ``flowed_object`` is a :class:`Flowed`; ``exponent`` the power of its density equalized
+    (1: equal area). (One map for two objects' summed densities spreads
     neither well where their parts lie apart in the lattice: each object gets its own.)
     """
     extent = (grid.rings + 1, grid.angles)
     shape = density_shape(grid)
-    reader = _DensityReader(flowed_object, grid, device)
+    reader = _DensityReader(flowed_object, grid, device, exponent)
     composite = _Composite(shape, extent)
     target = polar_target(shape, grid)
     density = reader.lattice() / target
@@ -623,18 +646,19 @@ def polar_target(shape, grid) -> np.ndarray:
 
 
 class _DensityReader:
-    """A flowed object's density on the lattice, over its own area, and the faces under
-    lattice points."""
+    """A flowed object's density on the lattice, over its own area (raised to
+    ``exponent``), and the faces under lattice points."""
 
-    def __init__(self, flowed, grid, device):
+    def __init__(self, flowed, grid, device, exponent=1.0):
         self.flowed, self.grid = flowed, grid
         total = float(flowed.weight.sum())
         self.weight = flowed.weight / total
         self.bvh = SurfaceBVH(flowed.sphere, flowed.surface.faces, device)
-        self.face_density = _face_density(flowed.sphere, flowed.surface.faces, self.weight, grid)
+        self.exponent = exponent
+        self.face_density = _face_density(flowed.sphere, flowed.surface.faces, self.weight, grid) ** exponent
 
     def lattice(self):
-        return lattice_density(self.flowed.sphere, self.flowed.surface.faces, self.weight, self.grid)
+        return lattice_density(self.flowed.sphere, self.flowed.surface.faces, self.weight, self.grid) ** self.exponent
 
     def locate(self, u, v):
         directions = lift(u, v, self.grid.rings, self.grid.angles)
@@ -745,13 +769,67 @@ def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS, 
     """
     state = flowed(mesh, axis, grid, device, max_steps)
     start = time.perf_counter()
-    gu, gv = carried(equalizing_maps(state, grid, device), *grid_lattice(grid))
-    face, weights = _carried_back(state.surface, state.sphere, gu, gv, grid, device)
+    spread = spread_grid(mesh, state, grid, device)
     seconds = state.seconds + time.perf_counter() - start
     info = FlowInfo(steps=state.steps, seconds=seconds, holes=state.surface.holes, pinches=state.surface.pinches,
-                    collapsed=state.collapsed)
+                    collapsed=state.collapsed, exponent=spread.exponent)
     bvh = SurfaceBVH(mesh.vertices, mesh.faces, device) if bvh is None else bvh
-    return face, weights, info, FlowMap(bvh, state, lift(gu, gv, grid.rings, grid.angles), grid)
+    return spread.face, spread.weights, info, FlowMap(bvh, state, lift(spread.u, spread.v, grid.rings, grid.angles),
+                                                      grid)
+
+
+@dataclass
+class Spread:
+    """The grid spread over a flowed object: its vertices' lattice points ``u, v (V,)`` on the
+    flowed sphere, the input face ``face (V,)`` and barycentric ``weights (V, 3)`` of each
+    one's sampled point, the power of the density equalized, and the sampled faces that face
+    against the input once quads are split to avoid them (:func:`unflipping_diagonals`)."""
+
+    u: np.ndarray
+    v: np.ndarray
+    face: np.ndarray
+    weights: np.ndarray
+    exponent: float
+    flipped: int
+
+
+def _spread(mesh, state, grid, device, exponent):
+    from .report import facing_against
+
+    u, v = carried(equalizing_maps(state, grid, device, exponent), *grid_lattice(grid))
+    face, weights = _carried_back(state.surface, state.sphere, u, v, grid, device)
+    points, faces = _sampled(mesh, face, weights, grid)
+    return Spread(u, v, face, weights, exponent, int(facing_against(mesh, points, faces, face).sum()))
+
+
+def _sampled(mesh, face, weights, grid):
+    """The sampled surface of grid vertices on input faces ``face`` at ``weights``: ``(points
+    (V, 3), faces (F, 3))``, its quads split as :func:`unflipping_diagonals` says."""
+    corners = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)[face]]
+    points = np.einsum("kc,kcd->kd", weights, corners)
+    split = unflipping_diagonals(mesh, points, face, grid, np.zeros(grid.quad_count, dtype=np.int8))
+    return points, grid.triangulate(split)
+
+
+def _reached(mesh, spread, grid):
+    from .report import represented_share
+
+    return represented_share(mesh, *_sampled(mesh, spread.face, spread.weights, grid))
+
+
+def spread_grid(mesh, state, grid, device=None) -> Spread:
+    """The grid spread over the flowed object ``state`` (a :class:`Flowed` of ``mesh``) to
+    equal input area per cell; where that leaves flipped faces, the spread of the density
+    raised to :data:`RELAXED_EXPONENT` instead, if it flips fewer and reaches as much of the
+    surface (within :data:`RELAXED_REACH`). On a fine grid a leg's equal-area cells are
+    long chords around its girth; on a coarse one the relaxed spread gives the leg too few."""
+    spread = _spread(mesh, state, grid, device, 1.0)
+    if not spread.flipped:
+        return spread
+    relaxed = _spread(mesh, state, grid, device, RELAXED_EXPONENT)
+    if relaxed.flipped < spread.flipped and _reached(mesh, relaxed, grid) >= _reached(mesh, spread, grid) - RELAXED_REACH:
+        return relaxed
+    return spread
 
 
 class FlowMap:
@@ -842,3 +920,23 @@ def mass_face_areas(vertices, faces):
     """``(F,)`` triangle areas."""
     tri = vertices[faces]
     return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+
+
+def unflipping_diagonals(mesh, vertices, face_index, grid, diagonals) -> np.ndarray:
+    """``(Q,) int8``: ``diagonals`` with each quad that has none (0) split the other way (2)
+    where its usual split gives a face facing against ``mesh`` beneath its corners and the
+    other split gives none (a quad folded across its diagonal, as happens where a grid
+    triangle spans much of a leg's girth); every other quad as it was.
+
+    ``vertices (V, 3)`` are the sampled points, each on input face ``face_index (V,)``."""
+    from .report import facing_against
+
+    q = grid.quad_count
+    usual = facing_against(mesh, vertices, grid.faces[:2 * q], face_index).reshape(q, 2).any(axis=1)
+    free = np.flatnonzero(usual & (np.asarray(diagonals) == 0))
+    other = grid.quads[free]
+    turned = np.concatenate([other[:, [0, 1, 3]], other[:, [1, 2, 3]]])
+    bad = facing_against(mesh, vertices, turned, face_index).reshape(2, len(free)).any(axis=0)
+    out = np.array(diagonals, dtype=np.int8, copy=True)
+    out[free[~bad]] = 2
+    return out

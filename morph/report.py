@@ -54,6 +54,8 @@ class SamplingReport:
     flow_refused : why ``through="auto"`` kept the rays of an object they do not see whole
     flow_collapsed : share of the input's area in thin parts the flow collapsed (few or no
         half-lines reach them: a tail; :func:`morph.flow.collapsed_faces`)
+    flow_exponent : the power of the input's density the grid was spread to equal (1:
+        equal area; :func:`morph.flow.spread_grid`)
     """
 
     half_lines: int
@@ -78,6 +80,7 @@ class SamplingReport:
     flow_seconds: float = 0.0
     flow_refused: str = ""
     flow_collapsed: float = 0.0
+    flow_exponent: float = 1.0
 
     @property
     def problems(self):
@@ -108,7 +111,8 @@ class SamplingReport:
     def _through_row(self):
         if self.through == "flow":
             lost = f"; thin parts holding {self.flow_collapsed:.1%} of the surface collapsed" if self.flow_collapsed else ""
-            return f"flow ({self.flow_steps} steps, {self.flow_seconds:.2f} s{lost})"
+            spread = f", grid spread to density^{self.flow_exponent:g}" if self.flow_exponent != 1.0 else ""
+            return f"flow ({self.flow_steps} steps, {self.flow_seconds:.2f} s{spread}{lost})"
         return "rays" + (f" ({self.flow_refused})" if self.flow_refused else "")
 
     def rows(self):
@@ -189,7 +193,7 @@ def sampling_report(sampling):
         degenerate_faces=int(degenerate.sum()),
         flipped_faces=int(flipped.sum()),
         fidelity=fidelity(sampling, mesh),
-        reached_area=represented_share(mesh, sampling) if flowed else reached_share(mesh, sampling.axis_points),
+        reached_area=represented_share(mesh, sampling.vertices, sampling.faces) if flowed else reached_share(mesh, sampling.axis_points),
         conflicts=0 if sampling.adjustment is None else int(len(sampling.adjustment.conflicts)),
         input_faces_dropped=int(mesh.metadata.get("morph_dropped_faces", 0)),
         input_parts=int(mesh.body_count),
@@ -209,7 +213,8 @@ def _flow_fields(sampling):
     return {"through": getattr(sampling, "through", "rays"), "flow_steps": 0 if info is None else info.steps,
             "flow_seconds": 0.0 if info is None else round(info.seconds, 3),
             "flow_refused": getattr(sampling, "flow_refused", ""),
-            "flow_collapsed": 0.0 if info is None else round(info.collapsed, 4)}
+            "flow_collapsed": 0.0 if info is None else round(info.collapsed, 4),
+            "flow_exponent": 1.0 if info is None else info.exponent}
 
 
 #: A sampling through the flow reaches the part of its input within this share of the
@@ -234,11 +239,11 @@ def facing_against(mesh, vertices, faces, face_index):
     return np.einsum("fd,fd->f", normal, beneath) < 0.0
 
 
-def represented_share(mesh, sampling, count=AREA_SAMPLES, seed=0):
+def represented_share(mesh, vertices, faces, count=AREA_SAMPLES, seed=0):
     """Share of ``mesh``'s area within :data:`REACHED_DISTANCE` of its diagonal of the sampled
-    surface: seeded area samples' distances to it."""
+    surface ``vertices (V, 3)``, ``faces (F, 3)``: seeded area samples' distances to it."""
     points = surface_samples(mesh, count, seed)
-    sampled = SurfaceBVH(sampling.vertices, sampling.faces)
+    sampled = SurfaceBVH(vertices, faces)
     diagonal = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
     return float(np.mean(sampled.distances(points) <= REACHED_DISTANCE * diagonal))
 

@@ -191,7 +191,7 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
         CPU and the BVH on a GPU. Both give the same points.
     through : "rays" casts the half-lines against the input (the report's method); "flow"
         casts them against the input flowed until it is star-shaped around the axis, with
-        the grid spread to equal area, and carries each point back onto the input
+        the grid spread towards equal area, and carries each point back onto the input
         (:mod:`morph.flow`: legs, ears and horns get half-lines of their own); "auto"
         (default) flows only where plain rays cross the surface more than once and the
         object can be flowed (one part of genus 0; holes are closed for the flow), and
@@ -336,10 +336,23 @@ def _through_flow(mesh, axis, points, frames, grid, bvh, features):
                       barycentric=weights, distance=np.linalg.norm(vertices - points[grid.attachment], axis=1),
                       axis_points=points, axis_frames=frames, grid=grid, axis=axis, mesh=mesh, through="flow",
                       flow=info)
-    if features is None or features is False:
-        return flowed
-    with timed("feature adjustment", half_lines=grid.vertex_count):
-        return adjusted(flowed, mesh, features, bvh, flow_map)
+    if features is not None and features is not False:
+        with timed("feature adjustment", half_lines=grid.vertex_count):
+            flowed = adjusted(flowed, mesh, features, bvh, flow_map)
+    return _unflipped(flowed)
+
+
+def _unflipped(sampling):
+    """A sampling through the flow with its quads folded across their usual diagonal split
+    the other way (:func:`morph.flow.unflipping_diagonals`; the quads adjustment split keep
+    their split)."""
+    from .flow import unflipping_diagonals
+
+    split = sampling.diagonals
+    diagonals = unflipping_diagonals(sampling.mesh, sampling.vertices, sampling.face_index, sampling.grid, split)
+    if np.array_equal(diagonals, split):
+        return sampling
+    return replace(sampling, diagonals=diagonals, faces=sampling.grid.triangulate(diagonals))
 
 
 def adjusted(plain, mesh, features, bvh, flow_map=None):

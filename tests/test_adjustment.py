@@ -314,16 +314,15 @@ def test_forced_on_a_sculpted_mesh_no_face_flips_that_did_not_in_the_plain_sampl
 @pytest.mark.parametrize("name", ["cow.obj", "fandisk.obj"])
 def test_through_the_flow_the_guard_adds_no_face_facing_against_the_input(shared_mesh, name):
     """Forced features on the cow, the fandisk's own: adjusted through the flow, the sampling
-    has no more faces facing against the input than the plain flowed one (the guard reads
+    has no more flipped faces (facing against the input, not degenerate: three vertices
+    moved in line along a chain have no normal) than the plain flowed one (the guard reads
     the flow's flips, not the rays')."""
-    from morph.report import against_input
-
     mesh = morph.io.load_mesh(shared_mesh(name))
     grid = Grid(32, 64, 8)
     plain = morph.sample(mesh, None, grid, through="flow")
     s = morph.sample(mesh, None, grid, features=True, through="flow")
     assert s.through == "flow" and s.moved.sum() > 100
-    assert against_input(s).sum() <= against_input(plain).sum()
+    assert s.report.flipped_faces <= plain.report.flipped_faces
 
 
 def test_what_the_guard_undid_is_in_the_report():

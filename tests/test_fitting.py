@@ -142,7 +142,7 @@ def test_the_cow_refuses_the_first_hit_around_every_axis_fitted_or_default(share
     mesh, axis = fitted(shared_mesh("cow.obj"))
     for around in (axis, morph.default_axis(mesh)):
         with pytest.raises(morph.SamplingError, match="self-intersects"):
-            morph.sample(mesh, around, FINE, on_miss="fill")
+            morph.sample(mesh, around, FINE, on_miss="fill", through="rays")
 
 
 def test_the_teapot_gets_a_vertical_axis_where_the_default_runs_from_spout_to_handle(shared_mesh):

@@ -240,3 +240,43 @@ def test_sharp_edges_are_followed_through_the_flow(make, through):
     assert covered >= chain_coverage(rays, features, tol).mean() - 0.01
     assert adjusted.report.fidelity.hausdorff <= plain.report.fidelity.hausdorff + 1e-9
     assert SurfaceBVH(shape.mesh.vertices, shape.mesh.faces).distances(adjusted.vertices).max() <= 1e-9 * _diagonal(shape.mesh)
+
+
+def test_a_quad_folded_across_its_usual_diagonal_is_split_the_other_way():
+    """Where a grid quad spans much of a leg's girth its usual split gives a face facing
+    against the input; the other split, where it gives none, is taken instead."""
+    from morph.report import against_input, facing_against
+
+    shape, grid = shapes.quadruped(), Grid(48, 96, 12)
+    s = morph.sample(shape.mesh, shape.axis, grid, through="flow")
+    turned = np.flatnonzero(s.diagonals == 2)
+    assert len(turned) > 0 and set(np.unique(s.diagonals)) <= {0, 2}
+    usual = grid.faces[np.concatenate([2 * turned, 2 * turned + 1])]
+    assert facing_against(shape.mesh, s.vertices, usual, s.face_index).reshape(2, -1).any(axis=0).all()
+    assert not against_input(s)[np.concatenate([2 * turned, 2 * turned + 1])].any()
+    assert against_input(s).sum() < facing_against(shape.mesh, s.vertices, grid.faces, s.face_index).sum()
+    np.testing.assert_array_equal(s.faces, grid.triangulate(s.diagonals))
+
+
+def test_equal_area_that_flips_faces_gives_way_to_the_relaxed_spread():
+    """The elbow's equal-area spread folds quads at its inner corner; the spread of its
+    density to the power RELAXED_EXPONENT flips none and reaches as much: it is kept, and
+    the sampling and its report say so."""
+    shape, grid = shapes.elbow(), Grid(48, 96, 12)
+    s = morph.sample(shape.mesh, shape.axis, grid, through="flow")
+    assert s.flow.exponent == flow.RELAXED_EXPONENT and s.report.flipped_faces == 0
+    assert f"grid spread to density^{flow.RELAXED_EXPONENT:g}" in dict(s.report.rows())["sampled through"]
+    state = flow.flowed(shape.mesh, shape.axis, grid)
+    assert flow._spread(shape.mesh, state, grid, None, 1.0).flipped > 0
+
+
+def test_the_relaxed_spread_is_refused_where_it_reaches_less_of_the_surface():
+    """On a coarse grid the quadruped's legs need equal area: the relaxed spread flips fewer
+    faces but reaches less of its surface, so equal area is kept, flips and all."""
+    shape, grid = shapes.quadruped(), Grid(48, 96, 12)
+    s = morph.sample(shape.mesh, shape.axis, grid, through="flow")
+    assert s.flow.exponent == 1.0 and s.report.flipped_faces > 0
+    state = flow.flowed(shape.mesh, shape.axis, grid)
+    equal, relaxed = (flow._spread(shape.mesh, state, grid, None, e) for e in (1.0, flow.RELAXED_EXPONENT))
+    assert relaxed.flipped < equal.flipped
+    assert flow._reached(shape.mesh, relaxed, grid) < flow._reached(shape.mesh, equal, grid) - flow.RELAXED_REACH
