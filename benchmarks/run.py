@@ -83,7 +83,7 @@ SECTIONS = [
       ("default_hausdorff", "default Hausdorff", "s"), ("default_reached", "default reached", "s")]),
     ("Sampling through the flow", ["bench_flow.py"],
      "`morph.sample(..., through=\"rays\")` (the report's method) against `through=\"flow\"` (the object flowed to "
-     "a star shape, the grid spread to equal area, every point carried back onto the input) at 128 x 256 + 32 "
+     "a star shape, the grid spread to equal area or nearly, every point carried back onto the input) at 128 x 256 + 32 "
      "around each mesh's fitted axis; `off input` is the largest distance of a sampled vertex from its barycentric "
      "point on its input triangle; the spot rows subdivided show the flow's time against faces. Pictures of "
      "inputs beside both samplings: `docs/flow_*.png` (`viewer.figures.flow_pictures`); spot morphed into the "

@@ -227,6 +227,9 @@ FLOW_STEP = 1e-3
 FILL_WEIGHT = 1e-3
 #: Largest error, in lattice cells, of one step of the cartogram's integration.
 CARTOGRAM_TOLERANCE = 0.25
+#: The most a step of the cartogram's integration grows over the one before: going back
+#: towards the input's density the field sharpens, and a step grown more is mostly refused.
+CARTOGRAM_GROWTH = 1.5
 #: The density is flattened until its remaining contrast decays below this factor.
 CARTOGRAM_DECAY = 1e-4
 #: The cartogram stops this long (in squared lattice cells) before the input's density: it
@@ -235,8 +238,9 @@ CARTOGRAM_DECAY = 1e-4
 CARTOGRAM_BLUR = 1.0
 #: Cartograms composed at most, each equalizing what the ones before left (:func:`equalizing_maps`).
 CARTOGRAM_PASSES = 8
-#: A density whose largest cell holds less than this many times the mean needs no pass.
-CARTOGRAM_FLAT = 8.0
+#: A density whose largest cell holds less than this many times the mean needs no pass (at
+#: 8 a leg of the quadruped is left a pass short at 128 x 256: 1.7% of its surface unreached).
+CARTOGRAM_FLAT = 4.0
 #: The power of the input's density the cartograms equalize where equal area (power 1)
 #: leaves flipped faces (:func:`spread_grid`). Power 0 would keep the flow's conformal
 #: lattice (a leg gets a handful of half-lines: a spike); 1 gives every cell the same input
@@ -244,12 +248,12 @@ CARTOGRAM_FLAT = 8.0
 #: around its girth near its tip and crowded ones at its base, and grid triangles across
 #: much of its girth come out as chords through it, facing inwards. Between the two, area
 #: distortion is traded against angle distortion, as spherical parametrizations that
-#: balance them do (measured on the quadruped at 128 x 256: 347 flipped faces at 1, 6 at
-#: 0.8, Hausdorff 0.8% and 1.1% of its diagonal; at 64 x 128, 51 and none, but 1.7% and
-#: 3.1%, and 5% less of its surface reached: there equal area is kept).
+#: balance them do (measured on the quadruped at 128 x 256: 356 flipped faces at 1, 6 at
+#: 0.8, Hausdorff 0.8% and 1.1% of its diagonal; at 64 x 128, 45 and none, but 2.8% less
+#: of its surface reached: there equal area is kept).
 RELAXED_EXPONENT = 0.8
-#: The relaxed spread is kept only where it reaches at least this much less of the
-#: surface than equal area does (a share of its area).
+#: The relaxed spread is kept only where it reaches as much of the surface as equal area
+#: does, less at most this share of its area.
 RELAXED_REACH = 0.005
 #: The least share of a cylinder cell's area a cell next to a pole is to get (:func:`polar_target`).
 POLAR_FLOOR = 0.05
@@ -485,31 +489,36 @@ def _bilinear(field, u, v, extent):
 
 def _advected(diffusion, p, start, stop, extent):
     """Points ``p (K, 2)`` carried by the cartogram's velocity from time ``start`` to ``stop``
-    (either way): midpoint steps, each as long as the gap between its Euler and midpoint
-    displacements allows (at most :data:`CARTOGRAM_TOLERANCE` lattice cells). Returns the
-    points and the steps taken."""
+    (either way): Heun steps (the Euler step's end corrected by the velocity there), each as
+    long as the gap between the Euler and Heun displacements allows (at most
+    :data:`CARTOGRAM_TOLERANCE` lattice cells). The field at a step's end starts the next
+    step, so that a step costs one field (three inverse transforms). Returns the points and
+    the steps taken."""
     sign = 1.0 if stop > start else -1.0
     t, dt = start, abs(stop - start) / 8.0
     p = p.astype(np.float64).copy()
     steps = 0
-    field = diffusion.velocity(t)
+    slope = sign * _bilinear(diffusion.velocity(t), p[:, 0], p[:, 1], extent)
     while sign * (stop - t) > 0.0:
         dt = min(dt, sign * (stop - t))
-        euler = sign * _bilinear(field, p[:, 0], p[:, 1], extent)
-        mid = p + 0.5 * dt * euler
-        move = sign * dt * _bilinear(diffusion.velocity(t + sign * 0.5 * dt), mid[:, 0], mid[:, 1], extent)
-        error = float(np.sqrt(np.max(np.sum((move - dt * euler) ** 2, axis=1))))
+        ahead = diffusion.velocity(t + sign * dt)
+        euler = p + dt * slope
+        corrected = sign * _bilinear(ahead, euler[:, 0], euler[:, 1], extent)
+        error = 0.5 * dt * float(np.sqrt(np.max(np.sum((corrected - slope) ** 2, axis=1))))
         if error > CARTOGRAM_TOLERANCE and dt > 1e-9 * diffusion.end:
             dt *= max(0.9 * np.sqrt(CARTOGRAM_TOLERANCE / error), 0.2)
             continue
-        p += move
+        p += 0.5 * dt * (slope + corrected)
         p[:, 0] = np.clip(p[:, 0], 0.0, extent[0])
         p[:, 1] = np.mod(p[:, 1], extent[1])
+        # The field changes at a rate set by the time itself (its modes decay as exp(-k² t)):
+        # the next step is scaled by where it starts, then by the error.
+        scale = (t + sign * dt) / t if t > 0.0 else 1.0
         t += sign * dt
         steps += 1
-        dt *= min(0.9 * np.sqrt(CARTOGRAM_TOLERANCE / max(error, 1e-12)), 2.0)
+        dt *= scale * min(0.9 * np.sqrt(CARTOGRAM_TOLERANCE / max(error, 1e-12)), CARTOGRAM_GROWTH)
         if sign * (stop - t) > 0.0:
-            field = diffusion.velocity(t)
+            slope = sign * _bilinear(ahead, p[:, 0], p[:, 1], extent)
     return p, steps
 
 
