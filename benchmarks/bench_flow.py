@@ -11,9 +11,12 @@ samplings (both with ``features=True`` for the bracket, the sharp mushroom and t
 - ``flow``: ``morph.sample(..., through="flow")``, the object flowed to a star shape and
   every point carried back (:mod:`morph.flow`).
 
-Beside each: its time (the flow's, best of ``--repeat``), flow steps, misses, the rays'
+Beside each: its time (the flow's, best of ``--repeat``), flow steps, the spread kept
+(``density^1``, equal area, or the relaxed ``density^0.8``: :func:`morph.flow.spread_grid`),
+misses, the rays'
 multi-hit half-lines, the share of the surface reached, the Hausdorff distance over the
-diagonal, flipped faces, self-intersecting triangle pairs and the largest distance of a
+diagonal, flipped faces (once quads folded across their usual diagonal are split the other
+way), self-intersecting triangle pairs and the largest distance of a
 sampled vertex from its input triangle (over the diagonal: 0 up to rounding, as every
 point is a barycentric combination of an input triangle's corners); with features, the share
 of the sharp-edge length the sampled mesh runs along (``morph.metrics.feature_coverage``).
@@ -44,6 +47,7 @@ COLUMNS = [
     ("through", "through", "s"),
     ("time_s", "time s", ".2f"),
     ("steps", "flow steps", "d"),
+    ("exponent", "spread", "s"),
     ("misses", "misses", "d"),
     ("multi_hits", "rays' multi-hits", "d"),
     ("reached", "reached", ".3f"),
@@ -117,6 +121,7 @@ def run_case(name, mesh, axis, grid, through, repeat, device, features=None):
         "through": sampling.through,
         "time_s": timing["best"],
         "steps": 0 if sampling.flow is None else sampling.flow.steps,
+        "exponent": "-" if sampling.flow is None else f"density^{sampling.flow.exponent:g}",
         "misses": report.misses,
         "multi_hits": report.multi_hits,
         "reached": report.reached_area,

@@ -88,10 +88,13 @@ SECTIONS = [
      "point on its input triangle; the spot rows subdivided show the flow's time against faces. Pictures of "
      "inputs beside both samplings: `docs/flow_*.png` (`viewer.figures.flow_pictures`); spot morphed into the "
      "cow through rays and through the flow: `docs/flow_spot_to_cow.png` (`viewer.figures.flow_morph_picture`). Rows noted `with features` are "
-     "adjusted to every sharp edge both ways; `edges covered` is the share of their length the sampled mesh runs along.",
+     "adjusted to every sharp edge both ways; `edges covered` is the share of their length the sampled mesh runs along; "
+     "`spread` is the power of the density the grid was spread to equal (1: equal area; 0.8 where equal area "
+     "flipped faces and that flipped fewer, reaching as much: `morph.flow.spread_grid`).",
      [("mesh", "mesh", "s"), ("faces", "faces", "d"), ("through", "through", "s"), ("time_s", "time s", ".2f"),
-      ("steps", "flow steps", "d"), ("misses", "misses", "d"), ("multi_hits", "rays' multi-hits", "d"),
-      ("reached", "reached", ".3f"), ("hausdorff", "Hausdorff", ".4f"), ("flipped", "flipped", "d"),
+      ("steps", "flow steps", "d"), ("exponent", "spread", "s"), ("misses", "misses", "d"),
+      ("multi_hits", "rays' multi-hits", "d"), ("reached", "reached", ".3f"), ("hausdorff", "Hausdorff", ".4f"),
+      ("flipped", "flipped", "d"),
       ("crossing", "self-intersections", "d"), ("off_input", "off input", ".1e"), ("covered", "edges covered", ".3f"),
       ("note", "note", "s")]),
     ("Export", ["bench_export.py"],
