@@ -805,10 +805,21 @@ class Spread:
 def _spread(mesh, state, grid, device, exponent):
     from .report import facing_against
 
-    u, v = carried(equalizing_maps(state, grid, device, exponent), *grid_lattice(grid))
+    u, v = _centred_poles(*carried(equalizing_maps(state, grid, device, exponent), *grid_lattice(grid)), grid)
     face, weights = _carried_back(state.surface, state.sphere, u, v, grid, device)
     points, faces = _sampled(mesh, face, weights, grid)
     return Spread(u, v, face, weights, exponent, int(facing_against(mesh, points, faces, face).sum()))
+
+
+def _centred_poles(u, v, grid):
+    """Lattice points ``(u, v)`` of the grid's vertices with each pole moved to the middle of
+    its first ring, seen from the sphere's centre: the cartograms carry the rings but not
+    the poles, and a ring that drifted off its pole would wind its fan's triangles over it."""
+    u, v, m = u.copy(), v.copy(), grid.angles
+    for pole, ring in ((0, slice(1, 1 + m)), (len(u) - 1, slice(len(u) - 1 - m, len(u) - 1))):
+        middle = lift(u[ring], v[ring], grid.rings, grid.angles).mean(axis=0)
+        u[pole], v[pole] = unlift(middle, grid.rings, grid.angles)
+    return u, v
 
 
 def _sampled(mesh, face, weights, grid):

@@ -280,3 +280,25 @@ def test_the_relaxed_spread_is_refused_where_it_reaches_less_of_the_surface():
     equal, relaxed = (flow._spread(shape.mesh, state, grid, None, e) for e in (1.0, flow.RELAXED_EXPONENT))
     assert relaxed.flipped < equal.flipped
     assert flow._reached(shape.mesh, relaxed, grid) < flow._reached(shape.mesh, equal, grid) - flow.RELAXED_REACH
+
+
+def test_a_pole_moves_to_the_middle_of_a_first_ring_that_drifted_off_it():
+    """The cartograms carry the rings, not the poles: a first ring drifted to one side of its
+    pole winds the pole's fan over it. Moved to the middle of its ring (seen from the
+    sphere's centre), the pole's fan turns the right way round."""
+    grid = Grid(6, 12, 2)
+    u, v = flow.grid_lattice(grid)
+    m = grid.angles
+    sphere = flow.lift(u, v, grid.rings, grid.angles)
+    ring = slice(1, 1 + m)
+    sphere[ring] += [1.5 * np.linalg.norm(sphere[1, :2]), 0.0, 0.0]  # pushed past its pole along x
+    sphere[ring] /= np.linalg.norm(sphere[ring], axis=1, keepdims=True)
+    u, v = flow.unlift(sphere, grid.rings, grid.angles)
+    fan = grid.faces[2 * grid.quad_count:][:m]  # the start pole's fan
+    assert flow.reversed_faces(sphere, fan).any()
+    cu, cv = flow._centred_poles(u, v, grid)
+    centred = flow.lift(cu, cv, grid.rings, grid.angles)
+    assert not flow.reversed_faces(centred, fan).any()
+    np.testing.assert_allclose(centred[0], sphere[ring].mean(axis=0) / np.linalg.norm(sphere[ring].mean(axis=0)),
+                               atol=1e-12)
+    np.testing.assert_array_equal(cu[1:-1], u[1:-1])  # only the poles move
