@@ -791,7 +791,7 @@ def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS, 
 class Spread:
     """The grid spread over a flowed object: its vertices' lattice points ``u, v (V,)`` on the
     flowed sphere, the input face ``face (V,)`` and barycentric ``weights (V, 3)`` of each
-    one's sampled point, the power of the density equalized, and the sampled faces that face
+    one's sampled point, the power of the density equalized, and how many sampled faces face
     against the input once quads are split to avoid them (:func:`unflipping_diagonals`)."""
 
     u: np.ndarray
@@ -847,9 +847,9 @@ def spread_grid(mesh, state, grid, device=None) -> Spread:
     if not spread.flipped:
         return spread
     relaxed = _spread(mesh, state, grid, device, RELAXED_EXPONENT)
-    if relaxed.flipped < spread.flipped and _reached(mesh, relaxed, grid) >= _reached(mesh, spread, grid) - RELAXED_REACH:
-        return relaxed
-    return spread
+    if relaxed.flipped >= spread.flipped:
+        return spread
+    return relaxed if _reached(mesh, relaxed, grid) >= _reached(mesh, spread, grid) - RELAXED_REACH else spread
 
 
 class FlowMap:

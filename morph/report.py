@@ -193,7 +193,8 @@ def sampling_report(sampling):
         degenerate_faces=int(degenerate.sum()),
         flipped_faces=int(flipped.sum()),
         fidelity=fidelity(sampling, mesh),
-        reached_area=represented_share(mesh, sampling.vertices, sampling.faces) if flowed else reached_share(mesh, sampling.axis_points),
+        reached_area=(represented_share(mesh, sampling.vertices, sampling.faces) if flowed
+                      else reached_share(mesh, sampling.axis_points)),
         conflicts=0 if sampling.adjustment is None else int(len(sampling.adjustment.conflicts)),
         input_faces_dropped=int(mesh.metadata.get("morph_dropped_faces", 0)),
         input_parts=int(mesh.body_count),

@@ -92,7 +92,8 @@ def test_an_object_with_a_through_hole_is_told_no_axis_sees_it_whole():
 
 def test_the_cow_is_told_to_keep_the_last_hit(shared_mesh, capsys):
     grid = ["--sections", "16", "--angles", "32", "--cap-rings", "4"]
-    code = main(["info", str(shared_mesh("cow.obj")), "--on-miss", "raise", "--hit", "first", "--through", "rays", *grid])
+    rays = ["--hit", "first", "--through", "rays"]
+    code = main(["info", str(shared_mesh("cow.obj")), "--on-miss", "raise", *rays, *grid])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "--hit last" in err[0] and "inner shells" in err[0]
     assert main(["info", str(shared_mesh("cow.obj")), "--hit", "last", *grid]) == 0
