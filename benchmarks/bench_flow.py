@@ -15,7 +15,8 @@ Beside each: its time (the flow's, best of ``--repeat``), flow steps, the spread
 (``density^1``, equal area, or the relaxed ``density^0.8``: :func:`morph.flow.spread_grid`),
 misses, the rays'
 multi-hit half-lines, the share of the surface reached, the Hausdorff distance over the
-diagonal, flipped faces (once quads folded across their usual diagonal are split the other
+diagonal (the bunny's through the flow to its input with its holes closed as the flow
+closes them), flipped faces (once quads folded across their usual diagonal are split the other
 way), self-intersecting triangle pairs and the largest distance of a
 sampled vertex from its input triangle (over the diagonal: 0 up to rounding, as every
 point is a barycentric combination of an input triangle's corners); with features, the share

@@ -31,7 +31,10 @@ class SamplingReport:
     degenerate_faces : sampled triangles of (nearly) zero area
     flipped_faces : sampled triangles facing the axis (wound inside out); through the flow,
         facing against the input's surface where their corners lie
-    fidelity : Fidelity to the input (Hausdorff, mean, RMS over its diagonal)
+    fidelity : Fidelity to the input (Hausdorff, mean, RMS over its diagonal); through the
+        flow of an open input, to the input with its holes closed as the flow closes them
+        (:func:`morph.flow.filled_holes`): the sampled surface spans them, as no surface on
+        the input can
     reached_area : share of the input's surface area seen first from the axis; through the
         flow, within :data:`REACHED_DISTANCE` of the sampled surface
     conflicts : vertices two features claimed (adjusted samplings)
@@ -56,6 +59,7 @@ class SamplingReport:
         half-lines reach them: a tail; :func:`morph.flow.collapsed_faces`)
     flow_exponent : the power of the input's density the grid was spread to equal (1:
         equal area; :func:`morph.flow.spread_grid`)
+    flow_holes : holes of an open input closed for the flow (and for ``fidelity``)
     """
 
     half_lines: int
@@ -81,6 +85,7 @@ class SamplingReport:
     flow_refused: str = ""
     flow_collapsed: float = 0.0
     flow_exponent: float = 1.0
+    flow_holes: int = 0
 
     @property
     def problems(self):
@@ -130,7 +135,9 @@ class SamplingReport:
             ("feature moves undone", str(self.undone_moves)),
             *([("features", self.features)] if self.features else []),
             ("surface reached", f"{self.reached_area:.1%}"),
-            ("fidelity (/ diagonal)", f"Hausdorff {fid.hausdorff:.3g}, mean {fid.mean:.3g}, RMS {fid.rms:.3g}"),
+            ("fidelity (/ diagonal)", f"Hausdorff {fid.hausdorff:.3g}, mean {fid.mean:.3g}, RMS {fid.rms:.3g}"
+                                      + (f" (to the input, its {self.flow_holes} hole{'s' if self.flow_holes > 1 else ''} closed)"
+                                         if self.flow_holes else "")),
             ("input", f"{self.input_parts} part(s), {self.input_boundary_edges} boundary edges, "
                       f"{self.input_faces_dropped} degenerate faces dropped, {self.input_rewound_faces} faces rewound"
                       + ("" if self.input_winding_consistent else ", inconsistent winding")),
@@ -192,7 +199,7 @@ def sampling_report(sampling):
         multi_hits=int((crossings > 1).sum()),
         degenerate_faces=int(degenerate.sum()),
         flipped_faces=int(flipped.sum()),
-        fidelity=fidelity(sampling, mesh),
+        fidelity=fidelity(sampling, _closed(mesh) if flowed and sampling.flow.holes else mesh),
         reached_area=(represented_share(mesh, sampling.vertices, sampling.faces) if flowed
                       else reached_share(mesh, sampling.axis_points)),
         conflicts=0 if sampling.adjustment is None else int(len(sampling.adjustment.conflicts)),
@@ -215,7 +222,19 @@ def _flow_fields(sampling):
             "flow_seconds": 0.0 if info is None else round(info.seconds, 3),
             "flow_refused": getattr(sampling, "flow_refused", ""),
             "flow_collapsed": 0.0 if info is None else round(info.collapsed, 4),
-            "flow_exponent": 1.0 if info is None else info.exponent}
+            "flow_exponent": 1.0 if info is None else info.exponent,
+            "flow_holes": 0 if info is None else info.holes}
+
+
+def _closed(mesh):
+    """``mesh`` with its holes closed as the flow closes them (a fan from each hole's rim to
+    its centre: :func:`morph.flow.prepared`)."""
+    import trimesh
+
+    from .flow import prepared
+
+    surface = prepared(mesh)
+    return trimesh.Trimesh(surface.vertices, surface.faces, process=False)
 
 
 #: A sampling through the flow reaches the part of its input within this share of the

@@ -302,3 +302,19 @@ def test_a_pole_moves_to_the_middle_of_a_first_ring_that_drifted_off_it():
     np.testing.assert_allclose(centred[0], sphere[ring].mean(axis=0) / np.linalg.norm(sphere[ring].mean(axis=0)),
                                atol=1e-12)
     np.testing.assert_array_equal(cu[1:-1], u[1:-1])  # only the poles move
+
+
+def test_through_the_flow_an_open_input_is_measured_with_its_holes_closed():
+    """A ball with its top cut off: the sampled surface spans the hole (no surface on the
+    input can), so its fidelity is taken to the input with the hole closed as the flow
+    closes it, and the report says so; to the open input the span alone is far from it."""
+    import trimesh
+
+    ball = trimesh.creation.icosphere(subdivisions=3)
+    mesh = trimesh.Trimesh(ball.vertices, ball.faces[ball.triangles_center[:, 2] < 0.8], process=True)
+    s = morph.sample(mesh, [[0.0, 0.0, -0.5], [0.0, 0.0, 0.5]], Grid(16, 32, 4), through="flow")
+    report = s.report
+    assert report.flow_holes == 1 and "its 1 hole closed" in dict(report.rows())["fidelity (/ diagonal)"]
+    closed = flow.prepared(mesh)
+    assert report.fidelity == morph.metrics.fidelity(s, (closed.vertices, closed.faces))
+    assert report.fidelity.hausdorff < 0.03 < 0.1 < morph.metrics.fidelity(s, mesh).hausdorff
