@@ -120,6 +120,11 @@ class SamplingReport:
             return f"flow ({self.flow_steps} steps, {self.flow_seconds:.2f} s{spread}{lost})"
         return "rays" + (f" ({self.flow_refused})" if self.flow_refused else "")
 
+    def _closed_holes(self):
+        if not self.flow_holes:
+            return ""
+        return f" (to the input, its {self.flow_holes} hole{'s' if self.flow_holes > 1 else ''} closed)"
+
     def rows(self):
         """``(label, value)`` rows for a table."""
         fid = self.fidelity
@@ -136,8 +141,7 @@ class SamplingReport:
             *([("features", self.features)] if self.features else []),
             ("surface reached", f"{self.reached_area:.1%}"),
             ("fidelity (/ diagonal)", f"Hausdorff {fid.hausdorff:.3g}, mean {fid.mean:.3g}, RMS {fid.rms:.3g}"
-                                      + (f" (to the input, its {self.flow_holes} hole{'s' if self.flow_holes > 1 else ''} closed)"
-                                         if self.flow_holes else "")),
+                                      + self._closed_holes()),
             ("input", f"{self.input_parts} part(s), {self.input_boundary_edges} boundary edges, "
                       f"{self.input_faces_dropped} degenerate faces dropped, {self.input_rewound_faces} faces rewound"
                       + ("" if self.input_winding_consistent else ", inconsistent winding")),
@@ -199,7 +203,7 @@ def sampling_report(sampling):
         multi_hits=int((crossings > 1).sum()),
         degenerate_faces=int(degenerate.sum()),
         flipped_faces=int(flipped.sum()),
-        fidelity=fidelity(sampling, _closed(mesh) if flowed and sampling.flow.holes else mesh),
+        fidelity=fidelity(sampling, _closed(mesh) if flowed and getattr(sampling.flow, "holes", 0) else mesh),
         reached_area=(represented_share(mesh, sampling.vertices, sampling.faces) if flowed
                       else reached_share(mesh, sampling.axis_points)),
         conflicts=0 if sampling.adjustment is None else int(len(sampling.adjustment.conflicts)),
