@@ -12,7 +12,8 @@ samplings (both with ``features=True`` for the bracket, the sharp mushroom and t
   every point carried back (:mod:`morph.flow`).
 
 Beside each: its time (the flow's, best of ``--repeat``), flow steps, the spread kept
-(``density^1``, equal area, or the relaxed ``density^0.8``: :func:`morph.flow.spread_grid`),
+(``density^1``, equal area, or a relaxed one, ``density^0.8``, ``^0.9`` or ``^0.95``:
+:func:`morph.flow.spread_grid`),
 misses, the rays'
 multi-hit half-lines, the share of the surface reached, the Hausdorff distance over the
 diagonal (the bunny's through the flow to its input with its holes closed as the flow

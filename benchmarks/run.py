@@ -89,8 +89,8 @@ SECTIONS = [
      "inputs beside both samplings: `docs/flow_*.png` (`viewer.figures.flow_pictures`); spot morphed into the "
      "cow through rays and through the flow: `docs/flow_spot_to_cow.png` (`viewer.figures.flow_morph_picture`). Rows noted `with features` are "
      "adjusted to every sharp edge both ways; `edges covered` is the share of their length the sampled mesh runs along; "
-     "`spread` is the power of the density the grid was spread to equal (1: equal area; 0.8 where equal area "
-     "flipped faces and that flipped fewer, reaching as much: `morph.flow.spread_grid`).",
+     "`spread` is the power of the density the grid was spread to equal (1: equal area; 0.8, 0.9 or 0.95 where "
+     "equal area flipped faces, the first that flipped fewer, reaching as much: `morph.flow.spread_grid`).",
      [("mesh", "mesh", "s"), ("faces", "faces", "d"), ("through", "through", "s"), ("time_s", "time s", ".2f"),
       ("steps", "flow steps", "d"), ("exponent", "spread", "s"), ("misses", "misses", "d"),
       ("multi_hits", "rays' multi-hits", "d"), ("reached", "reached", ".3f"), ("hausdorff", "Hausdorff", ".4f"),

@@ -12,10 +12,10 @@ handles break that. Here the *object* is deformed instead of the half-lines:
 3. the flow shrinks thin parts, so a leg would get few half-lines: flow-based cartograms
    (Gastner, Seguy and More, PNAS 2018), integrated backwards and composed, carry the grid's
    vertices, without folding, to where every cell holds about the same input area (less
-   towards the poles, as a sphere's bands do); where that leaves flipped faces, a spread
-   of the density raised to :data:`RELAXED_EXPONENT` is kept instead if it flips fewer and
-   reaches as much of the surface (:func:`spread_grid`), so that a leg's cells keep their
-   shape too;
+   towards the poles, as a sphere's bands do); where that leaves flipped faces, the first
+   spread of the density raised to one of :data:`RELAXED_EXPONENTS` that flips fewer and
+   reaches as much of the surface is kept instead (:func:`spread_grid`), so that a leg's
+   cells keep their shape too;
 4. each grid vertex is located among the input triangles in the lattice, and its sampled
    point is the same barycentric combination of that triangle's corners on the *input*;
    a quad whose usual split gives a face facing against the input, and whose other split
@@ -241,17 +241,18 @@ CARTOGRAM_PASSES = 8
 #: A density whose largest cell holds less than this many times the mean needs no pass (at
 #: 8 a leg of the quadruped is left a pass short at 128 x 256: 1.7% of its surface unreached).
 CARTOGRAM_FLAT = 4.0
-#: The power of the input's density the cartograms equalize where equal area (power 1)
-#: leaves flipped faces (:func:`spread_grid`). Power 0 would keep the flow's conformal
-#: lattice (a leg gets a handful of half-lines: a spike); 1 gives every cell the same input
-#: area, but not the same shape: a tube the lattice sees as a disk gets few half-lines
-#: around its girth near its tip and crowded ones at its base, and grid triangles across
-#: much of its girth come out as chords through it, facing inwards. Between the two, area
-#: distortion is traded against angle distortion, as spherical parametrizations that
-#: balance them do (measured on the quadruped at 128 x 256: 356 flipped faces at 1, 6 at
-#: 0.8, Hausdorff 0.8% and 1.1% of its diagonal; at 64 x 128, 45 and none, but 2.8% less
-#: of its surface reached: there equal area is kept).
-RELAXED_EXPONENT = 0.8
+#: The powers of the input's density the cartograms equalize, in this order, where equal
+#: area (power 1) leaves flipped faces (:func:`spread_grid`). Power 0 would keep the flow's
+#: conformal lattice (a leg gets a handful of half-lines: a spike); 1 gives every cell the
+#: same input area, but not the same shape: a tube the lattice sees as a disk gets few
+#: half-lines around its girth near its tip and crowded ones at its base, and grid
+#: triangles across much of its girth come out as chords through it, facing inwards.
+#: Between the two, area distortion is traded against angle distortion, as spherical
+#: parametrizations that balance them do (measured on the quadruped at 128 x 256: 356
+#: flipped faces at 1, 6 at 0.8, Hausdorff 0.8% and 1.1% of its diagonal; at 64 x 128, 45
+#: at 1, none at 0.8 but 2.8% less of its surface reached, 9 at 0.9 with more of it
+#: reached; the cow at 128 x 256, 606 at 1, 190 at 0.95, 2.5% less reached at 0.9).
+RELAXED_EXPONENTS = (0.8, 0.9, 0.95)
 #: The relaxed spread is kept only where it reaches as much of the surface as equal area
 #: does, less at most this share of its area.
 RELAXED_REACH = 0.005
@@ -277,7 +278,8 @@ class FlowInfo:
     collapsed : share of the input's area in thin parts the flow collapsed below floating
         point (:func:`collapsed_faces`): few or no half-lines reach them
     exponent : the power of the input's density the grid was spread to equal: 1 (equal
-        area), or :data:`RELAXED_EXPONENT` where that flipped fewer faces (:func:`spread_grid`)
+        area), or one of :data:`RELAXED_EXPONENTS` where that flipped fewer faces
+        (:func:`spread_grid`)
     """
 
     steps: int
@@ -840,16 +842,22 @@ def _reached(mesh, spread, grid):
 def spread_grid(mesh, state, grid, device=None) -> Spread:
     """The grid spread over the flowed object ``state`` (a :class:`Flowed` of ``mesh``) to
     equal input area per cell; where that leaves flipped faces, the spread of the density
-    raised to :data:`RELAXED_EXPONENT` instead, if it flips fewer and reaches as much of the
-    surface (within :data:`RELAXED_REACH`). On a fine grid a leg's equal-area cells are
-    long chords around its girth; on a coarse one the relaxed spread gives the leg too few."""
+    raised to the first of :data:`RELAXED_EXPONENTS` (the most relaxed first) that flips
+    fewer and reaches as much of the surface (within :data:`RELAXED_REACH`). On a fine grid
+    a leg's equal-area cells are long chords around its girth; on a coarse one the most
+    relaxed spread gives the leg too few."""
     spread = _spread(mesh, state, grid, device, 1.0)
     if not spread.flipped:
         return spread
-    relaxed = _spread(mesh, state, grid, device, RELAXED_EXPONENT)
-    if relaxed.flipped >= spread.flipped:
-        return spread
-    return relaxed if _reached(mesh, relaxed, grid) >= _reached(mesh, spread, grid) - RELAXED_REACH else spread
+    reach = None
+    for exponent in RELAXED_EXPONENTS:
+        relaxed = _spread(mesh, state, grid, device, exponent)
+        if relaxed.flipped >= spread.flipped:
+            continue
+        reach = _reached(mesh, spread, grid) if reach is None else reach
+        if _reached(mesh, relaxed, grid) >= reach - RELAXED_REACH:
+            return relaxed
+    return spread
 
 
 class FlowMap:

@@ -260,26 +260,29 @@ def test_a_quad_folded_across_its_usual_diagonal_is_split_the_other_way():
 
 def test_equal_area_that_flips_faces_gives_way_to_the_relaxed_spread():
     """The elbow's equal-area spread folds quads at its inner corner; the spread of its
-    density to the power RELAXED_EXPONENT flips none and reaches as much: it is kept, and
-    the sampling and its report say so."""
+    density to the power RELAXED_EXPONENTS[0] flips none and reaches as much: it is kept,
+    and the sampling and its report say so."""
     shape, grid = shapes.elbow(), Grid(48, 96, 12)
     s = morph.sample(shape.mesh, shape.axis, grid, through="flow")
-    assert s.flow.exponent == flow.RELAXED_EXPONENT and s.report.flipped_faces == 0
-    assert f"grid spread to density^{flow.RELAXED_EXPONENT:g}" in dict(s.report.rows())["sampled through"]
+    first = flow.RELAXED_EXPONENTS[0]
+    assert s.flow.exponent == first and s.report.flipped_faces == 0
+    assert f"grid spread to density^{first:g}" in dict(s.report.rows())["sampled through"]
     state = flow.flowed(shape.mesh, shape.axis, grid)
     assert flow._spread(shape.mesh, state, grid, None, 1.0).flipped > 0
 
 
-def test_the_relaxed_spread_is_refused_where_it_reaches_less_of_the_surface():
-    """On a coarse grid the quadruped's legs need equal area: the relaxed spread flips fewer
-    faces but reaches less of its surface, so equal area is kept, flips and all."""
+def test_a_relaxed_spread_that_reaches_less_of_the_surface_gives_way_to_a_milder_one():
+    """On a coarse grid the quadruped's legs need more than the most relaxed spread gives
+    them: it flips fewer faces than equal area but reaches less of the surface, so the next
+    one is tried, and kept, as it flips fewer and reaches as much."""
     shape, grid = shapes.quadruped(), Grid(48, 96, 12)
     s = morph.sample(shape.mesh, shape.axis, grid, through="flow")
-    assert s.flow.exponent == 1.0 and s.report.flipped_faces > 0
+    assert s.flow.exponent == flow.RELAXED_EXPONENTS[1]
     state = flow.flowed(shape.mesh, shape.axis, grid)
-    equal, relaxed = (flow._spread(shape.mesh, state, grid, None, e) for e in (1.0, flow.RELAXED_EXPONENT))
-    assert relaxed.flipped < equal.flipped
-    assert flow._reached(shape.mesh, relaxed, grid) < flow._reached(shape.mesh, equal, grid) - flow.RELAXED_REACH
+    equal, most, kept = (flow._spread(shape.mesh, state, grid, None, e) for e in (1.0, *flow.RELAXED_EXPONENTS[:2]))
+    reach = [flow._reached(shape.mesh, x, grid) for x in (equal, most, kept)]
+    assert most.flipped < equal.flipped and reach[1] < reach[0] - flow.RELAXED_REACH
+    assert kept.flipped < equal.flipped and reach[2] >= reach[0] - flow.RELAXED_REACH
 
 
 def test_a_pole_moves_to_the_middle_of_a_first_ring_that_drifted_off_it():
