@@ -17,6 +17,21 @@ if TYPE_CHECKING:
     from .types import AxisLike
 
 
+def arc_lengths(points):
+    """``(segments (P-1,), arc (P,))``: the lengths of the polyline ``points (P, 3)``'s
+    segments and the arc length at each of its points from the first."""
+    segments = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    return segments, np.concatenate([[0.0], np.cumsum(segments)])
+
+
+def points_at_arc(points, segments, arc, s):
+    """``(K, 3) float64`` points of the polyline ``points (P, 3)`` at arc lengths ``s (K,)``
+    from its first point (``segments``, ``arc``: :func:`arc_lengths`)."""
+    idx = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(segments) - 1)
+    w = ((s - arc[idx]) / segments[idx])[:, None]
+    return (1.0 - w) * points[idx] + w * points[idx + 1]
+
+
 def _as_points(points):
     try:
         pts = np.array(points, dtype=np.float64)
@@ -101,12 +116,8 @@ class Axis:
         n = int(n)
         if n < 2:
             raise InputError(f"an axis is resampled to at least 2 sections, got {n}")
-        seg = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
-        arc = np.concatenate([[0.0], np.cumsum(seg)])
-        s = np.linspace(0.0, arc[-1], n)
-        idx = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(seg) - 1)
-        w = ((s - arc[idx]) / seg[idx])[:, None]
-        out = (1.0 - w) * self.points[idx] + w * self.points[idx + 1]
+        segments, arc = arc_lengths(self.points)
+        out = points_at_arc(self.points, segments, arc, np.linspace(0.0, arc[-1], n))
         out[0], out[-1] = self.points[0], self.points[-1]
         return out
 

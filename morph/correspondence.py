@@ -161,7 +161,7 @@ class _Object:
         else:
             self.points = points_at_shares(axis.points, np.linspace(*self.ends, grid.sections))
         self.frames = rotation_minimizing_frames(self.points, axis.up)
-        self.length = float(np.linalg.norm(np.diff(np.asarray(axis.points, dtype=np.float64), axis=0), axis=1).sum())
+        self.length = axis.length
         self.blocks = polyline_blocks(self.points, resolve(device))
         lo, hi = mesh.bounds
         self.size = float(np.linalg.norm(hi - lo))

@@ -222,12 +222,8 @@ def address_space_headroom():
         return None
     if limit == resource.RLIM_INFINITY:
         return None
-    try:
-        with open("/proc/self/status", encoding="ascii") as fh:
-            size = next(int(line.split()[1]) * 1024 for line in fh if line.startswith("VmSize:"))
-    except (OSError, ValueError, StopIteration):
-        return limit
-    return max(0, limit - size)
+    size = _status_bytes("VmSize")
+    return limit if size is None else max(0, limit - size)
 
 
 def cgroup_headroom(files=CGROUP_FILES):
@@ -240,15 +236,21 @@ def cgroup_headroom(files=CGROUP_FILES):
     return None
 
 
+def _status_bytes(field):
+    """Bytes of ``field`` (a kB line such as ``VmSize``) of /proc/self/status; None where the
+    system does not say."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            return next(int(line.split()[1]) * 1024 for line in fh if line.startswith(f"{field}:"))
+    except (OSError, ValueError, IndexError, StopIteration):
+        return None
+
+
 def anonymous_memory():
     """Bytes of this process's anonymous resident memory (RssAnon of /proc/self/status: its
     own arrays, Warp's included, without the shared libraries' pages); None where the
     system does not say."""
-    try:
-        with open("/proc/self/status", encoding="ascii") as fh:
-            return next(int(line.split()[1]) * 1024 for line in fh if line.startswith("RssAnon:"))
-    except (OSError, ValueError, IndexError, StopIteration):
-        return None
+    return _status_bytes("RssAnon")
 
 
 def peak_memory(fn, interval=0.0005):

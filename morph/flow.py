@@ -793,14 +793,17 @@ def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS, 
 class Spread:
     """The grid spread over a flowed object: its vertices' lattice points ``u, v (V,)`` on the
     flowed sphere, the input face ``face (V,)`` and barycentric ``weights (V, 3)`` of each
-    one's sampled point, the power of the density equalized, and how many sampled faces face
-    against the input once quads are split to avoid them (:func:`unflipping_diagonals`)."""
+    one's sampled point, the power of the density equalized, the sampled surface ``points
+    (V, 3)``, ``faces (F, 3)`` (its quads split as :func:`unflipping_diagonals` says) and
+    how many of its faces face against the input."""
 
     u: np.ndarray
     v: np.ndarray
     face: np.ndarray
     weights: np.ndarray
     exponent: float
+    points: np.ndarray
+    faces: np.ndarray
     flipped: int
 
 
@@ -809,8 +812,10 @@ def _spread(mesh, state, grid, device, exponent):
 
     u, v = _centred_poles(*carried(equalizing_maps(state, grid, device, exponent), *grid_lattice(grid)), grid)
     face, weights = _carried_back(state.surface, state.sphere, u, v, grid, device)
-    points, faces = _sampled(mesh, face, weights, grid)
-    return Spread(u, v, face, weights, exponent, int(facing_against(mesh, points, faces, face).sum()))
+    corners = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)[face]]
+    points = np.einsum("kc,kcd->kd", weights, corners)
+    faces = grid.triangulate(unflipping_diagonals(mesh, points, face, grid, np.zeros(grid.quad_count, dtype=np.int8)))
+    return Spread(u, v, face, weights, exponent, points, faces, int(facing_against(mesh, points, faces, face).sum()))
 
 
 def _centred_poles(u, v, grid):
@@ -824,19 +829,10 @@ def _centred_poles(u, v, grid):
     return u, v
 
 
-def _sampled(mesh, face, weights, grid):
-    """The sampled surface of grid vertices on input faces ``face`` at ``weights``: ``(points
-    (V, 3), faces (F, 3))``, its quads split as :func:`unflipping_diagonals` says."""
-    corners = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)[face]]
-    points = np.einsum("kc,kcd->kd", weights, corners)
-    split = unflipping_diagonals(mesh, points, face, grid, np.zeros(grid.quad_count, dtype=np.int8))
-    return points, grid.triangulate(split)
-
-
-def _reached(mesh, spread, grid):
+def _reached(mesh, spread):
     from .report import represented_share
 
-    return represented_share(mesh, *_sampled(mesh, spread.face, spread.weights, grid))
+    return represented_share(mesh, spread.points, spread.faces)
 
 
 def spread_grid(mesh, state, grid, device=None) -> Spread:
@@ -854,8 +850,8 @@ def spread_grid(mesh, state, grid, device=None) -> Spread:
         relaxed = _spread(mesh, state, grid, device, exponent)
         if relaxed.flipped >= spread.flipped:
             continue
-        reach = _reached(mesh, spread, grid) if reach is None else reach
-        if _reached(mesh, relaxed, grid) >= reach - RELAXED_REACH:
+        reach = _reached(mesh, spread) if reach is None else reach
+        if _reached(mesh, relaxed) >= reach - RELAXED_REACH:
             return relaxed
     return spread
 

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from .axis import arc_lengths, points_at_arc
 from .errors import InputError
 
 
@@ -50,12 +51,8 @@ def points_at_shares(points, shares):
     length (in [0, 1]), its extremities exactly at 0 and 1."""
     points = np.asarray(points, dtype=np.float64)
     shares = np.asarray(shares, dtype=np.float64)
-    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    arc = np.concatenate([[0.0], np.cumsum(seg)])
-    s = shares * arc[-1]
-    idx = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(seg) - 1)
-    w = ((s - arc[idx]) / seg[idx])[:, None]
-    out = (1.0 - w) * points[idx] + w * points[idx + 1]
+    segments, arc = arc_lengths(points)
+    out = points_at_arc(points, segments, arc, shares * arc[-1])
     out[shares == 0.0], out[shares == 1.0] = points[0], points[-1]
     return out
 

@@ -280,7 +280,7 @@ def test_a_relaxed_spread_that_reaches_less_of_the_surface_gives_way_to_a_milder
     assert s.flow.exponent == flow.RELAXED_EXPONENTS[1]
     state = flow.flowed(shape.mesh, shape.axis, grid)
     equal, most, kept = (flow._spread(shape.mesh, state, grid, None, e) for e in (1.0, *flow.RELAXED_EXPONENTS[:2]))
-    reach = [flow._reached(shape.mesh, x, grid) for x in (equal, most, kept)]
+    reach = [flow._reached(shape.mesh, x) for x in (equal, most, kept)]
     assert most.flipped < equal.flipped and reach[1] < reach[0] - flow.RELAXED_REACH
     assert kept.flipped < equal.flipped and reach[2] >= reach[0] - flow.RELAXED_REACH
 
