@@ -78,9 +78,10 @@ RIM, EDGE, CONIC = "rim", "edge", "conic"
 START_CAP, CYLINDER, END_CAP = "start cap", "cylinder", "end cap"
 
 
-@dataclass(frozen=True)
+@dataclass(eq=False, slots=True)  # one made for each corner of a CAD part: kept cheap, told apart by identity
 class Group:
-    """One feature of an object as correspondence sees it.
+    """One feature of an object as correspondence sees it (two groups are equal only when
+    they are the same one).
 
     Attributes
     ----------
@@ -165,6 +166,10 @@ class _Object:
         self.blocks = polyline_blocks(self.points, resolve(device))
         lo, hi = mesh.bounds
         self.size = float(np.linalg.norm(hi - lo))
+        # The chains once as arrays, and all their vertices end to end (a CAD part has hundreds).
+        self.chains = [np.asarray(c, dtype=np.int64) for c in features.chains]
+        self.chain_lengths = np.fromiter(map(len, self.chains), np.int64, len(self.chains))
+        self.chain_vertices = np.concatenate(self.chains) if self.chains else np.zeros(0, np.int64)
 
     def locate(self, p):
         """``(rho (K,), theta (K,), off_axis (K,) bool)`` of points ``p (K, 3)`` in the unwarped
@@ -192,8 +197,8 @@ class _Object:
         kept as :attr:`places`, with :attr:`located`, which points these are, and :attr:`spaced`)."""
         f = self.features
         used = np.zeros(len(f.points), dtype=bool)
-        if f.chains:
-            self.spaced = _spaced_all(f.chains)
+        if self.chains:
+            self.spaced = _spaced_all(self.chain_vertices, self.chain_lengths)
             used[self.spaced[0]] = True
         used[np.asarray(f.conic_points, dtype=np.int64)] = True
         rho, theta, off = np.zeros(len(used)), np.zeros(len(used)), np.zeros(len(used), dtype=bool)
@@ -206,7 +211,7 @@ class _Object:
     def groups(self):
         """The object's rims, edges and conic points, as :class:`Group` s."""
         f = self.features
-        chains = [np.asarray(c, dtype=np.int64) for c in f.chains]
+        chains = self.chains
         out = []
         self.places = self._places()
         if chains:
@@ -218,7 +223,8 @@ class _Object:
         conic = np.asarray(f.conic_points, dtype=np.int64)
         rho, theta, off = (x[conic] for x in self.places)
         theta = np.where(off, theta, np.nan)
-        out += [Group(CONIC, (len(chains) + p,), r, t, region, conic[p:p + 1])
+        vertices = conic[:, None]
+        out += [Group(CONIC, (len(chains) + p,), r, t, region, vertices[p])
                 for p, (r, t, region) in enumerate(zip(rho.tolist(), theta.tolist(), self._regions(rho, rho)))]
         return out
 
@@ -246,8 +252,9 @@ class _Object:
     def _rims(self, chains, candidates):
         """Loops of the ``candidates`` chains (joined at shared ends, each vertex in exactly two)
         that turn once around the axis, told from their located points in loop order."""
-        head = {index: int(chains[index][0]) for index in candidates}
-        tail = {index: int(chains[index][-1]) for index in candidates}
+        start = np.cumsum(self.chain_lengths) - self.chain_lengths  # of each chain in chain_vertices
+        head = dict(zip(candidates, self.chain_vertices[start[candidates]].tolist()))
+        tail = dict(zip(candidates, self.chain_vertices[start[candidates] + self.chain_lengths[candidates] - 1].tolist()))
         ends = {}
         for index in candidates:
             ends.setdefault(head[index], []).append(index)
@@ -256,17 +263,18 @@ class _Object:
         for first in candidates:
             if first in used:
                 continue
-            loop, pieces, vertex, index = [], [], head[first], first
-            while index is not None and index not in used:
+            loop, forwards, vertex, index = [], [], head[first], first
+            while index is not None:
                 used.add(index)
                 loop.append(index)
                 forward = head[index] == vertex
-                chain = chains[index] if forward else chains[index][::-1]
-                pieces.append(chain if not pieces else chain[1:])
+                forwards.append(forward)
                 vertex = tail[index] if forward else head[index]
-                following = [c for c in ends[vertex] if c not in used]
-                index = following[0] if len(ends[vertex]) == 2 and following else None
-            joined = np.concatenate(pieces)
+                meeting = ends[vertex]
+                # The loop goes on through a vertex two candidates share, to the one not yet used.
+                following = meeting[0] if meeting[1 % len(meeting)] == index else meeting[-1]
+                index = following if len(meeting) == 2 and following not in used else None
+            joined = _joined(self.chain_vertices, start[loop], self.chain_lengths[loop], forwards)
             if joined[0] != joined[-1] or len(joined) < 4:
                 continue
             located = joined[self.located[joined]]
@@ -361,11 +369,11 @@ class _Object:
         linear = np.interp(j, cols, thetas)
         section = self.grid.sections // 2
         centre, frame = self.points[section], self.frames[section]
-        dense = np.sort(np.mod(np.concatenate([np.linspace(thetas[0], thetas[0] + 2.0 * np.pi, ARC_SAMPLES * m,
-                                                           endpoint=False), thetas[:-1]]) - thetas[0], 2.0 * np.pi))
-        dense = np.unique(dense) + thetas[0]
+        dense = np.unique(np.mod(np.concatenate([np.linspace(thetas[0], thetas[0] + 2.0 * np.pi, ARC_SAMPLES * m,
+                                                             endpoint=False), thetas[:-1]]) - thetas[0], 2.0 * np.pi))
+        dense += thetas[0]
         directions = np.cos(dense)[:, None] * frame[:, 1] + np.sin(dense)[:, None] * frame[:, 2]
-        origins = np.broadcast_to(centre, directions.shape).copy()
+        origins = np.broadcast_to(centre, directions.shape)
         face = bvh.cast(origins, directions)
         if np.any(face < 0):
             return np.mod(linear, 2.0 * np.pi)[np.argsort(np.mod(j, m))]
@@ -381,8 +389,7 @@ class _Object:
         point = np.stack([np.interp(wanted, length, ring[:, d]) for d in range(3)], axis=1) - centre
         out = np.arctan2(point @ frame[:, 2], point @ frame[:, 1])
         out = thetas[0] + np.mod(out - thetas[0], 2.0 * np.pi)
-        knot = np.isin(j, cols)
-        out[knot] = np.interp(j[knot], cols, thetas)
+        out[cols[:-1] - cols[0]] = thetas[:-1]  # the knots' own angles (j runs from cols[0] on)
         if np.any(np.diff(out) <= 0.0):
             out = linear
         return np.mod(out, 2.0 * np.pi)[np.argsort(np.mod(j, m))]
@@ -393,17 +400,28 @@ class _Object:
 CHAIN_SAMPLES = 17
 
 
-def _spaced_all(chains):
-    """``(vertices (K,), chain (K,))``: of each of ``chains`` at most :data:`CHAIN_SAMPLES`
-    vertices, evenly spaced in index, both ends kept, in order; with the chain each is of."""
-    lengths = np.array([len(c) for c in chains], dtype=np.int64)
-    joined = np.concatenate([np.asarray(c, dtype=np.int64) for c in chains])
+def _spaced_all(joined, lengths):
+    """``(vertices (K,), chain (K,))``: of each chain at most :data:`CHAIN_SAMPLES` vertices,
+    evenly spaced in index, both ends kept, in order; with the chain each is of. The chains
+    are given end to end, ``joined``, with their ``lengths (C,)``."""
     samples = np.minimum(lengths, CHAIN_SAMPLES)
-    chain = np.repeat(np.arange(len(chains)), samples)
+    chain = np.repeat(np.arange(len(lengths)), samples)
     k = np.arange(len(chain)) - np.repeat(np.cumsum(samples) - samples, samples)
     step = (lengths - 1) / np.maximum(samples - 1, 1)
     offset = np.rint(k * step[chain]).astype(np.int64)
     return joined[np.repeat(np.cumsum(lengths) - lengths, samples) + offset], chain
+
+
+def _joined(joined, first, lengths, forwards):
+    """The vertices of chains walked in turn, each forwards or backwards as ``forwards (P,)``
+    says and, after the first, without the vertex it shares with the one before: the chains
+    are ``joined[first[i]:first[i] + lengths[i]]`` (each ``(P,)``) of all chains end to end."""
+    keep = lengths - 1
+    keep[0] += 1
+    piece = np.repeat(np.arange(len(lengths)), keep)
+    k = np.arange(len(piece)) - np.repeat(np.cumsum(keep) - keep, keep) + (piece > 0)  # place in its chain
+    forward = np.asarray(forwards)[piece]
+    return joined[first[piece] + np.where(forward, k, lengths[piece] - 1 - k)]
 
 
 def _wrapped(angle):
@@ -548,12 +566,15 @@ def _tips(obj, groups):
     matched there, or left to adjustment: a corner's angle put on one grid angle for every
     ring and its ring on its own angle kinks the lattice around it, and a CAD part's many
     corners would fold its in-betweens."""
-    chains = obj.features.chains
     on_chain = np.zeros(len(obj.features.points), dtype=bool)
-    if chains:
-        on_chain[np.concatenate([np.asarray(c, dtype=np.int64) for c in chains])] = True
-    return [g for g in groups if g.kind == CONIC and np.isfinite(g.theta) and g.region
-            and not on_chain[int(g.vertices[0])]]
+    on_chain[obj.chain_vertices] = True
+    conics = [g for g in groups if g.kind == CONIC]
+    if not conics:
+        return []
+    theta = np.array([g.theta for g in conics])
+    vertex = np.array([g.vertices[0] for g in conics], dtype=np.int64)
+    keep = np.isfinite(theta) & ~on_chain[vertex]
+    return [g for g, k in zip(conics, keep.tolist()) if k and g.region]
 
 
 def match_conics(source, target):
@@ -818,20 +839,25 @@ def _placed(objects, groups, tracks, bvhs, roles):
     dropped += [(CONIC, *_items(t), ("it lies on the axis in one object: no angle to place it at (a pole holds what "
                                      "lies beyond an extremity)")) for t in on_axis if _present(t)[0].kind == CONIC]
     angular.sort(key=lambda t: _present(t)[0].theta)
-    mean = np.array([np.arctan2(np.sin(theta).sum(), np.cos(theta).sum())
-                     for theta in (np.array([g.theta for g in _present(t)]) for t in angular)])
-    columns = _columns(list(np.mod(np.mod(mean, 2.0 * np.pi) * cell, m)), m)
+    # Each track's mean angle: its groups' unit vectors summed (0 for the objects it misses).
+    theta = np.array([[np.nan if g is None else g.theta for g in t] for t in angular]).reshape(len(angular), count)
+    present = ~np.isnan(theta)
+    mean = np.arctan2(np.where(present, np.sin(theta), 0.0).sum(axis=1),
+                      np.where(present, np.cos(theta), 0.0).sum(axis=1))
+    columns = _columns(np.mod(np.mod(mean, 2.0 * np.pi) * cell, m).tolist(), m)
     knots = {}  # the ids of a track's groups -> grid angle
+    taken = set()  # the grid angles of knots
     angles = [[] for _ in range(count)]  # per object: (grid angle, angle)
     for t, column in zip(angular, columns):
         kind = _present(t)[0].kind
-        if column is None or column in knots.values():
+        if column is None or column in taken:
             dropped.append((kind, *_items(t), "no grid angle left between its neighbours"))
             continue
         if not all(_keeps_order(angles[side], column, g.theta) for side, g in enumerate(t) if g is not None):
             dropped.append((kind, *_items(t), "its grid angle would cross another matched feature's"))
             continue
         knots[_key(t)] = column
+        taken.add(column)
         for side, g in enumerate(t):
             if g is not None:
                 bisect.insort(angles[side], (column, g.theta))
@@ -840,8 +866,9 @@ def _placed(objects, groups, tracks, bvhs, roles):
     for side in range(count):
         for g in sorted((g for g in solos[side] if g.kind == EDGE), key=lambda g: g.theta):
             column = int(np.rint(g.theta * cell)) % m
-            if column not in knots.values() and _keeps_order(angles[side], column, g.theta):
+            if column not in taken and _keeps_order(angles[side], column, g.theta):
                 knots[_key([g if s == side else None for s in range(count)])] = column
+                taken.add(column)
                 bisect.insort(angles[side], (column, g.theta))
     theta_columns = []
     for side, obj in enumerate(objects):
@@ -870,9 +897,10 @@ def _keeps_order(knots, column, theta):
     at = bisect.bisect_left(knots, (column, -np.inf))
     before, after = knots[at - 1][1], knots[at % len(knots)][1]
     turn = 2.0 * np.pi
-    a, b = np.mod(theta - before, turn), np.mod(after - theta, turn)
-    span = turn if len(knots) == 1 else np.mod(after - before, turn)
-    return bool(a > 0.0 and b > 0.0 and abs(a + b - span) < 1e-9)
+    # Python's float modulo takes the divisor's sign, as np.mod does, at a scalar's cost.
+    a, b = (theta - before) % turn, (after - theta) % turn
+    span = turn if len(knots) == 1 else (after - before) % turn
+    return a > 0.0 and b > 0.0 and abs(a + b - span) < 1e-9
 
 
 def _ring_knots(objects, tracks, solos, knots, theta_columns, pairs, dropped):
