@@ -772,7 +772,7 @@ def _corresponded(objects, groups, tracks, bvhs, roles):
         out = _empty(roles)
         out.unmatched = _unmatched(groups, [], roles)
         return out
-    bvhs = [None if o is None else b if b is not None else SurfaceBVH(o.mesh.vertices, o.mesh.faces, o.device)
+    bvhs = [None if o is None else b if b is not None else SurfaceBVH.of(o.mesh, o.device)
             for o, b in zip(objects, bvhs)]
     return _placed(objects, groups, tracks, bvhs, roles)
 

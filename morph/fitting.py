@@ -726,7 +726,7 @@ def candidates(mesh, kind="auto", device=None, bvh=None):
     if kind not in KINDS:
         accepted = ", ".join(repr(k) for k in KINDS)
         raise InputError(f"axis kind must be one of {accepted}, got {kind!r}")
-    bvh = SurfaceBVH(mesh.vertices, mesh.faces, device) if bvh is None else bvh
+    bvh = SurfaceBVH.of(mesh, device) if bvh is None else bvh
     body = solid(mesh, bvh)
     spine = skeleton_path(body)
     found = []
@@ -920,9 +920,9 @@ def match_axes(source_mesh: MeshLike, source_axis: AxisLike | None, target_mesh:
     source = fit_axis(source_mesh, grid=grid, device=device) if source_axis is None else as_axis(source_axis)
     target = fit_axis(target_mesh, grid=grid, device=device) if target_axis is None else as_axis(target_axis)
     if target_axis is None:
-        bvh = SurfaceBVH(target_mesh.vertices, target_mesh.faces, device)
-        reference = _probed(source_mesh, source, grid, SurfaceBVH(source_mesh.vertices, source_mesh.faces, device))
+        bvh = SurfaceBVH.of(target_mesh, device)
+        reference = _probed(source_mesh, source, grid, SurfaceBVH.of(source_mesh, device))
         return source, oriented(reference, target_mesh, target, grid, bvh)
-    bvh = SurfaceBVH(source_mesh.vertices, source_mesh.faces, device)
-    reference = _probed(target_mesh, target, grid, SurfaceBVH(target_mesh.vertices, target_mesh.faces, device))
+    bvh = SurfaceBVH.of(source_mesh, device)
+    reference = _probed(target_mesh, target, grid, SurfaceBVH.of(target_mesh, device))
     return oriented(reference, source_mesh, source, grid, bvh), target

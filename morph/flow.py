@@ -784,7 +784,7 @@ def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS, 
     seconds = state.seconds + time.perf_counter() - start
     info = FlowInfo(steps=state.steps, seconds=seconds, holes=state.surface.holes, pinches=state.surface.pinches,
                     collapsed=state.collapsed, exponent=spread.exponent)
-    bvh = SurfaceBVH(mesh.vertices, mesh.faces, device) if bvh is None else bvh
+    bvh = SurfaceBVH.of(mesh, device) if bvh is None else bvh
     return spread.face, spread.weights, info, FlowMap(bvh, state, lift(spread.u, spread.v, grid.rings, grid.angles),
                                                       grid)
 

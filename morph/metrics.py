@@ -52,7 +52,7 @@ def fidelity(sampled, reference, samples=20000, seed=0, device=None):
     a, b = load_mesh(sampled), load_mesh(reference)
     diag = float(np.linalg.norm(np.ptp(b.vertices, axis=0)))
     bvh_a = SurfaceBVH(a.vertices, a.faces, device)
-    bvh_b = SurfaceBVH(b.vertices, b.faces, device)
+    bvh_b = SurfaceBVH.of(b, device)
     on_a = np.concatenate([surface_samples(a, samples, seed), a.vertices])
     on_b = np.concatenate([surface_samples(b, samples, seed + 1), b.vertices])
     dist = np.concatenate([bvh_b.distances(on_a), bvh_a.distances(on_b)]) / diag
@@ -62,7 +62,7 @@ def fidelity(sampled, reference, samples=20000, seed=0, device=None):
 def surface_distance(points, mesh, device=None):
     """Distance ``(K,)`` from each point to the surface of ``mesh``, in the mesh's units."""
     mesh = load_mesh(mesh) if not isinstance(mesh, trimesh.Trimesh) else mesh
-    return SurfaceBVH(mesh.vertices, mesh.faces, device).distances(points)
+    return SurfaceBVH.of(mesh, device).distances(points)
 
 
 @dataclass(frozen=True)
@@ -140,7 +140,7 @@ def feature_coverage(sampling, features, mesh, tol=1e-6, spacing=None, device=No
     mesh = load_mesh(mesh)
     diag = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
     spacing = diag / 4000.0 if spacing is None else spacing
-    bvh = SurfaceBVH(mesh.vertices, mesh.faces, device)
+    bvh = SurfaceBVH.of(mesh, device)
     faces = sampling.faces
     edges = unique_edges(faces)[0]
     lengths, reached, covered = [], [], []

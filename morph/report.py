@@ -172,7 +172,7 @@ def reached_share(mesh, axis_points, count=AREA_SAMPLES, seed=0, device=None):
     their closest axis point meets the surface first at them."""
     from .parameters import closest_on_polyline
 
-    bvh = SurfaceBVH(mesh.vertices, mesh.faces, device)
+    bvh = SurfaceBVH.of(mesh, device)
     points = surface_samples(mesh, count, seed)
     foot = closest_on_polyline(points, axis_points, bvh.device)
     ray = points - foot
@@ -189,7 +189,7 @@ def sampling_report(sampling):
     """The :class:`SamplingReport` of a sampling made by :func:`morph.sample`."""
     mesh = sampling.mesh
     grid = sampling.grid
-    bvh = SurfaceBVH(mesh.vertices, mesh.faces)
+    bvh = SurfaceBVH.of(mesh)
     crossings = bvh.crossings(sampling.axis_points, sampling.axis_frames, grid)
     degenerate, flipped = face_problems(sampling.vertices, sampling.faces, sampling.axis_points, sampling.attachment)
     flowed = getattr(sampling, "through", "rays") == "flow"

@@ -223,7 +223,7 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
     # A sampling and its report peak at about 1 KiB per half-line (measured: 0.9 to 1.0 KiB).
     ensure_fits(grid.vertex_count * 1024, f"sampling on a grid of {grid.vertex_count} half-lines",
                 "use a coarser grid")
-    bvh = SurfaceBVH(mesh.vertices, mesh.faces, device) if bvh is None else bvh
+    bvh = SurfaceBVH.of(mesh, device) if bvh is None else bvh
     search = bvh.search(method)
     axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
     points = axis.resample(grid.sections) if warp is None else warp.section_points(axis)
@@ -521,7 +521,7 @@ def default_axis(mesh: MeshLike, bvh: SurfaceBVH | None = None) -> Axis:
     self-intersections do not fool the test, as the facing of the first surface met would.
     """
     mesh = load_mesh(mesh)
-    bvh = SurfaceBVH(mesh.vertices, mesh.faces) if bvh is None else bvh
+    bvh = SurfaceBVH.of(mesh) if bvh is None else bvh
     area = mesh.area_faces
     if mesh.is_volume:
         center = np.asarray(mesh.center_mass, dtype=np.float64)

@@ -187,3 +187,36 @@ def test_a_sampling_logs_its_search_device_and_times(caplog, method, search):
     cast = [m for m in messages if m.startswith("casting the half-lines took ")]
     assert len(cast) == 1 and f"search={search}" in cast[0] and "device=cpu" in cast[0]
     assert any(m.startswith("feature adjustment took ") for m in messages)
+
+
+def test_one_mesh_shares_one_surface_bvh_while_it_lives_unchanged(monkeypatch):
+    """Matching, sampling and the report of one object build its trees once: SurfaceBVH.of
+    gives the same one for the same unchanged mesh, a new one once the mesh is changed in
+    place, and forgets it with the mesh."""
+    import gc
+
+    from morph.search import SurfaceBVH, surface
+
+    source, target = morph.shapes.box((2.0, 2.0, 2.0)).mesh.copy(), morph.shapes.box((1.0, 2.0, 3.0)).mesh.copy()
+    built = []
+    init = SurfaceBVH.__init__
+
+    def counted(self, vertices, faces, device=None):
+        built.append(next((name for name, m in (("source", source), ("target", target))
+                           if np.array_equal(vertices, m.vertices) and np.array_equal(faces, m.faces)), "other"))
+        init(self, vertices, faces, device)
+
+    monkeypatch.setattr(SurfaceBVH, "__init__", counted)
+    m = morph.Morph(source, target, grid=Grid(8, 16, 2), device="cpu")
+    assert m.reports["source"].fidelity.hausdorff < 1e-9
+    assert built.count("source") == 1 and built.count("target") == 1  # matching, sampling, report: one each
+    first = SurfaceBVH.of(source, "cpu")
+    assert SurfaceBVH.of(source, "cpu") is first
+    assert SurfaceBVH.of(source.copy(), "cpu") is not first  # another mesh of the same data
+    source.vertices[:, 0] *= 2.0
+    changed = SurfaceBVH.of(source, "cpu")
+    assert changed is not first and np.array_equal(changed.vertices, source.vertices)
+    key = (id(source), "cpu")
+    del source, m, first, changed
+    gc.collect()
+    assert key not in surface._shared

@@ -11,6 +11,7 @@ and move exactly with the input under rigid motions.
 from __future__ import annotations
 
 import threading
+import weakref
 
 import numpy as np
 import warp as wp
@@ -29,6 +30,11 @@ from .geometry import bounding_box, point_triangle_distance
 #: "bvh" on a GPU (and for a mesh too large for the wide tree).
 METHODS = ("auto", "bvh", "wide")
 _SEARCHES = {"bvh": BVHSearch, "wide": wide.WideSearch}
+
+
+#: The SurfaceBVHs :meth:`SurfaceBVH.of` shares, by (id of their mesh, device): (a weak
+#: reference to the mesh, the hash of its data then, the SurfaceBVH). An entry goes with its mesh.
+_shared = {}
 
 
 class SurfaceBVH:
@@ -60,6 +66,24 @@ class SurfaceBVH:
         self._mesh = None
         self._searches = {}
         self._lock = threading.Lock()
+
+    @classmethod
+    def of(cls, mesh, device=None) -> SurfaceBVH:
+        """The SurfaceBVH of the ``trimesh.Trimesh`` ``mesh`` on ``device``, made once and
+        shared while the mesh lives unchanged: matching, sampling and the report of one
+        object then build its trees once (each build of a 100k-face mesh's BVH costs tens of
+        milliseconds) rather than once per step."""
+        device = resolve(device)
+        key = (id(mesh), device.alias)
+        known = _shared.get(key)
+        # trimesh hashes its arrays: a mesh changed in place since gets a new one.
+        if known is not None and known[0]() is mesh and known[1] == hash(mesh):
+            return known[2]
+        bvh = cls(mesh.vertices, mesh.faces, device)
+        if known is None:
+            weakref.finalize(mesh, _shared.pop, key, None)
+        _shared[key] = (weakref.ref(mesh), hash(mesh), bvh)
+        return bvh
 
     @property
     def mesh(self) -> wp.Mesh:
