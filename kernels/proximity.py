@@ -93,3 +93,50 @@ def closest_on_polyline(
     foot = polyline_foot(points[i], polyline, block_size, block_lower, block_upper, inverse_square_lengths)
     out_foot[i] = wp.vec3d(foot[0], foot[1], foot[2])
     out_coordinate[i] = foot[3]
+
+
+@wp.func
+def segment_distance(p: wp.vec3d, a: wp.vec3d, b: wp.vec3d):
+    """Distance from p to the segment ab (a point where a = b)."""
+    seg = b - a
+    length2 = wp.dot(seg, seg)
+    s = wp.float64(0.0)
+    if length2 > wp.float64(0.0):
+        s = wp.clamp(wp.dot(p - a, seg) / length2, wp.float64(0.0), wp.float64(1.0))
+    return wp.length(p - (a + s * seg))
+
+
+@wp.func
+def point_triangle_distance(p: wp.vec3d, a: wp.vec3d, b: wp.vec3d, c: wp.vec3d):
+    """Exact float64 distance from p to triangle abc, as the host's
+    ``morph.search.geometry.point_triangle_distance``: the face's projection when it falls
+    inside, else the nearest of the three edges (a degenerate triangle: its edges)."""
+    normal = wp.cross(b - a, c - a)
+    area2 = wp.dot(normal, normal)
+    best = wp.min(wp.min(segment_distance(p, a, b), segment_distance(p, b, c)), segment_distance(p, c, a))
+    if area2 > wp.float64(0.0):
+        proj = p - (wp.dot(p - a, normal) / area2) * normal
+        zero = wp.float64(0.0)
+        if (wp.dot(wp.cross(b - a, proj - a), normal) >= zero and wp.dot(wp.cross(c - b, proj - b), normal) >= zero
+                and wp.dot(wp.cross(a - c, proj - c), normal) >= zero):
+            best = wp.min(best, wp.length(p - proj))
+    return best
+
+
+@wp.kernel
+def surface_distances(
+    mesh: wp.uint64,
+    queries: wp.array(dtype=wp.vec3),
+    points: wp.array(dtype=wp.vec3d),
+    vertices: wp.array(dtype=wp.vec3d),
+    indices: wp.array(dtype=wp.int32),
+    out_distance: wp.array(dtype=wp.float64),
+):
+    """Distance from each point to the surface: the triangle nearest its float32 ``query``
+    (the point relative to the BVH's centre), then the exact float64 distance to it from the
+    point (world coordinates, as ``vertices``)."""
+    i = wp.tid()
+    found = wp.mesh_query_point_no_sign(mesh, queries[i], 1.0e30)
+    f = found.face * 3
+    out_distance[i] = point_triangle_distance(points[i], vertices[indices[f]], vertices[indices[f + 1]],
+                                              vertices[indices[f + 2]])

@@ -26,6 +26,26 @@ def test_point_triangle_distance_against_dense_sampling():
     np.testing.assert_allclose(exact, approx, atol=5e-3)
 
 
+def test_surface_distances_on_the_device_are_the_hosts_exact_ones():
+    """SurfaceBVH.distances measures on the device to the triangle the BVH finds, in float64:
+    the host's point_triangle_distance to that triangle, to rounding, for points off, on and
+    at the corners of the surface, and of a mesh with a degenerate (zero-area) triangle."""
+    from morph.search import SurfaceBVH
+
+    rng = np.random.default_rng(3)
+    box = morph.shapes.box((1.0, 2.0, 3.0)).mesh
+    sliver = trimesh.Trimesh(np.vstack([box.vertices, [[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]]]),
+                             np.vstack([box.faces, [[8, 9, 9]]]), process=False)
+    for mesh in (trimesh.creation.icosphere(3), box, sliver):
+        bvh = SurfaceBVH(mesh.vertices, mesh.faces, "cpu")
+        points = np.concatenate([rng.uniform(-2.0, 2.0, (400, 3)), mesh.vertices, morph.metrics.surface_samples(mesh, 200, 0)])
+        faces = bvh.closest_faces(points)
+        host = point_triangle_distance(points, bvh.vertices[bvh.faces[faces]])
+        np.testing.assert_allclose(bvh.distances(points), host, rtol=0.0, atol=1e-14)
+        if mesh is not sliver:
+            assert np.all(bvh.distances(mesh.vertices) == 0.0)
+
+
 def test_surface_distance_on_a_sphere_is_radial():
     ball = trimesh.creation.icosphere(4, radius=1.0)
     rng = np.random.default_rng(2)

@@ -24,7 +24,7 @@ from ..errors import InputError
 from . import wide
 from .base import Search, grid_half_lines
 from .bvh import BVHSearch
-from .geometry import bounding_box, point_triangle_distance
+from .geometry import bounding_box
 
 #: How :func:`morph.sample` may search the half-lines: "auto" picks "wide" on the CPU and
 #: "bvh" on a GPU (and for a mesh too large for the wide tree).
@@ -172,8 +172,19 @@ class SurfaceBVH:
         return face.numpy().astype(np.int64)
 
     def distances(self, points):
-        """Float64 distance ``(K,)`` from each of ``points (K, 3)`` to the surface."""
-        points = np.asarray(points, dtype=np.float64)
-        face = self.closest_faces(points)
-        return point_triangle_distance(points, self.vertices[self.faces[face]])
+        """Float64 distance ``(K,)`` from each of ``points (K, 3)`` to the surface: the nearest
+        triangle found in float32, the distance to it exact in float64, on the device
+        (:func:`kernels.proximity.surface_distances`)."""
+        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        count = len(points)
+        out = wp.empty(count, dtype=wp.float64, device=self.device)
+        queries = self.to_device(points - self.center, wp.vec3)
+        exact = wp.array(points, dtype=wp.vec3d, device=self.device)
+
+        def launch_range(a, b):
+            launch(proximity.surface_distances, b - a,
+                   [self.mesh.id, queries[a:b], exact[a:b], self.vertices_f64, self.indices], [out[a:b]], self.device)
+
+        launch_split(proximity.surface_distances, count, launch_range, self.device, items_per_unit=BVH_QUERY_ITEMS)
+        return out.numpy()
 
