@@ -811,6 +811,7 @@ def _spread(mesh, state, grid, device, exponent):
     from .report import facing_against
 
     u, v = _centred_poles(*carried(equalizing_maps(state, grid, device, exponent), *grid_lattice(grid)), grid)
+    u, v = _untangled_poles(u, v, grid)
     face, weights = _carried_back(state.surface, state.sphere, u, v, grid, device)
     corners = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)[face]]
     points = np.einsum("kc,kcd->kd", weights, corners)
@@ -827,6 +828,73 @@ def _centred_poles(u, v, grid):
         middle = lift(u[ring], v[ring], grid.rings, grid.angles).mean(axis=0)
         u[pole], v[pole] = unlift(middle, grid.rings, grid.angles)
     return u, v
+
+
+#: A fold of the lattice this many cap rings from a pole at most, times the cap rings, is
+#: untangled by :func:`_untangled_poles`.
+POLE_BAND = 0.5
+
+
+def _untangled_poles(u, v, grid):
+    """Lattice points ``(u, v)`` of the grid's vertices with the rings nearest each pole
+    spread again where their triangles fold on the sphere: each of those rings' vertices
+    moves along the great circle from the pole to the vertex of the same angle on the first
+    ring D beyond the fold whose points turn once around the pole in order, to share d / D
+    of the way at ring d. Rings so placed nest around the pole, and a cartogram that drew
+    two of them across each other near a pole (where its cells are smallest) no longer
+    flips their faces. Poles whose rings do not fold, or only farther than
+    :data:`POLE_BAND` of the cap rings, are left as they are."""
+    m, rings, k = grid.angles, grid.rings, grid.cap_rings
+    band = max(1, int(POLE_BAND * k))
+    points = lift(u, v, rings, m)
+    reversed_face = reversed_faces(points, grid.faces)
+    out_u, out_v = u.copy(), v.copy()
+    for pole, ring_at in ((0, lambda d: d - 1), (grid.vertex_count - 1, lambda d: rings - d)):
+        ring_vertices = [1 + ring_at(d) * m + np.arange(m) for d in range(1, band + 2)]
+        # The farthest ring a reversed face near the pole touches (faces of the pole's fan: ring 1).
+        near = np.zeros(grid.vertex_count, dtype=np.int64)
+        for d, vertices in enumerate(ring_vertices, start=1):
+            near[vertices] = d
+        near[pole] = 1
+        touched = near[grid.faces[reversed_face]]
+        inside = touched.min(axis=1) > 0
+        if not inside.any():
+            continue
+        fold = int(touched[inside].max())
+        outer = next((d for d in range(fold + 1, band + 2) if _turns_once(points[pole], points[ring_vertices[d - 1]])), None)
+        if outer is None:
+            continue
+        moved = points.copy()
+        target = points[ring_vertices[outer - 1]]
+        for d in range(1, outer):
+            moved[ring_vertices[d - 1]] = _slerp(points[pole], target, d / outer)
+        band_faces = (near[grid.faces] > 0).all(axis=1) & (near[grid.faces] <= outer).all(axis=1)
+        if reversed_faces(moved, grid.faces[band_faces]).any():
+            continue
+        for d in range(1, outer):
+            out_u[ring_vertices[d - 1]], out_v[ring_vertices[d - 1]] = unlift(moved[ring_vertices[d - 1]], rings, m)
+    return out_u, out_v
+
+
+def _turns_once(pole, ring):
+    """Whether the points ``ring (m, 3)`` on the unit sphere turn once around ``pole (3,)``, in
+    order, each step the same way and less than half a turn."""
+    e1 = np.cross(pole, [1.0, 0.0, 0.0] if abs(pole[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(pole, e1)
+    angle = np.arctan2(ring @ e2, ring @ e1)
+    step = np.mod(np.diff(np.concatenate([angle, angle[:1]])) + np.pi, 2.0 * np.pi) - np.pi
+    return bool((np.all(step > 0.0) or np.all(step < 0.0)) and abs(abs(step.sum()) - 2.0 * np.pi) < 1e-6)
+
+
+def _slerp(a, b, share):
+    """Points ``share`` of the way along the great circles from ``a (3,)`` to each of ``b (m, 3)``."""
+    omega = np.arccos(np.clip(b @ a, -1.0, 1.0))[:, None]
+    sine = np.sin(omega)
+    safe = np.where(sine > 1e-12, sine, 1.0)
+    out = np.where(sine > 1e-12, (np.sin((1.0 - share) * omega) * a + np.sin(share * omega) * b) / safe,
+                   (1.0 - share) * a + share * b)
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
 
 
 def _reached(mesh, spread):

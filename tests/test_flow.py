@@ -307,6 +307,30 @@ def test_a_pole_moves_to_the_middle_of_a_first_ring_that_drifted_off_it():
     np.testing.assert_array_equal(cu[1:-1], u[1:-1])  # only the poles move
 
 
+def test_rings_that_cross_near_a_pole_are_spread_again_to_nest_around_it():
+    """A cartogram can draw two of the rings nearest a pole across each other, where its
+    cells are smallest: their faces fold on the sphere. Those rings are spread again along
+    the great circles from the pole to the first ring beyond the fold, nested in order; a
+    lattice that does not fold there is left to the bit."""
+    grid = Grid(6, 12, 4)
+    u, v = flow.grid_lattice(grid)
+    m = grid.angles
+    plain = flow._untangled_poles(u, v, grid)
+    np.testing.assert_array_equal(plain[0], u)
+    np.testing.assert_array_equal(plain[1], v)
+    folded = u.copy()
+    end = grid.vertex_count - 1
+    second, first = slice(end - 2 * m, end - m), slice(end - m, end)  # the end pole's two nearest rings
+    folded[second], folded[first] = u[first], u[second]
+    assert flow.reversed_faces(flow.lift(folded, v, grid.rings, m), grid.faces).sum() > 0
+    fu, fv = flow._untangled_poles(folded, v, grid)
+    assert not flow.reversed_faces(flow.lift(fu, fv, grid.rings, m), grid.faces).any()
+    np.testing.assert_array_equal(fu[:end - 2 * m], folded[:end - 2 * m])  # only the folded rings move
+    # Nested evenly between the pole and the first ring beyond the fold (two rings away from it).
+    np.testing.assert_allclose(fu[first], folded[end] - (folded[end] - folded[end - 3 * m]) / 3.0, atol=1e-9)
+    np.testing.assert_allclose(fu[second], folded[end] - 2.0 * (folded[end] - folded[end - 3 * m]) / 3.0, atol=1e-9)
+
+
 def test_through_the_flow_an_open_input_is_measured_with_its_holes_closed():
     """A ball with its top cut off: the sampled surface spans the hole (no surface on the
     input can), so its fidelity is taken to the input with the hole closed as the flow
