@@ -12,7 +12,8 @@ handles break that. Here the *object* is deformed instead of the half-lines:
 3. the flow shrinks thin parts, so a leg would get few half-lines: flow-based cartograms
    (Gastner, Seguy and More, PNAS 2018), integrated backwards and composed, carry the grid's
    vertices, without folding, to where every cell holds about the same input area (less
-   towards the poles, as a sphere's bands do); where that leaves flipped faces, the first
+   towards the poles, as a sphere's bands do), rings drawn across each other near a pole
+   spread again to nest around it (:func:`_untangled_poles`); where that leaves flipped faces, the first
    spread of the density raised to one of :data:`RELAXED_EXPONENTS` that flips fewer and
    reaches as much of the surface is kept instead (:func:`spread_grid`), so that a leg's
    cells keep their shape too;
