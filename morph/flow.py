@@ -20,7 +20,8 @@ handles break that. Here the *object* is deformed instead of the half-lines:
 4. each grid vertex is located among the input triangles in the lattice, and its sampled
    point is the same barycentric combination of that triangle's corners on the *input*;
    a quad whose usual split gives a face facing against the input, and whose other split
-   does not, is split the other way (:func:`unflipping_diagonals`).
+   does not, is split the other way (:func:`unflipping_diagonals`); the grid is pushed out
+   of the fans that close an open input's holes, which hold no input (:func:`_pushed_off_holes`).
 
 So every sampled vertex lies on the input, the map is one to one, and the rest of the
 method (features, common topology, interpolation) is unchanged: the adjustment locates
@@ -812,7 +813,7 @@ def _spread(mesh, state, grid, device, exponent):
     from .report import facing_against
 
     u, v = _centred_poles(*carried(equalizing_maps(state, grid, device, exponent), *grid_lattice(grid)), grid)
-    u, v = _untangled_poles(u, v, grid)
+    u, v = _pushed_off_holes(*_untangled_poles(u, v, grid), state, grid)
     face, weights = _carried_back(state.surface, state.sphere, u, v, grid, device)
     corners = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)[face]]
     points = np.einsum("kc,kcd->kd", weights, corners)
@@ -875,6 +876,129 @@ def _untangled_poles(u, v, grid):
         for d in range(1, outer):
             out_u[ring_vertices[d - 1]], out_v[ring_vertices[d - 1]] = unlift(moved[ring_vertices[d - 1]], rings, m)
     return out_u, out_v
+
+
+#: Around each closed hole, the grid vertices within this many times its radius (seen from
+#: its centre, in each direction) are pushed out of it by :func:`_pushed_off_holes`.
+HOLE_PUSH = 2.0
+#: The patch of lattice a hole holds is squeezed into a band this share of its radius wide
+#: just outside its rim (so that the triangles that span the hole run near the rim, not
+#: down the surface around it), the rest of the disk into the ring beyond. Measured on the
+#: bunny at 128 x 256 (flipped faces, crossing pairs, Hausdorff): 0.1 70, 320, 0.90%; 0.2
+#: 48, 209, 0.88%; 0.3 45, 201, 0.95%; 0.5 (the disk in proportion) 58, 163, 1.01%; each
+#: vertex on a fan sent to its rim instead, 83, 432, 0.92%.
+HOLE_BAND = 0.2
+#: Least share of a disk that a hole's push may keep where another hole lies close: nearer
+#: than that, the hole is left as it is (its points go to its rim one by one).
+HOLE_PUSH_LEAST = 1.25
+
+
+def _pushed_off_holes(u, v, state, grid):
+    """Lattice points ``(u, v)`` of the grid's vertices moved out of the fans that close the
+    input's holes for the flow. A fan holds no input, so a grid vertex on it would go to its
+    rim, and the cartograms leave each fan a cell or more of the lattice (they equalize the
+    density blurred over a cell): the vertices of such a patch would all crowd onto the rim,
+    their triangles folded and crossed. Seen from each hole's centre (a central projection
+    onto its tangent plane, in which the fan is the star of its triangles), the disk of
+    :data:`HOLE_PUSH` times the hole's radius in each direction is mapped onto the ring
+    between the rim and that radius, along each direction (:func:`_pushed_radius`): one to
+    one and turning no triangle, except those around the centre, which now span the hole."""
+    surface = state.surface
+    if not surface.holes:
+        return u, v
+    m = grid.angles
+    points = lift(u, v, grid.rings, m)
+    fans = surface.faces[surface.input_faces:]
+    centres = np.unique(fans[:, 2])
+    for centre in centres.tolist():
+        fan = fans[fans[:, 2] == centre]
+        c = state.sphere[centre] / np.linalg.norm(state.sphere[centre])
+        e1 = np.cross(c, [1.0, 0.0, 0.0] if abs(c[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(c, e1)
+        plane = _Tangent(c, e1, e2)
+        rim = plane.of(state.sphere[fan[:, 0]])
+        if rim is None:
+            continue
+        angle = np.arctan2(rim[:, 1], rim[:, 0])
+        step = _wrapped_turn(np.diff(np.concatenate([angle, angle[:1]])))
+        if not (np.all(step > 0.0) and abs(step.sum() - 2.0 * np.pi) < 1e-6):
+            continue  # the fan is not the star of its triangles around the centre: left as it is
+        push = HOLE_PUSH
+        others = fans[fans[:, 2] != centre]
+        if len(others):
+            near = plane.of(state.sphere[np.unique(others[:, :2])], keep=True)
+            if len(near):
+                reach = np.hypot(near[:, 0], near[:, 1]) / _rim_radius(rim, angle, np.arctan2(near[:, 1], near[:, 0]))
+                push = min(push, 0.9 * float(reach.min()))
+        if push < HOLE_PUSH_LEAST:
+            continue
+        ahead = points @ c > _Tangent.LEAST
+        flat = plane.of(points[ahead], keep=True)
+        phi = np.arctan2(flat[:, 1], flat[:, 0])
+        radius = np.hypot(flat[:, 0], flat[:, 1])
+        edge = _rim_radius(rim, angle, phi)
+        inside = radius < push * edge
+        if not inside.any():
+            continue
+        moved = _pushed_radius(radius[inside] / edge[inside], push) * edge[inside]
+        flat_moved = np.stack([moved * np.cos(phi[inside]), moved * np.sin(phi[inside])], axis=1)
+        index = np.flatnonzero(ahead)[inside]
+        points[index] = plane.lifted(flat_moved)
+    return unlift(points, grid.rings, m)
+
+
+def _pushed_radius(share, push):
+    """Where the push puts a point ``share`` of the rim's radius from a hole's centre (in that
+    direction; ``share < push``): the hole itself, [0, 1), into [1, 1 + HOLE_BAND), the rest of
+    the disk, [1, push), into [1 + HOLE_BAND, push), each linearly: increasing, and the
+    identity from ``push`` on."""
+    band = 1.0 + HOLE_BAND
+    return np.where(share < 1.0, 1.0 + HOLE_BAND * share, band + (share - 1.0) * (push - band) / (push - 1.0))
+
+
+class _Tangent:
+    """The central projection of the unit sphere onto its tangent plane at ``c``, in the
+    plane's basis ``e1, e2``: great circles become lines, and the lifted flowed surface's
+    flat triangles (which rays from the centre meet) become triangles."""
+
+    #: Points this far round from ``c`` at most (their cosine to it) are projected.
+    LEAST = 0.2
+
+    def __init__(self, c, e1, e2):
+        self.c, self.e1, self.e2 = c, e1, e2
+
+    def of(self, p, keep=False):
+        """``(K, 2)`` the projections of points ``p (K, 3)``; with ``keep``, of those ahead of
+        the plane only (farther than :data:`LEAST` round dropped), else None where one is not."""
+        ahead = p @ self.c
+        if not keep and np.any(ahead <= self.LEAST):
+            return None
+        p = p[ahead > self.LEAST] / ahead[ahead > self.LEAST, None]
+        return np.stack([p @ self.e1, p @ self.e2], axis=1)
+
+    def lifted(self, flat):
+        """Points ``(K, 3)`` of the unit sphere projecting to ``flat (K, 2)``."""
+        p = self.c + flat[:, :1] * self.e1 + flat[:, 1:] * self.e2
+        return p / np.linalg.norm(p, axis=1, keepdims=True)
+
+
+def _wrapped_turn(angle):
+    return np.mod(np.asarray(angle) + np.pi, 2.0 * np.pi) - np.pi
+
+
+def _rim_radius(rim, angle, phi):
+    """``(K,)`` how far from the origin the polygon ``rim (L, 2)`` (star-shaped around it, its
+    corners at increasing ``angle (L,)``, once round) lies in each direction ``phi (K,)``."""
+    turn = angle[0] + np.mod(np.asarray(phi) - angle[0], 2.0 * np.pi)
+    unwrapped = angle[0] + np.concatenate([[0.0], np.cumsum(_wrapped_turn(np.diff(angle)))])
+    i = np.clip(np.searchsorted(unwrapped, turn, side="right") - 1, 0, len(rim) - 1)
+    a, b = rim[i], rim[(i + 1) % len(rim)]
+    d = np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    cross = lambda p, q: p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0]  # noqa: E731
+    t = -cross(d, a) / np.where(cross(d, b - a) != 0.0, cross(d, b - a), 1.0)
+    q = a + np.clip(t, 0.0, 1.0)[:, None] * (b - a)
+    return np.einsum("kd,kd->k", q, d)
 
 
 def _turns_once(pole, ring):

@@ -331,6 +331,33 @@ def test_rings_that_cross_near_a_pole_are_spread_again_to_nest_around_it():
     np.testing.assert_allclose(fu[second], folded[end] - 2.0 * (folded[end] - folded[end - 3 * m]) / 3.0, atol=1e-9)
 
 
+def test_grid_vertices_are_pushed_off_a_closed_hole_rather_than_crowded_onto_its_rim():
+    """The fan that closes a hole holds no input, and the cartograms leave it a patch of the
+    lattice: its grid vertices, each sent to the rim, came out as folded, crossed and
+    degenerate triangles there. Pushed out of the hole instead (the disk around it mapped
+    onto the ring outside its rim, in each direction from its centre), none lands on the
+    fan and the ball with its top cut off samples with no such triangle."""
+    import trimesh
+
+    from morph.search import SurfaceBVH
+
+    ball = trimesh.creation.icosphere(subdivisions=3)
+    mesh = trimesh.Trimesh(ball.vertices, ball.faces[ball.triangles_center[:, 2] < 0.8], process=True)
+    axis, grid = morph.Axis([[0.0, 0.0, -0.5], [0.0, 0.0, 0.5]]), Grid(16, 32, 4)
+    state = flow.flowed(mesh, axis, grid)
+    spread = flow.spread_grid(mesh, state, grid)
+    directions = flow.lift(spread.u, spread.v, grid.rings, grid.angles)
+    face = SurfaceBVH(state.sphere, state.surface.faces).cast(np.zeros_like(directions), directions)
+    assert state.surface.holes == 1 and np.all((face >= 0) & (face < state.surface.input_faces))
+    report = morph.sample(mesh, axis, grid, through="flow").report
+    assert (report.flipped_faces, report.self_intersections, report.degenerate_faces) == (0, 0, 0)
+    share = np.linspace(0.0, flow.HOLE_PUSH, 201)
+    pushed = flow._pushed_radius(share, flow.HOLE_PUSH)
+    assert np.all(np.diff(pushed) > 0.0) and pushed[0] == 1.0
+    np.testing.assert_allclose(flow._pushed_radius(np.array([1.0, flow.HOLE_PUSH]), flow.HOLE_PUSH),
+                               [1.0 + flow.HOLE_BAND, flow.HOLE_PUSH], rtol=1e-15)
+
+
 def test_through_the_flow_an_open_input_is_measured_with_its_holes_closed():
     """A ball with its top cut off: the sampled surface spans the hole (no surface on the
     input can), so its fidelity is taken to the input with the hole closed as the flow
