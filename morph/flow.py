@@ -913,10 +913,7 @@ def _pushed_off_holes(u, v, state, grid):
     for centre in centres.tolist():
         fan = fans[fans[:, 2] == centre]
         c = state.sphere[centre] / np.linalg.norm(state.sphere[centre])
-        e1 = np.cross(c, [1.0, 0.0, 0.0] if abs(c[0]) < 0.9 else [0.0, 1.0, 0.0])
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(c, e1)
-        plane = _Tangent(c, e1, e2)
+        plane = _Tangent(c)
         rim = plane.of(state.sphere[fan[:, 0]])
         if rim is None:
             continue
@@ -958,15 +955,22 @@ def _pushed_radius(share, push):
 
 
 class _Tangent:
-    """The central projection of the unit sphere onto its tangent plane at ``c``, in the
-    plane's basis ``e1, e2``: great circles become lines, and the lifted flowed surface's
-    flat triangles (which rays from the centre meet) become triangles."""
+    """The central projection of the unit sphere onto its tangent plane at the unit point
+    ``c``, in a basis ``e1, e2`` of that plane: great circles become lines, and the lifted
+    flowed surface's flat triangles (which rays from the centre meet) become triangles."""
 
-    #: Points this far round from ``c`` at most (their cosine to it) are projected.
+    #: Only points whose cosine to ``c`` is above this are projected.
     LEAST = 0.2
 
-    def __init__(self, c, e1, e2):
-        self.c, self.e1, self.e2 = c, e1, e2
+    def __init__(self, c):
+        self.c = c
+        self.e1 = np.cross(c, [1.0, 0.0, 0.0] if abs(c[0]) < 0.9 else [0.0, 1.0, 0.0])
+        self.e1 /= np.linalg.norm(self.e1)
+        self.e2 = np.cross(c, self.e1)
+
+    def angles(self, p):
+        """``(K,)`` the angle of each of ``p (K, 3)`` around ``c``, from ``e1`` towards ``e2``."""
+        return np.arctan2(p @ self.e2, p @ self.e1)
 
     def of(self, p, keep=False):
         """``(K, 2)`` the projections of points ``p (K, 3)``; with ``keep``, of those ahead of
@@ -1004,11 +1008,8 @@ def _rim_radius(rim, angle, phi):
 def _turns_once(pole, ring):
     """Whether the points ``ring (m, 3)`` on the unit sphere turn once around ``pole (3,)``, in
     order, each step the same way and less than half a turn."""
-    e1 = np.cross(pole, [1.0, 0.0, 0.0] if abs(pole[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(pole, e1)
-    angle = np.arctan2(ring @ e2, ring @ e1)
-    step = np.mod(np.diff(np.concatenate([angle, angle[:1]])) + np.pi, 2.0 * np.pi) - np.pi
+    angle = _Tangent(pole).angles(ring)
+    step = _wrapped_turn(np.diff(np.concatenate([angle, angle[:1]])))
     return bool((np.all(step > 0.0) or np.all(step < 0.0)) and abs(abs(step.sum()) - 2.0 * np.pi) < 1e-6)
 
 
