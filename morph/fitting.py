@@ -172,15 +172,29 @@ def solid(mesh, bvh, resolution=RESOLUTION):
         direction[:, a] = 1.0
         t, sign = crossings(bvh, columns, direction, orientation)
         along = (np.arange(shape[a]) + 1.0) * spacing  # voxel centres' distance from the column start
-        before = t[:, None, :] < along[None, :, None]  # (R, K, L)
-        below = np.einsum("rkl,rl->rk", before, sign)
-        above = -np.einsum("rkl,rl->rk", ~before & np.isfinite(t)[:, None, :], sign)
+        below, above = _windings(t, sign, along)
         count = (below >= 0.5).astype(np.int8) + (above >= 0.5).astype(np.int8)
         count = count.reshape(shape[b], shape[c], shape[a])
         votes += np.moveaxis(count, 2, a)
     inside = votes >= 4
     depth = ndimage.distance_transform_edt(inside) * spacing
     return Solid(origin, spacing, inside, depth)
+
+
+def _windings(t, sign, along):
+    """Winding numbers ``(below (R, K), above (R, K))`` at the points ``along (K,)`` (increasing)
+    of R columns, from their crossings ``t (R, L)`` (increasing, inf for none) of signs
+    ``sign (R, L)``: ``below`` sums the signs of the crossings before each point, ``above``
+    minus those of the finite ones after it. Each crossing adds its sign from the first point
+    past it on, so the sums are a running total along each column, not an (R, K, L) table."""
+    rows, points = t.shape[0], len(along)
+    first = np.searchsorted(along, t.ravel(), side="right")  # the first point past each crossing
+    finite = np.isfinite(t.ravel()) & (first < points)
+    steps = np.bincount((np.repeat(np.arange(rows), t.shape[1]) * points + first)[finite],
+                        sign.ravel()[finite], rows * points).reshape(rows, points)
+    below = np.cumsum(steps, axis=1)
+    total = np.where(np.isfinite(t), sign, 0.0).sum(axis=1)
+    return below, below - total[:, None]
 
 
 #: Half of the 26 neighbours of a voxel: each edge of the voxel graph is made once.
