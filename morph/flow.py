@@ -908,6 +908,7 @@ def _pushed_off_holes(u, v, state, grid):
         return u, v
     m = grid.angles
     points = lift(u, v, grid.rings, m)
+    moved = np.zeros(len(points), dtype=bool)
     fans = surface.faces[surface.input_faces:]
     centres = np.unique(fans[:, 2])
     for centre in centres.tolist():
@@ -918,8 +919,7 @@ def _pushed_off_holes(u, v, state, grid):
         if rim is None:
             continue
         angle = np.arctan2(rim[:, 1], rim[:, 0])
-        step = _wrapped_turn(np.diff(np.concatenate([angle, angle[:1]])))
-        if not (np.all(step > 0.0) and abs(step.sum() - 2.0 * np.pi) < 1e-6):
+        if _turn(angle) <= 0:
             continue  # the fan is not the star of its triangles around the centre: left as it is
         push = HOLE_PUSH
         others = fans[fans[:, 2] != centre]
@@ -927,7 +927,7 @@ def _pushed_off_holes(u, v, state, grid):
             near = plane.of(state.sphere[np.unique(others[:, :2])], keep=True)
             if len(near):
                 reach = np.hypot(near[:, 0], near[:, 1]) / _rim_radius(rim, angle, np.arctan2(near[:, 1], near[:, 0]))
-                push = min(push, 0.9 * float(reach.min()))
+                push = min(push, 0.9 * float(reach.min()))  # a tenth of the way to the nearest kept clear
         if push < HOLE_PUSH_LEAST:
             continue
         ahead = points @ c > _Tangent.LEAST
@@ -938,11 +938,13 @@ def _pushed_off_holes(u, v, state, grid):
         inside = radius < push * edge
         if not inside.any():
             continue
-        moved = _pushed_radius(radius[inside] / edge[inside], push) * edge[inside]
-        flat_moved = np.stack([moved * np.cos(phi[inside]), moved * np.sin(phi[inside])], axis=1)
+        pushed = _pushed_radius(radius[inside] / edge[inside], push) * edge[inside]
         index = np.flatnonzero(ahead)[inside]
-        points[index] = plane.lifted(flat_moved)
-    return unlift(points, grid.rings, m)
+        points[index] = plane.lifted(np.stack([pushed * np.cos(phi[inside]), pushed * np.sin(phi[inside])], axis=1))
+        moved[index] = True
+    u, v = u.copy(), v.copy()
+    u[moved], v[moved] = unlift(points[moved], grid.rings, m)
+    return u, v
 
 
 def _pushed_radius(share, push):
@@ -1005,12 +1007,20 @@ def _rim_radius(rim, angle, phi):
     return np.einsum("kd,kd->k", q, d)
 
 
+def _turn(angle):
+    """1 where the closed loop of angles ``angle (L,)`` turns once round counterclockwise,
+    each step less than half a turn, -1 clockwise, 0 otherwise."""
+    step = _wrapped_turn(np.diff(np.concatenate([angle, angle[:1]])))
+    for sign in (1, -1):
+        if np.all(sign * step > 0.0) and abs(sign * step.sum() - 2.0 * np.pi) < 1e-6:
+            return sign
+    return 0
+
+
 def _turns_once(pole, ring):
     """Whether the points ``ring (m, 3)`` on the unit sphere turn once around ``pole (3,)``, in
     order, each step the same way and less than half a turn."""
-    angle = _Tangent(pole).angles(ring)
-    step = _wrapped_turn(np.diff(np.concatenate([angle, angle[:1]])))
-    return bool((np.all(step > 0.0) or np.all(step < 0.0)) and abs(abs(step.sum()) - 2.0 * np.pi) < 1e-6)
+    return _turn(_Tangent(pole).angles(ring)) != 0
 
 
 def _slerp(a, b, share):

@@ -45,10 +45,9 @@ def load_mesh(source):
     of range, or a mesh with no triangle left.
     """
     if isinstance(source, trimesh.Trimesh):
-        known = _checked.get(id(source))
-        # trimesh hashes its arrays (xxhash): a mesh unchanged since it was checked is reused.
-        if known is not None and known[0]() is source and known[1] == hash(source):
-            return source if known[2] is None else known[2]
+        known = _checked.get(source, default=_UNCHECKED)  # a mesh unchanged since it was checked is reused
+        if known is not _UNCHECKED:
+            return source if known is None else known
         name = source.metadata.get("file_name", "mesh")
         _check_arrays(source.vertices, source.faces, name)
         cleaned = _cleaned(source.vertices, source.faces, name, _corners(source), source.metadata, source)
@@ -71,16 +70,44 @@ def load_mesh(source):
     return cleaned
 
 
-#: Meshes already checked, by id: (a weak reference, the hash of their data then, the
-#: cleaned mesh). An entry goes when its mesh does.
-_checked = {}
+class MeshMemo:
+    """Values kept for ``trimesh.Trimesh`` objects while each lives unchanged: by the mesh's
+    identity (and a ``key``), checked against trimesh's hash of its arrays (so a mesh
+    changed in place since gets nothing), and dropped when the mesh is collected. A value
+    must not refer to its mesh, or the mesh would live for ever."""
+
+    def __init__(self):
+        self._entries = {}  # (id of the mesh, key) -> (weak reference to it, its hash then, value)
+
+    def get(self, mesh, key=None, default=None):
+        """The value kept for ``mesh`` and ``key``; ``default`` where there is none, or the
+        mesh changed since."""
+        known = self._entries.get((id(mesh), key))
+        if known is not None and known[0]() is mesh and known[1] == hash(mesh):
+            return known[2]
+        return default
+
+    def put(self, mesh, value, key=None):
+        """Keep ``value`` for ``mesh`` and ``key``; returns it."""
+        entry = (id(mesh), key)
+        if entry not in self._entries:
+            weakref.finalize(mesh, self._entries.pop, entry, None)
+        self._entries[entry] = (weakref.ref(mesh), hash(mesh), value)
+        return value
+
+    def __contains__(self, entry):
+        """Whether an entry ``(id of a mesh, key)`` is kept."""
+        return entry in self._entries
+
+
+#: Meshes already checked: the cleaned mesh of each, None where it is the mesh itself
+#: (holding the mesh here would keep it alive for ever).
+_checked = MeshMemo()
+_UNCHECKED = object()
 
 
 def _remember(mesh, cleaned):
-    if id(mesh) not in _checked:
-        weakref.finalize(mesh, _checked.pop, id(mesh), None)
-    # Holding the mesh itself here would keep it alive for ever: None stands for it.
-    _checked[id(mesh)] = (weakref.ref(mesh), hash(mesh), None if cleaned is mesh else cleaned)
+    _checked.put(mesh, None if cleaned is mesh else cleaned)
 
 
 def _triangulated(faces):

@@ -11,7 +11,6 @@ and move exactly with the input under rigid motions.
 from __future__ import annotations
 
 import threading
-import weakref
 
 import numpy as np
 import warp as wp
@@ -21,6 +20,7 @@ from kernels import proximity, raycast
 from .. import constants
 from ..device import BVH_QUERY_ITEMS, launch, launch_split, resolve
 from ..errors import InputError
+from ..io import MeshMemo
 from . import wide
 from .base import Search, grid_half_lines
 from .bvh import BVHSearch
@@ -32,9 +32,8 @@ METHODS = ("auto", "bvh", "wide")
 _SEARCHES = {"bvh": BVHSearch, "wide": wide.WideSearch}
 
 
-#: The SurfaceBVHs :meth:`SurfaceBVH.of` shares, by (id of their mesh, device): (a weak
-#: reference to the mesh, the hash of its data then, the SurfaceBVH). An entry goes with its mesh.
-_shared = {}
+#: The SurfaceBVHs :meth:`SurfaceBVH.of` shares, per mesh and device.
+_shared = MeshMemo()
 
 
 class SurfaceBVH:
@@ -74,16 +73,8 @@ class SurfaceBVH:
         object then build its trees once (each build of a 100k-face mesh's BVH costs tens of
         milliseconds) rather than once per step."""
         device = resolve(device)
-        key = (id(mesh), device.alias)
-        known = _shared.get(key)
-        # trimesh hashes its arrays: a mesh changed in place since gets a new one.
-        if known is not None and known[0]() is mesh and known[1] == hash(mesh):
-            return known[2]
-        bvh = cls(mesh.vertices, mesh.faces, device)
-        if known is None:
-            weakref.finalize(mesh, _shared.pop, key, None)
-        _shared[key] = (weakref.ref(mesh), hash(mesh), bvh)
-        return bvh
+        bvh = _shared.get(mesh, device.alias)
+        return bvh if bvh is not None else _shared.put(mesh, cls(mesh.vertices, mesh.faces, device), device.alias)
 
     @property
     def mesh(self) -> wp.Mesh:
