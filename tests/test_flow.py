@@ -331,18 +331,21 @@ def test_rings_that_cross_near_a_pole_are_spread_again_to_nest_around_it():
     np.testing.assert_allclose(fu[second], folded[end] - 2.0 * (folded[end] - folded[end - 3 * m]) / 3.0, atol=1e-9)
 
 
+def open_ball():
+    """An icosphere with its top (above z = 0.8) cut off: one hole, around the end of a vertical axis."""
+    ball = trimesh.creation.icosphere(subdivisions=3)
+    return trimesh.Trimesh(ball.vertices, ball.faces[ball.triangles_center[:, 2] < 0.8], process=True)
+
+
 def test_grid_vertices_are_pushed_off_a_closed_hole_rather_than_crowded_onto_its_rim():
     """The fan that closes a hole holds no input, and the cartograms leave it a patch of the
     lattice: its grid vertices, each sent to the rim, came out as folded, crossed and
     degenerate triangles there. Pushed out of the hole instead (the disk around it mapped
     onto the ring outside its rim, in each direction from its centre), none lands on the
     fan and the ball with its top cut off samples with no such triangle."""
-    import trimesh
-
     from morph.search import SurfaceBVH
 
-    ball = trimesh.creation.icosphere(subdivisions=3)
-    mesh = trimesh.Trimesh(ball.vertices, ball.faces[ball.triangles_center[:, 2] < 0.8], process=True)
+    mesh = open_ball()
     axis, grid = morph.Axis([[0.0, 0.0, -0.5], [0.0, 0.0, 0.5]]), Grid(16, 32, 4)
     state = flow.flowed(mesh, axis, grid)
     spread = flow.spread_grid(mesh, state, grid)
@@ -362,10 +365,7 @@ def test_through_the_flow_an_open_input_is_measured_with_its_holes_closed():
     """A ball with its top cut off: the sampled surface spans the hole (no surface on the
     input can), so its fidelity is taken to the input with the hole closed as the flow
     closes it, and the report says so; to the open input the span alone is far from it."""
-    import trimesh
-
-    ball = trimesh.creation.icosphere(subdivisions=3)
-    mesh = trimesh.Trimesh(ball.vertices, ball.faces[ball.triangles_center[:, 2] < 0.8], process=True)
+    mesh = open_ball()
     s = morph.sample(mesh, [[0.0, 0.0, -0.5], [0.0, 0.0, 0.5]], Grid(16, 32, 4), through="flow")
     report = s.report
     assert report.flow_holes == 1 and "its 1 hole closed" in dict(report.rows())["fidelity (/ diagonal)"]
