@@ -117,6 +117,10 @@ def _warn_if_unfaithful(role, sampling):
                   "does not bring them back")
         if 1.0 - reached > report.flow_collapsed + 0.01:
             advice += "; the rest of what is not reached needs a finer grid"
+    elif (far or blind) and flowed and report.flow_parts_left:
+        advice = (f"its {report.flow_parts_left + 1} separate parts cannot be flowed as one surface, so only the "
+                  f"largest was; the rest ({report.flow_share_left:.1%} of its surface) has no half-lines: join "
+                  "the parts into one closed surface to sample them all")
     elif far or blind:
         advice = ("the grid is coarse for its shape: a finer grid follows it more closely" if flowed else
                   "the grid is coarse for its shape: a finer grid, or features=True, follows it more closely")

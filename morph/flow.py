@@ -8,7 +8,9 @@ handles break that. Here the *object* is deformed instead of the half-lines:
    fixed mean value combination of the input's vertices (Ju, Schaefer and Warren 2005);
 2. at the first step where the flowed surface is star-shaped around the flowed axis (every
    input triangle keeps its orientation when seen in the axis' parameter lattice (ρ, θ)),
-   each input vertex gets the lattice coordinates of its flowed position;
+   each input vertex gets the lattice coordinates of its flowed position; folds that the
+   flow keeps step after step (a sharp crease) are laid out again where they are
+   (:func:`_unfolded`); small separate parts (an eye) are left out (:data:`FLOW_PARTS_LEFT`);
 3. the flow shrinks thin parts, so a leg would get few half-lines: flow-based cartograms
    (Gastner, Seguy and More, PNAS 2018), integrated backwards and composed, carry the grid's
    vertices, without folding, to where every cell holds about the same input area (less
@@ -221,6 +223,13 @@ FLOW_AXIS_POINTS = 12
 FLOW_COLLAPSED = 1e-12
 #: Flow steps, each of ``FLOW_STEP`` times the surface's area, tried before giving up.
 FLOW_MAX_STEPS = 40
+#: A flow whose lattice has folded the same faces or more for this many steps has stalled
+#: there (a sharp crease of the input that a conformal flow keeps): the folds are smoothed
+#: out of the lattice where they are (:func:`_unfolded`).
+FLOW_STALL = 3
+#: The rings of neighbours around a stalled fold that :func:`_unfolded` lays out again, at
+#: most: each try doubles them, from one.
+UNFOLD_RINGS = 8
 #: The time step of the flow, relative to the surface's area (scale-free: the cotangent
 #: Laplacian has no units, the mass matrix has those of area).
 FLOW_STEP = 1e-3
@@ -282,6 +291,8 @@ class FlowInfo:
     exponent : the power of the input's density the grid was spread to equal: 1 (equal
         area), or one of :data:`RELAXED_EXPONENTS` where that flipped fewer faces
         (:func:`spread_grid`)
+    parts_left, share_left : separate small parts of the input left out of the flow, and
+        their share of its area (:data:`FLOW_PARTS_LEFT`): no half-line reaches them
     """
 
     steps: int
@@ -290,6 +301,8 @@ class FlowInfo:
     pinches: int = 0
     collapsed: float = 0.0
     exponent: float = 1.0
+    parts_left: int = 0
+    share_left: float = 0.0
 
 
 def obstacle(mesh) -> str:
@@ -301,7 +314,8 @@ def obstacle(mesh) -> str:
         return f"{count} of its edges {'has' if count == 1 else 'have'} more than two faces"
     parts, chi = parts_and_euler(surface.faces)
     if parts > 1:
-        return f"it has {parts} separate parts"
+        return (f"it has {parts} separate parts, the smaller ones {surface.share_left:.0%} of its area (the flow "
+                f"leaves out at most {FLOW_PARTS_LEFT:.0%})")
     genus = (2 - chi) // 2
     if genus:
         return f"it has genus {genus} (a through-hole) and cannot be flowed to a star shape"
@@ -319,6 +333,14 @@ class _Surface:
     holes: int
     pinches: int
     crowded_edges: int  # edges of more than two faces: no surface to flow (holes not closed then)
+    kept: np.ndarray | None = None  # (input_faces,) the input face of each of the first faces; None: all, in order
+    left: np.ndarray | None = None  # input faces of the separate parts left out of the flow (FLOW_PARTS_LEFT)
+    parts_left: int = 0
+    share_left: float = 0.0  # their share of the input's area (where none is left: of all but the largest part)
+
+    def input_face(self, face):
+        """The input faces of faces ``face (K,)`` of the surface (each among its first ``input_faces``)."""
+        return face if self.kept is None else self.kept[face]
 
 
 #: The last surface :func:`prepared` made, for the mesh object it was made of: the choice of
@@ -336,12 +358,58 @@ def prepared(mesh) -> _Surface:
     pinches = len(source) - len(np.unique(source))
     crowded = int((unique_edges(faces)[1] > 2).sum())
     vertices, closed, holes = np.asarray(mesh.vertices, dtype=np.float64)[source], faces, 0
+    parts = _parts(vertices, faces) if not crowded else None
+    if parts is not None and parts.kept is not None:
+        used = np.unique(faces[parts.kept])
+        renumber = np.full(len(source), -1, dtype=np.int64)
+        renumber[used] = np.arange(len(used))
+        closed, source, vertices = renumber[faces[parts.kept]], source[used], vertices[used]
+    inner = len(closed)
     if not crowded:
-        vertices, closed, holes = filled_holes(vertices, faces)
-    surface = _Surface(vertices, closed, np.concatenate([source, np.full(holes, -1)]), len(faces), holes, pinches,
+        vertices, closed, holes = filled_holes(vertices, closed)
+    surface = _Surface(vertices, closed, np.concatenate([source, np.full(holes, -1)]), inner, holes, pinches,
                        crowded)
+    if parts is not None:
+        surface.kept, surface.left, surface.parts_left, surface.share_left = parts
     _LAST_PREPARED[:] = [key, surface]
     return surface
+
+
+#: Separate parts of an input holding together at most this share of its area (an eye, a
+#: button) are left out of the flow: it takes the largest part alone, and the report counts
+#: what is left out as not reached.
+FLOW_PARTS_LEFT = 0.1
+
+
+@dataclass
+class _Parts:
+    kept: np.ndarray | None  # (K,) faces of the largest part, where the others may be left out
+    left: np.ndarray | None  # the faces of the others
+    count: int  # the others
+    share: float  # their share of the area
+
+    def __iter__(self):
+        return iter((self.kept, self.left, self.count, self.share))
+
+
+def _parts(vertices, faces):
+    """Of the surface ``faces (F, 3)`` (one vertex per corner fan), the largest part by area
+    and the others (:class:`_Parts`); None where it is one part. ``kept`` is None where the
+    others hold more than :data:`FLOW_PARTS_LEFT` of the area."""
+    count = len(vertices)
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
+    graph = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(count, count))
+    parts, label = csgraph.connected_components(graph, directed=False)
+    part = label[faces[:, 0]]
+    if len(np.unique(part)) < 2:
+        return None
+    area = np.bincount(part, mass_face_areas(vertices, faces), minlength=parts)
+    largest = int(np.argmax(area))
+    share = 1.0 - float(area[largest] / max(area.sum(), 1e-300))
+    others = len(np.unique(part)) - 1
+    if share > FLOW_PARTS_LEFT:
+        return _Parts(None, None, others, share)
+    return _Parts(np.flatnonzero(part == largest), np.flatnonzero(part != largest), others, share)
 
 
 def _lattice(x, faces, axis, weights, grid, device):
@@ -393,7 +461,7 @@ def flowed_lattice(surface: _Surface, axis, grid, device=None, max_steps: int = 
     laplacian = cotangent_laplacian(x, faces)
     carried_axis = Axis(axis.resample(min(len(axis.points), FLOW_AXIS_POINTS)), up=axis.up)
     weights = mean_value_weights(carried_axis.points, x, faces, device)
-    folds = None
+    folds, history = None, []
     for step in range(1, max_steps + 1):
         mass = mass_diagonal(x, faces)
         system = (sp.diags(mass) - FLOW_STEP * area * laplacian).tocsc()
@@ -403,9 +471,74 @@ def flowed_lattice(surface: _Surface, axis, grid, device=None, max_steps: int = 
         u, v, folds, collapsed = _lattice(x, faces, carried_axis, weights, grid, device)
         if folds == 0:
             return u, v, step, collapsed
+        history.append(np.inf if folds is None else folds)  # None: the axis left the surface
+        if folds is not None and len(history) > FLOW_STALL and min(history[-FLOW_STALL - 1:]) == history[-FLOW_STALL - 1]:
+            unfolded = _unfolded(u, v, faces, collapsed, grid)
+            if unfolded is not None:
+                return *unfolded, step, collapsed
     left = "the axis left the flowed surface" if folds is None else f"the lattice still folds {folds} faces"
     raise SamplingError(f"the flow did not make the object star-shaped around its axis in {max_steps} steps ({left}); "
                         "fit another axis (morph.fit_axis) or sample through rays (through=\"rays\", --through rays)")
+
+
+def _unfolded(u, v, faces, collapsed, grid):
+    """Lattice coordinates ``(u, v)`` with the folded faces (:func:`reversed_faces`, those
+    ``collapsed (F,) bool`` aside) laid out again, or None where that does not unfold them.
+
+    Each fold's neighbourhood (its vertices and 1, 2, 4 ... :data:`UNFOLD_RINGS` rings of
+    neighbours) is drawn on the sphere's tangent plane at its centre, its rim held, its
+    inner vertices each at the mean of its neighbours (Tutte's embedding, one to one where
+    the rim is convex), and lifted back; a try is kept only where no face of the lattice is
+    left folded. The vertices keep their order around the sphere elsewhere, so the map
+    stays one to one, only no longer conformal there.
+    """
+    sphere = lift(u, v, grid.rings, grid.angles)
+    folded = reversed_faces(sphere, faces) & ~collapsed
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    count = len(sphere)
+    adjacency = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(count, count)).tocsr()
+    adjacency = ((adjacency + adjacency.T) > 0).astype(np.float64)
+    inside = np.zeros(count, dtype=bool)
+    inside[faces[folded].ravel()] = True
+    grown, rings = 0, 1
+    while rings <= UNFOLD_RINGS:
+        for _ in range(rings - grown):
+            inside |= (adjacency @ inside) > 0
+        grown, rings = rings, 2 * rings
+        out = _laid_out(sphere, adjacency, inside)
+        if out is not None and not (reversed_faces(out, faces) & ~collapsed).any():
+            moved = np.any(out != sphere, axis=1)  # the others keep their coordinates to the bit
+            u, v = u.copy(), v.copy()
+            u[moved], v[moved] = unlift(out[moved], grid.rings, grid.angles)
+            return u, v
+    return None
+
+
+def _laid_out(sphere, adjacency, inside):
+    """``sphere (V, 3)`` with the vertices ``inside (V,) bool`` each at the mean of its
+    neighbours on the tangent plane at their centre (the others held), or None where they
+    span more than that plane shows (:class:`_Tangent`)."""
+    out = sphere.copy()
+    index = np.flatnonzero(inside)
+    parts, label = csgraph.connected_components(adjacency[index][:, index], directed=False)
+    for part in range(parts):
+        region = np.zeros(len(sphere), dtype=bool)
+        region[index[label == part]] = True
+        rim = ((adjacency @ region) > 0) & ~region
+        centre = sphere[region].mean(axis=0)
+        if not rim.any() or np.linalg.norm(centre) < 1e-9:
+            return None
+        plane = _Tangent(centre / np.linalg.norm(centre))
+        near = np.flatnonzero(region | rim)
+        flat = plane.of(sphere[near])
+        if flat is None:
+            return None
+        local = adjacency[near][:, near]
+        laplacian = (sp.diags(np.asarray(local.sum(axis=1)).ravel()) - local).tocsr()
+        held, free = rim[near], region[near]
+        solved = spla.spsolve(laplacian[free][:, free].tocsc(), -(laplacian[free][:, held] @ flat[held]))
+        out[near[free]] = plane.lifted(np.asarray(solved).reshape(-1, 2))
+    return out
 
 
 def density_shape(grid) -> tuple[int, int]:
@@ -714,7 +847,7 @@ def _carried_back(surface, sphere, u, v, grid, device):
     fan = face >= surface.input_faces
     if np.any(fan):
         face[fan], weights[fan] = _on_rim(surface, face[fan], weights[fan])
-    return face, weights
+    return surface.input_face(face), weights
 
 
 def _on_rim(surface, face, weights):
@@ -785,7 +918,8 @@ def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS, 
     spread = spread_grid(mesh, state, grid, device)
     seconds = state.seconds + time.perf_counter() - start
     info = FlowInfo(steps=state.steps, seconds=seconds, holes=state.surface.holes, pinches=state.surface.pinches,
-                    collapsed=state.collapsed, exponent=spread.exponent)
+                    collapsed=state.collapsed, exponent=spread.exponent, parts_left=state.surface.parts_left,
+                    share_left=state.surface.share_left if state.surface.kept is not None else 0.0)
     bvh = SurfaceBVH.of(mesh, device) if bvh is None else bvh
     return spread.face, spread.weights, info, FlowMap(bvh, state, lift(spread.u, spread.v, grid.rings, grid.angles),
                                                       grid)
@@ -1084,6 +1218,8 @@ class FlowMap:
         self.device = bvh.device
         self._surface, self._sphere = state.surface, state.sphere
         self._input = bvh
+        kept = state.surface.kept  # points are located on the part that was flowed
+        self._flowed = bvh if kept is None else SurfaceBVH(bvh.vertices, bvh.faces[kept], bvh.device)
         self._net = SurfaceBVH(grid_sphere, grid.faces, bvh.device)
         self._corners = corner_lattice(grid)
         self.diagonal = bvh.diagonal
@@ -1105,8 +1241,8 @@ class FlowMap:
         from .search import closest_point_barycentric
 
         p = np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 3)
-        face = self._input.closest_faces(p)
-        weights = closest_point_barycentric(p, self._input.vertices[self._input.faces[face]])[1]
+        face = self._flowed.closest_faces(p)
+        weights = closest_point_barycentric(p, self._flowed.vertices[self._flowed.faces[face]])[1]
         direction = np.einsum("kc,kcd->kd", weights, self._sphere[self._surface.faces[face]])
         direction /= np.maximum(np.linalg.norm(direction, axis=1), 1e-300)[:, None]
         origins = np.zeros_like(direction)

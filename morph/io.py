@@ -31,7 +31,10 @@ def load_mesh(source):
     - vertices of a file that no face uses are dropped;
     - degenerate triangles (a repeated corner after merging, or an area of at most
       ``constants.DEGENERATE_AREA`` times the diagonal squared) are dropped, and
-      ``metadata["morph_dropped_faces"]`` counts them.
+      ``metadata["morph_dropped_faces"]`` counts them;
+    - a triangle listed twice on the same corners stays once, and two wound opposite ways
+      (a sheet doubled back, which adds nothing to what the surface encloses) both go;
+      ``metadata["morph_dropped_doubled"]`` counts these among the dropped.
 
     All of it is relative to the mesh's size, so any scale float64 holds loads unchanged.
     The copy is plain geometry; what the input had per corner stays in its metadata,
@@ -157,6 +160,8 @@ def _cleaned(vertices, faces, name, corners, metadata, unchanged=None, unreferen
     doubled_area = np.linalg.norm(np.cross(corner_points[:, 1] - corner_points[:, 0],
                                            corner_points[:, 2] - corner_points[:, 0]), axis=1)
     bad = repeated | (0.5 * doubled_area <= DEGENERATE_AREA * diagonal**2)
+    doubled = _doubled(faces, bad)
+    bad |= doubled
     if bad.all():
         raise InputError(f"{name}: every triangle is degenerate (zero area); nothing to sample")
     if not changed and not bad.any() and unchanged is not None:
@@ -176,7 +181,41 @@ def _cleaned(vertices, faces, name, corners, metadata, unchanged=None, unreferen
     meta.update({key: value[keep] for key, value in corners.items()})
     if bad.any():
         meta["morph_dropped_faces"] = int(bad.sum())
+    if doubled.any():
+        meta["morph_dropped_doubled"] = int(doubled.sum())
     return _rewound(trimesh.Trimesh(vertices, faces, process=False, metadata=meta))
+
+
+def _doubled(faces, bad):
+    """``(F,) bool``: of the triangles not ``bad``, those that repeat another's three corners.
+    Two faces on the same corners wound opposite ways are a sheet folded back on itself (a
+    fin of no volume, which no solid has and no flow can round): both go. Faces wound the
+    same way are one face listed twice: one of them stays."""
+    good = np.flatnonzero(~bad)
+    out = np.zeros(len(faces), dtype=bool)
+    if not len(good):
+        return out
+    tri = faces[good]
+    key = np.sort(tri, axis=1)
+    # the winding's sign: +1 where the corners are an even turn of their sorted order
+    sign = np.where((tri[:, 0] == key[:, 0]) & (tri[:, 1] == key[:, 1])
+                    | (tri[:, 1] == key[:, 0]) & (tri[:, 2] == key[:, 1])
+                    | (tri[:, 2] == key[:, 0]) & (tri[:, 0] == key[:, 1]), 1, -1)
+    count = int(faces.max()) + 1
+    if count < 1 << 21:  # one int64 per face: far faster to sort than rows
+        key = (key[:, 0] * count + key[:, 1]) * count + key[:, 2]
+    _, group, counts = np.unique(key, axis=0 if key.ndim == 2 else None, return_inverse=True, return_counts=True)
+    group = group.reshape(-1)
+    if counts.max() == 1:
+        return out
+    balance = np.bincount(group, weights=sign, minlength=len(counts))
+    # of each repeated group, the first face (in file order) wound as most of the group is stays
+    candidates = np.flatnonzero((counts[group] > 1) & (sign == np.sign(balance[group])))
+    _, first = np.unique(group[candidates], return_index=True)
+    keep = counts[group] == 1
+    keep[candidates[first]] = True
+    out[good] = ~keep
+    return out
 
 
 def _rewound(mesh):

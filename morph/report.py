@@ -39,6 +39,8 @@ class SamplingReport:
         flow, within :data:`REACHED_DISTANCE` of the sampled surface
     conflicts : vertices two features claimed (adjusted samplings)
     input_faces_dropped : degenerate input triangles dropped when the mesh was read
+    input_faces_doubled : of those, triangles that repeated another's corners
+        (:func:`morph.io.load_mesh`)
     input_parts : connected parts of the input
     input_boundary_edges : edges of the input with one face (an open surface has some)
     undone_moves : feature moves adjustment undid, as they would have flipped, flattened or
@@ -60,6 +62,8 @@ class SamplingReport:
     flow_exponent : the power of the input's density the grid was spread to equal (1:
         equal area; :func:`morph.flow.spread_grid`)
     flow_holes : holes of an open input closed for the flow (and for ``fidelity``)
+    flow_parts_left, flow_share_left : separate small parts of the input left out of the flow
+        and their share of its area (:data:`morph.flow.FLOW_PARTS_LEFT`; counted as not reached)
     """
 
     half_lines: int
@@ -86,6 +90,9 @@ class SamplingReport:
     flow_collapsed: float = 0.0
     flow_exponent: float = 1.0
     flow_holes: int = 0
+    input_faces_doubled: int = 0
+    flow_parts_left: int = 0
+    flow_share_left: float = 0.0
 
     @property
     def problems(self):
@@ -117,6 +124,10 @@ class SamplingReport:
         if self.through == "flow":
             lost = f"; thin parts holding {self.flow_collapsed:.1%} of the surface collapsed" if self.flow_collapsed else ""
             spread = f", grid spread to density^{self.flow_exponent:g}" if self.flow_exponent != 1.0 else ""
+            if self.flow_parts_left:
+                parts = "part" if self.flow_parts_left == 1 else "parts"
+                lost += (f"; {self.flow_parts_left} separate {parts} holding {self.flow_share_left:.1%} of the "
+                         "surface left out")
             return f"flow ({self.flow_steps} steps, {self.flow_seconds:.2f} s{spread}{lost})"
         return "rays" + (f" ({self.flow_refused})" if self.flow_refused else "")
 
@@ -143,7 +154,9 @@ class SamplingReport:
             ("fidelity (/ diagonal)", f"Hausdorff {fid.hausdorff:.3g}, mean {fid.mean:.3g}, RMS {fid.rms:.3g}"
                                       + self._closed_holes()),
             ("input", f"{self.input_parts} part(s), {self.input_boundary_edges} boundary edges, "
-                      f"{self.input_faces_dropped} degenerate faces dropped, {self.input_rewound_faces} faces rewound"
+                      + (f"{self.input_faces_dropped} degenerate or doubled faces dropped ({self.input_faces_doubled} "
+                         "doubled)" if self.input_faces_doubled else f"{self.input_faces_dropped} degenerate faces dropped")
+                      + f", {self.input_rewound_faces} faces rewound"
                       + ("" if self.input_winding_consistent else ", inconsistent winding")),
         ]
 
@@ -208,6 +221,7 @@ def sampling_report(sampling):
                       else reached_share(mesh, sampling.axis_points)),
         conflicts=0 if sampling.adjustment is None else int(len(sampling.adjustment.conflicts)),
         input_faces_dropped=int(mesh.metadata.get("morph_dropped_faces", 0)),
+        input_faces_doubled=int(mesh.metadata.get("morph_dropped_doubled", 0)),
         input_parts=int(mesh.body_count),
         input_boundary_edges=int((edge_uses == 1).sum()),
         undone_moves=0 if sampling.adjustment is None else int(len(sampling.adjustment.undone)),
@@ -227,7 +241,9 @@ def _flow_fields(sampling):
             "flow_refused": getattr(sampling, "flow_refused", ""),
             "flow_collapsed": 0.0 if info is None else round(info.collapsed, 4),
             "flow_exponent": 1.0 if info is None else info.exponent,
-            "flow_holes": 0 if info is None else info.holes}
+            "flow_holes": 0 if info is None else info.holes,
+            "flow_parts_left": 0 if info is None else info.parts_left,
+            "flow_share_left": 0.0 if info is None else round(info.share_left, 4)}
 
 
 def _closed(mesh):
@@ -238,7 +254,11 @@ def _closed(mesh):
     from .flow import prepared
 
     surface = prepared(mesh)
-    return trimesh.Trimesh(surface.vertices, surface.faces, process=False)
+    if surface.left is None:
+        return trimesh.Trimesh(surface.vertices, surface.faces, process=False)
+    left = np.asarray(mesh.faces)[surface.left] + len(surface.vertices)  # the parts left out, as they are
+    return trimesh.Trimesh(np.concatenate([surface.vertices, mesh.vertices]), np.concatenate([surface.faces, left]),
+                           process=False)
 
 
 #: A sampling through the flow reaches the part of its input within this share of the

@@ -149,11 +149,11 @@ def test_the_warning_says_why_an_object_rays_do_not_see_was_not_flowed(shared_me
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", morph.MorphWarning)
-        m = morph.Morph(shared_mesh("spot.obj"), shared_mesh("suzanne.obj"), grid=Grid(16, 32, 4))
+        m = morph.Morph(shared_mesh("spot.obj"), shared_mesh("teapot.obj"), grid=Grid(16, 32, 4))
     assert m.reports["source"].through == "flow" and m.reports["target"].through == "rays"
     said = {str(w.message).split(":")[0]: str(w.message) for w in caught if issubclass(w.category, morph.SamplingWarning)}
-    suzanne = said["target (suzanne.obj)"]
-    assert "it was not flowed to a star shape" in suzanne and "more than two faces" in suzanne
+    teapot = said["target (teapot.obj)"]
+    assert "it was not flowed to a star shape" in teapot and "4 separate parts" in teapot
     assert "features=True" not in said.get("source (spot.obj)", "")  # no features advice where it flowed
 
 
@@ -372,3 +372,59 @@ def test_through_the_flow_an_open_input_is_measured_with_its_holes_closed():
     closed = flow.prepared(mesh)
     assert report.fidelity == morph.metrics.fidelity(s, (closed.vertices, closed.faces))
     assert report.fidelity.hausdorff < 0.03 < 0.1 < morph.metrics.fidelity(s, mesh).hausdorff
+
+
+def test_a_fold_the_flow_keeps_is_laid_out_again_around_it():
+    """A conformal flow keeps a sharp crease of the input folded in the lattice, step after
+    step: its neighbourhood is laid out again on the sphere (its rim held), which unfolds
+    it and leaves the rest of the lattice as it was."""
+    grid = Grid(16, 32, 4)
+    ball = trimesh.creation.icosphere(3)
+    sphere = np.asarray(ball.vertices)
+    neighbour = ball.vertex_neighbors[100][0]
+    folded = sphere.copy()
+    folded[100] = sphere[neighbour] + 0.6 * (sphere[neighbour] - sphere[100])  # past its neighbour
+    folded[100] /= np.linalg.norm(folded[100])
+    u, v = flow.unlift(folded, grid.rings, grid.angles)
+    faces, none = np.asarray(ball.faces), np.zeros(len(ball.faces), dtype=bool)
+    assert flow.reversed_faces(flow.lift(u, v, grid.rings, grid.angles), faces).sum() >= 2
+    out = flow._unfolded(u, v, faces, none, grid)
+    assert out is not None
+    again = flow.lift(*out, grid.rings, grid.angles)
+    assert not flow.reversed_faces(again, faces).any()
+    moved = np.flatnonzero((out[0] != u) | (out[1] != v))
+    assert 100 in moved and len(moved) < 0.05 * len(sphere)
+
+
+def test_small_separate_parts_are_left_out_of_the_flow_and_said_to_be(shared_mesh):
+    """Suzanne: a head with its eyes as separate parts (5.6% of the area), and two faces
+    doubled back on each other. The head is flowed alone; the report's rows and the warning
+    say what was left out, which counts as not reached; every point lies on the input."""
+    import warnings
+
+    from morph.search import SurfaceBVH
+
+    suzanne = morph.io.load_mesh(shared_mesh("suzanne.obj"))
+    assert suzanne.metadata["morph_dropped_doubled"] == 2
+    grid = Grid(16, 32, 4)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", morph.MorphWarning)
+        m = morph.Morph(suzanne, shapes.elbow().mesh, grid=grid)
+    report, s = m.reports["source"], m.samplings[0]
+    assert report.through == "flow" and report.flow_parts_left == 2
+    assert 0.05 < report.flow_share_left < 0.07 and report.reached_area < 1.0 - report.flow_share_left + 0.01
+    assert "2 separate parts holding 5.6% of the surface left out" in dict(report.rows())["sampled through"]
+    assert "2 degenerate or doubled faces dropped (2 doubled)" in dict(report.rows())["input"]
+    assert SurfaceBVH(suzanne.vertices, suzanne.faces).distances(s.vertices).max() <= 1e-9 * _diagonal(suzanne)
+    rays = morph.sample(suzanne, s.axis, grid, through="rays")
+    assert report.fidelity.hausdorff < 0.5 * rays.report.fidelity.hausdorff
+    said = [str(w.message) for w in caught if str(w.message).startswith("source")]
+    assert len(said) == 1 and "only the largest was" in said[0]
+
+
+def test_an_object_of_parts_of_like_size_is_not_flowed():
+    """Two balls of one size: leaving either out would lose half the object."""
+    a, b = trimesh.creation.icosphere(2), trimesh.creation.icosphere(2)
+    b.apply_translation([3.0, 0.0, 0.0])
+    both = trimesh.util.concatenate([a, b])
+    assert "2 separate parts, the smaller ones 50% of its area" in flow.obstacle(both)

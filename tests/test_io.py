@@ -235,6 +235,22 @@ def test_degenerate_faces_of_a_file_are_dropped_counted_and_their_uvs_with_them(
     np.testing.assert_array_equal(mesh.vertices[mesh.faces], vertices[faces[kept]])
 
 
+def test_a_face_listed_twice_stays_once_and_a_sheet_doubled_back_goes():
+    """Two faces on one triangle's corners wound alike are one face; wound opposite ways they
+    add nothing to what the surface encloses (a fin of no volume): both go."""
+    box = trimesh.creation.box((2.0, 2.0, 2.0))
+    fin = np.array([[0.0, 0.0, 1.0], [0.0, 0.5, 2.0], [0.5, 0.0, 2.0]])  # on a corner of the box
+    vertices = np.concatenate([box.vertices, fin[1:]])
+    corner = int(np.flatnonzero(np.all(box.vertices == [-1.0, -1.0, 1.0], axis=1))[0])
+    flap = [[corner, 8, 9], [9, 8, corner]]
+    faces = np.concatenate([box.faces, box.faces[3:4], flap, box.faces[5:6]])
+    mesh = morph.io.load_mesh((vertices, faces))
+    assert mesh.metadata["morph_dropped_faces"] == 4 and mesh.metadata["morph_dropped_doubled"] == 4
+    assert len(mesh.faces) == 12 and mesh.is_watertight and mesh.is_winding_consistent
+    s = morph.sample(mesh, morph.Axis([[0, 0, -0.5], [0, 0, 0.5]]), morph.Grid(8, 16, 2))
+    assert "4 degenerate or doubled faces dropped (4 doubled)" in dict(s.report.rows())["input"]
+
+
 def test_unreferenced_vertices_of_a_file_are_dropped(tmp_path):
     box = trimesh.creation.box((2.0, 2.0, 2.0))
     vertices = np.concatenate([[[9.0, 9.0, 9.0]], box.vertices])
