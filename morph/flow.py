@@ -23,7 +23,9 @@ handles break that. Here the *object* is deformed instead of the half-lines:
    point is the same barycentric combination of that triangle's corners on the *input*;
    a quad whose usual split gives a face facing against the input, and whose other split
    does not, is split the other way (:func:`unflipping_diagonals`); the grid is pushed out
-   of the fans that close an open input's holes, which hold no input (:func:`_pushed_off_holes`).
+   of the fans that close an open input's holes, which hold no input (:func:`_pushed_off_holes`);
+   a vertex of a face still facing against the input moves part of the way to a neighbour
+   on the sphere where that leaves fewer such faces around it (:func:`_unflipped`).
 
 So every sampled vertex lies on the input, the map is one to one, and the rest of the
 method (features, common topology, interpolation) is unchanged: the adjustment locates
@@ -259,10 +261,12 @@ CARTOGRAM_FLAT = 4.0
 #: half-lines around its girth near its tip and crowded ones at its base, and grid
 #: triangles across much of its girth come out as chords through it, facing inwards.
 #: Between the two, area distortion is traded against angle distortion, as spherical
-#: parametrizations that balance them do (measured on the quadruped at 128 x 256: 356
-#: flipped faces at 1, 6 at 0.8, Hausdorff 0.8% and 1.1% of its diagonal; at 64 x 128, 45
-#: at 1, none at 0.8 but 2.8% less of its surface reached, 9 at 0.9 with more of it
-#: reached; the cow at 128 x 256, 606 at 1, 190 at 0.95, 2.5% less reached at 0.9).
+#: parametrizations that balance them do (measured on the quadruped at 128 x 256 before
+#: any vertex was moved off a flipped face (:func:`_unflipped`): 356 flipped faces at 1, 6
+#: at 0.8, Hausdorff 0.8% and 1.1% of its diagonal; at 64 x 128, 45 at 1, none at 0.8 but
+#: 2.8% less of its surface reached, 9 at 0.9 with more of it reached; the cow at 128 x
+#: 256, 606 at 1, 190 at 0.95, 2.5% less reached at 0.9; with the moves, 55 at 1 and none
+#: at 0.8 on the quadruped, 144 at 1 and 17 at 0.95 on the cow).
 RELAXED_EXPONENTS = (0.8, 0.9, 0.95)
 #: The relaxed spread is kept only where it reaches as much of the surface as equal area
 #: does, less at most this share of its area.
@@ -830,24 +834,31 @@ def grid_lattice(grid) -> tuple[np.ndarray, np.ndarray]:
     return u, grid.vertex_angle.astype(np.float64)
 
 
-def _carried_back(surface, sphere, u, v, grid, device):
-    """The input triangle and barycentric weights ``(face (K,), weights (K, 3))`` under
-    lattice points ``(u, v)``: rays from the sphere's centre through their lifts, against the
-    lifted surface. A point on a hole's fan moves to that hole's rim, on the input."""
-    directions = lift(u, v, grid.rings, grid.angles)
-    origins = np.zeros_like(directions)
-    bvh = SurfaceBVH(sphere, surface.faces, device)
-    face = bvh.cast(origins, directions)
-    if np.any(face < 0):  # rounding between two lifted triangles: take the nearest
-        lost = face < 0
-        face[lost] = bvh.closest_faces(directions[lost])
-    tri = sphere[surface.faces[face]]
-    distance = ray_plane_distance(origins, directions, tri)
-    weights = barycentric_of(directions * distance[:, None], tri[:, 0], tri[:, 1], tri[:, 2])
-    fan = face >= surface.input_faces
-    if np.any(fan):
-        face[fan], weights[fan] = _on_rim(surface, face[fan], weights[fan])
-    return surface.input_face(face), weights
+class _Carrier:
+    """Carries points of the flowed sphere back onto the input: the input triangle and
+    barycentric weights ``(face (K,), weights (K, 3))`` under unit points ``directions (K,
+    3)``, by rays from the sphere's centre against the lifted surface ``sphere (V', 3)`` of
+    ``surface`` (a tree of it built once). A point on a hole's fan moves to that hole's rim,
+    on the input."""
+
+    def __init__(self, surface, sphere, device):
+        self.surface, self.sphere = surface, sphere
+        self.bvh = SurfaceBVH(sphere, surface.faces, device)
+
+    def __call__(self, directions):
+        surface, bvh = self.surface, self.bvh
+        origins = np.zeros_like(directions)
+        face = bvh.cast(origins, directions)
+        if np.any(face < 0):  # rounding between two lifted triangles: take the nearest
+            lost = face < 0
+            face[lost] = bvh.closest_faces(directions[lost])
+        tri = self.sphere[surface.faces[face]]
+        distance = ray_plane_distance(origins, directions, tri)
+        weights = barycentric_of(directions * distance[:, None], tri[:, 0], tri[:, 1], tri[:, 2])
+        fan = face >= surface.input_faces
+        if np.any(fan):
+            face[fan], weights[fan] = _on_rim(surface, face[fan], weights[fan])
+        return surface.input_face(face), weights
 
 
 def _on_rim(surface, face, weights):
@@ -946,13 +957,175 @@ class Spread:
 def _spread(mesh, state, grid, device, exponent):
     from .report import facing_against
 
+    u, v, net, carrier = _carried_net(mesh, state, grid, device, exponent)
+    if net.flipped().any():
+        net = _unflipped(net, carrier, device)
+    u, v = net.lattice(u, v)
+    return Spread(u, v, net.face, net.weights, exponent, net.points, net.faces, int(net.flipped().sum()))
+
+
+def _carried_net(mesh, state, grid, device, exponent):
+    """``(u (V,), v (V,), net, carrier)``: the grid's lattice points spread to the density to
+    the power ``exponent``, the grid so carried onto ``mesh`` (a :class:`_Net`) and the
+    :class:`_Carrier` that carried it."""
     u, v = _centred_poles(*carried(equalizing_maps(state, grid, device, exponent), *grid_lattice(grid)), grid)
     u, v = _pushed_off_holes(*_untangled_poles(u, v, grid), state, grid)
-    face, weights = _carried_back(state.surface, state.sphere, u, v, grid, device)
-    corners = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)[face]]
-    points = np.einsum("kc,kcd->kd", weights, corners)
-    faces = grid.triangulate(unflipping_diagonals(mesh, points, face, grid, np.zeros(grid.quad_count, dtype=np.int8)))
-    return Spread(u, v, face, weights, exponent, points, faces, int(facing_against(mesh, points, faces, face).sum()))
+    carrier = _Carrier(state.surface, state.sphere, device)
+    sphere = lift(u, v, grid.rings, grid.angles)
+    return u, v, _Net(mesh, grid, sphere, *carrier(sphere)), carrier
+
+
+class _Net:
+    """The grid carried onto the input: its vertices' unit points on the flowed sphere
+    ``sphere (V, 3)``, input faces ``face (V,)``, barycentric ``weights (V, 3)`` and sampled
+    ``points (V, 3)``, its triangles ``faces (F, 3)`` (quads split as
+    :func:`unflipping_diagonals` says) and which vertices have moved since it was made."""
+
+    def __init__(self, mesh, grid, sphere, face, weights):
+        self.mesh, self.grid = mesh, grid
+        self.sphere, self.face, self.weights = sphere.copy(), face.copy(), weights.copy()
+        self.moved = np.zeros(len(sphere), dtype=bool)
+        self.corners = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)]
+        self.size = float(np.linalg.norm(np.ptp(np.asarray(mesh.vertices), axis=0)))  # the diagonal
+        self.points = np.einsum("kc,kcd->kd", weights, self.corners[face])
+        self.split()
+
+    def split(self):
+        none = np.zeros(self.grid.quad_count, dtype=np.int8)
+        self.faces = self.grid.triangulate(unflipping_diagonals(self.mesh, self.points, self.face, self.grid, none))
+
+    def flipped(self):
+        """``(F,) bool``: faces facing against the input beneath them."""
+        from .report import facing_against
+
+        return facing_against(self.mesh, self.points, self.faces, self.face)
+
+    def flat(self, triangles):
+        """``(K,) bool``: which of ``triangles (K, 3, 3)`` are degenerate, as the report
+        measures them (:func:`morph.report.face_problems`)."""
+        area = 0.5 * np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]),
+                                    axis=1)
+        return area <= 1e-12 * self.size**2
+
+    def faults(self, vertex, incident, moved=None):
+        """``(K,)`` per vertex of ``vertex (K,)``: how many of the faces around it face against
+        the input or are degenerate, plus a hundred for each that folds on the sphere; with
+        ``moved = (sphere (K, 3), face (K,), weights (K, 3))``, as they would be with each
+        vertex moved there. ``incident`` is :func:`_incidence` of the faces."""
+        from .report import faces_against
+
+        counts = np.diff(incident.indptr)[vertex]
+        owner = np.repeat(np.arange(len(vertex)), counts)
+        first = np.repeat(incident.indptr[vertex] - (np.cumsum(counts) - counts), counts)
+        faces = self.faces[incident.indices[first + np.arange(counts.sum())]]
+        sphere, points, face = self.sphere[faces], self.points[faces], self.face[faces]
+        if moved is not None:
+            here = faces == vertex[owner][:, None]
+            row = np.broadcast_to(owner[:, None], faces.shape)[here]
+            sphere[here], face[here] = moved[0][row], moved[1][row]
+            points[here] = np.einsum("kc,kcd->kd", moved[2][row], self.corners[moved[1][row]])
+        normal = np.cross(sphere[:, 1] - sphere[:, 0], sphere[:, 2] - sphere[:, 0])
+        folded = np.einsum("fd,fd->f", normal, sphere.sum(axis=1)) <= 0.0
+        bad = faces_against(self.mesh, points, face) | self.flat(points)
+        return np.bincount(owner, bad + 100.0 * folded, minlength=len(vertex))
+
+    def move(self, vertex, sphere, face, weights, moved=True):
+        """Vertices ``vertex (K,)`` to the sphere's points ``sphere (K, 3)`` on input faces
+        ``face (K,)`` at ``weights (K, 3)``, marked ``moved`` (the split is not redone)."""
+        self.sphere[vertex], self.face[vertex], self.weights[vertex] = sphere, face, weights
+        self.points[vertex] = np.einsum("kc,kcd->kd", weights, self.corners[face])
+        self.moved[vertex] = moved
+
+    def lattice(self, u, v):
+        """The lattice coordinates ``(u, v)`` of the vertices, those of the ones not moved as given."""
+        u, v = u.copy(), v.copy()
+        u[self.moved], v[self.moved] = unlift(self.sphere[self.moved], self.grid.rings, self.grid.angles)
+        return u, v
+
+
+#: Rounds of the search that moves the grid's vertices off flipped faces (:func:`_unflipped`).
+UNFLIP_ROUNDS = 10
+#: The shares of the way, on the flowed sphere, towards each of its neighbours that a vertex
+#: of a flipped face is tried at.
+UNFLIP_SHARES = (0.2, 0.4, 0.6)
+#: Rounds in which moves that made new self-intersections are undone, at most.
+UNFLIP_UNDO = 3
+
+
+def _unflipped(net, carrier, device):
+    """``net`` (a :class:`_Net`) with vertices of its flipped faces moved, on the flowed
+    sphere, part of the way towards one of their neighbours, where that leaves fewer of the
+    faces around them flipped or degenerate and none of them folded on the sphere.
+
+    Carried back, a grid triangle is the chord of three points of the input: where the
+    lattice's scale changes fast (a leg's root) or the input turns sharply within a cell (an
+    ear's rim), a chord can face against the surface it spans though the grid does not fold.
+    A few rounds of a greedy search move one vertex of each such face at a time (never two
+    neighbours in one round); then moves that made triangles cross that did not are undone.
+    Every vertex stays on the input, and the grid one to one on the sphere.
+    """
+    from .report import crossings_per_face
+
+    incident = _incidence(net.faces, len(net.sphere))
+    neighbours = _adjacency(net.faces, len(net.sphere))
+    start = (net.sphere.copy(), net.face.copy(), net.weights.copy())
+    crossed = crossings_per_face(net.points, net.faces, device)
+    for _ in range(UNFLIP_ROUNDS):
+        bad = np.unique(net.faces[net.flipped() | net.flat(net.points[net.faces])])
+        if not len(bad):
+            break
+        rows, cols = neighbours[bad].nonzero()
+        owner = np.tile(bad[rows], len(UNFLIP_SHARES))
+        share = np.repeat(UNFLIP_SHARES, len(rows))[:, None]
+        tried = (1.0 - share) * net.sphere[owner] + share * net.sphere[np.tile(cols, len(UNFLIP_SHARES))]
+        tried /= np.linalg.norm(tried, axis=1, keepdims=True)
+        face, weights = carrier(tried)
+        gain = (net.faults(bad, incident)[np.searchsorted(bad, owner)]
+                - net.faults(owner, incident, (tried, face, weights)))
+        better = np.flatnonzero(gain > 0)
+        chosen = _independent(better[np.argsort(-gain[better], kind="stable")], owner, neighbours)
+        if not len(chosen):
+            break
+        net.move(owner[chosen], tried[chosen], face[chosen], weights[chosen])
+    if not net.moved.any():
+        return net
+    net.split()
+    for _ in range(UNFLIP_UNDO):
+        undo = np.unique(net.faces[crossings_per_face(net.points, net.faces, device) > crossed])
+        undo = undo[net.moved[undo]]
+        if not len(undo):
+            break
+        net.move(undo, start[0][undo], start[1][undo], start[2][undo], moved=False)
+        net.split()
+    return net
+
+
+def _incidence(faces, count):
+    """``(V, F)`` CSR matrix: the faces around each vertex."""
+    rows = faces.ravel()
+    cols = np.repeat(np.arange(len(faces)), 3)
+    return sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(count, len(faces)))
+
+
+def _adjacency(faces, count):
+    """``(V, V)`` CSR matrix, symmetric: the vertices each shares an edge of ``faces`` with."""
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    graph = sp.csr_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(count, count))
+    return ((graph + graph.T) > 0).tocsr()
+
+
+def _independent(order, owner, neighbours):
+    """Of candidate moves ``order`` (indices into ``owner``, best first), the first of each
+    vertex, skipping any whose vertex or a neighbour of it moves already."""
+    taken = np.zeros(neighbours.shape[0], dtype=bool)
+    out = []
+    for k in order.tolist():
+        o = owner[k]
+        if taken[o] or taken[neighbours.indices[neighbours.indptr[o]:neighbours.indptr[o + 1]]].any():
+            continue
+        taken[o] = True
+        out.append(k)
+    return np.array(out, dtype=np.int64)
 
 
 def _centred_poles(u, v, grid):

@@ -275,12 +275,16 @@ def against_input(sampling):
 def facing_against(mesh, vertices, faces, face_index):
     """:func:`against_input` of triangles ``faces (K, 3)`` of ``vertices (V, 3)``, each vertex
     on input face ``face_index (V,)`` of ``mesh``: ``(K,) bool``."""
+    return faces_against(mesh, vertices[faces], face_index[faces])
+
+
+def faces_against(mesh, triangles, beneath):
+    """:func:`facing_against` of ``triangles (K, 3, 3)``, their corners on input faces
+    ``beneath (K, 3)`` of ``mesh``: ``(K,) bool``."""
     outward = (np.sign(mesh.volume) or 1.0) if mesh.is_watertight else 1.0
     normals = np.asarray(mesh.face_normals) * outward
-    tri = vertices[faces]
-    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    beneath = normals[face_index[faces]].sum(axis=1)
-    return np.einsum("fd,fd->f", normal, beneath) < 0.0
+    normal = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    return np.einsum("fd,fd->f", normal, normals[beneath].sum(axis=1)) < 0.0
 
 
 def represented_share(mesh, vertices, faces, count=AREA_SAMPLES, seed=0):
@@ -337,6 +341,11 @@ def _crossings(vertices, faces, device):
 
     launch_split(kernel, len(faces), launch_range, device, items_per_unit=BVH_QUERY_ITEMS)
     return count.numpy().astype(np.int64), partner.numpy().astype(np.int64)
+
+
+def crossings_per_face(vertices, faces, device=None):
+    """``(F,) int64``: how many of the other triangles of :func:`crossing_pairs` each crosses."""
+    return _crossings(vertices, faces, device)[0]
 
 
 def crossing_count(vertices, faces, device=None):

@@ -259,10 +259,11 @@ def test_a_quad_folded_across_its_usual_diagonal_is_split_the_other_way():
 
 
 def test_equal_area_that_flips_faces_gives_way_to_the_relaxed_spread():
-    """The elbow's equal-area spread folds quads at its inner corner; the spread of its
-    density to the power RELAXED_EXPONENTS[0] flips none and reaches as much: it is kept,
-    and the sampling and its report say so."""
-    shape, grid = shapes.elbow(), Grid(48, 96, 12)
+    """The elbow's equal-area spread at 64 x 128 leaves faces flipped at its inner corner,
+    its vertices moved as they may be; the spread of its density to the power
+    RELAXED_EXPONENTS[0] flips none and reaches as much: it is kept, and the sampling and
+    its report say so."""
+    shape, grid = shapes.elbow(), Grid(64, 128, 16)
     s = morph.sample(shape.mesh, shape.axis, grid, through="flow")
     first = flow.RELAXED_EXPONENTS[0]
     assert s.flow.exponent == first and s.report.flipped_faces == 0
@@ -428,3 +429,29 @@ def test_an_object_of_parts_of_like_size_is_not_flowed():
     b.apply_translation([3.0, 0.0, 0.0])
     both = trimesh.util.concatenate([a, b])
     assert "2 separate parts, the smaller ones 50% of its area" in flow.obstacle(both)
+
+
+def test_vertices_of_faces_that_face_against_the_input_are_moved_off_them():
+    """The quadruped's equal-area grid at 48 x 96, carried back, has chords facing against its
+    legs where the grid does not fold on the sphere. Moving some of their vertices part of
+    the way to a neighbour leaves fewer such faces, no more crossing triangles, no new fold
+    on the sphere, and every vertex on the input; the vertices not moved keep their places."""
+    from morph.report import crossings_per_face, facing_against
+    from morph.search import SurfaceBVH
+
+    shape, grid = shapes.quadruped(), Grid(48, 96, 12)
+    state = flow.flowed(shape.mesh, shape.axis, grid)
+    u, v, net, carrier = flow._carried_net(shape.mesh, state, grid, None, 1.0)
+    before = net.flipped().sum()
+    points, crossed = net.points.copy(), crossings_per_face(net.points, net.faces).sum()
+    folded = flow.reversed_faces(net.sphere, grid.faces)
+    assert before > 0
+    out = flow._unflipped(net, carrier, None)
+    assert out.moved.any() and out.flipped().sum() < before
+    assert facing_against(shape.mesh, out.points, out.faces, out.face).sum() == out.flipped().sum()
+    assert crossings_per_face(out.points, out.faces).sum() <= crossed
+    assert not (flow.reversed_faces(out.sphere, grid.faces) & ~folded).any()
+    assert SurfaceBVH(shape.mesh.vertices, shape.mesh.faces).distances(out.points).max() <= 1e-9 * _diagonal(shape.mesh)
+    np.testing.assert_array_equal(out.points[~out.moved], points[~out.moved])
+    again_u, again_v = out.lattice(u, v)
+    assert np.array_equal(again_u[~out.moved], u[~out.moved]) and not np.array_equal(again_u, u)
