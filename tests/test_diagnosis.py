@@ -58,12 +58,21 @@ def test_inside_by_winding_sees_through_inner_shells_and_overlaps():
 def test_an_input_with_inner_surfaces_is_told_to_keep_the_last_hit(make, axis):
     mesh = make()
     with pytest.raises(SamplingError) as caught:
-        morph.sample(mesh, axis, GRID)
+        morph.sample(mesh, axis, GRID, through="rays")
     message = str(caught.value)
     assert "self-intersects or has inner shells" in message and 'hit="last" (--hit last)' in message
     assert "leaves the object" not in message
-    last = morph.sample(mesh, axis, GRID, hit="last")
+    last = morph.sample(mesh, axis, GRID, hit="last", through="rays")
     assert last.face_index.min() >= 0
+
+
+def test_by_default_an_inner_shell_is_left_out_of_the_flow_of_the_outer_one():
+    """An eye inside a head: its half-lines cross the surface more than once, so the default
+    flows it, and the flow takes the outer shell alone; every sampled point lies on it."""
+    mesh = with_inner_shell()
+    s = morph.sample(mesh, [[0.0, 0.0, -0.6], [0.0, 0.0, 0.6]], GRID)
+    assert s.through == "flow" and s.report.flow_parts_left == 1
+    np.testing.assert_allclose(np.linalg.norm(s.vertices, axis=1), 1.0, atol=0.02)
 
 
 def test_misses_through_holes_suggest_filling_them():
