@@ -54,3 +54,42 @@ def crossing_partners(
                 out_partner[i, count] = j
             count += 1
     out_count[i] = count
+
+
+@wp.kernel
+def crossings_of(
+    mesh: wp.uint64,
+    points: wp.array(dtype=wp.vec3),
+    vertices: wp.array(dtype=wp.vec3d),
+    triangles: wp.array(dtype=wp.vec3i),
+    corners: wp.array2d(dtype=wp.vec3d),
+    corners_of: wp.array(dtype=wp.int32),
+    centre: wp.vec3d,
+    margin: float,
+    first: int,
+    out_count: wp.array(dtype=wp.int32),
+):
+    """For query ``k = first + tid``: how many triangles of the mesh sharing no vertex with
+    its triangle ``triangles[corners_of[k]]`` cross the triangle of float64 corners
+    ``corners[k]`` (that triangle moved: a vertex of it elsewhere). The BVH's ``points`` are
+    the float32 ``vertices - centre``."""
+    k = first + wp.tid()
+    ti = triangles[corners_of[k]]
+    a0 = corners[k, 0]
+    a1 = corners[k, 1]
+    a2 = corners[k, 2]
+    p0 = wp.vec3(a0 - centre)
+    p1 = wp.vec3(a1 - centre)
+    p2 = wp.vec3(a2 - centre)
+    lo = wp.min(wp.min(p0, p1), p2) - wp.vec3(margin, margin, margin)
+    hi = wp.max(wp.max(p0, p1), p2) + wp.vec3(margin, margin, margin)
+    query = wp.mesh_query_aabb(mesh, lo, hi)
+    j = int(0)
+    count = int(0)
+    while wp.mesh_query_aabb_next(query, j):
+        tj = triangles[j]
+        if shares_vertex(ti, tj):
+            continue
+        if triangles_cross64(a0, a1, a2, vertices[tj[0]], vertices[tj[1]], vertices[tj[2]]):
+            count += 1
+    out_count[k] = count

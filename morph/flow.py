@@ -24,8 +24,9 @@ handles break that. Here the *object* is deformed instead of the half-lines:
    a quad whose usual split gives a face facing against the input, and whose other split
    does not, is split the other way (:func:`unflipping_diagonals`); the grid is pushed out
    of the fans that close an open input's holes, which hold no input (:func:`_pushed_off_holes`);
-   a vertex of a face still facing against the input moves part of the way to a neighbour
-   on the sphere where that leaves fewer such faces around it (:func:`_unflipped`).
+   a vertex of a face still facing against the input, or crossing another, moves part of
+   the way to a neighbour on the sphere where that leaves fewer such faces around it
+   (:func:`_unflipped`).
 
 So every sampled vertex lies on the input, the map is one to one, and the rest of the
 method (features, common topology, interpolation) is unchanged: the adjustment locates
@@ -265,8 +266,8 @@ CARTOGRAM_FLAT = 4.0
 #: any vertex was moved off a flipped face (:func:`_unflipped`): 356 flipped faces at 1, 6
 #: at 0.8, Hausdorff 0.8% and 1.1% of its diagonal; at 64 x 128, 45 at 1, none at 0.8 but
 #: 2.8% less of its surface reached, 9 at 0.9 with more of it reached; the cow at 128 x
-#: 256, 606 at 1, 190 at 0.95, 2.5% less reached at 0.9; with the moves, 55 at 1 and none
-#: at 0.8 on the quadruped, 144 at 1 and 17 at 0.95 on the cow).
+#: 256, 606 at 1, 190 at 0.95, 2.5% less reached at 0.9; with the moves, the quadruped
+#: flips none at 0.8, the cow 18 at 0.95).
 RELAXED_EXPONENTS = (0.8, 0.9, 0.95)
 #: The relaxed spread is kept only where it reaches as much of the surface as equal area
 #: does, less at most this share of its area.
@@ -985,8 +986,12 @@ class _Net:
         self.mesh, self.grid = mesh, grid
         self.sphere, self.face, self.weights = sphere.copy(), face.copy(), weights.copy()
         self.moved = np.zeros(len(sphere), dtype=bool)
+        self.crossings = None  # a morph.report.Crossings of the faces, where faults are to count them
         self.corners = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)]
         self.size = float(np.linalg.norm(np.ptp(np.asarray(mesh.vertices), axis=0)))  # the diagonal
+        from .report import outward_normals
+
+        self.normals = outward_normals(mesh)
         self.points = np.einsum("kc,kcd->kd", weights, self.corners[face])
         self.split()
 
@@ -996,9 +1001,9 @@ class _Net:
 
     def flipped(self):
         """``(F,) bool``: faces facing against the input beneath them."""
-        from .report import facing_against
+        from .report import faces_against
 
-        return facing_against(self.mesh, self.points, self.faces, self.face)
+        return faces_against(self.normals, self.points[self.faces], self.face[self.faces])
 
     def flat(self, triangles):
         """``(K,) bool``: which of ``triangles (K, 3, 3)`` are degenerate, as the report
@@ -1026,8 +1031,9 @@ class _Net:
             points[here] = np.einsum("kc,kcd->kd", moved[2][row], self.corners[moved[1][row]])
         normal = np.cross(sphere[:, 1] - sphere[:, 0], sphere[:, 2] - sphere[:, 0])
         folded = np.einsum("fd,fd->f", normal, sphere.sum(axis=1)) <= 0.0
-        bad = faces_against(self.mesh, points, face) | self.flat(points)
-        return np.bincount(owner, bad + 100.0 * folded, minlength=len(vertex))
+        bad = faces_against(self.normals, points, face) | self.flat(points)
+        crossings = self.crossings.of(incident.indices[first + np.arange(counts.sum())], points)
+        return np.bincount(owner, bad + crossings + 100.0 * folded, minlength=len(vertex))
 
     def move(self, vertex, sphere, face, weights, moved=True):
         """Vertices ``vertex (K,)`` to the sphere's points ``sphere (K, 3)`` on input faces
@@ -1043,35 +1049,43 @@ class _Net:
         return u, v
 
 
-#: Rounds of the search that moves the grid's vertices off flipped faces (:func:`_unflipped`).
+#: Rounds of the search that moves the grid's vertices off flipped and crossing faces
+#: (:func:`_unflipped`; on the cow and the bunny at 128 x 256 it stops sooner, stuck).
 UNFLIP_ROUNDS = 10
 #: The shares of the way, on the flowed sphere, towards each of its neighbours that a vertex
 #: of a flipped face is tried at.
 UNFLIP_SHARES = (0.2, 0.4, 0.6)
-#: Rounds in which moves that made new self-intersections are undone, at most.
-UNFLIP_UNDO = 3
 
 
 def _unflipped(net, carrier, device):
-    """``net`` (a :class:`_Net`) with vertices of its flipped faces moved, on the flowed
-    sphere, part of the way towards one of their neighbours, where that leaves fewer of the
-    faces around them flipped or degenerate and none of them folded on the sphere.
+    """``net`` (a :class:`_Net`) with vertices of its flipped and crossing faces moved, on
+    the flowed sphere, part of the way towards one of their neighbours, where that leaves
+    fewer of the faces around them flipped, degenerate or crossing others, and none of them
+    folded on the sphere.
 
     Carried back, a grid triangle is the chord of three points of the input: where the
     lattice's scale changes fast (a leg's root) or the input turns sharply within a cell (an
-    ear's rim), a chord can face against the surface it spans though the grid does not fold.
-    A few rounds of a greedy search move one vertex of each such face at a time (never two
-    neighbours in one round); then moves that made triangles cross that did not are undone.
-    Every vertex stays on the input, and the grid one to one on the sphere.
+    ear's rim), a chord can face against the surface it spans, or pass through another,
+    though the grid does not fold. A few rounds of a greedy search move one vertex of each
+    such face at a time (never two neighbours in one round: the faces around a vertex are
+    judged with the others where they are). Where the moves together leave more crossing
+    pairs than there were, all are undone. Every vertex stays on the input, and the grid
+    one to one on the sphere.
     """
-    from .report import crossings_per_face
+    from .report import Crossings
 
     incident = _incidence(net.faces, len(net.sphere))
     neighbours = _adjacency(net.faces, len(net.sphere))
     start = (net.sphere.copy(), net.face.copy(), net.weights.copy())
-    crossed = crossings_per_face(net.points, net.faces, device)
+    everything = np.arange(len(net.faces))
+    net.crossings = Crossings(net.points, net.faces, device)
+    crossed = net.crossings.of(everything, net.points[net.faces])  # per face, as it started
+    crossing, recheck = crossed > 0, None
     for _ in range(UNFLIP_ROUNDS):
-        bad = np.unique(net.faces[net.flipped() | net.flat(net.points[net.faces])])
+        if recheck is not None:  # only faces that moved, or crossed, can have changed
+            net.crossings.refit(net.points)
+            crossing[recheck] = net.crossings.of(recheck, net.points[net.faces[recheck]]) > 0
+        bad = np.unique(net.faces[net.flipped() | net.flat(net.points[net.faces]) | crossing])
         if not len(bad):
             break
         rows, cols = neighbours[bad].nonzero()
@@ -1087,15 +1101,15 @@ def _unflipped(net, carrier, device):
         if not len(chosen):
             break
         net.move(owner[chosen], tried[chosen], face[chosen], weights[chosen])
+        recheck = np.union1d(np.flatnonzero(crossing), incident[owner[chosen]].indices)
+    net.crossings = None
     if not net.moved.any():
         return net
     net.split()
-    for _ in range(UNFLIP_UNDO):
-        undo = np.unique(net.faces[crossings_per_face(net.points, net.faces, device) > crossed])
-        undo = undo[net.moved[undo]]
-        if not len(undo):
-            break
-        net.move(undo, start[0][undo], start[1][undo], start[2][undo], moved=False)
+    # Moves of two vertices apart in one round can make their faces cross, which later rounds
+    # see; what cannot be undone that way is undone whole.
+    if Crossings(net.points, net.faces, device).of(everything, net.points[net.faces]).sum() > crossed.sum():
+        net.move(np.arange(len(net.sphere)), *start, moved=False)
         net.split()
     return net
 

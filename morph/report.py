@@ -275,14 +275,18 @@ def against_input(sampling):
 def facing_against(mesh, vertices, faces, face_index):
     """:func:`against_input` of triangles ``faces (K, 3)`` of ``vertices (V, 3)``, each vertex
     on input face ``face_index (V,)`` of ``mesh``: ``(K,) bool``."""
-    return faces_against(mesh, vertices[faces], face_index[faces])
+    return faces_against(outward_normals(mesh), vertices[faces], face_index[faces])
 
 
-def faces_against(mesh, triangles, beneath):
-    """:func:`facing_against` of ``triangles (K, 3, 3)``, their corners on input faces
-    ``beneath (K, 3)`` of ``mesh``: ``(K,) bool``."""
+def outward_normals(mesh):
+    """``(F, 3)`` unit normals of ``mesh``'s faces, turned outward where it is closed."""
     outward = (np.sign(mesh.volume) or 1.0) if mesh.is_watertight else 1.0
-    normals = np.asarray(mesh.face_normals) * outward
+    return np.asarray(mesh.face_normals) * outward
+
+
+def faces_against(normals, triangles, beneath):
+    """:func:`facing_against` of ``triangles (K, 3, 3)``, their corners on input faces
+    ``beneath (K, 3)`` of outward unit normals ``normals`` (:func:`outward_normals`): ``(K,) bool``."""
     normal = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
     return np.einsum("fd,fd->f", normal, normals[beneath].sum(axis=1)) < 0.0
 
@@ -343,9 +347,54 @@ def _crossings(vertices, faces, device):
     return count.numpy().astype(np.int64), partner.numpy().astype(np.int64)
 
 
-def crossings_per_face(vertices, faces, device=None):
-    """``(F,) int64``: how many of the other triangles of :func:`crossing_pairs` each crosses."""
-    return _crossings(vertices, faces, device)[0]
+class Crossings:
+    """The sampled mesh ``vertices (V, 3)``, ``faces (F, 3)`` made ready to ask how many of its
+    triangles a few of its triangles, each with its corners moved, would cross
+    (:meth:`of`), as :func:`crossing_pairs` tests them."""
+
+    def __init__(self, vertices, faces, device=None):
+        import warp as wp
+
+        from .device import resolve
+
+        self.device = resolve(device)
+        self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+        lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
+        self.centre, diagonal = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))
+        self.margin = 1e-5 * diagonal  # far above float32 rounding of the boxes
+        self.points = wp.array((self.vertices - self.centre).astype(np.float32), dtype=wp.vec3, device=self.device)
+        faces = np.ascontiguousarray(faces, dtype=np.int32)
+        self.mesh = wp.Mesh(points=self.points, indices=wp.array(faces.ravel(), dtype=wp.int32, device=self.device))
+        self.exact = wp.array(self.vertices, dtype=wp.vec3d, device=self.device)
+        self.triangles = wp.array(faces, dtype=wp.vec3i, device=self.device)
+
+    def refit(self, vertices):
+        """The same faces over moved ``vertices (V, 3)`` (the tree refitted, not rebuilt; the
+        centre and margin kept, as the boxes only propose candidates)."""
+        self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+        self.points.assign((self.vertices - self.centre).astype(np.float32))
+        self.exact.assign(self.vertices)
+        self.mesh.refit()
+
+    def of(self, face, corners):
+        """``(K,) int64``: how many triangles sharing no vertex with face ``face[k]`` cross the
+        triangle of corners ``corners[k] (K, 3, 3)`` (that face, moved)."""
+        import warp as wp
+
+        from kernels import sampled_crossings
+
+        from .device import BVH_QUERY_ITEMS, launch_items
+
+        device = self.device
+        count = wp.zeros(len(face), dtype=wp.int32, device=device)
+        if len(face):
+            inputs = [self.mesh.id, self.points, self.exact, self.triangles,
+                      wp.array(np.ascontiguousarray(corners, dtype=np.float64), dtype=wp.vec3d, device=device),
+                      wp.array(np.asarray(face, dtype=np.int32), dtype=wp.int32, device=device),
+                      wp.vec3d(*self.centre), self.margin]
+            launch_items(sampled_crossings.crossings_of, len(face), inputs, [count], device,
+                         items_per_unit=BVH_QUERY_ITEMS)
+        return count.numpy().astype(np.int64)
 
 
 def crossing_count(vertices, faces, device=None):

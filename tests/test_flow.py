@@ -259,11 +259,11 @@ def test_a_quad_folded_across_its_usual_diagonal_is_split_the_other_way():
 
 
 def test_equal_area_that_flips_faces_gives_way_to_the_relaxed_spread():
-    """The elbow's equal-area spread at 64 x 128 leaves faces flipped at its inner corner,
-    its vertices moved as they may be; the spread of its density to the power
+    """The bracket's equal-area spread at 48 x 96 leaves a face flipped at a bend, its
+    vertices moved as they may be; the spread of its density to the power
     RELAXED_EXPONENTS[0] flips none and reaches as much: it is kept, and the sampling and
     its report say so."""
-    shape, grid = shapes.elbow(), Grid(64, 128, 16)
+    shape, grid = shapes.bracket(), Grid(48, 96, 12)
     s = morph.sample(shape.mesh, shape.axis, grid, through="flow")
     first = flow.RELAXED_EXPONENTS[0]
     assert s.flow.exponent == first and s.report.flipped_faces == 0
@@ -436,20 +436,20 @@ def test_vertices_of_faces_that_face_against_the_input_are_moved_off_them():
     legs where the grid does not fold on the sphere. Moving some of their vertices part of
     the way to a neighbour leaves fewer such faces, no more crossing triangles, no new fold
     on the sphere, and every vertex on the input; the vertices not moved keep their places."""
-    from morph.report import crossings_per_face, facing_against
+    from morph.report import crossing_count, facing_against
     from morph.search import SurfaceBVH
 
     shape, grid = shapes.quadruped(), Grid(48, 96, 12)
     state = flow.flowed(shape.mesh, shape.axis, grid)
     u, v, net, carrier = flow._carried_net(shape.mesh, state, grid, None, 1.0)
     before = net.flipped().sum()
-    points, crossed = net.points.copy(), crossings_per_face(net.points, net.faces).sum()
+    points, crossed = net.points.copy(), crossing_count(net.points, net.faces)
     folded = flow.reversed_faces(net.sphere, grid.faces)
     assert before > 0
     out = flow._unflipped(net, carrier, None)
     assert out.moved.any() and out.flipped().sum() < before
     assert facing_against(shape.mesh, out.points, out.faces, out.face).sum() == out.flipped().sum()
-    assert crossings_per_face(out.points, out.faces).sum() <= crossed
+    assert crossing_count(out.points, out.faces) <= crossed
     assert not (flow.reversed_faces(out.sphere, grid.faces) & ~folded).any()
     assert SurfaceBVH(shape.mesh.vertices, shape.mesh.faces).distances(out.points).max() <= 1e-9 * _diagonal(shape.mesh)
     np.testing.assert_array_equal(out.points[~out.moved], points[~out.moved])
