@@ -958,8 +958,10 @@ class Spread:
 def _spread(mesh, state, grid, device, exponent):
     from .report import facing_against
 
+    from .report import crossing_count
+
     u, v, net, carrier = _carried_net(mesh, state, grid, device, exponent)
-    if net.flipped().any():
+    if net.flipped().any() or crossing_count(net.points, net.faces, device):
         net = _unflipped(net, carrier, device)
     u, v = net.lattice(u, v)
     return Spread(u, v, net.face, net.weights, exponent, net.points, net.faces, int(net.flipped().sum()))
