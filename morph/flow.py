@@ -961,7 +961,8 @@ def _spread(mesh, state, grid, device, exponent):
     from .report import crossing_count
 
     u, v, net, carrier = _carried_net(mesh, state, grid, device, exponent)
-    if net.flipped().any() or crossing_count(net.points, net.faces, device):
+    faults = int(net.flipped().sum()) + crossing_count(net.points, net.faces, device)
+    if 0 < faults <= UNFLIP_MOST * len(net.faces):
         net = _unflipped(net, carrier, device)
     u, v = net.lattice(u, v)
     return Spread(u, v, net.face, net.weights, exponent, net.points, net.faces, int(net.flipped().sum()))
@@ -1054,6 +1055,11 @@ class _Net:
 #: Rounds of the search that moves the grid's vertices off flipped and crossing faces
 #: (:func:`_unflipped`; on the cow and the bunny at 128 x 256 it stops sooner, stuck).
 UNFLIP_ROUNDS = 10
+#: The search is a local repair: a spread with more flipped faces and crossing pairs than
+#: this share of its faces is left as it is (a milder spread does better, and the search's
+#: long chords would make it slow: the taller quadruped's equal-area spread at 64 x 128,
+#: 2067 flipped faces, took 250 s).
+UNFLIP_MOST = 0.01
 #: The shares of the way, on the flowed sphere, towards each of its neighbours that a vertex
 #: of a flipped face is tried at.
 UNFLIP_SHARES = (0.2, 0.4, 0.6)
