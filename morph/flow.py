@@ -36,7 +36,7 @@ sharp edges in the grid through the same map backwards (:class:`FlowMap`).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.fft as fft
@@ -953,19 +953,27 @@ class Spread:
     points: np.ndarray
     faces: np.ndarray
     flipped: int
+    net: object = field(default=None, repr=False)  # the _Net and _Carrier it was made with, for _repaired
+    carrier: object = field(default=None, repr=False)
 
 
 def _spread(mesh, state, grid, device, exponent):
-    from .report import facing_against
+    u, v, net, carrier = _carried_net(mesh, state, grid, device, exponent)
+    return Spread(u, v, net.face, net.weights, exponent, net.points, net.faces, int(net.flipped().sum()), net, carrier)
 
+
+def _repaired(spread, device):
+    """``spread`` with vertices of its flipped and crossing faces moved (:func:`_unflipped`),
+    where there are some and at most :data:`UNFLIP_MOST` of its faces."""
     from .report import crossing_count
 
-    u, v, net, carrier = _carried_net(mesh, state, grid, device, exponent)
-    faults = int(net.flipped().sum()) + crossing_count(net.points, net.faces, device)
-    if 0 < faults <= UNFLIP_MOST * len(net.faces):
-        net = _unflipped(net, carrier, device)
-    u, v = net.lattice(u, v)
-    return Spread(u, v, net.face, net.weights, exponent, net.points, net.faces, int(net.flipped().sum()))
+    net = spread.net
+    faults = spread.flipped + crossing_count(net.points, net.faces, device)
+    if not 0 < faults <= UNFLIP_MOST * len(net.faces):
+        return spread
+    net = _unflipped(net, spread.carrier, device)
+    u, v = net.lattice(spread.u, spread.v)
+    return Spread(u, v, net.face, net.weights, spread.exponent, net.points, net.faces, int(net.flipped().sum()))
 
 
 def _carried_net(mesh, state, grid, device, exponent):
@@ -1374,10 +1382,11 @@ def spread_grid(mesh, state, grid, device=None) -> Spread:
     raised to the first of :data:`RELAXED_EXPONENTS` (the most relaxed first) that flips
     fewer and reaches as much of the surface (within :data:`RELAXED_REACH`). On a fine grid
     a leg's equal-area cells are long chords around its girth; on a coarse one the most
-    relaxed spread gives the leg too few."""
+    relaxed spread gives the leg too few. The one kept then has its vertices moved off the
+    faces still flipped or crossing (:func:`_repaired`)."""
     spread = _spread(mesh, state, grid, device, 1.0)
     if not spread.flipped:
-        return spread
+        return _repaired(spread, device)
     reach = None
     for exponent in RELAXED_EXPONENTS:
         relaxed = _spread(mesh, state, grid, device, exponent)
@@ -1385,8 +1394,8 @@ def spread_grid(mesh, state, grid, device=None) -> Spread:
             continue
         reach = _reached(mesh, spread) if reach is None else reach
         if _reached(mesh, relaxed) >= reach - RELAXED_REACH:
-            return relaxed
-    return spread
+            return _repaired(relaxed, device)
+    return _repaired(spread, device)
 
 
 class FlowMap:

@@ -259,11 +259,10 @@ def test_a_quad_folded_across_its_usual_diagonal_is_split_the_other_way():
 
 
 def test_equal_area_that_flips_faces_gives_way_to_the_relaxed_spread():
-    """The bracket's equal-area spread at 48 x 96 leaves a face flipped at a bend, its
-    vertices moved as they may be; the spread of its density to the power
-    RELAXED_EXPONENTS[0] flips none and reaches as much: it is kept, and the sampling and
-    its report say so."""
-    shape, grid = shapes.bracket(), Grid(48, 96, 12)
+    """The elbow's equal-area spread folds quads at its inner corner; the spread of its
+    density to the power RELAXED_EXPONENTS[0] flips none and reaches as much: it is kept,
+    and the sampling and its report say so."""
+    shape, grid = shapes.elbow(), Grid(48, 96, 12)
     s = morph.sample(shape.mesh, shape.axis, grid, through="flow")
     first = flow.RELAXED_EXPONENTS[0]
     assert s.flow.exponent == first and s.report.flipped_faces == 0
