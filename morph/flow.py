@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.fft as fft
@@ -386,15 +387,11 @@ def prepared(mesh) -> _Surface:
 FLOW_PARTS_LEFT = 0.1
 
 
-@dataclass
-class _Parts:
+class _Parts(NamedTuple):
     kept: np.ndarray | None  # (K,) faces of the largest part, where the others may be left out
     left: np.ndarray | None  # the faces of the others
     count: int  # the others
     share: float  # their share of the area
-
-    def __iter__(self):
-        return iter((self.kept, self.left, self.count, self.share))
 
 
 def _parts(vertices, faces):
@@ -499,11 +496,8 @@ def _unfolded(u, v, faces, collapsed, grid):
     """
     sphere = lift(u, v, grid.rings, grid.angles)
     folded = reversed_faces(sphere, faces) & ~collapsed
-    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    count = len(sphere)
-    adjacency = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(count, count)).tocsr()
-    adjacency = ((adjacency + adjacency.T) > 0).astype(np.float64)
-    inside = np.zeros(count, dtype=bool)
+    adjacency = _adjacency(faces, len(sphere)).astype(np.float64)
+    inside = np.zeros(len(sphere), dtype=bool)
     inside[faces[folded].ravel()] = True
     grown, rings = 0, 1
     while rings <= UNFOLD_RINGS:
@@ -994,14 +988,14 @@ class _Net:
     :func:`unflipping_diagonals` says) and which vertices have moved since it was made."""
 
     def __init__(self, mesh, grid, sphere, face, weights):
+        from .report import outward_normals
+
         self.mesh, self.grid = mesh, grid
         self.sphere, self.face, self.weights = sphere.copy(), face.copy(), weights.copy()
         self.moved = np.zeros(len(sphere), dtype=bool)
         self.crossings = None  # a morph.report.Crossings of the faces, where faults are to count them
         self.corners = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)]
         self.size = float(np.linalg.norm(np.ptp(np.asarray(mesh.vertices), axis=0)))  # the diagonal
-        from .report import outward_normals
-
         self.normals = outward_normals(mesh)
         self.points = np.einsum("kc,kcd->kd", weights, self.corners[face])
         self.split()
@@ -1025,7 +1019,8 @@ class _Net:
 
     def faults(self, vertex, incident, moved=None):
         """``(K,)`` per vertex of ``vertex (K,)``: how many of the faces around it face against
-        the input or are degenerate, plus a hundred for each that folds on the sphere; with
+        the input or are degenerate, and how many triangles they cross (where
+        :attr:`crossings` is set), plus a hundred for each that folds on the sphere; with
         ``moved = (sphere (K, 3), face (K,), weights (K, 3))``, as they would be with each
         vertex moved there. ``incident`` is :func:`_incidence` of the faces."""
         from .report import faces_against
@@ -1043,7 +1038,9 @@ class _Net:
         normal = np.cross(sphere[:, 1] - sphere[:, 0], sphere[:, 2] - sphere[:, 0])
         folded = np.einsum("fd,fd->f", normal, sphere.sum(axis=1)) <= 0.0
         bad = faces_against(self.normals, points, face) | self.flat(points)
-        crossings = self.crossings.of(incident.indices[first + np.arange(counts.sum())], points)
+        crossings = 0
+        if self.crossings is not None:
+            crossings = self.crossings.of(incident.indices[first + np.arange(counts.sum())], points)
         return np.bincount(owner, bad + crossings + 100.0 * folded, minlength=len(vertex))
 
     def move(self, vertex, sphere, face, weights, moved=True):
