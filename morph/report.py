@@ -324,27 +324,20 @@ def _crossings(vertices, faces, device):
 
     from kernels import sampled_crossings
 
-    from .device import BVH_QUERY_ITEMS, launch, launch_split, resolve
+    from .device import BVH_QUERY_ITEMS, launch, launch_split
 
-    device = resolve(device)
-    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
-    faces = np.ascontiguousarray(faces, dtype=np.int32)
-    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-    centre, diagonal = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))
-    points = wp.array((vertices - centre).astype(np.float32), dtype=wp.vec3, device=device)
-    mesh = wp.Mesh(points=points, indices=wp.array(faces.ravel(), dtype=wp.int32, device=device))
-    exact = wp.array(vertices, dtype=wp.vec3d, device=device)
-    triangles = wp.array(faces, dtype=wp.vec3i, device=device)
-    count = wp.zeros(len(faces), dtype=wp.int32, device=device)
-    partner = wp.zeros((len(faces), sampled_crossings.PARTNERS), dtype=wp.int32, device=device)
-    margin = 1e-5 * diagonal  # far above float32 rounding of the boxes
+    tested = Crossings(vertices, faces, device)
+    device, count = tested.device, len(faces)
+    out_count = wp.zeros(count, dtype=wp.int32, device=device)
+    partner = wp.zeros((count, sampled_crossings.PARTNERS), dtype=wp.int32, device=device)
     kernel = sampled_crossings.crossing_partners
 
     def launch_range(a, b):
-        launch(kernel, b - a, [mesh.id, points, exact, triangles, margin, a], [count, partner], device)
+        launch(kernel, b - a, [tested.mesh.id, tested.points, tested.exact, tested.triangles, tested.margin, a],
+               [out_count, partner], device)
 
-    launch_split(kernel, len(faces), launch_range, device, items_per_unit=BVH_QUERY_ITEMS)
-    return count.numpy().astype(np.int64), partner.numpy().astype(np.int64)
+    launch_split(kernel, count, launch_range, device, items_per_unit=BVH_QUERY_ITEMS)
+    return out_count.numpy().astype(np.int64), partner.numpy().astype(np.int64)
 
 
 class Crossings:

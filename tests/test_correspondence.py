@@ -319,6 +319,29 @@ def test_identity_warp_samples_as_the_grid():
         np.testing.assert_array_equal(warped.face_index, plain.face_index)
 
 
+def test_crossings_of_moved_faces_are_those_of_the_mesh_with_the_vertex_moved():
+    """``Crossings.of`` counts, for a face with a vertex moved, the triangles it would cross
+    with the rest of the mesh where it is: as a brute-force test of the moved mesh finds."""
+    from feature_checks import crossing_pairs as brute_force
+
+    from morph.report import Crossings
+
+    box = shapes.box()
+    s = morph.sample(box.mesh, box.axis, Grid(7, 16, 3))
+    g = s.grid
+    vertex = g.ring_vertex(6, 4)
+    moved = s.vertices.copy()
+    moved[vertex] = -1.5 * moved[vertex]  # through the far side of the box
+    around = np.flatnonzero((s.faces == vertex).any(axis=1))
+    counts = Crossings(s.vertices, s.faces).of(around, moved[s.faces[around]])
+    pairs = brute_force(moved, s.faces)
+    for face, count in zip(around, counts):
+        corners = tuple(sorted(s.faces[face]))
+        assert count == sum(corners in pair for pair in pairs)
+    assert counts.sum() > 0
+    assert not Crossings(s.vertices, s.faces).of(around, s.vertices[s.faces[around]]).any()
+
+
 def test_report_counts_crossing_triangles():
     """A sampling whose vertices are pushed through each other: the report counts and names it."""
     box = shapes.box()
