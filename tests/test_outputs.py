@@ -3,10 +3,12 @@ only what an earlier run wrote, one run at a time, and the user's file-system fa
 
 import errno
 import fcntl
+import gc
 import hashlib
 import json
 import os
 import subprocess
+import time
 
 import numpy as np
 import pytest
@@ -300,6 +302,13 @@ def tiny_disk(tmp_path):
     if mounted.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.decode().strip()}")
     yield disk
+    # A file of the run just ended may still be closing (a descriptor its traceback held):
+    # "target is busy" for a moment, which a few tries outlast.
+    for _ in range(20):
+        if subprocess.run(["umount", str(disk)], capture_output=True).returncode == 0:
+            return
+        gc.collect()
+        time.sleep(0.1)
     subprocess.run(["umount", str(disk)], check=True)
 
 
