@@ -452,5 +452,5 @@ def test_vertices_of_faces_that_face_against_the_input_are_moved_off_them():
     assert not (flow.reversed_faces(out.sphere, grid.faces) & ~folded).any()
     assert SurfaceBVH(shape.mesh.vertices, shape.mesh.faces).distances(out.points).max() <= 1e-9 * _diagonal(shape.mesh)
     np.testing.assert_array_equal(out.points[~out.moved], points[~out.moved])
-    again_u, again_v = out.lattice(u, v)
+    again_u, _ = out.lattice(u, v)
     assert np.array_equal(again_u[~out.moved], u[~out.moved]) and not np.array_equal(again_u, u)

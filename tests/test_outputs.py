@@ -305,7 +305,7 @@ def tiny_disk(tmp_path):
     # A file of the run just ended may still be closing (a descriptor its traceback held):
     # "target is busy" for a moment, which a few tries outlast.
     for _ in range(20):
-        if subprocess.run(["umount", str(disk)], capture_output=True).returncode == 0:
+        if subprocess.run(["umount", str(disk)], capture_output=True, check=False).returncode == 0:
             return
         gc.collect()
         time.sleep(0.1)
