@@ -342,7 +342,7 @@ class _Surface:
     kept: np.ndarray | None = None  # (input_faces,) the input face of each of the first faces; None: all, in order
     left: np.ndarray | None = None  # input faces of the separate parts left out of the flow (FLOW_PARTS_LEFT)
     parts_left: int = 0
-    share_left: float = 0.0  # their share of the input's area (where none is left: of all but the largest part)
+    share_left: float = 0.0  # their share of the input's area (where too large to leave: of all but the largest part)
 
     def input_face(self, face):
         """The input faces of faces ``face (K,)`` of the surface (each among its first ``input_faces``)."""
@@ -403,12 +403,12 @@ def _parts(vertices, faces):
     graph = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(count, count))
     parts, label = csgraph.connected_components(graph, directed=False)
     part = label[faces[:, 0]]
-    if len(np.unique(part)) < 2:
+    others = len(np.unique(part)) - 1
+    if not others:
         return None
     area = np.bincount(part, mass_face_areas(vertices, faces), minlength=parts)
     largest = int(np.argmax(area))
     share = 1.0 - float(area[largest] / max(area.sum(), 1e-300))
-    others = len(np.unique(part)) - 1
     if share > FLOW_PARTS_LEFT:
         return _Parts(None, None, others, share)
     return _Parts(np.flatnonzero(part == largest), np.flatnonzero(part != largest), others, share)
@@ -925,7 +925,7 @@ def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS, 
     seconds = state.seconds + time.perf_counter() - start
     info = FlowInfo(steps=state.steps, seconds=seconds, holes=state.surface.holes, pinches=state.surface.pinches,
                     collapsed=state.collapsed, exponent=spread.exponent, parts_left=state.surface.parts_left,
-                    share_left=state.surface.share_left if state.surface.kept is not None else 0.0)
+                    share_left=state.surface.share_left)
     bvh = SurfaceBVH.of(mesh, device) if bvh is None else bvh
     return spread.face, spread.weights, info, FlowMap(bvh, state, lift(spread.u, spread.v, grid.rings, grid.angles),
                                                       grid)
@@ -959,13 +959,14 @@ def _spread(mesh, state, grid, device, exponent):
 def _repaired(spread, device):
     """``spread`` with vertices of its flipped and crossing faces moved (:func:`_unflipped`),
     where there are some and at most :data:`UNFLIP_MOST` of its faces."""
-    from .report import crossing_count
+    from .report import Crossings
 
     net = spread.net
-    faults = spread.flipped + crossing_count(net.points, net.faces, device)
-    if not 0 < faults <= UNFLIP_MOST * len(net.faces):
+    crossings = Crossings(net.points, net.faces, device)
+    crossed = crossings.of(np.arange(len(net.faces)), net.points[net.faces])  # each pair from both sides
+    if not 0 < spread.flipped + crossed.sum() // 2 <= UNFLIP_MOST * len(net.faces):
         return spread
-    net = _unflipped(net, spread.carrier, device)
+    net = _unflipped(net, spread.carrier, device, (crossings, crossed))
     u, v = net.lattice(spread.u, spread.v)
     return Spread(u, v, net.face, net.weights, spread.exponent, net.points, net.faces, int(net.flipped().sum()))
 
@@ -1028,7 +1029,8 @@ class _Net:
         counts = np.diff(incident.indptr)[vertex]
         owner = np.repeat(np.arange(len(vertex)), counts)
         first = np.repeat(incident.indptr[vertex] - (np.cumsum(counts) - counts), counts)
-        faces = self.faces[incident.indices[first + np.arange(counts.sum())]]
+        around = incident.indices[first + np.arange(counts.sum())]
+        faces = self.faces[around]
         sphere, points, face = self.sphere[faces], self.points[faces], self.face[faces]
         if moved is not None:
             here = faces == vertex[owner][:, None]
@@ -1040,7 +1042,7 @@ class _Net:
         bad = faces_against(self.normals, points, face) | self.flat(points)
         crossings = 0
         if self.crossings is not None:
-            crossings = self.crossings.of(incident.indices[first + np.arange(counts.sum())], points)
+            crossings = self.crossings.of(around, points)
         return np.bincount(owner, bad + crossings + 100.0 * folded, minlength=len(vertex))
 
     def move(self, vertex, sphere, face, weights, moved=True):
@@ -1070,7 +1072,7 @@ UNFLIP_MOST = 0.01
 UNFLIP_SHARES = (0.2, 0.4, 0.6)
 
 
-def _unflipped(net, carrier, device):
+def _unflipped(net, carrier, device, crossings=None):
     """``net`` (a :class:`_Net`) with vertices of its flipped and crossing faces moved, on
     the flowed sphere, part of the way towards one of their neighbours, where that leaves
     fewer of the faces around them flipped, degenerate or crossing others, and none of them
@@ -1083,7 +1085,8 @@ def _unflipped(net, carrier, device):
     such face at a time (never two neighbours in one round: the faces around a vertex are
     judged with the others where they are). Where the moves together leave more crossing
     pairs than there were, all are undone. Every vertex stays on the input, and the grid
-    one to one on the sphere.
+    one to one on the sphere. ``crossings`` is ``(Crossings of the net, its count per face)``
+    where the caller has them.
     """
     from .report import Crossings
 
@@ -1091,8 +1094,10 @@ def _unflipped(net, carrier, device):
     neighbours = _adjacency(net.faces, len(net.sphere))
     start = (net.sphere.copy(), net.face.copy(), net.weights.copy())
     everything = np.arange(len(net.faces))
-    net.crossings = Crossings(net.points, net.faces, device)
-    crossed = net.crossings.of(everything, net.points[net.faces])  # per face, as it started
+    if crossings is None:
+        tested = Crossings(net.points, net.faces, device)
+        crossings = tested, tested.of(everything, net.points[net.faces])
+    net.crossings, crossed = crossings  # crossed: per face, as it started
     crossing, recheck = crossed > 0, None
     for _ in range(UNFLIP_ROUNDS):
         if recheck is not None:  # only faces that moved, or crossed, can have changed

@@ -351,22 +351,22 @@ class Crossings:
         from .device import resolve
 
         self.device = resolve(device)
-        self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
-        lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
+        vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+        lo, hi = vertices.min(axis=0), vertices.max(axis=0)
         self.centre, diagonal = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))
         self.margin = 1e-5 * diagonal  # far above float32 rounding of the boxes
-        self.points = wp.array((self.vertices - self.centre).astype(np.float32), dtype=wp.vec3, device=self.device)
+        self.points = wp.array((vertices - self.centre).astype(np.float32), dtype=wp.vec3, device=self.device)
         faces = np.ascontiguousarray(faces, dtype=np.int32)
         self.mesh = wp.Mesh(points=self.points, indices=wp.array(faces.ravel(), dtype=wp.int32, device=self.device))
-        self.exact = wp.array(self.vertices, dtype=wp.vec3d, device=self.device)
+        self.exact = wp.array(vertices, dtype=wp.vec3d, device=self.device)
         self.triangles = wp.array(faces, dtype=wp.vec3i, device=self.device)
 
     def refit(self, vertices):
         """The same faces over moved ``vertices (V, 3)`` (the tree refitted, not rebuilt; the
         centre and margin kept, as the boxes only propose candidates)."""
-        self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
-        self.points.assign((self.vertices - self.centre).astype(np.float32))
-        self.exact.assign(self.vertices)
+        vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+        self.points.assign((vertices - self.centre).astype(np.float32))
+        self.exact.assign(vertices)
         self.mesh.refit()
 
     def of(self, face, corners):
