@@ -88,10 +88,12 @@ class Adjustment:
         in a line along a feature) or crossing another face, where the plain sampling's face
         was not; these vertices keep their plain positions
     undone_owner : (U,) int64, the feature item each undone vertex had been moved onto
-    resplit : (R,) int64, quads that no chain gave a diagonal, split the other way
-        (``(r,j+1)–(r+1,j)``) by the guard, because the usual split made a face flipped,
+    resplit : (R,) int64, quads that no chain gave a diagonal, split the other way from the
+        plain sampling (``base``) by the guard, because the plain split made a face flipped,
         crossing, or degenerate in line along a feature (a chain turning through three of
         the quad's corners); :attr:`split` has them, ``diagonals`` does not
+    base : (Q,) int8, how the plain sampling split its quads (its own ``diagonals``: the
+        usual split everywhere from rays; through the flow, some quads the other way)
     """
 
     moved: np.ndarray
@@ -103,19 +105,24 @@ class Adjustment:
     undone: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     undone_owner: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     resplit: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    base: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.base is None:
+            self.base = np.zeros(len(self.diagonals), dtype=np.int8)
 
     @property
     def split(self):
-        """``(Q,) int8`` how each quad is split: ``diagonals``, and 2 for the quads in ``resplit``."""
-        out = np.array(self.diagonals, dtype=np.int8)
-        out[self.resplit] = 2
-        return out
+        """``(Q,) int8`` how each quad is split: ``diagonals`` where a chain set one, else
+        ``base``, turned the other way for the quads in ``resplit``."""
+        return _split(self.diagonals, self.base, _mask(self.resplit, len(self.diagonals)))
 
     @classmethod
-    def none(cls, grid):
+    def none(cls, grid, base=None):
+        """Nothing moved: the plain sampling split as ``base`` (its ``diagonals``)."""
         empty = np.zeros((0, 3), dtype=np.int64)
         return cls(np.zeros(grid.vertex_count, bool), np.zeros(grid.quad_count, np.int8),
-                   np.full(grid.vertex_count, -1, np.int64), empty, empty.copy(), empty.copy())
+                   np.full(grid.vertex_count, -1, np.int64), empty, empty.copy(), empty.copy(), base=base)
 
 
 def _half_line_metric(p, half_line):
@@ -501,7 +508,7 @@ def adjust(sampling, features, bvh, device=None, guard=True, flow_map=None):
     diagonals, diagonal_conflicts, gaps = _diagonals(grid, steps)
     resplit &= diagonals == 0
     report = Adjustment(moved, diagonals, owner, conflicts, diagonal_conflicts, gaps, undone, undone_owner,
-                        np.flatnonzero(resplit))
+                        np.flatnonzero(resplit), np.asarray(sampling.diagonals, dtype=np.int8))
     return vertices, face_index, barycentric, report
 
 
@@ -523,9 +530,10 @@ def _guard(sampling, pmap, vertices, face_index, barycentric, moved, runs, tol):
 
     ``vertices``, ``face_index``, ``barycentric`` and ``moved`` are updated in place.
     Returns ``(undone (U,) int64 sorted, resplit (Q,) bool)``: the undone vertices, and the
-    quads split the other way (diagonal 2) where the chains set no diagonal.
+    quads split the other way from the plain sampling's ``diagonals`` where the chains set
+    no diagonal.
     """
-    grid, plain = sampling.grid, sampling.vertices
+    grid, plain, base = sampling.grid, sampling.vertices, sampling.diagonals
     lattice = _lattice(grid, pmap, vertices, moved)
     undone = np.zeros(grid.vertex_count, dtype=bool)
     resplit = np.zeros(grid.quad_count, dtype=bool)
@@ -534,7 +542,7 @@ def _guard(sampling, pmap, vertices, face_index, barycentric, moved, runs, tol):
     round_ = 0
     while len(around) and moved.any():
         chained, _, _ = _diagonals(grid, _chain_steps(*runs, vertices, tol, undone))
-        diagonals = np.where((chained == 0) & resplit, np.int8(2), chained)
+        diagonals = _split(chained, base, resplit)
         bad, line = _new_problems(sampling, vertices, lattice, _faces_around(grid, around), moved, diagonals,
                                   pmap.diagonal, face_index)
         # A chain turning through three corners of a quad makes a degenerate face there, in
@@ -688,7 +696,8 @@ def _new_problems(sampling, vertices, lattice, candidates, moved, diagonals, dia
         flipped = ~degenerate & facing_against(sampling.mesh, vertices, corners, face_index)
     # The plain sampling's faces, where the adjusted ones have a problem: did it have it too?
     was_degenerate, was_flipped = np.zeros_like(degenerate), np.zeros_like(flipped)
-    ill = np.flatnonzero((degenerate | flipped) & ~_not_plain(grid, candidates, diagonals))
+    base = sampling.diagonals
+    ill = np.flatnonzero((degenerate | flipped) & ~_not_plain(grid, candidates, diagonals, base))
     was_degenerate[ill], was_flipped[ill] = face_problems(plain, corners[ill], points, attachment, diagonal=diagonal)
     if flowed:
         was_flipped[ill] = ~was_degenerate[ill] & facing_against(sampling.mesh, plain, corners[ill], sampling.face_index)
@@ -701,7 +710,7 @@ def _new_problems(sampling, vertices, lattice, candidates, moved, diagonals, dia
     pairs = _crossing_pairs(vertices, grid, candidates[suspect & ~bad], diagonals)
     if len(pairs):
         was = triangles_cross(plain[_corners(grid, pairs[:, 0], diagonals)], plain[_corners(grid, pairs[:, 1], diagonals)])
-        was &= ~_not_plain(grid, pairs[:, 0], diagonals) & ~_not_plain(grid, pairs[:, 1], diagonals)
+        was &= ~_not_plain(grid, pairs[:, 0], diagonals, base) & ~_not_plain(grid, pairs[:, 1], diagonals, base)
         pairs = pairs[~was]
     if len(pairs):
         face, inverse = np.unique(pairs, return_inverse=True)
@@ -716,11 +725,18 @@ def _new_problems(sampling, vertices, lattice, candidates, moved, diagonals, dia
     return np.unique(np.concatenate(out)), line
 
 
-def _not_plain(grid, face, diagonals):
-    """``(K,) bool``: faces ``face`` of quads split the other way (diagonal 2), which the
-    plain sampling (split ``(r,j)–(r+1,j+1)``) does not have."""
+def _not_plain(grid, face, diagonals, base):
+    """``(K,) bool``: faces ``face`` of quads split by ``diagonals`` the other way from the
+    plain sampling's ``base``, which the plain sampling does not have."""
     quad = np.minimum(face // 2, grid.quad_count - 1)
-    return (face < 2 * grid.quad_count) & (diagonals[quad] == 2)
+    return (face < 2 * grid.quad_count) & ((diagonals[quad] == 2) != (base[quad] == 2))
+
+
+def _split(chained, base, resplit):
+    """``(Q,) int8``: the chains' diagonals ``chained`` where set (non-zero), else the plain
+    sampling's split ``base``, turned the other way where ``resplit (Q,) bool``."""
+    turned = np.where(base == 2, np.int8(0), np.int8(2))
+    return np.where(chained != 0, chained, np.where(resplit, turned, base)).astype(np.int8)
 
 
 def _crossing_pairs(vertices, grid, subset, diagonals):

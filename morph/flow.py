@@ -268,7 +268,7 @@ CARTOGRAM_FLAT = 4.0
 #: at 0.8, Hausdorff 0.8% and 1.1% of its diagonal; at 64 x 128, 45 at 1, none at 0.8 but
 #: 2.8% less of its surface reached, 9 at 0.9 with more of it reached; the cow at 128 x
 #: 256, 606 at 1, 190 at 0.95, 2.5% less reached at 0.9; with the moves, the quadruped
-#: flips none at 0.8, the cow 18 at 0.95).
+#: flips none at 0.8, the cow 11 at 0.95).
 RELAXED_EXPONENTS = (0.8, 0.9, 0.95)
 #: The relaxed spread is kept only where it reaches as much of the surface as equal area
 #: does, less at most this share of its area.
@@ -1069,7 +1069,7 @@ UNFLIP_ROUNDS = 10
 UNFLIP_MOST = 0.01
 #: The shares of the way, on the flowed sphere, towards each of its neighbours that a vertex
 #: of a flipped face is tried at.
-UNFLIP_SHARES = (0.2, 0.4, 0.6)
+UNFLIP_SHARES = (0.1, 0.2, 0.35, 0.5, 0.65, 0.8)
 
 
 def _unflipped(net, carrier, device, crossings=None):

@@ -336,10 +336,13 @@ def _through_flow(mesh, axis, points, frames, grid, bvh, features):
                       barycentric=weights, distance=np.linalg.norm(vertices - points[grid.attachment], axis=1),
                       axis_points=points, axis_frames=frames, grid=grid, axis=axis, mesh=mesh, through="flow",
                       flow=info)
+    # The plain sampling is split its own way first, so that adjustment's guard judges the
+    # adjusted faces against the faces the plain sampling has.
+    flowed = _unflipped(flowed)
     if features is not None and features is not False:
         with timed("feature adjustment", half_lines=grid.vertex_count):
-            flowed = adjusted(flowed, mesh, features, bvh, flow_map)
-    return _unflipped(flowed)
+            flowed = _unflipped(adjusted(flowed, mesh, features, bvh, flow_map))
+    return flowed
 
 
 def _unflipped(sampling):
@@ -373,7 +376,7 @@ def adjusted(plain, mesh, features, bvh, flow_map=None):
                          "detect them on the same mesh")
     if not len(features.chains) and not len(features.conic_points):
         # Nothing to adjust to (an organic object under "auto"): the plain sampling, reported.
-        return replace(plain, features=features, adjustment=Adjustment.none(plain.grid))
+        return replace(plain, features=features, adjustment=Adjustment.none(plain.grid, plain.diagonals))
     vertices, face_index, barycentric, report = adjust(plain, features, bvh, bvh.device, flow_map=flow_map)
     local = plain.local.copy()  # only the moved vertices have new local coordinates
     moved = report.moved

@@ -316,13 +316,18 @@ def test_through_the_flow_the_guard_adds_no_face_facing_against_the_input(shared
     """Forced features on the cow, the fandisk's own: adjusted through the flow, the sampling
     has no more flipped faces (facing against the input, not degenerate: three vertices
     moved in line along a chain have no normal) than the plain flowed one (the guard reads
-    the flow's flips, not the rays')."""
+    the flow's flips, not the rays', and of the faces the plain sampling has: its quads split
+    its own way)."""
     mesh = morph.io.load_mesh(shared_mesh(name))
     grid = Grid(32, 64, 8)
     plain = morph.sample(mesh, None, grid, through="flow")
     s = morph.sample(mesh, None, grid, features=True, through="flow")
     assert s.through == "flow" and s.moved.sum() > 100
     assert s.report.flipped_faces <= plain.report.flipped_faces
+    # The guard started from the plain sampling's own split, and turned quads away from it.
+    report = s.adjustment
+    np.testing.assert_array_equal(report.base, plain.diagonals)
+    assert np.all((report.split[report.resplit] == 2) != (plain.diagonals[report.resplit] == 2))
 
 
 def test_what_the_guard_undid_is_in_the_report():
