@@ -16,7 +16,7 @@ import viewer
 from morph import shapes
 from viewer import testing
 from viewer.figures import COLUMNS
-from viewer.model import diagonal_edges, grid_edges, sampling_model, triangle_edges
+from viewer.model import diagonal_edges, grid_edges, sampled_feature_paths, sampling_model, triangle_edges
 
 GOLDENS = pathlib.Path(__file__).resolve().parent / "goldens"
 GRID = morph.Grid(7, 16, 3)
@@ -154,6 +154,44 @@ def test_feature_paths_of_an_adjusted_cube_cover_its_twelve_edges():
     assert np.isclose(np.linalg.norm(a - b, axis=1).sum(), 24.0, rtol=1e-9)
     assert model.edges is not None and len(model.diagonals) == 0  # this grid meets the edges square on
     assert set(model.points.tolist()) == set(np.flatnonzero(sampling.moved).tolist())
+
+
+def _paths_every_point_against_every_segment(vertices, candidates, features, edges, tol):
+    """The feature paths the slow way: each candidate against every segment of each chain."""
+    count, out = len(vertices), []
+    known = set((np.sort(edges, axis=1) @ np.array([count, 1])).tolist())
+    for chain in features.chains:
+        a, b = features.points[chain[:-1]], features.points[chain[1:]]
+        ab = b - a
+        ap = vertices[candidates][:, None] - a[None]
+        t = np.clip(np.einsum("ksj,sj->ks", ap, ab) / np.maximum(np.einsum("sj,sj->s", ab, ab), 1e-300), 0, 1)
+        d = np.linalg.norm(ap - t[..., None] * ab, axis=2)
+        best = np.argmin(d, axis=1)
+        rows = np.flatnonzero(d[np.arange(len(d)), best] <= tol)
+        arc = np.concatenate([[0], np.cumsum(np.linalg.norm(ab, axis=1))])[best[rows]]
+        on = candidates[rows][np.argsort(arc + t[rows, best[rows]] * np.linalg.norm(ab, axis=1)[best[rows]],
+                                         kind="stable")]
+        pairs = list(zip(on[:-1], on[1:])) + ([(on[-1], on[0])] if chain[0] == chain[-1] and len(on) > 2 else [])
+        out += [tuple(sorted(p)) for p in pairs if p[0] != p[1] and min(p) * count + max(p) in known]
+    return np.array(sorted(set(out)), dtype=np.int64).reshape(-1, 2)
+
+
+@pytest.mark.parametrize("name, grid", [("box", morph.Grid(7, 16, 2)), ("box", morph.Grid(32, 64, 8)),
+                                        ("cone", morph.Grid(16, 32, 4)), ("fandisk", morph.Grid(32, 64, 8))])
+def test_feature_paths_are_those_of_every_point_against_every_segment(name, grid, shared_mesh):
+    if name == "fandisk":
+        mesh = morph.io.load_mesh(shared_mesh("fandisk.obj"))
+        sampling = morph.sample(mesh, morph.fit_axis(mesh), grid, features=True)
+    else:
+        shape = getattr(shapes, name)()
+        sampling = morph.sample(shape.mesh, shape.axis, grid, features=True)
+    edges = np.concatenate([grid_edges(grid), diagonal_edges(grid, sampling.adjustment.diagonals)])
+    moved = np.flatnonzero(sampling.moved)
+    tol = 1e-7 * float(np.linalg.norm(np.ptp(sampling.vertices, axis=0)))
+    paths = sampled_feature_paths(sampling.vertices, moved, sampling.features, edges, tol)
+    assert len(paths) >= len(moved) - 2 * len(sampling.features.chains)  # the chains' paths are there
+    np.testing.assert_array_equal(paths, _paths_every_point_against_every_segment(
+        sampling.vertices, moved, sampling.features, edges, tol))
 
 
 def test_sampling_diagonals_are_its_own_not_the_common_split(tilted_cube_sampling, cube_cone):

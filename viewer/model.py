@@ -160,47 +160,77 @@ def own_diagonals(sampling):
     return np.asarray(adjustment.diagonals if adjustment is not None else sampling.diagonals)
 
 
-def _segment_distance(points, a, b):
-    """``(K, S)`` distances from ``points (K, 3)`` to segments ``a, b (S, 3)``, and the segment parameters."""
-    ab = b - a
-    ll = np.einsum("ij,ij->i", ab, ab)
-    ap = points[:, None, :] - a[None]
-    t = np.clip(np.einsum("ksj,sj->ks", ap, ab) / np.where(ll > 0.0, ll, 1.0), 0.0, 1.0)
-    d = np.linalg.norm(ap - t[..., None] * ab[None], axis=-1)
-    return d, t
-
-
 def sampled_feature_paths(vertices, candidates, features, mesh_edges, tol):
     """``(K, 2) int64`` mesh edges along the sampled path of each sharp chain.
 
     The ``candidates`` (vertex indices, moved vertices) lying on a chain within ``tol`` are
     ordered by arc length along it; consecutive ones joined by an edge of ``mesh_edges``
-    (E, 2) make the path (a chord between non-consecutive ones is not drawn).
+    (E, 2) make the path (a chord between non-consecutive ones is not drawn). A candidate
+    on a chain is placed on the nearest of its segments (the first of equals).
     """
     if features is None or len(candidates) == 0 or not features.chains:
         return np.zeros((0, 2), dtype=np.int64)
     count = len(vertices)
     known = np.unique(np.sort(mesh_edges, axis=1) @ np.array([count, 1]))
-    pts = vertices[candidates]
-    out = []
-    for chain in features.chains:
-        seg_a, seg_b = features.points[chain[:-1]], features.points[chain[1:]]
-        dist, t = _segment_distance(pts, seg_a, seg_b)
-        best = np.argmin(dist, axis=1)
-        near = dist[np.arange(len(pts)), best] <= tol
-        if near.sum() < 2:
-            continue
-        lengths = np.linalg.norm(seg_b - seg_a, axis=1)
-        start = np.concatenate([[0.0], np.cumsum(lengths)])[:-1]
-        s = start[best[near]] + t[near, best[near]] * lengths[best[near]]
-        on = candidates[near][np.argsort(s, kind="stable")]
-        pairs = np.stack([on[:-1], on[1:]], axis=1)
-        if chain[0] == chain[-1] and len(on) > 2:
-            pairs = np.concatenate([pairs, [[on[-1], on[0]]]])
-        pairs = np.sort(pairs, axis=1)
-        pairs = pairs[np.isin(pairs @ np.array([count, 1]), known) & (pairs[:, 0] != pairs[:, 1])]
-        out.append(pairs)
-    return np.unique(np.concatenate(out), axis=0) if out else np.zeros((0, 2), dtype=np.int64)
+    candidates = np.asarray(candidates, dtype=np.int64)
+    point, seg, chain_of, dist, t, start, lengths = _near_segments(vertices[candidates], features, tol)
+    # Per chain and candidate, its nearest segment; then each chain's candidates by arc length.
+    best = np.lexsort((seg, dist, point, chain_of))
+    first = np.ones(len(best), dtype=bool)
+    first[1:] = (chain_of[best][1:] != chain_of[best][:-1]) | (point[best][1:] != point[best][:-1])
+    best = best[first]
+    chain, point, arc = chain_of[best], point[best], start[seg[best]] + t[best] * lengths[seg[best]]
+    order = np.lexsort((point, arc, chain))
+    chain, on = chain[order], candidates[point[order]]
+    same = chain[1:] == chain[:-1]
+    pairs = [np.stack([on[:-1][same], on[1:][same]], axis=1)]
+    # A closed chain with more than two of them on it closes its path, last to first.
+    begins = np.flatnonzero(np.concatenate([[True], ~same]))
+    ends = np.concatenate([begins[1:], [len(on)]]) - 1
+    closed = np.array([features.chains[c][0] == features.chains[c][-1] for c in chain[begins]], dtype=bool)
+    loop = closed & (ends - begins + 1 > 2)
+    pairs.append(np.stack([on[ends[loop]], on[begins[loop]]], axis=1))
+    pairs = np.sort(np.concatenate(pairs), axis=1)
+    pairs = pairs[np.isin(pairs @ np.array([count, 1]), known) & (pairs[:, 0] != pairs[:, 1])]
+    return np.unique(pairs, axis=0).astype(np.int64) if len(pairs) else np.zeros((0, 2), dtype=np.int64)
+
+
+def _near_segments(points, features, tol):
+    """Pairs of ``points (K, 3)`` and segments of ``features.chains`` within ``tol`` of each
+    other: ``(point, segment, chain, distance, parameter)`` per pair (``(P,)`` each), with each
+    segment's arc length from its chain's start and its length (``(S,)`` each).
+
+    The pairs come from a k-d tree of the points queried around pieces of each segment no
+    longer than a typical segment, instead of every point against every segment (a CAD
+    part's sharp edges have tens of thousands of segments, its sampling as many points)."""
+    from scipy.spatial import cKDTree
+
+    sizes = np.array([len(c) - 1 for c in features.chains], dtype=np.int64)
+    chain_of_seg = np.repeat(np.arange(len(sizes)), sizes)
+    a = features.points[np.concatenate([c[:-1] for c in features.chains])]
+    b = features.points[np.concatenate([c[1:] for c in features.chains])]
+    lengths = np.linalg.norm(b - a, axis=1)
+    before = np.cumsum(lengths) - lengths
+    start = before - np.repeat(before[np.cumsum(sizes) - sizes], sizes)
+    piece = max(float(np.median(lengths)), tol, 1e-300)
+    pieces = np.maximum(np.ceil(lengths / piece), 1).astype(np.int64)
+    of = np.repeat(np.arange(len(lengths)), pieces)
+    k = np.arange(len(of)) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+    middle = a[of] + ((k + 0.5) / pieces[of])[:, None] * (b - a)[of]
+    radius = (0.5 * lengths[of] / pieces[of] + tol) * (1.0 + 1e-9)
+    found = cKDTree(points).query_ball_point(middle, radius)
+    counts = np.fromiter((len(f) for f in found), dtype=np.int64, count=len(found))
+    point = np.fromiter((i for f in found for i in f), dtype=np.int64, count=int(counts.sum()))
+    seg = np.repeat(of, counts)
+    key = np.unique(seg * len(points) + point)  # a point near two pieces of one segment once
+    seg, point = key // len(points), key % len(points)
+    ab = (b - a)[seg]
+    ll = np.einsum("ij,ij->i", ab, ab)
+    ap = points[point] - a[seg]
+    t = np.clip(np.einsum("ij,ij->i", ap, ab) / np.where(ll > 0.0, ll, 1.0), 0.0, 1.0)
+    dist = np.linalg.norm(ap - t[:, None] * ab, axis=1)
+    near = dist <= tol
+    return point[near], seg[near], chain_of_seg[seg[near]], dist[near], t[near], start, lengths
 
 
 def _diagonal(vertices):
