@@ -296,6 +296,38 @@ def test_scene_updates_positions_only(make_renderer, cube_cone):
         scene.set_vertices(np.zeros((3, 3)))
 
 
+@pytest.mark.parametrize("samples", [0, 4])
+def test_drawing_only_where_the_scene_can_reach_changes_no_pixel(make_renderer, cube_cone, samples, monkeypatch):
+    """The renderer clears, draws and resolves only the rectangle the scene's box projects to
+    (grown by its lines' reach): every colour and depth pixel is as drawing the whole image
+    gives, frame after frame, with the object moving across the image (what a frame leaves
+    behind is cleared), its axis, frames, wireframe and points overlaid, and colour-only
+    frames between full ones."""
+    style = viewer.Style(axis=True, frames=True, wireframe=True, points=True)
+    cameras = [viewer.Camera.look_at(eye, (0.0, 0.0, 0.0), fov_y=40.0)
+               for eye in ((3.0, -5.0, 1.0), (-1.0, -4.0, 2.5), (0.5, -2.5, 0.4), (6.0, -9.0, 3.0))]
+    cameras.append(viewer.Camera.look_at((0.0, -6.0, 0.0), (4.0, 0.0, 0.0), fov_y=30.0))  # the object off the image
+
+    def frames(r):
+        scene = r.upload(cube_cone, style)
+        out, regions = [], []
+        for k, camera in enumerate(cameras):
+            scene.set_vertices(cube_cone.vertices(k / (len(cameras) - 1)))
+            out.append(r.render(scene, camera) if k % 2 == 0 else (r.render_color(scene, camera),))
+            regions.append(r._drawn)
+        return out, regions
+
+    limited, regions = frames(make_renderer(96, 72, samples))
+    whole = (0, 0, 96, 72)
+    assert any(0 < w * h < 0.5 * 96 * 72 for _, _, w, h in regions)  # some frames are drawn in part
+    assert regions[-1][2] * regions[-1][3] == 0  # nothing to draw in the last
+    monkeypatch.setattr(viewer.Renderer, "_region", lambda self, *args: whole)
+    reference, _ = frames(make_renderer(96, 72, samples))
+    for got, want in zip(limited, reference):
+        for a, b in zip(got, want):
+            np.testing.assert_array_equal(a, b)
+
+
 # -- goldens ------------------------------------------------------------------------------------
 
 GOLDEN_SIZE = (192, 144)

@@ -96,7 +96,7 @@ class _Item:
         self.style, self.model = style, model
         self.count = len(model.vertices)
         self._buffers, self._arrays = [], []
-        self._vertex_bounds, self._axis_bounds = model.bounds(axis=False), None
+        self._vertex_bounds, self._axis_bounds, self._tripod_bounds = model.bounds(axis=False), None, None
         self.smooth = style.shading in ("smooth", "creased")
         # Creased shading draws split vertices (one per smooth fan of corners around a
         # vertex); overlays index the first copy of each vertex, in the same buffer.
@@ -156,6 +156,25 @@ class _Item:
         return buf
 
     @property
+    def extent(self):
+        """``(2, 3)`` bounds of all this object draws: its vertices and, when drawn, its axis
+        and the tips of its frames' arms."""
+        if self._tripod_bounds is None:
+            return self.bounds
+        b = np.stack([self.bounds, self._tripod_bounds])
+        return np.stack([b[:, 0].min(axis=0), b[:, 1].max(axis=0)])
+
+    @property
+    def reach(self):
+        """How far, in pixels, what this object draws reaches beyond the projection of its
+        :attr:`extent`: a line's quad is its width wide and extended by half of it at both
+        ends (a corner at most 0.71 widths out), a point is its size across."""
+        widths = [self.overlay_width]
+        if self.axis is not None:
+            widths.append(self.style.axis_width)
+        return 0.71 * max(widths)
+
+    @property
     def bounds(self):
         """``(2, 3)`` bounds of the current vertices and, when drawn, the axis."""
         if self._axis_bounds is None:
@@ -210,8 +229,11 @@ class _Item:
             raise ValueError(f"axis must be ({n}, 3) points and ({n}, 3, 3) frames, got {points.shape}, {frames.shape}")
         size = self.style.frame_size * max(float(np.linalg.norm(np.ptp(self.model.vertices, axis=0))), 1e-12)
         self.axis_line.write(points.astype(np.float32).tobytes())
-        self.axis_tripods.write(_tripods(points, frames, size).tobytes())
+        tripods = _tripods(points, frames, size)
+        self.axis_tripods.write(tripods.tobytes())
         self._axis_bounds = np.stack([points.min(axis=0), points.max(axis=0)])
+        if self.style.frames:
+            self._tripod_bounds = np.stack([tripods.min(axis=0), tripods.max(axis=0)]).astype(np.float64)
 
     def release(self):
         for obj in self._arrays + self._buffers:
@@ -259,9 +281,16 @@ class Scene:
             self._items[index].set_axis(points, frames)
 
     def bounds(self):
-        """``(2, 3)`` bounds of everything drawn."""
+        """``(2, 3)`` bounds of the objects' vertices and axes (what the camera's near and far
+        planes enclose)."""
         b = np.stack([item.bounds for item in self._items])
         return np.stack([b[:, 0].min(axis=0), b[:, 1].max(axis=0)])
+
+    def extent(self):
+        """``((2, 3) bounds, pixels)``: the bounds of everything drawn (the frames' arms
+        included), and how far in pixels lines and points reach beyond their projection."""
+        b = np.stack([item.extent for item in self._items])
+        return np.stack([b[:, 0].min(axis=0), b[:, 1].max(axis=0)]), max(item.reach for item in self._items)
 
     def release(self):
         """Free the GL buffers (also done when the renderer is released)."""
@@ -274,6 +303,24 @@ class Scene:
 
 def _as_list(obj):
     return list(obj) if isinstance(obj, list) else [obj]
+
+
+def _union(a, b):
+    """The smallest window rectangle ``(x, y, w, h)`` holding rectangles ``a`` and ``b``
+    (either None for none)."""
+    if a is None or a[2] <= 0 or a[3] <= 0:
+        return b
+    if b is None or b[2] <= 0 or b[3] <= 0:
+        return a
+    x, y = min(a[0], b[0]), min(a[1], b[1])
+    return (x, y, max(a[0] + a[2], b[0] + b[2]) - x, max(a[1] + a[3], b[1] + b[3]) - y)
+
+
+def _within(a, b):
+    """Whether rectangle ``a`` (None or empty: nothing) lies inside rectangle ``b``."""
+    if a is None or a[2] <= 0 or a[3] <= 0:
+        return True
+    return (b[0] <= a[0] and b[1] <= a[1] and a[0] + a[2] <= b[0] + b[2] and a[1] + a[3] <= b[1] + b[3])
 
 
 class Renderer:
@@ -348,6 +395,11 @@ class Renderer:
         else:
             self._target = self._resolved
         self._scenes = []
+        # What may hold more than the background, per buffer: a window rectangle (x, y, w,
+        # h), bottom row first as OpenGL counts, or None. Fresh buffers may hold anything.
+        whole = (0, 0, self.width, self.height)
+        self._held = {"target": whole, "color": whole, "depth": whole}
+        self._drawn, self._background = whole, (1.0, 1.0, 1.0)
         check_gl(ctx, "creating the renderer's programs and framebuffers")
 
     # -- life cycle -------------------------------------------------------------------
@@ -425,9 +477,16 @@ class Renderer:
         for program in self.programs.values():
             program["view"].write(view)
             program["projection"].write(projection)
-        self._target.use()
+        # Only the window rectangle the scene can cover is cleared, drawn and resolved (a
+        # morph framed for its whole sequence covers a part of most frames; clearing and
+        # resolving multisampled pixels costs by the pixel), and what an earlier frame left
+        # outside it is cleared.
+        region = self._region(scene, camera, near, far)
         bg = scene.background / 255.0
-        ctx.clear(float(bg[0]), float(bg[1]), float(bg[2]), 1.0, depth=1.0)
+        self._background = (float(bg[0]), float(bg[1]), float(bg[2]))
+        self._clear(self._target, _union(region, self._held["target"]))
+        self._target.scissor = region
+        self._target.use()
         ctx.enable(moderngl.DEPTH_TEST | moderngl.PROGRAM_POINT_SIZE)
         ctx.front_face = "ccw"
         ctx.cull_face = "back"
@@ -467,12 +526,66 @@ class Renderer:
                     lines["color"].value = color
                     vao.render(moderngl.LINES)
         ctx.disable(moderngl.PROGRAM_POINT_SIZE)
+        self._target.scissor = None
+        self._target.use()
+        self._drawn = self._held["target"] = region
+        if self.samples <= 1:  # the target is the resolved image itself
+            self._held["color"] = self._held["depth"] = region
         check_gl(ctx, "drawing the scene")
         return near, far
 
+    def _region(self, scene, camera, near, far):
+        """``(x, y, w, h)`` window rectangle (bottom row first) that holds every pixel the
+        scene can draw: the projection of the box of everything drawn, grown by how far its
+        lines and points reach and a pixel more for rounding; the whole image where a corner
+        of the box lies behind the eye (its projection then bounds nothing)."""
+        (lo, hi), reach = scene.extent()
+        corners = np.array([[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        clip = corners @ (camera.projection_matrix(self.width / self.height, near, far) @ camera.view_matrix()).T
+        w = clip[:, 3]
+        if not np.all(np.isfinite(clip)) or np.any(w <= 1e-12 * np.abs(clip).max()):
+            return (0, 0, self.width, self.height)
+        ndc = clip[:, :2] / w[:, None]
+        size = np.array([self.width, self.height], dtype=np.float64)
+        pixels = 0.5 * (ndc + 1.0) * size
+        pad = reach + 1.0
+        low = np.clip(np.floor(pixels.min(axis=0) - pad), 0, size).astype(int)
+        high = np.clip(np.ceil(pixels.max(axis=0) + pad), 0, size).astype(int)
+        return (int(low[0]), int(low[1]), int(max(high[0] - low[0], 0)), int(max(high[1] - low[1], 0)))
+
+    def _clear(self, framebuffer, rect):
+        """Clear ``rect`` (x, y, w, h) of ``framebuffer`` to the background (and its depth,
+        where it has one); nothing where ``rect`` is None or empty."""
+        if rect is None or rect[2] <= 0 or rect[3] <= 0:
+            return
+        framebuffer.scissor = rect
+        framebuffer.use()
+        self.ctx.clear(*self._background, 1.0, depth=1.0)
+        framebuffer.scissor = None
+        framebuffer.use()
+
     def _resolve(self, depth):
-        if self.samples > 1:
-            self.ctx.copy_framebuffer(self._resolved if depth else self._resolved_color, self._target)
+        """Resolve the multisampled image (and its depth, where ``depth``) of the last
+        :meth:`_draw` into the single-sampled one, within the rectangle it drew; what the
+        single-sampled one holds from earlier frames outside it is cleared first."""
+        if self.samples <= 1:
+            return
+        target = self._resolved if depth else self._resolved_color
+        region = self._drawn
+        stale = _union(self._held["color"], self._held["depth"] if depth else None)
+        if not _within(stale, region):
+            self._clear(target, stale)
+            self._held["color"] = None
+            if depth:
+                self._held["depth"] = None
+        target.scissor = region
+        target.use()
+        self.ctx.copy_framebuffer(target, self._target)
+        target.scissor = None
+        target.use()
+        self._held["color"] = _union(self._held["color"], region)
+        if depth:
+            self._held["depth"] = _union(self._held["depth"], region)
 
     def _read_rgb_into(self, buffer):
         """Resolve and read the colour as RGB, bottom row first, into ``buffer`` (h * w * 3 bytes)."""
