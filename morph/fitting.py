@@ -767,6 +767,19 @@ def _same(a, b, diagonal):
     return float(np.abs(a.points - b.points).max()) <= SAME * diagonal
 
 
+def _no_inside(mesh, body):
+    """Why a mesh may hold no axis, where that is plain: it is flat, or encloses nothing."""
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    diagonal = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    centred = vertices - vertices.mean(axis=0)
+    thickness = float(np.linalg.svd(centred, compute_uv=False)[-1]) / np.sqrt(len(vertices)) if len(vertices) > 2 else 0.0
+    if thickness <= 1e-9 * diagonal:
+        return " (all its vertices lie in one plane: it has no inside)"
+    if not body.inside.any():
+        return " (it encloses no volume: it is open, or its faces turn inwards)"
+    return ""
+
+
 def _kind_phrase(kind):
     return "an axis" if kind == "auto" else f"a {kind} axis"
 
@@ -786,7 +799,8 @@ def fit_candidates(mesh: MeshLike, kind: str = "auto", grid: Grid | None = None,
         raise InputError(f"grid must be a morph.Grid, got {type(grid).__name__}")
     found, bvh, body = candidates(mesh, kind, device)
     if not found:
-        raise InputError(f"cannot fit {_kind_phrase(kind)}: no candidate line lies inside the mesh; give an axis")
+        raise InputError(f"cannot fit {_kind_phrase(kind)}: no candidate line lies inside the mesh{_no_inside(mesh, body)}; "
+                         "give an axis")
     scorer = Scorer(mesh, bvh, body)
     tried = []
     for name, axis in found:

@@ -191,8 +191,17 @@ def test_an_unknown_kind_is_refused_naming_the_accepted_ones(kind):
 @pytest.mark.parametrize("kind", fitting.KINDS)
 def test_a_mesh_with_no_inside_is_refused(kind):
     sheet = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 1, 2], [0, 2, 3]], process=False)
-    with pytest.raises(morph.InputError, match="no candidate line lies inside the mesh"):
+    with pytest.raises(morph.InputError, match="no candidate line lies inside the mesh .all its vertices lie in one plane"):
         morph.fit_axis(sheet, kind)
+
+
+def test_an_open_mesh_around_nothing_is_refused_saying_so():
+    """A box's bottom and one side, bent like a book cover: not flat, but with no inside."""
+    box = morph.shapes.box().mesh
+    keep = (box.face_normals[:, 2] < -0.9) | (box.face_normals[:, 0] > 0.9)
+    cover = trimesh.Trimesh(box.vertices, box.faces[keep], process=False)
+    with pytest.raises(morph.InputError, match="no candidate line lies inside the mesh .it encloses no volume"):
+        morph.fit_axis(cover)
 
 
 def test_a_bad_probe_grid_is_refused():
