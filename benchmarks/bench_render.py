@@ -10,7 +10,8 @@ whole sequence), smooth-shaded, and write each frame as a PNG with the same enco
 
 - ``viewer``: one ``viewer.render_sequence`` call with MSAA 1 or 4: topology uploaded once,
   positions and normals per frame, in-betweens computed in chunks in a worker thread, PNG
-  encoding in a thread pool while the next frame draws;
+  encoding in a thread pool while the next frame draws; each frame cleared, drawn and
+  resolved only within the rectangle of the image its morph can cover;
 - ``pyrender``: ``Morph.vertices`` for all times in one batch, then per frame a
   ``pyrender.Mesh.from_trimesh`` (smooth normals) swapped into the scene,
   ``OffscreenRenderer.render`` (EGL, ``PYOPENGL_PLATFORM=egl``; pyrender always renders
