@@ -172,6 +172,8 @@ class _Item:
         widths = [self.overlay_width]
         if self.axis is not None:
             widths.append(self.style.axis_width)
+            if self.style.frames:
+                widths.append(max(1.0, 0.75 * self.style.axis_width))  # as _draw draws the arms
         return 0.71 * max(widths)
 
     @property
