@@ -192,6 +192,9 @@ def test_feature_paths_are_those_of_every_point_against_every_segment(name, grid
     assert len(paths) >= len(moved) - 2 * len(sampling.features.chains)  # the chains' paths are there
     np.testing.assert_array_equal(paths, _paths_every_point_against_every_segment(
         sampling.vertices, moved, sampling.features, edges, tol))
+    # Vertices on no chain (the grid's others) make no path.
+    assert len(sampled_feature_paths(sampling.vertices, np.flatnonzero(~sampling.moved)[:50], sampling.features,
+                                     edges, tol)) == 0
 
 
 def test_sampling_diagonals_are_its_own_not_the_common_split(tilted_cube_sampling, cube_cone):

@@ -174,6 +174,8 @@ def sampled_feature_paths(vertices, candidates, features, mesh_edges, tol):
     known = np.unique(np.sort(mesh_edges, axis=1) @ np.array([count, 1]))
     candidates = np.asarray(candidates, dtype=np.int64)
     point, seg, chain_of, dist, t, start, lengths = _near_segments(vertices[candidates], features, tol)
+    if not len(point):  # no candidate on a chain (moved onto conic points only)
+        return np.zeros((0, 2), dtype=np.int64)
     # Per chain and candidate, its nearest segment; then each chain's candidates by arc length.
     best = np.lexsort((seg, dist, point, chain_of))
     first = np.ones(len(best), dtype=bool)
