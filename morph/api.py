@@ -99,12 +99,37 @@ def _prefixed(role):
 def _warn_if_unfaithful(role, sampling):
     """A :class:`SamplingWarning` naming ``role`` when its sampling misrepresents its object,
     with what is likely the cause and what to try."""
+    advice = unfaithful_advice(sampling)
+    if advice is None:
+        return
+    report = sampling.report
+    name = sampling.mesh.metadata.get("file_name") if sampling.mesh is not None else None
+    warnings.warn(
+        f"{role}{f' ({name})' if name else ''}: its sampling misrepresents the object: Hausdorff distance "
+        f"{report.fidelity.hausdorff:.1%} of its diagonal (faithful: {constants.FAITHFUL_HAUSDORFF:.0%} or less), "
+        f"{report.reached_area:.1%} of its surface reached (faithful: {constants.FAITHFUL_REACHED:.0%} or more), "
+        f"{report.flipped_faces} flipped faces: {advice}",
+        SamplingWarning, stacklevel=3)
+
+
+def _finer(grid):
+    """``"a finer grid (...)"`` naming the grid of twice ``grid``'s sections, angles and cap
+    rings, as Python and the command line spell it."""
+    n, m, k = 2 * grid.sections, 2 * grid.angles, 2 * grid.cap_rings
+    return f"a finer grid (Grid({n}, {m}, {k}); --sections {n} --angles {m} --cap-rings {k})"
+
+
+def unfaithful_advice(sampling):
+    """Where ``sampling`` misrepresents its object (Hausdorff distance or reach short of
+    faithful, or flipped faces), what is likely the cause and what to try, in a phrase; else
+    None."""
     report = sampling.report
     hausdorff, reached, flipped = report.fidelity.hausdorff, report.reached_area, report.flipped_faces
     far, blind = hausdorff > constants.FAITHFUL_HAUSDORFF, reached < constants.FAITHFUL_REACHED
     if not (far or blind or flipped):
-        return
+        return None
     flowed = sampling.through == "flow"
+    finer = _finer(sampling.grid)
     if blind and not flowed:
         advice = ("the half-lines from its axis do not see all of it, so parts of it (legs, ears, handles) come "
                   "out as blades; a finer grid does not bring them back, a better axis (morph.fit_axis) or "
@@ -116,24 +141,18 @@ def _warn_if_unfaithful(role, sampling):
                   "thin horn) below what the grid can tell apart, so few or no half-lines reach them; a finer grid "
                   "does not bring them back")
         if 1.0 - reached > report.flow_collapsed + 0.01:
-            advice += "; the rest of what is not reached needs a finer grid"
+            advice += f"; the rest of what is not reached needs {finer}"
     elif (far or blind) and flowed and report.flow_parts_left:
         advice = (f"its {report.flow_parts_left + 1} separate parts cannot be flowed as one surface, so only the "
                   f"largest was; the rest ({report.flow_share_left:.1%} of its surface) has no half-lines: join "
                   "the parts into one closed surface to sample them all")
     elif far or blind:
-        advice = ("the grid is coarse for its shape: a finer grid follows it more closely" if flowed else
-                  "the grid is coarse for its shape: a finer grid, or features=True, follows it more closely")
+        advice = (f"the grid is coarse for its shape: {finer} follows it more closely" if flowed else
+                  f"the grid is coarse for its shape: {finer}, or features=True, follows it more closely")
     else:
         advice = ("triangles facing against its surface where the grid spans its folds" if flowed else
                   "triangles wound inside out where the surface folds back as seen from the axis")
-    name = sampling.mesh.metadata.get("file_name") if sampling.mesh is not None else None
-    warnings.warn(
-        f"{role}{f' ({name})' if name else ''}: its sampling misrepresents the object: Hausdorff distance "
-        f"{hausdorff:.1%} of its diagonal (faithful: {constants.FAITHFUL_HAUSDORFF:.0%} or less), "
-        f"{reached:.1%} of its surface reached (faithful: {constants.FAITHFUL_REACHED:.0%} or more), "
-        f"{flipped} flipped faces: {advice}",
-        SamplingWarning, stacklevel=3)
+    return advice
 
 
 def prepared(mesh, axis, role, normalize):

@@ -465,6 +465,7 @@ def _check_image_path(path):
 
 
 def cmd_info(args):
+    from .api import unfaithful_advice
     from .axis import as_axis
     from .fitting import fit_axis
     from .io import load_mesh
@@ -490,6 +491,9 @@ def cmd_info(args):
             ("axis", f"{len(sampling.axis.points)} points, length {sampling.axis.length:.6g}"),
             *report.rows(),
             ("verdict", "; ".join(report.problems) if report.problems else "clean")]
+    advice = unfaithful_advice(sampling)
+    if advice is not None:
+        rows.append(("what to try", advice))
     if args.write_axis:
         rows.append(("axis file", args.write_axis))
     if args.image:

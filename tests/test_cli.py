@@ -71,6 +71,21 @@ def test_info_reports_vertices_misses_and_fidelity(tmp_path, capsys):
     assert 0 < hausdorff < 0.05
 
 
+def test_info_says_what_to_try_where_the_sampling_misrepresents_the_object(tmp_path, capsys):
+    """A ball on a coarse grid is told which finer grid to try, as Python and the command
+    line spell it; on a fine enough one there is nothing to try."""
+    trimesh.creation.icosphere(3).export(tmp_path / "ball.ply")
+    code, stdout, _ = run(capsys, "info", str(tmp_path / "ball.ply"), "--sections", "3", "--angles", "6",
+                          "--cap-rings", "1")
+    table = dict(re.split(r"\s{2,}", line.strip(), maxsplit=1) for line in stdout.strip().splitlines())
+    assert code == 0 and float(re.search(r"Hausdorff ([0-9.e-]+)", table["fidelity (/ diagonal)"]).group(1)) > 0.01
+    assert "a finer grid (Grid(6, 12, 2); --sections 6 --angles 12 --cap-rings 2)" in table["what to try"]
+    code, stdout, _ = run(capsys, "info", str(tmp_path / "ball.ply"), "--sections", "32", "--angles", "64",
+                          "--cap-rings", "8")
+    table = dict(re.split(r"\s{2,}", line.strip(), maxsplit=1) for line in stdout.strip().splitlines())
+    assert code == 0 and table["verdict"] == "clean" and "what to try" not in table
+
+
 def test_missing_file_is_one_line_and_status_2(tmp_path, capsys):
     code, _, err = run(capsys, "run", str(tmp_path / "nope.obj"), str(tmp_path / "nope2.obj"), "--out", str(tmp_path))
     assert_one_line_error(code, err, "mesh file not found", "nope.obj")
