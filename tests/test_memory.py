@@ -5,6 +5,7 @@ import os
 import resource
 import subprocess
 import sys
+import time
 
 import pytest
 import trimesh
@@ -163,6 +164,10 @@ def test_peak_memory_sees_an_array_made_and_freed():
 
     def make():
         a = np.ones(64 << 20, dtype=np.uint8)  # 64 MiB, touched
+        # Held a while without the interpreter's lock, so that the watching thread polls
+        # while it lives however busy the machine (a bare allocation can come and go
+        # before that thread is scheduled).
+        time.sleep(0.05)
         return int(a[::4096].sum())
 
     result, peak = device.peak_memory(make)
