@@ -220,11 +220,10 @@ def _near_segments(points, features, tol):
     k = np.arange(len(of)) - np.repeat(np.cumsum(pieces) - pieces, pieces)
     middle = a[of] + ((k + 0.5) / pieces[of])[:, None] * (b - a)[of]
     radius = (0.5 * lengths[of] / pieces[of] + tol) * (1.0 + 1e-9)
-    found = cKDTree(points).query_ball_point(middle, radius)
-    counts = np.fromiter((len(f) for f in found), dtype=np.int64, count=len(found))
-    point = np.fromiter((i for f in found for i in f), dtype=np.int64, count=int(counts.sum()))
-    seg = np.repeat(of, counts)
-    key = np.unique(seg * len(points) + point)  # a point near two pieces of one segment once
+    # Every piece within the largest radius, in one pass of the two trees (no list per piece).
+    near = cKDTree(points).sparse_distance_matrix(cKDTree(middle), float(radius.max()), output_type="ndarray")
+    near = near[near["v"] <= radius[near["j"]]]
+    key = np.unique(of[near["j"]] * len(points) + near["i"])  # a point near two pieces of one segment once
     seg, point = key // len(points), key % len(points)
     ab = (b - a)[seg]
     ll = np.einsum("ij,ij->i", ab, ab)
