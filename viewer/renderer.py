@@ -47,9 +47,9 @@ class VertexNormals:
     place of numpy's several passes over every face (most of the time of a frame of a large
     morph). Every normal is a finite unit vector: a zero-area (degenerate) triangle adds
     nothing to its corners (nor does one with a non-finite corner), and a vertex with no
-    area around it (only such triangles, or none) gets +z. The positions are centred and
-    scaled by a power of two before the float32 cross products, so no size of mesh
-    overflows or underflows them.
+    area around it (only such triangles, or none) gets +z. The cross products and their
+    sums are float64, so no mesh of float32-representable size (what GL draws) overflows or
+    underflows them, and no pass over the positions is needed to centre or scale them first.
     """
 
     def __init__(self, faces, count, groups=None):
@@ -67,14 +67,9 @@ class VertexNormals:
 
     def __call__(self, vertices):
         """``(V, 3) float32`` unit normals (+z where a vertex has no area around it)."""
-        v = np.asarray(vertices, dtype=np.float64)
-        finite = np.isfinite(v).all(axis=1)
-        if finite.any():
-            lo, hi = bounding_box(v[finite])
-            v = v - 0.5 * (lo + hi)
-            v = np.ldexp(v, -np.frexp(max(float(np.abs(hi - lo).max()), np.finfo(np.float64).tiny))[1])
-        points = wp.array(v.astype(np.float32), dtype=wp.vec3, device=self.device, copy=False)  # a fresh copy already
-        cross = wp.empty(self.faces.shape[0], dtype=wp.vec3, device=self.device)
+        v = np.ascontiguousarray(vertices, dtype=np.float64)
+        points = wp.array(v, dtype=wp.vec3d, device=self.device, copy=False)  # read only, on the CPU
+        cross = wp.empty(self.faces.shape[0], dtype=wp.vec3d, device=self.device)
         out = wp.empty(self.count, dtype=wp.vec3, device=self.device)
         launch_items(normals.face_cross, self.faces.shape[0], [points, self.faces], [cross], self.device)
         launch_items(normals.vertex_normals, self.count, [cross, self.start, self.incident], [out], self.device,
