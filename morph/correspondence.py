@@ -274,9 +274,11 @@ class _Object:
                 # The loop goes on through a vertex two candidates share, to the one not yet used.
                 following = meeting[0] if meeting[1 % len(meeting)] == index else meeting[-1]
                 index = following if len(meeting) == 2 and following not in used else None
-            joined = _joined(self.chain_vertices, start[loop], self.chain_lengths[loop], forwards)
-            if joined[0] != joined[-1] or len(joined) < 4:
+            # Closed where the walk ends at the vertex it began from (most candidates, a CAD
+            # part's open edges among them, are not: they are told apart before joining).
+            if vertex != head[first] or int(self.chain_lengths[loop].sum()) - len(loop) + 1 < 4:
                 continue
+            joined = _joined(self.chain_vertices, start[loop], self.chain_lengths[loop], forwards)
             located = joined[self.located[joined]]
             rho, theta = self.places[0][located], self.places[1][located]
             turn = np.sum(_wrapped(np.diff(theta))) / (2.0 * np.pi)
