@@ -163,7 +163,10 @@ class _Object:
             self.points = points_at_shares(axis.points, np.linspace(*self.ends, grid.sections))
         self.frames = rotation_minimizing_frames(self.points, axis.up)
         self.length = axis.length
-        self.blocks = polyline_blocks(self.points, resolve(device))
+        # A straight axis (the default of most objects, and of CAD parts) is searched by
+        # projection on its chord, in numpy: its features are located without a kernel launch.
+        self.straight = _evenly_on_chord(self.points)
+        self.blocks = None if self.straight else polyline_blocks(self.points, resolve(device))
         lo, hi = mesh.bounds
         self.size = float(np.linalg.norm(hi - lo))
         # The chains once as arrays, and all their vertices end to end (a CAD part has hundreds).
@@ -177,7 +180,7 @@ class _Object:
         g = self.grid
         k, n = g.cap_rings, g.sections
         p = np.asarray(p, dtype=np.float64).reshape(-1, 3)
-        foot, coordinate = closest_on_polyline(p, self.points, self.device, coordinate=True, blocks=self.blocks)
+        foot, coordinate = self._feet(p, coordinate=True)
         frame = self.frames[np.clip(np.rint(coordinate).astype(np.int64), 0, n - 1)]
         w = p - foot
         along = np.einsum("kd,kd->k", w, frame[:, :, 0])
@@ -190,6 +193,17 @@ class _Object:
         rho = np.where(end, (k + n - 1) + (k + 1) * (1.0 - 2.0 * np.arctan2(across, along) / np.pi), rho)
         theta = np.mod(np.arctan2(y, x), 2.0 * np.pi)
         return rho, theta, across > ON_AXIS * self.size
+
+    def _feet(self, p, coordinate=False):
+        """The closest points ``(K, 3)`` of the sections' polyline to ``p (K, 3)`` (and, with
+        ``coordinate``, their coordinates along it ``(K,)``, in [0, n - 1]): projections on
+        the chord of a straight axis, else :func:`morph.parameters.closest_on_polyline`."""
+        if not self.straight:
+            return closest_on_polyline(p, self.points, self.device, coordinate=coordinate, blocks=self.blocks)
+        a, chord = self.points[0], self.points[-1] - self.points[0]
+        along = np.clip((p - a) @ chord / (chord @ chord), 0.0, 1.0)
+        foot = a + along[:, None] * chord
+        return (foot, along * (len(self.points) - 1)) if coordinate else foot
 
     def _places(self):
         """``(rho, theta, off_axis)`` of every point of the features (each ``(N,)``; located
@@ -327,7 +341,7 @@ class _Object:
         out = np.full(len(p), np.nan)
         finite = np.isfinite(p).all(axis=1)
         if finite.any():
-            foot = closest_on_polyline(p[finite], self.points, self.device, blocks=self.blocks)
+            foot = self._feet(p[finite])
             out[finite] = np.linalg.norm(p[finite] - foot, axis=1)
         return out
 
@@ -395,6 +409,20 @@ class _Object:
         if np.any(np.diff(out) <= 0.0):
             out = linear
         return np.mod(out, 2.0 * np.pi)[np.argsort(np.mod(j, m))]
+
+
+def _evenly_on_chord(points):
+    """Whether ``points (n, 3)`` lie on the segment from the first to the last, evenly spaced
+    along it, within 1e-12 of its length: a polyline whose closest points are projections on
+    that segment, at coordinates its share of the way times n - 1."""
+    a, chord = points[0], points[-1] - points[0]
+    length2 = float(chord @ chord)
+    if not length2 > 0.0:
+        return False
+    along = (points - a) @ chord / length2
+    off = points - a - along[:, None] * chord
+    return bool(np.abs(along - np.linspace(0.0, 1.0, len(points))).max() <= 1e-12
+                and np.sqrt(np.einsum("nd,nd->n", off, off).max() / length2) <= 1e-12)
 
 
 #: Points of a chain located to tell what it is, at most: evenly spaced along it, its ends

@@ -259,6 +259,27 @@ def test_rim_crossings_found_by_angle_order_are_the_first_crossings():
     assert _monotone_segments(*_loop(np.ones(6), back), theta) is None
 
 
+@pytest.mark.parametrize("ends", [(0.0, 1.0), (0.1, 0.8)])
+def test_a_straight_axis_locates_by_projection_as_the_polyline_search_does(ends):
+    """Features around a straight axis are located by projection on its chord: the same
+    feet and coordinates as the polyline search, within rounding; a bent axis is not
+    taken for straight."""
+    from morph.parameters import closest_on_polyline
+
+    cube = shapes.box()
+    axis = morph.Axis([[0.1, -0.2, -0.9], [0.3, 0.1, 0.8]])
+    obj = correspondence._Object(cube.mesh, axis, morph.detect_features(cube.mesh), Grid(16, 32, 4), None, ends)
+    assert obj.straight
+    p = np.random.default_rng(5).uniform(-1.5, 1.5, (500, 3))
+    foot, coordinate = obj._feet(p, coordinate=True)
+    ref_foot, ref_coordinate = closest_on_polyline(p, obj.points, coordinate=True)
+    np.testing.assert_allclose(foot, ref_foot, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(coordinate, ref_coordinate, rtol=0, atol=1e-12)
+    assert coordinate.min() == 0.0 and coordinate.max() == len(obj.points) - 1  # clipped at both ends
+    bent = morph.Axis([[0.0, 0.0, -1.0], [0.0, 0.0, 0.0], [0.2, 0.0, 1.0]])
+    assert not correspondence._Object(cube.mesh, bent, morph.detect_features(cube.mesh), Grid(16, 32, 4), None).straight
+
+
 def test_edges_each_paired_with_the_nearest_match_as_the_alignment_does(monkeypatch):
     """Where every edge's nearest partner is one turn of the order, the quick answer is the
     full alignment's."""
