@@ -130,12 +130,18 @@ def unfaithful_advice(sampling):
         return None
     flowed = sampling.through == "flow"
     finer = _finer(sampling.grid)
-    if blind and not flowed:
+    # Why the flow was refused, as the report words it ("..., but it cannot be flowed: it has ...").
+    refused = sampling.flow_refused.split(", but ")[-1].removeprefix("it cannot be flowed: ")
+    if blind and not flowed and "separate parts" in refused:
+        # One axis and one net sample one surface: no axis or hit rule brings the other parts in.
+        advice = (f"{refused}, and one axis samples one surface: morph each part on its own (trimesh's "
+                  "Trimesh.split) or join them into one closed surface, which the flow then samples whole")
+    elif blind and not flowed:
         advice = ("the half-lines from its axis do not see all of it, so parts of it (legs, ears, handles) come "
                   "out as blades; a finer grid does not bring them back, a better axis (morph.fit_axis) or "
                   'hit="last" (--hit last) may')
-        if sampling.flow_refused:
-            advice += f"; it was not flowed to a star shape: {sampling.flow_refused.split(', but ')[-1]}"
+        if refused:
+            advice += f"; it was not flowed: {refused}"
     elif (far or blind) and flowed and report.flow_collapsed:
         advice = (f"the flow collapsed thin parts holding {report.flow_collapsed:.1%} of its surface (a tail, a "
                   "thin horn) below what the grid can tell apart, so few or no half-lines reach them; a finer grid "

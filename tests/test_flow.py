@@ -153,7 +153,9 @@ def test_the_warning_says_why_an_object_rays_do_not_see_was_not_flowed(shared_me
     assert m.reports["source"].through == "flow" and m.reports["target"].through == "rays"
     said = {str(w.message).split(":")[0]: str(w.message) for w in caught if issubclass(w.category, morph.SamplingWarning)}
     teapot = said["target (teapot.obj)"]
-    assert "it was not flowed to a star shape" in teapot and "4 separate parts" in teapot
+    assert "4 separate parts" in teapot and "one axis samples one surface" in teapot
+    assert "join them into one closed surface" in teapot
+    assert "fit_axis" not in teapot  # no axis brings the other parts in
     assert "features=True" not in said.get("source (spot.obj)", "")  # no features advice where it flowed
 
 

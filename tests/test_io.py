@@ -264,8 +264,20 @@ def test_files_with_no_triangles_are_refused(tmp_path):
     with pytest.raises(InputError, match="holds no triangles"):
         morph.io.load_mesh(tmp_path / "points.obj")
     (tmp_path / "flat.obj").write_text("v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n")
-    with pytest.raises(InputError, match="flat.obj: every triangle is degenerate"):
+    with pytest.raises(InputError, match="flat.obj: every triangle is degenerate") as flat:
         morph.io.load_mesh(tmp_path / "flat.obj")
+    assert "nothing to sample" in str(flat.value) and "precision" not in str(flat.value)
+
+
+def test_a_part_rounded_flat_far_from_the_origin_is_told_why(tmp_path):
+    """A unit ball a billion units out, written as trimesh writes PLY (float32 coordinates):
+    every vertex rounds to one of a few points, and the error says why."""
+    ball = trimesh.creation.icosphere(2)
+    ball.apply_translation([1e9, 0.0, 0.0])
+    ball.export(tmp_path / "far.ply")
+    with pytest.raises(InputError, match="every triangle is degenerate") as far:
+        morph.io.load_mesh(tmp_path / "far.ply")
+    assert "1e+09 from the origin" in str(far.value) and "double precision" in str(far.value)
 
 
 def test_a_checked_mesh_is_checked_again_after_it_changes(ball):
