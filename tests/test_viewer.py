@@ -5,6 +5,7 @@ GL tests skip, with the reason, only where no EGL context can be created. Golden
 written only by ``pytest --update-golden`` (tests/goldens, MSAA off, fixed cameras)."""
 
 import dataclasses
+import os
 import pathlib
 
 import numpy as np
@@ -480,6 +481,35 @@ def test_demo_render_writes_frames_sheet_and_video(egl, tmp_path, cube_cone):
     import importlib.util
 
     assert out.video.suffix == (".mp4" if importlib.util.find_spec("imageio_ffmpeg") else ".gif")
+
+
+VIDEO_IN_ONE_PROCESS = """
+import os, sys
+import numpy as np
+import viewer
+if sys.argv[2] == "one core":
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+rng = np.random.default_rng(1)
+frames = [np.clip(rng.normal(128, 40, (120, 160, 3)) + 4 * k, 0, 255).astype(np.uint8) for k in range(24)]
+viewer.write_video(frames, sys.argv[1], fps=24)
+"""
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2,
+                    reason="needs two cores to hold one process to one")
+def test_a_video_is_the_same_bytes_on_one_core_as_on_all(tmp_path):
+    """A batch worker is held to its share of the cores; x264 splits its work by its thread
+    count, so the video must not take that count from the cores it sees."""
+    import importlib.util
+    import subprocess
+    import sys
+
+    if importlib.util.find_spec("imageio_ffmpeg") is None:
+        pytest.skip("imageio-ffmpeg is not installed: videos are GIFs")
+    paths = [tmp_path / "one.mp4", tmp_path / "all.mp4"]
+    for path, cores in zip(paths, ("one core", "all cores")):
+        subprocess.run([sys.executable, "-c", VIDEO_IN_ONE_PROCESS, str(path), cores], check=True)
+    assert paths[0].stat().st_size > 0 and paths[0].read_bytes() == paths[1].read_bytes()
 
 
 def test_write_video_falls_back_to_gif(tmp_path, monkeypatch):

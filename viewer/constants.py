@@ -34,6 +34,10 @@ GOLDEN_MAX_SIDE = 256
 #: frames are mostly flat background and smooth gradients, and it is several times faster
 #: than the default strategy at a similar size).
 PNG_LEVEL = 1
+#: H.264 encoding threads, whatever the cores: x264's output depends on its thread count,
+#: so a fixed one makes a video the same bytes on every machine and in every batch worker
+#: (one held to a single core included).
+VIDEO_THREADS = 4
 #: GIF frames (the fallback when imageio-ffmpeg is absent) are scaled to at most this width.
 GIF_MAX_WIDTH = 960
 

@@ -49,7 +49,7 @@ def _write_mp4(ffmpeg, frames, path, fps):
                 writer = ffmpeg.write_frames(str(tmp), (image.shape[1], image.shape[0]), fps=fps, codec="libx264",
                                              pix_fmt_in="rgb24", pix_fmt_out="yuv420p", quality=None,
                                              macro_block_size=1, ffmpeg_log_level="error",
-                                             output_params=["-crf", "18"])
+                                             output_params=["-crf", "18", "-threads", str(constants.VIDEO_THREADS)])
                 writer.send(None)
             writer.send(image)
         if writer is None:
