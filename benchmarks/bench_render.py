@@ -20,7 +20,7 @@ whole sequence), smooth-shaded, and write each frame as a PNG with the same enco
 Each side's time covers creating its renderer and everything after, best of K runs after a
 one-frame warm-up. Then the viewer's frame is taken apart, each stage alone and waited for
 (``ctx.finish``), median over the frames: the in-between with its normals, upload, draw,
-MSAA resolve, read-back, PNG encoding (:func:`viewer.encode_png`: the "up" filter, zlib
+MSAA resolve, read-back, PNG encoding (:func:`viewer.encode_png`: the "up" filter, zlib-ng
 level ``viewer.constants.PNG_LEVEL`` with the run-length strategy) and the file write; and
 the PNG's size and encoding time beside Pillow's default PNG writer (adaptive filters,
 level 6). In ``render_sequence`` the in-betweens (a thread), drawing and encoding (a pool)

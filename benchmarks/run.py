@@ -15,6 +15,12 @@ straight axis and the bent one. Written:
   ``--quick`` or ``--only`` writes ``DIR/RESULTS.md``; ``--results-md`` says where instead.
 
 Figures are as measured in this run; compare only figures from one run.
+
+On a GPU lent for a few minutes, the runs that measure the CUDA path (half-lines per
+second, interpolation against the copy bandwidth, the check, ``morph batch`` frames per
+second) are::
+
+    python benchmarks/run.py --device cuda --only bench_device.py bench_check.py bench_batch.py --out gpu
 """
 
 import argparse
@@ -28,7 +34,8 @@ import sys
 HERE = pathlib.Path(__file__).resolve().parent
 ROOT = HERE.parent
 SCRIPTS = ["bench_sampling.py", "bench_interpolation.py", "bench_adjustment.py", "bench_fit_axis.py",
-           "bench_export.py", "bench_check.py", "bench_flow.py", "bench_render.py", "bench_end_to_end.py", "bench_scaling.py", "bench_device.py"]
+           "bench_export.py", "bench_check.py", "bench_flow.py", "bench_render.py", "bench_end_to_end.py",
+           "bench_batch.py", "bench_scaling.py", "bench_device.py"]
 #: Each run: its name (its key in the results and its section), its script, the script's
 #: own options, and the name of its record's file.
 RUNS = [(script, script, [], script[:-3]) for script in SCRIPTS]
@@ -120,7 +127,7 @@ SECTIONS = [
       ("pyrender_fps", "pyrender fps", ".2f"), ("ratio", "ratio", ".2f")]),
     ("Rendering by stage", ["bench_render.py"],
      "one frame of the viewer's, each stage alone and waited for (median milliseconds): the in-between and its "
-     "normals, upload, draw, MSAA resolve, read-back, PNG encoding (the up filter, zlib level 1, run-length "
+     "normals, upload, draw, MSAA resolve, read-back, PNG encoding (the up filter, zlib-ng level 1, run-length "
      "strategy) and the write, beside the pipelined frame of `render_sequence` and Pillow's default PNG writer.",
      [("size", "size", "s"), ("samples", "MSAA", "d"), ("between_ms", "in-between + normals ms", ".1f"),
       ("upload_ms", "upload ms", ".1f"), ("draw_ms", "draw ms", ".1f"), ("resolve_ms", "resolve ms", ".1f"),
@@ -134,6 +141,14 @@ SECTIONS = [
       ("bvh_s", "bvh s", ".3f"), ("sampling_s", "sampling s", ".3f"), ("adjustment_s", "adjustment s", ".3f"),
       ("in_betweens_s", "in-betweens s", ".3f"), ("render_png_s", "render + png s", ".2f"),
       ("total_s", "total s", ".2f"), ("compute_share", "in-betweens share", ".1%")]),
+    ("Batch", ["bench_batch.py"],
+     "`morph batch` of identical cube-to-cone jobs (PLY frames, rendered at 960x540 with contact sheet and video, "
+     "checked), each job a `morph run` process from its start: one local worker, the default workers, and a Dask "
+     "`LocalCluster` of one single-threaded process per core through `--scheduler`; frames/s = jobs x frames / "
+     "wall seconds; `same files` = every file but the manifests the same bytes as the one-worker run's.",
+     [("mode", "mode", "s"), ("workers", "workers", "d"), ("jobs", "jobs", "d"), ("frames", "frames", "d"),
+      ("seconds", "seconds", ".2f"), ("fps", "frames/s", ".2f"), ("speedup", "speed-up", ".2f"),
+      ("same", "same files", "s")]),
     ("On one device", ["bench_device.py"],
      "the kernels on arrays already on the device, against that device's limits (its copy bandwidth, the bare "
      "Warp BVH query, the bytes a kernel must write); made for a GPU (`--device cuda`).",
