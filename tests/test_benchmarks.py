@@ -118,6 +118,22 @@ def test_bench_device_quick(tmp_path):
     assert records[3]["items"] == 8 * (64 * (24 + 2 * 4) + 2)  # 8 times x V = m (n + 2k) + 2
 
 
+def test_bench_batch_quick(tmp_path):
+    """The batch benchmark runs its jobs with one worker, the default workers and, where dask
+    is installed, a local Dask cluster, and finds every way writes the same files."""
+    viewer = pytest.importorskip("viewer")
+    if not viewer.context_available()[0]:
+        pytest.skip("no EGL context: the jobs render")
+    stdout, data = run_quick("bench_batch.py", tmp_path)
+    records = data["records"]
+    modes = ["local", "local"] + (["dask"] if importlib.util.find_spec("distributed") else [])
+    assert [r["mode"] for r in records] == modes and records[0]["workers"] == 1
+    for r in records:
+        assert r["same"] == "yes" and r["files"] > 0
+        assert r["fps"] == pytest.approx(r["frames"] / r["seconds"]) and r["frames"] == r["jobs"] * 4
+    assert "| local | 1 |" in stdout
+
+
 def test_suite_runner_quick(tmp_path):
     path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
     proc = subprocess.run([sys.executable, str(BENCHMARKS / "run.py"), "--quick", "--out", str(tmp_path),
