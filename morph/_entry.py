@@ -110,6 +110,12 @@ def deferred():
             previous[signum](signum, frame)
 
 
+def reset():
+    """Forget the signal received: a process that runs one command after another (a batch
+    worker) starts each as a fresh one would."""
+    _received["signal"] = None
+
+
 def received():
     """The number of the signal received since :func:`install` (None if none)."""
     return _received["signal"]

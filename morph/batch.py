@@ -23,7 +23,10 @@ stops every job; each leaves only complete files.
 
 On this machine the jobs run in ``--workers`` processes at once (default: one per GPU where
 Warp sees any, each given its own, else one per core, each held to its share of the
-cores). With ``--scheduler`` they run on a Dask cluster (``pip install "axismorph[dask]"``):
+cores). Each is a long-lived worker (:mod:`morph.batch_worker`) running its jobs in turn,
+so that Warp, trimesh and the kernels are loaded once rather than for every job (about two
+seconds a job, as long as a short job's own work), replaced by a fresh one after
+:data:`JOBS_PER_WORKER` jobs or when it dies. With ``--scheduler`` they run on a Dask cluster (``pip install "axismorph[dask]"``):
 every Dask worker runs its jobs as ``morph run`` processes, so the workers need this
 package, must read the inputs at the same paths and write ``DIR`` on a shared file system.
 ``python -m morph.batch`` starts a local cluster to try it.
@@ -43,6 +46,8 @@ import subprocess
 import sys
 import threading
 import time
+
+from .batch_worker import one_line
 
 #: ``DIR/batch.json``: the jobs' records.
 RECORD = "batch.json"
@@ -266,12 +271,59 @@ def run_job(argv, env=None, started=None):
     if started is not None:
         started(proc)
     _, err = proc.communicate()
-    lines = [line.strip() for line in err.splitlines() if line.strip()]
-    said = [line for line in lines if line.startswith("morph:")]
-    if proc.returncode == 0:
-        return 0, ""
-    line = (said or lines or [f"exited with status {proc.returncode}"])[-1]
-    return proc.returncode, line.removeprefix("morph: ").removeprefix("error: ")
+    return proc.returncode, one_line(proc.returncode, err)
+
+
+class _Worker:
+    """A :mod:`morph.batch_worker` process on this machine, running the jobs it is given one
+    at a time (Warp, trimesh and the kernels loaded once, not per job)."""
+
+    def __init__(self, env, cores):
+        # A session of its own: Ctrl-C in a terminal reaches the batch, which passes it on once.
+        self.proc = subprocess.Popen([sys.executable, "-m", "morph.batch_worker"], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env,
+                                     start_new_session=True)
+        if cores is not None and hasattr(os, "sched_setaffinity"):
+            with contextlib.suppress(OSError):  # before it imports anything, let alone starts threads
+                os.sched_setaffinity(self.proc.pid, cores)
+        self.jobs = 0
+
+    def run(self, argv):
+        """``(exit status, one line)`` of the job ``morph run ARGV``; a worker that ends
+        without a reply (killed, crashed) is an internal error, and is not used again."""
+        self.jobs += 1
+        try:
+            self.proc.stdin.write(json.dumps(argv) + "\n")
+            self.proc.stdin.flush()
+            reply = self.proc.stdout.readline()
+        except OSError:
+            reply = ""
+        if not reply:
+            status = self.proc.wait()
+            how = f"by signal {-status}" if status < 0 else f"with status {status}"
+            return (status if status > 0 else 1), f"its worker process ended {how} before the job did"
+        data = json.loads(reply)
+        return data["status"], data["line"]
+
+    @property
+    def alive(self):
+        return self.proc.poll() is None
+
+    def interrupt(self):
+        if self.alive:
+            self.proc.send_signal(signal.SIGINT)
+
+    def close(self, timeout=10.0):
+        """End the worker (its stdin closed; killed if it does not end in ``timeout`` s)."""
+        with contextlib.suppress(OSError):
+            self.proc.stdin.close()
+        try:
+            self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        with contextlib.suppress(OSError):
+            self.proc.stdout.close()
 
 
 # ---------------------------------------------------------------------------- the record
@@ -384,15 +436,23 @@ def gpu_count():
     return wp.get_cuda_device_count() if wp.is_cuda_available() else 0
 
 
+#: Jobs one local worker process runs before a fresh one takes its place: each job loads
+#: its meshes anew, and a long batch should not rely on every library giving back all it
+#: holds after each.
+JOBS_PER_WORKER = 32
+
+
 class LocalRunner:
     """Jobs in ``workers`` processes at once on this machine, each on its share of the
-    cores or its own GPU (``CUDA_VISIBLE_DEVICES``)."""
+    cores or its own GPU (``CUDA_VISIBLE_DEVICES``): long-lived :mod:`morph.batch_worker`
+    processes, each running up to :data:`JOBS_PER_WORKER` jobs in turn."""
 
     def __init__(self, workers):
         self.gpus = gpu_count()
         self.workers = workers or self.gpus or len(cpu_slots(os.cpu_count() or 1))
         self.slots = list(range(self.workers))
         self.cores = cpu_slots(self.workers)
+        self.idle = {}  # slot -> its worker process, between jobs
         self.lock = threading.Lock()
         self.running = set()
         self.stopping = False
@@ -401,41 +461,52 @@ class LocalRunner:
     def submit(self, argv):
         return self.pool.submit(self._run, argv)
 
+    def _worker(self, slot):
+        env = dict(os.environ)
+        if self.gpus:
+            env["CUDA_VISIBLE_DEVICES"] = str(slot % self.gpus)
+        return _Worker(env, None if self.gpus else self.cores[slot])
+
     def _run(self, argv):
         with self.lock:
             if self.stopping:
                 return None, "not started: the batch was interrupted"
             slot = self.slots.pop()
-        env = dict(os.environ)
-        if self.gpus:
-            env["CUDA_VISIBLE_DEVICES"] = str(slot % self.gpus)
-
-        def started(proc):
-            with self.lock:
-                self.running.add(proc)
-                if self.stopping:
-                    proc.send_signal(signal.SIGINT)
-            if not self.gpus and hasattr(os, "sched_setaffinity"):
-                with contextlib.suppress(OSError):  # before it starts Warp's threads, a second later
-                    os.sched_setaffinity(proc.pid, self.cores[slot])
-
+            worker = self.idle.pop(slot, None)
+        if worker is None or not worker.alive:
+            worker = self._worker(slot)
+        with self.lock:
+            self.running.add(worker)
+            if self.stopping:
+                self.running.discard(worker)
+                self.slots.append(slot)
+                worker.close()
+                return None, "not started: the batch was interrupted"
         try:
-            return run_job(argv, env, started)
+            return worker.run(argv)
         finally:
             with self.lock:
-                self.running = {p for p in self.running if p.poll() is None}
+                self.running.discard(worker)
+                keep = worker.alive and worker.jobs < JOBS_PER_WORKER and not self.stopping
+                if keep:
+                    self.idle[slot] = worker
                 self.slots.append(slot)
+            if not keep:
+                worker.close()
 
     def stop(self):
         """Ctrl-C to every running job (each stops, leaving only complete files); none starts."""
         with self.lock:
             self.stopping = True
-            for proc in self.running:
-                if proc.poll() is None:
-                    proc.send_signal(signal.SIGINT)
+            for worker in self.running:
+                worker.interrupt()
 
     def close(self):
         self.pool.shutdown(wait=True)
+        with self.lock:
+            idle, self.idle = list(self.idle.values()), {}
+        for worker in idle:
+            worker.close()
 
 
 class DaskRunner:

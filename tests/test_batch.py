@@ -162,3 +162,53 @@ def test_ctrl_c_stops_the_jobs_and_leaves_only_complete_files(inputs, tmp_path):
     done = record(out)
     assert done["a"]["status"] == "interrupted" and done["b"]["status"] == "not run"
     assert len(list((out / "a").glob("frame_*.ply"))) < 400
+
+
+def job_argv(inputs, out, source="cube.ply"):
+    """``morph run`` options of :func:`good_job` into ``out``, as a worker is given them."""
+    return [str(inputs / source), str(inputs / "cone.ply"), "--source-axis", str(inputs / "cube_axis.json"),
+            "--target-axis", str(inputs / "cone_axis.json"), "--sections", "7", "--angles", "16", "--cap-rings", "3",
+            "--frames", "3", "--out", str(out)]
+
+
+def test_a_worker_runs_job_after_job_in_one_process_as_morph_run_would(inputs, tmp_path):
+    """One worker process, three jobs: a good one, one with bad input, a good one again. Each
+    ends as ``morph run`` would (the second with its one line), the good ones write what
+    ``morph run`` writes, and one process ran them all."""
+    worker = batch._Worker(dict(os.environ), None)
+    try:
+        pid = worker.proc.pid
+        assert worker.run(job_argv(inputs, tmp_path / "one")) == (0, "")
+        status, line = worker.run(job_argv(inputs, tmp_path / "bad", source="nowhere.ply"))
+        assert status == 2 and "nowhere.ply" in line and "\n" not in line and not line.startswith("morph")
+        assert worker.run(job_argv(inputs, tmp_path / "two")) == (0, "")
+        assert worker.alive and worker.proc.pid == pid and worker.jobs == 3
+    finally:
+        worker.close()
+    assert not worker.alive
+    reference = reference_run(inputs, tmp_path / "ref")
+    assert files(tmp_path / "one") == reference and files(tmp_path / "two") == reference
+
+
+def test_local_workers_are_replaced_when_they_die_and_after_their_share_of_jobs(inputs, tmp_path, monkeypatch):
+    made = []
+    start = batch._Worker.__init__
+
+    def counted(self, *args):
+        start(self, *args)
+        made.append(self)
+
+    monkeypatch.setattr(batch._Worker, "__init__", counted)
+    monkeypatch.setattr(batch, "JOBS_PER_WORKER", 2)
+    runner = batch.LocalRunner(1)
+    try:
+        results = [runner.submit(job_argv(inputs, tmp_path / f"job{k}")).result() for k in range(3)]
+        assert results == [(0, "")] * 3 and len(made) == 2  # the first worker ended after two jobs
+        made[-1].proc.kill()
+        made[-1].proc.wait()
+        assert made[-1].run(job_argv(inputs, tmp_path / "lost")) == (1, "its worker process ended by signal 9 "
+                                                                      "before the job did")
+        assert runner.submit(job_argv(inputs, tmp_path / "after")).result() == (0, "") and len(made) == 3
+    finally:
+        runner.close()
+    assert not any(w.alive for w in made)
