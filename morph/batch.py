@@ -26,10 +26,11 @@ Warp sees any, each given its own, else one per core, each held to its share of 
 cores). Each is a long-lived worker (:mod:`morph.batch_worker`) running its jobs in turn,
 so that Warp, trimesh and the kernels are loaded once rather than for every job (about two
 seconds a job, as long as a short job's own work), replaced by a fresh one after
-:data:`JOBS_PER_WORKER` jobs or when it dies. With ``--scheduler`` they run on a Dask cluster (``pip install "axismorph[dask]"``):
-every Dask worker runs its jobs as ``morph run`` processes, so the workers need this
-package, must read the inputs at the same paths and write ``DIR`` on a shared file system.
-``python -m morph.batch`` starts a local cluster to try it.
+:data:`JOBS_PER_WORKER` jobs or when it dies. With ``--scheduler`` they run on a Dask
+cluster (``pip install "axismorph[dask]"``): every Dask worker runs its jobs in such a job
+process, kept for the batch, so the workers need this package, must read the inputs at the
+same paths and write ``DIR`` on a shared file system. ``python -m morph.batch`` starts a
+local cluster to try it.
 """
 
 from __future__ import annotations
@@ -258,20 +259,6 @@ class _Lines:
 
 
 # ---------------------------------------------------------------------------- one job
-
-
-def run_job(argv, env=None, started=None):
-    """Run ``morph --quiet run ARGV`` in a new process; ``(exit status, one line)``: the last
-    ``morph:`` line it wrote on stderr (its error), empty on success. ``started`` is called
-    with the process once it runs (to signal it). This is what a Dask worker runs."""
-    command = [sys.executable, "-m", "morph", "--quiet", "run", *argv]
-    # A session of its own: Ctrl-C in a terminal reaches the batch, which passes it on once.
-    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            env=env, start_new_session=True)
-    if started is not None:
-        started(proc)
-    _, err = proc.communicate()
-    return proc.returncode, one_line(proc.returncode, err)
 
 
 class _Worker:
@@ -509,8 +496,42 @@ class LocalRunner:
             worker.close()
 
 
+#: On a Dask worker, its threads' own job processes (:func:`run_kept`), by thread.
+_kept = {}
+_kept_lock = threading.Lock()
+
+
+def run_kept(argv):
+    """What a Dask worker runs for a job: ``(exit status, one line)`` of ``morph run ARGV``
+    in a :mod:`morph.batch_worker` process this worker thread keeps from job to job (made on
+    its first job, replaced as :class:`LocalRunner` replaces its own)."""
+    key = threading.get_ident()
+    with _kept_lock:
+        worker = _kept.pop(key, None)
+    if worker is None or not worker.alive:
+        worker = _Worker(dict(os.environ), None)
+    try:
+        return worker.run(argv)
+    finally:
+        if worker.alive and worker.jobs < JOBS_PER_WORKER:
+            with _kept_lock:
+                _kept[key] = worker
+        else:
+            worker.close()
+
+
+def close_kept():
+    """End the job processes this Dask worker keeps (at the end of a batch)."""
+    with _kept_lock:
+        kept = list(_kept.values())
+        _kept.clear()
+    for worker in kept:
+        worker.close()
+
+
 class DaskRunner:
-    """Jobs on an existing Dask distributed cluster: each a ``morph run`` process on a worker."""
+    """Jobs on an existing Dask distributed cluster: each run by a worker in a job process
+    it keeps for the rest of the batch (:func:`run_kept`)."""
 
     def __init__(self, address):
         from .errors import InputError
@@ -526,7 +547,7 @@ class DaskRunner:
         self.futures = []
 
     def submit(self, argv):
-        future = self.client.submit(run_job, argv, pure=False)
+        future = self.client.submit(run_kept, argv, pure=False)
         self.futures.append(future)
         return future
 
@@ -535,6 +556,8 @@ class DaskRunner:
         self.client.cancel(self.futures)
 
     def close(self):
+        with contextlib.suppress(Exception):  # a worker gone: its job processes end with it
+            self.client.run(close_kept)
         self.client.close()
 
 

@@ -126,6 +126,7 @@ def test_batch_on_a_dask_cluster_writes_the_same_bytes(inputs, tmp_path):
     with distributed.LocalCluster(n_workers=1, processes=False, threads_per_worker=2,
                                   dashboard_address=None) as cluster:
         status = cli.main(["--quiet", "batch", str(jobs), "--out", str(out), "--scheduler", cluster.scheduler_address])
+        assert not batch._kept  # the job processes the workers kept ended with the batch
     assert status == 2
     assert files(out / "a") == reference_run(inputs, tmp_path / "ref")
     assert record(out)["missing"]["status"] == "input"
