@@ -11,10 +11,11 @@ contact sheet, video) and checked. Each way of running them writes a fresh folde
   (one per core, or one per GPU);
 - ``dask``: the same jobs through ``--scheduler`` on a ``dask.distributed.LocalCluster`` of
   one single-threaded worker process per core, started beforehand (where dask is installed;
-  ``pip install "axismorph[dask]"``).
+  ``pip install "axismorph[dask]"``; not with ``--quick``).
 
-``frames/s`` is jobs x frames over the batch's wall time (best of K), each job a ``morph run``
-process from its start (interpreter, imports and kernels loaded from Warp's cache included);
+``frames/s`` is jobs x frames over the batch's wall time (best of K, after a warm-up batch
+that leaves the kernels in Warp's cache; none with ``--quick``), the batch command's and its
+worker processes' start-up (interpreter, imports, kernels loaded) included;
 ``speed-up`` is against one local worker; ``same files`` says whether every file the jobs
 wrote is the same bytes as the one-worker run's, ``manifest.json`` aside (it records times).
 """
@@ -87,19 +88,21 @@ def local_cluster(workers):
         yield cluster.scheduler_address
 
 
-def run(jobs, frames, repeat, device):
+def run(jobs, frames, repeat, device, quick=False):
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     default = gpu_count() or cores  # morph batch's own default
     records = []
     with tempfile.TemporaryDirectory(dir=os.getcwd()) as folder:
         jobs_path = write_jobs(folder, jobs, frames, device)
-        batch(jobs_path, os.path.join(folder, "warm"), ["--workers", "1"])  # kernels compiled and cached
+        if not quick:
+            batch(jobs_path, os.path.join(folder, "warm"), ["--workers", "1"])  # kernels compiled and cached
         ways = [("local", 1, ["--workers", "1"]), ("local", default, [])]
         reference = None
-        with local_cluster(cores) as address:
+        with contextlib.ExitStack() as stack:
+            address = None if quick else stack.enter_context(local_cluster(cores))
             if address is not None:
                 ways.append(("dask", cores, ["--scheduler", address]))
-            else:
+            elif not quick:
                 print("  dask.distributed is not installed: the dask row is left out", file=sys.stderr)
             for mode, workers, extra in ways:
                 out = os.path.join(folder, f"{mode}{workers}")
@@ -124,7 +127,7 @@ def main(argv=None):
     args = parse_args(argv)
     device, info = common.begin(args.device)
     jobs, frames = (QUICK_JOBS, QUICK_FRAMES) if args.quick else (JOBS, FRAMES)
-    records = run(jobs, frames, args.repeat, device)
+    records = run(jobs, frames, args.repeat, device, quick=args.quick)
     for r in records:
         print(f"  {r['mode']} x{r['workers']}: {r['fps']:.2f} frames/s ({r['speedup']:.2f}x one worker), "
               f"files the same: {r['same']}", file=sys.stderr)

@@ -119,15 +119,14 @@ def test_bench_device_quick(tmp_path):
 
 
 def test_bench_batch_quick(tmp_path):
-    """The batch benchmark runs its jobs with one worker, the default workers and, where dask
-    is installed, a local Dask cluster, and finds every way writes the same files."""
+    """The batch benchmark runs its jobs with one worker and the default workers (a full run
+    adds a local Dask cluster), and finds both write the same files."""
     viewer = pytest.importorskip("viewer")
     if not viewer.context_available()[0]:
         pytest.skip("no EGL context: the jobs render")
     stdout, data = run_quick("bench_batch.py", tmp_path)
     records = data["records"]
-    modes = ["local", "local"] + (["dask"] if importlib.util.find_spec("distributed") else [])
-    assert [r["mode"] for r in records] == modes and records[0]["workers"] == 1
+    assert [r["mode"] for r in records] == ["local", "local"] and records[0]["workers"] == 1
     for r in records:
         assert r["same"] == "yes" and r["files"] > 0
         assert r["fps"] == pytest.approx(r["frames"] / r["seconds"]) and r["frames"] == r["jobs"] * 4
