@@ -648,6 +648,10 @@ def cmd_batch(args):
     record = Record(args.out, planned, earlier)
     record.save()
     runner = DaskRunner(args.scheduler) if args.scheduler else LocalRunner(args.workers)
+    if todo and not args.scheduler:
+        from .device import say_compiling
+
+        say_compiling()  # the workers compile them before their first frames
     try:
         status = run_batch(todo, args.out, runner, record, not args.quiet) if todo else record.status()
     finally:

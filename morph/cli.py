@@ -589,6 +589,9 @@ def main(argv=None):
         with log.to_stderr(logging.DEBUG) if args.verbose else contextlib.nullcontext():
             with log.timed("starting Warp"):
                 _init_warp(getattr(args, "device", None), args.verbose)
+            from .device import note_first_compile
+
+            note_first_compile(not args.quiet)
             status = COMMANDS[args.command](args)
     except MorphError as exc:
         if args.verbose:

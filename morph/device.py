@@ -127,6 +127,28 @@ def project_cache_entries():
             and os.path.isdir(os.path.join(root, n))]
 
 
+#: Whether the next kernel launch is to say first that the kernels are being compiled
+#: (:func:`note_first_compile`).
+_compile_note = {"pending": False}
+
+
+def note_first_compile(wanted=True):
+    """Have the next kernel launch of this process say, in one line on stderr, that Warp
+    compiles the kernels where its cache holds none of this package's (a fresh machine, or
+    a new Warp): a first run spends tens of seconds there, in silence otherwise. A command
+    that ends before any launch (bad input) says nothing more than its own line. Called by
+    every command (``wanted`` False when quiet), so that none inherits an earlier one's."""
+    _compile_note["pending"] = bool(wanted) and not project_cache_entries()
+
+
+def say_compiling():
+    """The line of :func:`note_first_compile`, where it is due and not said yet."""
+    if _compile_note["pending"]:
+        _compile_note["pending"] = False
+        print("morph: compiling the Warp kernels for this machine: once, a few tens of seconds", file=sys.stderr,
+              flush=True)
+
+
 def repair_kernel_cache():
     """Remove this project's kernel-cache entries that Warp could not load (a file cut short
     or overwritten), so that Warp compiles them again instead of failing; returns their paths."""
@@ -370,6 +392,7 @@ def launch(kernel, dim, inputs, outputs=(), device=None):
     """``wp.launch``, or, while :func:`run_parts` packs the launches of ranges it runs at
     once, recorded for it to run (the ``launch_part`` it is given launches through this)."""
     commands = getattr(_recording, "commands", None)
+    say_compiling()
     if commands is None:
         wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=device)
     else:
@@ -406,6 +429,7 @@ def run_parts(kernel, parts, launch_part, device, parallel=True):
         for index, (a, b) in enumerate(parts):
             launch_part(index, a, b)
         return
+    say_compiling()
     wp.load_module(kernel.module, device=device)  # compile once, before the threads race to
     commands = [_recorded(launch_part, index, a, b) for index, (a, b) in enumerate(parts)]
     # The first range runs on this thread: waking a pool thread costs tens of microseconds.

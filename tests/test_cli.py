@@ -44,6 +44,28 @@ def test_demo_writes_the_in_betweens(tmp_path, capsys):
     assert not np.allclose(first.vertices, last.vertices)
 
 
+def test_a_first_run_says_the_kernels_are_being_compiled(tmp_path, capsys, monkeypatch):
+    """Where Warp's cache holds none of the package's kernels, a command says, before its first
+    kernel launch, that it compiles them (a first run spends tens of seconds there before any
+    other line); otherwise, quiet, or ended by bad input before any launch, not."""
+    from morph import device
+
+    said = "compiling the Warp kernels for this machine"
+    assert run(capsys, "demo", "--out", str(tmp_path / "first"), "--frames", "2", "--no-render")[0] == 0
+    assert device.project_cache_entries()  # compiled by now, if not before
+    code, _, err = run(capsys, "demo", "--out", str(tmp_path / "warm"), "--frames", "2", "--no-render")
+    assert code == 0 and said not in err
+    monkeypatch.setattr(device, "project_cache_entries", lambda: [])
+    code, _, err = run(capsys, "demo", "--out", str(tmp_path / "cold"), "--frames", "2", "--no-render")
+    assert code == 0 and err.startswith(f"morph: {said}") and err.count(said) == 1
+    # Bad input ends before any kernel runs: its one line only.
+    code, _, err = run(capsys, "run", str(tmp_path / "nowhere.obj"), str(tmp_path / "nowhere.obj"), "--out",
+                       str(tmp_path / "bad"))
+    assert_one_line_error(code, err, "nowhere.obj")
+    code, _, err = run(capsys, "demo", "--out", str(tmp_path / "quiet"), "--frames", "2", "--no-render", "--quiet")
+    assert code == 0 and said not in err
+
+
 def test_run_with_axis_files_and_formats(tmp_path, capsys):
     box = trimesh.creation.box((2, 2, 2))
     ball = trimesh.creation.icosphere(3)
