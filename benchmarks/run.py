@@ -143,9 +143,10 @@ SECTIONS = [
       ("total_s", "total s", ".2f"), ("compute_share", "in-betweens share", ".1%")]),
     ("Batch", ["bench_batch.py"],
      "`morph batch` of identical cube-to-cone jobs (PLY frames, rendered at 960x540 with contact sheet and video, "
-     "checked), each job a `morph run` process from its start: one local worker, the default workers, and a Dask "
-     "`LocalCluster` of one single-threaded process per core through `--scheduler`; frames/s = jobs x frames / "
-     "wall seconds; `same files` = every file but the manifests the same bytes as the one-worker run's.",
+     "checked), the batch command's and its job processes' start-up included: one local worker, the default "
+     "workers, and a Dask `LocalCluster` of one single-threaded process per core through `--scheduler`; "
+     "frames/s = jobs x frames / wall seconds; `same files` = every file but the manifests the same bytes as the "
+     "one-worker run's.",
      [("mode", "mode", "s"), ("workers", "workers", "d"), ("jobs", "jobs", "d"), ("frames", "frames", "d"),
       ("seconds", "seconds", ".2f"), ("fps", "frames/s", ".2f"), ("speedup", "speed-up", ".2f"),
       ("same", "same files", "s")]),
