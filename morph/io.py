@@ -163,7 +163,7 @@ def _cleaned(vertices, faces, name, corners, metadata, unchanged=None, unreferen
     doubled = _doubled(faces, bad)
     bad |= doubled
     if bad.all():
-        why = _why_flat(scaled[used], vertices)
+        why = _why_flat(np.ldexp(scaled[used], exponent))  # the input's own vertices: the scaling is exact
         raise InputError(f"{name}: every triangle is degenerate (zero area) or doubled; {why}")
     if not changed and not bad.any() and unchanged is not None:
         if unchanged.is_winding_consistent or not unchanged.is_watertight:
@@ -241,16 +241,16 @@ def _rewound(mesh):
     return mesh
 
 
-def _why_flat(scaled, vertices):
-    """What to say of a mesh whose every triangle is degenerate: where its vertices ``(V, 3)``
-    (``scaled`` to at most 1 in magnitude, the used ones) lie within a millionth of their
-    distance from the origin, the likely cause (single-precision coordinates far out round
-    them together, as a float32 PLY or STL of a part placed far from its origin does)."""
-    span = float(np.linalg.norm(np.ptp(scaled, axis=0)))
-    if span > 1e-6:
+def _why_flat(points):
+    """What to say of a mesh whose every triangle is degenerate or doubled: where its (used)
+    vertices ``points (V, 3)`` lie within a millionth of their distance from the origin of
+    each other, the likely cause (single-precision coordinates far out round them together,
+    as a float32 PLY or STL of a part placed far from its origin does)."""
+    far = float(np.abs(points).max())
+    span = float(np.linalg.norm(np.ptp(points, axis=0)))
+    if not span <= 1e-6 * far:  # a span that overflows to inf is far from that too
         return "nothing to sample"
-    far = float(np.abs(vertices).max())
-    where = "at one point" if span == 0.0 else f"within {span * far:.3g} of each other"
+    where = "at one point" if span == 0.0 else f"within {span:.3g} of each other"
     return (f"all its vertices lie {where}, {far:.3g} from the origin: coordinates of too little precision for "
             "that distance (a float32 file of a part placed far from its origin?) round them together; store "
             "them relative to a nearby origin, or in double precision")
