@@ -496,8 +496,10 @@ class LocalRunner:
             worker.close()
 
 
-#: On a Dask worker, its threads' own job processes (:func:`run_kept`), by thread.
+#: On a Dask worker, its threads' own job processes (:func:`run_kept`), by thread, and how
+#: many times they were closed (a job that began before the last close ends its process).
 _kept = {}
+_kept_closes = [0]
 _kept_lock = threading.Lock()
 
 
@@ -508,15 +510,18 @@ def run_kept(argv):
     key = threading.get_ident()
     with _kept_lock:
         worker = _kept.pop(key, None)
+        closes = _kept_closes[0]
     if worker is None or not worker.alive:
         worker = _Worker(dict(os.environ), None)
     try:
         return worker.run(argv)
     finally:
-        if worker.alive and worker.jobs < JOBS_PER_WORKER:
-            with _kept_lock:
+        with _kept_lock:
+            # A job still running when its batch closed (interrupted) does not keep its process.
+            keep = worker.alive and worker.jobs < JOBS_PER_WORKER and _kept_closes[0] == closes
+            if keep:
                 _kept[key] = worker
-        else:
+        if not keep:
             worker.close()
 
 
@@ -525,6 +530,7 @@ def close_kept():
     with _kept_lock:
         kept = list(_kept.values())
         _kept.clear()
+        _kept_closes[0] += 1
     for worker in kept:
         worker.close()
 

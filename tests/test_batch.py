@@ -213,3 +213,23 @@ def test_local_workers_are_replaced_when_they_die_and_after_their_share_of_jobs(
     finally:
         runner.close()
     assert not any(w.alive for w in made)
+
+
+def test_a_job_still_running_when_its_dask_batch_closes_ends_its_process(inputs, tmp_path):
+    """What a Dask worker runs: a job process kept from job to job, all ended when the batch
+    closes, that of a job which began before the close too (an interrupted batch's)."""
+    first = batch.run_kept(job_argv(inputs, tmp_path / "one"))
+    assert first == (0, "") and len(batch._kept) == 1
+    kept = next(iter(batch._kept.values()))
+    assert batch.run_kept(job_argv(inputs, tmp_path / "two")) == (0, "")
+    assert next(iter(batch._kept.values())) is kept and kept.jobs == 2  # the same process
+    original = kept.run
+
+    def closed_meanwhile(argv):
+        batch.close_kept()  # the batch closes while this job runs
+        return original(argv)
+
+    kept.run = closed_meanwhile  # kept is still this thread's: the next job is given to it
+    assert batch.run_kept(job_argv(inputs, tmp_path / "three")) == (0, "")
+    assert not batch._kept and not kept.alive
+    assert files(tmp_path / "three") == files(tmp_path / "one")
