@@ -135,10 +135,19 @@ _compile_note = {"pending": False}
 def note_first_compile(wanted=True):
     """Have the next kernel launch of this process say, in one line on stderr, that Warp
     compiles the kernels where its cache holds none of this package's (a fresh machine, or
-    a new Warp): a first run spends tens of seconds there, in silence otherwise. A command
-    that ends before any launch (bad input) says nothing more than its own line. Called by
-    every command (``wanted`` False when quiet), so that none inherits an earlier one's."""
-    _compile_note["pending"] = bool(wanted) and not project_cache_entries()
+    a new Warp): a first run spends tens of seconds there, in silence otherwise. Like a
+    progress bar, the line is for a terminal: a command whose stderr is a pipe or a file
+    (a script, a log) writes only its own lines, and one that ends before any launch (bad
+    input) only its own line anywhere. Called by every command (``wanted`` False when
+    quiet), so that none inherits an earlier one's."""
+    _compile_note["pending"] = bool(wanted) and _on_terminal(sys.stderr) and not project_cache_entries()
+
+
+def _on_terminal(stream):
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):  # no stream, or a closed one
+        return False
 
 
 def say_compiling():

@@ -45,9 +45,10 @@ def test_demo_writes_the_in_betweens(tmp_path, capsys):
 
 
 def test_a_first_run_says_the_kernels_are_being_compiled(tmp_path, capsys, monkeypatch):
-    """Where Warp's cache holds none of the package's kernels, a command says, before its first
-    kernel launch, that it compiles them (a first run spends tens of seconds there before any
-    other line); otherwise, quiet, or ended by bad input before any launch, not."""
+    """Where Warp's cache holds none of the package's kernels, a command on a terminal says,
+    before its first kernel launch, that it compiles them (a first run spends tens of seconds
+    there before any other line); otherwise, piped, quiet, or ended by bad input before any
+    launch, not."""
     from morph import device
 
     said = "compiling the Warp kernels for this machine"
@@ -56,6 +57,9 @@ def test_a_first_run_says_the_kernels_are_being_compiled(tmp_path, capsys, monke
     code, _, err = run(capsys, "demo", "--out", str(tmp_path / "warm"), "--frames", "2", "--no-render")
     assert code == 0 and said not in err
     monkeypatch.setattr(device, "project_cache_entries", lambda: [])
+    code, _, err = run(capsys, "demo", "--out", str(tmp_path / "piped"), "--frames", "2", "--no-render")
+    assert code == 0 and said not in err  # stderr is not a terminal: the command's own lines only
+    monkeypatch.setattr(device, "_on_terminal", lambda stream: True)
     code, _, err = run(capsys, "demo", "--out", str(tmp_path / "cold"), "--frames", "2", "--no-render")
     assert code == 0 and err.startswith(f"morph: {said}") and err.count(said) == 1
     # Bad input ends before any kernel runs: its one line only.
