@@ -48,8 +48,6 @@ import sys
 import threading
 import time
 
-from .batch_worker import one_line
-
 #: ``DIR/batch.json``: the jobs' records.
 RECORD = "batch.json"
 #: Exit status of a job -> its class in batch.json.

@@ -23,7 +23,7 @@ from morph import shapes
 from . import constants
 from .camera import Camera
 from .model import as_model, morph_model
-from .renderer import Renderer
+from .renderer import Renderer, enclosing_box
 from .sequence import render_sequence, sequence_bounds
 from .sheet import contact_sheet, save_image
 from .style import SHADED, WIREFRAME
@@ -56,8 +56,7 @@ def _cube_cone(turn="short", oblique=False):
 
 
 def _bounds_of(models):
-    b = np.stack([m.bounds() for m in models])
-    return np.stack([b[:, 0].min(axis=0), b[:, 1].max(axis=0)])
+    return enclosing_box([m.bounds() for m in models])
 
 
 def _in_betweens(m, times, style):

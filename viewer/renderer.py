@@ -156,8 +156,7 @@ class _Item:
         and the tips of its frames' arms."""
         if self._tripod_bounds is None:
             return self.bounds
-        b = np.stack([self.bounds, self._tripod_bounds])
-        return np.stack([b[:, 0].min(axis=0), b[:, 1].max(axis=0)])
+        return enclosing_box([self.bounds, self._tripod_bounds])
 
     @property
     def reach(self):
@@ -176,8 +175,7 @@ class _Item:
         """``(2, 3)`` bounds of the current vertices and, when drawn, the axis."""
         if self._axis_bounds is None:
             return self._vertex_bounds
-        b = np.stack([self._vertex_bounds, self._axis_bounds])
-        return np.stack([b[:, 0].min(axis=0), b[:, 1].max(axis=0)])
+        return enclosing_box([self._vertex_bounds, self._axis_bounds])
 
     def _array(self, program, content, indices):
         ibo = self._buffer(np.asarray(indices, dtype=np.int32))
@@ -280,14 +278,12 @@ class Scene:
     def bounds(self):
         """``(2, 3)`` bounds of the objects' vertices and axes (what the camera's near and far
         planes enclose)."""
-        b = np.stack([item.bounds for item in self._items])
-        return np.stack([b[:, 0].min(axis=0), b[:, 1].max(axis=0)])
+        return enclosing_box([item.bounds for item in self._items])
 
     def extent(self):
         """``((2, 3) bounds, pixels)``: the bounds of everything drawn (the frames' arms
         included), and how far in pixels lines and points reach beyond their projection."""
-        b = np.stack([item.extent for item in self._items])
-        return np.stack([b[:, 0].min(axis=0), b[:, 1].max(axis=0)]), max(item.reach for item in self._items)
+        return enclosing_box([item.extent for item in self._items]), max(item.reach for item in self._items)
 
     def release(self):
         """Free the GL buffers (also done when the renderer is released)."""
@@ -300,6 +296,12 @@ class Scene:
 
 def _as_list(obj):
     return list(obj) if isinstance(obj, list) else [obj]
+
+
+def enclosing_box(boxes):
+    """``(2, 3)`` the box holding every ``(2, 3)`` box (lower corner, upper corner) of ``boxes``."""
+    b = np.stack(boxes)
+    return np.stack([b[:, 0].min(axis=0), b[:, 1].max(axis=0)])
 
 
 def _union(a, b):
