@@ -5,35 +5,86 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})
 
 
+@wp.func
+def _bilinear_at(field: wp.array2d(dtype=wp.vec2d), u: wp.float64, v: wp.float64, row_scale: wp.float64,
+                 col_scale: wp.float64):
+    """``field[i, j]`` (cell-centred samples) bilinearly at the point ``(u, v)``: its row
+    coordinate ``u row_scale - 1/2`` clamped to the rows, its column coordinate
+    ``v col_scale - 1/2`` periodic over the columns."""
+    rows = field.shape[0]
+    cols = field.shape[1]
+    half = wp.float64(0.5)
+    x = wp.clamp(u * row_scale - half, wp.float64(0.0), wp.float64(rows - 1))
+    i = wp.min(int(x), rows - 2)
+    fx = x - wp.float64(i)
+    y = v * col_scale - half
+    jf = wp.floor(y)
+    fy = y - jf
+    j0 = int(jf)
+    if j0 < 0 or j0 >= cols:  # (a point a little past the seam needs no division)
+        j0 = ((j0 % cols) + cols) % cols
+    j1 = j0 + 1
+    if j1 == cols:
+        j1 = 0
+    one = wp.float64(1.0)
+    return ((one - fx) * (one - fy)) * field[i, j0] + ((one - fx) * fy) * field[i, j1] \
+        + (fx * (one - fy)) * field[i + 1, j0] + (fx * fy) * field[i + 1, j1]
+
+
 @wp.kernel
-def bilinear_periodic(
+def field_at(
     field: wp.array2d(dtype=wp.vec2d),
-    u: wp.array(dtype=wp.float64),
-    v: wp.array(dtype=wp.float64),
+    points: wp.array(dtype=wp.vec2d),
+    sign: wp.float64,
     row_scale: wp.float64,
     col_scale: wp.float64,
     first: int,
     out: wp.array(dtype=wp.vec2d),
 ):
-    """``field[i, j]`` (cell-centred samples) bilinearly at point ``k = first + tid`` of
-    ``(u, v)``, its row coordinate ``u row_scale - 1/2`` clamped to the rows, its column
-    coordinate ``v col_scale - 1/2`` periodic over the columns."""
+    """``sign field`` at point ``k = first + tid`` of ``points`` (:func:`_bilinear_at`)."""
     k = first + wp.tid()
-    rows = field.shape[0]
-    cols = field.shape[1]
-    half = wp.float64(0.5)
-    x = wp.clamp(u[k] * row_scale - half, wp.float64(0.0), wp.float64(rows - 1))
-    i = wp.min(int(x), rows - 2)
-    fx = x - wp.float64(i)
-    y = v[k] * col_scale - half
-    jf = wp.floor(y)
-    fy = y - jf
-    j = int(jf)
-    j0 = ((j % cols) + cols) % cols
-    j1 = (j0 + 1) % cols
-    one = wp.float64(1.0)
-    out[k] = ((one - fx) * (one - fy)) * field[i, j0] + ((one - fx) * fy) * field[i, j1] \
-        + (fx * (one - fy)) * field[i + 1, j0] + (fx * fy) * field[i + 1, j1]
+    p = points[k]
+    out[k] = sign * _bilinear_at(field, p[0], p[1], row_scale, col_scale)
+
+
+@wp.kernel
+def heun_step(
+    field: wp.array2d(dtype=wp.vec2d),
+    points: wp.array(dtype=wp.vec2d),
+    slope: wp.array(dtype=wp.vec2d),
+    dt: wp.float64,
+    sign: wp.float64,
+    row_scale: wp.float64,
+    col_scale: wp.float64,
+    rows_extent: wp.float64,
+    cols_extent: wp.float64,
+    next_slope: int,
+    first: int,
+    moved: wp.array(dtype=wp.vec2d),
+    moved_slope: wp.array(dtype=wp.vec2d),
+    error: wp.array(dtype=wp.float64),
+):
+    """A Heun step of point ``k = first + tid`` from ``points[k]``, where the velocity is
+    ``slope[k]``, with the velocity ``sign field`` at the step's end: the squared gap between
+    the velocities at the Euler step's end and at the start (``error``, for the caller to
+    accept the step or not), the point moved by their mean (its row coordinate clamped to
+    ``[0, rows_extent]``, its column one wrapped into ``[0, cols_extent)``) and, with
+    ``next_slope``, the velocity there (the next step's start)."""
+    k = first + wp.tid()
+    start = points[k]
+    s = slope[k]
+    euler = start + dt * s
+    c = sign * _bilinear_at(field, euler[0], euler[1], row_scale, col_scale)
+    d = c - s
+    error[k] = d[0] * d[0] + d[1] * d[1]
+    p = start + (wp.float64(0.5) * dt) * (s + c)
+    u = wp.clamp(p[0], wp.float64(0.0), rows_extent)
+    v = wp.mod(p[1], cols_extent)  # truncated: the sign of p[1]; wrapped into [0, cols) below
+    if v < wp.float64(0.0):
+        v = v + cols_extent
+    moved[k] = wp.vec2d(u, v)
+    if next_slope != 0:
+        moved_slope[k] = sign * _bilinear_at(field, u, v, row_scale, col_scale)
 
 
 @wp.func

@@ -595,32 +595,54 @@ class _Diffusion:
     def velocity(self, t):
         """``(rows, cols, 2)``: (du/dt, dv/dt) at the cells' centres."""
         at = self.coefficients * np.exp(-self.k2 * t)
-        n = self.cols
-        rho = fft.idct(fft.irfft(at, n, axis=1, workers=-1), axis=0, workers=-1)
-        shifted = np.zeros_like(at)
-        shifted[:-1] = -self.kp[1:, None] * at[1:]
-        d_u = fft.idst(fft.irfft(shifted, n, axis=1, workers=-1), axis=0, workers=-1)
-        d_v = fft.idct(fft.irfft(at * (1j * self.kq[None, :]), n, axis=1, workers=-1), axis=0, workers=-1)
-        return np.stack([-d_u / rho * self.taper, -d_v / rho * self.taper], axis=2)
+        # ρ, ∂ρ/∂u (the sine series' coefficients shifted down a row) and ∂ρ/∂v: their inverse
+        # transforms around, at once, then along.
+        spectra = np.empty((3, *at.shape), dtype=at.dtype)
+        spectra[0] = at
+        spectra[1, -1] = 0.0
+        np.multiply(-self.kp[1:, None], at[1:], out=spectra[1, :-1])
+        np.multiply(at, 1j * self.kq[None, :], out=spectra[2])
+        rows = fft.irfft(spectra, self.cols, axis=2, workers=-1)
+        rho, d_v = fft.idct(rows[0::2], axis=1, workers=-1)
+        d_u = fft.idst(rows[1], axis=0, workers=-1)
+        out = np.empty((*rho.shape, 2))
+        np.multiply(-d_u / rho, self.taper, out=out[..., 0])
+        np.multiply(-d_v / rho, self.taper, out=out[..., 1])
+        return out
 
 
-def _bilinear(field, u, v, extent):
-    """``field (rows, cols, 2)`` at lattice points ``(u, v)`` (cell-centred samples covering
-    ``extent``), periodic in v: ``(K, 2)`` (:func:`kernels.flow.bilinear_periodic`, on the CPU:
-    it is called some hundred times per cartogram on a few ten thousand points)."""
+class _Points:
+    """Lattice points ``(K, 2)`` on the CPU as Warp ``vec2d`` arrays read and written in place
+    by the cartogram's kernels (:mod:`kernels.flow`), beside their numpy views."""
+
+    def __init__(self, count):
+        self.device = resolve("cpu")
+        self.array = wp.empty(count, dtype=wp.vec2d, device=self.device)
+        self.values = self.array.numpy()  # a view: the kernels' writes show here
+
+    def of(self, a):
+        """``a (K, 2)`` or ``(rows, cols, 2)`` float64, contiguous, as a Warp ``vec2d`` array
+        sharing its memory (the kernels only read it)."""
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        return wp.array(a, dtype=wp.vec2d, device=self.device, copy=False)
+
+
+def _field_scales(field, extent):
+    rows, cols = field.shape[:2]
+    return float(rows / extent[0]), float(cols / extent[1])
+
+
+def _bilinear(field, points, extent, sign=1.0):
+    """``sign`` times ``field (rows, cols, 2)`` at lattice points ``points (K, 2)``
+    (cell-centred samples covering ``extent``), periodic in v: ``(K, 2)``
+    (:func:`kernels.flow.field_at`, on the CPU: it is called some hundred times per cartogram
+    on a few ten thousand points)."""
     from kernels import flow as flow_kernels
 
-    rows, cols = field.shape[:2]
-    device = resolve("cpu")
-    out = wp.empty(len(u), dtype=wp.vec2d, device=device)
-
-    def shared(a, dtype):  # the host's arrays, read in place (the kernel only reads them)
-        return wp.array(np.ascontiguousarray(a, dtype=np.float64), dtype=dtype, device=device, copy=False)
-
-    launch_items(flow_kernels.bilinear_periodic, len(u),
-                 [shared(field, wp.vec2d), shared(u, wp.float64), shared(v, wp.float64),
-                  float(rows / extent[0]), float(cols / extent[1])], [out], device)
-    return out.numpy()
+    out = _Points(len(points))
+    launch_items(flow_kernels.field_at, len(points),
+                 [out.of(field), out.of(points), float(sign), *_field_scales(field, extent)], [out.array], out.device)
+    return out.values
 
 
 def _advected(diffusion, p, start, stop, extent):
@@ -628,34 +650,41 @@ def _advected(diffusion, p, start, stop, extent):
     (either way): Heun steps (the Euler step's end corrected by the velocity there), each as
     long as the gap between the Euler and Heun displacements allows (at most
     :data:`CARTOGRAM_TOLERANCE` lattice cells). The field at a step's end starts the next
-    step, so that a step costs one field (three inverse transforms). Returns the points and
-    the steps taken."""
+    step, so that a step costs one field (three inverse transforms) and one kernel
+    (:func:`kernels.flow.heun_step`, which moves the points into a second buffer, kept
+    where the step is). Returns the points and the steps taken."""
+    from kernels import flow as flow_kernels
+
     sign = 1.0 if stop > start else -1.0
     t, dt = start, abs(stop - start) / 8.0
-    p = p.astype(np.float64).copy()
+    count = len(p)
+    points, slope, moved, moved_slope = (_Points(count) for _ in range(4))
+    points.values[:] = p
+    error = wp.empty(count, dtype=wp.float64, device=points.device)
+    field = diffusion.velocity(t)
+    scales = (*_field_scales(field, extent), float(extent[0]), float(extent[1]))
+    launch_items(flow_kernels.field_at, count, [points.of(field), points.array, sign, *scales[:2]], [slope.array],
+                 points.device)
     steps = 0
-    slope = sign * _bilinear(diffusion.velocity(t), p[:, 0], p[:, 1], extent)
     while sign * (stop - t) > 0.0:
         dt = min(dt, sign * (stop - t))
-        ahead = diffusion.velocity(t + sign * dt)
-        euler = p + dt * slope
-        corrected = sign * _bilinear(ahead, euler[:, 0], euler[:, 1], extent)
-        error = 0.5 * dt * float(np.sqrt(np.max(np.sum((corrected - slope) ** 2, axis=1))))
-        if error > CARTOGRAM_TOLERANCE and dt > 1e-9 * diffusion.end:
-            dt *= max(0.9 * np.sqrt(CARTOGRAM_TOLERANCE / error), 0.2)
+        field = diffusion.velocity(t + sign * dt)
+        last = not sign * (stop - (t + sign * dt)) > 0.0
+        launch_items(flow_kernels.heun_step, count,
+                     [points.of(field), points.array, slope.array, dt, sign, *scales, int(not last)],
+                     [moved.array, moved_slope.array, error], points.device, items_per_unit=2)
+        gap = 0.5 * dt * float(np.sqrt(np.max(error.numpy())))
+        if gap > CARTOGRAM_TOLERANCE and dt > 1e-9 * diffusion.end:
+            dt *= max(0.9 * np.sqrt(CARTOGRAM_TOLERANCE / gap), 0.2)
             continue
-        p += 0.5 * dt * (slope + corrected)
-        p[:, 0] = np.clip(p[:, 0], 0.0, extent[0])
-        p[:, 1] = np.mod(p[:, 1], extent[1])
+        points, moved, slope, moved_slope = moved, points, moved_slope, slope
         # The field changes at a rate set by the time itself (its modes decay as exp(-k² t)):
         # the next step is scaled by where it starts, then by the error.
         scale = (t + sign * dt) / t if t > 0.0 else 1.0
         t += sign * dt
         steps += 1
-        dt *= scale * min(0.9 * np.sqrt(CARTOGRAM_TOLERANCE / max(error, 1e-12)), CARTOGRAM_GROWTH)
-        if sign * (stop - t) > 0.0:
-            slope = sign * _bilinear(ahead, p[:, 0], p[:, 1], extent)
-    return p, steps
+        dt *= scale * min(0.9 * np.sqrt(CARTOGRAM_TOLERANCE / max(gap, 1e-12)), CARTOGRAM_GROWTH)
+    return points.values.copy(), steps
 
 
 def equalized(density: np.ndarray, u: np.ndarray, v: np.ndarray, extent) -> tuple[np.ndarray, np.ndarray, int]:
@@ -725,7 +754,7 @@ class _Composite:
         latest = self.maps[-1]
         p = _advected(latest, points, latest.end, CARTOGRAM_BLUR, self.extent)[0]
         if self.before is not None:
-            p = p + _bilinear(self.before, p[:, 0], p[:, 1], self.extent)
+            p = p + _bilinear(self.before, p, self.extent)
             p[:, 0] = np.clip(p[:, 0], 0.0, self.extent[0])
             p[:, 1] = np.mod(p[:, 1], self.extent[1])
         return p
