@@ -358,7 +358,7 @@ def test_grid_vertices_are_pushed_off_a_closed_hole_rather_than_crowded_onto_its
     assert (report.flipped_faces, report.self_intersections, report.degenerate_faces) == (0, 0, 0)
     share = np.linspace(0.0, flow.HOLE_PUSH, 201)
     pushed = flow._pushed_radius(share, flow.HOLE_PUSH)
-    assert np.all(np.diff(pushed) > 0.0) and pushed[0] == 1.0
+    assert np.all(np.diff(pushed) > 0.0) and pushed[0] == 1.0 + flow.HOLE_CLEAR * flow.HOLE_BAND > 1.0
     np.testing.assert_allclose(flow._pushed_radius(np.array([1.0, flow.HOLE_PUSH]), flow.HOLE_PUSH),
                                [1.0 + flow.HOLE_BAND, flow.HOLE_PUSH], rtol=1e-15)
 
