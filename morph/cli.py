@@ -533,9 +533,8 @@ def _problem_image(sampling, path):
         if np.any(mask):
             models.append(viewer.Model(sampling.vertices, sampling.faces, points=np.flatnonzero(mask)))
             styles.append(viewer.Style(shading="none", points=True, point_color=colour, point_size=6.0))
-    bounds = np.stack([sampling.vertices.min(axis=0), sampling.vertices.max(axis=0)])
     with viewer.Renderer(960, 720, samples=4) as renderer:
-        camera = viewer.Camera.fit(bounds, viewer.constants.DEFAULT_VIEW, aspect=960 / 720)
+        camera = viewer.Camera.fit_points(sampling.vertices, viewer.constants.DEFAULT_VIEW, aspect=960 / 720)
         color, _ = renderer.render(models, camera, styles)
     viewer.save_image(color, path)
     legend = ", ".join(f"{name} {'red blue orange'.split()[i]}" for i, name in enumerate(PROBLEM_COLOURS))

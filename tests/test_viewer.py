@@ -114,6 +114,38 @@ def test_fit_frames_every_corner_of_the_box(direction, aspect):
     assert cam.near < depth.min() and depth.max() < cam.far
 
 
+@pytest.mark.parametrize("direction, aspect", [((-0.55, 1.0, -0.45), 16 / 9), ((0, 0, -1), 0.5), ((1, 0.2, 0), 1.0)])
+def test_fit_points_frames_every_point_centred_and_closer_than_their_box(direction, aspect):
+    rng = np.random.default_rng(3)
+    ball = rng.normal(size=(500, 3))
+    points = ball / np.linalg.norm(ball, axis=1, keepdims=True) * [2.0, 1.0, 0.5] + [3.0, -1.0, 2.0]
+    cam = viewer.Camera.fit_points(points, direction, fov_y=30.0, aspect=aspect)
+    eye = cam.view_matrix() @ np.c_[points, np.ones(len(points))].T
+    clip = cam.projection_matrix(aspect, cam.near, cam.far) @ eye
+    ndc = clip[:3] / clip[3]
+    assert np.all(np.abs(ndc) <= 1.0)  # every point in the image, between near and far
+    tight = 1.0 / viewer.constants.FIT_MARGIN
+    assert abs(np.abs(ndc[:2]).max() - tight) <= 1e-9  # as close as the margin allows
+    binding = int(np.argmax(np.abs(ndc[:2]).max(axis=1)))
+    assert abs(ndc[binding].max() + ndc[binding].min()) <= 1e-9  # centred across the way that binds
+    other = ndc[1 - binding]
+    assert other.max() > 0.0 > other.min()  # and about the middle across the other
+    box = viewer.Camera.fit(np.stack([points.min(axis=0), points.max(axis=0)]), direction, fov_y=30.0, aspect=aspect)
+    to = lambda c: np.linalg.norm(np.subtract(c.target, c.eye))  # noqa: E731
+    assert to(cam) < to(box)
+    chunked = viewer.Camera.fit_points(iter(np.array_split(points, 7)), direction, fov_y=30.0, aspect=aspect)
+    assert chunked == cam
+
+
+def test_fit_points_rejects_no_points_one_point_and_non_finite_ones():
+    with pytest.raises(ValueError, match="no points"):
+        viewer.Camera.fit_points(np.zeros((0, 3)), (0, 0, -1))
+    with pytest.raises(ValueError, match="all one"):
+        viewer.Camera.fit_points(np.ones((4, 3)), (0, 0, -1))
+    with pytest.raises(ValueError, match="finite"):
+        viewer.Camera.fit_points([[0.0, 0.0, 0.0], [1.0, np.nan, 0.0]], (0, 0, -1))
+
+
 def test_fit_rejects_a_point_and_bad_bounds():
     with pytest.raises(ValueError, match="single point"):
         viewer.Camera.fit([[1, 1, 1], [1, 1, 1]], (0, 0, -1))

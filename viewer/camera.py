@@ -166,6 +166,61 @@ class Camera:
         eye = centre - distance * forward
         return cls(tuple(eye.tolist()), tuple(centre.tolist()), tuple(up_v.tolist()), fov_y, float(near), float(far))
 
+    @classmethod
+    def fit_points(cls, points, direction, fov_y=constants.DEFAULT_FOV_Y, up=(0.0, 0.0, 1.0), aspect=1.0,
+                   margin=constants.FIT_MARGIN):
+        """A camera looking along ``direction`` that frames every one of ``points``, centred on
+        them: as :meth:`fit`, but closer where a box's corners would lie far outside what is
+        drawn (a rounded or slanted object seen corner-on fills the image, not a box around it).
+
+        ``points`` is an ``(N, 3)`` array or an iterable of such chunks (the in-betweens of a
+        long sequence, a few times at a time). The eye is at the nearest distance that keeps
+        every point within the image shrunk by ``margin``; across the image's width or height,
+        whichever binds, the points' extents subtend equal angles either side of its centre,
+        and across the other they would from where that one binds (one pass of six linear
+        functions over the points, however many chunks). Raises ValueError for no points,
+        non-finite ones, points that are all one, or a zero direction.
+        """
+        forward = _unit("direction", direction)
+        fov_y, aspect, margin = _fov(fov_y), float(aspect), float(margin)
+        if not (aspect > 0.0 and margin >= 1.0):
+            raise ValueError(f"aspect must be positive and margin at least 1, got {aspect} and {margin}")
+        up_v = _up_for(forward, _unit("up", up))
+        right = np.cross(forward, up_v)
+        tan_y = np.tan(np.radians(fov_y) / 2.0) / margin
+        tan_x = tan_y * aspect
+        # A point (x, y, z) in the camera's basis is in view from an eye d before the target c
+        # when |x - cx| <= tan_x (d + z - cz), and alike in y: the maxima of x / tan_x - z,
+        # -x / tan_x - z, y / tan_y - z and -y / tan_y - z over the points decide cx, cy and d.
+        functions = np.stack([right / tan_x - forward, -right / tan_x - forward,
+                              up_v / tan_y - forward, -up_v / tan_y - forward, forward, -forward], axis=1)
+        chunks = [points] if isinstance(points, np.ndarray) else points
+        top, lo, hi = np.full(6, -np.inf), np.full(3, np.inf), np.full(3, -np.inf)
+        for chunk in chunks:
+            chunk = np.asarray(chunk, dtype=np.float64).reshape(-1, 3)
+            if not len(chunk):
+                continue
+            if not np.all(np.isfinite(chunk)):
+                raise ValueError("points to frame must be finite")
+            top = np.maximum(top, (chunk @ functions).max(axis=0))
+            lo, hi = np.minimum(lo, chunk.min(axis=0)), np.maximum(hi, chunk.max(axis=0))
+        if not np.isfinite(top).all():
+            raise ValueError("no points to frame")
+        if not np.any(hi - lo > 0.0):
+            raise ValueError(f"the points are all one, {lo.tolist()}; nothing to frame")
+        z_far, z_near = top[4], -top[5]
+        cz = 0.5 * (z_near + z_far)
+        cx, cy = 0.5 * tan_x * (top[0] - top[1]), 0.5 * tan_y * (top[2] - top[3])
+        distance = max(0.5 * (top[0] + top[1]), 0.5 * (top[2] + top[3])) + cz
+        distance = max(distance, 1e-9 + cz - z_near)  # the eye stays before every point
+        centre = cx * right + cy * up_v + cz * forward
+        depth = np.array([z_near, z_far]) - cz + distance
+        pad = constants.PLANE_PADDING * max(np.ptp(depth), 1e-6 * distance)
+        far = depth.max() + pad
+        near = max(depth.min() - pad, constants.MIN_NEAR_FRACTION * far)
+        eye = centre - distance * forward
+        return cls(tuple(eye.tolist()), tuple(centre.tolist()), tuple(up_v.tolist()), fov_y, float(near), float(far))
+
     @property
     def direction(self):
         """``(3,) float64`` unit view direction, from the eye towards the target."""

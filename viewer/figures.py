@@ -23,8 +23,8 @@ from morph import shapes
 from . import constants
 from .camera import Camera
 from .model import as_model, morph_model
-from .renderer import Renderer, enclosing_box
-from .sequence import render_sequence, sequence_bounds
+from .renderer import Renderer
+from .sequence import render_sequence, sequence_points
 from .sheet import contact_sheet, save_image
 from .style import SHADED, WIREFRAME
 from .video import write_video
@@ -55,8 +55,8 @@ def _cube_cone(turn="short", oblique=False):
     return morph.Morph(cube.mesh, cone.mesh, axis, cone.axis, grid=PAPER_GRID, turn=turn)
 
 
-def _bounds_of(models):
-    return enclosing_box([m.bounds() for m in models])
+def _points_of(models):
+    return [m.all_points() for m in models]
 
 
 def _in_betweens(m, times, style):
@@ -84,8 +84,9 @@ def _row(renderer, m, times, style, camera):
     return [_draw(renderer, model, camera, style) for model in _in_betweens(m, times, style)]
 
 
-def _fitted(renderer, bounds, direction=constants.DEFAULT_VIEW, up=(0.0, 0.0, 1.0)):
-    return Camera.fit(bounds, direction, up=up, aspect=renderer.width / renderer.height)
+def _fitted(renderer, points, direction=constants.DEFAULT_VIEW, up=(0.0, 0.0, 1.0)):
+    """The camera framing ``points`` (an array or a list of them), centred (:meth:`Camera.fit_points`)."""
+    return Camera.fit_points(points, direction, up=up, aspect=renderer.width / renderer.height)
 
 
 def figure_3(renderer):
@@ -94,10 +95,10 @@ def figure_3(renderer):
     plain = morph.sample(cube.mesh, cube.axis, PAPER_GRID)
     adjusted = morph.sample(cube.mesh, cube.axis, PAPER_GRID, features=True)
     models = [as_model(s, WIREFRAME) for s in (plain, adjusted)]
-    bounds = _bounds_of(models)
+    points = _points_of(models)
     images, labels = [], []
     for view, direction in (("side", constants.DEFAULT_VIEW), ("top", (-0.3, 0.45, -1.0))):
-        camera = _fitted(renderer, bounds, direction)
+        camera = _fitted(renderer, points, direction)
         for name, model in zip(("sampled", "adjusted"), models):
             images.append(_draw(renderer, model, camera, WIREFRAME))
             labels.append(f"{name}, {view}")
@@ -106,7 +107,7 @@ def figure_3(renderer):
 
 def _shaded_and_wire(renderer, m, title, wire=WIRE_AXIS):
     times = TIMES
-    camera = _fitted(renderer, sequence_bounds(m, times, axis=True))
+    camera = _fitted(renderer, list(sequence_points(m, times, axis=True)))
     images = _row(renderer, m, times, SHADED, camera) + _row(renderer, m, times, wire, camera)
     labels = [f"t = {t:.2f}" for t in times] * 2
     return images, labels, len(times), title
@@ -137,7 +138,7 @@ def figure_10(renderer):
               for a, b in pairs]
     columns = []
     for (a, b), m in zip(pairs, morphs):
-        camera = _fitted(renderer, sequence_bounds(m, TIMES))
+        camera = _fitted(renderer, list(sequence_points(m, TIMES)))
         columns.append([(img, f"{a}->{b} t={t:.2f}") for img, t in zip(_row(renderer, m, TIMES, SHADED, camera), TIMES)])
     cells = [columns[c][r] for r in range(len(TIMES)) for c in range(len(pairs))]
     return [c[0] for c in cells], [c[1] for c in cells], len(pairs), "Fig. 10: three objects, three morphs"
@@ -163,10 +164,10 @@ def figure_11(renderer):
     """Two generalized cylinders around different curves, from the front and from above."""
     a, b = generalized_cylinders()
     m = morph.Morph(a.mesh, b.mesh, a.axis, b.axis, grid=FINE_GRID)
-    bounds = sequence_bounds(m, TIMES, axis=True)
+    points = list(sequence_points(m, TIMES, axis=True))
     images, labels = [], []
     for view, direction, up in (("front", (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)), ("top", (0.0, 0.0, -1.0), (0.0, 1.0, 0.0))):
-        images += _row(renderer, m, TIMES, WITH_AXIS, _fitted(renderer, bounds, direction, up))
+        images += _row(renderer, m, TIMES, WITH_AXIS, _fitted(renderer, points, direction, up))
         labels += [f"{view}, t = {t:.2f}" for t in TIMES]
     return images, labels, len(TIMES), "Fig. 11: generalized cylinders around different curves"
 
@@ -188,7 +189,7 @@ def figure_13(renderer):
     objects = [shapes.fish(), shapes.box(), shapes.cone()]
     m = morph.Sequence([o.mesh for o in objects], [o.axis for o in objects], grid=FINE_GRID)
     times = SEQUENCE_TIMES
-    camera = _fitted(renderer, sequence_bounds(m, times, axis=True))
+    camera = _fitted(renderer, list(sequence_points(m, times, axis=True)))
     images = _row(renderer, m, times, SHADED, camera) + _row(renderer, m, times, FINE_WIRE, camera)
     keys = {0.0: "fish", 0.5: "cube", 1.0: "cone"}
     labels = [f"t = {t:.2f}" + (f" ({keys[round(t, 2)]})" if round(t, 2) in keys else "") for t in times] * 2
@@ -213,7 +214,7 @@ def figure_14(renderer):
         for correspond in ("none", "auto"):
             m = morph.Morph(source.mesh, target.mesh, source.axis, target.axis, grid=PAPER_GRID, correspond=correspond,
                             features=features)
-            camera = _fitted(renderer, sequence_bounds(m, TIMES))
+            camera = _fitted(renderer, list(sequence_points(m, TIMES)))
             images += _row(renderer, m, TIMES, style, camera)
             labels += [f"{name}, {'off' if correspond == 'none' else 'on'}, t={t:.2f}" for t in TIMES]
     return images, labels, len(TIMES), ("Fig. 14: corresponding features off and on (cube -> box, cube -> cone, "
@@ -245,7 +246,7 @@ def _rays_and_flow(renderer, source, target, source_axis, target_axis, grid, nor
             warnings.simplefilter("ignore", morph.MorphWarning)  # the figure shows what they warn of
             m = morph.Morph(source, target, source_axis, target_axis, grid=grid, through=through, features=False,
                             on_miss="fill", hit="last" if through == "rays" else "auto", normalize=normalize)
-        camera = _fitted(renderer, sequence_bounds(m, TIMES))
+        camera = _fitted(renderer, list(sequence_points(m, TIMES)))
         images += _row(renderer, m, TIMES, SHADED, camera)
         labels += [f"through {through}, t={t:.2f}" for t in TIMES]
     return images, labels
@@ -364,9 +365,8 @@ def flow_pictures(objects, out_dir, grid=FLOW_GRID, size=(320, 320), samples=4, 
             report = s.report
             shown.append(s.to_trimesh())
             labels.append(f"{through}: Hausdorff {report.fidelity.hausdorff:.1%}, reached {report.reached_area:.1%}")
-        bounds = np.stack([mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)])
         with Renderer(*size, samples, backend) as renderer:
-            camera = _fitted(renderer, bounds)
+            camera = _fitted(renderer, np.asarray(mesh.vertices, dtype=np.float64))
             images = [_draw(renderer, as_model(m, SHADED), camera, SHADED) for m in shown]
         sheet = contact_sheet(images, 3, labels, pad=PAD, title=f"{name}: the input, through rays, through the flow "
                                                                  f"({grid.sections} x {grid.angles})")

@@ -71,11 +71,15 @@ class Model:
                 raise ValueError(f"axis points must be (n, 3) and frames (n, 3, 3), got "
                                  f"{self.axis_points.shape} and {self.axis_frames.shape}")
 
+    def all_points(self, axis=True):
+        """``(N, 3) float64``: the vertices (and, with ``axis``, the axis points)."""
+        if axis and self.axis_points is not None:
+            return np.concatenate([self.vertices, self.axis_points])
+        return np.asarray(self.vertices, dtype=np.float64)
+
     def bounds(self, axis=True):
         """``(2, 3) float64`` bounds of the vertices (and, with ``axis``, of the axis points)."""
-        pts = self.vertices
-        if axis and self.axis_points is not None:
-            pts = np.concatenate([pts, self.axis_points])
+        pts = self.all_points(axis)
         return np.stack([pts.min(axis=0), pts.max(axis=0)])
 
 

@@ -42,33 +42,45 @@ def _size(size):
     return w, h
 
 
-def sequence_bounds(m, times, axis=False, chunk=32):
-    """``(2, 3)`` bounds of the in-betweens of morph ``m`` at ``times`` (and of their axes)."""
+def sequence_points(m, times, axis=False, chunk=32):
+    """The vertices of the in-betweens of morph ``m`` at ``times`` (and their axes' points),
+    as ``(N, 3)`` chunks of a few times each: what a camera is fitted to
+    (:meth:`Camera.fit_points`) without holding every in-between at once."""
     times = check_times(times)
-    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     for start in range(0, len(times), chunk):
         t = times[start:start + chunk]
         pts = m.vertices(t).reshape(-1, 3)
         if axis:
             pts = np.concatenate([pts, m.axis_at(t)[0].reshape(-1, 3)])
+        yield pts
+
+
+def sequence_bounds(m, times, axis=False, chunk=32):
+    """``(2, 3)`` bounds of the in-betweens of morph ``m`` at ``times`` (and of their axes)."""
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for pts in sequence_points(m, times, axis, chunk):
         lo, hi = np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
     return np.stack([lo, hi])
 
 
 def sequence_camera(m, times, size, direction=constants.DEFAULT_VIEW, fov_y=constants.DEFAULT_FOV_Y,
                     up=(0.0, 0.0, 1.0), style=None):
-    """The one camera :func:`render_sequence` uses: :meth:`Camera.fit` to the bounds of every
-    in-between at ``times`` (with their axes when ``style.axis``), for images of ``size``."""
+    """The one camera :func:`render_sequence` uses: :meth:`Camera.fit_points` to the vertices
+    of every in-between at ``times`` (with their axes when ``style.axis``), for images of
+    ``size``: the morph fills the frame where it reaches furthest, whatever its shape."""
     w, h = _size(size)
     axis = bool(style is not None and style.axis)
-    return Camera.fit(sequence_bounds(m, times, axis=axis), direction, fov_y=fov_y, up=up, aspect=w / h)
+    return Camera.fit_points(sequence_points(m, times, axis=axis), direction, fov_y=fov_y, up=up, aspect=w / h)
 
 
 def _frame_data(m, times, normals_of, axis, colors=False):
     """Positions (float32), normals (or None), axes (or None) and colours (or None) of the
     in-betweens at ``times``."""
-    vertices = m.vertices(times).astype(np.float32)
-    normals = None if normals_of is None else [normals_of(v) for v in vertices]
+    exact = m.vertices(times)
+    # Normals of the float64 in-betweens, as a single render of one computes them (float32
+    # positions first would turn a pixel's shade by a level here and there).
+    normals = None if normals_of is None else [normals_of(v) for v in exact]
+    vertices = exact.astype(np.float32)
     axes = m.axis_at(times) if axis else None
     return vertices, normals, axes, (m.colors(times) if colors else None)
 
