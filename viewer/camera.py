@@ -32,6 +32,18 @@ def _fov(fov_y):
     return fov_y
 
 
+def _fitting(direction, fov_y, up, aspect, margin):
+    """``(forward, up, right, fov_y, tan_x, tan_y)`` of a fitted camera: its unit basis, and
+    the tangents of its half-angles across and up the image shrunk by ``margin``."""
+    forward = _unit("direction", direction)
+    fov_y, aspect, margin = _fov(fov_y), float(aspect), float(margin)
+    if not (aspect > 0.0 and margin >= 1.0):
+        raise ValueError(f"aspect must be positive and margin at least 1, got {aspect} and {margin}")
+    up_v = _up_for(forward, _unit("up", up))
+    tan_y = np.tan(np.radians(fov_y) / 2.0) / margin
+    return forward, up_v, np.cross(forward, up_v), fov_y, tan_y * aspect, tan_y
+
+
 #: World up directions by name, as ``morph run --up`` takes them.
 UP_AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0),
            "-x": (-1.0, 0.0, 0.0), "-y": (0.0, -1.0, 0.0), "-z": (0.0, 0.0, -1.0)}
@@ -144,27 +156,15 @@ class Camera:
         malformed bounds, a box of zero size, or a zero direction.
         """
         bounds = as_bounds(bounds)
-        forward = _unit("direction", direction)
-        fov_y, aspect, margin = _fov(fov_y), float(aspect), float(margin)
-        if not (aspect > 0.0 and margin >= 1.0):
-            raise ValueError(f"aspect must be positive and margin at least 1, got {aspect} and {margin}")
-        up_v = _up_for(forward, _unit("up", up))
-        right = np.cross(forward, up_v)
+        forward, up_v, right, fov_y, tan_x, tan_y = _fitting(direction, fov_y, up, aspect, margin)
         centre = bounds.mean(axis=0)
         rel = _corners(bounds) - centre
         if not np.any(np.ptp(rel, axis=0) > 0.0):
             raise ValueError(f"bounds {bounds.tolist()} enclose a single point; nothing to frame")
         x, y, z = rel @ right, rel @ up_v, rel @ forward
-        tan_y = np.tan(np.radians(fov_y) / 2.0) / margin
-        tan_x = tan_y * aspect
         distance = max(np.max(np.abs(x) / tan_x - z), np.max(np.abs(y) / tan_y - z))
         distance = max(distance, 1e-9 + np.max(-z))  # the eye stays outside the box
-        depth = distance + z
-        pad = constants.PLANE_PADDING * max(np.ptp(depth), 1e-6 * distance)
-        far = depth.max() + pad
-        near = max(depth.min() - pad, constants.MIN_NEAR_FRACTION * far)
-        eye = centre - distance * forward
-        return cls(tuple(eye.tolist()), tuple(centre.tolist()), tuple(up_v.tolist()), fov_y, float(near), float(far))
+        return cls._looking(centre, forward, up_v, fov_y, distance, distance + z)
 
     @classmethod
     def fit_points(cls, points, direction, fov_y=constants.DEFAULT_FOV_Y, up=(0.0, 0.0, 1.0), aspect=1.0,
@@ -181,14 +181,7 @@ class Camera:
         functions over the points, however many chunks). Raises ValueError for no points,
         non-finite ones, points that are all one, or a zero direction.
         """
-        forward = _unit("direction", direction)
-        fov_y, aspect, margin = _fov(fov_y), float(aspect), float(margin)
-        if not (aspect > 0.0 and margin >= 1.0):
-            raise ValueError(f"aspect must be positive and margin at least 1, got {aspect} and {margin}")
-        up_v = _up_for(forward, _unit("up", up))
-        right = np.cross(forward, up_v)
-        tan_y = np.tan(np.radians(fov_y) / 2.0) / margin
-        tan_x = tan_y * aspect
+        forward, up_v, right, fov_y, tan_x, tan_y = _fitting(direction, fov_y, up, aspect, margin)
         # A point (x, y, z) in the camera's basis is in view from an eye d before the target c
         # when |x - cx| <= tan_x (d + z - cz), and alike in y: the maxima of x / tan_x - z,
         # -x / tan_x - z, y / tan_y - z and -y / tan_y - z over the points decide cx, cy and d.
@@ -214,12 +207,17 @@ class Camera:
         distance = max(0.5 * (top[0] + top[1]), 0.5 * (top[2] + top[3])) + cz
         distance = max(distance, 1e-9 + cz - z_near)  # the eye stays before every point
         centre = cx * right + cy * up_v + cz * forward
-        depth = np.array([z_near, z_far]) - cz + distance
+        return cls._looking(centre, forward, up_v, fov_y, distance, np.array([z_near, z_far]) - cz + distance)
+
+    @classmethod
+    def _looking(cls, centre, forward, up, fov_y, distance, depth):
+        """The camera ``distance`` before ``centre`` along ``forward``, its near and far planes
+        padded around the depths ``depth`` of what it frames."""
         pad = constants.PLANE_PADDING * max(np.ptp(depth), 1e-6 * distance)
         far = depth.max() + pad
         near = max(depth.min() - pad, constants.MIN_NEAR_FRACTION * far)
         eye = centre - distance * forward
-        return cls(tuple(eye.tolist()), tuple(centre.tolist()), tuple(up_v.tolist()), fov_y, float(near), float(far))
+        return cls(tuple(eye.tolist()), tuple(centre.tolist()), tuple(up.tolist()), fov_y, float(near), float(far))
 
     @property
     def direction(self):
