@@ -122,6 +122,70 @@ def test_the_cartogram_moves_points_to_equal_area_without_folding():
     assert (ring_u.mean(axis=1) < extent).sum() > grid.rings * 0.6
 
 
+def _bilinear_reference(field, p, extent):
+    """numpy's bilinear reading of cell-centred ``field (rows, cols, 2)`` at lattice points
+    ``p (K, 2)``, rows clamped, columns periodic."""
+    rows, cols = field.shape[:2]
+    x = np.clip(p[:, 0] * rows / extent[0] - 0.5, 0.0, rows - 1)
+    i = np.minimum(x.astype(np.int64), rows - 2)
+    fx = (x - i)[:, None]
+    y = p[:, 1] * cols / extent[1] - 0.5
+    j0 = np.floor(y).astype(np.int64) % cols
+    fy = (y - np.floor(y))[:, None]
+    j1 = (j0 + 1) % cols
+    return ((1 - fx) * (1 - fy) * field[i, j0] + (1 - fx) * fy * field[i, j1] + fx * (1 - fy) * field[i + 1, j0]
+            + fx * fy * field[i + 1, j1])
+
+
+def _advected_reference(diffusion, p, start, stop, extent):
+    """The cartogram's adaptive Heun steps in numpy, step for step as :func:`flow._advected`
+    takes them in one kernel."""
+    sign = 1.0 if stop > start else -1.0
+    t, dt, p, steps = start, abs(stop - start) / 8.0, p.copy(), 0
+    slope = sign * _bilinear_reference(diffusion.velocity(t), p, extent)
+    while sign * (stop - t) > 0.0:
+        dt = min(dt, sign * (stop - t))
+        ahead = diffusion.velocity(t + sign * dt)
+        corrected = sign * _bilinear_reference(ahead, p + dt * slope, extent)
+        gap = 0.5 * dt * float(np.sqrt(np.max(np.sum((corrected - slope) ** 2, axis=1))))
+        if gap > flow.CARTOGRAM_TOLERANCE and dt > 1e-9 * diffusion.end:
+            dt *= max(0.9 * np.sqrt(flow.CARTOGRAM_TOLERANCE / gap), 0.2)
+            continue
+        p = p + 0.5 * dt * (slope + corrected)
+        p[:, 0] = np.clip(p[:, 0], 0.0, extent[0])
+        p[:, 1] = np.mod(p[:, 1], extent[1])
+        scale = (t + sign * dt) / t if t > 0.0 else 1.0
+        t += sign * dt
+        steps += 1
+        dt *= scale * min(0.9 * np.sqrt(flow.CARTOGRAM_TOLERANCE / max(gap, 1e-12)), flow.CARTOGRAM_GROWTH)
+        slope = sign * _bilinear_reference(ahead, p, extent)
+    return p, steps
+
+
+def test_the_cartogram_kernels_step_as_numpy_does():
+    """One kernel a Heun step (the Euler end's velocity, the gap, the moved point wrapped
+    across the seam and clamped at the poles, the next velocity) moves the points as the
+    same steps in numpy do, and reads the field as numpy does, past the seam included."""
+    grid = Grid(8, 16, 3)
+    extent = (grid.rings + 1, grid.angles)
+    rng = np.random.default_rng(5)
+    density = rng.random(flow.density_shape(grid)) ** 4 + 0.05
+    diffusion = flow._Diffusion(density, extent)
+    points = np.column_stack([rng.uniform(0.0, extent[0], 300), rng.uniform(0.0, extent[1], 300)])
+    points[:5] = [[0.0, 0.0], [extent[0], extent[1] - 1e-9], [0.3, 15.9], [extent[0] - 0.2, 0.01], [5.0, 0.2]]
+    field = diffusion.velocity(3.0)
+    turns = (np.arange(len(points)) % 3 - 1.0)[:, None]  # a turn back, none, a turn on
+    past = points + [0.0, extent[1]] * turns
+    np.testing.assert_allclose(flow._bilinear(field, past, extent, sign=-1.0),
+                               -_bilinear_reference(field, points, extent), rtol=0, atol=1e-12)
+    moved, steps = flow._advected(diffusion, points, diffusion.end, flow.CARTOGRAM_BLUR, extent)
+    expected, expected_steps = _advected_reference(diffusion, points, diffusion.end, flow.CARTOGRAM_BLUR, extent)
+    assert steps == expected_steps > 3
+    np.testing.assert_allclose(moved, expected, rtol=0, atol=1e-9)
+    assert np.all((moved[:, 0] >= 0) & (moved[:, 0] <= extent[0]) & (moved[:, 1] >= 0) & (moved[:, 1] < extent[1]))
+    assert np.abs(moved - points).max() > 0.5  # the density's peaks moved them
+
+
 def test_bad_through_values_are_refused():
     ball = shapes.sphere()
     with pytest.raises(morph.InputError, match="through must be"):
