@@ -466,6 +466,21 @@ def test_a_missing_golden_fails_and_writes_nothing_beside_it(tmp_path, monkeypat
 # -- sequences, gallery, demo -----------------------------------------------------------------
 
 
+def test_the_sequence_camera_frames_every_vertex_of_every_in_between(cube_cone):
+    times = np.linspace(0.0, 1.0, 7)
+    size = (160, 90)
+    camera = viewer.sequence_camera(cube_cone, times, size)
+    points = cube_cone.vertices(times).reshape(-1, 3)
+    eye = camera.view_matrix() @ np.c_[points, np.ones(len(points))].T
+    ndc = (camera.projection_matrix(size[0] / size[1], camera.near, camera.far) @ eye)
+    ndc = ndc[:3] / ndc[3]
+    assert np.all(np.abs(ndc) <= 1.0)
+    assert abs(np.abs(ndc[:2]).max() - 1.0 / viewer.constants.FIT_MARGIN) <= 1e-9  # tight
+    box = viewer.Camera.fit(viewer.sequence_bounds(cube_cone, times), viewer.constants.DEFAULT_VIEW,
+                            aspect=size[0] / size[1])
+    assert np.linalg.norm(np.subtract(camera.target, camera.eye)) < np.linalg.norm(np.subtract(box.target, box.eye))
+
+
 def test_render_sequence_writes_frames_with_one_camera(egl, tmp_path, cube_cone, capsys):
     times = [0.0, 0.3, 0.6, 1.0]
     size = (64, 48)
