@@ -1249,13 +1249,15 @@ def _untangled_poles(u, v, grid):
     return out_u, out_v
 
 
-#: Around each closed hole, the grid vertices within this many times its radius (seen from
-#: its centre, in each direction) are pushed out of it by :func:`_pushed_off_holes`.
+#: Around each closed hole, the grid vertices within this many times the rim's distance
+#: (from the nearest point of the hole's slit, that way) are pushed out of it by
+#: :func:`_pushed_off_holes`.
 HOLE_PUSH = 2.0
 #: The patch of lattice a hole holds is squeezed into a band this share of its radius wide
 #: just outside its rim (so that the triangles that span the hole run near the rim, not
 #: down the surface around it), the rest of the disk into the ring beyond. Measured on the
-#: bunny at 128 x 256 (flipped faces, crossing pairs, Hausdorff): 0.1 70, 320, 0.90%; 0.2
+#: bunny at 128 x 256, pushed from each hole's centre before the vertex search (flipped
+#: faces, crossing pairs, Hausdorff): 0.1 70, 320, 0.90%; 0.2
 #: 48, 209, 0.88%; 0.3 45, 201, 0.95%; 0.5 (the disk in proportion) 58, 163, 1.01%; each
 #: vertex on a fan sent to its rim instead, 83, 432, 0.92%.
 HOLE_BAND = 0.2
@@ -1264,16 +1266,30 @@ HOLE_BAND = 0.2
 HOLE_PUSH_LEAST = 1.25
 
 
+#: A long hole is opened from a slit, not a point: the segment through its rim's centroid
+#: along the rim's longest extent (its principal direction), this share of that extent long,
+#: or shorter until it lies inside the rim. Pushed outward from its nearest point of the
+#: slit, a long hole's inside crowds no lobe onto one arc of its rim; on the bunny at
+#: 128 x 256 (its largest hole kidney-shaped) the grid folds 71 triangles around the holes
+#: before the vertex search, against 27 (0.5: 34; 0.9: 25), and 5 flipped faces are left,
+#: against none. A round hole is opened from its centre, as its fan is made (a slit across
+#: the open ball's hole, at its grid's pole, turned 11 faces).
+HOLE_SLIT = 0.8
+#: How much longer than wide a hole's rim is, at least, to be opened from a slit.
+HOLE_LONG = 1.25
+
+
 def _pushed_off_holes(u, v, state, grid):
     """Lattice points ``(u, v)`` of the grid's vertices moved out of the fans that close the
     input's holes for the flow. A fan holds no input, so a grid vertex on it would go to its
     rim, and the cartograms leave each fan a cell or more of the lattice (they equalize the
     density blurred over a cell): the vertices of such a patch would all crowd onto the rim,
-    their triangles folded and crossed. Seen from each hole's centre (a central projection
-    onto its tangent plane, in which the fan is the star of its triangles), the disk of
-    :data:`HOLE_PUSH` times the hole's radius in each direction is mapped onto the ring
-    between the rim and that radius, along each direction (:func:`_pushed_radius`): one to
-    one and turning no triangle, except those around the centre, which now span the hole."""
+    their triangles folded and crossed. Seen on the tangent plane at each hole's centre (a
+    central projection, in which the fan is the star of its triangles), each point within
+    :data:`HOLE_PUSH` times the rim's distance, in its direction from the nearest point of
+    the hole's slit (:func:`_slit`), is moved along that direction into the ring between the
+    rim and that distance (:func:`_pushed_radius`): one to one and turning no triangle,
+    except those across the slit, which now span the hole."""
     surface = state.surface
     if not surface.holes:
         return u, v
@@ -1289,33 +1305,79 @@ def _pushed_off_holes(u, v, state, grid):
         rim = plane.of(state.sphere[fan[:, 0]])
         if rim is None:
             continue
-        angle = np.arctan2(rim[:, 1], rim[:, 0])
-        if _turn(angle) <= 0:
+        if _turn(np.arctan2(rim[:, 1], rim[:, 0])) <= 0:
             continue  # the fan is not the star of its triangles around the centre: left as it is
+        slit = _slit(rim)
         push = HOLE_PUSH
         others = fans[fans[:, 2] != centre]
         if len(others):
             near = plane.of(state.sphere[np.unique(others[:, :2])], keep=True)
             if len(near):
-                reach = np.hypot(near[:, 0], near[:, 1]) / _rim_radius(rim, angle, np.arctan2(near[:, 1], near[:, 0]))
-                push = min(push, 0.9 * float(reach.min()))  # a tenth of the way to the nearest kept clear
+                _, _, distance, edge = _from_slit(near, slit, rim)
+                push = min(push, 0.9 * float((distance / edge).min()))  # a tenth of the way to the nearest kept clear
         if push < HOLE_PUSH_LEAST:
             continue
         ahead = points @ c > _Tangent.LEAST
-        flat = plane.of(points[ahead], keep=True)
-        phi = np.arctan2(flat[:, 1], flat[:, 0])
-        radius = np.hypot(flat[:, 0], flat[:, 1])
-        edge = _rim_radius(rim, angle, phi)
-        inside = radius < push * edge
+        foot, direction, distance, edge = _from_slit(plane.of(points[ahead], keep=True), slit, rim)
+        inside = distance < push * edge  # (False where no rim lies that way: an infinite edge)
         if not inside.any():
             continue
-        pushed = _pushed_radius(radius[inside] / edge[inside], push) * edge[inside]
+        pushed = _pushed_radius(distance[inside] / edge[inside], push) * edge[inside]
         index = np.flatnonzero(ahead)[inside]
-        points[index] = plane.lifted(np.stack([pushed * np.cos(phi[inside]), pushed * np.sin(phi[inside])], axis=1))
+        points[index] = plane.lifted(foot[inside] + pushed[:, None] * direction[inside])
         moved[index] = True
     u, v = u.copy(), v.copy()
     u[moved], v[moved] = unlift(points[moved], grid.rings, m)
     return u, v
+
+
+def _slit(rim):
+    """``(a (2,), b (2,))``: for a long hole (its rim ``rim (L, 2)``'s corners spanning at least
+    :data:`HOLE_LONG` times as much along their principal direction as across), the segment
+    through their centroid that way, :data:`HOLE_SLIT` of their extent along it, shortened
+    (by 3% at a time) until it lies inside the rim; else, or where it never does, the origin
+    (the fan's centre, which the rim is star-shaped around)."""
+    centre = rim.mean(axis=0)
+    axes = np.linalg.eigh(np.cov((rim - centre).T))[1]
+    along, across = (rim - centre) @ axes[:, -1], (rim - centre) @ axes[:, 0]
+    if np.ptp(along) >= HOLE_LONG * np.ptp(across):
+        for k in range(40):
+            ends = centre + np.outer(HOLE_SLIT * 0.97**k * np.array([along.min(), along.max()]), axes[:, -1])
+            if _inside_polygon(ends[0] + np.linspace(0.0, 1.0, 33)[:, None] * (ends[1] - ends[0]), rim).all():
+                return ends[0], ends[1]
+    return np.zeros(2), np.zeros(2)
+
+
+def _inside_polygon(points, polygon):
+    """``(K,) bool``: which of ``points (K, 2)`` the polygon ``polygon (L, 2)`` holds (even-odd)."""
+    x, y = points[:, :1], points[:, 1:]
+    a, b = polygon, np.roll(polygon, -1, axis=0)
+    spans = (a[:, 1] > y) != (b[:, 1] > y)
+    rise = np.where(b[:, 1] != a[:, 1], b[:, 1] - a[:, 1], 1.0)
+    return (spans & (x < a[:, 0] + (y - a[:, 1]) * (b[:, 0] - a[:, 0]) / rise)).sum(axis=1) % 2 == 1
+
+
+def _from_slit(points, slit, rim):
+    """Of ``points (K, 2)`` seen from the segment ``slit``: the nearest point of it ``(K, 2)``,
+    the unit direction from there ``(K, 2)`` (the plane's first axis for a point on it), the
+    distance ``(K,)``, and how far the polygon ``rim (L, 2)`` lies that way ``(K,)`` (its
+    first crossing; infinite where there is none)."""
+    a, b = slit
+    ab = b - a
+    length2 = float(ab @ ab)
+    share = np.clip((points - a) @ ab / length2, 0.0, 1.0) if length2 > 0.0 else np.zeros(len(points))
+    foot = a + share[:, None] * ab
+    off = points - foot
+    distance = np.hypot(off[:, 0], off[:, 1])
+    direction = np.where(distance[:, None] > 0.0, off / np.where(distance > 0.0, distance, 1.0)[:, None], [1.0, 0.0])
+    start, side = rim, np.roll(rim, -1, axis=0) - rim
+    cross = lambda p, q: p[..., 0] * q[..., 1] - p[..., 1] * q[..., 0]  # noqa: E731
+    across = cross(direction[:, None, :], side[None])
+    gap = start[None] - foot[:, None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t, at = cross(gap, side[None]) / across, cross(gap, direction[:, None, :]) / across
+    hit = (across != 0.0) & (t > 0.0) & (at >= 0.0) & (at <= 1.0)
+    return foot, direction, distance, np.where(hit, t, np.inf).min(axis=1)
 
 
 #: The share of the band just outside a hole's rim that the push keeps clear of it: a point at
@@ -1369,20 +1431,6 @@ class _Tangent:
 
 def _wrapped_turn(angle):
     return np.mod(np.asarray(angle) + np.pi, 2.0 * np.pi) - np.pi
-
-
-def _rim_radius(rim, angle, phi):
-    """``(K,)`` how far from the origin the polygon ``rim (L, 2)`` (star-shaped around it, its
-    corners at increasing ``angle (L,)``, once round) lies in each direction ``phi (K,)``."""
-    turn = angle[0] + np.mod(np.asarray(phi) - angle[0], 2.0 * np.pi)
-    unwrapped = angle[0] + np.concatenate([[0.0], np.cumsum(_wrapped_turn(np.diff(angle)))])
-    i = np.clip(np.searchsorted(unwrapped, turn, side="right") - 1, 0, len(rim) - 1)
-    a, b = rim[i], rim[(i + 1) % len(rim)]
-    d = np.stack([np.cos(phi), np.sin(phi)], axis=1)
-    cross = lambda p, q: p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0]  # noqa: E731
-    t = -cross(d, a) / np.where(cross(d, b - a) != 0.0, cross(d, b - a), 1.0)
-    q = a + np.clip(t, 0.0, 1.0)[:, None] * (b - a)
-    return np.einsum("kd,kd->k", q, d)
 
 
 def _turn(angle):

@@ -427,6 +427,30 @@ def test_grid_vertices_are_pushed_off_a_closed_hole_rather_than_crowded_onto_its
                                [1.0 + flow.HOLE_BAND, flow.HOLE_PUSH], rtol=1e-15)
 
 
+def test_a_long_hole_is_opened_from_a_slit_not_its_centre(monkeypatch):
+    """A long slot cut across the top of a ball: pushed out from the hole's centre, its two
+    ends' grid vertices crowd onto the rim's far arcs and the sampling flips and crosses
+    faces there; pushed from the nearest point of the slot's slit, none, and no grid vertex
+    lands on the fan."""
+    from morph.search import SurfaceBVH
+
+    ball = trimesh.creation.icosphere(subdivisions=4)
+    centres = ball.triangles_center
+    mesh = trimesh.Trimesh(ball.vertices, ball.faces[~((centres[:, 2] > 0.55) & (np.abs(centres[:, 1]) < 0.22))],
+                           process=True)
+    axis, grid = morph.Axis([[0.0, 0.0, -0.5], [0.0, 0.0, 0.5]]), Grid(32, 64, 8)
+    state = flow.flowed(mesh, axis, grid)
+    u, v = flow._carried_net(mesh, state, grid, None, 1.0)[:2]  # pushed, before any vertex is searched
+    directions = flow.lift(u, v, grid.rings, grid.angles)
+    face = SurfaceBVH(state.sphere, state.surface.faces).cast(np.zeros_like(directions), directions)
+    assert state.surface.holes == 1 and np.all((face >= 0) & (face < state.surface.input_faces))
+    report = morph.sample(mesh, axis, grid, through="flow").report
+    assert (report.flipped_faces, report.self_intersections, report.degenerate_faces) == (0, 0, 0)
+    monkeypatch.setattr(flow, "HOLE_LONG", np.inf)  # every hole opened from its centre
+    report = morph.sample(mesh, axis, grid, through="flow").report
+    assert report.flipped_faces > 10 and report.self_intersections > 10
+
+
 def test_through_the_flow_an_open_input_is_measured_with_its_holes_closed():
     """A ball with its top cut off: the sampled surface spans the hole (no surface on the
     input can), so its fidelity is taken to the input with the hole closed as the flow
