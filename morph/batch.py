@@ -461,12 +461,14 @@ class LocalRunner:
         if worker is None or not worker.alive:
             worker = self._worker(slot)
         with self.lock:
-            self.running.add(worker)
-            if self.stopping:
-                self.running.discard(worker)
+            stopped = self.stopping
+            if stopped:
                 self.slots.append(slot)
-                worker.close()
-                return None, "not started: the batch was interrupted"
+            else:
+                self.running.add(worker)
+        if stopped:  # closed outside the lock: a fresh worker ends only once it has started
+            worker.close()
+            return None, "not started: the batch was interrupted"
         try:
             return worker.run(argv)
         finally:

@@ -615,19 +615,20 @@ class _Diffusion:
 
 
 class _Points:
-    """Lattice points ``(K, 2)`` on the CPU as Warp ``vec2d`` arrays read and written in place
-    by the cartogram's kernels (:mod:`kernels.flow`), beside their numpy views."""
+    """Lattice points ``(K, 2)`` on the CPU as a Warp ``vec2d`` array read and written in place
+    by the cartogram's kernels (:mod:`kernels.flow`), beside its numpy view."""
 
     def __init__(self, count):
         self.device = resolve("cpu")
         self.array = wp.empty(count, dtype=wp.vec2d, device=self.device)
         self.values = self.array.numpy()  # a view: the kernels' writes show here
 
-    def of(self, a):
-        """``a (K, 2)`` or ``(rows, cols, 2)`` float64, contiguous, as a Warp ``vec2d`` array
-        sharing its memory (the kernels only read it)."""
-        a = np.ascontiguousarray(a, dtype=np.float64)
-        return wp.array(a, dtype=wp.vec2d, device=self.device, copy=False)
+
+def _shared_vec2d(a):
+    """``a (K, 2)`` or ``(rows, cols, 2)`` as a Warp ``vec2d`` array on the CPU sharing its
+    memory (contiguous float64; the kernels only read it)."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    return wp.array(a, dtype=wp.vec2d, device=resolve("cpu"), copy=False)
 
 
 def _field_scales(field, extent):
@@ -644,7 +645,7 @@ def _bilinear(field, points, extent, sign=1.0):
 
     out = _Points(len(points))
     launch_items(flow_kernels.field_at, len(points),
-                 [out.of(field), out.of(points), float(sign), *_field_scales(field, extent)], [out.array], out.device)
+                 [_shared_vec2d(field), _shared_vec2d(points), float(sign), *_field_scales(field, extent)], [out.array], out.device)
     return out.values
 
 
@@ -666,7 +667,7 @@ def _advected(diffusion, p, start, stop, extent):
     error = wp.empty(count, dtype=wp.float64, device=points.device)
     field = diffusion.velocity(t)
     scales = (*_field_scales(field, extent), float(extent[0]), float(extent[1]))
-    launch_items(flow_kernels.field_at, count, [points.of(field), points.array, sign, *scales[:2]], [slope.array],
+    launch_items(flow_kernels.field_at, count, [_shared_vec2d(field), points.array, sign, *scales[:2]], [slope.array],
                  points.device)
     steps = 0
     while sign * (stop - t) > 0.0:
@@ -674,7 +675,7 @@ def _advected(diffusion, p, start, stop, extent):
         field = diffusion.velocity(t + sign * dt)
         last = not sign * (stop - (t + sign * dt)) > 0.0
         launch_items(flow_kernels.heun_step, count,
-                     [points.of(field), points.array, slope.array, dt, sign, *scales, int(not last)],
+                     [_shared_vec2d(field), points.array, slope.array, dt, sign, *scales, int(not last)],
                      [moved.array, moved_slope.array, error], points.device, items_per_unit=2)
         gap = 0.5 * dt * float(np.sqrt(np.max(error.numpy())))
         if gap > CARTOGRAM_TOLERANCE and dt > 1e-9 * diffusion.end:
