@@ -3,7 +3,8 @@
     python benchmarks/bench_flow.py [--quick] [--json PATH] [--repeat K] [--device D]
 
 For each mesh, at ``Grid(128, 256, 32)`` around its fitted axis (the shapes' own axes for
-``morph.shapes``' quadruped, elbow, mushroom, bracket and sharp-rimmed mushroom), two
+``morph.shapes``' quadruped, the quadruped on legs 28 voxels long, elbow, mushroom, bracket
+and sharp-rimmed mushroom), two
 samplings (both with ``features=True`` for the bracket, the sharp mushroom and the fandisk):
 
 - ``rays``: ``morph.sample(..., through="rays", on_miss="fill", hit="auto")``, the report's
@@ -11,14 +12,16 @@ samplings (both with ``features=True`` for the bracket, the sharp mushroom and t
 - ``flow``: ``morph.sample(..., through="flow")``, the object flowed to a star shape and
   every point carried back (:mod:`morph.flow`).
 
-Beside each: its time (the flow's, best of ``--repeat``), flow steps, the spread kept
+Beside each: its time (the flow's, best of ``--repeat``), flow steps, the rounds of the
+lattice's area-balanced layout (:mod:`morph.layout`; 0 where the flow's own was kept), the spread kept
 (``density^1``, equal area, or a relaxed one, ``density^0.8``, ``^0.9`` or ``^0.95``:
 :func:`morph.flow.spread_grid`),
 misses, the rays'
 multi-hit half-lines, the share of the surface reached, the Hausdorff distance over the
 diagonal (the bunny's through the flow to its input with its holes closed as the flow
 closes them), flipped faces (once quads folded across their usual diagonal are split the other
-way), self-intersecting triangle pairs and the largest distance of a
+way), self-intersecting triangle pairs (beside the input's own: the cow's tail passes into
+its rump), and the largest distance of a
 sampled vertex from its input triangle (over the diagonal: 0 up to rounding, as every
 point is a barycentric combination of an input triangle's corners); with features, the share
 of the sharp-edge length the sampled mesh runs along (``morph.metrics.feature_coverage``).
@@ -49,6 +52,7 @@ COLUMNS = [
     ("through", "through", "s"),
     ("time_s", "time s", ".2f"),
     ("steps", "flow steps", "d"),
+    ("layout", "layout rounds", "d"),
     ("exponent", "spread", "s"),
     ("misses", "misses", "d"),
     ("multi_hits", "rays' multi-hits", "d"),
@@ -56,6 +60,7 @@ COLUMNS = [
     ("hausdorff", "Hausdorff", ".4f"),
     ("flipped", "flipped", "d"),
     ("crossing", "self-intersections", "d"),
+    ("input_crossing", "input's own", "d"),
     ("off_input", "off input", ".1e"),
     ("covered", "edges covered", ".3f"),
     ("note", "note", "s"),
@@ -71,7 +76,8 @@ def cases(quick):
         shape = shapes.mushroom()
         return [("mushroom", shape.mesh, shape.axis, None)]
     out = [(name, make().mesh, make().axis, None) for name, make in
-           (("quadruped", shapes.quadruped), ("elbow", shapes.elbow), ("mushroom", shapes.mushroom))]
+           (("quadruped", shapes.quadruped), ("long-legged quadruped", lambda: shapes.quadruped(legs=28)),
+            ("elbow", shapes.elbow), ("mushroom", shapes.mushroom))]
     out += [(name, make().mesh, make().axis, True) for name, make in SHARP]
     for name in SHARED_MESHES:
         path = SHARED / f"{name}.obj"
@@ -85,6 +91,13 @@ def cases(quick):
                 vertices, faces = trimesh.remesh.subdivide_loop(mesh.vertices, mesh.faces, iterations=times)
                 out.append((f"spot x{4 ** times}", trimesh.Trimesh(vertices, faces, process=False), None, None))
     return out
+
+
+def input_crossings(mesh):
+    """Pairs of the input's own triangles sharing no vertex that cross (the cow's tail passes
+    into its rump): a sampling that follows the input closely crosses there too."""
+    faces = np.asarray(mesh.faces)
+    return int(morph.report.Crossings(mesh.vertices, faces).of(np.arange(len(faces)), np.asarray(mesh.vertices)[faces]).sum() // 2)
 
 
 def off_input(sampling):
@@ -123,6 +136,7 @@ def run_case(name, mesh, axis, grid, through, repeat, device, features=None):
         "through": sampling.through,
         "time_s": timing["best"],
         "steps": 0 if sampling.flow is None else sampling.flow.steps,
+        "layout": 0 if sampling.flow is None else sampling.flow.layout_rounds,
         "exponent": "-" if sampling.flow is None else f"density^{sampling.flow.exponent:g}",
         "misses": report.misses,
         "multi_hits": report.multi_hits,
@@ -130,6 +144,7 @@ def run_case(name, mesh, axis, grid, through, repeat, device, features=None):
         "hausdorff": report.fidelity.hausdorff,
         "flipped": report.flipped_faces,
         "crossing": report.self_intersections,
+        "input_crossing": input_crossings(mesh),
         "off_input": off_input(sampling),
         "covered": covered,
         "note": "with features" if features else "",

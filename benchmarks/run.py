@@ -92,17 +92,19 @@ SECTIONS = [
      "`morph.sample(..., through=\"rays\")` (the report's method) against `through=\"flow\"` (the object flowed to "
      "a star shape, the grid spread to equal area or nearly, every point carried back onto the input) at 128 x 256 + 32 "
      "around each mesh's fitted axis; `off input` is the largest distance of a sampled vertex from its barycentric "
-     "point on its input triangle; the spot rows subdivided show the flow's time against faces. Pictures of "
+     "point on its input triangle; `layout rounds` are those of the lattice laid out for area where the flow "
+     "shrank thin parts beyond what the cartograms spread (`morph.layout`; 0: the flow's own lattice); `input's own` "
+     "counts the input's own crossing triangle pairs; the spot rows subdivided show the flow's time against faces. Pictures of "
      "inputs beside both samplings: `docs/flow_*.png` (`viewer.figures.flow_pictures`); spot morphed into the "
      "cow through rays and through the flow: `docs/flow_spot_to_cow.png` (`viewer.figures.flow_morph_picture`). Rows noted `with features` are "
      "adjusted to every sharp edge both ways; `edges covered` is the share of their length the sampled mesh runs along; "
      "`spread` is the power of the density the grid was spread to equal (1: equal area; 0.8, 0.9 or 0.95 where "
      "equal area flipped faces, the first that flipped fewer, reaching as much: `morph.flow.spread_grid`).",
      [("mesh", "mesh", "s"), ("faces", "faces", "d"), ("through", "through", "s"), ("time_s", "time s", ".2f"),
-      ("steps", "flow steps", "d"), ("exponent", "spread", "s"), ("misses", "misses", "d"),
+      ("steps", "flow steps", "d"), ("layout", "layout rounds", "d"), ("exponent", "spread", "s"), ("misses", "misses", "d"),
       ("multi_hits", "rays' multi-hits", "d"), ("reached", "reached", ".3f"), ("hausdorff", "Hausdorff", ".4f"),
       ("flipped", "flipped", "d"),
-      ("crossing", "self-intersections", "d"), ("off_input", "off input", ".1e"), ("covered", "edges covered", ".3f"),
+      ("crossing", "self-intersections", "d"), ("input_crossing", "input's own", "d"), ("off_input", "off input", ".1e"), ("covered", "edges covered", ".3f"),
       ("note", "note", "s")]),
     ("Export", ["bench_export.py"],
      "`morph.export` of a morph's in-betweens as one animated file: glTF morph targets (glb), USD time samples "

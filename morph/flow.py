@@ -11,7 +11,11 @@ handles break that. Here the *object* is deformed instead of the half-lines:
    each input vertex gets the lattice coordinates of its flowed position; folds that the
    flow keeps step after step (a sharp crease) are laid out again where they are
    (:func:`_unfolded`); small separate parts (an eye) are left out (:data:`FLOW_PARTS_LEFT`);
-3. the flow shrinks thin parts, so a leg would get few half-lines: flow-based cartograms
+3. the flow shrinks thin parts exponentially in their length over their girth: where some
+   face holds more than :data:`morph.layout.LAYOUT_CONTRAST` times its share of the sphere
+   (the cow's legs and tail, 1e22), the lattice is first laid out again, one to one, by
+   convex combinations reweighted towards equal area (:mod:`morph.layout`); then
+   flow-based cartograms
    (Gastner, Seguy and More, PNAS 2018), integrated backwards and composed, carry the grid's
    vertices, without folding, to where every cell holds about the same input area (less
    towards the poles, as a sphere's bands do), rings drawn across each other near a pole
@@ -51,6 +55,7 @@ from .axis import Axis
 from .device import launch_items, resolve
 from .edges import parts_and_euler, unique_edges
 from .errors import SamplingError
+from .layout import LAYOUT_CONTRAST, area_balanced_layout, face_contrast
 from .search import SurfaceBVH, barycentric_of, ray_plane_distance
 
 
@@ -299,6 +304,9 @@ class FlowInfo:
         (:func:`spread_grid`)
     parts_left, share_left : separate small parts of the input left out of the flow, and
         their share of its area (:data:`FLOW_PARTS_LEFT`): no half-line reaches them
+    layout_rounds : rounds of the area-balanced layout of the lattice
+        (:func:`morph.layout.area_balanced_layout`) where the flow shrank thin parts beyond
+        what the cartograms spread; 0 where the flow's own lattice was kept
     """
 
     steps: int
@@ -309,6 +317,7 @@ class FlowInfo:
     exponent: float = 1.0
     parts_left: int = 0
     share_left: float = 0.0
+    layout_rounds: int = 0
 
 
 def obstacle(mesh) -> str:
@@ -921,6 +930,7 @@ class Flowed:
     steps: int
     seconds: float
     collapsed: float = 0.0
+    layout_rounds: int = 0  # rounds of :func:`morph.layout.area_balanced_layout`; 0: the flow's own lattice
 
 
 def flowed(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS) -> Flowed:
@@ -936,11 +946,18 @@ def flowed(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS) -> Fl
                             "--through rays)")
     surface = prepared(mesh)
     u, v, steps, collapsed = flowed_lattice(surface, axis, grid, device, max_steps)
+    sphere = lift(u, v, grid.rings, grid.angles)
     weight = mass_face_areas(surface.vertices, surface.faces)
-    share = float(weight[:surface.input_faces][collapsed[:surface.input_faces]].sum()
-                  / max(weight[:surface.input_faces].sum(), 1e-300))
     weight[surface.input_faces:] *= FILL_WEIGHT
-    return Flowed(surface, lift(u, v, grid.rings, grid.angles), weight, steps, time.perf_counter() - start, share)
+    rounds = 0
+    if face_contrast(sphere, surface.faces, weight).max() > LAYOUT_CONTRAST:
+        laid_out = area_balanced_layout(surface.vertices, surface.faces, sphere, weight)
+        if laid_out is not None:
+            sphere, rounds = laid_out
+            collapsed = collapsed_faces(sphere, surface.faces)
+    area = mass_face_areas(surface.vertices, surface.faces[:surface.input_faces])
+    share = float(area[collapsed[:surface.input_faces]].sum() / max(area.sum(), 1e-300))
+    return Flowed(surface, sphere, weight, steps, time.perf_counter() - start, share, rounds)
 
 
 def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS, bvh=None):
@@ -958,7 +975,7 @@ def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS, 
     seconds = state.seconds + time.perf_counter() - start
     info = FlowInfo(steps=state.steps, seconds=seconds, holes=state.surface.holes, pinches=state.surface.pinches,
                     collapsed=state.collapsed, exponent=spread.exponent, parts_left=state.surface.parts_left,
-                    share_left=state.surface.share_left)
+                    share_left=state.surface.share_left, layout_rounds=state.layout_rounds)
     bvh = SurfaceBVH.of(mesh, device) if bvh is None else bvh
     return spread.face, spread.weights, info, FlowMap(bvh, state, lift(spread.u, spread.v, grid.rings, grid.angles),
                                                       grid)

@@ -64,6 +64,11 @@ class SamplingReport:
     flow_holes : holes of an open input closed for the flow (and for ``fidelity``)
     flow_parts_left, flow_share_left : separate small parts of the input left out of the flow
         and their share of its area (:data:`morph.flow.FLOW_PARTS_LEFT`; counted as not reached)
+    input_self_intersections : pairs of the input's own triangles sharing no vertex that
+        cross, counted where the sampling has crossing pairs (0 otherwise): a sampling that
+        follows an input crossing itself crosses where it does
+    flow_layout_rounds : rounds of the flowed lattice's area-balanced layout, where the flow
+        shrank thin parts beyond what the cartograms spread (:mod:`morph.layout`); 0: none
     """
 
     half_lines: int
@@ -93,6 +98,8 @@ class SamplingReport:
     input_faces_doubled: int = 0
     flow_parts_left: int = 0
     flow_share_left: float = 0.0
+    flow_layout_rounds: int = 0
+    input_self_intersections: int = 0
 
     @property
     def problems(self):
@@ -107,7 +114,8 @@ class SamplingReport:
         if self.self_intersections:
             named = ", ".join(f"{a}-{b}" for a, b in self.crossing_faces)
             more = ", ..." if self.self_intersections > len(self.crossing_faces) else ""
-            found.append(f"{self.self_intersections} self-intersecting triangle pairs (faces {named}{more})")
+            own = f"; the input itself has {self.input_self_intersections}" if self.input_self_intersections else ""
+            found.append(f"{self.self_intersections} self-intersecting triangle pairs (faces {named}{more}{own})")
         if not self.input_winding_consistent:
             found.append("inconsistent winding (an open or non-manifold input, not rewound)")
         if self.reached_area < 0.999:
@@ -124,6 +132,8 @@ class SamplingReport:
         if self.through == "flow":
             lost = f"; thin parts holding {self.flow_collapsed:.1%} of the surface collapsed" if self.flow_collapsed else ""
             spread = f", grid spread to density^{self.flow_exponent:g}" if self.flow_exponent != 1.0 else ""
+            if self.flow_layout_rounds:
+                spread = f", lattice laid out for area in {self.flow_layout_rounds} rounds" + spread
             if self.flow_parts_left:
                 parts = "part" if self.flow_parts_left == 1 else "parts"
                 lost += (f"; {self.flow_parts_left} separate {parts} holding {self.flow_share_left:.1%} of the "
@@ -146,7 +156,8 @@ class SamplingReport:
             ("multi-hit half-lines", str(self.multi_hits)),
             ("degenerate faces", str(self.degenerate_faces)),
             ("flipped faces", str(self.flipped_faces)),
-            ("self-intersecting triangle pairs", str(self.self_intersections)),
+            ("self-intersecting triangle pairs", str(self.self_intersections)
+             + (f" (the input itself: {self.input_self_intersections})" if self.input_self_intersections else "")),
             ("feature conflicts", str(self.conflicts)),
             ("feature moves undone", str(self.undone_moves)),
             *([("features", self.features)] if self.features else []),
@@ -230,6 +241,8 @@ def sampling_report(sampling):
         features=_selection_summary(sampling.features),
         self_intersections=len(pairs),
         crossing_faces=tuple((int(a), int(b)) for a, b in pairs[:NAMED_CROSSINGS]),
+        input_self_intersections=crossing_count(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces),
+                                                bvh.device) if len(pairs) else 0,
         **_flow_fields(sampling),
     )
 
@@ -243,7 +256,8 @@ def _flow_fields(sampling):
             "flow_exponent": 1.0 if info is None else info.exponent,
             "flow_holes": 0 if info is None else info.holes,
             "flow_parts_left": 0 if info is None else info.parts_left,
-            "flow_share_left": 0.0 if info is None else round(info.share_left, 4)}
+            "flow_share_left": 0.0 if info is None else round(info.share_left, 4),
+            "flow_layout_rounds": 0 if info is None else info.layout_rounds}
 
 
 def _closed(mesh):

@@ -229,27 +229,51 @@ def test_collapsed_faces_are_those_below_floating_point_on_the_sphere():
     assert flow.collapsed_faces(sphere, faces).tolist() == [False, True]
 
 
-def test_a_thin_tail_the_flow_collapses_is_reported_not_a_failure(shared_mesh):
+def test_a_thin_tail_the_flow_collapses_is_reported_not_a_failure(shared_mesh, monkeypatch):
     """The cow's tail is a long thin tube: the conformal flow shrinks it below floating point
-    before the rest is star-shaped. Its triangles' turns are rounding, not folds: the cow is
-    sampled through the flow, every vertex on the input, and the report and the warning say
-    how much of the surface collapsed."""
+    before the rest is star-shaped. Where its lattice is kept as the flow left it (no
+    area-balanced layout), its triangles' turns are rounding, not folds: the cow is sampled
+    through the flow, every vertex on the input, and the report and the warning say how much
+    of the surface collapsed."""
     import warnings
 
     from morph.search import SurfaceBVH
 
+    monkeypatch.setattr(flow, "LAYOUT_CONTRAST", np.inf)
     cow = morph.io.load_mesh(shared_mesh("cow.obj"))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", morph.MorphWarning)
         m = morph.Morph(cow, shapes.elbow().mesh, grid=Grid(32, 64, 8), through="flow")
     report, s = m.reports["source"], m.samplings[0]
-    assert report.through == "flow" and 0.005 < report.flow_collapsed < 0.1
+    assert report.through == "flow" and 0.005 < report.flow_collapsed < 0.1 and report.flow_layout_rounds == 0
     assert "of the surface collapsed" in dict(report.rows())["sampled through"]
     assert SurfaceBVH(cow.vertices, cow.faces).distances(s.vertices).max() <= 1e-9 * _diagonal(cow)
     said = [str(w.message) for w in caught if "the flow collapsed thin parts" in str(w.message)]
     assert len(said) == 1 and said[0].startswith("source")
     # At 32 x 64 much more than the tail is missed: the warning says a finer grid helps there.
     assert 1.0 - report.reached_area > report.flow_collapsed + 0.01 and "needs a finer grid" in said[0]
+
+
+def test_the_lattice_is_laid_out_for_area_where_the_flow_collapsed_a_tail(shared_mesh, monkeypatch):
+    """By default the cow's lattice, whose tail and legs the flow shrank to 1e-22 of their
+    share of the sphere, is laid out again for area: nothing is collapsed, the report says
+    so, every vertex is on the input, and much more of the cow is reached, much closer, than
+    with the flow's own lattice on the same grid."""
+    from morph.search import SurfaceBVH
+
+    cow = morph.io.load_mesh(shared_mesh("cow.obj"))
+    axis = morph.fit_axis(cow)
+    laid_out = morph.sample(cow, axis, Grid(32, 64, 8), through="flow")
+    report = laid_out.report
+    assert report.flow_layout_rounds > 0 and report.flow_collapsed == 0.0
+    assert "lattice laid out for area" in dict(report.rows())["sampled through"]
+    assert SurfaceBVH(cow.vertices, cow.faces).distances(laid_out.vertices).max() <= 1e-9 * _diagonal(cow)
+    monkeypatch.setattr(flow, "LAYOUT_CONTRAST", np.inf)
+    flow._LAST_PREPARED.clear()
+    kept = morph.sample(cow, axis, Grid(32, 64, 8), through="flow").report
+    assert kept.flow_layout_rounds == 0 and kept.flow_collapsed > 0.005
+    assert report.reached_area > kept.reached_area + 0.05
+    assert report.fidelity.hausdorff < 0.5 * kept.fidelity.hausdorff
 
 
 def test_sample_with_defaults_flows_an_object_whose_rays_it_would_refuse(shared_mesh):
