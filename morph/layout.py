@@ -31,13 +31,14 @@ import scipy.sparse.linalg as spla
 #: Stanford bunny's 1e7 and the made quadruped's 2e6 to every part, not the cow's 3e22.
 LAYOUT_CONTRAST = 1e8
 #: ... and it is reweighted until every face holds at most this many times its share: what
-#: is left the cartograms spread, keeping more of the conformal map's angles than further
-#: rounds would (measured on the cow at 128 x 256).
-LAYOUT_TARGET = 1e4
-#: Rounds of reweighting at most, and the most a vertex's weight changes in one round (a
-#: larger factor overshoots: faces next to a grown leg end up with a tenth of their share).
+#: is left the cartograms spread, keeping more of the flow's angles than further rounds
+#: would (the bunny's 1e7 they spread whole).
+LAYOUT_TARGET = 1e6
+#: Rounds of reweighting at most, and the most a vertex's weight changes in one round
+#: (measured at 128 x 256: at 10 the cow comes within 1e6 in 7 rounds and the long-legged
+#: quadruped flips 5 faces; at 3 neither is there in 16 rounds, and the quadruped flips 37).
 LAYOUT_ROUNDS = 16
-LAYOUT_FACTOR = 3.0
+LAYOUT_FACTOR = 10.0
 #: Times a hemisphere is laid out again with the free corners of its folded slivers held.
 LAYOUT_TRIES = 8
 
