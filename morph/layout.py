@@ -43,7 +43,7 @@ LAYOUT_FACTOR = 10.0
 LAYOUT_TRIES = 8
 
 
-def mean_value_weights(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
+def floater_weights(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
     """``(V, V)`` Floater's mean value weights of the surface ``vertices (V, 3)``, ``faces
     (F, 3)``: ``w_ij = (tan(a/2) + tan(b/2)) / |x_i - x_j|`` with a, b the angles at i of the two
     faces of edge ij; positive for any triangles (degenerate ones are given a tiny angle)."""
@@ -71,12 +71,6 @@ def face_contrast(sphere: np.ndarray, faces: np.ndarray, weight: np.ndarray) -> 
     return (weight / weight.sum()) / np.maximum(area / max(area.sum(), 1e-300), 1e-300)
 
 
-def _folded(sphere, faces):
-    tri = sphere[faces]
-    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    return np.einsum("fd,fd->f", normal, tri.sum(axis=1)) <= 0.0
-
-
 class _Hemisphere:
     """The free vertices of one hemisphere of the flow's lattice ``sphere (V, 3)`` (``side``
     -1: z < 0, 1: z > 0), those of no face across the equator, each to be laid out at a convex
@@ -95,21 +89,24 @@ class _Hemisphere:
         over, as straight lines of the chart are circles on the sphere) holds its free corners
         where they are, and the rest is laid out again (up to :data:`LAYOUT_TRIES`). Returns the
         new sphere, or None."""
+        from .flow import reversed_faces
+
         out = sphere.copy()
         for _ in range(LAYOUT_TRIES):
             free = np.flatnonzero(self.free)
             if not len(free):
                 return out
             rows = weights[free]
-            # The stereographic chart from the other pole.
-            chart = sphere[:, :2] / (1.0 + self.side * sphere[:, 2])[:, None]
+            # The stereographic chart from the other pole (which only the other side's vertices,
+            # never read here, can be at).
+            chart = sphere[:, :2] / np.maximum(1.0 + self.side * sphere[:, 2], 1e-300)[:, None]
             held = ~self.free
             system = sp.diags(np.asarray(rows.sum(axis=1)).ravel()) - rows[:, free]
             planar = spla.splu(system.tocsc()).solve(rows[:, held] @ chart[held])
             r2 = np.einsum("kd,kd->k", planar, planar)
             out[free, :2] = 2.0 * planar / (1.0 + r2)[:, None]
             out[free, 2] = self.side * (1.0 - r2) / (1.0 + r2)
-            near = self.free[self.faces].any(axis=1) & _folded(out, self.faces)
+            near = self.free[self.faces].any(axis=1) & reversed_faces(out, self.faces)
             if not near.any():
                 return out
             corners = self.faces[near].ravel()
@@ -125,7 +122,7 @@ def area_balanced_layout(vertices: np.ndarray, faces: np.ndarray, sphere: np.nda
     (see the module's docstring): ``(sphere (V, 3), rounds)``, one to one, its faces' largest
     :func:`face_contrast` at most :data:`LAYOUT_TARGET` where :data:`LAYOUT_ROUNDS` reach it;
     None where no round gave a layout without folds (the flow's lattice is then kept)."""
-    base = mean_value_weights(vertices, faces)
+    base = floater_weights(vertices, faces)
     halves = [_Hemisphere(sphere, faces, side) for side in (-1, 1)]
     scale = np.ones(len(sphere))
     best, current = None, sphere

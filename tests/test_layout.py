@@ -21,16 +21,16 @@ def long_legs():
     return shape, surface, flow.lift(u, v, GRID.rings, GRID.angles), weight, collapsed
 
 
-def test_mean_value_weights_are_positive_and_finite_for_slivers_and_flat_faces():
+def test_floater_weights_are_positive_and_finite_for_slivers_and_flat_faces():
     vertices = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [2.0, 1e-12, 0.0], [1.0, 0.0, 0.0]])
     faces = np.array([[0, 1, 2], [1, 3, 2], [0, 4, 1]])  # a sliver, and a face with two corners at one point
-    weights = layout.mean_value_weights(vertices, faces)
+    weights = layout.floater_weights(vertices, faces)
     values = weights.data
     assert len(values) and np.all(np.isfinite(values)) and np.all(values > 0)
     # An equilateral fan: the weights towards the ring are all alike.
     ring = np.stack([np.cos(np.arange(6) * np.pi / 3), np.sin(np.arange(6) * np.pi / 3), np.zeros(6)], axis=1)
     fan = np.array([[6, k, (k + 1) % 6] for k in range(6)])
-    row = layout.mean_value_weights(np.vstack([ring, [[0.0, 0.0, 0.0]]]), fan)[6].toarray().ravel()[:6]
+    row = layout.floater_weights(np.vstack([ring, [[0.0, 0.0, 0.0]]]), fan)[6].toarray().ravel()[:6]
     assert np.allclose(row, row[0]) and np.isclose(row[0], 2 * np.tan(np.pi / 6))
 
 
