@@ -73,3 +73,14 @@ def test_a_lattice_the_cartograms_can_spread_is_kept_as_the_flow_left_it():
     state = flow.flowed(shape.mesh, shape.axis, GRID)
     assert state.layout_rounds == 0
     assert layout.face_contrast(state.sphere, state.surface.faces, state.weight).max() <= flow.LAYOUT_CONTRAST
+
+
+def test_where_no_round_lays_it_out_without_folds_the_flows_lattice_is_kept(long_legs, monkeypatch):
+    """A layout that folds in every try is given up: the flow's own lattice is sampled, and
+    what it collapsed is reported as before."""
+    shape, surface, sphere, weight, _ = long_legs
+    monkeypatch.setattr(layout, "LAYOUT_TRIES", 0)
+    assert layout.area_balanced_layout(surface.vertices, surface.faces, sphere, weight) is None
+    state = flow.flowed(shape.mesh, shape.axis, GRID)
+    assert state.layout_rounds == 0 and state.collapsed > 0.05
+    assert np.array_equal(state.sphere, sphere)
