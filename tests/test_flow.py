@@ -267,6 +267,11 @@ def test_the_lattice_is_laid_out_for_area_where_the_flow_collapsed_a_tail(shared
     report = laid_out.report
     assert report.flow_layout_rounds > 0 and report.flow_collapsed == 0.0
     assert "lattice laid out for area" in dict(report.rows())["sampled through"]
+    # Its tail, now sampled, lies in its rump, where the input's own triangles cross: the
+    # report counts those beside the sampling's.
+    own = morph.report.crossing_count(np.asarray(cow.vertices, dtype=np.float64), np.asarray(cow.faces))
+    assert report.self_intersections > 0 and report.input_self_intersections == own > 0
+    assert f"the input itself has {own}" in "; ".join(report.problems)
     assert SurfaceBVH(cow.vertices, cow.faces).distances(laid_out.vertices).max() <= 1e-9 * _diagonal(cow)
     monkeypatch.setattr(flow, "LAYOUT_CONTRAST", np.inf)
     flow._LAST_PREPARED.clear()
