@@ -370,6 +370,13 @@ def prepared(mesh) -> _Surface:
     if _LAST_PREPARED and _LAST_PREPARED[0] == key:
         return _LAST_PREPARED[1]
     faces, source = fan_faces(faces_in)
+    # Vertices no face uses (stray points of a file, or of faces cut away) have no row in
+    # the flow's Laplacian: its system would be singular. They are left out.
+    used = np.unique(faces)
+    if len(used) < len(source):
+        renumber = np.full(len(source), -1, dtype=np.int64)
+        renumber[used] = np.arange(len(used))
+        faces, source = renumber[faces], source[used]
     pinches = len(source) - len(np.unique(source))
     crowded = int((unique_edges(faces)[1] > 2).sum())
     vertices, closed, holes = np.asarray(mesh.vertices, dtype=np.float64)[source], faces, 0

@@ -573,3 +573,17 @@ def test_vertices_of_faces_that_face_against_the_input_are_moved_off_them():
     np.testing.assert_array_equal(out.points[~out.moved], points[~out.moved])
     again_u, _ = out.lattice(u, v)
     assert np.array_equal(again_u[~out.moved], u[~out.moved]) and not np.array_equal(again_u, u)
+
+
+def test_vertices_no_face_uses_are_left_out_of_the_flow():
+    """Stray vertices (a file's unused points, or faces cut away from a mesh) have no row in
+    the flow's Laplacian: left in, its system is singular. The sampling is the same, to the
+    bit, as that of the mesh without them."""
+    shape = shapes.mushroom()
+    vertices, faces = np.asarray(shape.mesh.vertices), np.asarray(shape.mesh.faces)
+    strays = np.array([[9.0, 9.0, 9.0], [-9.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    stray = trimesh.Trimesh(np.vstack([strays, vertices]), faces + len(strays), process=False)
+    with_strays = morph.sample(stray, shape.axis, Grid(16, 32, 4), through="flow")
+    without = morph.sample(shape.mesh, shape.axis, Grid(16, 32, 4), through="flow")
+    assert np.array_equal(with_strays.vertices, without.vertices)
+    assert np.array_equal(with_strays.face_index, without.face_index)

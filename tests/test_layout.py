@@ -84,3 +84,21 @@ def test_where_no_round_lays_it_out_without_folds_the_flows_lattice_is_kept(long
     state = flow.flowed(shape.mesh, shape.axis, GRID)
     assert state.layout_rounds == 0 and state.collapsed > 0.05
     assert np.array_equal(state.sphere, sphere)
+
+
+def test_an_open_long_legged_body_is_closed_for_the_flow_and_laid_out(long_legs):
+    """A hole cut in the body's side (its vertices left in the mesh): the flow closes it, the
+    lattice, fans and all, is laid out again, and every sampled point is on the input."""
+    import trimesh
+
+    from morph.search import SurfaceBVH
+
+    mesh = long_legs[0].mesh
+    centres = mesh.triangles_center
+    kept = np.linalg.norm(centres - centres[np.argmax(centres[:, 1])], axis=1) > 0.08
+    cut = trimesh.Trimesh(mesh.vertices, mesh.faces[kept], process=False)
+    s = morph.sample(cut, long_legs[0].axis, GRID, through="flow")
+    assert s.flow.holes == 1 and s.flow.layout_rounds > 0 and s.flow.collapsed == 0.0
+    diagonal = float(np.linalg.norm(np.ptp(cut.vertices, axis=0)))
+    assert SurfaceBVH(cut.vertices, cut.faces).distances(s.vertices).max() <= 1e-9 * diagonal
+    assert s.report.reached_area > 0.95
