@@ -28,7 +28,8 @@ def load_mesh(source):
 
     - vertices at exactly the same position (``constants.VERTEX_MERGE``) become one, so a
       surface that a file splits along its texture seams, or per triangle, is one surface;
-    - vertices of a file that no face uses are dropped;
+    - vertices that no face uses are dropped (they would count in the mesh's size, its
+      fitted axis and its fidelity, and have no row in the flow's system);
     - degenerate triangles (a repeated corner after merging, or an area of at most
       ``constants.DEGENERATE_AREA`` times the diagonal squared) are dropped, and
       ``metadata["morph_dropped_faces"]`` counts them;
@@ -53,7 +54,8 @@ def load_mesh(source):
             return source if known is None else known
         name = source.metadata.get("file_name", "mesh")
         _check_arrays(source.vertices, source.faces, name)
-        cleaned = _cleaned(source.vertices, source.faces, name, _corners(source), source.metadata, source)
+        cleaned = _cleaned(source.vertices, source.faces, name, _corners(source), source.metadata, source,
+                           unreferenced=True)
         _remember(source, cleaned)
     elif isinstance(source, (str, os.PathLike)):
         path = os.fspath(source)
@@ -65,7 +67,7 @@ def load_mesh(source):
         vertices, faces = np.asarray(source[0]), _triangulated(source[1])
         _check_arrays(vertices, faces, "mesh")
         mesh = trimesh.Trimesh(vertices, faces, process=False)
-        cleaned = _cleaned(mesh.vertices, mesh.faces, "mesh", {}, {}, mesh)
+        cleaned = _cleaned(mesh.vertices, mesh.faces, "mesh", {}, {}, mesh, unreferenced=True)
     else:
         raise InputError(f"a mesh must be a trimesh.Trimesh, (vertices, faces) or a file path, got {type(source).__name__}")
     if isinstance(cleaned, trimesh.Trimesh) and cleaned is not source:
@@ -165,7 +167,7 @@ def _cleaned(vertices, faces, name, corners, metadata, unchanged=None, unreferen
     if bad.all():
         why = _why_flat(np.ldexp(scaled[used], exponent))  # the input's own vertices: the scaling is exact
         raise InputError(f"{name}: every triangle is degenerate (zero area) or doubled; {why}")
-    if not changed and not bad.any() and unchanged is not None:
+    if not changed and not bad.any() and unchanged is not None and (used.all() or not unreferenced):
         if unchanged.is_winding_consistent or not unchanged.is_watertight:
             return unchanged
         return _rewound(trimesh.Trimesh(unchanged.vertices.copy(), unchanged.faces.copy(), process=False,

@@ -259,6 +259,23 @@ def test_unreferenced_vertices_of_a_file_are_dropped(tmp_path):
     assert mesh.body_count == 1
 
 
+def test_unreferenced_vertices_of_a_mesh_object_are_dropped():
+    """A stray point no face uses (faces cut away, left in the arrays) would count in the
+    mesh's size and in its fidelity: the sampling of a sphere with one far away is as good as
+    without it, and a mesh with none is returned itself."""
+    sphere = trimesh.creation.icosphere(3)
+    stray = trimesh.Trimesh(np.concatenate([[[9.0, 9.0, 9.0]], sphere.vertices]), sphere.faces + 1, process=False)
+    loaded = morph.io.load_mesh(stray)
+    np.testing.assert_array_equal(loaded.vertices, sphere.vertices)
+    np.testing.assert_array_equal(loaded.faces, sphere.faces)
+    np.testing.assert_array_equal(morph.io.load_mesh((stray.vertices, stray.faces)).vertices, sphere.vertices)
+    assert morph.io.load_mesh(sphere) is sphere
+    axis = morph.Axis([[0, 0, -0.5], [0, 0, 0.5]])
+    with_stray = morph.sample(stray, axis, morph.Grid(8, 16, 2), through="rays").report.fidelity.hausdorff
+    without = morph.sample(sphere, axis, morph.Grid(8, 16, 2), through="rays").report.fidelity.hausdorff
+    assert with_stray == without < 0.05
+
+
 def test_files_with_no_triangles_are_refused(tmp_path):
     (tmp_path / "points.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n")
     with pytest.raises(InputError, match="holds no triangles"):
