@@ -96,8 +96,7 @@ def cases(quick):
 def input_crossings(mesh):
     """Pairs of the input's own triangles sharing no vertex that cross (the cow's tail passes
     into its rump): a sampling that follows the input closely crosses there too."""
-    faces = np.asarray(mesh.faces)
-    return int(morph.report.Crossings(mesh.vertices, faces).of(np.arange(len(faces)), np.asarray(mesh.vertices)[faces]).sum() // 2)
+    return morph.report.crossing_count(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces))
 
 
 def off_input(sampling):

@@ -370,13 +370,6 @@ def prepared(mesh) -> _Surface:
     if _LAST_PREPARED and _LAST_PREPARED[0] == key:
         return _LAST_PREPARED[1]
     faces, source = fan_faces(faces_in)
-    # Vertices no face uses (stray points of a file, or of faces cut away) have no row in
-    # the flow's Laplacian: its system would be singular. They are left out.
-    used = np.unique(faces)
-    if len(used) < len(source):
-        renumber = np.full(len(source), -1, dtype=np.int64)
-        renumber[used] = np.arange(len(used))
-        faces, source = renumber[faces], source[used]
     pinches = len(source) - len(np.unique(source))
     crowded = int((unique_edges(faces)[1] > 2).sum())
     vertices, closed, holes = np.asarray(mesh.vertices, dtype=np.float64)[source], faces, 0
@@ -962,7 +955,7 @@ def flowed(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS) -> Fl
         if laid_out is not None:
             sphere, rounds = laid_out
             collapsed = collapsed_faces(sphere, surface.faces)
-    area = mass_face_areas(surface.vertices, surface.faces[:surface.input_faces])
+    area = weight[:surface.input_faces]  # the input's own faces, not scaled as the fans are
     share = float(area[collapsed[:surface.input_faces]].sum() / max(area.sum(), 1e-300))
     return Flowed(surface, sphere, weight, steps, time.perf_counter() - start, share, rounds)
 

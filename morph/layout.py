@@ -125,6 +125,7 @@ def area_balanced_layout(vertices: np.ndarray, faces: np.ndarray, sphere: np.nda
     base = floater_weights(vertices, faces)
     halves = [_Hemisphere(sphere, faces, side) for side in (-1, 1)]
     scale = np.ones(len(sphere))
+    total = np.bincount(faces.ravel(), np.repeat(weight, 3), minlength=len(sphere))  # each vertex's faces' weight
     best, current = None, sphere
     for rounds in range(1, LAYOUT_ROUNDS + 1):
         weights = (base @ sp.diags(1.0 / scale)).tocsr()
@@ -138,7 +139,6 @@ def area_balanced_layout(vertices: np.ndarray, faces: np.ndarray, sphere: np.nda
         if contrast.max() <= LAYOUT_TARGET:
             break
         # Each vertex's stretch: the input-area-weighted root mean square of its faces' contrast.
-        total = np.bincount(faces.ravel(), np.repeat(weight, 3), minlength=len(sphere))
         stretch = np.sqrt(np.bincount(faces.ravel(), np.repeat(weight * contrast, 3), minlength=len(sphere))
                           / np.maximum(total, 1e-300))
         stretch = np.clip(stretch / np.exp(np.mean(np.log(np.maximum(stretch, 1e-300)))), 1.0 / LAYOUT_FACTOR,

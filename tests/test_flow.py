@@ -577,8 +577,9 @@ def test_vertices_of_faces_that_face_against_the_input_are_moved_off_them():
 
 def test_vertices_no_face_uses_are_left_out_of_the_flow():
     """Stray vertices (a file's unused points, or faces cut away from a mesh) have no row in
-    the flow's Laplacian: left in, its system is singular. The sampling is the same, to the
-    bit, as that of the mesh without them."""
+    the flow's Laplacian: left in, its system is singular. They are dropped as the mesh is
+    loaded (morph.io.load_mesh), so the sampling is the same, to the bit, as that of the mesh
+    without them."""
     shape = shapes.mushroom()
     vertices, faces = np.asarray(shape.mesh.vertices), np.asarray(shape.mesh.faces)
     strays = np.array([[9.0, 9.0, 9.0], [-9.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
