@@ -587,39 +587,50 @@ class _Diffusion:
     lattice units (one ring, one angle step).
 
     ``density (rows, cols)`` covers u in [0, R] and v in [0, m); its size is the lattice's
-    rounded up to lengths the FFT is fast for (193 rings is prime: 10x slower)."""
+    rounded up to lengths the FFT is fast for (193 rings is prime: 10x slower).
+
+    The field's transforms run in single precision, three times faster than in double on
+    these sizes (half the bytes through the cache). Their rounding is about 1e-7 of the
+    density's root mean square, and the density is at least :data:`DENSITY_FLOOR` of its
+    mean: even a part holding 1e4 times the mean in one cell leaves the velocity a few
+    percent off where the density is floor, against the integration's own tolerance of a
+    quarter of a cell per step (:data:`CARTOGRAM_TOLERANCE`). The points themselves move
+    in double precision."""
 
     def __init__(self, density, extent):
         rows, cols = density.shape
         self.extent = extent  # (R, m), lattice units covered by the rows and columns
         rho = density / density.mean() + DENSITY_FLOOR
-        # Transposed so that both transforms run along contiguous rows.
-        self.coefficients = fft.rfft(fft.dct(rho, axis=0), axis=1)
+        self.coefficients = fft.rfft(fft.dct(rho, axis=0), axis=1).astype(np.complex64)
         self.kp = np.pi * np.arange(rows) / extent[0]
         self.kq = 2.0 * np.pi * np.arange(cols // 2 + 1) / extent[1]
-        self.k2 = self.kp[:, None] ** 2 + self.kq[None, :] ** 2
+        self.k2 = (self.kp[:, None] ** 2 + self.kq[None, :] ** 2).astype(np.float32)
+        self._kp = self.kp.astype(np.float32)
+        self._ikq = (1j * self.kq).astype(np.complex64)
         self.cols = cols
         ring = (np.arange(rows) + 0.5) * extent[0] / rows
         taper = np.clip(np.minimum(ring, extent[0] - ring) / POLE_TAPER, 0.0, 1.0)[:, None]
-        self.taper = np.broadcast_to(taper, (rows, cols))
+        self.taper = np.ascontiguousarray(np.broadcast_to(taper, (rows, cols)), dtype=np.float32)
         self.end = np.log(1.0 / CARTOGRAM_DECAY) / min(self.kp[1], self.kq[1]) ** 2
 
     def velocity(self, t):
-        """``(rows, cols, 2)``: (du/dt, dv/dt) at the cells' centres."""
-        at = self.coefficients * np.exp(-self.k2 * t)
+        """``(rows, cols, 2)`` float64: (du/dt, dv/dt) at the cells' centres."""
+        at = self.coefficients * np.exp(self.k2 * np.float32(-t))
         # ρ, ∂ρ/∂u (the sine series' coefficients shifted down a row) and ∂ρ/∂v: their inverse
         # transforms around, at once, then along.
         spectra = np.empty((3, *at.shape), dtype=at.dtype)
         spectra[0] = at
         spectra[1, -1] = 0.0
-        np.multiply(-self.kp[1:, None], at[1:], out=spectra[1, :-1])
-        np.multiply(at, 1j * self.kq[None, :], out=spectra[2])
+        np.multiply(-self._kp[1:, None], at[1:], out=spectra[1, :-1])
+        np.multiply(at, self._ikq[None, :], out=spectra[2])
         rows = fft.irfft(spectra, self.cols, axis=2, workers=-1)
         rho, d_v = fft.idct(rows[0::2], axis=1, workers=-1)
         d_u = fft.idst(rows[1], axis=0, workers=-1)
+        # Diffusion keeps ρ above its floor; the floor's half guards the rounding.
+        scale = self.taper / np.maximum(rho, np.float32(0.5 * DENSITY_FLOOR))
         out = np.empty((*rho.shape, 2))
-        np.multiply(-d_u / rho, self.taper, out=out[..., 0])
-        np.multiply(-d_v / rho, self.taper, out=out[..., 1])
+        np.multiply(d_u, -scale, out=out[..., 0])
+        np.multiply(d_v, -scale, out=out[..., 1])
         return out
 
 
