@@ -428,19 +428,38 @@ def _lattice(x, faces, axis, weights, grid, device):
     axis, the number of faces the lattice folds (None where the axis left the surface) and
     the faces it collapses ``(F,) bool`` (:func:`collapsed_faces`; not counted as folds)."""
     from .parameters import ParameterMap
-    from .sampling import sample
 
     moved = Axis(weights @ x, up=axis.up)
-    try:
-        plain = sample((x, faces), moved, grid, device, through="rays")
-    except SamplingError:
+    plain = _plain_vertices(x, faces, moved, grid, device)
+    if plain is None:
         return None, None, None, None
-    located = ParameterMap(plain.vertices, plain.axis_points, plain.axis_frames, grid, device)
+    located = ParameterMap(*plain, grid, device)
     rho, theta = located.locate(x)
     u, v = rho + 1.0, theta * grid.angles / (2.0 * np.pi)
     sphere = lift(u, v, grid.rings, grid.angles)
     collapsed = collapsed_faces(sphere, faces)
     return u, v, int((reversed_faces(sphere, faces) & ~collapsed).sum()), collapsed
+
+
+def _plain_vertices(x, faces, axis, grid, device):
+    """``(vertices (V, 3), axis points (n, 3), axis frames (n, 3, 3))`` of the rays' sampling
+    of the flowed surface ``(x, faces)`` around ``axis``, as ``morph.sample(...,
+    through="rays")`` makes it; None where the axis has left the surface: a half-line
+    misses it, or first meets it entering (the flowed surface is closed, its faces wound
+    one way). The surface is the flow's own, already closed and cleaned: it is searched as
+    it is, without the checks and diagnoses a user's mesh gets (a third of a flow step's
+    time on the bunny)."""
+    from .frames import rotation_minimizing_frames
+    from .search import hits_to_numpy
+
+    points = axis.resample(grid.sections)
+    frames = rotation_minimizing_frames(points, axis.up)
+    hits = hits_to_numpy(SurfaceBVH(x, faces, device).search("auto").hits(points, frames, grid))
+    tri = x[faces]
+    outward = np.sign(np.einsum("fd,fd->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2]))) or 1.0
+    if np.any(hits["face"] < 0) or np.any(hits["facing"] * outward < 0.0):
+        return None
+    return hits["vertices"], points, frames
 
 
 def collapsed_faces(sphere: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -851,7 +870,7 @@ class _DensityReader:
         self.flowed, self.grid = flowed, grid
         total = float(flowed.weight.sum())
         self.weight = flowed.weight / total
-        self.bvh = SurfaceBVH(flowed.sphere, flowed.surface.faces, device)
+        self.bvh = flowed.sphere_bvh(device)
         self.exponent = exponent
         self.face_density = _face_density(flowed.sphere, flowed.surface.faces, self.weight, grid) ** exponent
 
@@ -886,12 +905,11 @@ class _Carrier:
     """Carries points of the flowed sphere back onto the input: the input triangle and
     barycentric weights ``(face (K,), weights (K, 3))`` under unit points ``directions (K,
     3)``, by rays from the sphere's centre against the lifted surface ``sphere (V', 3)`` of
-    ``surface`` (a tree of it built once). A point on a hole's fan moves to that hole's rim,
-    on the input."""
+    ``surface``, searched by ``bvh``, its :class:`morph.search.SurfaceBVH`. A point on a
+    hole's fan moves to that hole's rim, on the input."""
 
-    def __init__(self, surface, sphere, device):
-        self.surface, self.sphere = surface, sphere
-        self.bvh = SurfaceBVH(sphere, surface.faces, device)
+    def __init__(self, surface, sphere, bvh):
+        self.surface, self.sphere, self.bvh = surface, sphere, bvh
 
     def __call__(self, directions):
         surface, bvh = self.surface, self.bvh
@@ -942,6 +960,15 @@ class Flowed:
     seconds: float
     collapsed: float = 0.0
     layout_rounds: int = 0  # rounds of :func:`morph.layout.area_balanced_layout`; 0: the flow's own lattice
+    _bvhs: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def sphere_bvh(self, device) -> SurfaceBVH:
+        """The :class:`morph.search.SurfaceBVH` of the lifted surface ``(sphere, surface.faces)``
+        on ``device``, built once: every spread's cartograms and carrier search it."""
+        device = resolve(device)
+        if device.alias not in self._bvhs:
+            self._bvhs[device.alias] = SurfaceBVH(self.sphere, self.surface.faces, device)
+        return self._bvhs[device.alias]
 
 
 def flowed(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS) -> Flowed:
@@ -1038,7 +1065,7 @@ def _carried_net(mesh, state, grid, device, exponent):
     :class:`_Carrier` that carried it."""
     u, v = _centred_poles(*carried(equalizing_maps(state, grid, device, exponent), *grid_lattice(grid)), grid)
     u, v = _pushed_off_holes(*_untangled_poles(u, v, grid), state, grid)
-    carrier = _Carrier(state.surface, state.sphere, device)
+    carrier = _Carrier(state.surface, state.sphere, state.sphere_bvh(device))
     sphere = lift(u, v, grid.rings, grid.angles)
     return u, v, _Net(mesh, grid, sphere, *carrier(sphere)), carrier
 
@@ -1346,13 +1373,19 @@ def _pushed_off_holes(u, v, state, grid):
                 push = min(push, 0.9 * float((distance / edge).min()))  # a tenth of the way to the nearest kept clear
         if push < HOLE_PUSH_LEAST:
             continue
-        ahead = points @ c > _Tangent.LEAST
-        foot, direction, distance, edge = _from_slit(plane.of(points[ahead], keep=True), slit, rim)
+        index = np.flatnonzero(points @ c > _Tangent.LEAST)
+        seen = plane.of(points[index], keep=True)
+        # The rim lies no farther from a point of the slit than its farthest corner from the
+        # slit's ends: points beyond push times that are not looked at (most of the sphere).
+        reach = np.sqrt(np.maximum(((rim - slit[0]) ** 2).sum(axis=1), ((rim - slit[1]) ** 2).sum(axis=1)).max())
+        close = _slit_foot(seen, slit)[1] < push * reach
+        index, seen = index[close], seen[close]
+        foot, direction, distance, edge = _from_slit(seen, slit, rim)
         inside = distance < push * edge  # (False where no rim lies that way: an infinite edge)
         if not inside.any():
             continue
         pushed = _pushed_radius(distance[inside] / edge[inside], push) * edge[inside]
-        index = np.flatnonzero(ahead)[inside]
+        index = index[inside]
         points[index] = plane.lifted(foot[inside] + pushed[:, None] * direction[inside])
         moved[index] = True
     u, v = u.copy(), v.copy()
@@ -1386,18 +1419,25 @@ def _inside_polygon(points, polygon):
     return (spans & (x < a[:, 0] + (y - a[:, 1]) * (b[:, 0] - a[:, 0]) / rise)).sum(axis=1) % 2 == 1
 
 
-def _from_slit(points, slit, rim):
-    """Of ``points (K, 2)`` seen from the segment ``slit``: the nearest point of it ``(K, 2)``,
-    the unit direction from there ``(K, 2)`` (the plane's first axis for a point on it), the
-    distance ``(K,)``, and how far the polygon ``rim (L, 2)`` lies that way ``(K,)`` (its
-    first crossing; infinite where there is none)."""
+def _slit_foot(points, slit):
+    """``(foot (K, 2), distance (K,))``: the nearest point of the segment ``slit`` to each of
+    ``points (K, 2)``, and how far it is."""
     a, b = slit
     ab = b - a
     length2 = float(ab @ ab)
     share = np.clip((points - a) @ ab / length2, 0.0, 1.0) if length2 > 0.0 else np.zeros(len(points))
     foot = a + share[:, None] * ab
     off = points - foot
-    distance = np.hypot(off[:, 0], off[:, 1])
+    return foot, np.hypot(off[:, 0], off[:, 1])
+
+
+def _from_slit(points, slit, rim):
+    """Of ``points (K, 2)`` seen from the segment ``slit``: the nearest point of it ``(K, 2)``,
+    the unit direction from there ``(K, 2)`` (the plane's first axis for a point on it), the
+    distance ``(K,)``, and how far the polygon ``rim (L, 2)`` lies that way ``(K,)`` (its
+    first crossing; infinite where there is none)."""
+    foot, distance = _slit_foot(points, slit)
+    off = points - foot
     direction = np.where(distance[:, None] > 0.0, off / np.where(distance > 0.0, distance, 1.0)[:, None], [1.0, 0.0])
     start, side = rim, np.roll(rim, -1, axis=0) - rim
     cross = lambda p, q: p[..., 0] * q[..., 1] - p[..., 1] * q[..., 0]  # noqa: E731
