@@ -495,9 +495,12 @@ def flowed_lattice(surface: _Surface, axis, grid, device=None, max_steps: int = 
     for step in range(1, max_steps + 1):
         mass = mass_diagonal(x, faces)
         system = (sp.diags(mass) - FLOW_STEP * area * laplacian).tocsc()
-        # Symmetric positive definite: ordered for A + A^T and factorized without pivoting
-        # (a quarter faster than SuperLU's default column ordering on the bunny's 35k vertices).
-        factor = spla.splu(system, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        # SuperLU's default column ordering: it fills more than minimum degree on A + A^T
+        # (with the symmetric mode this matrix allows), but factors subdivided surfaces two
+        # to three times sooner (spot and the cow subdivided to 47k vertices: 1.2 s against
+        # 2.2 s, 0.6 s against 1.7 s) and a scan about as soon (the bunny's 35k: 0.55 s
+        # against 0.59 s).
+        factor = spla.splu(system)
         x = factor.solve(mass[:, None] * x)
         mass = mass_diagonal(x, faces)
         x = (x - mass @ x / mass.sum()) * np.sqrt(area / mass.sum())
