@@ -588,3 +588,22 @@ def test_vertices_no_face_uses_are_left_out_of_the_flow():
     without = morph.sample(shape.mesh, shape.axis, Grid(16, 32, 4), through="flow")
     assert np.array_equal(with_strays.vertices, without.vertices)
     assert np.array_equal(with_strays.face_index, without.face_index)
+
+
+def test_each_flow_step_casts_the_grid_as_a_rays_sampling_of_the_flowed_surface_would():
+    # The flow's steps search their own closed, clean surface directly (morph.flow._plain_vertices),
+    # skipping the checks a user's mesh gets: the points must be the rays' sampling's, and an
+    # axis that has left the surface must be told (None), as the sampling would refuse it.
+    shape = shapes.elbow()
+    surface = flow.prepared(shape.mesh)
+    x, faces = surface.vertices, surface.faces
+    vertices, points, frames = flow._plain_vertices(x, faces, shape.axis, GRID, None)
+    plain = morph.sample((x, faces), shape.axis, GRID, through="rays")
+    np.testing.assert_array_equal(vertices, plain.vertices)
+    np.testing.assert_array_equal(points, plain.axis_points)
+    np.testing.assert_array_equal(frames, plain.axis_frames)
+    ball = shapes.sphere()
+    outside = morph.Axis(np.array([[3.0, 0.0, -0.5], [3.0, 0.0, 0.5]]))
+    with pytest.raises(morph.SamplingError):
+        morph.sample(ball.mesh, outside, GRID, through="rays")
+    assert flow._plain_vertices(np.asarray(ball.mesh.vertices), np.asarray(ball.mesh.faces), outside, GRID, None) is None
