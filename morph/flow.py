@@ -473,6 +473,28 @@ def collapsed_faces(sphere: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return area <= FLOW_COLLAPSED * 4.0 * np.pi / len(faces)
 
 
+#: A surface where at least this share of the vertices have six neighbours is regular, as a
+#: subdivided one is (spot and the cow subdivided twice: 0.99 and 0.97; the bunny's scan
+#: 0.75, spot and the cow themselves 0.78 and 0.50): see :func:`_factor_options`.
+REGULAR_VALENCE = 0.9
+
+
+def _factor_options(faces, count):
+    """SuperLU's options for the flow's systems on a surface of ``count`` vertices and
+    ``faces (F, 3)``. The systems are symmetric positive definite: minimum degree ordering
+    on A + A^T, factored without pivoting, fills least, and factors a scan soonest (the
+    bunny's 35k vertices: 2.2 s over its five steps, against 4.4 s with SuperLU's default
+    column ordering, on a 2-core Xeon); but on a regular surface (:data:`REGULAR_VALENCE`)
+    the default ordering, filling more, factors two to three times sooner (spot and the
+    cow subdivided to 47k vertices: 2.2 s over two steps against 4.7 s; 4.3 s over five
+    against 9.5 s)."""
+    edges, _ = unique_edges(faces)
+    valence = np.bincount(edges.ravel(), minlength=count)
+    if np.mean(valence == 6) >= REGULAR_VALENCE:
+        return {}
+    return {"permc_spec": "MMD_AT_PLUS_A", "diag_pivot_thresh": 0.0, "options": {"SymmetricMode": True}}
+
+
 def flowed_lattice(surface: _Surface, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS):
     """Flow ``surface`` by conformalized mean curvature until the axis' lattice holds it
     without a fold (:func:`collapsed_faces` aside); returns ``(u (V,), v (V,), steps,
@@ -492,15 +514,11 @@ def flowed_lattice(surface: _Surface, axis, grid, device=None, max_steps: int = 
     carried_axis = Axis(axis.resample(min(len(axis.points), FLOW_AXIS_POINTS)), up=axis.up)
     weights = mean_value_weights(carried_axis.points, x, faces, device)
     folds, history = None, []
+    options = _factor_options(faces, len(x))
     for step in range(1, max_steps + 1):
         mass = mass_diagonal(x, faces)
         system = (sp.diags(mass) - FLOW_STEP * area * laplacian).tocsc()
-        # SuperLU's default column ordering: it fills more than minimum degree on A + A^T
-        # (with the symmetric mode this matrix allows), but factors subdivided surfaces two
-        # to three times sooner (spot and the cow subdivided to 47k vertices: 1.2 s against
-        # 2.2 s, 0.6 s against 1.7 s) and a scan about as soon (the bunny's 35k: 0.55 s
-        # against 0.59 s).
-        factor = spla.splu(system)
+        factor = spla.splu(system, **options)
         x = factor.solve(mass[:, None] * x)
         mass = mass_diagonal(x, faces)
         x = (x - mass @ x / mass.sum()) * np.sqrt(area / mass.sum())

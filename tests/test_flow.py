@@ -607,3 +607,13 @@ def test_each_flow_step_casts_the_grid_as_a_rays_sampling_of_the_flowed_surface_
     with pytest.raises(morph.SamplingError):
         morph.sample(ball.mesh, outside, GRID, through="rays")
     assert flow._plain_vertices(np.asarray(ball.mesh.vertices), np.asarray(ball.mesh.faces), outside, GRID, None) is None
+
+
+def test_the_flows_systems_are_ordered_for_how_regular_the_surface_is():
+    # Minimum degree suits a scan; SuperLU's default column ordering factors a subdivided,
+    # regular surface two to three times sooner (morph.flow._factor_options).
+    box = trimesh.creation.box()
+    irregular = flow._factor_options(box.faces, len(box.vertices))  # corners of valence 4 and 5
+    assert irregular["permc_spec"] == "MMD_AT_PLUS_A"
+    vertices, faces = trimesh.remesh.subdivide_loop(box.vertices, box.faces, iterations=3)
+    assert flow._factor_options(faces, len(vertices)) == {}
