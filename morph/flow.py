@@ -450,14 +450,15 @@ def _plain_vertices(x, faces, axis, grid, device):
     it is, without the checks and diagnoses a user's mesh gets (a third of a flow step's
     time on the bunny)."""
     from .frames import rotation_minimizing_frames
+    from .sampling import starting_outside
     from .search import hits_to_numpy
 
     points = axis.resample(grid.sections)
     frames = rotation_minimizing_frames(points, axis.up)
     hits = hits_to_numpy(SurfaceBVH(x, faces, device).search("auto").hits(points, frames, grid))
     tri = x[faces]
-    outward = np.sign(np.einsum("fd,fd->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2]))) or 1.0
-    if np.any(hits["face"] < 0) or np.any(hits["facing"] * outward < 0.0):
+    volume = np.einsum("fd,fd->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
+    if np.any(starting_outside(hits, volume)):
         return None
     return hits["vertices"], points, frames
 
@@ -642,16 +643,16 @@ class _Diffusion:
         self.extent = extent  # (R, m), lattice units covered by the rows and columns
         rho = density / density.mean() + DENSITY_FLOOR
         self.coefficients = fft.rfft(fft.dct(rho, axis=0), axis=1).astype(np.complex64)
-        self.kp = np.pi * np.arange(rows) / extent[0]
-        self.kq = 2.0 * np.pi * np.arange(cols // 2 + 1) / extent[1]
-        self.k2 = (self.kp[:, None] ** 2 + self.kq[None, :] ** 2).astype(np.float32)
-        self._kp = self.kp.astype(np.float32)
-        self._ikq = (1j * self.kq).astype(np.complex64)
+        kp = np.pi * np.arange(rows) / extent[0]
+        kq = 2.0 * np.pi * np.arange(cols // 2 + 1) / extent[1]
+        # The wavenumbers in the field's precision: across the rows, around (times i), squared.
+        self.kp, self.ikq = kp.astype(np.float32), (1j * kq).astype(np.complex64)
+        self.k2 = (kp[:, None] ** 2 + kq[None, :] ** 2).astype(np.float32)
         self.cols = cols
         ring = (np.arange(rows) + 0.5) * extent[0] / rows
         taper = np.clip(np.minimum(ring, extent[0] - ring) / POLE_TAPER, 0.0, 1.0)[:, None]
         self.taper = np.ascontiguousarray(np.broadcast_to(taper, (rows, cols)), dtype=np.float32)
-        self.end = np.log(1.0 / CARTOGRAM_DECAY) / min(self.kp[1], self.kq[1]) ** 2
+        self.end = np.log(1.0 / CARTOGRAM_DECAY) / min(kp[1], kq[1]) ** 2
 
     def velocity(self, t):
         """``(rows, cols, 2)`` float64: (du/dt, dv/dt) at the cells' centres."""
@@ -661,8 +662,8 @@ class _Diffusion:
         spectra = np.empty((3, *at.shape), dtype=at.dtype)
         spectra[0] = at
         spectra[1, -1] = 0.0
-        np.multiply(-self._kp[1:, None], at[1:], out=spectra[1, :-1])
-        np.multiply(at, self._ikq[None, :], out=spectra[2])
+        np.multiply(-self.kp[1:, None], at[1:], out=spectra[1, :-1])
+        np.multiply(at, self.ikq[None, :], out=spectra[2])
         rows = fft.irfft(spectra, self.cols, axis=2, workers=-1)
         rho, d_v = fft.idct(rows[0::2], axis=1, workers=-1)
         d_u = fft.idst(rows[1], axis=0, workers=-1)

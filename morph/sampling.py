@@ -484,6 +484,14 @@ def _last_where_entering(mesh, search, hits, points, frames, grid, warp=None):
         values[entering] = outermost[name][entering]
 
 
+def starting_outside(hits, volume):
+    """``(V,) bool``: the half-lines of ``hits`` (:func:`morph.search.hits_to_numpy`) that
+    start outside a closed, consistently wound surface of signed ``volume``: they miss it,
+    or first meet it entering (from inside, every first crossing leaves it)."""
+    outward = np.sign(volume) or 1.0
+    return (hits["face"] < 0) | (hits["facing"] * outward < 0.0)
+
+
 def _raise_on_outside(mesh, bvh, hits, points, grid, hit):
     """On a closed, consistently wound mesh every half-line from inside meets the surface
     leaving it: a miss, or a crossing entering it, means its origin is outside, or (where
@@ -491,8 +499,7 @@ def _raise_on_outside(mesh, bvh, hits, points, grid, hit):
     inner shells."""
     if not diagnosis.is_closed(mesh):
         return
-    outward = np.sign(mesh.volume) or 1.0
-    outside = (hits["face"] < 0) | (hits["facing"] * outward < 0.0)
+    outside = starting_outside(hits, mesh.volume)
     if not np.any(outside):
         return
     sections = np.unique(grid.attachment[outside])
