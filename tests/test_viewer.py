@@ -18,6 +18,7 @@ from morph import shapes
 from viewer import testing
 from viewer.figures import COLUMNS
 from viewer.model import diagonal_edges, grid_edges, sampled_feature_paths, sampling_model, triangle_edges
+from viewer.sheet import sheet_columns
 
 GOLDENS = pathlib.Path(__file__).resolve().parent / "goldens"
 GRID = morph.Grid(7, 16, 3)
@@ -410,6 +411,33 @@ def _sheet():
         cell[6 + 2 * k:34, 8:48] = c
         cells.append(cell)
     return viewer.contact_sheet(cells, 3, labels=[f"t = {t:.2f}" for t in (0, 1 / 3, 2 / 3, 1)], title="sheet")
+
+
+@pytest.mark.parametrize("count", range(1, 31))
+def test_sheet_columns_fill_the_last_row_at_least_half(count):
+    columns = sheet_columns(count, 16 / 9)
+    rows = -(-count // columns)
+    assert 1 <= columns <= min(6, count)
+    assert rows == 1 or 2 * (count - (rows - 1) * columns) >= columns
+
+
+def test_sheet_columns_lay_frames_out_nearest_a_screen():
+    assert sheet_columns(9, 16 / 9) == 3  # 3 x 3, not 6 and 3
+    assert sheet_columns(11, 16 / 9) == 4  # 4, 4 and 3
+    assert sheet_columns(4, 1.0) == 2  # square cells: 2 x 2
+    assert sheet_columns(40, 16 / 9, most=6) == 6
+    with pytest.raises(ValueError, match="count"):
+        sheet_columns(0, 1.0)
+    with pytest.raises(ValueError, match="cell_aspect"):
+        sheet_columns(3, 0.0)
+
+
+def test_contact_sheet_auto_columns():
+    cells = [np.full((18, 32, 3), 30 * k, np.uint8) for k in range(9)]
+    sheet = viewer.contact_sheet(cells, "auto", pad=0)
+    assert sheet.shape == (3 * 18, 3 * 32, 3)
+    with pytest.raises(ValueError, match="columns"):
+        viewer.contact_sheet(cells, "many")
 
 
 def test_golden_contact_sheet():

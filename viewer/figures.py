@@ -335,7 +335,7 @@ def demo_render(m, out_dir, size=(960, 540), frames=11, samples=4, style=None, f
                             backend=backend, up=up)
     cell_w = min(int(size[0]), 320)
     cell = (cell_w, max(1, round(cell_w * size[1] / size[0])))
-    sheet = contact_sheet(paths, min(6, len(paths)), [f"t = {t:.2f}" for t in times], cell_size=cell)
+    sheet = contact_sheet(paths, "auto", [f"t = {t:.2f}" for t in times], cell_size=cell)
     sheet_path = save_image(sheet, out_dir / "contact_sheet.png")
     video = write_video(paths, out_dir / "morph.mp4", fps=fps)
     return DemoRender(paths, sheet_path, video)

@@ -63,6 +63,37 @@ def _fit(image, cell):
     return np.asarray(Image.fromarray(image).resize(size, Image.LANCZOS))
 
 
+#: The shape a contact sheet is laid out towards (width over height): a screen's.
+SHEET_ASPECT = 16 / 9
+
+
+def sheet_columns(count, cell_aspect, most=6, aspect=SHEET_ASPECT):
+    """Images per row for a contact sheet of ``count`` cells of ``cell_aspect`` (width over
+    height, labels included), at most ``most``: of the layouts whose last row is at least
+    half full (a row of a few images under full ones reads as a gap), the one whose sheet
+    is nearest ``aspect`` in ratio, the wider of two as near (9 frames of 16:9: 3 x 3, not 6
+    and 3; 11: 4, 4 and 3).
+
+    Raises ValueError when ``count`` or ``most`` is not a whole number of at least 1, or
+    ``cell_aspect`` is not positive.
+    """
+    for name, value in (("count", count), ("most", most)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ValueError(f"{name} must be a whole number of at least 1, got {value!r}")
+    if not np.isfinite(cell_aspect) or cell_aspect <= 0:
+        raise ValueError(f"cell_aspect must be positive, got {cell_aspect!r}")
+    best = None
+    for columns in range(min(int(most), int(count)), 0, -1):  # ties: the wider, read across
+        rows = -(-count // columns)
+        last = count - (rows - 1) * columns
+        if rows > 1 and 2 * last < columns:
+            continue
+        miss = abs(np.log(columns * cell_aspect / rows / aspect))
+        if best is None or miss < best[0] - 1e-9:
+            best = (miss, columns)
+    return best[1]
+
+
 def contact_sheet(images, columns, labels=None, cell_size=None, pad=8, background=(255, 255, 255),
                   text_color=(25, 25, 25), label_scale=None, title=None):
     """Images in a grid, row by row, each with its label underneath.
@@ -70,7 +101,8 @@ def contact_sheet(images, columns, labels=None, cell_size=None, pad=8, backgroun
     Parameters
     ----------
     images : sequence of image arrays ((h, w), (h, w, 3) or (h, w, 4) uint8) or file paths
-    columns : int, images per row
+    columns : int, images per row, or "auto": as many as lay the sheet out nearest 16:9 with
+        its last row at least half full, at most 6 (:func:`sheet_columns`)
     labels : sequence of str, one per image, or None
     cell_size : (w, h) each image is scaled to fit (aspect kept), default the largest image
     pad : pixels around and between cells
@@ -86,8 +118,8 @@ def contact_sheet(images, columns, labels=None, cell_size=None, pad=8, backgroun
     images = [as_image(im) for im in images]
     if not images:
         raise ValueError("no images for the contact sheet")
-    if isinstance(columns, bool) or not isinstance(columns, (int, np.integer)) or columns < 1:
-        raise ValueError(f"columns must be a whole number of at least 1, got {columns!r}")
+    if columns != "auto" and (isinstance(columns, bool) or not isinstance(columns, (int, np.integer)) or columns < 1):
+        raise ValueError(f"columns must be a whole number of at least 1 or \"auto\", got {columns!r}")
     if labels is not None and len(labels) != len(images):
         raise ValueError(f"got {len(labels)} labels for {len(images)} images")
     if cell_size is None:
@@ -98,6 +130,8 @@ def contact_sheet(images, columns, labels=None, cell_size=None, pad=8, backgroun
     scale = label_scale or max(1, cell[1] // 200)
     label_h = (text_mask("Ag", scale).shape[0] + pad // 2) if labels is not None else 0
     title_h = (text_mask("Ag", scale).shape[0] + pad) if title else 0
+    if columns == "auto":
+        columns = sheet_columns(len(images), (cell[0] + pad) / (cell[1] + label_h + pad))
     columns = min(columns, len(images))
     rows = -(-len(images) // columns)
     width = columns * cell[0] + (columns + 1) * pad
