@@ -312,6 +312,26 @@ def count_self_intersections_over_frames(
 
 
 @wp.kernel
+def candidate_boxes(
+    bvh: wp.uint64,
+    swept_lower: wp.array(dtype=wp.vec3),
+    swept_upper: wp.array(dtype=wp.vec3),
+    first: int,
+    out_count: wp.array(dtype=wp.int32),
+):
+    """For box ``i = first + tid``: how many boxes j >= i of ``bvh`` (``swept_lower/upper``) meet
+    it (``out_count[i]``): the room :func:`meeting_boxes` needs for its partners."""
+    i = first + wp.tid()
+    query = wp.bvh_query_aabb(bvh, swept_lower[i], swept_upper[i])
+    j = int(0)
+    count = int(0)
+    while wp.bvh_query_next(query, j):
+        if j >= i:
+            count += 1
+    out_count[i] = count
+
+
+@wp.kernel
 def meeting_boxes(
     bvh: wp.uint64,
     swept_lower: wp.array(dtype=wp.vec3),
@@ -324,11 +344,11 @@ def meeting_boxes(
     out_count: wp.array(dtype=wp.int32),
     out_partner: wp.array(dtype=wp.int32),
 ):
-    """For box ``i = first + tid``: how many boxes j >= i meet it, within ``margin``, at one of
-    the W times of ``lower, upper [k, i]`` (``out_count[i]``) and, where ``start`` is not
-    empty, those j from ``out_partner[start[i]]`` on, in the order ``bvh`` gives them. The
-    candidates are those whose boxes over all W times (``swept_lower/upper``, in ``bvh``, at
-    least as large) meet."""
+    """For box ``i = first + tid``: the boxes j >= i that meet it, within ``margin``, at one of
+    the W times of ``lower, upper [k, i]``, from ``out_partner[start[i]]`` on, in the order
+    ``bvh`` gives them, and how many (``out_count[i]``). The candidates are those whose boxes
+    over all W times (``swept_lower/upper``, in ``bvh``, at least as large) meet: from
+    ``start[i]`` there is room for all of them (:func:`candidate_boxes`)."""
     i = first + wp.tid()
     query = wp.bvh_query_aabb(bvh, swept_lower[i], swept_upper[i])
     gap = wp.float64(margin)
@@ -348,8 +368,7 @@ def meeting_boxes(
                 meet = True
                 break
         if meet:
-            if start.shape[0] > 0:
-                out_partner[start[i] + count] = j
+            out_partner[start[i] + count] = j
             count += 1
     out_count[i] = count
 

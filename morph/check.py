@@ -85,6 +85,8 @@ CLUSTER_EDGES = 2.0
 WINDOW_FRAMES = 64
 WINDOW_EDGES = 2.0
 WINDOW_SHARE = 0.9
+#: The share is judged on at most this many pairs of clusters (evenly strided over them).
+QUANTILE_PAIRS = 4096
 #: Pairs whose boxes are within this fraction of the bounding-box diagonal (of the first
 #: time), or FLOAT32_MARGIN of the farthest coordinate from its centre, are tested exactly:
 #: far more than float32 rounding, so no pair the exhaustive test counts is skipped.
@@ -371,17 +373,23 @@ class SelfIntersectionsOverTime:
             self.cluster_bvh.uppers.assign(swept_upper)
             self.cluster_bvh.refit()
         bvh = self.cluster_bvh
+        # The tree's candidates are counted first, for the room each cluster's partners may
+        # take; they are then tested time by time once, into that room.
+        room = wp.zeros(self.clusters, dtype=wp.int32, device=device)
+        launch_items(intersect.candidate_boxes, self.clusters, [bvh.id, bvh.lowers, bvh.uppers], [room], device,
+                     items_per_unit=BVH_QUERY_ITEMS)
+        room = room.numpy()
+        start = np.concatenate([[0], np.cumsum(room)[:-1]]).astype(np.int32)
         counts = wp.zeros(self.clusters, dtype=wp.int32, device=device)
-        none = wp.empty(0, dtype=wp.int32, device=device)
-        inputs = [bvh.id, bvh.lowers, bvh.uppers, lower, upper, self.margin]
-        kernel, per_item = intersect.meeting_boxes, BVH_QUERY_ITEMS * lower.shape[0]
-        launch_items(kernel, self.clusters, [*inputs, none], [counts, none], device, items_per_unit=per_item)
+        partner = wp.zeros(int(room.sum()), dtype=wp.int32, device=device)
+        launch_items(intersect.meeting_boxes, self.clusters,
+                     [bvh.id, bvh.lowers, bvh.uppers, lower, upper, self.margin, wp.array(start, dtype=wp.int32,
+                                                                                        device=device)],
+                     [counts, partner], device, items_per_unit=BVH_QUERY_ITEMS * lower.shape[0])
         count = counts.numpy()
-        start = np.concatenate([[0], np.cumsum(count)[:-1]]).astype(np.int32)
-        partner = wp.zeros(int(count.sum()), dtype=wp.int32, device=device)
-        launch_items(kernel, self.clusters, [*inputs, wp.array(start, dtype=wp.int32, device=device)],
-                     [counts, partner], device, items_per_unit=per_item)
-        keys = np.sort(np.repeat(np.arange(self.clusters, dtype=np.int64), count) * self.clusters + partner.numpy())
+        kept = np.arange(len(partner)) - np.repeat(start, room) < np.repeat(count, room)
+        keys = np.sort(np.repeat(np.arange(self.clusters, dtype=np.int64), count) * self.clusters
+                       + partner.numpy()[kept])
         return np.stack([keys // self.clusters, keys % self.clusters], axis=1)
 
     def _window(self, first, groups, bound):
@@ -419,16 +427,11 @@ def _frames_within(bound, limit):
     """How many frames k of ``bound (G, W, 3)`` (each pair of clusters' closing along x, y
     and z, nondecreasing in k) have the WINDOW_SHARE quantile over the pairs of how far
     their triangles may have moved relative to each other (half the length of the closing)
-    at most ``limit``: those quantiles grow with k, so a binary search over the frames finds
-    them, a frame's quantile at a time."""
-    lo, hi = 0, bound.shape[1]  # frames below lo are within the limit, frames from hi on are not
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if np.quantile(0.5 * np.linalg.norm(bound[:, mid], axis=1), WINDOW_SHARE) <= limit:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
+    at most ``limit``: those quantiles grow with k. They are taken over at most
+    QUANTILE_PAIRS pairs, evenly strided: the window's length is a matter of speed only."""
+    sample = bound[::max(1, -(-len(bound) // QUANTILE_PAIRS))]
+    moved = 0.5 * np.sqrt(np.einsum("gkd,gkd->gk", sample, sample))
+    return int(np.count_nonzero(np.quantile(moved, WINDOW_SHARE, axis=0) <= limit))
 
 
 def _runs(finite):
