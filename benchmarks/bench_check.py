@@ -45,7 +45,7 @@ LONG_FRAMES, QUICK_LONG_FRAMES = 2400, 60
 #: The check of the cube-to-cone morph in a fresh process: its seconds and the peak of
 #: anonymous resident memory it adds.
 MEASURE = """
-import json, sys, time
+import importlib, json, sys, time
 import numpy as np
 import morph
 from morph.device import peak_memory
@@ -53,7 +53,7 @@ from morph.device import peak_memory
 grid, frames, chunk = json.loads(sys.argv[1])
 cube, cone = morph.shapes.box(), morph.shapes.cone()
 m = morph.Morph(cube.mesh, cone.mesh, cube.axis, cone.axis, grid=morph.Grid(*grid))
-checking = sys.modules["morph.check"]
+checking = importlib.import_module("morph.check")  # the module; morph.check is the function
 if chunk:
     checking.CHUNK_BYTES = chunk
 morph.check(m, np.linspace(0.0, 1.0, 3))  # kernels loaded

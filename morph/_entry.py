@@ -135,12 +135,33 @@ def interrupted(message):
     return exit_status()
 
 
+#: Options that only print text: the command line asking for one of them needs none of the
+#: heavy imports.
+_TEXT_ONLY = ("-h", "--help", "--version")
+
+
+def only_text(args):
+    """Whether command-line ``args`` (without the program) ask only for help, the version or
+    nothing at all (the usage), before any ``--``."""
+    args = list(args)
+    if "--" in args:
+        args = args[:args.index("--")]
+    return not args or any(arg in _TEXT_ONLY for arg in args)
+
+
 def run():
     """The console script (and ``python -m morph``): the handlers first, then the imports,
-    then the command line."""
+    then the command line. The library's modules are loaded here, where a signal still ends
+    the process at once (a KeyboardInterrupt in the middle of an import may be swallowed by
+    it), unless the command line asks only for text."""
     install()
     from .cli import main
 
+    if not only_text(sys.argv[1:]):
+        import morph
+
+        for name in morph.__all__:
+            getattr(morph, name)
     arm()
     try:
         status = main()

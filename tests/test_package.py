@@ -71,6 +71,54 @@ def test_the_command_line_prints_its_version(capsys):
     assert capsys.readouterr().out == f"morph {morph.__version__}\n"
 
 
+HEAVY = ("warp", "trimesh", "scipy")
+
+
+def test_importing_the_package_loads_none_of_its_heavy_dependencies():
+    result = python("-c", f"import sys, morph; print([m for m in {HEAVY!r} if m in sys.modules])")
+    assert result.returncode == 0 and result.stdout == "[]\n", result.stderr
+
+
+def test_public_names_load_on_first_use_and_stay_what_they_name():
+    code = ("import sys, types, morph\n"
+            "assert 'warp' not in sys.modules\n"
+            "assert callable(morph.Morph) and 'warp' in sys.modules\n"
+            "import morph.check, morph.export, morph.io\n"
+            "assert not isinstance(morph.check, types.ModuleType) and morph.check.__module__ == 'morph.check'\n"
+            "assert not isinstance(morph.export, types.ModuleType) and morph.export.__module__ == 'morph.export'\n"
+            "assert isinstance(morph.io, types.ModuleType) and morph.io.__name__ == 'morph.io'\n"
+            "from morph import *\n"
+            "assert set(morph.__all__) <= set(dir(morph))\n"
+            "try:\n"
+            "    morph.no_such_name\n"
+            "except AttributeError as exc:\n"
+            "    print(exc)\n")
+    result = python("-c", code)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout == "module 'morph' has no attribute 'no_such_name'\n"
+
+
+def test_help_needs_none_of_the_heavy_imports():
+    code = ("import sys\n"
+            "sys.argv = ['morph', '--help']\n"
+            "from morph import _entry\n"
+            "status = _entry.run()\n"
+            f"print(status, [m for m in {HEAVY!r} if m in sys.modules], file=sys.stderr)\n")
+    result = python("-c", code)
+    assert result.returncode == 0 and "usage: morph" in result.stdout
+    assert result.stderr == "0 []\n"
+
+
+@pytest.mark.parametrize("args, expected", [
+    ([], True), (["--help"], True), (["run", "-h"], True), (["--version"], True),
+    (["run", "a.ply", "b.ply", "--out", "x"], False), (["info", "--", "--help"], False),
+])
+def test_text_only_command_lines(args, expected):
+    from morph._entry import only_text
+
+    assert only_text(args) is expected
+
+
 def test_the_library_writes_nothing_on_stderr_unasked():
     """Sampling, a morph and its in-betweens in a fresh interpreter: Warp starts there
     (saying on a CPU-only machine that it found no CUDA driver), the logger is not configured."""
