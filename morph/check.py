@@ -380,12 +380,12 @@ class SelfIntersectionsOverTime:
                      items_per_unit=BVH_QUERY_ITEMS)
         room = room.numpy()
         start = np.concatenate([[0], np.cumsum(room)[:-1]]).astype(np.int32)
+        starts = wp.array(start, dtype=wp.int32, device=device)
+        inputs = [bvh.id, bvh.lowers, bvh.uppers, lower, upper, self.margin, starts]
         counts = wp.zeros(self.clusters, dtype=wp.int32, device=device)
         partner = wp.zeros(int(room.sum()), dtype=wp.int32, device=device)
-        launch_items(intersect.meeting_boxes, self.clusters,
-                     [bvh.id, bvh.lowers, bvh.uppers, lower, upper, self.margin, wp.array(start, dtype=wp.int32,
-                                                                                        device=device)],
-                     [counts, partner], device, items_per_unit=BVH_QUERY_ITEMS * lower.shape[0])
+        launch_items(intersect.meeting_boxes, self.clusters, inputs, [counts, partner], device,
+                     items_per_unit=BVH_QUERY_ITEMS * lower.shape[0])
         count = counts.numpy()
         kept = np.arange(len(partner)) - np.repeat(start, room) < np.repeat(count, room)
         keys = np.sort(np.repeat(np.arange(self.clusters, dtype=np.int64), count) * self.clusters
