@@ -21,6 +21,7 @@ from .log import timed
 from .correspondence import as_correspond, features_of
 from .correspondence import correspond as match_features
 from .fitting import match_axes
+from .registration import as_register, register_all
 from .sampling import THROUGH, sample
 from .search import bounding_box
 from .topology import common_topology
@@ -248,6 +249,11 @@ class Morph:
         and its points carried back: legs and ears get half-lines of their own) or "auto"
         (default): the flow only for an object that plain rays do not see whole and that
         can be flowed (see :func:`morph.sample`); :attr:`reports` say which was used
+    register : "auto" (default): where both objects are sampled through the flow, their tips
+        (legs, ears, horns, tails: :func:`morph.registration.tips`) are matched and both grids
+        spread again so that matched tips lie on the same grid vertices, and legs morph into
+        legs (:mod:`morph.registration`; :attr:`registration` says what was matched); "none"
+        keeps each object's own spread
     extrapolate : accept times outside [0, 1] (the equations extend beyond the two objects)
     normalize : move each object (and its axis) to the origin and scale it to a unit
         bounding-box diagonal before the morph, so that objects of any size and place morph
@@ -291,12 +297,13 @@ class Morph:
                  on_miss: Literal["raise", "fill", "auto"] = "auto", hit: Literal["first", "last", "auto"] = "auto",
                  extrapolate: bool = False, normalize: bool = False, attributes: bool = False,
                  correspond: str | list[tuple[int, int]] = "auto",
-                 through: Literal["rays", "flow", "auto"] = "auto") -> None:
+                 through: Literal["rays", "flow", "auto"] = "auto", register: Literal["auto", "none"] = "auto") -> None:
         self.grid = as_grid(grid)
         ensure_morph_fits(self.grid, 2)
         if through not in THROUGH:
             raise InputError(f"through must be 'rays', 'flow' or 'auto', got {through!r}")
         self.through = through
+        register = as_register(register)
         correspond = as_correspond(correspond)
         if turn not in TURNS:
             raise InputError(f"turn must be 'short' or 'long', got {turn!r}")
@@ -325,6 +332,11 @@ class Morph:
             warps = self.correspondence.warps
         source = self._sample(source_mesh, source_axis, "source", source_features, warps["source"])
         target = self._sample(target_mesh, target_axis, "target", target_features, warps["target"])
+        #: How the two flowed grids were registered by their tips (None with ``register="none"``).
+        self.registration = None
+        if register == "auto":
+            with timed("registering tips"):
+                (source, target), self.registration = register_all([source, target])
         with timed("sampling reports"):
             self.reports = {"source": source.report, "target": target.report}
         for role, sampling in (("source", source), ("target", target)):

@@ -98,6 +98,10 @@ def _morph_options(parser):
     parser.add_argument("--correspond", default="auto", choices=("auto", "none"),
                         help="auto: match the two objects' rims and edges and put them on the same grid vertices, so "
                              "they stay sharp and whole through the morph; none: the report's sampling (default auto)")
+    parser.add_argument("--register", default="auto", choices=("auto", "none"),
+                        help="auto: where both objects are sampled through the flow, match their tips (legs, ears, "
+                             "horns, tails) and put them on the same grid vertices, so legs morph into legs; none: "
+                             "each object's own spread (default auto)")
 
 
 def _size(text):
@@ -240,7 +244,8 @@ def _write(morph, args, render, inputs=None):
     if args.animation:
         check_destination(args.animation, replace)  # refused before any frame is written
     inputs = {**(inputs or {}), "features": args.features, "normalize": args.normalize,
-              "attributes": getattr(args, "attributes", False), "correspond": getattr(args, "correspond", "auto")}
+              "attributes": getattr(args, "attributes", False), "correspond": getattr(args, "correspond", "auto"),
+              "register": getattr(args, "register", "auto")}
     with output.locked(args.out) if frames or render else contextlib.nullcontext():
         paths = [] if not frames else _write_frames(morph, times, args, inputs)
         if not args.quiet and paths:
@@ -283,7 +288,8 @@ def _morph(source, target, source_axis, target_axis, args):
         morph = Morph(source, target, source_axis, target_axis, grid=_grid(args), anchor=args.anchor,
                       turn=args.turn, device=args.device, features=FEATURES[args.features], on_miss=args.on_miss,
                       hit=args.hit, normalize=args.normalize, attributes=getattr(args, "attributes", False),
-                      correspond=getattr(args, "correspond", "auto"), through=getattr(args, "through", "auto"))
+                      correspond=getattr(args, "correspond", "auto"), through=getattr(args, "through", "auto"),
+                      register=getattr(args, "register", "auto"))
     _print_warnings(caught)
     return morph
 
@@ -417,7 +423,8 @@ def _sequence(meshes, axes, args):
         sequence = Sequence(meshes, axes, keys=args.keys, grid=_grid(args), anchor=args.anchor, turn=args.turn,
                             device=args.device, features=FEATURES[args.features], on_miss=args.on_miss, hit=args.hit,
                             normalize=args.normalize, attributes=args.attributes,
-                            correspond=getattr(args, "correspond", "auto"), through=getattr(args, "through", "auto"))
+                            correspond=getattr(args, "correspond", "auto"), through=getattr(args, "through", "auto"),
+                      register=getattr(args, "register", "auto"))
     _print_warnings(caught)
     return sequence
 

@@ -1020,25 +1020,52 @@ def flowed(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS) -> Fl
     return Flowed(surface, sphere, weight, steps, time.perf_counter() - start, share, rounds)
 
 
-def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS, bvh=None):
-    """Sample ``mesh`` through the flow: ``(face (V,), weights (V, 3), FlowInfo, FlowMap)``
-    for every grid vertex, the input triangle and barycentric weights of its sampled point;
-    the map locates points of the input in the grid as the sampling does (features).
-    ``bvh`` is the input's SurfaceBVH where the caller has one.
+def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS, bvh=None, lattice=None,
+                points=None):
+    """Sample ``mesh`` through the flow: ``(face (V,), weights (V, 3), FlowInfo, FlowMap,
+    FlowLattice)`` for every grid vertex, the input triangle and barycentric weights of its
+    sampled point; the map locates points of the input in the grid as the sampling does
+    (features); the lattice is what spreading the grid again needs. ``bvh`` is the input's
+    SurfaceBVH where the caller has one.
+
+    ``lattice`` (a :class:`FlowLattice` of this mesh, axis and grid) spreads again what
+    was flowed and spread once, with the grid's vertices at ``points = (u (V,), v (V,))``
+    of the equal-area lattice instead of their own (:mod:`morph.registration`): the flow
+    and the cartograms are not made again.
 
     Raises SamplingError where the mesh cannot be flowed (:func:`obstacle`) or the flow does
     not make it star-shaped within ``max_steps``.
     """
-    state = flowed(mesh, axis, grid, device, max_steps)
     start = time.perf_counter()
-    spread = spread_grid(mesh, state, grid, device)
-    seconds = state.seconds + time.perf_counter() - start
+    if lattice is None:
+        state = flowed(mesh, axis, grid, device, max_steps)
+        start = time.perf_counter()
+        spread = spread_grid(mesh, state, grid, device)
+        seconds = state.seconds + time.perf_counter() - start
+    else:
+        state = lattice.state
+        spread = _repaired(_spread(mesh, state, grid, device, lattice.exponent, lattice.maps, points), device)
+        seconds = lattice.seconds + time.perf_counter() - start
     info = FlowInfo(steps=state.steps, seconds=seconds, holes=state.surface.holes, pinches=state.surface.pinches,
                     collapsed=state.collapsed, exponent=spread.exponent, parts_left=state.surface.parts_left,
                     share_left=state.surface.share_left, layout_rounds=state.layout_rounds)
     bvh = SurfaceBVH.of(mesh, device) if bvh is None else bvh
-    return spread.face, spread.weights, info, FlowMap(bvh, state, lift(spread.u, spread.v, grid.rings, grid.angles),
-                                                      grid)
+    return (spread.face, spread.weights, info,
+            FlowMap(bvh, state, lift(spread.u, spread.v, grid.rings, grid.angles), grid),
+            FlowLattice(state, spread.maps, spread.exponent, seconds))
+
+
+@dataclass(eq=False)
+class FlowLattice:
+    """What a sampling through the flow was spread with: the flowed object (a
+    :class:`Flowed`), the cartograms of its spread (:func:`equalizing_maps`), the power of
+    the density they equalize and the seconds the flow and spread took; enough to spread
+    the grid again with its vertices moved (:func:`sample_hits` with ``lattice``)."""
+
+    state: Flowed
+    maps: object = field(repr=False)
+    exponent: float
+    seconds: float
 
 
 @dataclass
@@ -1059,11 +1086,13 @@ class Spread:
     flipped: int
     net: object = field(default=None, repr=False)  # the _Net and _Carrier it was made with, for _repaired
     carrier: object = field(default=None, repr=False)
+    maps: object = field(default=None, repr=False)  # the cartograms (equalizing_maps) it was carried by
 
 
-def _spread(mesh, state, grid, device, exponent):
-    u, v, net, carrier = _carried_net(mesh, state, grid, device, exponent)
-    return Spread(u, v, net.face, net.weights, exponent, net.points, net.faces, int(net.flipped().sum()), net, carrier)
+def _spread(mesh, state, grid, device, exponent, maps=None, points=None):
+    u, v, net, carrier, maps = _carried_net(mesh, state, grid, device, exponent, maps, points)
+    return Spread(u, v, net.face, net.weights, exponent, net.points, net.faces, int(net.flipped().sum()), net, carrier,
+                  maps)
 
 
 def _repaired(spread, device):
@@ -1078,18 +1107,22 @@ def _repaired(spread, device):
         return spread
     net = _unflipped(net, spread.carrier, device, (crossings, crossed))
     u, v = net.lattice(spread.u, spread.v)
-    return Spread(u, v, net.face, net.weights, spread.exponent, net.points, net.faces, int(net.flipped().sum()))
+    return Spread(u, v, net.face, net.weights, spread.exponent, net.points, net.faces, int(net.flipped().sum()),
+                  maps=spread.maps)
 
 
-def _carried_net(mesh, state, grid, device, exponent):
-    """``(u (V,), v (V,), net, carrier)``: the grid's lattice points spread to the density to
-    the power ``exponent``, the grid so carried onto ``mesh`` (a :class:`_Net`) and the
-    :class:`_Carrier` that carried it."""
-    u, v = _centred_poles(*carried(equalizing_maps(state, grid, device, exponent), *grid_lattice(grid)), grid)
+def _carried_net(mesh, state, grid, device, exponent, maps=None, points=None):
+    """``(u (V,), v (V,), net, carrier, maps)``: the grid's lattice points (or ``points``, ``(u
+    (V,), v (V,))`` of the equal-area lattice) spread to the density to the power
+    ``exponent`` by the cartograms ``maps`` (made here where None: :func:`equalizing_maps`),
+    the grid so carried onto ``mesh`` (a :class:`_Net`), the :class:`_Carrier` that carried
+    it and the maps."""
+    maps = equalizing_maps(state, grid, device, exponent) if maps is None else maps
+    u, v = _centred_poles(*carried(maps, *(grid_lattice(grid) if points is None else points)), grid)
     u, v = _pushed_off_holes(*_untangled_poles(u, v, grid), state, grid)
     carrier = _Carrier(state.surface, state.sphere, state.sphere_bvh(device))
     sphere = lift(u, v, grid.rings, grid.angles)
-    return u, v, _Net(mesh, grid, sphere, *carrier(sphere)), carrier
+    return u, v, _Net(mesh, grid, sphere, *carrier(sphere)), carrier, maps
 
 
 class _Net:

@@ -91,6 +91,11 @@ class Sampling:
     report : SamplingReport, see :func:`morph.report.sampling_report`
     warp : LatticeWarp or None, how the half-lines' angles and rings were moved so that
         features matched with another object's lie on grid vertices (:mod:`morph.correspondence`)
+    flow_lattice : the flowed object and cartograms a sampling through the flow was spread
+        with (:class:`morph.flow.FlowLattice`; None through rays), so that
+        :mod:`morph.registration` spreads it again without flowing it again
+    registered : whether the grid's vertices were moved over the flowed object so that its
+        tips lie on the grid vertices of another object's matched tips (:mod:`morph.registration`)
     """
 
     vertices: np.ndarray
@@ -115,6 +120,8 @@ class Sampling:
     through: str = "rays"
     flow: FlowInfo | None = None
     flow_refused: str = ""
+    flow_lattice: object = field(default=None, repr=False, compare=False)
+    registered: bool = False
 
     def __post_init__(self):
         if self.diagonals is None:
@@ -322,20 +329,23 @@ def _crossing_again(mesh, search, cast, last, points, frames, grid):
     return met & (final["distance"] - first["distance"] > constants.CROSSING_GAP * diagonal)
 
 
-def _through_flow(mesh, axis, points, frames, grid, bvh, features):
+def _through_flow(mesh, axis, points, frames, grid, bvh, features, lattice=None, lattice_points=None):
     """The sampling through the flow (:func:`morph.flow.sample_hits`), with its local
-    coordinates around the input's own axis."""
+    coordinates around the input's own axis; with ``lattice`` and ``lattice_points``, the
+    flow and spread of an earlier sampling spread again with the grid's vertices moved."""
     from .flow import sample_hits
 
-    with timed("sampling through the flow", half_lines=grid.vertex_count, faces=len(mesh.faces)) as step:
-        face, weights, info, flow_map = sample_hits(mesh, axis, grid, bvh.device, bvh=bvh)
+    what = "sampling through the flow" if lattice is None else "spreading the grid again over the flowed object"
+    with timed(what, half_lines=grid.vertex_count, faces=len(mesh.faces)) as step:
+        face, weights, info, flow_map, kept = sample_hits(mesh, axis, grid, bvh.device, bvh=bvh, lattice=lattice,
+                                                          points=lattice_points)
         step["steps"] = info.steps
     vertices = np.einsum("kc,kcd->kd", weights, np.asarray(mesh.vertices, dtype=np.float64)[mesh.faces[face]])
     local = local_coordinates(vertices, grid.attachment, points, frames)
     flowed = Sampling(vertices=vertices, faces=grid.faces, local=local, attachment=grid.attachment, face_index=face,
                       barycentric=weights, distance=np.linalg.norm(vertices - points[grid.attachment], axis=1),
                       axis_points=points, axis_frames=frames, grid=grid, axis=axis, mesh=mesh, through="flow",
-                      flow=info)
+                      flow=info, flow_lattice=kept, registered=lattice_points is not None)
     # The plain sampling is split its own way first, so that adjustment's guard judges the
     # adjusted faces against the faces the plain sampling has.
     flowed = _unflipped(flowed)
@@ -343,6 +353,25 @@ def _through_flow(mesh, axis, points, frames, grid, bvh, features):
         with timed("feature adjustment", half_lines=grid.vertex_count):
             flowed = _unflipped(adjusted(flowed, mesh, features, bvh, flow_map))
     return flowed
+
+
+def spread_again(sampling, lattice_points, bvh=None):
+    """``sampling`` (through the flow) spread again over its flowed object with the grid's
+    vertices at ``lattice_points = (u (V,), v (V,))`` of its equal-area lattice (ring r at
+    u = r + 1, angle j at v = j) instead of their own, adjusted to the same features; the
+    flow and its cartograms are those it was made with (:attr:`Sampling.flow_lattice`).
+
+    Raises InputError for a sampling through rays, or points of another count than the
+    grid's vertices."""
+    if sampling.flow_lattice is None:
+        raise InputError("only a sampling through the flow can be spread again (through=\"flow\")")
+    u, v = (np.asarray(x, dtype=np.float64) for x in lattice_points)
+    if u.shape != (sampling.grid.vertex_count,) or v.shape != u.shape:
+        raise InputError(f"lattice points must be two arrays of {sampling.grid.vertex_count} values (one per grid "
+                         f"vertex), got shapes {u.shape} and {v.shape}")
+    bvh = SurfaceBVH.of(sampling.mesh) if bvh is None else bvh
+    return _through_flow(sampling.mesh, sampling.axis, sampling.axis_points, sampling.axis_frames, sampling.grid, bvh,
+                         sampling.features, sampling.flow_lattice, (u, v))
 
 
 def _unflipped(sampling):

@@ -35,6 +35,7 @@ from .errors import InputError
 from .grid import Grid, as_grid
 from .interpolation import TURNS, anchor_section, interpolate_axis_keys, interpolate_vertices_keys
 from .log import timed
+from .registration import as_register, register_all
 from .sampling import THROUGH
 from .splines import catmull_rom_tangents, segments
 from .topology import common_topology_all, reconcile_all
@@ -112,9 +113,10 @@ class Sequence:
         one before it, the first to the second)
     keys : (K,) times at which each mesh is reached, strictly increasing from 0 to 1
         (default evenly spaced)
-    grid, anchor, turn, device, on_miss, hit, normalize, attributes, through : as for
-        :class:`morph.Morph`; ``turn`` applies to the anchor frame's turn between each pair of
-        consecutive keys
+    grid, anchor, turn, device, on_miss, hit, normalize, attributes, through, register : as
+        for :class:`morph.Morph`; ``turn`` applies to the anchor frame's turn between each
+        pair of consecutive keys; through three or more objects, tips are matched each with
+        the next one's, and a run of matched tips lies on one grid vertex in all of them
     features : "auto" (default), True or False for every object, or a list of Features (or
         None), one per mesh
     correspond : as for :class:`morph.Morph` with two meshes; through three or more, "auto"
@@ -151,7 +153,7 @@ class Sequence:
                  on_miss: Literal["raise", "fill", "auto"] = "auto", hit: Literal["first", "last", "auto"] = "auto",
                  normalize: bool = False, attributes: bool = False,
                  correspond: str | list[tuple[int, int]] = "auto",
-                 through: Literal["rays", "flow", "auto"] = "auto") -> None:
+                 through: Literal["rays", "flow", "auto"] = "auto", register: Literal["auto", "none"] = "auto") -> None:
         if isinstance(meshes, (str, bytes, trimesh.Trimesh)) or not isinstance(meshes, _Sequence):
             raise InputError(f"meshes must be a list of two or more meshes, got {type(meshes).__name__}")
         count = len(meshes)
@@ -161,6 +163,7 @@ class Sequence:
         axes = _per_object(axes, count, "axes")
         per_features = _features_per_object(features, count)
         correspond = as_correspond(correspond)
+        register = as_register(register)
         if not isinstance(correspond, str) and count > 2:
             raise InputError(f"correspond pairs match the features of two objects; a sequence through {count} "
                              "takes correspond='auto' or 'none'")
@@ -185,6 +188,11 @@ class Sequence:
         axes = fitted_axes(loaded, axes, names, self._sample, self.device)
         warps, per_features = self._corresponded(loaded, axes, per_features, correspond)
         plain = [self._sample(m, a, name, f, w) for m, a, name, f, w in zip(loaded, axes, names, per_features, warps)]
+        #: How the flowed grids were registered by their tips (None with ``register="none"``).
+        self.registration = None
+        if register == "auto":
+            with timed("registering tips"):
+                plain, self.registration = register_all(plain)
         self.reports = {role: s.report for role, s in zip(self.roles, plain)}
         for name, sampling in zip(names, plain):
             _warn_if_unfaithful(name, sampling)

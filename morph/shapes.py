@@ -587,16 +587,20 @@ def _voxel_shape(shape, boxes, axis_cells, size, smoothing=10):
     return _shape(mesh, axis)
 
 
-def quadruped(size: float = 2.0, legs: int = 12, neck: int = 6) -> Shape:
+def quadruped(size: float = 2.0, legs: int = 12, neck: int = 6, fore: int = 24) -> Shape:
     """A body on four legs with a neck and head: not star-shaped around the axis along its
     body and up its neck (the legs hang below it), genus 0. ``legs`` and ``neck`` are
-    lengths in voxels (the body is 24 x 8 x 8, the head 6 x 6 x 5)."""
+    lengths in voxels (the body is 24 x 8 x 8, the head 6 x 6 x 5); ``fore`` is where the
+    fore legs stand along the body, in voxels from its back end's (9 to 24, at its front)."""
     legs, neck = _count("legs", legs, 1), _count("neck", neck, 1)
+    fore = _count("fore", fore, 9)
+    if fore > 24:
+        raise InputError(f"fore must be 24 or less (the fore legs under the body), got {fore}")
     top = legs + 8  # the body's top
     crown = top - 2 + neck  # the neck's top
     boxes = [((4, 28), (6, 14), (legs, top)),  # body
              ((5, 8), (6, 9), (0, legs)), ((5, 8), (11, 14), (0, legs)),  # hind legs
-             ((24, 27), (6, 9), (0, legs)), ((24, 27), (11, 14), (0, legs)),  # fore legs
+             ((fore, fore + 3), (6, 9), (0, legs)), ((fore, fore + 3), (11, 14), (0, legs)),  # fore legs
              ((26, 30), (8, 12), (top - 2, crown)), ((28, 34), (7, 13), (crown - 2, crown + 3))]  # neck, head
     middle = legs + 4
     axis = [[5.5, 10, middle], [24, 10, middle], [28, 10, middle + 5], [28, 10, crown - 1], [31, 10, crown + 0.5]]

@@ -300,7 +300,7 @@ def test_the_flow_map_puts_each_sampled_point_back_on_its_own_grid_vertex(make):
     back from its grid vertex, is located at that vertex (the map and the sampling agree),
     but where the carried grid folds (a vertex inside a neighbour's cell on the sphere)."""
     shape = make()
-    face, weights, _, flow_map = flow.sample_hits(shape.mesh, shape.axis, GRID)
+    face, weights, _, flow_map, _ = flow.sample_hits(shape.mesh, shape.axis, GRID)
     points = np.einsum("kc,kcd->kd", weights, shape.mesh.vertices[shape.mesh.faces[face]])
     rho, theta, zone = flow_map.locate(points, zone=True)
     folds = GRID.faces[flow.reversed_faces(flow_map._net.vertices, GRID.faces)]
@@ -559,7 +559,7 @@ def test_vertices_of_faces_that_face_against_the_input_are_moved_off_them():
 
     shape, grid = shapes.quadruped(), Grid(48, 96, 12)
     state = flow.flowed(shape.mesh, shape.axis, grid)
-    u, v, net, carrier = flow._carried_net(shape.mesh, state, grid, None, 1.0)
+    u, v, net, carrier, _ = flow._carried_net(shape.mesh, state, grid, None, 1.0)
     before = net.flipped().sum()
     points, crossed = net.points.copy(), crossing_count(net.points, net.faces)
     folded = flow.reversed_faces(net.sphere, grid.faces)

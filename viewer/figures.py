@@ -21,7 +21,7 @@ import morph
 from morph import shapes
 
 from . import constants
-from .camera import Camera
+from .camera import Camera, view_for_up
 from .model import as_model, morph_model
 from .renderer import Renderer
 from .sequence import render_sequence, sequence_points
@@ -234,10 +234,11 @@ def figure_15(renderer):
     return images, labels, len(TIMES), "Fig. 15: legs through rays and through the flow (quadruped -> quadruped)"
 
 
-def _rays_and_flow(renderer, source, target, source_axis, target_axis, grid, normalize=False):
+def _rays_and_flow(renderer, source, target, source_axis, target_axis, grid, normalize=False, up="z"):
     """Two rows of in-betweens at :data:`TIMES`, shaded: the morph sampled through rays (the
     last crossing of each half-line, misses filled) then through the flow; their labels.
-    ``normalize`` is Morph's (objects of other sizes scaled alike)."""
+    ``normalize`` is Morph's (objects of other sizes scaled alike); ``up`` the world's up
+    (as :func:`viewer.render_sequence` takes it)."""
     import warnings
 
     images, labels = [], []
@@ -246,21 +247,23 @@ def _rays_and_flow(renderer, source, target, source_axis, target_axis, grid, nor
             warnings.simplefilter("ignore", morph.MorphWarning)  # the figure shows what they warn of
             m = morph.Morph(source, target, source_axis, target_axis, grid=grid, through=through, features=False,
                             on_miss="fill", hit="last" if through == "rays" else "auto", normalize=normalize)
-        camera = _fitted(renderer, list(sequence_points(m, TIMES)))
+        direction, up_vector = view_for_up(up, constants.DEFAULT_VIEW)
+        camera = _fitted(renderer, list(sequence_points(m, TIMES)), direction, up_vector)
         images += _row(renderer, m, TIMES, SHADED, camera)
         labels += [f"through {through}, t={t:.2f}" for t in TIMES]
     return images, labels
 
 
-def flow_morph_picture(source, target, path, grid=FLOW_GRID, size=(320, 240), samples=4, backend="egl"):
+def flow_morph_picture(source, target, path, grid=FLOW_GRID, size=(320, 240), samples=4, backend="egl", up="z"):
     """Two mesh files (or meshes) morphed through rays and through the flow, their axes
-    fitted and both scaled to one size, as one sheet at ``path`` (rows as in figure 15);
+    fitted and both scaled to one size, as one sheet at ``path`` (rows as in figure 15),
+    seen with the world's ``up`` ("y" for spot and the cow, as most OBJ files are);
     returns the path. For meshes a user brings, as figure 15 is for shapes the package
     makes (spot -> cow in the docs)."""
     source, target = morph.io.load_mesh(source), morph.io.load_mesh(target)
     names = [m.metadata.get("file_name", "mesh") for m in (source, target)]
     with Renderer(*size, samples, backend) as renderer:
-        images, labels = _rays_and_flow(renderer, source, target, None, None, grid, normalize=True)
+        images, labels = _rays_and_flow(renderer, source, target, None, None, grid, normalize=True, up=up)
     title = f"{names[0]} -> {names[1]} through rays and through the flow ({grid.sections} x {grid.angles})"
     return save_image(contact_sheet(images, len(TIMES), labels, pad=PAD, title=title), pathlib.Path(path))
 

@@ -1,0 +1,161 @@
+"""Registration of flowed grids by their tips: legs morph into legs."""
+
+import numpy as np
+import pytest
+
+import morph
+from morph import registration, shapes
+from morph.errors import InputError
+from morph.flow import grid_lattice
+from morph.sampling import spread_again
+
+GRID = morph.Grid(32, 64, 8)
+
+
+def feet(vertices, share=0.05):
+    """``(V,) bool``: vertices within ``share`` of the height above the lowest (z up)."""
+    z = vertices[:, 2]
+    return z <= z.min() + share * np.ptp(z)
+
+
+def overlap(a, b):
+    return (a & b).sum() / (a | b).sum()
+
+
+V = GRID.vertex_count
+
+
+@pytest.fixture(scope="module")
+def quadrupeds():
+    """A quadruped into one whose fore legs stand under the middle of its body, features
+    left out (so both are sampled through the flow), without and with registration; and
+    the two plain samplings."""
+    a, b = shapes.quadruped(), shapes.quadruped(fore=14)
+    out = {register: morph.Morph(a.mesh, b.mesh, a.axis, b.axis, grid=GRID, features=False, register=register)
+           for register in ("none", "auto")}
+    out["plain"] = [morph.sample(x.mesh, x.axis, GRID) for x in (a, b)]
+    return out
+
+
+def test_the_tips_of_a_quadruped_are_its_feet_and_head(quadrupeds):
+    sampling = quadrupeds["plain"][0]
+    assert sampling.through == "flow"
+    found = registration.tips(sampling)
+    points = sampling.vertices[found]
+    z = sampling.vertices[:, 2]
+    low = points[:, 2] <= z.min() + 0.05 * np.ptp(z)
+    # One tip under each of the four legs, told apart by which side and end of the body it is.
+    centre = sampling.vertices.mean(axis=0)
+    quadrants = {(bool(p[0] > centre[0]), bool(p[1] > centre[1])) for p in points[low]}
+    assert low.sum() == 4 and len(quadrants) == 4
+    # The head, on top, is a tip too.
+    assert points[:, 2].max() >= z.max() - 0.05 * np.ptp(z)
+
+
+def test_registration_puts_matched_tips_on_one_grid_vertex(quadrupeds):
+    registered = quadrupeds["auto"]
+    assert quadrupeds["none"].registration is None
+    done = registered.registration
+    assert done.why == "" and done.warped == [True, True] and len(done.tracks) >= 4
+    assert min(done.least_jacobian) >= registration.LEAST_JACOBIAN
+    u, v = grid_lattice(GRID)
+    for k, (before, after) in enumerate(zip(quadrupeds["plain"], registered.samplings)):
+        assert after.registered and not before.registered
+        diagonal = np.linalg.norm(np.ptp(before.vertices, axis=0))
+        for track, place in zip(done.tracks, done.places):
+            if track[k] is None:
+                continue
+            # The grid vertex at the track's place now samples this object's own tip.
+            at = np.argmin(np.hypot(u - place[0], (v - place[1] + 32) % 64 - 32))
+            assert np.linalg.norm(after.vertices[at] - before.vertices[track[k]]) < 0.03 * diagonal
+
+
+def test_registered_legs_stay_legs(quadrupeds):
+    """The feet of the two quadrupeds share grid vertices once registered, and the in-between
+    is as tall as both: unregistered, the fore legs of one shrink into the belly of the
+    other."""
+    ends = {}
+    for register in ("none", "auto"):
+        first, last = quadrupeds[register].vertices([0.0, 1.0])
+        ends[register] = overlap(feet(first[:V]), feet(last[:V]))
+    assert ends["auto"] >= 0.5 and ends["none"] <= 0.3
+    height = [np.ptp(x[:, 2]) for x in quadrupeds["auto"].vertices([0.0, 0.5, 1.0])]
+    assert height[1] >= min(height[0], height[2]) - 1e-3 * height[0]
+
+
+def test_registration_is_the_same_every_run(quadrupeds):
+    first, done = registration.register_all(quadrupeds["plain"])
+    again, done_again = registration.register_all(quadrupeds["plain"])
+    assert done.tracks == done_again.tracks == quadrupeds["auto"].registration.tracks
+    for a, b, c in zip(first, again, quadrupeds["auto"].samplings):
+        np.testing.assert_array_equal(a.vertices, b.vertices)
+        np.testing.assert_array_equal(a.vertices, c.vertices[:V])
+
+
+def test_spreading_again_at_the_grids_own_places_gives_the_same_sampling(quadrupeds):
+    sampling = quadrupeds["plain"][1]
+    again = spread_again(sampling, grid_lattice(GRID))
+    np.testing.assert_array_equal(again.vertices, sampling.vertices)
+    np.testing.assert_array_equal(again.face_index, sampling.face_index)
+    np.testing.assert_array_equal(again.faces, sampling.faces)
+
+
+def test_the_warp_is_one_to_one_reaches_its_targets_and_keeps_the_poles():
+    grid = morph.Grid(16, 32, 4)
+    places = np.array([[6.0, 4.0], [17.0, 20.0], [11.0, 30.0]])
+    targets = places + np.array([[2.0, 1.5], [-2.5, 1.0], [1.0, -2.0]])
+    u, v = registration._warped(places[:, 0], places[:, 1], places, targets, grid)
+    np.testing.assert_allclose(np.column_stack([u, v]), targets, atol=1e-6)
+    assert registration.least_jacobian(places, targets, grid) > 0.0
+    wu, wv = registration.tip_warp(grid, places, targets)
+    u0, v0 = grid_lattice(grid)
+    poles = [0, grid.vertex_count - 1]
+    np.testing.assert_array_equal(wu[poles], u0[poles])
+    # Tips made to cross each other would fold the lattice between them: such a warp is refused.
+    crossed = np.array([[8.0, 10.0], [8.0, 12.0]])
+    assert registration.least_jacobian(crossed, crossed[::-1], grid) < registration.LEAST_JACOBIAN
+
+
+def test_objects_through_rays_are_left_as_they_are():
+    box = shapes.box()
+    grid = morph.Grid(7, 16, 3)
+    samplings = [morph.sample(box.mesh, box.axis, grid, through="rays") for _ in range(2)]
+    out, done = registration.register_all(samplings)
+    assert all(a is b for a, b in zip(out, samplings))
+    assert done.tracks == [] and done.warped == [False, False] and "through the flow" in done.why
+    m = morph.Morph(box.mesh, box.mesh, box.axis, box.axis, grid=grid)
+    assert m.registration.why and m.registration.warped == [False, False]
+
+
+def test_bad_register_values_are_refused():
+    box = shapes.box()
+    with pytest.raises(InputError, match="register must be 'auto' or 'none'"):
+        morph.Morph(box.mesh, box.mesh, box.axis, box.axis, register="yes")
+    with pytest.raises(InputError, match="register must be 'auto' or 'none'"):
+        morph.Sequence([box.mesh, box.mesh], [box.axis, box.axis], register=True)
+    rays = morph.sample(box.mesh, box.axis, morph.Grid(7, 16, 3), through="rays")
+    with pytest.raises(InputError, match="only a sampling through the flow"):
+        spread_again(rays, grid_lattice(rays.grid))
+
+
+def test_spreading_again_refuses_points_of_another_count(quadrupeds):
+    sampling = quadrupeds["plain"][0]
+    u, v = grid_lattice(GRID)
+    with pytest.raises(InputError, match="one per grid vertex"):
+        spread_again(sampling, (u[:-1], v[:-1]))
+
+
+def test_a_sequence_registers_as_a_morph_does(quadrupeds):
+    a, b = shapes.quadruped(), shapes.quadruped(fore=14)
+    sequence = morph.Sequence([a.mesh, b.mesh], [a.axis, b.axis], grid=GRID, features=False)
+    assert sequence.registration.tracks == quadrupeds["auto"].registration.tracks
+    np.testing.assert_allclose(sequence.vertices([0.5])[0], quadrupeds["auto"].vertices([0.5])[0], atol=1e-9)
+
+
+def test_the_command_line_refuses_a_bad_register(capsys):
+    from morph.cli import main
+
+    code = main(["run", "a.obj", "b.obj", "--register", "maybe"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith("morph: error: ")
+    assert "--register" in err[0] and "maybe" in err[0]
