@@ -609,3 +609,14 @@ def test_flow_morph_picture_shows_both_samplings_of_meshes_a_user_brings(egl, tm
     image = viewer.read_png(path)
     assert image.shape[1] == 5 * 48 + 6 * 8
     assert image[..., :3].std() > 10  # shaded objects on the background, not an empty sheet
+
+
+def test_registration_picture_shows_the_morph_without_and_with_registration(egl, tmp_path):
+    from viewer.figures import registration_picture
+
+    a, b = shapes.quadruped(), shapes.quadruped(fore=14)
+    path = registration_picture(a.mesh, b.mesh, tmp_path / "quadrupeds.png", grid=morph.Grid(16, 32, 4),
+                                size=(48, 36), samples=0, axes=(a.axis, b.axis))
+    image = viewer.read_png(path)
+    assert image.shape[1] == 5 * 48 + 6 * 8
+    assert image[..., :3].std() > 10  # shaded objects on the background, not an empty sheet

@@ -234,37 +234,67 @@ def figure_15(renderer):
     return images, labels, len(TIMES), "Fig. 15: legs through rays and through the flow (quadruped -> quadruped)"
 
 
-def _rays_and_flow(renderer, source, target, source_axis, target_axis, grid, normalize=False, up="z"):
+def _rays_and_flow(renderer, source, target, source_axis, target_axis, grid, normalize=False, up="z",
+                   direction=constants.DEFAULT_VIEW):
     """Two rows of in-betweens at :data:`TIMES`, shaded: the morph sampled through rays (the
     last crossing of each half-line, misses filled) then through the flow; their labels.
     ``normalize`` is Morph's (objects of other sizes scaled alike); ``up`` the world's up
-    (as :func:`viewer.render_sequence` takes it)."""
+    and ``direction`` the view, as :func:`viewer.render_sequence` takes them."""
+    rows = [("through rays", {"through": "rays", "hit": "last"}), ("through flow", {"through": "flow"})]
+    return _morph_rows(renderer, source, target, source_axis, target_axis, grid, rows, normalize, up, direction)
+
+
+def _morph_rows(renderer, source, target, source_axis, target_axis, grid, rows, normalize=False, up="z",
+                direction=constants.DEFAULT_VIEW):
+    """One row of in-betweens at :data:`TIMES` per ``(label, Morph options)`` of ``rows``,
+    shaded, features off and misses filled; the images and their labels."""
     import warnings
 
     images, labels = [], []
-    for through in ("rays", "flow"):
+    direction, up_vector = view_for_up(up, direction)
+    for label, options in rows:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", morph.MorphWarning)  # the figure shows what they warn of
-            m = morph.Morph(source, target, source_axis, target_axis, grid=grid, through=through, features=False,
-                            on_miss="fill", hit="last" if through == "rays" else "auto", normalize=normalize)
-        direction, up_vector = view_for_up(up, constants.DEFAULT_VIEW)
+            m = morph.Morph(source, target, source_axis, target_axis, grid=grid, features=False, on_miss="fill",
+                            normalize=normalize, **options)
         camera = _fitted(renderer, list(sequence_points(m, TIMES)), direction, up_vector)
         images += _row(renderer, m, TIMES, SHADED, camera)
-        labels += [f"through {through}, t={t:.2f}" for t in TIMES]
+        labels += [f"{label}, t={t:.2f}" for t in TIMES]
     return images, labels
 
 
-def flow_morph_picture(source, target, path, grid=FLOW_GRID, size=(320, 240), samples=4, backend="egl", up="z"):
+def flow_morph_picture(source, target, path, grid=FLOW_GRID, size=(320, 240), samples=4, backend="egl", up="z",
+                       direction=constants.DEFAULT_VIEW):
     """Two mesh files (or meshes) morphed through rays and through the flow, their axes
     fitted and both scaled to one size, as one sheet at ``path`` (rows as in figure 15),
-    seen with the world's ``up`` ("y" for spot and the cow, as most OBJ files are);
-    returns the path. For meshes a user brings, as figure 15 is for shapes the package
+    seen with the world's ``up`` ("y" for spot and the cow, as most OBJ files are) along
+    ``direction`` (as :func:`viewer.render_sequence` takes them); returns the path. For meshes a user brings, as figure 15 is for shapes the package
     makes (spot -> cow in the docs)."""
     source, target = morph.io.load_mesh(source), morph.io.load_mesh(target)
     names = [m.metadata.get("file_name", "mesh") for m in (source, target)]
     with Renderer(*size, samples, backend) as renderer:
-        images, labels = _rays_and_flow(renderer, source, target, None, None, grid, normalize=True, up=up)
+        images, labels = _rays_and_flow(renderer, source, target, None, None, grid, normalize=True, up=up,
+                                        direction=direction)
     title = f"{names[0]} -> {names[1]} through rays and through the flow ({grid.sections} x {grid.angles})"
+    return save_image(contact_sheet(images, len(TIMES), labels, pad=PAD, title=title), pathlib.Path(path))
+
+
+def registration_picture(source, target, path, grid=FLOW_GRID, size=(320, 240), samples=4, backend="egl", up="z",
+                         direction=constants.DEFAULT_VIEW, axes=(None, None)):
+    """Two mesh files (or meshes) morphed through the flow, around ``axes`` (fitted where
+    None) and both scaled to one size, without then with registration by their tips (:mod:`morph.registration`),
+    as one sheet at ``path``, seen with the world's ``up`` along ``direction`` (as
+    :func:`viewer.render_sequence` takes them); returns the path (spot -> cow in
+    the docs: unregistered, the fore legs of one shrink into the other's belly)."""
+    source, target = morph.io.load_mesh(source), morph.io.load_mesh(target)
+    names = [m.metadata.get("file_name", "mesh") for m in (source, target)]
+    rows = [("not registered", {"through": "flow", "register": "none"}),
+            ("registered", {"through": "flow", "register": "auto"})]
+    with Renderer(*size, samples, backend) as renderer:
+        images, labels = _morph_rows(renderer, source, target, *axes, grid, rows, normalize=True, up=up,
+                                     direction=direction)
+    title = f"{names[0]} -> {names[1]} through the flow, without and with registration by their tips " \
+            f"({grid.sections} x {grid.angles})"
     return save_image(contact_sheet(images, len(TIMES), labels, pad=PAD, title=title), pathlib.Path(path))
 
 
