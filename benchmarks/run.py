@@ -34,8 +34,8 @@ import sys
 HERE = pathlib.Path(__file__).resolve().parent
 ROOT = HERE.parent
 SCRIPTS = ["bench_sampling.py", "bench_interpolation.py", "bench_adjustment.py", "bench_fit_axis.py",
-           "bench_export.py", "bench_check.py", "bench_flow.py", "bench_render.py", "bench_end_to_end.py",
-           "bench_batch.py", "bench_scaling.py", "bench_device.py"]
+           "bench_export.py", "bench_check.py", "bench_flow.py", "bench_registration.py", "bench_render.py",
+           "bench_end_to_end.py", "bench_batch.py", "bench_scaling.py", "bench_device.py"]
 #: Each run: its name (its key in the results and its section), its script, the script's
 #: own options, and the name of its record's file.
 RUNS = [(script, script, [], script[:-3]) for script in SCRIPTS]
@@ -106,6 +106,20 @@ SECTIONS = [
       ("flipped", "flipped", "d"),
       ("crossing", "self-intersections", "d"), ("input_crossing", "input's own", "d"), ("off_input", "off input", ".1e"), ("covered", "edges covered", ".3f"),
       ("note", "note", "s")]),
+    ("Registration by tips", ["bench_registration.py"],
+     "`morph.Morph(..., through=\"flow\", features=False)` without and with registration by tips "
+     "(`register=\"auto\"`, `morph.registration`): tracks of matched tips registered (the others would fold a "
+     "lattice), the time registering took beside the whole Morph's, `feet shared` the share of the grid vertices "
+     "that are feet in either object (within 5% of its height of its lowest point) that are feet in both, the "
+     "check of 9 in-betweens (the most reversing triangles and crossing pairs at one time, and the times with "
+     "any) and each object's sampling's Hausdorff distance. Spot -> cow without and with it: "
+     "`docs/registration_spot_to_cow.png` (`viewer.figures.registration_picture`).",
+     [("pair", "pair", "s"), ("grid", "grid", "s"), ("register", "register", "s"),
+      ("tracks", "tracks (registered / matched)", "s"), ("morph_s", "Morph s", ".2f"),
+      ("registration_s", "registration s", ".2f"), ("feet", "feet shared", ".2f"),
+      ("reversing", "most reversing", "d"), ("reversing_times", "times reversing", "d"),
+      ("crossing", "most crossing pairs", "d"), ("crossing_times", "times crossing", "d"),
+      ("source_hausdorff", "source Hausdorff", ".4f"), ("target_hausdorff", "target Hausdorff", ".4f")]),
     ("Export", ["bench_export.py"],
      "`morph.export` of a morph's in-betweens as one animated file: glTF morph targets (glb), USD time samples "
      "and a PC2 point cache, the in-betweens' own computation beside them.",

@@ -21,7 +21,7 @@ from .log import timed
 from .correspondence import as_correspond, features_of
 from .correspondence import correspond as match_features
 from .fitting import match_axes
-from .registration import as_register, register_all
+from .registration import Registration, as_register, register_all
 from .sampling import THROUGH, sample
 from .search import bounding_box
 from .topology import common_topology
@@ -288,6 +288,9 @@ class Morph:
     #: ``{"source": (4, 4), "target": (4, 4)}``: the motion and scale each input was given
     #: before the morph (the identity without ``normalize``).
     transforms: dict[str, np.ndarray]
+    #: How the two objects' flowed grids were registered by their tips
+    #: (:class:`morph.registration.Registration`; None with ``register="none"``).
+    registration: Registration | None
 
     def __init__(self, source_mesh: MeshLike, target_mesh: MeshLike, source_axis: AxisLike | None = None,
                  target_axis: AxisLike | None = None, grid: Grid | tuple[int, int, int] | None = None,

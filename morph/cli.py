@@ -198,8 +198,11 @@ def _grid(args):
 
 def _summary(morph, paths, out):
     g = morph.grid
+    done = getattr(morph, "registration", None)
+    registered = "" if done is None or not done.tracks else \
+        f"; {len(done.tracks)} tips (feet, horns, ...) registered on shared grid vertices"
     return (f"wrote {len(paths)} in-betweens ({g.vertex_count} vertices, {len(morph.faces)} triangles each) "
-            f"to {out}")
+            f"to {out}{registered}")
 
 
 @contextlib.contextmanager

@@ -23,15 +23,17 @@ before the common topology, :func:`register_all`
    place samples its own tip (:func:`tip_warp`): a displacement interpolated between the
    tips by Gaussians :data:`WARP_WIDTH` of the rings wide, applied in :data:`WARP_STEPS`
    small steps, each too small to fold the lattice, so that their composition is one to
-   one; it fades within :data:`POLE_RINGS` of the poles, which stay where they are;
+   one; it fades within :data:`POLE_SHARE` of the rings of the poles, which stay put;
 4. spreads each object's grid again over its flowed object through those moved points
    (:func:`morph.sampling.spread_again`: the flow and its cartograms are not made again).
 
 Tracks are registered one at a time, the least costly first; one that would bring a warp's
-Jacobian below :data:`LEAST_JACOBIAN` is left out (spot's stub of a tail, put where the
-cow's long tail starts, would crowd spot's grid there sixfold). :class:`Registration` says
-what was done. Objects sampled through rays
-are not registered: their half-lines are where the report puts them.
+Jacobian below :data:`LEAST_JACOBIAN` or above :data:`MOST_JACOBIAN` is left out (spot's
+stub of a tail, put where the cow's long tail starts, would crowd spot's grid there
+sixfold). Registration is undone where it would take a sampling more than
+:data:`HAUSDORFF_GROWTH` times farther from its object. :class:`Registration` says what was
+done. Objects sampled through rays are not registered: their half-lines are where the
+report puts them.
 """
 
 from __future__ import annotations
@@ -66,11 +68,21 @@ MATCH_MOST = 0.6
 WARP_WIDTH = 0.15
 #: Steps the displacement is applied in: each moves the tips an eighth of the way.
 WARP_STEPS = 8
-#: Within this many rings of a pole the displacement fades to nothing.
-POLE_RINGS = 3.0
+#: Within this share of the rings of a pole the displacement fades to nothing (smoothly).
+POLE_SHARE = 0.1
+#: The warp's Jacobian is judged on a lattice of at most this many rings by twice as many
+#: angles (the warp is smooth over a Gaussian's width, several of its cells).
+JUDGED_RINGS = 64
 #: A track of tips is registered only where every warp it is in keeps its Jacobian above
 #: this (below, the grid's cells crowd there, and the in-betweens fold).
 LEAST_JACOBIAN = 0.3
+#: ... and below this: above, a grid cell spreads over so much more of the surface that the
+#: sampling loses what lies there (the bunny's ears, 2.5% of its diagonal from it becoming 5.6%).
+MOST_JACOBIAN = 2.5
+#: Registration is undone where it would take an object's sampling more than this many times
+#: farther from it (its Hausdorff distance): spot's grows 1.7 times at 32 x 64, the Stanford
+#: bunny's 2.3 times into suzanne (its ears thinned).
+HAUSDORFF_GROWTH = 2.0
 #: Tracks whose places lie closer than this many grid cells: the costlier is dropped (the
 #: interpolation between two tips so close, moving apart, would tear the lattice between them).
 TRACKS_APART = 2.0
@@ -90,7 +102,8 @@ class Registration:
     matched : int, the tracks matched, the registered ones among them (the others would
         have folded a lattice, or lay too near a registered one)
     warped : list of bool, which objects were spread again
-    least_jacobian : list of float, the least Jacobian of each object's warp (1 where none)
+    jacobians : list of (float, float), the least and most Jacobian of each object's warp
+        ((1, 1) where none)
     seconds : float, wall clock of finding, matching and spreading again
     why : str, why nothing was registered ("" where something was)
     """
@@ -100,7 +113,7 @@ class Registration:
     tips: list
     matched: int
     warped: list
-    least_jacobian: list
+    jacobians: list
     seconds: float
     why: str = ""
 
@@ -237,7 +250,8 @@ def _gaussian_step(u, v, at, shift, width, grid):
 
     weights = np.linalg.solve(kernel(at[:, 0], at[:, 1]) + 1e-9 * np.eye(len(at)), shift)
     move = kernel(u, v) @ weights
-    fade = np.clip(np.minimum(u, top - u) / POLE_RINGS, 0.0, 1.0)
+    near = np.clip(np.minimum(u, top - u) / (POLE_SHARE * top), 0.0, 1.0)
+    fade = near * near * (3.0 - 2.0 * near)  # smoothstep: no kink where the fade ends
     return np.clip(u + fade * move[:, 0], 0.0, top), np.mod(v + fade * move[:, 1], angles)
 
 
@@ -254,24 +268,29 @@ def _warped(u, v, places, targets, grid):
     return u, v
 
 
-def least_jacobian(places, targets, grid) -> float:
-    """The least Jacobian determinant of the warp taking ``places`` to ``targets``, over the
-    grid's rings (differences between neighbouring grid vertices: the warp is smooth over
-    many cells, so a fold shows there)."""
-    u, v = np.meshgrid(np.arange(1.0, grid.rings + 1.0), np.arange(float(grid.angles)), indexing="ij")
+def jacobians(places, targets, grid) -> tuple[float, float]:
+    """The least and most Jacobian determinant of the warp taking ``places`` to ``targets`` over the
+    lattice between the poles, judged on :data:`JUDGED_RINGS` rings by twice as many angles
+    at most (differences between neighbours: the warp is smooth over many cells)."""
+    top = grid.rings + 1.0
+    rings = min(grid.rings, JUDGED_RINGS)
+    angles = min(grid.angles, 2 * JUDGED_RINGS)
+    step_u, step_v = top / (rings + 1), grid.angles / angles
+    u, v = np.meshgrid(step_u * np.arange(1, rings + 1), step_v * np.arange(angles), indexing="ij")
     wu, wv = _warped(u.ravel(), v.ravel(), places, targets, grid)
     wu, wv = wu.reshape(u.shape), wv.reshape(u.shape)
     wu, wv = np.concatenate([wu, wu[:, :1]], axis=1), np.concatenate([wv, wv[:, :1]], axis=1)  # around once
     du_u, dv_u = np.diff(wu, axis=0)[:, :-1], _wrapped(np.diff(wv, axis=0), grid.angles)[:, :-1]
     du_v, dv_v = np.diff(wu, axis=1)[:-1], _wrapped(np.diff(wv, axis=1), grid.angles)[:-1]
-    return float((du_u * dv_v - dv_u * du_v).min())
+    determinant = (du_u * dv_v - dv_u * du_v) / (step_u * step_v)
+    return float(determinant.min()), float(determinant.max())
 
 
 def tip_warp(grid, places, targets):
     """``(u (V,), v (V,))``: the grid's vertices moved over the equal-area lattice so that the
     grid places ``places (T, 2)`` (where the tracks of tips are to lie) sample ``targets (T,
-    2)`` (where this object's own tips are), one to one (:func:`least_jacobian` tells how
-    near it comes to folding)."""
+    2)`` (where this object's own tips are), one to one (:func:`jacobians` tells how near it
+    comes to folding, and how far it spreads a grid cell)."""
     from .flow import grid_lattice
 
     u, v = grid_lattice(grid)
@@ -313,12 +332,12 @@ def _place(grid, points):
 def _kept(grid, places, own, order):
     """The tracks (indices, in ``order``) that are registered: each in turn, unless it lies
     within :data:`TRACKS_APART` cells of one kept before it, or one of the objects it
-    reaches would be warped with a Jacobian below :data:`LEAST_JACOBIAN` with it and those
-    kept before it (a stub of a tail put where another object's long tail starts would
-    crush the lattice around it). Returns the kept indices and each object's least
-    Jacobian (1 where unwarped)."""
+    reaches would be warped with a Jacobian outside [:data:`LEAST_JACOBIAN`,
+    :data:`MOST_JACOBIAN`] with it and those kept before it (a stub of a tail put where
+    another object's long tail starts would crush the lattice around it). Returns the kept
+    indices and each object's least and most Jacobian ((1, 1) where unwarped)."""
     count = len(own[0]) if own else 0
-    kept, jacobians = [], [1.0] * count
+    kept, ranges = [], [(1.0, 1.0)] * count
     for t in order:
         if any(np.hypot(places[t, 0] - places[q, 0], _wrapped(places[t, 1] - places[q, 1], grid.angles)) < TRACKS_APART
                for q in kept):
@@ -328,12 +347,27 @@ def _kept(grid, places, own, order):
             if own[t][k] is None:
                 continue
             held = [q for q in kept + [t] if own[q][k] is not None]
-            trial[k] = least_jacobian(places[held], np.array([own[q][k] for q in held]), grid)
-        if all(j >= LEAST_JACOBIAN for j in trial.values()):
+            trial[k] = jacobians(places[held], np.array([own[q][k] for q in held]), grid)
+        if all(LEAST_JACOBIAN <= low and high <= MOST_JACOBIAN for low, high in trial.values()):
             kept.append(t)
-            for k, j in trial.items():
-                jacobians[k] = j
-    return kept, jacobians
+            for k, span in trial.items():
+                ranges[k] = span
+    return kept, ranges
+
+
+def _thinned(plain, registered, warped):
+    """Why registration is undone ("" where it is kept): a warped sampling more than
+    :data:`HAUSDORFF_GROWTH` times farther from its object than its plain sampling."""
+    from .report import sampling_fidelity
+
+    for k, moved in enumerate(warped):
+        if not moved:
+            continue
+        before, after = (sampling_fidelity(s).hausdorff for s in (plain[k], registered[k]))
+        if after > HAUSDORFF_GROWTH * before:
+            return (f"registering would take object {k}'s sampling from {before:.2%} to {after:.2%} of its "
+                    "diagonal from it (its grid spread too thin around a moved tip)")
+    return ""
 
 
 def register_all(samplings, bvhs=None):
@@ -341,7 +375,8 @@ def register_all(samplings, bvhs=None):
     so that its tips matched with the objects beside it lie on the same grid vertices
     (module docstring). Returns ``(samplings, Registration)``; samplings through rays, and
     all of them where fewer than two are through the flow or no tips match, are returned as
-    they are (``Registration.why`` says why)."""
+    they are (``Registration.why`` says why), as are all of them where registering would
+    take one sampling more than :data:`HAUSDORFF_GROWTH` times farther from its object."""
     from .sampling import spread_again
 
     start = time.perf_counter()
@@ -351,7 +386,7 @@ def register_all(samplings, bvhs=None):
 
     def unregistered(why, matched=0):
         return list(samplings), Registration([], np.zeros((0, 2)), [len(f) for f in found], matched,
-                                             [False] * count, [1.0] * count, time.perf_counter() - start, why)
+                                             [False] * count, [(1.0, 1.0)] * count, time.perf_counter() - start, why)
 
     if sum(s is not None for s in flowed) < 2:
         return unregistered("fewer than two objects are sampled through the flow")
@@ -361,17 +396,22 @@ def register_all(samplings, bvhs=None):
     grid = next(s for s in flowed if s is not None).grid
     own = [[None if i is None else grid_places(grid, [found[k][i]])[0] for k, i in enumerate(t)] for t in tracks]
     places = np.array([_place(grid, np.array([p for p in t if p is not None])) for t in own])
-    kept, jacobians = _kept(grid, places, own, np.argsort(costs, kind="stable"))
+    kept, ranges = _kept(grid, places, own, np.argsort(costs, kind="stable"))
     if not kept:
         return unregistered("every matched track would fold a lattice", len(tracks))
     out, warped = list(samplings), [False] * count
     for k, sampling in enumerate(flowed):
         held = [t for t in kept if own[t][k] is not None]
-        if sampling is None or not held:
-            continue
-        points = tip_warp(grid, places[held], np.array([own[t][k] for t in held]))
+        targets = np.array([own[t][k] for t in held]).reshape(len(held), 2)
+        gap = np.hypot(targets[:, 0] - places[held, 0], _wrapped(targets[:, 1] - places[held, 1], grid.angles))
+        if sampling is None or not np.any(gap > 1e-9):
+            continue  # its tips already lie where the tracks are (the same object on both sides)
+        points = tip_warp(grid, places[held], targets)
         out[k] = spread_again(sampling, points, None if bvhs is None else bvhs[k])
         warped[k] = True
+    why = _thinned(samplings, out, warped)
+    if why:
+        return unregistered(why, len(tracks))
     vertices = [tuple(None if i is None else int(found[k][i]) for k, i in enumerate(tracks[t])) for t in kept]
-    return out, Registration(vertices, places[kept], [len(f) for f in found], len(tracks), warped, jacobians,
+    return out, Registration(vertices, places[kept], [len(f) for f in found], len(tracks), warped, ranges,
                              time.perf_counter() - start)

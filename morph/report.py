@@ -227,7 +227,7 @@ def sampling_report(sampling):
         multi_hits=int((crossings > 1).sum()),
         degenerate_faces=int(degenerate.sum()),
         flipped_faces=int(flipped.sum()),
-        fidelity=fidelity(sampling, _closed(mesh) if flowed and getattr(sampling.flow, "holes", 0) else mesh),
+        fidelity=sampling_fidelity(sampling),
         reached_area=(represented_share(mesh, sampling.vertices, sampling.faces) if flowed
                       else reached_share(mesh, sampling.axis_points)),
         conflicts=0 if sampling.adjustment is None else int(len(sampling.adjustment.conflicts)),
@@ -245,6 +245,13 @@ def sampling_report(sampling):
                                                 bvh.device) if len(pairs) else 0,
         **_flow_fields(sampling),
     )
+
+
+def sampling_fidelity(sampling):
+    """The :class:`morph.metrics.Fidelity` of a sampling to its input, as its report takes it:
+    through the flow, to an open input with its holes closed as the flow closes them."""
+    flowed = getattr(sampling, "through", "rays") == "flow" and getattr(sampling.flow, "holes", 0)
+    return fidelity(sampling, _closed(sampling.mesh) if flowed else sampling.mesh)
 
 
 def _flow_fields(sampling):

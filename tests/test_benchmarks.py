@@ -251,6 +251,16 @@ def test_bench_check_quick(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["records.json"]  # its inputs and frames removed
 
 
+def test_bench_registration_quick(tmp_path):
+    stdout, data = run_quick("bench_registration.py", tmp_path)
+    assert "| quadruped -> fore legs under the middle | 32x64+8 | auto |" in stdout
+    plain, registered = data["records"]
+    assert plain["register"] == "none" and plain["tracks"] == "-" and plain["registration_s"] == 0.0
+    assert registered["register"] == "auto" and registered["registration_s"] > 0.0
+    # The fore feet, under the middle in one object, share their grid vertices once registered.
+    assert registered["feet"] > plain["feet"] + 0.2
+
+
 def test_bench_flow_quick(tmp_path):
     stdout, data = run_quick("bench_flow.py", tmp_path)
     assert "| mushroom | 5104 | flow |" in stdout

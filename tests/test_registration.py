@@ -57,7 +57,7 @@ def test_registration_puts_matched_tips_on_one_grid_vertex(quadrupeds):
     assert quadrupeds["none"].registration is None
     done = registered.registration
     assert done.why == "" and done.warped == [True, True] and len(done.tracks) >= 4
-    assert min(done.least_jacobian) >= registration.LEAST_JACOBIAN
+    assert all(registration.LEAST_JACOBIAN <= low <= high <= registration.MOST_JACOBIAN for low, high in done.jacobians)
     u, v = grid_lattice(GRID)
     for k, (before, after) in enumerate(zip(quadrupeds["plain"], registered.samplings)):
         assert after.registered and not before.registered
@@ -106,14 +106,15 @@ def test_the_warp_is_one_to_one_reaches_its_targets_and_keeps_the_poles():
     targets = places + np.array([[2.0, 1.5], [-2.5, 1.0], [1.0, -2.0]])
     u, v = registration._warped(places[:, 0], places[:, 1], places, targets, grid)
     np.testing.assert_allclose(np.column_stack([u, v]), targets, atol=1e-6)
-    assert registration.least_jacobian(places, targets, grid) > 0.0
+    low, high = registration.jacobians(places, targets, grid)
+    assert 0.0 < low < 1.0 < high
     wu, wv = registration.tip_warp(grid, places, targets)
     u0, v0 = grid_lattice(grid)
     poles = [0, grid.vertex_count - 1]
     np.testing.assert_array_equal(wu[poles], u0[poles])
     # Tips made to cross each other would fold the lattice between them: such a warp is refused.
     crossed = np.array([[8.0, 10.0], [8.0, 12.0]])
-    assert registration.least_jacobian(crossed, crossed[::-1], grid) < registration.LEAST_JACOBIAN
+    assert registration.jacobians(crossed, crossed[::-1], grid)[0] < registration.LEAST_JACOBIAN
 
 
 def test_objects_through_rays_are_left_as_they_are():
@@ -159,3 +160,37 @@ def test_the_command_line_refuses_a_bad_register(capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and err[0].startswith("morph: error: ")
     assert "--register" in err[0] and "maybe" in err[0]
+
+
+def test_morph_run_says_what_it_registered(tmp_path, capsys):
+    from morph.cli import main
+
+    files = []
+    for name, shape in (("a", shapes.quadruped()), ("b", shapes.quadruped(fore=14))):
+        shape.mesh.export(tmp_path / f"{name}.ply")
+        shape.axis.save(tmp_path / f"{name}.json")
+        files += [tmp_path / f"{name}.ply", tmp_path / f"{name}.json"]
+    common = ["run", str(files[0]), str(files[2]), "--source-axis", str(files[1]), "--target-axis", str(files[3]),
+              "--frames", "2", "--features", "none", "--no-check"]
+    assert main([*common, "--out", str(tmp_path / "auto")]) == 0
+    out = capsys.readouterr().out
+    assert "tips (feet, horns, ...) registered on shared grid vertices" in out
+    assert main([*common, "--out", str(tmp_path / "none"), "--register", "none"]) == 0
+    assert "registered" not in capsys.readouterr().out
+
+
+def test_an_object_into_itself_is_left_as_it_is(quadrupeds):
+    sampling = quadrupeds["plain"][0]
+    out, done = registration.register_all([sampling, sampling])
+    assert len(done.tracks) >= 4 and done.warped == [False, False]
+    assert out[0] is sampling and out[1] is sampling
+
+
+def test_registration_is_undone_where_it_would_thin_a_sampling(quadrupeds, monkeypatch):
+    """The target's sampling registered is a little farther from it (the fore legs moved its
+    cells): with no growth allowed at all, registration is undone and says why."""
+    plain = quadrupeds["plain"]
+    monkeypatch.setattr(registration, "HAUSDORFF_GROWTH", 1.0)
+    out, done = registration.register_all(plain)
+    assert all(a is b for a, b in zip(out, plain))
+    assert done.tracks == [] and done.matched >= 4 and "registering would take object" in done.why
