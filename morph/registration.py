@@ -290,7 +290,8 @@ def tip_warp(grid, places, targets):
     """``(u (V,), v (V,))``: the grid's vertices moved over the equal-area lattice so that the
     grid places ``places (T, 2)`` (where the tracks of tips are to lie) sample ``targets (T,
     2)`` (where this object's own tips are), one to one (:func:`jacobians` tells how near it
-    comes to folding, and how far it spreads a grid cell)."""
+    comes to folding, and how far it spreads a grid cell). A tip within :data:`POLE_SHARE`
+    of the rings of a pole moves only part of the way: the poles stay put."""
     from .flow import grid_lattice
 
     u, v = grid_lattice(grid)
