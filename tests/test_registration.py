@@ -194,3 +194,20 @@ def test_registration_is_undone_where_it_would_thin_a_sampling(quadrupeds, monke
     out, done = registration.register_all(plain)
     assert all(a is b for a, b in zip(out, plain))
     assert done.tracks == [] and done.matched >= 4 and "registering would take object" in done.why
+
+
+def test_a_sequence_through_three_objects_registers_runs_of_tips():
+    """Through three quadrupeds whose fore legs stand ever further back, a track of matched
+    tips reaches all three, and each lies on the track's grid vertex in its object."""
+    shapes_ = [shapes.quadruped(), shapes.quadruped(fore=14), shapes.quadruped(fore=19)]
+    plain = [morph.sample(x.mesh, x.axis, GRID) for x in shapes_]
+    out, done = registration.register_all(plain)
+    whole = [t for t in done.tracks if None not in t]
+    assert len(whole) >= 4 and done.warped == [True, True, True]
+    u, v = grid_lattice(GRID)
+    for track, place in zip(done.tracks, done.places):
+        at = np.argmin(np.hypot(u - place[0], (v - place[1] + 32) % 64 - 32))
+        for k, vertex in enumerate(track):
+            if vertex is not None:
+                diagonal = np.linalg.norm(np.ptp(plain[k].vertices, axis=0))
+                assert np.linalg.norm(out[k].vertices[at] - plain[k].vertices[vertex]) < 0.03 * diagonal
