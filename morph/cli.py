@@ -427,7 +427,7 @@ def _sequence(meshes, axes, args):
                             device=args.device, features=FEATURES[args.features], on_miss=args.on_miss, hit=args.hit,
                             normalize=args.normalize, attributes=args.attributes,
                             correspond=getattr(args, "correspond", "auto"), through=getattr(args, "through", "auto"),
-                      register=getattr(args, "register", "auto"))
+                            register=getattr(args, "register", "auto"))
     _print_warnings(caught)
     return sequence
 

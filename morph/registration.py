@@ -364,14 +364,16 @@ def _thinned(plain, registered, warped):
     for k, moved in enumerate(warped):
         if not moved:
             continue
-        before, after = (sampling_fidelity(s).hausdorff for s in (plain[k], registered[k]))
+        # The registered sampling's own report (kept: its morph reports it next), the plain's
+        # fidelity alone (needed again only where registration is undone).
+        before, after = sampling_fidelity(plain[k]).hausdorff, registered[k].report.fidelity.hausdorff
         if after > HAUSDORFF_GROWTH * before:
             return (f"registering would take object {k}'s sampling from {before:.2%} to {after:.2%} of its "
                     "diagonal from it (its grid spread too thin around a moved tip)")
     return ""
 
 
-def register_all(samplings, bvhs=None):
+def register_all(samplings):
     """The samplings of objects morphed one into the next, each through the flow spread again
     so that its tips matched with the objects beside it lie on the same grid vertices
     (module docstring). Returns ``(samplings, Registration)``; samplings through rays, and
@@ -408,7 +410,7 @@ def register_all(samplings, bvhs=None):
         if sampling is None or not np.any(gap > 1e-9):
             continue  # its tips already lie where the tracks are (the same object on both sides)
         points = tip_warp(grid, places[held], targets)
-        out[k] = spread_again(sampling, points, None if bvhs is None else bvhs[k])
+        out[k] = spread_again(sampling, points)
         warped[k] = True
     why = _thinned(samplings, out, warped)
     if why:

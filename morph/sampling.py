@@ -355,7 +355,7 @@ def _through_flow(mesh, axis, points, frames, grid, bvh, features, lattice=None,
     return flowed
 
 
-def spread_again(sampling, lattice_points, bvh=None):
+def spread_again(sampling, lattice_points):
     """``sampling`` (through the flow) spread again over its flowed object with the grid's
     vertices at ``lattice_points = (u (V,), v (V,))`` of its equal-area lattice (ring r at
     u = r + 1, angle j at v = j) instead of their own, adjusted to the same features; the
@@ -369,9 +369,8 @@ def spread_again(sampling, lattice_points, bvh=None):
     if u.shape != (sampling.grid.vertex_count,) or v.shape != u.shape:
         raise InputError(f"lattice points must be two arrays of {sampling.grid.vertex_count} values (one per grid "
                          f"vertex), got shapes {u.shape} and {v.shape}")
-    bvh = SurfaceBVH.of(sampling.mesh) if bvh is None else bvh
-    return _through_flow(sampling.mesh, sampling.axis, sampling.axis_points, sampling.axis_frames, sampling.grid, bvh,
-                         sampling.features, sampling.flow_lattice, (u, v))
+    return _through_flow(sampling.mesh, sampling.axis, sampling.axis_points, sampling.axis_frames, sampling.grid,
+                         SurfaceBVH.of(sampling.mesh), sampling.features, sampling.flow_lattice, (u, v))
 
 
 def _unflipped(sampling):
