@@ -21,7 +21,9 @@ multi-hit half-lines, the share of the surface reached, the Hausdorff distance o
 diagonal (the bunny's through the flow to its input with its holes closed as the flow
 closes them), flipped faces (once quads folded across their usual diagonal are split the other
 way), self-intersecting triangle pairs (beside the input's own: the cow's tail passes into
-its rump), and the largest distance of a
+its rump), of each the ones that lie where the input crosses itself (``at input's
+crossings``: ``SamplingReport.flipped_at_input_crossings`` and
+``self_intersections_at_input_crossings``), and the largest distance of a
 sampled vertex from its input triangle (over the diagonal: 0 up to rounding, as every
 point is a barycentric combination of an input triangle's corners); with features, the share
 of the sharp-edge length the sampled mesh runs along (``morph.metrics.feature_coverage``).
@@ -59,7 +61,9 @@ COLUMNS = [
     ("reached", "reached", ".3f"),
     ("hausdorff", "Hausdorff", ".4f"),
     ("flipped", "flipped", "d"),
+    ("flipped_at", "flipped at input's crossings", "d"),
     ("crossing", "self-intersections", "d"),
+    ("crossing_at", "self-intersections at input's crossings", "d"),
     ("input_crossing", "input's own", "d"),
     ("off_input", "off input", ".1e"),
     ("covered", "edges covered", ".3f"),
@@ -142,7 +146,9 @@ def run_case(name, mesh, axis, grid, through, repeat, device, features=None):
         "reached": report.reached_area,
         "hausdorff": report.fidelity.hausdorff,
         "flipped": report.flipped_faces,
+        "flipped_at": report.flipped_at_input_crossings,
         "crossing": report.self_intersections,
+        "crossing_at": report.self_intersections_at_input_crossings,
         "input_crossing": input_crossings(mesh),
         "off_input": off_input(sampling),
         "covered": covered,

@@ -65,8 +65,14 @@ class SamplingReport:
     flow_parts_left, flow_share_left : separate small parts of the input left out of the flow
         and their share of its area (:data:`morph.flow.FLOW_PARTS_LEFT`; counted as not reached)
     input_self_intersections : pairs of the input's own triangles sharing no vertex that
-        cross, counted where the sampling has crossing pairs (0 otherwise): a sampling that
-        follows an input crossing itself crosses where it does
+        cross, counted where the sampling has crossing pairs or flipped faces (0 otherwise): a
+        sampling that follows an input crossing itself crosses where it does
+    flipped_at_input_crossings, self_intersections_at_input_crossings : of the flipped faces,
+        and of the crossing pairs (both triangles), those that lie where the input crosses
+        itself (:meth:`InputCrossings.near`): no grid mends them, a repaired input does
+    input_crossings_box : ``(x0, y0, z0, x1, y1, z1)``, the box of the input's crossing
+        triangles, as shares of the input's bounding box along x, y and z (0 at its lower
+        side, 1 at its upper; the same after a move or a scaling); ``()`` where there are none
     flow_layout_rounds : rounds of the flowed lattice's area-balanced layout, where the flow
         shrank thin parts beyond what the cartograms spread (:mod:`morph.layout`); 0: none
     """
@@ -100,6 +106,9 @@ class SamplingReport:
     flow_share_left: float = 0.0
     flow_layout_rounds: int = 0
     input_self_intersections: int = 0
+    flipped_at_input_crossings: int = 0
+    self_intersections_at_input_crossings: int = 0
+    input_crossings_box: tuple = ()
 
     @property
     def problems(self):
@@ -114,7 +123,9 @@ class SamplingReport:
         if self.self_intersections:
             named = ", ".join(f"{a}-{b}" for a, b in self.crossing_faces)
             more = ", ..." if self.self_intersections > len(self.crossing_faces) else ""
-            own = f"; the input itself has {self.input_self_intersections}" if self.input_self_intersections else ""
+            own = (f"; the input itself has {self.input_self_intersections}, and "
+                   f"{self.self_intersections_at_input_crossings} lie where it crosses"
+                   if self.input_self_intersections else "")
             found.append(f"{self.self_intersections} self-intersecting triangle pairs (faces {named}{more}{own})")
         if not self.input_winding_consistent:
             found.append("inconsistent winding (an open or non-manifold input, not rewound)")
@@ -155,9 +166,13 @@ class SamplingReport:
             ("misses", str(self.misses)),
             ("multi-hit half-lines", str(self.multi_hits)),
             ("degenerate faces", str(self.degenerate_faces)),
-            ("flipped faces", str(self.flipped_faces)),
+            ("flipped faces", str(self.flipped_faces)
+             + (f" ({self.flipped_at_input_crossings} where the input crosses itself)"
+                if self.input_self_intersections else "")),
             ("self-intersecting triangle pairs", str(self.self_intersections)
-             + (f" (the input itself: {self.input_self_intersections})" if self.input_self_intersections else "")),
+             + (f" (the input itself: {self.input_self_intersections}; "
+                f"{self.self_intersections_at_input_crossings} where it crosses)"
+                if self.input_self_intersections else "")),
             ("feature conflicts", str(self.conflicts)),
             ("feature moves undone", str(self.undone_moves)),
             *([("features", self.features)] if self.features else []),
@@ -221,6 +236,8 @@ def sampling_report(sampling):
         flipped = ~degenerate & against_input(sampling)
     _, edge_uses = unique_edges(mesh.faces)
     pairs = crossing_pairs(sampling.vertices, sampling.faces, bvh.device)
+    own = InputCrossings(mesh, bvh.device) if len(pairs) or flipped.any() else None
+    near = own.near(sampling.vertices, sampling.faces) if own is not None else np.zeros(len(flipped), dtype=bool)
     return SamplingReport(
         half_lines=grid.vertex_count,
         misses=int(sampling.filled.sum()),
@@ -241,8 +258,10 @@ def sampling_report(sampling):
         features=_selection_summary(sampling.features),
         self_intersections=len(pairs),
         crossing_faces=tuple((int(a), int(b)) for a, b in pairs[:NAMED_CROSSINGS]),
-        input_self_intersections=crossing_count(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces),
-                                                bvh.device) if len(pairs) else 0,
+        input_self_intersections=0 if own is None else own.count,
+        flipped_at_input_crossings=int((flipped & near).sum()),
+        self_intersections_at_input_crossings=int(near[pairs].all(axis=1).sum()) if len(pairs) else 0,
+        input_crossings_box=() if own is None or own.box is None else tuple(float(x) for x in own.box.ravel()),
         **_flow_fields(sampling),
     )
 
@@ -409,6 +428,44 @@ class Crossings:
             launch_items(sampled_crossings.crossings_of, len(face), inputs, [count], device,
                          items_per_unit=BVH_QUERY_ITEMS)
         return count.numpy().astype(np.int64)
+
+
+#: A sampled triangle lies where its input crosses itself when its centroid is within this
+#: many of its longest edges of one of the input's crossing triangles: the sampling's
+#: triangles there span the two crossing sheets.
+CROSSING_REACH = 1.0
+
+
+class InputCrossings:
+    """Where an input mesh crosses itself: its pairs of crossing triangles (``count``, as
+    :func:`crossing_count` counts them), the box of those triangles (``box``, ``(2, 3)``, as
+    shares of the input's bounding box; None where there are none) and :meth:`near`, which
+    sampled triangles lie there."""
+
+    def __init__(self, mesh, device=None):
+        vertices, faces = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces)
+        counts, partner = _crossings(vertices, faces, device)
+        self.count = int(counts.sum())
+        # Every triangle of a crossing pair (a row's partners beyond its first four lie beside
+        # them, well within the distance :meth:`near` allows).
+        crossing = np.union1d(np.flatnonzero(counts), partner[partner >= 0])
+        self.bvh, self.box = None, None
+        if len(crossing):
+            self.bvh = SurfaceBVH(vertices, faces[crossing], device)
+            corners = vertices[faces[crossing]].reshape(-1, 3)
+            lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+            span = np.where(hi > lo, hi - lo, 1.0)
+            self.box = (np.stack([corners.min(axis=0), corners.max(axis=0)]) - lo) / span
+
+    def near(self, vertices, faces):
+        """``(F,) bool``: the triangles ``faces`` over ``vertices (V, 3)`` (a sampling of the
+        input) whose centroid lies within :data:`CROSSING_REACH` of their longest edges of one
+        of the input's crossing triangles; all False where the input does not cross itself."""
+        if self.bvh is None or not len(faces):
+            return np.zeros(len(faces), dtype=bool)
+        corners = np.asarray(vertices, dtype=np.float64)[faces]
+        longest = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max(axis=1)
+        return self.bvh.distances(corners.mean(axis=1)) <= CROSSING_REACH * longest
 
 
 def crossing_count(vertices, faces, device=None):

@@ -269,3 +269,5 @@ def test_bench_flow_quick(tmp_path):
     # The mushroom's cap hides its underside from rays; the flow reaches it, on the input.
     assert rays["multi_hits"] > 0 and flowed["reached"] > rays["reached"] + 0.2
     assert flowed["hausdorff"] < rays["hausdorff"] / 2 and flowed["off_input"] < 1e-12
+    # The mushroom does not cross itself: nothing is counted at its crossings.
+    assert flowed["input_crossing"] == flowed["crossing_at"] == flowed["flipped_at"] == 0

@@ -47,6 +47,9 @@ def test_a_sampling_that_misrepresents_its_object_is_warned_about():
     report = m.reports["target"]
     assert report.fidelity.hausdorff > morph.constants.FAITHFUL_HAUSDORFF
     assert f"{report.fidelity.hausdorff:.1%}" in messages[0] and f"{report.reached_area:.1%}" in messages[0]
+    # Its input does not cross itself: nothing is laid at the input's door.
+    assert report.input_self_intersections == report.flipped_at_input_crossings == 0
+    assert report.input_crossings_box == () and "crosses itself" not in messages[0]
 
 
 def test_normalize_moves_and_scales_each_object_and_its_axis():

@@ -272,6 +272,18 @@ def test_the_lattice_is_laid_out_for_area_where_the_flow_collapsed_a_tail(shared
     own = morph.report.crossing_count(np.asarray(cow.vertices, dtype=np.float64), np.asarray(cow.faces))
     assert report.self_intersections > 0 and report.input_self_intersections == own > 0
     assert f"the input itself has {own}" in "; ".join(report.problems)
+    # Nearly all the sampling's crossing pairs, and most of its flipped faces, lie there
+    # (its tail's root, the cow's rear tenth along x); the warning's advice says so.
+    assert report.self_intersections_at_input_crossings >= 0.9 * report.self_intersections
+    assert report.flipped_faces > report.flipped_at_input_crossings >= 0.5 * report.flipped_faces
+    lo, hi = np.reshape(report.input_crossings_box, (2, 3))
+    assert 0.0 <= lo[0] < hi[0] <= 0.15 and np.all(lo <= hi)
+    near = morph.report.InputCrossings(cow).near(laid_out.vertices, laid_out.faces)
+    assert 0 < near.mean() < 0.2
+    share = (laid_out.vertices[laid_out.faces[near]].mean(axis=1) - cow.bounds[0]) / np.ptp(cow.bounds, axis=0)
+    assert share[:, 0].max() < 0.25  # none of them at its head
+    advice = morph.api.unfaithful_advice(laid_out)
+    assert f"its input crosses itself ({own} pairs of its triangles" in advice and "part the crossing" in advice
     assert SurfaceBVH(cow.vertices, cow.faces).distances(laid_out.vertices).max() <= 1e-9 * _diagonal(cow)
     monkeypatch.setattr(flow, "LAYOUT_CONTRAST", np.inf)
     flow._LAST_PREPARED.clear()
