@@ -204,9 +204,11 @@ def filled_holes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, n
     are the input's. Expects one fan per vertex (:func:`fan_faces`), so that every boundary
     vertex starts one boundary edge."""
     directed = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)
-    key = np.sort(directed, axis=1)
-    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    rim = directed[counts[inverse.ravel()] == 1]
+    # One integer per undirected edge (as morph.edges does): row-wise unique is far slower.
+    base = int(faces.max()) + 1 if faces.size else 1
+    key = directed.min(axis=1).astype(np.int64) * base + directed.max(axis=1)
+    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    rim = directed[counts[inverse] == 1]
     following = dict(zip(rim[:, 1].tolist(), rim[:, 0].tolist()))  # holes run against the faces' edges
     new_vertices, new_faces = [vertices], [faces]
     holes = 0
