@@ -11,6 +11,7 @@ import numpy as np
 import trimesh
 
 import morph
+from morph.edges import unique_edges
 
 from . import constants
 from .style import Style
@@ -118,9 +119,11 @@ def _indices(name, idx, count):
 
 
 def triangle_edges(faces):
-    """``(E, 2) int64`` the unique edges of triangles ``faces (F, 3)``, lower index first."""
-    e = np.sort(np.asarray(faces)[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    return np.unique(e, axis=0)
+    """``(E, 2) int64`` the unique edges of triangles ``faces (F, 3)``, lower index first,
+    in sorted order (:func:`morph.edges.unique_edges`)."""
+    if not len(faces):
+        return np.zeros((0, 2), dtype=np.int64)
+    return unique_edges(faces)[0]
 
 
 def grid_edges(grid):
