@@ -16,7 +16,8 @@ For each pair of objects and grid, ``morph.Morph(..., through="flow", features=F
 - each object's Hausdorff distance from its sampling (over its diagonal).
 
 Pairs: ``morph.shapes.quadruped()`` into ``quadruped(fore=14)`` (its fore legs under its
-middle) around their own axes, and ``../shared/meshes/spot.obj`` into ``cow.obj`` (both
+middle) and into ``quadruped(legs=18, neck=12)`` (figure 15's: through the flow its fore
+feet lie on rings of the other's head) around their own axes, and ``../shared/meshes/spot.obj`` into ``cow.obj`` (both
 y-up), fitted axes, normalized. ``--quick`` runs the quadrupeds at 32 x 64 only.
 """
 
@@ -56,6 +57,10 @@ def pairs(quick):
     a, b = shapes.quadruped(), shapes.quadruped(fore=14)
     out = [("quadruped -> fore legs under the middle", a.mesh, b.mesh, a.axis, b.axis, 2, False,
             [(32, 64, 8)] if quick else [(32, 64, 8), (128, 256, 32)])]
+    if not quick:
+        tall = shapes.quadruped(legs=18, neck=12)
+        out.append(("quadruped -> longer legs and neck (figure 15)", a.mesh, tall.mesh, a.axis, tall.axis, 2, False,
+                    [(64, 128, 16)]))
     if not quick and (SHARED / "spot.obj").exists() and (SHARED / "cow.obj").exists():
         out.append(("spot -> cow", str(SHARED / "spot.obj"), str(SHARED / "cow.obj"), None, None, 1, True,
                     [(64, 128, 16), (128, 256, 32)]))

@@ -14,8 +14,9 @@ before the common topology, :func:`register_all`
 2. matches each object's tips with the next object's (:func:`match_tips`): an assignment of
    least total cost (:func:`scipy.optimize.linear_sum_assignment`), where a pair's cost is
    its distance in the grid (rings and angles, a share of the rings) plus how differently
-   the two tips stand off the axis and point from it (:data:`ACROSS_WEIGHT`,
-   :data:`POINTING_WEIGHT`), a tip left unmatched costing half of :data:`MATCH_MOST`: a
+   the two tips stand off the axis and point from it, seen from the sections they hang on
+   (:func:`_hanging`; :data:`ACROSS_WEIGHT`, :data:`POINTING_WEIGHT`), a tip left unmatched
+   costing half of :data:`MATCH_MOST`: a
    fore foot pairs with a fore foot, not with a snout nearby in the grid, and not with a
    hind foot about as near, since the hind feet pair closer still;
 3. puts a track of matched tips (one per object it reaches) at its mean grid place, and
@@ -184,10 +185,24 @@ def _diagonal(sampling):
     return max(float(np.linalg.norm(np.ptp(sampling.vertices[: sampling.grid.vertex_count], axis=0))), 1e-300)
 
 
-def _across(a, tips_a, b, tips_b):
+def _hanging(s, tips):
+    """``(sections (K,), local (K, 3))``: the section of sampling ``s`` each of ``tips (K,)``
+    hangs on, the nearest to it along the axis' sections, and its coordinates in that
+    section's frame. Through the flow the grid's rings follow area, not the axis: a fore
+    foot's ring may be attached to a section of the neck, or of the head, so the section its
+    ring is attached to says little of how it stands off the axis."""
+    from .parameters import closest_on_polyline
+
+    points = s.vertices[tips]
+    _, along = closest_on_polyline(points, s.axis_points, coordinate=True)
+    sections = np.clip(np.rint(along).astype(np.int64), 0, len(s.axis_points) - 1)
+    return sections, np.einsum("kji,kj->ki", s.axis_frames[sections], points - s.axis_points[sections])
+
+
+def _across(a, hang_a, b, hang_b):
     """``(p, q)``: how differently the tips stand off the axis: their offsets across it, in
-    their sections' frames, over each object's diagonal."""
-    off_a, off_b = a.local[tips_a, 1:] / _diagonal(a), b.local[tips_b, 1:] / _diagonal(b)
+    the frames of the sections they hang on (:func:`_hanging`), over each object's diagonal."""
+    off_a, off_b = hang_a[1][:, 1:] / _diagonal(a), hang_b[1][:, 1:] / _diagonal(b)
     return np.linalg.norm(off_a[:, None] - off_b[None], axis=2)
 
 
@@ -195,18 +210,18 @@ def _unit(x):
     return x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-300)
 
 
-def _pointing(a, tips_a, b, tips_b):
-    """``(p, q)``: how differently the tips point, from the sections they hang on: each tip's
-    direction from its section carried into the other object's frame of the same section
-    (where the morph takes it), against the other's own, both ways, halved (0 to 2)."""
-    def own(s, tips):
-        return _unit(s.vertices[tips] - s.axis_points[s.attachment[tips]])
+def _pointing(a, hang_a, b, hang_b):
+    """``(p, q)``: how differently the tips point, from the sections they hang on
+    (:func:`_hanging`): each tip's direction from its section carried into the other
+    object's frame of the same section, against the other's own, both ways, halved (0 to 2)."""
+    def own(s, hang):
+        return _unit(np.einsum("kij,kj->ki", s.axis_frames[hang[0]], hang[1]))
 
-    def carried(s, tips, into):
-        return _unit(np.einsum("kij,kj->ki", into.axis_frames[s.attachment[tips]], s.local[tips]))
+    def carried(hang, into):
+        return _unit(np.einsum("kij,kj->ki", into.axis_frames[hang[0]], hang[1]))
 
-    there = np.linalg.norm(carried(a, tips_a, b)[:, None] - own(b, tips_b)[None], axis=2)
-    back = np.linalg.norm(own(a, tips_a)[:, None] - carried(b, tips_b, a)[None], axis=2)
+    there = np.linalg.norm(carried(hang_a, b)[:, None] - own(b, hang_b)[None], axis=2)
+    back = np.linalg.norm(own(a, hang_a)[:, None] - carried(hang_b, a)[None], axis=2)
     return (there + back) / 2.0
 
 
@@ -224,7 +239,8 @@ def match_tips(a, tips_a, b, tips_b, costs=False) -> list:
     along = pa[:, None, 0] - pb[None, :, 0]
     around = _wrapped(pa[:, None, 1] - pb[None, :, 1], grid.angles)
     cost = np.hypot(along, around) / (grid.rings + 1)
-    cost += ACROSS_WEIGHT * _across(a, tips_a, b, tips_b) + POINTING_WEIGHT * _pointing(a, tips_a, b, tips_b)
+    hang_a, hang_b = _hanging(a, tips_a), _hanging(b, tips_b)
+    cost += ACROSS_WEIGHT * _across(a, hang_a, b, hang_b) + POINTING_WEIGHT * _pointing(a, hang_a, b, hang_b)
     # Each tip may also be left out, at half of MATCH_MOST: the assignment of the tips and
     # of one stand-in per tip of the other object pairs two tips only where that costs less.
     p, q = cost.shape

@@ -211,3 +211,26 @@ def test_a_sequence_through_three_objects_registers_runs_of_tips():
             if vertex is not None:
                 diagonal = np.linalg.norm(np.ptp(plain[k].vertices, axis=0))
                 assert np.linalg.norm(out[k].vertices[at] - plain[k].vertices[vertex]) < 0.03 * diagonal
+
+
+def test_fore_feet_on_rings_of_the_neck_and_of_the_head_are_matched():
+    """Figure 15's quadrupeds: through the flow the fore feet of the short-necked one lie on
+    rings attached to its neck's sections, those of the long-necked one on rings of its
+    head's. Seen from the sections they hang on (the nearest along the axis), each fore
+    foot matches the other's on its own side, and the hind feet theirs."""
+    short, tall = shapes.quadruped(), shapes.quadruped(legs=18, neck=12)
+    grid = morph.Grid(64, 128, 16)
+    a, b = (morph.sample(x.mesh, x.axis, grid, through="flow") for x in (short, tall))
+    tips_a, tips_b = registration.tips(a), registration.tips(b)
+    pairs = registration.match_tips(a, tips_a, b, tips_b)
+    pa, pb = a.vertices[tips_a], b.vertices[tips_b]
+    low_a, low_b = (np.flatnonzero(feet(s.vertices)[t]) for s, t in ((a, tips_a), (b, tips_b)))
+    assert len(low_a) == len(low_b) == 4
+    matched = [(i, j) for i, j in pairs if i in low_a]
+    assert len(matched) == 4 and all(j in low_b for _, j in matched)
+    # Fore with fore, hind with hind, each on its own side.
+    for i, j in matched:
+        assert np.sign(pa[i, 0]) == np.sign(pb[j, 0]) and np.sign(pa[i, 1]) == np.sign(pb[j, 1])
+    # The rings of the fore feet are attached to other parts of the two axes.
+    fore_a, fore_b = (t[low][p[low, 0] > 0] for t, p, low in ((tips_a, pa, low_a), (tips_b, pb, low_b)))
+    assert abs(int(np.median(a.attachment[fore_a])) - int(np.median(b.attachment[fore_b]))) > 10
