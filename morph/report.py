@@ -65,8 +65,8 @@ class SamplingReport:
     flow_parts_left, flow_share_left : separate small parts of the input left out of the flow
         and their share of its area (:data:`morph.flow.FLOW_PARTS_LEFT`; counted as not reached)
     input_self_intersections : pairs of the input's own triangles sharing no vertex that
-        cross, counted where the sampling has crossing pairs or flipped faces (0 otherwise): a
-        sampling that follows an input crossing itself crosses where it does
+        cross, counted where the sampling has crossing pairs, or flipped faces through the flow
+        (0 otherwise): a sampling that follows an input crossing itself crosses where it does
     flipped_at_input_crossings, self_intersections_at_input_crossings : of the flipped faces,
         and of the crossing pairs (both triangles), those that lie where the input crosses
         itself (:meth:`InputCrossings.near`): no grid mends them, a repaired input does
@@ -236,7 +236,10 @@ def sampling_report(sampling):
         flipped = ~degenerate & against_input(sampling)
     _, edge_uses = unique_edges(mesh.faces)
     pairs = crossing_pairs(sampling.vertices, sampling.faces, bvh.device)
-    own = InputCrossings(mesh, bvh.device) if len(pairs) or flipped.any() else None
+    # The input's own crossings are looked for where the sampling crosses itself, or has
+    # faces flipped against a flowed input (through rays, flipped faces are folds seen from
+    # the axis, and a large input's test costs a quarter second per 100k faces).
+    own = InputCrossings(mesh, bvh.device) if len(pairs) or (flowed and flipped.any()) else None
     near = own.near(sampling.vertices, sampling.faces) if own is not None else np.zeros(len(flipped), dtype=bool)
     return SamplingReport(
         half_lines=grid.vertex_count,
