@@ -94,7 +94,9 @@ SECTIONS = [
      "around each mesh's fitted axis; `off input` is the largest distance of a sampled vertex from its barycentric "
      "point on its input triangle; `layout rounds` are those of the lattice laid out for area where the flow "
      "shrank thin parts beyond what the cartograms spread (`morph.layout`; 0: the flow's own lattice); `input's own` "
-     "counts the input's own crossing triangle pairs; the spot rows subdivided show the flow's time against faces. Pictures of "
+     "counts the input's own crossing triangle pairs, and `at input's crossings` the flipped faces and crossing pairs "
+     "of the sampling that lie where the input crosses itself (`SamplingReport.flipped_at_input_crossings`, "
+     "`self_intersections_at_input_crossings`); the spot rows subdivided show the flow's time against faces. Pictures of "
      "inputs beside both samplings: `docs/flow_*.png` (`viewer.figures.flow_pictures`); spot morphed into the "
      "cow through rays and through the flow: `docs/flow_spot_to_cow.png` (`viewer.figures.flow_morph_picture`). Rows noted `with features` are "
      "adjusted to every sharp edge both ways; `edges covered` is the share of their length the sampled mesh runs along; "
@@ -103,8 +105,9 @@ SECTIONS = [
      [("mesh", "mesh", "s"), ("faces", "faces", "d"), ("through", "through", "s"), ("time_s", "time s", ".2f"),
       ("steps", "flow steps", "d"), ("layout", "layout rounds", "d"), ("exponent", "spread", "s"), ("misses", "misses", "d"),
       ("multi_hits", "rays' multi-hits", "d"), ("reached", "reached", ".3f"), ("hausdorff", "Hausdorff", ".4f"),
-      ("flipped", "flipped", "d"),
-      ("crossing", "self-intersections", "d"), ("input_crossing", "input's own", "d"), ("off_input", "off input", ".1e"), ("covered", "edges covered", ".3f"),
+      ("flipped", "flipped", "d"), ("flipped_at", "flipped at input's crossings", "d"),
+      ("crossing", "self-intersections", "d"), ("crossing_at", "self-intersections at input's crossings", "d"),
+      ("input_crossing", "input's own", "d"), ("off_input", "off input", ".1e"), ("covered", "edges covered", ".3f"),
       ("note", "note", "s")]),
     ("Registration by tips", ["bench_registration.py"],
      "`morph.Morph(..., through=\"flow\", features=False)` without and with registration by tips "
