@@ -157,11 +157,12 @@ def unfaithful_advice(sampling):
         advice = (f"the grid is coarse for its shape: {finer} follows it more closely" if flowed else
                   f"the grid is coarse for its shape: {finer}, or features=True, follows it more closely")
     elif 2 * report.flipped_at_input_crossings >= flipped:
-        return _crossing_clause(report).removeprefix("; ")
+        return _crossing_clause(report)
     else:
         advice = ("triangles facing against its surface where the grid spans its folds" if flowed else
                   "triangles wound inside out where the surface folds back as seen from the axis")
-    return advice + _crossing_clause(report)
+    clause = _crossing_clause(report)
+    return f"{advice}; {clause}" if clause else advice
 
 
 def _crossing_clause(report):
@@ -172,7 +173,7 @@ def _crossing_clause(report):
         return ""
     lo, hi = np.reshape(report.input_crossings_box, (2, 3))
     where = ", ".join(f"{a:.0%}-{b:.0%} in {axis}" for axis, a, b in zip("xyz", lo, hi))
-    return (f"; its input crosses itself ({report.input_self_intersections} pairs of its triangles, within {where} "
+    return (f"its input crosses itself ({report.input_self_intersections} pairs of its triangles, within {where} "
             "of its bounding box): "
             f"{flipped} of the {report.flipped_faces} flipped faces and {pairs} of the {report.self_intersections} "
             "crossing triangle pairs lie there, where no grid mends them: part the crossing surfaces in a modeller")

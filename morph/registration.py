@@ -129,13 +129,9 @@ def as_register(value) -> str:
 def _neighbours(grid):
     """The grid's vertex adjacency, CSR ``(indptr (V + 1,), indices)`` (each vertex its own
     neighbour too, so that no row is empty)."""
-    faces = np.asarray(grid.faces)
-    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    count = grid.vertex_count
-    loops = np.arange(count)
-    rows = np.concatenate([edges[:, 0], edges[:, 1], loops])
-    cols = np.concatenate([edges[:, 1], edges[:, 0], loops])
-    graph = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(count, count))
+    from .flow import _adjacency
+
+    graph = (_adjacency(np.asarray(grid.faces), grid.vertex_count) + sp.identity(grid.vertex_count)).tocsr()
     return graph.indptr, graph.indices
 
 

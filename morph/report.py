@@ -240,7 +240,10 @@ def sampling_report(sampling):
     # faces flipped against a flowed input (through rays, flipped faces are folds seen from
     # the axis, and a large input's test costs a quarter second per 100k faces).
     own = InputCrossings(mesh, bvh.device) if len(pairs) or (flowed and flipped.any()) else None
-    near = own.near(sampling.vertices, sampling.faces) if own is not None else np.zeros(len(flipped), dtype=bool)
+    near = np.zeros(len(flipped), dtype=bool)
+    if own is not None:  # only the faces counted: flipped, or of a crossing pair
+        asked = np.union1d(np.flatnonzero(flipped), pairs.ravel())
+        near[asked] = own.near(sampling.vertices, sampling.faces[asked])
     return SamplingReport(
         half_lines=grid.vertex_count,
         misses=int(sampling.filled.sum()),

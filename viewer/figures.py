@@ -223,6 +223,9 @@ def figure_14(renderer):
 
 #: The grid of figure 15: fine enough for legs, coarse enough to render in seconds.
 FLOW_GRID = morph.Grid(64, 128, 16)
+#: The rows of figure 15 and :func:`flow_morph_picture`: rays (the last crossing of each
+#: half-line) then the flow, as ``(label, Morph options)``.
+RAYS_AND_FLOW = [("through rays", {"through": "rays", "hit": "last"}), ("through flow", {"through": "flow"})]
 
 
 def figure_15(renderer):
@@ -230,18 +233,8 @@ def figure_15(renderer):
     report's method: legs hidden from the axis come out as blades) then through the flow
     (each object flowed to a star shape first: legs stay legs); shaded."""
     short, tall = shapes.quadruped(), shapes.quadruped(legs=18, neck=12)
-    images, labels = _rays_and_flow(renderer, short.mesh, tall.mesh, short.axis, tall.axis, FLOW_GRID)
+    images, labels = _morph_rows(renderer, short.mesh, tall.mesh, short.axis, tall.axis, FLOW_GRID, RAYS_AND_FLOW)
     return images, labels, len(TIMES), "Fig. 15: legs through rays and through the flow (quadruped -> quadruped)"
-
-
-def _rays_and_flow(renderer, source, target, source_axis, target_axis, grid, normalize=False, up="z",
-                   direction=constants.DEFAULT_VIEW):
-    """Two rows of in-betweens at :data:`TIMES`, shaded: the morph sampled through rays (the
-    last crossing of each half-line, misses filled) then through the flow; their labels.
-    ``normalize`` is Morph's (objects of other sizes scaled alike); ``up`` the world's up
-    and ``direction`` the view, as :func:`viewer.render_sequence` takes them."""
-    rows = [("through rays", {"through": "rays", "hit": "last"}), ("through flow", {"through": "flow"})]
-    return _morph_rows(renderer, source, target, source_axis, target_axis, grid, rows, normalize, up, direction)
 
 
 def _morph_rows(renderer, source, target, source_axis, target_axis, grid, rows, normalize=False, up="z",
@@ -268,15 +261,11 @@ def flow_morph_picture(source, target, path, grid=FLOW_GRID, size=(320, 240), sa
     """Two mesh files (or meshes) morphed through rays and through the flow, their axes
     fitted and both scaled to one size, as one sheet at ``path`` (rows as in figure 15),
     seen with the world's ``up`` ("y" for spot and the cow, as most OBJ files are) along
-    ``direction`` (as :func:`viewer.render_sequence` takes them); returns the path. For meshes a user brings, as figure 15 is for shapes the package
-    makes (spot -> cow in the docs)."""
-    source, target = morph.io.load_mesh(source), morph.io.load_mesh(target)
-    names = [m.metadata.get("file_name", "mesh") for m in (source, target)]
-    with Renderer(*size, samples, backend) as renderer:
-        images, labels = _rays_and_flow(renderer, source, target, None, None, grid, normalize=True, up=up,
-                                        direction=direction)
-    title = f"{names[0]} -> {names[1]} through rays and through the flow ({grid.sections} x {grid.angles})"
-    return save_image(contact_sheet(images, len(TIMES), labels, pad=PAD, title=title), pathlib.Path(path))
+    ``direction`` (as :func:`viewer.render_sequence` takes them); returns the path. For
+    meshes a user brings, as figure 15 is for shapes the package makes (spot -> cow in the
+    docs)."""
+    return _pair_sheet(source, target, (None, None), path, RAYS_AND_FLOW, "through rays and through the flow", grid,
+                       size, samples, backend, up, direction)
 
 
 def registration_picture(source, target, path, grid=FLOW_GRID, size=(320, 240), samples=4, backend="egl", up="z",
@@ -286,15 +275,23 @@ def registration_picture(source, target, path, grid=FLOW_GRID, size=(320, 240), 
     as one sheet at ``path``, seen with the world's ``up`` along ``direction`` (as
     :func:`viewer.render_sequence` takes them); returns the path (spot -> cow in
     the docs: unregistered, the fore legs of one shrink into the other's belly)."""
-    source, target = morph.io.load_mesh(source), morph.io.load_mesh(target)
-    names = [m.metadata.get("file_name", "mesh") for m in (source, target)]
     rows = [("not registered", {"through": "flow", "register": "none"}),
             ("registered", {"through": "flow", "register": "auto"})]
+    return _pair_sheet(source, target, axes, path, rows,
+                       "through the flow, without and with registration by their tips", grid, size, samples, backend,
+                       up, direction)
+
+
+def _pair_sheet(source, target, axes, path, rows, what, grid, size, samples, backend, up, direction):
+    """Two mesh files (or meshes) morphed around ``axes`` (fitted where None), normalized,
+    one row of in-betweens per ``rows`` entry (:func:`_morph_rows`), as one sheet at
+    ``path`` titled with their names and ``what``; returns the path."""
+    source, target = morph.io.load_mesh(source), morph.io.load_mesh(target)
+    names = [m.metadata.get("file_name", "mesh") for m in (source, target)]
     with Renderer(*size, samples, backend) as renderer:
         images, labels = _morph_rows(renderer, source, target, *axes, grid, rows, normalize=True, up=up,
                                      direction=direction)
-    title = f"{names[0]} -> {names[1]} through the flow, without and with registration by their tips " \
-            f"({grid.sections} x {grid.angles})"
+    title = f"{names[0]} -> {names[1]} {what} ({grid.sections} x {grid.angles})"
     return save_image(contact_sheet(images, len(TIMES), labels, pad=PAD, title=title), pathlib.Path(path))
 
 

@@ -121,8 +121,6 @@ def _indices(name, idx, count):
 def triangle_edges(faces):
     """``(E, 2) int64`` the unique edges of triangles ``faces (F, 3)``, lower index first,
     in sorted order (:func:`morph.edges.unique_edges`)."""
-    if not len(faces):
-        return np.zeros((0, 2), dtype=np.int64)
     return unique_edges(faces)[0]
 
 
