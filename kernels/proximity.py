@@ -137,6 +137,9 @@ def surface_distances(
     point (world coordinates, as ``vertices``)."""
     i = wp.tid()
     found = wp.mesh_query_point_no_sign(mesh, queries[i], 1.0e30)
+    if not found.result:  # no face within reach (a query of infinite coordinates)
+        out_distance[i] = wp.float64(wp.inf)
+        return
     f = found.face * 3
     out_distance[i] = point_triangle_distance(points[i], vertices[indices[f]], vertices[indices[f + 1]],
                                               vertices[indices[f + 2]])

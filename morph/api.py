@@ -120,6 +120,11 @@ def _finer(grid):
     return f"a finer grid (Grid({n}, {m}, {k}); --sections {n} --angles {m} --cap-rings {k})"
 
 
+#: Where at least this share of a sampling's half-lines went out through holes and were
+#: filled, its distance from its object is blamed on them, not on the grid.
+FILLED_SHARE = 0.01
+
+
 def unfaithful_advice(sampling):
     """Where ``sampling`` misrepresents its object (Hausdorff distance or reach short of
     faithful, or flipped faces), what is likely the cause and what to try, in a phrase; else
@@ -153,6 +158,11 @@ def unfaithful_advice(sampling):
         advice = (f"its {report.flow_parts_left + 1} separate parts cannot be flowed as one surface, so only the "
                   f"largest was; the rest ({report.flow_share_left:.1%} of its surface) has no half-lines: join "
                   "the parts into one closed surface to sample them all")
+    elif far and report.misses >= FILLED_SHARE * len(sampling.vertices) and not flowed:
+        # Filled half-lines span the holes they went through: no grid brings the surface there.
+        advice = (f"{report.misses} of its {len(sampling.vertices)} half-lines went out through its holes and were "
+                  "filled across them, far from any of its surface: close the holes (trimesh's fill_holes, or a "
+                  "modeller) to sample it whole")
     elif far or blind:
         advice = (f"the grid is coarse for its shape: {finer} follows it more closely" if flowed else
                   f"the grid is coarse for its shape: {finer}, or features=True, follows it more closely")

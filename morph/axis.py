@@ -57,6 +57,11 @@ def _as_up(up):
     return vec
 
 
+#: The widest span of an axis' points: its squared lengths and its frames' products stay
+#: far inside float64 (the largest is about 1.8e308).
+AXIS_LARGEST = 1e100
+
+
 class Axis:
     """A validated polyline the object is star-shaped around.
 
@@ -81,8 +86,13 @@ class Axis:
         pts = _as_points(points)
         if len(pts) < 2:
             raise InputError(f"an axis needs at least 2 points, got {len(pts)}")
-        scale = max(float(np.ptp(pts, axis=0).max()), 0.0)
-        step = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        with np.errstate(over="ignore", invalid="ignore"):
+            scale = max(float(np.ptp(pts, axis=0).max()), 0.0)
+            step = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        # The coordinates' differences and squares must stay finite for lengths and frames.
+        if not (np.isfinite(scale) and np.all(np.isfinite(step)) and scale < AXIS_LARGEST):
+            raise InputError(f"the axis' points span {np.ptp(pts, axis=0).max():.3g}: too large for its lengths "
+                             f"to be computed (at most {AXIS_LARGEST:g}); scale the mesh and its axis down")
         keep = np.concatenate([[True], step > constants.AXIS_DUPLICATE * max(scale, 1e-300)])
         pts = pts[keep]
         if len(pts) < 2:

@@ -160,11 +160,20 @@ def job_argv(index, job, options, base, folder):
     label = _label(index, job)
     job = dict(job)
     job.pop("name", None)
-    meshes = [job.pop(k) for k in ("source", "target") if k in job]
+    given = [k for k in ("source", "target") if k in job]
     positional = next((d for d, a in options.items() if not a.option_strings), None)
+    if given and positional in job:
+        raise InputError(f"{label}: give either source and target or {positional}, not both")
+    if positional not in job:
+        missing = [k for k in ("source", "target") if k not in job]
+        if missing:
+            raise InputError(f"{label}: no '{missing[0]}': give source and target (mesh paths), or {positional} "
+                             "(a list of two or more)")
+        for key in given:
+            if not isinstance(job[key], str):
+                raise InputError(f"{label}: '{key}' must be a mesh path (a text), got {json.dumps(job[key])}")
+    meshes = [job.pop(k) for k in given]
     if meshes:
-        if positional in job:
-            raise InputError(f"{label}: give either source and target or {positional}, not both")
         job[positional] = meshes
     unknown = sorted(k for k in job if k not in options)
     if unknown:

@@ -454,9 +454,11 @@ def cmd_gallery(args):
 
 
 def _refuse_existing(path, overwrite):
-    """InputError for an output file ``path`` that exists, unless ``overwrite``."""
+    """InputError for an output file ``path`` that is a folder, or that exists, unless ``overwrite``."""
     from .errors import InputError
 
+    if path and os.path.isdir(path):
+        raise InputError(f"cannot write {path}: it is a folder; name a file in it")
     if path and os.path.exists(path) and not overwrite:
         raise InputError(f"{path} exists: pass --overwrite to replace it")
 

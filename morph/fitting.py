@@ -34,7 +34,7 @@ from scipy.sparse import csgraph
 from .axis import Axis, as_axis
 from .errors import InputError, SamplingError
 from .grid import Grid
-from .io import load_mesh
+from .io import ensure_searchable, load_mesh
 from .search import SurfaceBVH, ray_plane_distance
 from .types import AxisLike, DeviceLike, MeshLike
 
@@ -794,6 +794,7 @@ def fit_candidates(mesh: MeshLike, kind: str = "auto", grid: Grid | None = None,
     by the quick measures). Raises as :func:`fit_axis` does.
     """
     mesh = load_mesh(mesh)
+    ensure_searchable(mesh)
     grid = PROBE_GRID if grid is None else grid
     if not isinstance(grid, Grid):
         raise InputError(f"grid must be a morph.Grid, got {type(grid).__name__}")

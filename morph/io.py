@@ -4,6 +4,7 @@ import codecs
 import io
 import math
 import os
+import re
 import weakref
 
 import numpy as np
@@ -315,9 +316,28 @@ def _as_read(path, ext):
     return io.BytesIO(data)
 
 
+#: A token 0 (``0``, ``0/1``, ``0//2``) after a blank: OBJ counts vertices from 1, and trimesh
+#: reads a face's 0 as the first vertex, shifting the others.
+_ZERO_TOKEN = re.compile(rb"[ \t]0(?:/[^\s]*)?(?=\s|$)")
+
+
+def _zero_based_line(data):
+    """The line number of the first face of OBJ bytes ``data`` naming vertex 0, or None: the
+    zero tokens are found at C speed, then each one's line is told a face or not (a vertex
+    ``v 0 1 0`` is none)."""
+    for found in _ZERO_TOKEN.finditer(data):
+        start = data.rfind(b"\n", 0, found.start()) + 1
+        if data[start:found.start()].lstrip()[:1] == b"f" and data[start:found.start()].split()[0] == b"f":
+            return data.count(b"\n", 0, start) + 1
+    return None
+
+
 def _read(path):
     """``(vertices, faces, corners)`` of a file's meshes as stored, joined in the order of
-    their scene nodes' names; corners as :func:`_corners` gives them."""
+    their scene nodes' names; corners as :func:`_corners` gives them.
+
+    Raises InputError for a missing file, a folder, an unknown format, a file trimesh cannot
+    read, one with no triangles, or an OBJ file whose faces count vertices from 0."""
     if not os.path.exists(path):
         raise InputError(f"mesh file not found: {path}")
     if os.path.isdir(path):
@@ -330,11 +350,18 @@ def _read(path):
     options = {"skip_materials": True} if ext in ("obj", "ply") else {}
     try:
         if ext in BYTE_FORMATS:
-            scene = trimesh.load_scene(file_obj=_as_read(path, ext), file_type=ext, process=False, **options)
+            data = _as_read(path, ext)
+            line = _zero_based_line(data.getvalue()) if ext == "obj" else None
+            if line is not None:
+                raise InputError(f"mesh file {path} line {line}: a face names vertex 0, but OBJ counts vertices from 1 "
+                                 "(a 0-based exporter wrote it?): add 1 to every face index")
+            scene = trimesh.load_scene(file_obj=data, file_type=ext, process=False, **options)
         else:  # glTF may name buffers beside it: read from the path
             scene = trimesh.load_scene(path, process=False, **options)
     except OSError as exc:
         raise InputError(f"cannot read mesh file {path}: {exc.strerror or exc}") from None
+    except InputError:
+        raise
     except Exception as exc:  # trimesh raises many types for malformed files
         raise InputError(f"cannot read mesh file {path}: {exc}") from None
     parts = []
@@ -394,6 +421,23 @@ def _check_arrays(vertices, faces, name, describe=lambda index: f"vertex {index}
         raise InputError(f"{name}: {describe(bad)} is not finite; remove or repair it")
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise InputError(f"{name}: face indices must lie in [0, {len(vertices) - 1}], found {faces.min()}..{faces.max()}")
+
+
+#: The farthest a mesh's vertices may lie from its bounding box's centre for its float32
+#: searches: their squared distances stay finite (float32 ends at 3.4e38).
+SEARCHED_REACH = 1e18
+
+
+def ensure_searchable(mesh, name="mesh"):
+    """InputError for a mesh too large for its float32 searches (:data:`SEARCHED_REACH`),
+    saying how to scale it."""
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    with np.errstate(over="ignore", invalid="ignore"):
+        reach = float(np.abs(vertices - 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))).max())
+    if not reach <= SEARCHED_REACH:
+        raise InputError(f"{name}: its vertices lie up to {reach:.3g} from its centre, beyond the {SEARCHED_REACH:g} "
+                         "its searches reach: scale it down (normalize=True, --normalize, moves it to the origin "
+                         "at a unit diagonal)")
 
 
 def write_mesh(mesh, path):

@@ -66,15 +66,7 @@ def slerp(q0, q1, t):
     q0 = np.asarray(q0, dtype=np.float64)
     q1 = np.asarray(q1, dtype=np.float64)
     t = np.asarray(t, dtype=np.float64).reshape((-1,) + (1,) * q0.ndim)
-    cos = np.clip(np.sum(q0 * q1, axis=-1, keepdims=True), -1.0, 1.0)
-    omega = np.arccos(cos)
-    sin = np.sin(omega)
-    near = cos > constants.SLERP_LINEAR
-    safe = np.where(near, 1.0, sin)
-    w0 = np.where(near, 1.0 - t, np.sin((1.0 - t) * omega) / safe)
-    w1 = np.where(near, t, np.sin(t * omega) / safe)
-    out = w0 * q0 + w1 * q1
-    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+    return _arc(q0, q1, t)
 
 
 def shorter_arc(q0, q1):
@@ -125,12 +117,18 @@ def slerp_each(q0, q1, u):
     from q0 to q1 as given, nearly equal quaternions interpolated linearly and renormalised."""
     q0 = np.asarray(q0, dtype=np.float64)
     q1 = np.asarray(q1, dtype=np.float64)
-    u = np.asarray(u, dtype=np.float64)[..., None]
+    return _arc(q0, q1, np.asarray(u, dtype=np.float64)[..., None])
+
+
+def _arc(q0, q1, t):
+    """``q0 (q0⁻¹ q1)^t`` for ``q0, q1 (..., 4)`` and ``t`` broadcast with them (a trailing
+    axis of 1), renormalised; nearly equal quaternions as ``q0 + t (q1 - q0)``, which keeps
+    q0 whole for any t (``(1 - t) q0 + t q1`` cancels to nothing at an extrapolated t of 1e20)."""
     cos = np.clip(np.sum(q0 * q1, axis=-1, keepdims=True), -1.0, 1.0)
     omega = np.arccos(cos)
     near = cos > constants.SLERP_LINEAR
     safe = np.where(near, 1.0, np.sin(omega))
-    w0 = np.where(near, 1.0 - u, np.sin((1.0 - u) * omega) / safe)
-    w1 = np.where(near, u, np.sin(u * omega) / safe)
-    out = w0 * q0 + w1 * q1
+    w0 = np.where(near, 0.0, np.sin((1.0 - t) * omega) / safe)
+    w1 = np.where(near, t, np.sin(t * omega) / safe)
+    out = np.where(near, q0, 0.0) + w0 * q0 + w1 * np.where(near, q1 - q0, q1)
     return out / np.linalg.norm(out, axis=-1, keepdims=True)

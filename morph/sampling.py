@@ -22,8 +22,8 @@ from .device import ensure_fits
 from .edges import unique_edges
 from .errors import InputError, SamplingError
 from .frames import rotation_minimizing_frames
-from .grid import SHEET_NAMES, Grid
-from .io import load_mesh
+from .grid import SHEET_NAMES, Grid, as_grid
+from .io import ensure_searchable, load_mesh
 from .log import timed
 from .types import AxisLike, DeviceLike, MeshLike
 
@@ -172,7 +172,7 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
     ----------
     mesh : trimesh.Trimesh, (vertices, faces) or a mesh file path
     axis : Axis, (m, 3) array, axis file path, or None for :func:`morph.default_axis`
-    grid : Grid, default ``Grid(7, 16, 3)``
+    grid : Grid or (sections, angles, cap_rings), default ``Grid(7, 16, 3)``
     device : Warp device name, default CUDA when available, else CPU
     bvh : morph.search.SurfaceBVH of this mesh, to reuse its searches across samplings
     features : None (plain sampling), True (adjust to every feature
@@ -224,9 +224,8 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
     if hit not in HITS:
         raise InputError(f"hit must be 'first', 'last' or 'auto', got {hit!r}")
     mesh = load_mesh(mesh)
-    grid = Grid() if grid is None else grid
-    if not isinstance(grid, Grid):
-        raise InputError(f"grid must be a morph.Grid, got {type(grid).__name__}")
+    ensure_searchable(mesh)
+    grid = as_grid(grid)
     # A sampling and its report peak at about 1 KiB per half-line (measured: 0.9 to 1.0 KiB).
     ensure_fits(grid.vertex_count * 1024, f"sampling on a grid of {grid.vertex_count} half-lines",
                 "use a coarser grid")

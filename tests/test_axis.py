@@ -98,3 +98,8 @@ def test_as_axis_accepts_arrays_files_and_axes(tmp_path):
     path.write_text(json.dumps({"points": pts}))
     for given in (pts, np.array(pts), str(path), path, Axis(pts)):
         np.testing.assert_array_equal(morph.axis.as_axis(given).points, pts)
+
+
+def test_an_axis_too_wide_for_its_lengths_is_refused():
+    with pytest.raises(InputError, match=r"the axis' points span .*: too large for its lengths to be computed"):
+        Axis([[0.0, 0.0, -1e300], [0.0, 0.0, 1e300]])

@@ -233,3 +233,16 @@ def test_a_job_still_running_when_its_dask_batch_closes_ends_its_process(inputs,
     assert batch.run_kept(job_argv(inputs, tmp_path / "three")) == (0, "")
     assert not batch._kept and not kept.alive
     assert files(tmp_path / "three") == files(tmp_path / "one")
+
+
+@pytest.mark.parametrize("job, message", [
+    ({"source": None, "target": "cone.ply"}, "job 0: 'source' must be a mesh path"),
+    ({"target": "cone.ply"}, "job 0: no 'source': give source and target"),
+    ({"source": "cube.ply"}, "job 0: no 'target': give source and target"),
+])
+def test_a_job_without_both_meshes_is_refused_before_anything_runs(tmp_path, capsys, job, message):
+    jobs = tmp_path / "jobs.json"
+    jobs.write_text(json.dumps([job]))
+    assert cli.main(["batch", str(jobs), "--out", str(tmp_path / "out"), "--workers", "1"]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "out" / "0").exists()

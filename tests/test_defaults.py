@@ -97,3 +97,14 @@ def test_the_shared_pairs_morph_with_default_settings_and_say_what_they_miss(sha
     # Legs, horns, handles and through-holes are not seen from one axis: each is warned about.
     warned = {str(w.message).split(":")[0] for w in caught if issubclass(w.category, morph.SamplingWarning)}
     assert warned == {f"source ({source})", f"target ({target})"}
+
+
+@pytest.mark.parametrize("option", ["--write-axis", "--image"])
+def test_an_output_path_that_is_a_folder_says_so_with_or_without_overwrite(tmp_path, capsys, option):
+    fish = morph.shapes.fish()
+    fish.mesh.export(tmp_path / "fish.ply")
+    (tmp_path / "folder").mkdir()
+    for extra in ([], ["--overwrite"]):
+        code = main(["info", str(tmp_path / "fish.ply"), option, str(tmp_path / "folder"), *GRID, *extra])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and len(err) == 1 and "it is a folder" in err[0]

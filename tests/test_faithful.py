@@ -134,3 +134,15 @@ def test_rendering_objects_of_very_different_sizes_warns(tmp_path):
         warnings.simplefilter("error", morph.MorphWarning)
         plain = morph.Morph(cube, cone, cube_axis, cone_axis, grid=GRID)
         viewer.render_sequence(plain, [0.0, 1.0], tmp_path / "plain", size=(64, 48), samples=0, progress=False)
+
+
+def test_an_open_mesh_whose_misses_are_filled_is_told_to_close_its_holes():
+    """A hemisphere: a quarter of its half-lines go out through its open side and are filled
+    across it, far from its surface at every grid; a finer grid would not help."""
+    ball = trimesh.creation.icosphere(2)
+    hemisphere = trimesh.Trimesh(ball.vertices, ball.faces[ball.triangles_center[:, 2] > 0.0])
+    for grid in (morph.Grid(8, 16, 2), morph.Grid(16, 32, 4)):
+        s = morph.sample(hemisphere, [[0.0, 0.0, 0.05], [0.0, 0.0, 0.6]], grid, on_miss="fill")
+        assert s.report.misses > 0.1 * len(s.vertices) and s.report.fidelity.hausdorff > 0.1
+        advice = morph.api.unfaithful_advice(s)
+        assert "were filled across them" in advice and "close the holes" in advice and "finer grid" not in advice

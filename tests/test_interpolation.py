@@ -225,3 +225,17 @@ def test_a_buffer_over_the_inputs_gets_the_same_values():
     overlap = memory[1:].reshape(1, 500, 3)
     assert interpolate_vertices(points, frames, attachment, source, target, t, device="cpu", out=overlap) is overlap
     np.testing.assert_array_equal(overlap, expected)
+
+
+def test_extrapolated_far_times_stay_finite():
+    """Nearly equal frames are interpolated as q0 + t (q1 - q0): at t = 1e20, (1 - t) q0 + t q1
+    cancelled to nothing, and every vertex came out NaN."""
+    q = np.array([[1.0, 0.0, 0.0, 0.0], [np.cos(0.1), np.sin(0.1), 0.0, 0.0]])
+    for t in (1e17, 1e20, -1e20):
+        out = quaternions.slerp(q[0], q[0], [t])[0]
+        np.testing.assert_array_equal(out, q[0])
+        assert np.all(np.isfinite(quaternions.slerp(q[0], q[1], [t])))
+        np.testing.assert_array_equal(quaternions.slerp_each(q[:1], q[:1], [t])[0], q[0])
+    cube, cone = morph.shapes.box(), morph.shapes.cone()
+    m = Morph(cube.mesh, cone.mesh, cube.axis, cone.axis, grid=Grid(6, 12, 2), extrapolate=True, features=False)
+    assert np.all(np.isfinite(m.vertices([1e20, -1e20])))

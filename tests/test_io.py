@@ -344,3 +344,59 @@ def test_a_closed_mesh_wound_inconsistently_is_rewound_and_an_open_one_reported(
     report = morph.sample(open_mesh, [[0, 0, -0.3], [0, 0, 0.3]], morph.Grid(6, 12, 2), on_miss="fill").report
     assert not report.input_winding_consistent
     assert any(p.startswith("inconsistent winding") for p in report.problems)
+
+
+def test_an_obj_counting_vertices_from_zero_is_refused_with_its_line(tmp_path):
+    """OBJ counts vertices from 1; trimesh reads a face's 0 as the first vertex and shifts the
+    rest, so a 0-based file would load scrambled."""
+    cube = trimesh.creation.box()
+    lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in cube.vertices.tolist()]
+    lines += [f"f {a} {b} {c}" for a, b, c in cube.faces.tolist()]  # 0-based
+    path = tmp_path / "zero.obj"
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputError, match=r"zero\.obj line (9|1[0-9]|20): a face names vertex 0, but OBJ counts "
+                                         r"vertices from 1"):
+        load_mesh(path)
+    assert main(["info", str(path), "--sections", "4", "--angles", "8", "--cap-rings", "1"]) == 2
+    # Zeros elsewhere are coordinates and texture indices of a well-formed file.
+    ok = write_obj(tmp_path / "ok.obj", np.vstack([[0.0, 0.0, 0.0], cube.vertices[1:]]), cube.faces,
+                   header=["vt 0 0", "# f 0 1 2"])
+    assert len(load_mesh(ok).faces) == 12
+
+
+def test_zero_based_lines_are_told_apart_from_zero_coordinates():
+    from morph.io import _zero_based_line
+
+    assert _zero_based_line(b"v 0 0 0\nv 1 0 0\nf 1 2 3\n") is None
+    assert _zero_based_line(b"v 0 0 0\nf 3 0 1\n") == 2
+    assert _zero_based_line(b"f 1/1 0/2 2/3\r\n") == 1
+    assert _zero_based_line(b"f 1//0 2//1 3//2\n") is None  # a normal's 0 (malformed, but not this)
+    assert _zero_based_line(b"f 10 20 30\nf 1 2 0") == 2
+    assert _zero_based_line(b"f -1 -2 -3\n") is None
+
+
+@pytest.mark.parametrize("scale", [1e-12, 1e12, 1e18])
+def test_distances_to_a_surface_scale_with_it(scale):
+    """Closest-point queries run on the mesh scaled to a unit size, so they find their faces
+    however large or small it is (at 1e-12 Warp's point queries found none before)."""
+    from morph.search import SurfaceBVH
+
+    sphere = trimesh.creation.icosphere(2)
+    points = np.random.default_rng(0).normal(size=(64, 3)) * 0.6
+    expected = SurfaceBVH(sphere.vertices, sphere.faces).distances(points)
+    bvh = SurfaceBVH(sphere.vertices * scale, sphere.faces)
+    np.testing.assert_allclose(bvh.distances(points * scale), expected * scale, rtol=1e-9)
+    assert np.all(bvh.closest_faces(points * scale) >= 0)
+    s = morph.sample((sphere.vertices * scale, sphere.faces), np.array([[0, 0, -0.8], [0, 0, 0.8]]) * scale,
+                     (8, 16, 2))
+    unit = morph.sample((sphere.vertices, sphere.faces), np.array([[0, 0, -0.8], [0, 0, 0.8]]), (8, 16, 2))
+    assert s.report.fidelity.hausdorff == pytest.approx(unit.report.fidelity.hausdorff, rel=1e-6)
+
+
+def test_a_mesh_beyond_its_searches_reach_is_refused_saying_how_to_scale_it():
+    cube = trimesh.creation.box()
+    with pytest.raises(InputError, match=r"lie up to 5e\+29 from its centre, beyond the 1e\+18 its searches reach: "
+                                         r"scale it down \(normalize=True"):
+        morph.sample((cube.vertices * 1e30, cube.faces), np.array([[0, 0, -0.4], [0, 0, 0.4]]) * 1e30, (4, 8, 1))
+    with pytest.raises(InputError, match="beyond the 1e\\+18"):
+        morph.fit_axis((cube.vertices * 1e30, cube.faces))

@@ -62,7 +62,12 @@ class SurfaceBVH:
         self.indices = wp.array(self.faces.astype(np.int32).reshape(-1), dtype=wp.int32, device=self.device)
         #: Float64 positions, for the exact recomputation of hits on the device.
         self.vertices_f64 = wp.array(self.vertices, dtype=wp.vec3d, device=self.device)
+        #: Closest-point queries run on the mesh scaled by this power of two to a diagonal of
+        #: about 1 (Warp's point queries lose their faces far from that: at 1e-12 and 1e20 they
+        #: found none); a power of two scales float32 coordinates exactly.
+        self.unit = float(2.0 ** -np.round(np.log2(self.diagonal))) if self.diagonal > 0.0 else 1.0
         self._mesh = None
+        self._unit_mesh = None
         self._searches = {}
         self._lock = threading.Lock()
 
@@ -84,6 +89,17 @@ class SurfaceBVH:
                 points = wp.array((self.vertices - self.center).astype(np.float32), dtype=wp.vec3, device=self.device)
                 self._mesh = wp.Mesh(points=points, indices=self.indices)
             return self._mesh
+
+    @property
+    def unit_mesh(self) -> wp.Mesh:
+        """Warp's BVH mesh of float32 points ``(vertices - center) * unit``, for closest-point
+        queries (:meth:`closest_faces`, :meth:`distances`), built on first use."""
+        with self._lock:
+            if self._unit_mesh is None:
+                points = ((self.vertices - self.center) * self.unit).astype(np.float32)
+                self._unit_mesh = wp.Mesh(points=wp.array(points, dtype=wp.vec3, device=self.device),
+                                          indices=self.indices)
+            return self._unit_mesh
 
     def search(self, method: str = "auto") -> Search:
         """The search ``method`` (one of :data:`METHODS`) of this mesh, made once and kept.
@@ -154,10 +170,11 @@ class SurfaceBVH:
         """Index ``(K,) int64`` of the triangle nearest to each of ``points (K, 3)``."""
         count = len(points)
         face = wp.empty(count, dtype=wp.int32, device=self.device)
-        queries = self.to_device(points - self.center, wp.vec3)
+        queries = self.to_device((points - self.center) * self.unit, wp.vec3)
+        mesh = self.unit_mesh
 
         def launch_range(a, b):
-            launch(proximity.closest_faces, b - a, [self.mesh.id, queries[a:b], 1.0e30], [face[a:b]], self.device)
+            launch(proximity.closest_faces, b - a, [mesh.id, queries[a:b], 1.0e30], [face[a:b]], self.device)
 
         launch_split(proximity.closest_faces, count, launch_range, self.device, items_per_unit=BVH_QUERY_ITEMS)
         return face.numpy().astype(np.int64)
@@ -169,12 +186,13 @@ class SurfaceBVH:
         points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
         count = len(points)
         out = wp.empty(count, dtype=wp.float64, device=self.device)
-        queries = self.to_device(points - self.center, wp.vec3)
+        queries = self.to_device((points - self.center) * self.unit, wp.vec3)
         exact = wp.array(points, dtype=wp.vec3d, device=self.device)
+        mesh = self.unit_mesh
 
         def launch_range(a, b):
             launch(proximity.surface_distances, b - a,
-                   [self.mesh.id, queries[a:b], exact[a:b], self.vertices_f64, self.indices], [out[a:b]], self.device)
+                   [mesh.id, queries[a:b], exact[a:b], self.vertices_f64, self.indices], [out[a:b]], self.device)
 
         launch_split(proximity.surface_distances, count, launch_range, self.device, items_per_unit=BVH_QUERY_ITEMS)
         return out.numpy()
