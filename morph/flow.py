@@ -55,7 +55,7 @@ from .axis import Axis
 from .device import launch_items, resolve
 from .edges import parts_and_euler, unique_edges
 from .errors import SamplingError
-from .layout import LAYOUT_CONTRAST, area_balanced_layout, face_contrast
+from .layout import LAYOUT_CONTRAST, area_balanced_layout, face_contrast, poles_kept
 from .search import SurfaceBVH, barycentric_of, ray_plane_distance
 
 
@@ -1015,11 +1015,34 @@ def flowed(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS) -> Fl
     if face_contrast(sphere, surface.faces, weight).max() > LAYOUT_CONTRAST:
         laid_out = area_balanced_layout(surface.vertices, surface.faces, sphere, weight)
         if laid_out is not None:
-            sphere, rounds = laid_out
+            ends = _axis_ends(surface, axis, grid, device)
+            sphere, rounds = poles_kept(surface.vertices, surface.faces, sphere, laid_out[0], ends), laid_out[1]
             collapsed = collapsed_faces(sphere, surface.faces)
     area = weight[:surface.input_faces]  # the input's own faces, not scaled as the fans are
     share = float(area[collapsed[:surface.input_faces]].sum() / max(area.sum(), 1e-300))
     return Flowed(surface, sphere, weight, steps, time.perf_counter() - start, share, rounds)
+
+
+def _axis_ends(surface, axis, grid, device=None):
+    """``[start, end]``: where the half-lines from the axis' extremities along its end
+    tangents first meet ``surface`` (a :class:`_Surface`), the points the report's poles
+    sample, ``(3,)`` each; None for one that misses."""
+    from .frames import section_tangents
+
+    points = axis.resample(grid.sections)
+    tangents = section_tangents(points)
+    origins = points[[0, -1]]
+    directions = np.stack([-tangents[0], tangents[-1]])
+    bvh = SurfaceBVH(surface.vertices, surface.faces, device)
+    face = bvh.cast(origins, directions)
+    out = []
+    for k in range(2):
+        if face[k] < 0:
+            out.append(None)
+            continue
+        tri = surface.vertices[surface.faces[face[k]]]
+        out.append(origins[k] + ray_plane_distance(origins[k:k + 1], directions[k:k + 1], tri[None])[0] * directions[k])
+    return out
 
 
 def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS, bvh=None, lattice=None,

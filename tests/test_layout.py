@@ -102,3 +102,46 @@ def test_an_open_long_legged_body_is_closed_for_the_flow_and_laid_out(long_legs)
     diagonal = float(np.linalg.norm(np.ptp(cut.vertices, axis=0)))
     assert SurfaceBVH(cut.vertices, cut.faces).distances(s.vertices).max() <= 1e-9 * diagonal
     assert s.report.reached_area > 0.95
+
+
+def _pole_places(vertices, faces, sphere):
+    """The surface's points at the lattice's two poles."""
+    return [w @ vertices[faces[f]] for f, w in layout._at_poles(sphere, faces)]
+
+
+def test_the_layout_keeps_the_poles_where_the_flows_lattice_had_them(long_legs):
+    """Growing the legs and the neck near the end pole pushed it off the head, down the neck:
+    the poles go back to the points of the surface the flow put there, by a Möbius map that
+    folds nothing."""
+    shape, surface, sphere, weight, _ = long_legs
+    vertices, faces = surface.vertices, surface.faces
+    laid, _ = layout.area_balanced_layout(vertices, faces, sphere, weight)
+    ends = flow._axis_ends(surface, shape.axis, GRID)
+    diagonal = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    flowed, drifted = _pole_places(vertices, faces, sphere), _pole_places(vertices, faces, laid)
+    assert np.linalg.norm(flowed[1] - ends[1]) < 0.05 * diagonal  # the flow's end pole is on the head
+    assert np.linalg.norm(drifted[1] - ends[1]) > 0.1 * diagonal  # the layout's is not
+    kept = layout.poles_kept(vertices, faces, sphere, laid, ends)
+    for place, expected in zip(_pole_places(vertices, faces, kept), flowed):
+        # The same point up to the Möbius map bending the pole's face's chord (measured 5e-5).
+        assert np.linalg.norm(place - expected) < 1e-3 * diagonal
+    assert np.allclose(np.linalg.norm(kept, axis=1), 1.0)
+    assert not flow.reversed_faces(kept, faces).any()
+    # A layout that kept its poles is returned as it is.
+    assert layout.poles_kept(vertices, faces, sphere, sphere, ends) is sphere
+
+
+def test_a_tall_necked_quadrupeds_end_cap_samples_its_head(monkeypatch):
+    """Through the flow its grid's end pole is its head's, where the axis ends, not its chest's:
+    mid-morph a shorter-necked animal's head then grows into a head."""
+    tall = shapes.quadruped(legs=18, neck=12)
+    surface = flow.prepared(tall.mesh)
+    end = flow._axis_ends(surface, tall.axis, GRID)[1]
+    diagonal = float(np.linalg.norm(np.ptp(tall.mesh.vertices, axis=0)))
+    s = morph.sample(tall.mesh, tall.axis, GRID, through="flow")
+    assert s.flow.layout_rounds > 0
+    assert np.linalg.norm(s.vertices[-1] - end) < 0.1 * diagonal
+    monkeypatch.setattr(flow, "poles_kept", lambda vertices, faces, sphere, laid, ends: laid)
+    flow._LAST_PREPARED.clear()
+    drifted = morph.sample(tall.mesh, tall.axis, GRID, through="flow")
+    assert np.linalg.norm(drifted.vertices[-1] - end) > 0.2 * diagonal

@@ -214,10 +214,10 @@ def test_a_sequence_through_three_objects_registers_runs_of_tips():
 
 
 def test_fore_feet_on_rings_of_the_neck_and_of_the_head_are_matched():
-    """Figure 15's quadrupeds: through the flow the fore feet of the short-necked one lie on
-    rings attached to its neck's sections, those of the long-necked one on rings of its
-    head's. Seen from the sections they hang on (the nearest along the axis), each fore
-    foot matches the other's on its own side, and the hind feet theirs."""
+    """Figure 15's quadrupeds: through the flow the fore feet of the two lie on rings attached
+    to sections of their axes five apart (ten and more before the layout kept the tall one's
+    end pole on its head). Seen from the sections they hang on (the nearest along the axis),
+    each fore foot matches the other's on its own side, and the hind feet theirs."""
     short, tall = shapes.quadruped(), shapes.quadruped(legs=18, neck=12)
     grid = morph.Grid(64, 128, 16)
     a, b = (morph.sample(x.mesh, x.axis, grid, through="flow") for x in (short, tall))
@@ -233,4 +233,4 @@ def test_fore_feet_on_rings_of_the_neck_and_of_the_head_are_matched():
         assert np.sign(pa[i, 0]) == np.sign(pb[j, 0]) and np.sign(pa[i, 1]) == np.sign(pb[j, 1])
     # The rings of the fore feet are attached to other parts of the two axes.
     fore_a, fore_b = (t[low][p[low, 0] > 0] for t, p, low in ((tips_a, pa, low_a), (tips_b, pb, low_b)))
-    assert abs(int(np.median(a.attachment[fore_a])) - int(np.median(b.attachment[fore_b]))) > 10
+    assert abs(int(np.median(a.attachment[fore_a])) - int(np.median(b.attachment[fore_b]))) > 3
