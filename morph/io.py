@@ -117,7 +117,17 @@ def _remember(mesh, cleaned):
 
 
 def _triangulated(faces):
-    """``(F, 3) int64`` from triangles, ``(F, k)`` polygons or a list of index lists (fans)."""
+    """``(F, 3) int64`` from triangles, ``(F, k)`` polygons or a list of index lists (fans).
+    Raises InputError for indices that are not whole numbers (they would be truncated)."""
+    try:
+        given = np.asarray(faces)
+    except (TypeError, ValueError):
+        given = None  # ragged
+    if given is not None and given.dtype.kind == "f" and given.size:
+        with np.errstate(invalid="ignore"):
+            bad = np.flatnonzero(~(np.mod(given.ravel(), 1.0) == 0.0))
+        if len(bad):
+            raise InputError(f"face indices must be whole numbers, got {float(given.ravel()[bad[0]])!r}")
     try:
         arr = np.asarray(faces, dtype=np.int64)
     except (TypeError, ValueError):

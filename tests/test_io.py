@@ -400,3 +400,11 @@ def test_a_mesh_beyond_its_searches_reach_is_refused_saying_how_to_scale_it():
         morph.sample((cube.vertices * 1e30, cube.faces), np.array([[0, 0, -0.4], [0, 0, 0.4]]) * 1e30, (4, 8, 1))
     with pytest.raises(InputError, match="beyond the 1e\\+18"):
         morph.fit_axis((cube.vertices * 1e30, cube.faces))
+
+
+@pytest.mark.parametrize("offset", [0.5, np.nan])
+def test_face_indices_that_are_not_whole_numbers_are_refused(offset):
+    cube = trimesh.creation.box()
+    with pytest.raises(InputError, match="face indices must be whole numbers"):
+        load_mesh((cube.vertices, cube.faces + offset))
+    assert len(load_mesh((cube.vertices, cube.faces.astype(np.float64))).faces) == 12
