@@ -213,7 +213,8 @@ def poles_kept(vertices: np.ndarray, faces: np.ndarray, sphere: np.ndarray, laid
     either side of the equator as the layout left it spread the long-legged quadruped worse
     at 32 x 64: 45 flipped faces, against 7.)
 
-    Returns ``(V, 3)`` unit points (``laid`` itself where the layout kept the poles)."""
+    Returns ``(V, 3)`` unit points (``laid`` itself where the layout kept the poles, or
+    where rounding at a pole would fold a face)."""
     flowed, placed = _at_poles(sphere, faces), _at_poles(laid, faces)
     if any(p is None for p in flowed + placed):
         return laid
@@ -222,6 +223,13 @@ def poles_kept(vertices: np.ndarray, faces: np.ndarray, sphere: np.ndarray, laid
              for end, was, now in zip(ends, flowed, placed) if end is not None]
     if not drift or max(drift) <= POLE_DRIFT * diagonal:
         return laid
+    from .flow import reversed_faces
+
     a, b = (_stereographic(_unit(was[1] @ laid[faces[was[0]]])) for was in flowed)
     z = _stereographic(laid)
-    return _unstereographic((z - a) / (1.0 - z / b))
+    with np.errstate(all="ignore"):
+        kept = _unstereographic((z - a) / (1.0 - z / b))
+    # A point at a pole to the last bit would not survive the chart: the layout is then kept.
+    if not np.all(np.isfinite(kept)) or (reversed_faces(kept, faces) & ~reversed_faces(laid, faces)).any():
+        return laid
+    return kept
