@@ -337,7 +337,8 @@ def _zero_based_line(data):
     ``v 0 1 0`` is none)."""
     for found in _ZERO_TOKEN.finditer(data):
         start = data.rfind(b"\n", 0, found.start()) + 1
-        if data[start:found.start()].lstrip()[:1] == b"f" and data[start:found.start()].split()[0] == b"f":
+        words = data[start:found.start()].split()
+        if words and words[0] == b"f":
             return data.count(b"\n", 0, start) + 1
     return None
 
