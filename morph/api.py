@@ -22,7 +22,7 @@ from .correspondence import as_correspond, features_of
 from .correspondence import correspond as match_features
 from .fitting import match_axes
 from .registration import Registration, as_register, register_all
-from .sampling import THROUGH, sample
+from .sampling import THROUGH, sample, would_flow
 from .search import bounding_box
 from .topology import common_topology
 
@@ -123,6 +123,21 @@ def _finer(grid):
 #: Where at least this share of a sampling's half-lines went out through holes and were
 #: filled, its distance from its object is blamed on them, not on the grid.
 FILLED_SHARE = 0.01
+
+
+def matched_through_rays(meshes, axes, grid, through, correspond, device=None, hit="first"):
+    """Whether the features of ``meshes`` are matched (``correspond``, not "none"): their
+    lattice warps place half-lines, so only where every object keeps its rays (through
+    "rays", or "auto" where :func:`morph.sampling.would_flow` says no); through the flow the
+    grid's vertices are the flow's, and matching is left out. Raises InputError for pairs a
+    user gave (``correspond`` a list) that then could not be placed."""
+    flowed = [] if through == "rays" else [i for i, (mesh, axis) in enumerate(zip(meshes, axes))
+                                            if through == "flow" or would_flow(mesh, axis, grid, device, hit)]
+    if flowed and isinstance(correspond, list):
+        raise InputError(f"correspond pairs are placed on the grid's half-lines, but object {flowed[0]} is sampled "
+                         "through the flow (its half-lines cross it more than once): pass through='rays' "
+                         "(--through rays) to place them, or leave correspond as 'auto'")
+    return not flowed
 
 
 def unfaithful_advice(sampling):
@@ -267,7 +282,9 @@ class Morph:
         feature)`` pairs, feature numbers counting the chains of the Features each object is
         adjusted to first, then their conic points (with ``features="auto"``, those of
         ``morph.detect_features(mesh, mode="auto")``). :attr:`correspondence` says what was
-        matched and placed
+        matched and placed. The warps place half-lines: where either object is sampled
+        through the flow nothing is matched (its grid's vertices are the flow's), and pairs
+        given are refused
     on_miss, hit : how half-lines that miss, or cross the surface several times, are
         treated (see :func:`morph.sample`); the default "auto" fills misses through the
         holes of an open mesh, and keeps the outermost crossing where an input that
@@ -350,10 +367,12 @@ class Morph:
         source_axis, target_axis = fitted_axes([source_mesh, target_mesh], [source_axis, target_axis],
                                                ["source", "target"], self._sample,
                                                self.device)
-        #: The features matched between the two objects (None with ``correspond="none"``).
+        #: The features matched between the two objects (None with ``correspond="none"``, or
+        #: where either is sampled through the flow: see :func:`matched_through_rays`).
         self.correspondence = None
         warps = {"source": None, "target": None}
-        if correspond != "none":
+        if correspond != "none" and matched_through_rays([source_mesh, target_mesh], [source_axis, target_axis],
+                                                         self.grid, through, correspond, self.device, hit):
             source_features, target_features = (features_of(mesh, f) for mesh, f in
                                                 ((source_mesh, source_features), (target_mesh, target_features)))
             with timed("matching features"):

@@ -97,7 +97,8 @@ def _morph_options(parser):
                         help="move both inputs to the origin and scale them to a unit diagonal before the morph")
     parser.add_argument("--correspond", default="auto", choices=("auto", "none"),
                         help="auto: match the two objects' rims and edges and put them on the same grid vertices, so "
-                             "they stay sharp and whole through the morph; none: the report's sampling (default auto)")
+                             "they stay sharp and whole through the morph (objects sampled through rays; the flow "
+                             "registers tips instead); none: the report's sampling (default auto)")
     parser.add_argument("--register", default="auto", choices=("auto", "none"),
                         help="auto: where both objects are sampled through the flow, match their tips (legs, ears, "
                              "horns, tails) and put them on the same grid vertices, so legs morph into legs; none: "

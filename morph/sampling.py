@@ -304,6 +304,23 @@ def _resolved(mesh, features):
     raise InputError(f"features must be None, True, 'auto' or a morph.Features, got {what}")
 
 
+def would_flow(mesh: MeshLike, axis: AxisLike | None, grid: Grid, device: DeviceLike = None, hit: str = "first") -> bool:
+    """Whether ``sample(mesh, axis, grid, through="auto", hit=hit)`` samples through the flow:
+    some of the grid's own half-lines cross the surface more than once and the object can
+    be flowed. A lattice warp places half-lines, so a sampling given one keeps the rays:
+    :class:`morph.Morph` asks this first, and matches features only between objects that
+    keep theirs."""
+    mesh = load_mesh(mesh)
+    grid = as_grid(grid)
+    bvh = SurfaceBVH.of(mesh, device)
+    search = bvh.search("auto")
+    axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
+    points = axis.resample(grid.sections)
+    frames = rotation_minimizing_frames(points, axis.up)
+    cast = hits_to_numpy(search.hits(points, frames, grid, last=hit == "last"))
+    return _flow_refusal(mesh, search, cast, hit == "last", points, frames, grid) is None
+
+
 def _flow_refusal(mesh, search, cast, last, points, frames, grid):
     """``through="auto"``: None where the object is to be flowed (some half-line crosses its
     surface more than once and it can be flowed), else why not (``""``: star-shaped).

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import trimesh
 
-from .api import _warn_if_unfaithful, check_times, fitted_axes, prepared, sampled
+from .api import _warn_if_unfaithful, check_times, fitted_axes, matched_through_rays, prepared, sampled
 from .attributes import carried, texture_of
 from .correspondence import as_correspond, features_of
 from .correspondence import correspond as match_features
@@ -216,7 +216,8 @@ class Sequence:
         #: The features matched (None with ``correspond="none"``): roles "source" and
         #: "target" between two objects, "shape_0", "shape_1", ... through more.
         self.correspondence = None
-        if correspond == "none":
+        if correspond == "none" or not matched_through_rays(meshes, axes, self.grid, self.through, correspond,
+                                                           self.device, self.hit):
             return [None] * len(meshes), features
         found = [features_of(mesh, f) for mesh, f in zip(meshes, features)]
         with timed("matching features"):

@@ -1,12 +1,14 @@
 """Corresponding features (morph.correspondence, morph.lattice_warp): matched features on the
 same grid vertices in both objects, exact in-betweens of boxes and prisms, valid morphs."""
 
+import warnings
+
 import numpy as np
 import pytest
 import trimesh
 
 import morph
-from morph import Grid, shapes
+from morph import Grid, Morph, shapes
 from morph import correspondence
 from morph.correspondence import correspond, features_of
 from morph.errors import InputError
@@ -154,7 +156,10 @@ def test_fandisk_into_a_scaled_copy_is_the_scaled_fandisk(shared_mesh):
     axis = morph.default_axis(mesh)
     scaled = mesh.copy()
     scaled.apply_scale(1.5)
-    m = morph.Morph(mesh, scaled, axis, axis.transformed(np.diag([1.5, 1.5, 1.5, 1.0])), grid=Grid(16, 32, 4))
+    # Through rays, where matched features are placed (by default the fandisk, which the
+    # default axis's half-lines cross more than once, is sampled through the flow).
+    m = morph.Morph(mesh, scaled, axis, axis.transformed(np.diag([1.5, 1.5, 1.5, 1.0])), grid=Grid(16, 32, 4),
+                    through="rays")
     warps = m.correspondence.warps
     if warps["source"] is not None:
         np.testing.assert_allclose(warps["source"].theta, warps["target"].theta, atol=1e-9)
@@ -656,3 +661,22 @@ def test_a_flat_top_into_a_slanted_one_keeps_both_rims_matched():
     assert [p[0] for p in c.pairs].count("rim") == 2 and not c.dropped
     assert c.warps["source"].sections[-1] == 1.0 and c.warps["target"].sections[-1] < 1.0
     assert morph.check(m, TIMES).ok
+
+
+def test_objects_sampled_through_the_flow_are_not_warped_by_matched_features():
+    """The voxel quadrupeds read as CAD-like: matched, their warps kept both samplings on
+    rays (a warp places half-lines), and their legs came out as blades. Objects the flow
+    samples are matched by their tips instead (registration)."""
+    short, tall = shapes.quadruped(), shapes.quadruped(legs=18, neck=12)
+    grid = Grid(32, 64, 8)
+    assert morph.sampling.would_flow(short.mesh, short.axis, grid)
+    assert not morph.sampling.would_flow(shapes.box().mesh, shapes.box().axis, grid)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", morph.MorphWarning)
+        m = Morph(short.mesh, tall.mesh, short.axis, tall.axis, grid=grid)
+        assert m.source.through == m.target.through == "flow" and m.correspondence is None
+        with pytest.raises(morph.InputError, match="object 0 is sampled through the flow"):
+            Morph(short.mesh, tall.mesh, short.axis, tall.axis, grid=grid, correspond=[(0, 0)])
+        rays = Morph(short.mesh, tall.mesh, short.axis, tall.axis, grid=grid, through="rays", hit="last",
+                     on_miss="fill")
+    assert rays.correspondence is not None and rays.source.through == "rays"
