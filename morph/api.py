@@ -16,7 +16,7 @@ from .device import ensure_fits, ensure_morph_fits, resolve
 from .errors import InputError, SamplingError, SamplingWarning
 from .grid import Grid, as_grid
 from .interpolation import TURNS, anchor_section, interpolate_axis, interpolate_vertices
-from .io import load_mesh
+from .io import ensure_searchable, load_mesh
 from .log import timed
 from .correspondence import as_correspond, features_of
 from .correspondence import correspond as match_features
@@ -77,12 +77,18 @@ def normalizing_transform(mesh: trimesh.Trimesh) -> np.ndarray:
     """The ``(4, 4)`` matrix that moves ``mesh``'s bounding-box centre to the origin and
     scales it to a unit bounding-box diagonal."""
     lo, hi = bounding_box(mesh.vertices)
-    diagonal = float(np.linalg.norm(hi - lo))
+    with np.errstate(over="ignore"):
+        diagonal, centre = float(np.linalg.norm(hi - lo)), 0.5 * (lo + hi)
+    if not (np.isfinite(diagonal) and np.all(np.isfinite(centre))):
+        # Beyond 1e154 the squares overflow: the halved extent, scaled to its largest part.
+        extent = 0.5 * hi - 0.5 * lo
+        largest = float(np.abs(extent).max())
+        diagonal, centre = 2.0 * largest * float(np.linalg.norm(extent / largest)), 0.5 * lo + 0.5 * hi
     if not diagonal > 0.0:
         raise InputError("cannot normalize a mesh whose vertices all coincide")
     matrix = np.eye(4)
     matrix[:3, :3] /= diagonal
-    matrix[:3, 3] = -0.5 * (lo + hi) / diagonal
+    matrix[:3, 3] = -centre / diagonal
     return matrix
 
 
@@ -216,6 +222,7 @@ def prepared(mesh, axis, role, normalize):
             mesh = mesh.copy()
             mesh.apply_transform(transform)
             axis = None if axis is None else axis.transformed(transform)
+        ensure_searchable(mesh, None)  # here, where the error is prefixed with the object's role
         return mesh, axis, transform
 
 

@@ -441,12 +441,13 @@ SEARCHED_REACH = 1e18
 
 def ensure_searchable(mesh, name="mesh"):
     """InputError for a mesh too large for its float32 searches (:data:`SEARCHED_REACH`),
-    saying how to scale it."""
+    saying how to scale it; its message starts with ``name`` (None: the caller prefixes it)."""
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     with np.errstate(over="ignore", invalid="ignore"):
         reach = float(np.abs(vertices - 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))).max())
     if not reach <= SEARCHED_REACH:
-        raise InputError(f"{name}: its vertices lie up to {reach:.3g} from its centre, beyond the {SEARCHED_REACH:g} "
+        raise InputError(f"{'' if name is None else name + ': '}its vertices lie up to {reach:.3g} from its centre, "
+                         f"beyond the {SEARCHED_REACH:g} "
                          "its searches reach: scale it down (normalize=True, --normalize, moves it to the origin "
                          "at a unit diagonal)")
 

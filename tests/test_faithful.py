@@ -146,3 +146,18 @@ def test_an_open_mesh_whose_misses_are_filled_is_told_to_close_its_holes():
         assert s.report.misses > 0.1 * len(s.vertices) and s.report.fidelity.hausdorff > 0.1
         advice = morph.api.unfaithful_advice(s)
         assert "were filled across them" in advice and "close the holes" in advice and "finer grid" not in advice
+
+
+def test_normalize_brings_meshes_of_any_size_within_reach(tmp_path):
+    """A ball 1e300 across: its squared diagonal overflows, so it is measured scaled; without
+    normalize it is refused, naming the object and what to do."""
+    ball = trimesh.creation.icosphere(2)
+    huge = trimesh.Trimesh(ball.vertices * 1e300, ball.faces, process=False)
+    t = morph.api.normalizing_transform(huge)
+    moved = huge.vertices @ t[:3, :3].T + t[:3, 3]
+    assert np.linalg.norm(np.ptp(moved, axis=0)) == pytest.approx(1.0, rel=1e-12)
+    assert np.abs(moved.max(axis=0) + moved.min(axis=0)).max() < 1e-12
+    m = morph.Morph(huge, huge, grid=GRID, normalize=True)
+    assert np.isfinite(m.vertices(0.5)).all()
+    with pytest.raises(morph.InputError, match="source: its vertices lie up to .* scale it down"):
+        morph.Morph(huge, huge, grid=GRID)
