@@ -1031,18 +1031,10 @@ def _axis_ends(surface, axis, grid, device=None):
 
     points = axis.resample(grid.sections)
     tangents = section_tangents(points)
-    origins = points[[0, -1]]
-    directions = np.stack([-tangents[0], tangents[-1]])
-    bvh = SurfaceBVH(surface.vertices, surface.faces, device)
-    face = bvh.cast(origins, directions)
-    out = []
-    for k in range(2):
-        if face[k] < 0:
-            out.append(None)
-            continue
-        tri = surface.vertices[surface.faces[face[k]]]
-        out.append(origins[k] + ray_plane_distance(origins[k:k + 1], directions[k:k + 1], tri[None])[0] * directions[k])
-    return out
+    origins, directions = points[[0, -1]], np.stack([-tangents[0], tangents[-1]])
+    face = SurfaceBVH(surface.vertices, surface.faces, device).cast(origins, directions)
+    distance = ray_plane_distance(origins, directions, surface.vertices[surface.faces[np.maximum(face, 0)]])
+    return [None if f < 0 else o + t * d for f, o, t, d in zip(face, origins, distance, directions)]
 
 
 def sample_hits(mesh, axis, grid, device=None, max_steps: int = FLOW_MAX_STEPS, bvh=None, lattice=None,

@@ -165,9 +165,8 @@ def _at_poles(sphere: np.ndarray, faces: np.ndarray) -> list[tuple[int, np.ndarr
     holding it and the pole's weights of that face's corners ``(face, (3,))`` (the chord's
     point on the ray to the pole), found in the tangent plane at the pole, whose lines are
     great circles; None where no face holds it."""
-    out = []
+    out, tri = [], sphere[faces]
     for side in (-1.0, 1.0):
-        tri = sphere[faces]
         near = np.flatnonzero((side * tri[:, :, 2] > 0.0).all(axis=1))
         flat = tri[near, :, :2] / (side * tri[near, :, 2:])
         # The pole (the plane's origin) as weights of a face's corners: each the signed area

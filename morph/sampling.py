@@ -229,11 +229,7 @@ def sample(mesh: MeshLike, axis: AxisLike | None = None, grid: Grid | None = Non
     # A sampling and its report peak at about 1 KiB per half-line (measured: 0.9 to 1.0 KiB).
     ensure_fits(grid.vertex_count * 1024, f"sampling on a grid of {grid.vertex_count} half-lines",
                 "use a coarser grid")
-    bvh = SurfaceBVH.of(mesh, device) if bvh is None else bvh
-    search = bvh.search(method)
-    axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
-    points = axis.resample(grid.sections) if warp is None else warp.section_points(axis)
-    frames = rotation_minimizing_frames(points, axis.up)
+    bvh, search, axis, points, frames = _half_lines(mesh, axis, grid, device, bvh, method, warp)
     if through == "flow":
         return _through_flow(mesh, axis, points, frames, grid, bvh, features)
     with timed("casting the half-lines", search=search.name, device=bvh.device.alias, half_lines=grid.vertex_count,
@@ -310,15 +306,20 @@ def would_flow(mesh: MeshLike, axis: AxisLike | None, grid: Grid, device: Device
     be flowed. A lattice warp places half-lines, so a sampling given one keeps the rays:
     :class:`morph.Morph` asks this first, and matches features only between objects that
     keep theirs."""
-    mesh = load_mesh(mesh)
-    grid = as_grid(grid)
-    bvh = SurfaceBVH.of(mesh, device)
-    search = bvh.search("auto")
-    axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
-    points = axis.resample(grid.sections)
-    frames = rotation_minimizing_frames(points, axis.up)
+    mesh, grid = load_mesh(mesh), as_grid(grid)
+    _, search, _, points, frames = _half_lines(mesh, axis, grid, device)
     cast = hits_to_numpy(search.hits(points, frames, grid, last=hit == "last"))
     return _flow_refusal(mesh, search, cast, hit == "last", points, frames, grid) is None
+
+
+def _half_lines(mesh, axis, grid, device=None, bvh=None, method="auto", warp=None):
+    """``(bvh, search, axis, points (n, 3), frames (n, 3, 3))``: the mesh's SurfaceBVH (made
+    or shared where None) and its search ``method``, the axis (its default where None) and
+    its sections and frames (placed by ``warp`` where given), as a sampling casts them."""
+    bvh = SurfaceBVH.of(mesh, device) if bvh is None else bvh
+    axis = default_axis(mesh, bvh) if axis is None else as_axis(axis)
+    points = axis.resample(grid.sections) if warp is None else warp.section_points(axis)
+    return bvh, bvh.search(method), axis, points, rotation_minimizing_frames(points, axis.up)
 
 
 def _flow_refusal(mesh, search, cast, last, points, frames, grid):
